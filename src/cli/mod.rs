@@ -1,0 +1,86 @@
+//! The `drivebench` command line: one file per subcommand, each thin (parse,
+//! call the library, print). Exit codes, for every subcommand: 0 success,
+//! 1 a check failed (drift, budget), 2 bad input or usage.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod q;
+
+/// How a subcommand ended, when it ran to completion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Everything passed: exit 0.
+    Success,
+    /// A check ran and failed (drift, budget): exit 1.
+    CheckFailed,
+}
+
+/// Bad input or usage: printed on stderr, exit 2. Every library error
+/// converts into one, keeping its message (which names file, key, channel or
+/// time) and its causes.
+#[derive(Debug)]
+pub struct BadInput(pub String);
+
+impl<E: std::error::Error> From<E> for BadInput {
+    fn from(e: E) -> Self {
+        let mut msg = e.to_string();
+        let mut source = e.source();
+        while let Some(s) = source {
+            let text = s.to_string();
+            if !msg.contains(&text) {
+                msg.push_str(": ");
+                msg.push_str(&text);
+            }
+            source = s.source();
+        }
+        BadInput(msg)
+    }
+}
+
+/// What a subcommand returns.
+pub type CmdResult = Result<Outcome, BadInput>;
+
+/// Deterministic replay and regression bench for fixed-point EV speed and
+/// mass estimators (TMS320C28x IQmath emulation, modelled cycle costs).
+#[derive(Debug, Parser)]
+#[command(name = "drivebench", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Show a value in an IQ format: raw integer, represented value, error.
+    Q(q::Args),
+}
+
+/// Parses the arguments, runs the subcommand, maps the result to an exit
+/// code. Never panics on user input.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // --help and --version are successes; everything else is usage.
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    let result = match cli.command {
+        Command::Q(args) => q::run(args),
+    };
+    match result {
+        Ok(Outcome::Success) => ExitCode::SUCCESS,
+        Ok(Outcome::CheckFailed) => ExitCode::from(1),
+        Err(BadInput(msg)) => {
+            eprintln!("drivebench: error: {msg}");
+            ExitCode::from(2)
+        }
+    }
+}
