@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod costs;
 mod q;
 
 /// How a subcommand ended, when it ran to completion.
@@ -55,6 +56,8 @@ pub struct Cli {
 enum Command {
     /// Show a value in an IQ format: raw integer, represented value, error.
     Q(q::Args),
+    /// Print the C28x cycle cost table with each entry's source.
+    Costs(costs::Args),
 }
 
 /// Parses the arguments, runs the subcommand, maps the result to an exit
@@ -74,6 +77,7 @@ pub fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Q(args) => q::run(args),
+        Command::Costs(args) => costs::run(args),
     };
     match result {
         Ok(Outcome::Success) => ExitCode::SUCCESS,

@@ -1,0 +1,225 @@
+//! The cycle ledger: what each firmware block, task and 1 ms frame cost.
+//!
+//! Blocks are registered once, at set-up, and named by a dense [`BlockId`];
+//! charging an operation is an array read and two adds — no allocation, no
+//! string hashing.
+
+use super::cost::{CostTable, Op};
+use super::scheduler::Task;
+
+/// A registered firmware block (`kf5.predict`, `rls.update`, ...). Block 0 is
+/// `(unattributed)`: cycles charged outside any block.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct BlockId(u16);
+
+impl BlockId {
+    /// Cycles charged outside any block.
+    pub const UNATTRIBUTED: BlockId = BlockId(0);
+
+    #[inline(always)]
+    pub const fn index(self) -> usize {
+        self.0 as usize
+    }
+}
+
+/// Totals of one block over a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BlockStats {
+    /// Cycles charged while this block was the innermost running block.
+    pub cycles: u64,
+    /// Completed calls (entries into the block).
+    pub calls: u64,
+    /// The dearest single call.
+    pub max_call: u32,
+}
+
+/// What one 1 ms frame cost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameSummary {
+    /// Frame number from the start of the run (frame k covers k ms .. k+1 ms).
+    pub index: u64,
+    /// Total cycles of the frame: the sum of its blocks' cycles.
+    pub cycles: u32,
+    /// Cycles by task, indexed by [`Task::index`].
+    pub by_task: [u32; Task::COUNT],
+    /// The budget the frame was measured against.
+    pub budget: u32,
+}
+
+impl FrameSummary {
+    /// More cycles than the budget.
+    pub fn over_budget(&self) -> bool {
+        self.cycles > self.budget
+    }
+}
+
+/// Frame statistics over a run.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct FrameStats {
+    pub frames: u64,
+    pub total_cycles: u64,
+    pub over_budget: u64,
+    /// The dearest frame and its composition by block.
+    pub worst: Option<FrameSummary>,
+    pub worst_by_block: Vec<u32>,
+}
+
+impl FrameStats {
+    /// Mean cycles per frame, as a ratio (numerator, denominator) so the
+    /// firmware side stays integer.
+    pub fn mean_ratio(&self) -> (u64, u64) {
+        (self.total_cycles, self.frames.max(1))
+    }
+}
+
+/// Cycles per block, per task and per frame.
+#[derive(Debug, Clone)]
+pub struct Ledger {
+    costs: [u32; Op::COUNT],
+    names: Vec<String>,
+    pub(crate) current: BlockId,
+    pub(crate) task: Task,
+    frame_cycles: u32,
+    frame_by_task: [u32; Task::COUNT],
+    frame_by_block: Vec<u32>,
+    blocks: Vec<BlockStats>,
+    frames: FrameStats,
+    history: Option<Vec<u32>>,
+    frame_index: u64,
+}
+
+impl Ledger {
+    pub(crate) fn new(costs: &CostTable) -> Ledger {
+        let mut ledger = Ledger {
+            costs: *costs.as_array(),
+            names: Vec::new(),
+            current: BlockId::UNATTRIBUTED,
+            task: Task::Fast,
+            frame_cycles: 0,
+            frame_by_task: [0; Task::COUNT],
+            frame_by_block: Vec::new(),
+            blocks: Vec::new(),
+            frames: FrameStats::default(),
+            history: Some(Vec::new()),
+            frame_index: 0,
+        };
+        ledger.add_block("(unattributed)");
+        ledger
+    }
+
+    pub(crate) fn add_block(&mut self, name: &str) -> BlockId {
+        if let Some(i) = self.names.iter().position(|n| n == name) {
+            return BlockId(i as u16);
+        }
+        let id = BlockId(u16::try_from(self.names.len()).expect("fewer than 65536 blocks"));
+        self.names.push(name.to_string());
+        self.frame_by_block.push(0);
+        self.blocks.push(BlockStats::default());
+        self.frames.worst_by_block.push(0);
+        id
+    }
+
+    /// Charges one operation to the running block (and so to its task and
+    /// frame).
+    #[inline(always)]
+    pub fn charge(&mut self, op: Op) {
+        self.charge_cycles(self.costs[op.index()]);
+    }
+
+    /// Charges `n` of one operation.
+    #[inline(always)]
+    pub fn charge_n(&mut self, op: Op, n: u32) {
+        self.charge_cycles(self.costs[op.index()] * n);
+    }
+
+    #[inline(always)]
+    fn charge_cycles(&mut self, c: u32) {
+        self.frame_cycles += c;
+        self.frame_by_block[self.current.index()] += c;
+    }
+
+    #[inline(always)]
+    pub(crate) fn block_frame_cycles(&self, id: BlockId) -> u32 {
+        self.frame_by_block[id.index()]
+    }
+
+    #[inline(always)]
+    pub(crate) fn end_call(&mut self, id: BlockId, spent: u32) {
+        let s = &mut self.blocks[id.index()];
+        s.calls += 1;
+        s.max_call = s.max_call.max(spent);
+    }
+
+    #[inline(always)]
+    pub(crate) fn frame_cycles(&self) -> u32 {
+        self.frame_cycles
+    }
+
+    #[inline(always)]
+    pub(crate) fn add_task_cycles(&mut self, task: Task, c: u32) {
+        self.frame_by_task[task.index()] += c;
+    }
+
+    /// Frames closed so far (the index of the frame now running).
+    pub fn frame_index(&self) -> u64 {
+        self.frame_index
+    }
+
+    pub(crate) fn close_frame(&mut self, budget: u32) -> FrameSummary {
+        let summary = FrameSummary {
+            index: self.frame_index,
+            cycles: self.frame_cycles,
+            by_task: self.frame_by_task,
+            budget,
+        };
+        for (stats, &c) in self.blocks.iter_mut().zip(&self.frame_by_block) {
+            stats.cycles += c as u64;
+        }
+        let f = &mut self.frames;
+        f.frames += 1;
+        f.total_cycles += summary.cycles as u64;
+        f.over_budget += summary.over_budget() as u64;
+        if f.worst.is_none_or(|w| summary.cycles > w.cycles) {
+            f.worst = Some(summary);
+            f.worst_by_block.copy_from_slice(&self.frame_by_block);
+        }
+        if let Some(h) = &mut self.history {
+            h.push(summary.cycles);
+        }
+        self.frame_by_block.fill(0);
+        self.frame_by_task = [0; Task::COUNT];
+        self.frame_cycles = 0;
+        self.frame_index += 1;
+        summary
+    }
+
+    /// Stops keeping every frame's total (for long runs that need only the
+    /// statistics).
+    pub fn forget_history(&mut self) {
+        self.history = None;
+    }
+
+    /// Every closed frame's cycles, in order, unless forgotten.
+    pub fn history(&self) -> Option<&[u32]> {
+        self.history.as_deref()
+    }
+
+    /// Name of a block.
+    pub fn block_name(&self, id: BlockId) -> &str {
+        &self.names[id.index()]
+    }
+
+    /// Every block with its totals, in registration order.
+    pub fn blocks(&self) -> impl Iterator<Item = (BlockId, &str, &BlockStats)> {
+        self.names
+            .iter()
+            .zip(&self.blocks)
+            .enumerate()
+            .map(|(i, (n, s))| (BlockId(i as u16), n.as_str(), s))
+    }
+
+    /// Frame statistics of the run so far.
+    pub fn frames(&self) -> &FrameStats {
+        &self.frames
+    }
+}

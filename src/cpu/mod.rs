@@ -1,0 +1,270 @@
+//! The emulated C28x: every IQ operation the firmware performs goes through a
+//! [`Cpu`], which computes it with IQmath semantics ([`crate::q`]), charges
+//! its cycles from the [`CostTable`] to the running block, task and frame
+//! ([`Ledger`]), and counts any wrap, saturation or domain event
+//! ([`EventTally`]).
+//!
+//! ```
+//! use drivebench::cpu::{Cpu, CostTable, Op};
+//! use drivebench::q::I14Q18;
+//! let mut cpu = Cpu::new(&CostTable::shipped());
+//! let gain = cpu.register_block("gain");
+//! let x = I14Q18::from_f64(8000.0).unwrap();
+//! let y = cpu.block(gain, |cpu| cpu.rsmpy(x, I14Q18::from_f64(2.0).unwrap()));
+//! assert_eq!(y, I14Q18::MAX); // saturated ...
+//! assert_eq!(cpu.events().count_by_op(Op::IqRsmpy, drivebench::q::Event::Saturate), 1); // ... and counted
+//! ```
+
+pub mod cost;
+pub mod events;
+pub mod ledger;
+pub mod scheduler;
+
+pub use cost::{Basis, CostEntry, CostTable, Op};
+pub use events::{EventRecord, EventTally};
+pub use ledger::{BlockId, BlockStats, FrameStats, FrameSummary, Ledger};
+pub use scheduler::{Budget, BudgetError, Firmware, Scheduler, Task};
+
+use crate::q::{Iq, Outcome};
+
+/// The emulated processor: ledger plus event tally.
+#[derive(Debug, Clone)]
+pub struct Cpu {
+    ledger: Ledger,
+    events: EventTally,
+}
+
+impl Cpu {
+    /// A CPU priced by `costs`.
+    pub fn new(costs: &CostTable) -> Cpu {
+        let mut events = EventTally::new(EventTally::DEFAULT_LOG_CAPACITY);
+        events.add_block(); // (unattributed)
+        Cpu {
+            ledger: Ledger::new(costs),
+            events,
+        }
+    }
+
+    /// Registers a named block (at set-up, not in the tick path); the same
+    /// name gives the same id.
+    pub fn register_block(&mut self, name: &str) -> BlockId {
+        let id = self.ledger.add_block(name);
+        while self.events.block_count() <= id.index() {
+            self.events.add_block();
+        }
+        id
+    }
+
+    /// The ledger (cycles by block, task, frame).
+    pub fn ledger(&self) -> &Ledger {
+        &self.ledger
+    }
+
+    /// Mutable ledger access (e.g. to stop keeping frame history).
+    pub fn ledger_mut(&mut self) -> &mut Ledger {
+        &mut self.ledger
+    }
+
+    /// The events counted so far.
+    pub fn events(&self) -> &EventTally {
+        &self.events
+    }
+
+    /// The frame now running.
+    #[inline(always)]
+    pub fn frame_index(&self) -> u64 {
+        self.ledger.frame_index()
+    }
+
+    /// Runs `f` as inline code of block `id`: its cycles are charged to `id`
+    /// (exclusive of nested blocks), and the call is counted.
+    #[inline(always)]
+    pub fn block<R>(&mut self, id: BlockId, f: impl FnOnce(&mut Cpu) -> R) -> R {
+        let outer = self.ledger.current;
+        let before = self.ledger.block_frame_cycles(id);
+        self.ledger.current = id;
+        let r = f(self);
+        self.ledger.current = outer;
+        let spent = self.ledger.block_frame_cycles(id) - before;
+        self.ledger.end_call(id, spent);
+        r
+    }
+
+    /// Runs `f` as a called function of block `id`: like [`Cpu::block`], plus
+    /// the `LCR`/`LRETR` pair charged to it.
+    #[inline(always)]
+    pub fn call<R>(&mut self, id: BlockId, f: impl FnOnce(&mut Cpu) -> R) -> R {
+        self.block(id, |cpu| {
+            cpu.charge(Op::Call);
+            let r = f(cpu);
+            cpu.charge(Op::Return);
+            r
+        })
+    }
+
+    /// Runs one task's work, adding its cycles to the task's share of the
+    /// frame.
+    #[inline(always)]
+    pub(crate) fn task(&mut self, task: Task, f: impl FnOnce(&mut Cpu)) {
+        let outer = self.ledger.task;
+        self.ledger.task = task;
+        let before = self.ledger.frame_cycles();
+        f(self);
+        let spent = self.ledger.frame_cycles() - before;
+        self.ledger.add_task_cycles(task, spent);
+        self.ledger.task = outer;
+    }
+
+    pub(crate) fn close_frame(&mut self, budget: u32) -> FrameSummary {
+        self.ledger.close_frame(budget)
+    }
+
+    /// Charges one operation with no value (a load, store, compare ...).
+    #[inline(always)]
+    pub fn charge(&mut self, op: Op) {
+        self.ledger.charge(op);
+    }
+
+    /// Charges `n` of one operation.
+    #[inline(always)]
+    pub fn charge_n(&mut self, op: Op, n: u32) {
+        self.ledger.charge_n(op, n);
+    }
+
+    /// A conditional branch on `taken`: charges the taken or not-taken cost
+    /// and returns `taken`, so firmware writes `if cpu.branch(x > y) { .. }`.
+    #[inline(always)]
+    pub fn branch(&mut self, taken: bool) -> bool {
+        self.charge(if taken {
+            Op::BranchTaken
+        } else {
+            Op::BranchNotTaken
+        });
+        taken
+    }
+
+    /// One loop iteration's overhead, charged `n` times.
+    #[inline(always)]
+    pub fn loop_overhead(&mut self, n: u32) {
+        self.charge_n(Op::LoopIteration, n);
+    }
+
+    #[inline(always)]
+    fn take<T>(&mut self, op: Op, outcome: Outcome<T>) -> T {
+        self.ledger.charge(op);
+        if let Some(event) = outcome.event {
+            self.events.record(EventRecord {
+                frame: self.ledger.frame_index(),
+                task: self.ledger.task,
+                block: self.ledger.current,
+                op,
+                event,
+            });
+        }
+        outcome.value
+    }
+
+    /// `a + b`, wrapping (`ADDL`).
+    #[inline(always)]
+    pub fn add<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        self.take(Op::Add, a.add(b))
+    }
+
+    /// `a - b`, wrapping (`SUBL`).
+    #[inline(always)]
+    pub fn sub<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        self.take(Op::Add, a.sub(b))
+    }
+
+    /// `-a` (`NEG`).
+    #[inline(always)]
+    pub fn neg<const Q: u32>(&mut self, a: Iq<Q>) -> Iq<Q> {
+        self.take(Op::Negate, a.neg())
+    }
+
+    /// Modular add where wrapping is intended (position counters): charged as
+    /// an add, no event.
+    #[inline(always)]
+    pub fn wrapping_add<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        self.charge(Op::Add);
+        a.wrapping_add(b)
+    }
+
+    /// Modular subtract where wrapping is intended: charged as an add, no
+    /// event.
+    #[inline(always)]
+    pub fn wrapping_sub<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        self.charge(Op::Add);
+        a.wrapping_sub(b)
+    }
+
+    /// `_IQmpy(a, b)`.
+    #[inline(always)]
+    pub fn mpy<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        self.take(Op::IqMpy, a.mpy(b))
+    }
+
+    /// `_IQrmpy(a, b)`.
+    #[inline(always)]
+    pub fn rmpy<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        self.take(Op::IqRmpy, a.rmpy(b))
+    }
+
+    /// `_IQrsmpy(a, b)`; TI's routine is a cycle dearer for Q ≤ 15.
+    #[inline(always)]
+    pub fn rsmpy<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        let op = if Q <= 15 {
+            Op::IqRsmpyLowQ
+        } else {
+            Op::IqRsmpy
+        };
+        self.take(op, a.rsmpy(b))
+    }
+
+    /// `_IQdiv(num, den)`; the early exit for `den == 0` is priced apart.
+    #[inline(always)]
+    pub fn div<const Q: u32>(&mut self, num: Iq<Q>, den: Iq<Q>) -> Iq<Q> {
+        let op = if den == Iq::ZERO {
+            Op::IqDivByZero
+        } else {
+            Op::IqDiv
+        };
+        self.take(op, num.div(den))
+    }
+
+    /// `_IQsqrt(a)`.
+    #[inline(always)]
+    pub fn sqrt<const Q: u32>(&mut self, a: Iq<Q>) -> Iq<Q> {
+        self.take(Op::IqSqrt, a.sqrt())
+    }
+
+    /// `_IQmpyI32(a, n)`.
+    #[inline(always)]
+    pub fn mpy_i32<const Q: u32>(&mut self, a: Iq<Q>, n: i32) -> Iq<Q> {
+        self.take(Op::IqMpyI32, a.mpy_i32(n))
+    }
+
+    /// `_IQmpyI32int(a, n)`.
+    #[inline(always)]
+    pub fn mpy_i32_int<const Q: u32>(&mut self, a: Iq<Q>, n: i32) -> i32 {
+        self.take(Op::IqMpyI32Int, a.mpy_i32_int(n))
+    }
+
+    /// `_IQtoIQN` / `_IQNtoIQ`: `a` in format `P`.
+    #[inline(always)]
+    pub fn convert<const Q: u32, const P: u32>(&mut self, a: Iq<Q>) -> Iq<P> {
+        self.take(Op::QConvert, a.convert::<P>())
+    }
+
+    /// `_IQsat(a, pos, neg)`.
+    #[inline(always)]
+    pub fn sat<const Q: u32>(&mut self, a: Iq<Q>, pos: Iq<Q>, neg: Iq<Q>) -> Iq<Q> {
+        self.take(Op::IqSat, a.sat(pos, neg))
+    }
+
+    /// `_IQabs(a)`.
+    #[inline(always)]
+    pub fn abs<const Q: u32>(&mut self, a: Iq<Q>) -> Iq<Q> {
+        self.take(Op::IqAbs, a.abs())
+    }
+}

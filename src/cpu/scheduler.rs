@@ -1,0 +1,195 @@
+//! The task scheduler: 125 µs, 1 ms and 5 ms tasks run as the F2811 firmware
+//! runs them (§1.4.2, §6.2.5), each 1 ms frame closed against its budget.
+//!
+//! ## Order within a 1 ms frame `k`
+//!
+//! The firmware has one timer tick every 125 µs. Its interrupt runs the
+//! current loop and the torque-demand update (the *fast* task); it has the
+//! highest priority and takes the same place in every frame. The estimator
+//! runs once per millisecond and the 5 ms work (Hall speed, KF correction,
+//! RLS, speed loop) every fifth millisecond, at lower priority, rate-monotonic
+//! (the faster task first). The emulated order is therefore:
+//!
+//! 1. fast task, slot 0 (at `k` ms);
+//! 2. the 1 ms task (KF prediction, applying the pending fifth of the last
+//!    correction);
+//! 3. the 5 ms task, when `k % 5 == phase` (default phase 0);
+//! 4. fast task, slots 1 to 7 (at `k` ms + 125 µs … + 875 µs).
+//!
+//! On the DSP the fast interrupts pre-empt the slower tasks, but the
+//! emulation gives the same results: the fast task only writes the torque
+//! demand that the 1 ms task reads at its start, which slot 0 has written.
+//! Every cycle of every task is charged to frame `k`, so a frame's total is
+//! the sum of its blocks.
+
+use super::ledger::FrameSummary;
+use super::Cpu;
+
+/// The task rates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Task {
+    /// Every 125 µs: torque demand (current control rate).
+    Fast,
+    /// Every 1 ms: state prediction.
+    Estimator,
+    /// Every 5 ms: speed feedback, correction, RLS, speed loop.
+    Slow,
+}
+
+impl Task {
+    pub const ALL: [Task; 3] = [Task::Fast, Task::Estimator, Task::Slow];
+    pub const COUNT: usize = 3;
+
+    #[inline(always)]
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The period as people write it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Task::Fast => "125us",
+            Task::Estimator => "1ms",
+            Task::Slow => "5ms",
+        }
+    }
+
+    /// Period in microseconds.
+    pub const fn period_us(self) -> u32 {
+        match self {
+            Task::Fast => 125,
+            Task::Estimator => 1000,
+            Task::Slow => 5000,
+        }
+    }
+}
+
+/// Fast-task slots per 1 ms frame.
+pub const FAST_SLOTS_PER_FRAME: u8 = 8;
+/// Frames per slow (5 ms) task.
+pub const FRAMES_PER_SLOW_TASK: u64 = 5;
+
+/// The firmware the scheduler runs: one method per task rate.
+pub trait Firmware {
+    /// The 125 µs task; `slot` is 0..8 within the frame.
+    fn fast(&mut self, cpu: &mut Cpu, slot: u8);
+    /// The 1 ms task.
+    fn estimator(&mut self, cpu: &mut Cpu);
+    /// The 5 ms task.
+    fn slow(&mut self, cpu: &mut Cpu);
+}
+
+/// Clock and frame budget.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Budget {
+    /// CPU clock, Hz.
+    pub clock_hz: u32,
+    /// Cycles allowed per 1 ms frame.
+    pub cycles_per_frame: u32,
+}
+
+/// Why a budget is not usable.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BudgetError {
+    #[error("the CPU clock must be above 0 Hz")]
+    ZeroClock,
+    #[error("the frame budget must be above 0 cycles")]
+    ZeroBudget,
+    #[error("a budget of {cycles} cycles is more than the {clock_cycles} cycles of a 1 ms frame at this clock")]
+    OverFrame { cycles: u64, clock_cycles: u64 },
+}
+
+impl Budget {
+    /// The thesis budget: 22 µs of every 1 ms at 100 MHz, 2,200 cycles.
+    pub const THESIS: Budget = Budget {
+        clock_hz: 100_000_000,
+        cycles_per_frame: 2_200,
+    };
+
+    /// A budget in cycles per frame at a clock, checked.
+    pub fn new(clock_hz: u32, cycles_per_frame: u32) -> Result<Budget, BudgetError> {
+        if clock_hz == 0 {
+            return Err(BudgetError::ZeroClock);
+        }
+        if cycles_per_frame == 0 {
+            return Err(BudgetError::ZeroBudget);
+        }
+        let clock_cycles = clock_hz as u64 / 1000;
+        if cycles_per_frame as u64 > clock_cycles {
+            return Err(BudgetError::OverFrame {
+                cycles: cycles_per_frame as u64,
+                clock_cycles,
+            });
+        }
+        Ok(Budget {
+            clock_hz,
+            cycles_per_frame,
+        })
+    }
+
+    /// A budget of `nanoseconds` per frame at `clock_hz`, rounded to whole
+    /// cycles.
+    pub fn from_ns(clock_hz: u32, nanoseconds: u32) -> Result<Budget, BudgetError> {
+        if clock_hz == 0 {
+            return Err(BudgetError::ZeroClock);
+        }
+        let cycles = (clock_hz as u64 * nanoseconds as u64 + 500_000_000) / 1_000_000_000;
+        Budget::new(clock_hz, u32::try_from(cycles).unwrap_or(u32::MAX))
+    }
+}
+
+impl Default for Budget {
+    fn default() -> Budget {
+        Budget::THESIS
+    }
+}
+
+/// Runs frames of a [`Firmware`] in the order documented above.
+#[derive(Debug, Clone)]
+pub struct Scheduler {
+    budget: Budget,
+    slow_phase: u64,
+}
+
+impl Scheduler {
+    /// A scheduler whose 5 ms task runs in frames `k` with `k % 5 == 0`.
+    pub fn new(budget: Budget) -> Scheduler {
+        Scheduler {
+            budget,
+            slow_phase: 0,
+        }
+    }
+
+    /// Moves the 5 ms task to frames with `k % 5 == phase % 5`.
+    pub fn with_slow_phase(mut self, phase: u64) -> Scheduler {
+        self.slow_phase = phase % FRAMES_PER_SLOW_TASK;
+        self
+    }
+
+    pub fn budget(&self) -> Budget {
+        self.budget
+    }
+
+    /// Whether frame `k` runs the 5 ms task.
+    pub fn runs_slow_task(&self, frame: u64) -> bool {
+        frame % FRAMES_PER_SLOW_TASK == self.slow_phase
+    }
+
+    /// Runs one 1 ms frame and closes it.
+    pub fn run_frame<F: Firmware + ?Sized>(
+        &mut self,
+        cpu: &mut Cpu,
+        firmware: &mut F,
+    ) -> FrameSummary {
+        let frame = cpu.frame_index();
+        cpu.task(Task::Fast, |cpu| firmware.fast(cpu, 0));
+        cpu.task(Task::Estimator, |cpu| firmware.estimator(cpu));
+        if self.runs_slow_task(frame) {
+            cpu.task(Task::Slow, |cpu| firmware.slow(cpu));
+        }
+        for slot in 1..FAST_SLOTS_PER_FRAME {
+            cpu.task(Task::Fast, |cpu| firmware.fast(cpu, slot));
+        }
+        cpu.close_frame(self.budget.cycles_per_frame)
+    }
+}
