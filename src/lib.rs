@@ -17,5 +17,7 @@
 pub mod cli;
 pub mod config;
 pub mod cpu;
+pub mod firmware;
 pub mod q;
+pub mod twin;
 pub mod vehicle;

@@ -135,6 +135,13 @@ fn check_all(a: i32, b: i32, q: u32) -> Result<(), TestCaseError> {
     prop_assert_eq!(v, ref_sqrt(a, q), "sqrt {} q{}", a, q);
     prop_assert_eq!(e == Some(Event::Domain), a < 0);
 
+    for (qb, qr) in [(30u32, q), (q, 1), (30, 30.min(q + 30 - 1))] {
+        let (v, e) = raw::mpy_iqx(a, q, b, qb, qr);
+        let exact = floor_div(a as i128 * b as i128, pow2(q + qb - qr));
+        prop_assert_eq!(v, wrap32(exact), "mpy_iqx {} q{} {} q{} -> q{}", a, q, b, qb, qr);
+        prop_assert_eq!(e.is_some(), !fits(exact));
+    }
+
     let p = a as i128 * b as i128;
     let (v, e) = raw::mpy_i32(a, b);
     prop_assert_eq!(v, wrap32(p));

@@ -26,7 +26,7 @@ impl Probe {
     }
 }
 
-impl Firmware for Probe {
+impl Firmware<Cpu> for Probe {
     fn fast(&mut self, cpu: &mut Cpu, slot: u8) {
         self.runs.push((cpu.frame_index(), Task::Fast, slot));
         cpu.block(self.fast, |cpu| {

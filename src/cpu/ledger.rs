@@ -1,8 +1,9 @@
 //! The cycle ledger: what each firmware block, task and 1 ms frame cost.
 //!
-//! Blocks are registered once, at set-up, and named by a dense [`BlockId`];
-//! charging an operation is an array read and two adds — no allocation, no
-//! string hashing.
+//! Blocks are registered once, at set-up, and named by a dense [`BlockId`].
+//! Charging an operation is an array read and one add to the frame's total —
+//! no allocation, no string hashing; the cycles are attributed to the running
+//! block when a block is entered or left (`flush`).
 
 use super::cost::{CostTable, Op};
 use super::scheduler::Task;
@@ -80,6 +81,8 @@ pub struct Ledger {
     pub(crate) current: BlockId,
     pub(crate) task: Task,
     frame_cycles: u32,
+    /// `frame_cycles` when cycles were last attributed to a block.
+    attributed: u32,
     frame_by_task: [u32; Task::COUNT],
     frame_by_block: Vec<u32>,
     blocks: Vec<BlockStats>,
@@ -96,6 +99,7 @@ impl Ledger {
             current: BlockId::UNATTRIBUTED,
             task: Task::Fast,
             frame_cycles: 0,
+            attributed: 0,
             frame_by_task: [0; Task::COUNT],
             frame_by_block: Vec::new(),
             blocks: Vec::new(),
@@ -135,23 +139,45 @@ impl Ledger {
     #[inline(always)]
     fn charge_cycles(&mut self, c: u32) {
         self.frame_cycles += c;
-        self.frame_by_block[self.current.index()] += c;
+    }
+
+    /// Attributes the cycles charged since the last flush to the running
+    /// block.
+    #[inline(always)]
+    fn flush(&mut self) {
+        self.frame_by_block[self.current.index()] += self.frame_cycles - self.attributed;
+        self.attributed = self.frame_cycles;
+    }
+
+    /// Enters block `id`: returns what to hand to [`Ledger::leave`].
+    #[inline(always)]
+    pub(crate) fn enter(&mut self, id: BlockId) -> (BlockId, u32) {
+        self.flush();
+        let outer = self.current;
+        self.current = id;
+        (outer, self.frame_by_block[id.index()])
+    }
+
+    /// Leaves the block entered by the matching [`Ledger::enter`].
+    #[inline(always)]
+    pub(crate) fn leave(&mut self, (outer, before): (BlockId, u32)) {
+        self.flush();
+        let id = self.current;
+        let spent = self.frame_by_block[id.index()] - before;
+        self.current = outer;
+        self.end_call(id, spent);
     }
 
     #[inline(always)]
-    pub(crate) fn block_frame_cycles(&self, id: BlockId) -> u32 {
-        self.frame_by_block[id.index()]
-    }
-
-    #[inline(always)]
-    pub(crate) fn end_call(&mut self, id: BlockId, spent: u32) {
+    fn end_call(&mut self, id: BlockId, spent: u32) {
         let s = &mut self.blocks[id.index()];
         s.calls += 1;
         s.max_call = s.max_call.max(spent);
     }
 
+    /// Cycles charged so far in the frame now running.
     #[inline(always)]
-    pub(crate) fn frame_cycles(&self) -> u32 {
+    pub fn frame_cycles(&self) -> u32 {
         self.frame_cycles
     }
 
@@ -166,6 +192,7 @@ impl Ledger {
     }
 
     pub(crate) fn close_frame(&mut self, budget: u32) -> FrameSummary {
+        self.flush();
         let summary = FrameSummary {
             index: self.frame_index,
             cycles: self.frame_cycles,
@@ -189,6 +216,7 @@ impl Ledger {
         self.frame_by_block.fill(0);
         self.frame_by_task = [0; Task::COUNT];
         self.frame_cycles = 0;
+        self.attributed = 0;
         self.frame_index += 1;
         summary
     }

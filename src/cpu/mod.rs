@@ -15,11 +15,13 @@
 //! assert_eq!(cpu.events().count_by_op(Op::IqRsmpy, drivebench::q::Event::Saturate), 1); // ... and counted
 //! ```
 
+pub mod arith;
 pub mod cost;
 pub mod events;
 pub mod ledger;
 pub mod scheduler;
 
+pub use arith::{Arith, Plain};
 pub use cost::{Basis, CostEntry, CostTable, Op};
 pub use events::{EventRecord, EventTally};
 pub use ledger::{BlockId, BlockStats, FrameStats, FrameSummary, Ledger};
@@ -80,13 +82,9 @@ impl Cpu {
     /// (exclusive of nested blocks), and the call is counted.
     #[inline(always)]
     pub fn block<R>(&mut self, id: BlockId, f: impl FnOnce(&mut Cpu) -> R) -> R {
-        let outer = self.ledger.current;
-        let before = self.ledger.block_frame_cycles(id);
-        self.ledger.current = id;
+        let entered = self.ledger.enter(id);
         let r = f(self);
-        self.ledger.current = outer;
-        let spent = self.ledger.block_frame_cycles(id) - before;
-        self.ledger.end_call(id, spent);
+        self.ledger.leave(entered);
         r
     }
 
@@ -202,6 +200,13 @@ impl Cpu {
     #[inline(always)]
     pub fn mpy<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
         self.take(Op::IqMpy, a.mpy(b))
+    }
+
+    /// `_IQmpyIQX(a, Q, b, B)` into format `R`: priced like `_IQmpy`, whose
+    /// instruction sequence it shares with another final shift.
+    #[inline(always)]
+    pub fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: Iq<Q>, b: Iq<B>) -> Iq<R> {
+        self.take(Op::IqMpy, a.mpy_iqx::<B, R>(b))
     }
 
     /// `_IQrmpy(a, b)`.

@@ -22,6 +22,7 @@
 //! Every cycle of every task is charged to frame `k`, so a frame's total is
 //! the sum of its blocks.
 
+use super::arith::Arith;
 use super::ledger::FrameSummary;
 use super::Cpu;
 
@@ -69,14 +70,15 @@ pub const FAST_SLOTS_PER_FRAME: u8 = 8;
 /// Frames per slow (5 ms) task.
 pub const FRAMES_PER_SLOW_TASK: u64 = 5;
 
-/// The firmware the scheduler runs: one method per task rate.
-pub trait Firmware {
+/// The firmware the scheduler runs: one method per task rate, on any
+/// [`Arith`] (the emulated [`Cpu`], or the plain and f64 references).
+pub trait Firmware<A: Arith> {
     /// The 125 µs task; `slot` is 0..8 within the frame.
-    fn fast(&mut self, cpu: &mut Cpu, slot: u8);
+    fn fast(&mut self, ar: &mut A, slot: u8);
     /// The 1 ms task.
-    fn estimator(&mut self, cpu: &mut Cpu);
+    fn estimator(&mut self, ar: &mut A);
     /// The 5 ms task.
-    fn slow(&mut self, cpu: &mut Cpu);
+    fn slow(&mut self, ar: &mut A);
 }
 
 /// Clock and frame budget.
@@ -175,21 +177,22 @@ impl Scheduler {
         frame % FRAMES_PER_SLOW_TASK == self.slow_phase
     }
 
-    /// Runs one 1 ms frame and closes it.
-    pub fn run_frame<F: Firmware + ?Sized>(
-        &mut self,
-        cpu: &mut Cpu,
-        firmware: &mut F,
-    ) -> FrameSummary {
-        let frame = cpu.frame_index();
-        cpu.task(Task::Fast, |cpu| firmware.fast(cpu, 0));
-        cpu.task(Task::Estimator, |cpu| firmware.estimator(cpu));
+    /// Runs the tasks of frame `frame` in the documented order, on any
+    /// arithmetic.
+    pub fn run_tasks<A: Arith, F: Firmware<A> + ?Sized>(&self, ar: &mut A, frame: u64, firmware: &mut F) {
+        ar.task(Task::Fast, |ar| firmware.fast(ar, 0));
+        ar.task(Task::Estimator, |ar| firmware.estimator(ar));
         if self.runs_slow_task(frame) {
-            cpu.task(Task::Slow, |cpu| firmware.slow(cpu));
+            ar.task(Task::Slow, |ar| firmware.slow(ar));
         }
         for slot in 1..FAST_SLOTS_PER_FRAME {
-            cpu.task(Task::Fast, |cpu| firmware.fast(cpu, slot));
+            ar.task(Task::Fast, |ar| firmware.fast(ar, slot));
         }
+    }
+
+    /// Runs one 1 ms frame on the emulated CPU and closes it.
+    pub fn run_frame<F: Firmware<Cpu> + ?Sized>(&mut self, cpu: &mut Cpu, firmware: &mut F) -> FrameSummary {
+        self.run_tasks(cpu, cpu.frame_index(), firmware);
         cpu.close_frame(self.budget.cycles_per_frame)
     }
 }

@@ -190,6 +190,14 @@ impl<const Q: u32> Iq<Q> {
         Self::out(raw::mpy(self.0, rhs.0, Q))
     }
 
+    /// `_IQmpyIQX`: times a number in another format `B`, the product in
+    /// format `R` (`Q + B >= R`); truncating, wraps on overflow.
+    #[inline(always)]
+    pub fn mpy_iqx<const B: u32, const R: u32>(self, rhs: Iq<B>) -> Outcome<Iq<R>> {
+        let (v, event) = raw::mpy_iqx(self.0, Q, rhs.raw(), B, R);
+        Outcome { value: Iq::<R>::from_raw(v), event }
+    }
+
     /// `_IQrmpy`: rounded multiply, wraps on overflow.
     #[inline(always)]
     pub fn rmpy(self, rhs: Self) -> Outcome<Self> {

@@ -64,6 +64,15 @@ pub fn mpy(a: i32, b: i32, q: u32) -> Raw {
     wrap64((a as i64 * b as i64) >> q)
 }
 
+/// `_IQmpyIQX(a, qa, b, qb)` with the result in format `qr`: the 64-bit
+/// product of two numbers in different formats, arithmetic-shifted right by
+/// `qa + qb − qr` (truncation toward −∞), low 32 bits kept: wraps. Requires
+/// `qa + qb >= qr`.
+#[inline(always)]
+pub fn mpy_iqx(a: i32, qa: u32, b: i32, qb: u32, qr: u32) -> Raw {
+    wrap64((a as i64 * b as i64) >> (qa + qb - qr))
+}
+
 /// `_IQNrmpy(a, b)`: like [`mpy`] but rounded: half an LSB (`1 << (q-1)`) is
 /// added to the 64-bit product before the shift, so ties round toward +∞.
 /// Wraps on overflow.

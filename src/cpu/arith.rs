@@ -1,0 +1,264 @@
+//! The arithmetic an estimator is written against. Each estimator is written
+//! once, generic over [`Arith`], and runs three ways:
+//!
+//! - on [`Cpu`]: IQ numbers with IQmath semantics, every operation charged to
+//!   the cycle ledger and every overflow counted — the emulated firmware;
+//! - on [`Plain`]: the same IQ integers with no ledger and no event counting —
+//!   the baseline for the bench's own overhead;
+//! - on the host's f64 twin (`crate::twin::Float`): the same algorithm in
+//!   floating point, so quantisation error can be told apart from a change of
+//!   algorithm.
+//!
+//! `Num<Q>` is the number type of a value held in format `Q`; for the twin the
+//! format is only a label.
+
+use core::fmt::Debug;
+
+use super::scheduler::Task;
+use super::{BlockId, Cpu, Op};
+use crate::q::Iq;
+
+/// Arithmetic with the firmware's operations.
+pub trait Arith {
+    /// A number held in IQ format `Q`.
+    type Num<const Q: u32>: Copy + PartialEq + PartialOrd + Debug;
+    /// A value as a state frame records it: the raw integer for IQ numbers,
+    /// the number itself for the f64 twin.
+    type Value: Copy + Debug + Default;
+
+    /// A number as the frame records it.
+    fn export<const Q: u32>(n: Self::Num<Q>) -> Self::Value;
+    /// A counter or flag as the frame records it.
+    fn export_count(n: u32) -> Self::Value;
+
+    /// Zero.
+    fn zero<const Q: u32>() -> Self::Num<Q>;
+    /// One.
+    fn one<const Q: u32>() -> Self::Num<Q>;
+    /// `a + b` (wraps on the DSP).
+    fn add<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
+    /// `a - b` (wraps on the DSP).
+    fn sub<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
+    /// `-a`.
+    fn neg<const Q: u32>(&mut self, a: Self::Num<Q>) -> Self::Num<Q>;
+    /// `|a|`.
+    fn abs<const Q: u32>(&mut self, a: Self::Num<Q>) -> Self::Num<Q>;
+    /// `_IQmpy(a, b)`.
+    fn mpy<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
+    /// `_IQmpyIQX`: `a` (format Q) times `b` (format B), in format R.
+    fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<B>) -> Self::Num<R>;
+    /// `_IQdiv(a, b)`.
+    fn div<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
+    /// `_IQmpyI32(a, n)`.
+    fn mpy_i32<const Q: u32>(&mut self, a: Self::Num<Q>, n: i32) -> Self::Num<Q>;
+    /// `_IQtoIQN`: the value in format `P`.
+    fn convert<const Q: u32, const P: u32>(&mut self, a: Self::Num<Q>) -> Self::Num<P>;
+    /// The same bits read in format `P`: the value times 2^(Q−P). Free on
+    /// the DSP (a change of interpretation); how `_IQ18div(1024, m)` yields
+    /// 1/m in Q28.
+    fn reinterpret<const Q: u32, const P: u32>(a: Self::Num<Q>) -> Self::Num<P>;
+    /// Modular add for positions that are meant to wrap (no event). The twin
+    /// does not wrap: its positions simply grow.
+    fn wrapping_add<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
+    /// Modular difference of two wrapping positions.
+    fn wrapping_sub<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
+    /// A conditional branch: charges it and returns `taken`.
+    fn branch(&mut self, taken: bool) -> bool;
+    /// Charges an operation with no value (load, store, compare, call ...).
+    fn charge(&mut self, op: Op);
+    /// Registers a named block (set-up only).
+    fn register_block(&mut self, name: &str) -> BlockId;
+    /// Runs `f` as block `id`.
+    fn block<R>(&mut self, id: BlockId, f: impl FnOnce(&mut Self) -> R) -> R;
+    /// Runs one task's work (the CPU accounts its cycles to the task).
+    #[inline(always)]
+    fn task(&mut self, _task: Task, f: impl FnOnce(&mut Self)) {
+        f(self)
+    }
+
+    /// `a < b`, as compare and branch.
+    #[inline(always)]
+    fn lt<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> bool {
+        self.charge(Op::Compare);
+        self.branch(a < b)
+    }
+}
+
+impl Arith for Cpu {
+    type Num<const Q: u32> = Iq<Q>;
+    type Value = i32;
+
+    #[inline(always)]
+    fn export<const Q: u32>(n: Iq<Q>) -> i32 {
+        n.raw()
+    }
+    #[inline(always)]
+    fn export_count(n: u32) -> i32 {
+        n as i32
+    }
+
+    #[inline(always)]
+    fn zero<const Q: u32>() -> Iq<Q> {
+        Iq::ZERO
+    }
+    #[inline(always)]
+    fn one<const Q: u32>() -> Iq<Q> {
+        Iq::ONE
+    }
+    #[inline(always)]
+    fn add<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        Cpu::add(self, a, b)
+    }
+    #[inline(always)]
+    fn sub<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        Cpu::sub(self, a, b)
+    }
+    #[inline(always)]
+    fn neg<const Q: u32>(&mut self, a: Iq<Q>) -> Iq<Q> {
+        Cpu::neg(self, a)
+    }
+    #[inline(always)]
+    fn abs<const Q: u32>(&mut self, a: Iq<Q>) -> Iq<Q> {
+        Cpu::abs(self, a)
+    }
+    #[inline(always)]
+    fn mpy<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        Cpu::mpy(self, a, b)
+    }
+    #[inline(always)]
+    fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: Iq<Q>, b: Iq<B>) -> Iq<R> {
+        Cpu::mpy_iqx(self, a, b)
+    }
+    #[inline(always)]
+    fn div<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        Cpu::div(self, a, b)
+    }
+    #[inline(always)]
+    fn mpy_i32<const Q: u32>(&mut self, a: Iq<Q>, n: i32) -> Iq<Q> {
+        Cpu::mpy_i32(self, a, n)
+    }
+    #[inline(always)]
+    fn convert<const Q: u32, const P: u32>(&mut self, a: Iq<Q>) -> Iq<P> {
+        Cpu::convert(self, a)
+    }
+    #[inline(always)]
+    fn reinterpret<const Q: u32, const P: u32>(a: Iq<Q>) -> Iq<P> {
+        Iq::from_raw(a.raw())
+    }
+    #[inline(always)]
+    fn wrapping_add<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        Cpu::wrapping_add(self, a, b)
+    }
+    #[inline(always)]
+    fn wrapping_sub<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        Cpu::wrapping_sub(self, a, b)
+    }
+    #[inline(always)]
+    fn branch(&mut self, taken: bool) -> bool {
+        Cpu::branch(self, taken)
+    }
+    #[inline(always)]
+    fn charge(&mut self, op: Op) {
+        Cpu::charge(self, op)
+    }
+    fn register_block(&mut self, name: &str) -> BlockId {
+        Cpu::register_block(self, name)
+    }
+    #[inline(always)]
+    fn block<R>(&mut self, id: BlockId, f: impl FnOnce(&mut Self) -> R) -> R {
+        Cpu::block(self, id, f)
+    }
+    #[inline(always)]
+    fn task(&mut self, task: Task, f: impl FnOnce(&mut Self)) {
+        Cpu::task(self, task, f)
+    }
+}
+
+/// The firmware's integers with nothing else: no cycle ledger, no event
+/// counting. Same values as [`Cpu`], bit for bit.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Plain;
+
+impl Arith for Plain {
+    type Num<const Q: u32> = Iq<Q>;
+    type Value = i32;
+
+    #[inline(always)]
+    fn export<const Q: u32>(n: Iq<Q>) -> i32 {
+        n.raw()
+    }
+    #[inline(always)]
+    fn export_count(n: u32) -> i32 {
+        n as i32
+    }
+
+    #[inline(always)]
+    fn zero<const Q: u32>() -> Iq<Q> {
+        Iq::ZERO
+    }
+    #[inline(always)]
+    fn one<const Q: u32>() -> Iq<Q> {
+        Iq::ONE
+    }
+    #[inline(always)]
+    fn add<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        a.wrapping_add(b)
+    }
+    #[inline(always)]
+    fn sub<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        a.wrapping_sub(b)
+    }
+    #[inline(always)]
+    fn neg<const Q: u32>(&mut self, a: Iq<Q>) -> Iq<Q> {
+        a.neg().ignore_event()
+    }
+    #[inline(always)]
+    fn abs<const Q: u32>(&mut self, a: Iq<Q>) -> Iq<Q> {
+        a.abs().ignore_event()
+    }
+    #[inline(always)]
+    fn mpy<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        a.mpy(b).ignore_event()
+    }
+    #[inline(always)]
+    fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: Iq<Q>, b: Iq<B>) -> Iq<R> {
+        a.mpy_iqx::<B, R>(b).ignore_event()
+    }
+    #[inline(always)]
+    fn div<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        a.div(b).ignore_event()
+    }
+    #[inline(always)]
+    fn mpy_i32<const Q: u32>(&mut self, a: Iq<Q>, n: i32) -> Iq<Q> {
+        a.mpy_i32(n).ignore_event()
+    }
+    #[inline(always)]
+    fn convert<const Q: u32, const P: u32>(&mut self, a: Iq<Q>) -> Iq<P> {
+        a.convert::<P>().ignore_event()
+    }
+    #[inline(always)]
+    fn reinterpret<const Q: u32, const P: u32>(a: Iq<Q>) -> Iq<P> {
+        Iq::from_raw(a.raw())
+    }
+    #[inline(always)]
+    fn wrapping_add<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        a.wrapping_add(b)
+    }
+    #[inline(always)]
+    fn wrapping_sub<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
+        a.wrapping_sub(b)
+    }
+    #[inline(always)]
+    fn branch(&mut self, taken: bool) -> bool {
+        taken
+    }
+    #[inline(always)]
+    fn charge(&mut self, _op: Op) {}
+    fn register_block(&mut self, _name: &str) -> BlockId {
+        BlockId::UNATTRIBUTED
+    }
+    #[inline(always)]
+    fn block<R>(&mut self, _id: BlockId, f: impl FnOnce(&mut Self) -> R) -> R {
+        f(self)
+    }
+}

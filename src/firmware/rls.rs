@@ -1,0 +1,253 @@
+//! The RLS mass estimator (thesis §6.3.2–6.3.4), every 5 ms, in I9Q23.
+//!
+//! One parameter, Θ = 1/J_total (6.41): the net motor torque
+//! F = Tm − T_stiction − b_total ωm drives the motor acceleration Y = dωm/dt
+//! through Θ. Both are pre-filtered by a 10 Hz 2nd-order Butterworth
+//! low-pass. Per sample, when enabled:
+//!
+//! - K = P F / (F P F + λ)            (6.44)
+//! - Θ ← Θ + K (Y − F Θ)              (6.45)
+//! - P ← (1 − K F) P / λ              (6.46, as a multiply by 1/λ)
+//!
+//! with λ = 0.98. The estimate is converted to mass by (6.42),
+//! m = (1/Θ − J_axle) n²/r², and the stiction torque of the next sample is
+//! recomputed from it (6.43). It is disabled at low torque or acceleration,
+//! initialised from the unloaded mass just before it is enabled, and a mass is
+//! *selected* once it changes by less than 10 kg per sample for 20 samples.
+//! After 2 s stationary everything returns to the unloaded mass. When noise
+//! spikes wrap or saturate the I9Q23 arithmetic (Fig. 6.23) and Θ leaves its
+//! plausible range, the estimator re-initialises and counts a recovery.
+
+use crate::cpu::Arith;
+use super::biquad::{Biquad, BiquadCoefficients};
+use crate::cpu::{BlockId, Op};
+
+/// The RLS format, I9Q23 (range ±256).
+pub const RQ: u32 = 23;
+/// The estimators' format, I14Q18, for masses and KF-side quantities.
+pub const KQ: u32 = 18;
+
+/// A format for small constants (0.01, Nm per kg), I2Q30.
+pub const FQ: u32 = 30;
+
+/// RLS calibration in firmware units (the calibration's `rls` and `units`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RlsConstants<A: Arith> {
+    /// λ, the forgetting factor (0.98).
+    pub forgetting: A::Num<RQ>,
+    /// 1/λ: (6.46) multiplies by it instead of dividing.
+    pub inv_forgetting: A::Num<RQ>,
+    /// P at initialisation.
+    pub p_initial: A::Num<RQ>,
+    /// The 10 Hz Butterworth pre-filter at 5 ms.
+    pub prefilter: BiquadCoefficients<A, RQ>,
+    /// 0.01: firmware torque (0.01 Nm) to Nm (6.35).
+    pub nm_per_fw_torque: A::Num<FQ>,
+    /// π/30: rpm to rad/s (6.29).
+    pub rad_s_per_rpm: A::Num<RQ>,
+    /// RLS samples per second (200): acceleration = Δω × this.
+    pub samples_per_second: i32,
+    /// b_total (6.41), Nm per rad/s at the motor.
+    pub b_total: A::Num<RQ>,
+    /// g C_0 r/n (6.43): stiction torque per kg, Nm/kg.
+    pub stiction_per_kg: A::Num<FQ>,
+    /// Enable thresholds on the filtered torque (Nm) and acceleration (rad/s²).
+    pub torque_threshold: A::Num<RQ>,
+    pub accel_threshold: A::Num<RQ>,
+    /// 1/J_total of the unloaded vehicle, the initial Θ.
+    pub theta_unloaded: A::Num<RQ>,
+    /// Plausible Θ range; outside it the estimator re-initialises.
+    pub theta_min: A::Num<RQ>,
+    pub theta_max: A::Num<RQ>,
+    /// J_axle (6.42): motor and drivetrain inertia, kg m².
+    pub j_axle: A::Num<RQ>,
+    /// n²/r² (6.42).
+    pub mass_per_inertia: A::Num<KQ>,
+    /// The unloaded vehicle mass, kg.
+    pub unloaded_mass_kg: A::Num<KQ>,
+    /// Selection: change below this (kg per sample) ...
+    pub select_delta_kg: A::Num<KQ>,
+    /// ... for this many consecutive samples.
+    pub select_samples: u16,
+    /// Stationary: |ωm| below this (rpm) ...
+    pub stationary_rpm: A::Num<KQ>,
+    /// ... for this many samples (2 s / 5 ms) resets to unloaded.
+    pub reset_samples: u16,
+}
+
+/// What one RLS sample did, for the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RlsOutcome {
+    /// Nothing for the KF.
+    Nothing,
+    /// A mass was selected this sample: correct the KF.
+    Selected,
+    /// Stationary long enough: back to the unloaded mass.
+    Reset,
+}
+
+/// Estimator state: every field is in the tick's frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rls<A: Arith> {
+    pub c: RlsConstants<A>,
+    pub theta: A::Num<RQ>,
+    pub p: A::Num<RQ>,
+    pub gain: A::Num<RQ>,
+    pub torque_filter: Biquad<A, RQ>,
+    pub accel_filter: Biquad<A, RQ>,
+    /// Mass from the current Θ (6.42), kg.
+    pub mass_kg: A::Num<KQ>,
+    /// The selected mass, kg (the unloaded mass until one is selected).
+    pub selected_kg: A::Num<KQ>,
+    pub selected: bool,
+    pub enabled: bool,
+    /// Consecutive samples with a change below the selection limit.
+    pub steady_samples: u16,
+    /// Consecutive stationary samples.
+    pub stationary_samples: u16,
+    /// Re-initialisations after Θ left its range.
+    pub recoveries: u32,
+    last_rpm: A::Num<KQ>,
+    blocks: [BlockId; 3],
+}
+
+impl<A: Arith> Rls<A> {
+    pub fn new(ar: &mut A, c: RlsConstants<A>) -> Rls<A> {
+        let blocks = [
+            ar.register_block("rls.prefilter"),
+            ar.register_block("rls.update"),
+            ar.register_block("rls.mass"),
+        ];
+        Rls {
+            theta: c.theta_unloaded,
+            p: c.p_initial,
+            gain: A::zero(),
+            torque_filter: Biquad::default(),
+            accel_filter: Biquad::default(),
+            mass_kg: c.unloaded_mass_kg,
+            selected_kg: c.unloaded_mass_kg,
+            selected: false,
+            enabled: false,
+            steady_samples: 0,
+            stationary_samples: 0,
+            recoveries: 0,
+            last_rpm: A::zero(),
+            blocks,
+            c,
+        }
+    }
+
+    /// One 5 ms sample: `torque` is the motor torque demand (0.01 Nm) and
+    /// `hall_rpm` the Hall speed, both I14Q18.
+    pub fn update(&mut self, ar: &mut A, torque: A::Num<KQ>, hall_rpm: A::Num<KQ>) -> RlsOutcome {
+        let [prefilter, update, mass] = self.blocks;
+        let (f, y) = ar.block(prefilter, |ar| self.inputs(ar, torque, hall_rpm));
+        ar.block(update, |ar| self.estimate(ar, f, y));
+        ar.block(mass, |ar| self.select(ar, hall_rpm))
+    }
+
+    /// Net torque F (Nm) and acceleration Y (rad/s²), pre-filtered.
+    fn inputs(&mut self, ar: &mut A, torque: A::Num<KQ>, hall_rpm: A::Num<KQ>) -> (A::Num<RQ>, A::Num<RQ>) {
+        let c = &self.c;
+        let torque_nm = ar.mpy_iqx::<KQ, FQ, RQ>(torque, c.nm_per_fw_torque);
+        // (6.43): stiction from the previous mass estimate, against the motion
+        let stiction = ar.mpy_iqx::<KQ, FQ, RQ>(self.mass_kg, c.stiction_per_kg);
+        let stiction = if ar.lt(hall_rpm, A::zero()) { ar.neg(stiction) } else { stiction };
+        // (6.41): viscous losses b_total ωm
+        let omega = ar.mpy_iqx::<KQ, RQ, KQ>(hall_rpm, c.rad_s_per_rpm);
+        let friction = ar.mpy_iqx::<KQ, RQ, RQ>(omega, c.b_total);
+        let f = ar.sub(torque_nm, stiction);
+        let f = ar.sub(f, friction);
+        // Y = dωm/dt from successive Hall samples
+        let step = ar.sub(hall_rpm, self.last_rpm);
+        self.last_rpm = hall_rpm;
+        let step = ar.mpy_iqx::<KQ, RQ, RQ>(step, c.rad_s_per_rpm);
+        let y = ar.mpy_i32(step, c.samples_per_second);
+        let f = self.torque_filter.step(ar, &c.prefilter, f);
+        let y = self.accel_filter.step(ar, &c.prefilter, y);
+        (f, y)
+    }
+
+    /// Enable logic, initialisation, (6.44)–(6.46), range recovery.
+    fn estimate(&mut self, ar: &mut A, f: A::Num<RQ>, y: A::Num<RQ>) {
+        let f_abs = ar.abs(f);
+        let y_abs = ar.abs(y);
+        let enable = !ar.lt(f_abs, self.c.torque_threshold) && !ar.lt(y_abs, self.c.accel_threshold);
+        if !ar.branch(enable) {
+            self.enabled = false;
+            return;
+        }
+        if ar.branch(!self.enabled) {
+            // initialised just before enabling, from the unloaded mass
+            self.theta = self.c.theta_unloaded;
+            self.p = self.c.p_initial;
+            self.enabled = true;
+        }
+        let c = &self.c;
+        let pf = ar.mpy(self.p, f);
+        let fpf = ar.mpy(f, pf);
+        let denominator = ar.add(fpf, c.forgetting);
+        self.gain = ar.div(pf, denominator);
+        let predicted = ar.mpy(f, self.theta);
+        let error = ar.sub(y, predicted);
+        let step = ar.mpy(self.gain, error);
+        self.theta = ar.add(self.theta, step);
+        let kf = ar.mpy(self.gain, f);
+        let p_decay = ar.mpy(kf, self.p);
+        let p = ar.sub(self.p, p_decay);
+        self.p = ar.mpy(p, c.inv_forgetting);
+        ar.charge(Op::Store);
+        ar.charge(Op::Store);
+        ar.charge(Op::Store);
+        let out_of_range = ar.lt(self.theta, c.theta_min) || !ar.lt(self.theta, c.theta_max);
+        if ar.branch(out_of_range) {
+            self.recoveries += 1;
+            self.theta = c.theta_unloaded;
+            self.p = c.p_initial;
+            self.steady_samples = 0;
+        }
+    }
+
+    /// Mass (6.42), the selection rule and the stationary reset.
+    fn select(&mut self, ar: &mut A, hall_rpm: A::Num<KQ>) -> RlsOutcome {
+        let c = &self.c;
+        let speed = ar.abs(hall_rpm);
+        if ar.lt(speed, c.stationary_rpm) {
+            self.stationary_samples = self.stationary_samples.saturating_add(1);
+        } else {
+            self.stationary_samples = 0;
+        }
+        if ar.branch(self.stationary_samples >= c.reset_samples) {
+            let was = self.selected || self.mass_kg != c.unloaded_mass_kg;
+            self.selected = false;
+            self.selected_kg = c.unloaded_mass_kg;
+            self.mass_kg = c.unloaded_mass_kg;
+            self.steady_samples = 0;
+            self.theta = c.theta_unloaded;
+            self.p = c.p_initial;
+            return if was { RlsOutcome::Reset } else { RlsOutcome::Nothing };
+        }
+        if !ar.branch(self.enabled) {
+            return RlsOutcome::Nothing;
+        }
+        // (6.42): m = (1/Θ − J_axle) n²/r²
+        let j_total = ar.div(A::one::<RQ>(), self.theta);
+        let j_vehicle = ar.sub(j_total, c.j_axle);
+        let mass = ar.mpy_iqx::<RQ, KQ, KQ>(j_vehicle, c.mass_per_inertia);
+        let change = ar.sub(mass, self.mass_kg);
+        let change = ar.abs(change);
+        self.mass_kg = mass;
+        ar.charge(Op::Store);
+        if ar.lt(change, c.select_delta_kg) {
+            self.steady_samples = self.steady_samples.saturating_add(1);
+        } else {
+            self.steady_samples = 0;
+        }
+        if ar.branch(!self.selected && self.steady_samples >= c.select_samples) {
+            self.selected = true;
+            self.selected_kg = mass;
+            return RlsOutcome::Selected;
+        }
+        RlsOutcome::Nothing
+    }
+}

@@ -1,0 +1,102 @@
+//! The tyre-stiction input F_stic of the speed estimators (§6.2.3, eqs. 6.17
+//! and 6.18), in the firmware's units: 0.01 Nm referred to the motor.
+//!
+//! Sign convention (the calibration's, from Appendix A.3): F_stic is the
+//! *resisting* force, entering the vehicle-speed row as −F_stic/m_v through
+//! B_d, so the minus sign of (6.18) is folded into B_d:
+//! F_stic = min(|F_w|, F_stationary)·sgn(F_w) at standstill,
+//! F_stic = F_moving·sgn(v_v) when moving.
+
+use crate::cpu::Arith;
+use crate::cpu::Op;
+
+/// The estimators' format, I14Q18.
+const Q: u32 = 18;
+
+/// Calibration constants of the stiction input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StictionConstants<A: Arith> {
+    /// `C_r0 · g · (r/n) · 100`: stationary stiction per kg of vehicle mass,
+    /// in 0.01 Nm at the motor (6.17).
+    pub stationary_per_kg: A::Num<Q>,
+    /// `C_r0 · C_r0-scaler · g · (r/n) · 100`: moving stiction per kg (6.17).
+    pub moving_per_kg: A::Num<Q>,
+    /// A vehicle speed below this (motor rpm) counts as `|v_v| = 0` in (6.18).
+    pub standstill_rpm: A::Num<Q>,
+}
+
+/// The two stiction levels of (6.17) for the current mass.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stiction<A: Arith> {
+    pub stationary: A::Num<Q>,
+    pub moving: A::Num<Q>,
+    standstill: A::Num<Q>,
+}
+
+impl<A: Arith> Stiction<A> {
+    /// The levels for a vehicle of `mass_kg` (6.17): two multiplies.
+    pub fn for_mass(cpu: &mut A, c: &StictionConstants<A>, mass_kg: A::Num<Q>) -> Stiction<A> {
+        let stationary = cpu.mpy(c.stationary_per_kg, mass_kg);
+        let moving = cpu.mpy(c.moving_per_kg, mass_kg);
+        cpu.charge(Op::Store);
+        cpu.charge(Op::Store);
+        Stiction {
+            stationary,
+            moving,
+            standstill: c.standstill_rpm,
+        }
+    }
+
+    /// F_stic (6.18), resisting: at standstill it balances the force at the
+    /// wheels up to the stationary level; moving, it opposes the velocity at
+    /// the moving level. `wheel_force` is the motor torque referred to the
+    /// wheels, in the same units (0.01 Nm at the motor).
+    pub fn input(&self, cpu: &mut A, wheel_force: A::Num<Q>, vehicle_rpm: A::Num<Q>) -> A::Num<Q> {
+        let speed = cpu.abs(vehicle_rpm);
+        if cpu.lt(speed, self.standstill) {
+            let force = cpu.abs(wheel_force);
+            let level = if cpu.lt(force, self.stationary) { force } else { self.stationary };
+            if cpu.lt(wheel_force, A::zero()) {
+                cpu.neg(level)
+            } else {
+                level
+            }
+        } else if cpu.lt(vehicle_rpm, A::zero()) {
+            cpu.neg(self.moving)
+        } else {
+            self.moving
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::{CostTable, Cpu};
+    use crate::q::I14Q18;
+
+    fn q(x: f64) -> I14Q18 {
+        I14Q18::from_f64(x).unwrap()
+    }
+
+    #[test]
+    fn levels_and_signs_follow_6_18() {
+        let mut cpu = Cpu::new(&CostTable::shipped());
+        let c = StictionConstants {
+            stationary_per_kg: q(0.2953),
+            moving_per_kg: q(0.7 * 0.2953),
+            standstill_rpm: q(1.0),
+        };
+        let s = Stiction::<Cpu>::for_mass(&mut cpu, &c, q(482.5));
+        assert!((s.stationary.to_f64() - 142.48).abs() < 0.01, "{s:?}");
+        assert!((s.moving.to_f64() - 0.7 * 142.48).abs() < 0.01, "{s:?}");
+        // standstill, small push: balanced exactly (resisting force = push)
+        assert_eq!(s.input(&mut cpu, q(50.0), q(0.0)), q(50.0));
+        assert_eq!(s.input(&mut cpu, q(-50.0), q(0.5)), q(-50.0));
+        // standstill, big push: clamped to the stationary level
+        assert_eq!(s.input(&mut cpu, q(1000.0), q(0.0)), s.stationary);
+        // moving: opposes the velocity whatever the torque
+        assert_eq!(s.input(&mut cpu, q(1000.0), q(300.0)), s.moving);
+        assert_eq!(s.input(&mut cpu, q(1000.0), q(-300.0)), cpu.neg(s.moving));
+    }
+}
