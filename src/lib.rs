@@ -17,6 +17,7 @@
 pub mod cli;
 pub mod config;
 pub mod cpu;
+pub mod design;
 pub mod firmware;
 pub mod q;
 pub mod twin;
