@@ -19,6 +19,8 @@ pub mod config;
 pub mod cpu;
 pub mod design;
 pub mod firmware;
+pub mod loader;
 pub mod q;
+pub mod replay;
 pub mod twin;
 pub mod vehicle;

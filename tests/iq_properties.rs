@@ -138,7 +138,16 @@ fn check_all(a: i32, b: i32, q: u32) -> Result<(), TestCaseError> {
     for (qb, qr) in [(30u32, q), (q, 1), (30, 30.min(q + 30 - 1))] {
         let (v, e) = raw::mpy_iqx(a, q, b, qb, qr);
         let exact = floor_div(a as i128 * b as i128, pow2(q + qb - qr));
-        prop_assert_eq!(v, wrap32(exact), "mpy_iqx {} q{} {} q{} -> q{}", a, q, b, qb, qr);
+        prop_assert_eq!(
+            v,
+            wrap32(exact),
+            "mpy_iqx {} q{} {} q{} -> q{}",
+            a,
+            q,
+            b,
+            qb,
+            qr
+        );
         prop_assert_eq!(e.is_some(), !fits(exact));
     }
 

@@ -46,7 +46,11 @@ pub trait Arith {
     /// `_IQmpy(a, b)`.
     fn mpy<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
     /// `_IQmpyIQX`: `a` (format Q) times `b` (format B), in format R.
-    fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<B>) -> Self::Num<R>;
+    fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(
+        &mut self,
+        a: Self::Num<Q>,
+        b: Self::Num<B>,
+    ) -> Self::Num<R>;
     /// `_IQdiv(a, b)`.
     fn div<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
     /// `_IQmpyI32(a, n)`.
@@ -75,6 +79,10 @@ pub trait Arith {
     fn task(&mut self, _task: Task, f: impl FnOnce(&mut Self)) {
         f(self)
     }
+    /// Closes a 1 ms frame against `budget` cycles (the CPU's ledger keeps
+    /// its statistics; other arithmetics have nothing to close).
+    #[inline(always)]
+    fn end_frame(&mut self, _budget: u32) {}
 
     /// `a < b`, as compare and branch.
     #[inline(always)]
@@ -171,6 +179,10 @@ impl Arith for Cpu {
     #[inline(always)]
     fn task(&mut self, task: Task, f: impl FnOnce(&mut Self)) {
         Cpu::task(self, task, f)
+    }
+    #[inline(always)]
+    fn end_frame(&mut self, budget: u32) {
+        self.close_frame(budget);
     }
 }
 

@@ -205,7 +205,11 @@ impl Cpu {
     /// `_IQmpyIQX(a, Q, b, B)` into format `R`: priced like `_IQmpy`, whose
     /// instruction sequence it shares with another final shift.
     #[inline(always)]
-    pub fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: Iq<Q>, b: Iq<B>) -> Iq<R> {
+    pub fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(
+        &mut self,
+        a: Iq<Q>,
+        b: Iq<B>,
+    ) -> Iq<R> {
         self.take(Op::IqMpy, a.mpy_iqx::<B, R>(b))
     }
 

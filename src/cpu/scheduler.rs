@@ -179,7 +179,12 @@ impl Scheduler {
 
     /// Runs the tasks of frame `frame` in the documented order, on any
     /// arithmetic.
-    pub fn run_tasks<A: Arith, F: Firmware<A> + ?Sized>(&self, ar: &mut A, frame: u64, firmware: &mut F) {
+    pub fn run_tasks<A: Arith, F: Firmware<A> + ?Sized>(
+        &self,
+        ar: &mut A,
+        frame: u64,
+        firmware: &mut F,
+    ) {
         ar.task(Task::Fast, |ar| firmware.fast(ar, 0));
         ar.task(Task::Estimator, |ar| firmware.estimator(ar));
         if self.runs_slow_task(frame) {
@@ -190,8 +195,23 @@ impl Scheduler {
         }
     }
 
+    /// Runs frame `frame` on any arithmetic and closes it.
+    pub fn step<A: Arith, F: Firmware<A> + ?Sized>(
+        &self,
+        ar: &mut A,
+        frame: u64,
+        firmware: &mut F,
+    ) {
+        self.run_tasks(ar, frame, firmware);
+        ar.end_frame(self.budget.cycles_per_frame);
+    }
+
     /// Runs one 1 ms frame on the emulated CPU and closes it.
-    pub fn run_frame<F: Firmware<Cpu> + ?Sized>(&mut self, cpu: &mut Cpu, firmware: &mut F) -> FrameSummary {
+    pub fn run_frame<F: Firmware<Cpu> + ?Sized>(
+        &mut self,
+        cpu: &mut Cpu,
+        firmware: &mut F,
+    ) -> FrameSummary {
         self.run_tasks(cpu, cpu.frame_index(), firmware);
         cpu.close_frame(self.budget.cycles_per_frame)
     }

@@ -5,8 +5,8 @@
 //! `_IQmpy` per term; a large input spike can wrap the sum (Fig. 6.23), which
 //! the ledger counts.
 
-use crate::cpu::Arith;
 use super::linalg::dot;
+use crate::cpu::Arith;
 use crate::cpu::Op;
 
 /// Coefficients, with the feedback ones stored negated (`−a1`, `−a2`) so the
@@ -26,7 +26,9 @@ pub struct Biquad<A: Arith, const Q: u32> {
 
 impl<A: Arith, const Q: u32> Default for Biquad<A, Q> {
     fn default() -> Self {
-        Biquad { memory: [A::zero(); 4] }
+        Biquad {
+            memory: [A::zero(); 4],
+        }
     }
 }
 

@@ -1,4 +1,4 @@
-//! Jacobian mass correction of the 5-state filter (thesis §6.3.5–6.3.6,
+//! Jacobian mass correction of a switched KF (thesis §6.3.5–6.3.6,
 //! eqs. 6.51–6.55): once the RLS selects a mass, A_d,co, A_d,bl, B_d and
 //! K_d,co are moved from their no-load values along offline Jacobians,
 //! linearly in the inverse mass:
@@ -8,22 +8,19 @@
 //! with m_v the model mass (the selected body mass plus the wheel-referred
 //! rotating inertia). δ is of order 1e-3 1/kg, so it is held in Q28: the
 //! raw result of `_IQ18div(1024, m_v)` *is* 1/m_v in Q28, and the products
-//! J × δ are `_IQmpyIQX(J, 18, δ, 28)` into Q18. The correction is applied as 15 row jobs (five rows of each of the
+//! J × δ are `_IQmpyIQX(J, 18, δ, 28)` into Q18. The correction is applied as row jobs (each row of each of the
 //! three matrices); `rows_per_step` of them per 1 ms step spreads the cost
 //! over several frames, as §7.3.4 suggests, or all at once.
 
-use super::kf5::{Kf5, PositionForm, Q, STATES};
+use super::kf::{Rows, SwitchedKf, Q};
 use crate::cpu::{Arith, BlockId, Op};
 
-/// Row jobs of one correction: five rows of contact, backlash and gain.
-pub const JOBS: u8 = 3 * STATES as u8;
-
-/// The offline Jacobians in the filter's position-difference form.
+/// The offline Jacobians, in the same row form as the filter's matrices.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Kf5Jacobians<A: Arith> {
-    pub contact: PositionForm<A>,
-    pub backlash: PositionForm<A>,
-    pub gain: [[A::Num<Q>; 2]; STATES],
+pub struct Jacobians<A: Arith, const N: usize, const T: usize, const M: usize> {
+    pub contact: Rows<A, N, T>,
+    pub backlash: Rows<A, N, T>,
+    pub gain: [[A::Num<Q>; M]; N],
     /// 1024 in Q18: `_IQ18div(1024, m)` has the raw bits of 1/m in Q28.
     pub q28_numerator: A::Num<Q>,
     /// m_v − m_body: the wheel-referred rotating inertia as mass, kg.
@@ -37,14 +34,14 @@ pub const DQ: u32 = 28;
 
 /// The no-load matrices and a correction in progress.
 #[derive(Debug, Clone, PartialEq)]
-pub struct MassCorrection<A: Arith> {
-    pub jacobians: Kf5Jacobians<A>,
-    nominal_contact: PositionForm<A>,
-    nominal_backlash: PositionForm<A>,
-    nominal_gain: [[A::Num<Q>; 2]; STATES],
+pub struct MassCorrection<A: Arith, const N: usize, const T: usize, const M: usize> {
+    pub jacobians: Jacobians<A, N, T, M>,
+    nominal_contact: Rows<A, N, T>,
+    nominal_backlash: Rows<A, N, T>,
+    nominal_gain: [[A::Num<Q>; M]; N],
     /// δ of the correction being applied, 1/kg in Q28.
     pub delta: A::Num<DQ>,
-    /// The next row job (JOBS when idle).
+    /// The next row job (`3 N` when idle).
     pub next_job: u8,
     pub rows_per_step: u8,
     /// Corrections started so far.
@@ -52,25 +49,33 @@ pub struct MassCorrection<A: Arith> {
     block: BlockId,
 }
 
-impl<A: Arith> MassCorrection<A> {
+impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A, N, T, M> {
+    /// Row jobs of one correction: every row of contact, backlash and gain.
+    pub const JOBS: u8 = 3 * N as u8;
+
     /// Keeps the filter's current (no-load) matrices as the nominal ones.
-    pub fn new(ar: &mut A, kf: &Kf5<A>, jacobians: Kf5Jacobians<A>, rows_per_step: u8) -> Self {
+    pub fn new(
+        ar: &mut A,
+        kf: &SwitchedKf<A, N, T, M>,
+        jacobians: Jacobians<A, N, T, M>,
+        rows_per_step: u8,
+    ) -> Self {
         MassCorrection {
             jacobians,
             nominal_contact: kf.c.contact,
             nominal_backlash: kf.c.backlash,
             nominal_gain: kf.c.gain,
             delta: A::zero(),
-            next_job: JOBS,
-            rows_per_step: rows_per_step.clamp(1, JOBS),
+            next_job: Self::JOBS,
+            rows_per_step: rows_per_step.clamp(1, Self::JOBS),
             corrections: 0,
-            block: ar.register_block("kf5.mass_correction"),
+            block: ar.register_block("kf.mass_correction"),
         }
     }
 
     /// Starts correcting for `mass_kg` (6.51): computes δ and the stiction
     /// levels of the new mass; the matrices follow in [`MassCorrection::step`].
-    pub fn begin(&mut self, ar: &mut A, kf: &mut Kf5<A>, mass_kg: A::Num<Q>) {
+    pub fn begin(&mut self, ar: &mut A, kf: &mut SwitchedKf<A, N, T, M>, mass_kg: A::Num<Q>) {
         ar.block(self.block, |ar| {
             let model_mass = ar.add(mass_kg, self.jacobians.rotating_equivalent_kg);
             let inverse = ar.div(self.jacobians.q28_numerator, model_mass);
@@ -84,18 +89,36 @@ impl<A: Arith> MassCorrection<A> {
     }
 
     /// Applies the next `rows_per_step` row jobs (6.52–6.55).
-    pub fn step(&mut self, ar: &mut A, kf: &mut Kf5<A>) {
-        if !ar.branch(self.next_job < JOBS) {
+    pub fn step(&mut self, ar: &mut A, kf: &mut SwitchedKf<A, N, T, M>) {
+        if !ar.branch(self.next_job < Self::JOBS) {
             return;
         }
         ar.block(self.block, |ar| {
-            let end = (self.next_job + self.rows_per_step).min(JOBS);
+            let end = (self.next_job + self.rows_per_step).min(Self::JOBS);
             for job in self.next_job..end {
-                let row = (job as usize) % STATES;
-                match job as usize / STATES {
-                    0 => correct_row(ar, &mut kf.c.contact[row], &self.nominal_contact[row], &self.jacobians.contact[row], self.delta),
-                    1 => correct_row(ar, &mut kf.c.backlash[row], &self.nominal_backlash[row], &self.jacobians.backlash[row], self.delta),
-                    _ => correct_row(ar, &mut kf.c.gain[row], &self.nominal_gain[row], &self.jacobians.gain[row], self.delta),
+                let row = (job as usize) % N;
+                match job as usize / N {
+                    0 => correct_row(
+                        ar,
+                        &mut kf.c.contact[row],
+                        &self.nominal_contact[row],
+                        &self.jacobians.contact[row],
+                        self.delta,
+                    ),
+                    1 => correct_row(
+                        ar,
+                        &mut kf.c.backlash[row],
+                        &self.nominal_backlash[row],
+                        &self.jacobians.backlash[row],
+                        self.delta,
+                    ),
+                    _ => correct_row(
+                        ar,
+                        &mut kf.c.gain[row],
+                        &self.nominal_gain[row],
+                        &self.jacobians.gain[row],
+                        self.delta,
+                    ),
                 }
             }
             self.next_job = end;
@@ -104,7 +127,7 @@ impl<A: Arith> MassCorrection<A> {
 
     /// Whether a correction is still being applied.
     pub fn in_progress(&self) -> bool {
-        self.next_job < JOBS
+        self.next_job < Self::JOBS
     }
 }
 

@@ -6,7 +6,7 @@
 
 pub mod biquad;
 pub mod frame;
-pub mod kf5;
+pub mod kf;
 pub mod linalg;
 pub mod mass_correction;
 pub mod pipeline;

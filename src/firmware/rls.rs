@@ -18,8 +18,8 @@
 //! spikes wrap or saturate the I9Q23 arithmetic (Fig. 6.23) and Θ leaves its
 //! plausible range, the estimator re-initialises and counts a recovery.
 
-use crate::cpu::Arith;
 use super::biquad::{Biquad, BiquadCoefficients};
+use crate::cpu::Arith;
 use crate::cpu::{BlockId, Op};
 
 /// The RLS format, I9Q23 (range ±256).
@@ -147,12 +147,21 @@ impl<A: Arith> Rls<A> {
     }
 
     /// Net torque F (Nm) and acceleration Y (rad/s²), pre-filtered.
-    fn inputs(&mut self, ar: &mut A, torque: A::Num<KQ>, hall_rpm: A::Num<KQ>) -> (A::Num<RQ>, A::Num<RQ>) {
+    fn inputs(
+        &mut self,
+        ar: &mut A,
+        torque: A::Num<KQ>,
+        hall_rpm: A::Num<KQ>,
+    ) -> (A::Num<RQ>, A::Num<RQ>) {
         let c = &self.c;
         let torque_nm = ar.mpy_iqx::<KQ, FQ, RQ>(torque, c.nm_per_fw_torque);
         // (6.43): stiction from the previous mass estimate, against the motion
         let stiction = ar.mpy_iqx::<KQ, FQ, RQ>(self.mass_kg, c.stiction_per_kg);
-        let stiction = if ar.lt(hall_rpm, A::zero()) { ar.neg(stiction) } else { stiction };
+        let stiction = if ar.lt(hall_rpm, A::zero()) {
+            ar.neg(stiction)
+        } else {
+            stiction
+        };
         // (6.41): viscous losses b_total ωm
         let omega = ar.mpy_iqx::<KQ, RQ, KQ>(hall_rpm, c.rad_s_per_rpm);
         let friction = ar.mpy_iqx::<KQ, RQ, RQ>(omega, c.b_total);
@@ -172,7 +181,8 @@ impl<A: Arith> Rls<A> {
     fn estimate(&mut self, ar: &mut A, f: A::Num<RQ>, y: A::Num<RQ>) {
         let f_abs = ar.abs(f);
         let y_abs = ar.abs(y);
-        let enable = !ar.lt(f_abs, self.c.torque_threshold) && !ar.lt(y_abs, self.c.accel_threshold);
+        let enable =
+            !ar.lt(f_abs, self.c.torque_threshold) && !ar.lt(y_abs, self.c.accel_threshold);
         if !ar.branch(enable) {
             self.enabled = false;
             return;
@@ -225,7 +235,11 @@ impl<A: Arith> Rls<A> {
             self.steady_samples = 0;
             self.theta = c.theta_unloaded;
             self.p = c.p_initial;
-            return if was { RlsOutcome::Reset } else { RlsOutcome::Nothing };
+            return if was {
+                RlsOutcome::Reset
+            } else {
+                RlsOutcome::Nothing
+            };
         }
         if !ar.branch(self.enabled) {
             return RlsOutcome::Nothing;

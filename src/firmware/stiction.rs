@@ -55,7 +55,11 @@ impl<A: Arith> Stiction<A> {
         let speed = cpu.abs(vehicle_rpm);
         if cpu.lt(speed, self.standstill) {
             let force = cpu.abs(wheel_force);
-            let level = if cpu.lt(force, self.stationary) { force } else { self.stationary };
+            let level = if cpu.lt(force, self.stationary) {
+                force
+            } else {
+                self.stationary
+            };
             if cpu.lt(wheel_force, A::zero()) {
                 cpu.neg(level)
             } else {

@@ -195,7 +195,10 @@ impl<const Q: u32> Iq<Q> {
     #[inline(always)]
     pub fn mpy_iqx<const B: u32, const R: u32>(self, rhs: Iq<B>) -> Outcome<Iq<R>> {
         let (v, event) = raw::mpy_iqx(self.0, Q, rhs.raw(), B, R);
-        Outcome { value: Iq::<R>::from_raw(v), event }
+        Outcome {
+            value: Iq::<R>::from_raw(v),
+            event,
+        }
     }
 
     /// `_IQrmpy`: rounded multiply, wraps on overflow.

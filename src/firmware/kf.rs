@@ -1,0 +1,357 @@
+//! The switched steady-state Kalman filters of the thesis, one
+//! implementation for the three models:
+//!
+//! - **kf5** (§6.2.3–6.2.5): θm, ωm, dv, vv, θbl (6.19); measured θm, ωm;
+//! - **kf6** (§6.5.1): kf5 plus the load force F_load (6.62);
+//! - **kf4** (§6.5.2): ωm, vv, θdiff, F_load (6.70); measured ωm only; the
+//!   backlash position is computed outside the filter.
+//!
+//! All in I14Q18: speeds in motor rpm, positions in motor rpm·s, torques and
+//! forces in 0.01 Nm at the motor; inputs Tm and F_stic (6.21).
+//!
+//! - Every 1 ms ([`SwitchedKf::predict`]): x ← A_d,mode x + B_d u with the
+//!   contact or backlash matrices chosen by (6.26) at the previous step, then
+//!   one fifth of the last correction (contact only), then (6.26) for the
+//!   next step.
+//! - Every 5 ms ([`SwitchedKf::measure`]): the Hall speed arrives (and, for
+//!   kf5/kf6, the measured position, its integral); in contact the correction
+//!   K_d,co (y − C x) of (6.37) is computed, divided by five and spread over
+//!   the next five 1 ms steps (Figs. 6.4, 6.5). In backlash there is none
+//!   (6.38) and what is left of the last one is dropped.
+//!
+//! ## Positions that wrap (kf5, kf6)
+//!
+//! θm and dv grow without bound and wrap past ±8192 rpm·s in I14Q18. The
+//! model only uses them through Δ = θm − dv (A_d maps "θm = dv = 1" to
+//! itself: positions enter the continuous model only as shaft twist), so the
+//! filter runs in *position-difference form*: each row of [A_d B_d] becomes a
+//! coefficient on Δ, on the other states and on the inputs, and the two
+//! position rows add their own position with a wrapping add. Wrapped
+//! positions then give exactly what unwrapped ones would, and no output
+//! jumps. The host builds the form and checks A_d's invariance when it loads
+//! a calibration (`crate::loader`). kf4 has no growing position at all.
+
+use super::linalg::{dot, mat_vec};
+use super::stiction::{Stiction, StictionConstants};
+use crate::cpu::{Arith, BlockId, Op};
+
+/// The Kalman filters' format, I14Q18.
+pub const Q: u32 = 18;
+
+/// The 5-state filter: N = 5 states, T = 6 terms per row, M = 2 outputs.
+pub type Kf5<A> = SwitchedKf<A, 5, 6, 2>;
+/// The 6-state filter: kf5 plus F_load.
+pub type Kf6<A> = SwitchedKf<A, 6, 7, 2>;
+/// The 4-state filter: ωm, vv, θdiff, F_load; 6 terms (4 states, 2 inputs).
+pub type Kf4<A> = SwitchedKf<A, 4, 6, 1>;
+
+/// Contact or backlash (§6.2.3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Mode {
+    Contact = 0,
+    Backlash = 1,
+}
+
+/// Where a model keeps what (6.19, 6.62, 6.70).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// State names, as frames label them.
+    pub names: &'static [&'static str],
+    /// The names of the pending-correction fields, one per state.
+    pub pending_names: &'static [&'static str],
+    /// State units.
+    pub units: &'static [&'static str],
+    /// θm at state 0 and dv at state 2, wrapping; rows in
+    /// position-difference form.
+    pub wrapping_positions: bool,
+    pub omega_m: usize,
+    pub v_v: usize,
+    /// θbl's state, or `None` when it is computed outside the filter (kf4),
+    /// in which case `twist` is θdiff's state.
+    pub theta_bl: Option<usize>,
+    pub twist: usize,
+}
+
+/// kf5's layout (6.19).
+pub const KF5: Layout = Layout {
+    names: &["theta_m", "omega_m", "d_v", "v_v", "theta_bl"],
+    pending_names: &[
+        "pending_theta_m",
+        "pending_omega_m",
+        "pending_d_v",
+        "pending_v_v",
+        "pending_theta_bl",
+    ],
+    units: &["rpm·s", "rpm", "rpm·s", "rpm", "rpm·s"],
+    wrapping_positions: true,
+    omega_m: 1,
+    v_v: 3,
+    theta_bl: Some(4),
+    twist: 4,
+};
+/// kf6's layout (6.62).
+pub const KF6: Layout = Layout {
+    names: &["theta_m", "omega_m", "d_v", "v_v", "theta_bl", "f_load"],
+    pending_names: &[
+        "pending_theta_m",
+        "pending_omega_m",
+        "pending_d_v",
+        "pending_v_v",
+        "pending_theta_bl",
+        "pending_f_load",
+    ],
+    units: &["rpm·s", "rpm", "rpm·s", "rpm", "rpm·s", "0.01 Nm"],
+    ..KF5
+};
+/// kf4's layout (6.70).
+pub const KF4: Layout = Layout {
+    names: &["omega_m", "v_v", "theta_diff", "f_load"],
+    pending_names: &[
+        "pending_omega_m",
+        "pending_v_v",
+        "pending_theta_diff",
+        "pending_f_load",
+    ],
+    units: &["rpm", "rpm", "rpm·s", "0.01 Nm"],
+    wrapping_positions: false,
+    omega_m: 0,
+    v_v: 1,
+    theta_bl: None,
+    twist: 2,
+};
+
+const THETA_M: usize = 0;
+const D_V: usize = 2;
+
+/// The rows of `[A_d B_d]` as the filter uses them: for kf5/kf6 in
+/// position-difference form on `[Δ, ωm, vv, θbl, (F_load), Tm, F_stic]`, for
+/// kf4 on `[x, Tm, F_stic]`.
+pub type Rows<A, const N: usize, const T: usize> = [[<A as Arith>::Num<Q>; T]; N];
+
+/// A calibration in firmware units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KfConstants<A: Arith, const N: usize, const T: usize, const M: usize> {
+    pub layout: Layout,
+    pub contact: Rows<A, N, T>,
+    /// A_d,bl with B_d,co (the contact B_d in both modes, §6.3.6).
+    pub backlash: Rows<A, N, T>,
+    /// K_d,co (N × M) on the innovations of the measured outputs.
+    pub gain: [[A::Num<Q>; M]; N],
+    /// α_bl / 2 in motor rpm·s (6.26).
+    pub half_backlash: A::Num<Q>,
+    /// c_g / k_g in s (6.26).
+    pub damping_time: A::Num<Q>,
+    /// The 5 ms Hall period in s: speed × period = position step.
+    pub hall_period: A::Num<Q>,
+    /// The 1 ms estimator period in s, in Q30 (kf4's external θbl).
+    pub step_period: A::Num<30>,
+    /// 1/5, the share of a correction applied per 1 ms step.
+    pub one_fifth: A::Num<Q>,
+    /// Steps per second (1000): ω_bl = Δθ_bl × 1000 (6.26).
+    pub steps_per_second: i32,
+    pub stiction: StictionConstants<A>,
+    /// The unloaded vehicle mass, kg.
+    pub unloaded_mass_kg: A::Num<Q>,
+}
+
+/// The blocks a filter charges.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Blocks {
+    stiction: BlockId,
+    predict: BlockId,
+    mode: BlockId,
+    correct: BlockId,
+}
+
+/// A switched steady-state KF and everything a tick's frame shows of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> {
+    pub c: KfConstants<A, N, T, M>,
+    pub x: [A::Num<Q>; N],
+    /// The per-step share of the last correction still to apply.
+    pub pending: [A::Num<Q>; N],
+    pub pending_steps: u8,
+    pub mode: Mode,
+    /// The measured position, the integral of the Hall speed (kf5, kf6).
+    pub theta_measured: A::Num<Q>,
+    /// θbl, a state (kf5, kf6) or computed outside the filter (kf4).
+    pub theta_bl: A::Num<Q>,
+    /// The last F_stic input.
+    pub f_stic: A::Num<Q>,
+    /// The stiction levels for the mass in use.
+    pub stiction: Stiction<A>,
+    pub mode_switches: u32,
+    blocks: Blocks,
+}
+
+impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, T, M> {
+    /// A filter at rest: all states zero, so (6.26) holds and it starts in
+    /// backlash until the estimated drivetrain winds up.
+    pub fn new(ar: &mut A, c: KfConstants<A, N, T, M>) -> Self {
+        assert_eq!(c.layout.names.len(), N, "layout and state count agree");
+        let blocks = Blocks {
+            stiction: ar.register_block("kf.stiction"),
+            predict: ar.register_block("kf.predict"),
+            mode: ar.register_block("kf.mode"),
+            correct: ar.register_block("kf.correct"),
+        };
+        let stiction = Stiction::for_mass(ar, &c.stiction, c.unloaded_mass_kg);
+        SwitchedKf {
+            x: [A::zero(); N],
+            pending: [A::zero(); N],
+            pending_steps: 0,
+            mode: Mode::Backlash,
+            theta_measured: A::zero(),
+            theta_bl: A::zero(),
+            f_stic: A::zero(),
+            stiction,
+            mode_switches: 0,
+            blocks,
+            c,
+        }
+    }
+
+    /// Recomputes the stiction levels for a new mass (6.17).
+    pub fn set_mass(&mut self, ar: &mut A, mass_kg: A::Num<Q>) {
+        self.stiction = Stiction::for_mass(ar, &self.c.stiction, mass_kg);
+    }
+
+    /// θm − dv (kf5, kf6) or θdiff + θbl (kf4): the displacement across
+    /// gap and shaft that (6.26) compares with the gap.
+    fn displacement(&self, ar: &mut A) -> A::Num<Q> {
+        if self.c.layout.wrapping_positions {
+            ar.wrapping_sub(self.x[THETA_M], self.x[D_V])
+        } else {
+            ar.add(self.x[self.c.layout.twist], self.theta_bl)
+        }
+    }
+
+    /// The filter's terms for one row product.
+    fn terms(&self, ar: &mut A, torque: A::Num<Q>) -> [A::Num<Q>; T] {
+        let mut z = [A::zero(); T];
+        let mut t = 0;
+        if self.c.layout.wrapping_positions {
+            z[0] = self.displacement(ar);
+            t = 1;
+        }
+        for (i, &xi) in self.x.iter().enumerate() {
+            if !(self.c.layout.wrapping_positions && (i == THETA_M || i == D_V)) {
+                z[t] = xi;
+                t += 1;
+            }
+        }
+        z[t] = torque;
+        z[t + 1] = self.f_stic;
+        z
+    }
+
+    /// Adds `d` to state `i`, wrapping for the positions.
+    fn add_to_state(&mut self, ar: &mut A, i: usize, d: A::Num<Q>) {
+        self.x[i] = if self.c.layout.wrapping_positions && (i == THETA_M || i == D_V) {
+            ar.wrapping_add(self.x[i], d)
+        } else {
+            ar.add(self.x[i], d)
+        };
+    }
+
+    /// The 1 ms step: stiction input, prediction, pending correction, the
+    /// external θbl (kf4) and the mode. `torque` is the demand, 0.01 Nm.
+    pub fn predict(&mut self, ar: &mut A, torque: A::Num<Q>) {
+        let b = self.blocks;
+        let v_v = self.x[self.c.layout.v_v];
+        self.f_stic = ar.block(b.stiction, |ar| self.stiction.input(ar, torque, v_v));
+        let theta_bl_before = self.theta_bl;
+        let twist_before = self.x[self.c.layout.twist];
+        let slip_before = ar.sub(self.x[self.c.layout.omega_m], v_v);
+        ar.block(b.predict, |ar| {
+            let z = self.terms(ar, torque);
+            let rows = match self.mode {
+                Mode::Contact => &self.c.contact,
+                Mode::Backlash => &self.c.backlash,
+            };
+            let s = mat_vec(ar, rows, &z);
+            for (i, &si) in s.iter().enumerate() {
+                if self.c.layout.wrapping_positions && (i == THETA_M || i == D_V) {
+                    self.x[i] = ar.wrapping_add(self.x[i], si);
+                } else {
+                    self.x[i] = si;
+                }
+                ar.charge(Op::Store);
+            }
+            if ar.branch(self.pending_steps > 0) {
+                for i in 0..N {
+                    self.add_to_state(ar, i, self.pending[i]);
+                }
+                self.pending_steps -= 1;
+            }
+            match self.c.layout.theta_bl {
+                Some(i) => self.theta_bl = self.x[i],
+                None => {
+                    if ar.branch(self.mode == Mode::Backlash) {
+                        // θbl = (θm − dv) − θdiff: its change is the slip
+                        // integrated over the step less the change of θdiff
+                        let moved = ar.mpy_iqx::<Q, 30, Q>(slip_before, self.c.step_period);
+                        let untwist = ar.sub(self.x[self.c.layout.twist], twist_before);
+                        let d = ar.sub(moved, untwist);
+                        self.theta_bl = ar.add(self.theta_bl, d);
+                        ar.charge(Op::Store);
+                    }
+                }
+            }
+        });
+        let mode = ar.block(b.mode, |ar| self.backlash_condition(ar, theta_bl_before));
+        if mode != self.mode {
+            self.mode_switches += 1;
+            if mode == Mode::Backlash {
+                // open loop in backlash (6.38)
+                self.pending_steps = 0;
+            }
+        }
+        self.mode = mode;
+    }
+
+    /// (6.26): in backlash when the displacement the damper would see,
+    /// |(ωm − vv − ω_bl)(c_g/k_g) + (θm − dv)|, is inside half the gap.
+    fn backlash_condition(&self, ar: &mut A, theta_bl_before: A::Num<Q>) -> Mode {
+        let l = self.c.layout;
+        let d_bl = ar.sub(self.theta_bl, theta_bl_before);
+        let omega_bl = ar.mpy_i32(d_bl, self.c.steps_per_second);
+        let slip = ar.sub(self.x[l.omega_m], self.x[l.v_v]);
+        let slip = ar.sub(slip, omega_bl);
+        let damped = ar.mpy(slip, self.c.damping_time);
+        let displacement = self.displacement(ar);
+        let z = ar.add(damped, displacement);
+        let z = ar.abs(z);
+        if ar.lt(z, self.c.half_backlash) {
+            Mode::Backlash
+        } else {
+            Mode::Contact
+        }
+    }
+
+    /// The 5 ms step: a Hall speed sample (motor rpm) arrives.
+    pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>) {
+        let b = self.blocks;
+        ar.block(b.correct, |ar| {
+            let mut e = [A::zero(); M];
+            if self.c.layout.wrapping_positions {
+                let step = ar.mpy(hall_rpm, self.c.hall_period);
+                self.theta_measured = ar.wrapping_add(self.theta_measured, step);
+            }
+            if !ar.branch(self.mode == Mode::Contact) {
+                self.pending_steps = 0;
+                return;
+            }
+            if M == 2 {
+                e[0] = ar.wrapping_sub(self.theta_measured, self.x[THETA_M]);
+            }
+            e[M - 1] = ar.sub(hall_rpm, self.x[self.c.layout.omega_m]);
+            for i in 0..N {
+                let correction = dot(ar, &self.c.gain[i], &e);
+                self.pending[i] = ar.mpy(correction, self.c.one_fifth);
+                ar.charge(Op::Store);
+            }
+            self.pending_steps = 5;
+        });
+    }
+}

@@ -1,0 +1,255 @@
+//! Replay: a recording's inputs, tick by tick, through a pipeline — on the
+//! emulated CPU (bit-exact, cycles, events) and on the f64 twin — into state
+//! frames.
+//!
+//! The inputs cross into the firmware world here, quantised as the DSP's
+//! peripherals deliver them: the torque demand in 0.01 Nm and the Hall speed
+//! in rpm, both I14Q18. Frame `k` covers `t0 + k ms`; its eight 125 µs slots
+//! hold the torque demand in force at their start (zero-order hold of the
+//! 1 ms channel), and its 5 ms task, when it runs, sees the newest Hall sample
+//! at or before the frame's start.
+
+use crate::cpu::{Budget, CostTable, Cpu, Plain, Scheduler};
+use crate::design::calibration::Calibration;
+use crate::firmware::frame::Field;
+use crate::firmware::pipeline::{FrameInputs, PipelineKind};
+use crate::loader::{self, FromCalibration, LoadError};
+use crate::q::{Iq, QFormat};
+use crate::twin::Float;
+
+/// 0.01 Nm per Nm: the firmware's torque unit (6.35).
+const FW_TORQUE_PER_NM: f64 = 100.0;
+const NS_PER_FRAME: i64 = 1_000_000;
+const NS_PER_SLOT: i64 = 125_000;
+
+/// Inputs that cannot be replayed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InputError {
+    #[error("channel {channel}: no samples")]
+    Empty { channel: &'static str },
+    #[error("channel {channel}: at t = {time_s:.6} s: {message}")]
+    Sample {
+        channel: &'static str,
+        time_s: f64,
+        message: String,
+    },
+}
+
+/// One frame of inputs, quantised: raw I14Q18.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RawFrameInputs {
+    pub torque: [i32; 8],
+    pub hall_rpm: i32,
+}
+
+/// A recording's inputs, frame by frame.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DriveInputs {
+    /// Time of frame 0, ns.
+    pub t0_ns: i64,
+    pub frames: Vec<RawFrameInputs>,
+}
+
+fn quantise(channel: &'static str, t_ns: i64, x: f64) -> Result<i32, InputError> {
+    QFormat::new(18)
+        .expect("Q18 is a format")
+        .quantize(x)
+        .map_err(|e| InputError::Sample {
+            channel,
+            time_s: t_ns as f64 * 1e-9,
+            message: e.to_string(),
+        })
+}
+
+/// The newest sample at or before `t`, advancing `i` through sorted times.
+fn hold(times: &[i64], i: &mut usize, t: i64) -> Option<usize> {
+    while *i + 1 < times.len() && times[*i + 1] <= t {
+        *i += 1;
+    }
+    (times.first().is_some_and(|&t0| t0 <= t)).then_some(*i)
+}
+
+impl DriveInputs {
+    /// Builds the frames from the torque demand (Nm, any rate) and the Hall
+    /// speed (rpm, 5 ms). Times are ns and must be sorted (the recording
+    /// reader checks that). Frames run from the first torque sample to the
+    /// last.
+    pub fn new(
+        torque_times: &[i64],
+        torque_nm: &[f64],
+        hall_times: &[i64],
+        hall_rpm: &[f64],
+    ) -> Result<DriveInputs, InputError> {
+        const TORQUE: &str = "/drive/torque_demand";
+        const HALL: &str = "/sensors/hall";
+        let (&t0, &t_end) = match (torque_times.first(), torque_times.last()) {
+            (Some(a), Some(b)) => (a, b),
+            _ => return Err(InputError::Empty { channel: TORQUE }),
+        };
+        if hall_times.is_empty() {
+            return Err(InputError::Empty { channel: HALL });
+        }
+        let n = ((t_end - t0) / NS_PER_FRAME + 1) as usize;
+        let torque_raw: Vec<i32> = torque_times
+            .iter()
+            .zip(torque_nm)
+            .map(|(&t, &x)| quantise(TORQUE, t, x * FW_TORQUE_PER_NM))
+            .collect::<Result<_, _>>()?;
+        let hall_raw: Vec<i32> = hall_times
+            .iter()
+            .zip(hall_rpm)
+            .map(|(&t, &x)| quantise(HALL, t, x))
+            .collect::<Result<_, _>>()?;
+        let (mut ti, mut hi) = (0usize, 0usize);
+        let mut frames = Vec::with_capacity(n);
+        for k in 0..n as i64 {
+            let t = t0 + k * NS_PER_FRAME;
+            let mut torque = [0i32; 8];
+            for (s, slot) in torque.iter_mut().enumerate() {
+                *slot = hold(torque_times, &mut ti, t + s as i64 * NS_PER_SLOT)
+                    .map_or(0, |i| torque_raw[i]);
+            }
+            let hall = hold(hall_times, &mut hi, t).map_or(0, |i| hall_raw[i]);
+            frames.push(RawFrameInputs {
+                torque,
+                hall_rpm: hall,
+            });
+        }
+        Ok(DriveInputs { t0_ns: t0, frames })
+    }
+}
+
+/// A replay's frames: one row of values per 1 ms frame, one column per field.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trace<V> {
+    pub fields: Vec<Field>,
+    /// Row-major: frame `k`, field `j` at `k * fields.len() + j`.
+    pub values: Vec<V>,
+}
+
+impl<V: Copy> Trace<V> {
+    pub fn frames(&self) -> usize {
+        self.values.len() / self.fields.len().max(1)
+    }
+
+    /// Index of a field.
+    pub fn field(&self, name: &str) -> Option<usize> {
+        self.fields.iter().position(|f| f.name == name)
+    }
+
+    /// One field over all frames.
+    pub fn column(&self, j: usize) -> impl Iterator<Item = V> + '_ {
+        self.values
+            .iter()
+            .skip(j)
+            .step_by(self.fields.len())
+            .copied()
+    }
+}
+
+/// A fixed-point replay: the trace in raw integers and the CPU that ran it
+/// (its ledger and event tally).
+#[derive(Debug, Clone)]
+pub struct FixedRun {
+    pub trace: Trace<i32>,
+    pub cpu: Cpu,
+}
+
+fn run<A: FromCalibration>(
+    ar: &mut A,
+    cal: &Calibration,
+    kind: PipelineKind,
+    inputs: &DriveInputs,
+    scheduler: &Scheduler,
+    to_num: impl Fn(i32) -> A::Num<18>,
+) -> Result<Trace<A::Value>, LoadError> {
+    match kind {
+        PipelineKind::Kf5 | PipelineKind::Kf5Rls => {
+            run_filter::<A, 5, 6, 2>(ar, cal, kind, inputs, scheduler, to_num)
+        }
+        PipelineKind::Kf6 => run_filter::<A, 6, 7, 2>(ar, cal, kind, inputs, scheduler, to_num),
+        PipelineKind::Kf4 => run_filter::<A, 4, 6, 1>(ar, cal, kind, inputs, scheduler, to_num),
+    }
+}
+
+fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize>(
+    ar: &mut A,
+    cal: &Calibration,
+    kind: PipelineKind,
+    inputs: &DriveInputs,
+    scheduler: &Scheduler,
+    to_num: impl Fn(i32) -> A::Num<18>,
+) -> Result<Trace<A::Value>, LoadError> {
+    let mut pipeline = loader::pipeline::<A, N, T, M>(ar, cal, kind)?;
+    let fields = pipeline.fields();
+    let width = fields.len();
+    let mut values = vec![A::Value::default(); width * inputs.frames.len()];
+    for (k, (frame, row)) in inputs
+        .frames
+        .iter()
+        .zip(values.chunks_exact_mut(width))
+        .enumerate()
+    {
+        pipeline.inputs = FrameInputs {
+            torque: frame.torque.map(&to_num),
+            hall_rpm: to_num(frame.hall_rpm),
+        };
+        scheduler.step(ar, k as u64, &mut pipeline);
+        pipeline.snapshot(row);
+    }
+    Ok(Trace { fields, values })
+}
+
+/// Replays on the emulated CPU.
+pub fn run_fixed(
+    cal: &Calibration,
+    kind: PipelineKind,
+    inputs: &DriveInputs,
+    costs: &CostTable,
+    budget: Budget,
+) -> Result<FixedRun, LoadError> {
+    let mut cpu = Cpu::new(costs);
+    let trace = run(
+        &mut cpu,
+        cal,
+        kind,
+        inputs,
+        &Scheduler::new(budget),
+        Iq::<18>::from_raw,
+    )?;
+    Ok(FixedRun { trace, cpu })
+}
+
+/// Replays with plain integer arithmetic: the same values as [`run_fixed`],
+/// with no ledger and no event counting (the bench's baseline).
+pub fn run_plain(
+    cal: &Calibration,
+    kind: PipelineKind,
+    inputs: &DriveInputs,
+) -> Result<Trace<i32>, LoadError> {
+    run(
+        &mut Plain,
+        cal,
+        kind,
+        inputs,
+        &Scheduler::new(Budget::THESIS),
+        Iq::<18>::from_raw,
+    )
+}
+
+/// Replays on the f64 twin, with the same quantised inputs.
+pub fn run_twin(
+    cal: &Calibration,
+    kind: PipelineKind,
+    inputs: &DriveInputs,
+) -> Result<Trace<f64>, LoadError> {
+    let to_f64 = |raw: i32| raw as f64 / (1u64 << 18) as f64;
+    run(
+        &mut Float,
+        cal,
+        kind,
+        inputs,
+        &Scheduler::new(Budget::THESIS),
+        to_f64,
+    )
+}
