@@ -20,6 +20,7 @@ pub mod cpu;
 pub mod design;
 pub mod firmware;
 pub mod loader;
+pub mod metrics;
 pub mod q;
 pub mod replay;
 pub mod twin;

@@ -380,9 +380,9 @@ pub fn jacobians<A: FromCalibration, const N: usize, const T: usize, const M: us
     layout: Layout,
 ) -> Result<Jacobians<A, N, T, M>, LoadError> {
     let m = &cal.mass_correction;
-    let model_mass: A::Num<18> = A::scalar(
-        &m.model_mass_no_load_kg,
-        "mass_correction.model_mass_no_load_kg",
+    let unloaded: A::Num<18> = A::scalar(
+        &m.vehicle_mass_no_load_kg,
+        "mass_correction.vehicle_mass_no_load_kg",
     )?;
     Ok(Jacobians {
         contact: rows::<A, N, T>(
@@ -401,11 +401,7 @@ pub fn jacobians<A: FromCalibration, const N: usize, const T: usize, const M: us
         )?,
         gain: gain::<A, N, M>(&m.j_k, "mass_correction.j_k")?,
         q28_numerator: A::fixed(1024.0, "1024 (Q28 numerator)")?,
-        rotating_equivalent_kg: A::fixed(
-            m.model_mass_no_load_kg.value - m.vehicle_mass_no_load_kg.value,
-            "mass_correction.model_mass_no_load_kg − vehicle_mass_no_load_kg",
-        )?,
-        inverse_unloaded: A::inverse_q28(model_mass),
+        inverse_unloaded: A::inverse_q28(unloaded),
     })
 }
 

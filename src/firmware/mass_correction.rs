@@ -3,11 +3,11 @@
 //! K_d,co are moved from their no-load values along offline Jacobians,
 //! linearly in the inverse mass:
 //!
-//! `M = M_no-load + J_M × δ`,  δ = 1/m_v − 1/m_v,no-load
+//! `M = M_no-load + J_M × δ`,  δ = 1/m − 1/m_no-load
 //!
-//! with m_v the model mass (the selected body mass plus the wheel-referred
-//! rotating inertia). δ is of order 1e-3 1/kg, so it is held in Q28: the
-//! raw result of `_IQ18div(1024, m_v)` *is* 1/m_v in Q28, and the products
+//! with m the body mass the RLS selects (6.42, 6.51; the calibration's
+//! Jacobians are taken with respect to it). δ is of order 1e-3 1/kg, so it is
+//! held in Q28: the raw result of `_IQ18div(1024, m)` *is* 1/m in Q28, and the products
 //! J × δ are `_IQmpyIQX(J, 18, δ, 28)` into Q18. The correction is applied as row jobs (each row of each of the
 //! three matrices); `rows_per_step` of them per 1 ms step spreads the cost
 //! over several frames, as §7.3.4 suggests, or all at once.
@@ -23,9 +23,7 @@ pub struct Jacobians<A: Arith, const N: usize, const T: usize, const M: usize> {
     pub gain: [[A::Num<Q>; M]; N],
     /// 1024 in Q18: `_IQ18div(1024, m)` has the raw bits of 1/m in Q28.
     pub q28_numerator: A::Num<Q>,
-    /// m_v − m_body: the wheel-referred rotating inertia as mass, kg.
-    pub rotating_equivalent_kg: A::Num<Q>,
-    /// 1/m_v,no-load in Q28.
+    /// 1/m_no-load in Q28.
     pub inverse_unloaded: A::Num<DQ>,
 }
 
@@ -77,8 +75,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
     /// levels of the new mass; the matrices follow in [`MassCorrection::step`].
     pub fn begin(&mut self, ar: &mut A, kf: &mut SwitchedKf<A, N, T, M>, mass_kg: A::Num<Q>) {
         ar.block(self.block, |ar| {
-            let model_mass = ar.add(mass_kg, self.jacobians.rotating_equivalent_kg);
-            let inverse = ar.div(self.jacobians.q28_numerator, model_mass);
+            let inverse = ar.div(self.jacobians.q28_numerator, mass_kg);
             let inverse = A::reinterpret::<Q, DQ>(inverse);
             self.delta = ar.sub(inverse, self.jacobians.inverse_unloaded);
             ar.charge(Op::Store);

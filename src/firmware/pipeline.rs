@@ -196,7 +196,7 @@ const RLS_FIELDS: &[Field] = &[
         "correction_delta",
         28,
         "1/kg",
-        "δ = 1/m_v − 1/m_v,no-load of the Jacobian correction (6.52-6.55)",
+        "δ = 1/m − 1/m_no-load of the Jacobian correction (6.52-6.55)",
     ),
     Field::count(
         "correction_next_job",
