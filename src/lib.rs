@@ -19,6 +19,7 @@ pub mod config;
 pub mod cpu;
 pub mod design;
 pub mod firmware;
+pub mod golden;
 pub mod loader;
 pub mod metrics;
 pub mod q;

@@ -11,7 +11,9 @@ pub fn iae_pu(estimate: &[f64], truth: &[f64]) -> Option<f64> {
     let (num, den) = estimate
         .iter()
         .zip(truth)
-        .fold((0.0, 0.0), |(n, d), (e, t)| (n + (e.abs() - t.abs()).abs(), d + t.abs()));
+        .fold((0.0, 0.0), |(n, d), (e, t)| {
+            (n + (e.abs() - t.abs()).abs(), d + t.abs())
+        });
     (den > 0.0).then(|| num / den)
 }
 
@@ -37,7 +39,12 @@ pub fn noise_variance(signal: &[f64], sample_period_s: f64, cutoff_hz: f64) -> f
 /// Noise-variance ratio (6.58, 6.59): the estimate's noise variance over the
 /// measurement's, both sampled at `sample_period_s`. `None` when the
 /// measurement has no noise to reduce.
-pub fn nvr(estimate: &[f64], measured: &[f64], sample_period_s: f64, cutoff_hz: f64) -> Option<f64> {
+pub fn nvr(
+    estimate: &[f64],
+    measured: &[f64],
+    sample_period_s: f64,
+    cutoff_hz: f64,
+) -> Option<f64> {
     let m = noise_variance(measured, sample_period_s, cutoff_hz);
     (m > 0.0).then(|| noise_variance(estimate, sample_period_s, cutoff_hz) / m)
 }
@@ -105,7 +112,11 @@ mod tests {
         let n = 4000;
         let ramp: Vec<f64> = (0..n).map(|k| k as f64 * 0.5).collect();
         // alternating ±1 noise: variance near 1 after a 5 Hz high-pass at 200 Hz
-        let noisy: Vec<f64> = ramp.iter().enumerate().map(|(k, r)| r + if k % 2 == 0 { 1.0 } else { -1.0 }).collect();
+        let noisy: Vec<f64> = ramp
+            .iter()
+            .enumerate()
+            .map(|(k, r)| r + if k % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
         let v_ramp = noise_variance(&ramp, 0.005, 5.0);
         let v_noisy = noise_variance(&noisy, 0.005, 5.0);
         assert!(v_ramp < 0.05, "{v_ramp}");

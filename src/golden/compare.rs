@@ -1,0 +1,352 @@
+//! Comparing a replay with its golden trace: bit-exact by default, with
+//! per-field tolerances in LSB or physical units, and a drift account a
+//! person can act on — which field, first divergent tick and time, how far
+//! in LSB and in units, how many ticks, and the likely cause.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::trace_file::{FieldHeader, StoredTrace, TraceHeader};
+use crate::config::{self, ConfigError};
+
+/// How far a field may move before it counts as drift.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Tolerance {
+    /// Raw integer difference.
+    Lsb(u64),
+    /// Difference of the represented value, in the field's unit.
+    Units(f64),
+}
+
+/// Per-field tolerances (`golden/tolerances.toml`); fields not listed are
+/// bit-exact.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tolerances {
+    #[serde(default)]
+    pub fields: BTreeMap<String, Tolerance>,
+}
+
+impl Tolerances {
+    /// Reads a tolerance file.
+    pub fn load(file: &Path) -> Result<Tolerances, ConfigError> {
+        let t: Tolerances = config::parse_toml(&config::read_text(file)?, file)?;
+        for (name, tol) in &t.fields {
+            if let Tolerance::Units(u) = tol {
+                config::require_non_negative(file, &format!("fields.{name}.units"), *u)?;
+            }
+        }
+        Ok(t)
+    }
+
+    fn allows(&self, field: &FieldHeader, diff_lsb: u64) -> bool {
+        match self.fields.get(&field.name) {
+            None => diff_lsb == 0,
+            Some(Tolerance::Lsb(n)) => diff_lsb <= *n,
+            Some(Tolerance::Units(u)) => lsb_to_units(field, diff_lsb) <= *u,
+        }
+    }
+}
+
+fn lsb_to_units(field: &FieldHeader, lsb: u64) -> f64 {
+    match field.q() {
+        Some(q) => lsb as f64 / (1u64 << q) as f64,
+        None => lsb as f64,
+    }
+}
+
+/// The drift of one field.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FieldDrift {
+    pub field: String,
+    pub format: String,
+    pub unit: String,
+    /// First frame outside tolerance, and its time from the start, s.
+    pub first_frame: u64,
+    pub first_time_s: f64,
+    pub golden_at_first: i32,
+    pub now_at_first: i32,
+    pub max_lsb: u64,
+    pub max_units: f64,
+    pub rms_lsb: f64,
+    pub rms_units: f64,
+    /// Frames outside tolerance.
+    pub frames_affected: u64,
+}
+
+/// Everything that differs between a replay and its golden trace.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Drift {
+    pub recording: String,
+    pub pipeline: String,
+    /// Differences of shape: fields added or removed, formats changed,
+    /// frame counts.
+    pub schema: Vec<String>,
+    /// Fields outside tolerance, in frame order of their first divergence.
+    pub fields: Vec<FieldDrift>,
+    /// What probably caused it, when the bench can tell.
+    pub likely_causes: Vec<String>,
+}
+
+impl Drift {
+    /// No drift at all.
+    pub fn is_clean(&self) -> bool {
+        self.schema.is_empty() && self.fields.is_empty()
+    }
+}
+
+/// Compares a fresh replay (`now`, row-major values) with the golden trace.
+/// `frame_period_s` converts frames to time.
+pub fn compare(
+    golden: &StoredTrace,
+    now: &TraceHeader,
+    now_values: &[i32],
+    tolerances: &Tolerances,
+    frame_period_s: f64,
+) -> Drift {
+    let g = &golden.header;
+    let mut drift = Drift {
+        recording: now.recording.clone(),
+        pipeline: now.pipeline.clone(),
+        schema: Vec::new(),
+        fields: Vec::new(),
+        likely_causes: Vec::new(),
+    };
+    if g.frames != now.frames {
+        drift.schema.push(format!(
+            "golden has {} frames, the replay {}",
+            g.frames, now.frames
+        ));
+    }
+    for f in &g.fields {
+        if !now.fields.iter().any(|n| n.name == f.name) {
+            drift.schema.push(format!(
+                "field `{}` is in golden but no longer replayed",
+                f.name
+            ));
+        }
+    }
+    let frames = g.frames.min(now.frames) as usize;
+    let (gw, nw) = (g.fields.len(), now.fields.len());
+    for (nj, nf) in now.fields.iter().enumerate() {
+        let Some(gj) = g.fields.iter().position(|f| f.name == nf.name) else {
+            drift
+                .schema
+                .push(format!("field `{}` is new: not in golden", nf.name));
+            continue;
+        };
+        if g.fields[gj].format != nf.format {
+            drift.schema.push(format!(
+                "field `{}` changed format: {} in golden, {} now",
+                nf.name, g.fields[gj].format, nf.format
+            ));
+            continue;
+        }
+        let mut d: Option<FieldDrift> = None;
+        let mut sum_sq = 0.0f64;
+        for k in 0..frames {
+            let (a, b) = (golden.values[k * gw + gj], now_values[k * nw + nj]);
+            let lsb = (a as i64 - b as i64).unsigned_abs();
+            if tolerances.allows(nf, lsb) {
+                continue;
+            }
+            let e = d.get_or_insert_with(|| FieldDrift {
+                field: nf.name.clone(),
+                format: nf.format.clone(),
+                unit: nf.unit.clone(),
+                first_frame: k as u64,
+                first_time_s: k as f64 * frame_period_s,
+                golden_at_first: a,
+                now_at_first: b,
+                max_lsb: 0,
+                max_units: 0.0,
+                rms_lsb: 0.0,
+                rms_units: 0.0,
+                frames_affected: 0,
+            });
+            e.max_lsb = e.max_lsb.max(lsb);
+            e.frames_affected += 1;
+            sum_sq += (lsb as f64).powi(2);
+        }
+        if let Some(mut e) = d {
+            e.max_units = lsb_to_units(nf, e.max_lsb);
+            e.rms_lsb = (sum_sq / e.frames_affected as f64).sqrt();
+            e.rms_units = lsb_to_units(nf, 1) * e.rms_lsb;
+            drift.fields.push(e);
+        }
+    }
+    drift.fields.sort_by_key(|f| f.first_frame);
+    drift.likely_causes = likely_causes(golden, now, &drift);
+    drift
+}
+
+fn likely_causes(golden: &StoredTrace, now: &TraceHeader, drift: &Drift) -> Vec<String> {
+    let g = &golden.header;
+    let mut causes = Vec::new();
+    if g.calibration_hash != now.calibration_hash {
+        causes.push(
+            "the calibration changed (its raw integers hash differently): see the calibration gate"
+                .into(),
+        );
+    }
+    if g.events != now.events {
+        causes.push(format!(
+            "overflow/saturation events changed: {} in golden, {} now",
+            g.events, now.events
+        ));
+    }
+    let first = drift.fields.first().map(|f| f.first_frame);
+    if let Some(first) = first {
+        for (flag, what) in [
+            (
+                "backlash",
+                "a contact/backlash mode switch (6.26) happened at a different tick",
+            ),
+            (
+                "mass_selected",
+                "the RLS selected its mass at a different tick",
+            ),
+        ] {
+            if let Some(f) = drift.fields.iter().find(|f| f.field == flag) {
+                if f.first_frame <= first + 1 {
+                    causes.push(format!(
+                        "{what}: frame {} (golden {}, now {})",
+                        f.first_frame, f.golden_at_first, f.now_at_first
+                    ));
+                }
+            }
+        }
+        if first == 0 && causes.is_empty() {
+            causes.push(
+                "it differs from the first tick: initial state, constants or input quantisation"
+                    .into(),
+            );
+        }
+    }
+    causes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::golden::trace_file::trace_hash;
+
+    fn header(values: &[i32], fields: &[(&str, &str)]) -> TraceHeader {
+        TraceHeader {
+            recording: "r".into(),
+            pipeline: "kf5".into(),
+            frames: (values.len() / fields.len()) as u64,
+            fields: fields
+                .iter()
+                .map(|(n, f)| FieldHeader {
+                    name: n.to_string(),
+                    format: f.to_string(),
+                    unit: "rpm".into(),
+                })
+                .collect(),
+            trace_hash: trace_hash(values),
+            calibration_hash: "c".into(),
+            events: 0,
+        }
+    }
+
+    const FIELDS: &[(&str, &str)] = &[("v_v", "I14Q18"), ("backlash", "flag")];
+
+    #[test]
+    fn one_lsb_is_drift_with_its_first_tick() {
+        let golden: Vec<i32> = (0..20).collect();
+        let mut now = golden.clone();
+        now[14] += 1; // frame 7, v_v
+        now[16] -= 3; // frame 8, v_v
+        let g = StoredTrace {
+            header: header(&golden, FIELDS),
+            values: golden.clone(),
+        };
+        let d = compare(
+            &g,
+            &header(&now, FIELDS),
+            &now,
+            &Tolerances::default(),
+            0.001,
+        );
+        assert!(!d.is_clean());
+        assert_eq!(d.fields.len(), 1);
+        let f = &d.fields[0];
+        assert_eq!(
+            (
+                f.field.as_str(),
+                f.first_frame,
+                f.max_lsb,
+                f.frames_affected
+            ),
+            ("v_v", 7, 3, 2)
+        );
+        assert!((f.first_time_s - 0.007).abs() < 1e-12);
+        assert!((f.max_units - 3.0 / 262144.0).abs() < 1e-15);
+        // identical traces are clean
+        let same = compare(&g, &g.header, &golden, &Tolerances::default(), 0.001);
+        assert!(same.is_clean(), "{same:?}");
+    }
+
+    #[test]
+    fn tolerances_in_lsb_and_units() {
+        let golden: Vec<i32> = vec![0; 20];
+        let mut now = golden.clone();
+        now[0] = 2;
+        let g = StoredTrace {
+            header: header(&golden, FIELDS),
+            values: golden.clone(),
+        };
+        let mut t = Tolerances::default();
+        t.fields.insert("v_v".into(), Tolerance::Lsb(2));
+        assert!(compare(&g, &header(&now, FIELDS), &now, &t, 0.001).is_clean());
+        t.fields.insert("v_v".into(), Tolerance::Units(1e-6));
+        assert!(!compare(&g, &header(&now, FIELDS), &now, &t, 0.001).is_clean());
+    }
+
+    #[test]
+    fn mode_switch_is_named_as_the_likely_cause() {
+        let golden: Vec<i32> = vec![0; 20];
+        let mut now = golden.clone();
+        now[11] = 1; // backlash flag at frame 5
+        now[12] = 9; // v_v at frame 6
+        let g = StoredTrace {
+            header: header(&golden, FIELDS),
+            values: golden.clone(),
+        };
+        let d = compare(
+            &g,
+            &header(&now, FIELDS),
+            &now,
+            &Tolerances::default(),
+            0.001,
+        );
+        assert!(
+            d.likely_causes
+                .iter()
+                .any(|c| c.contains("mode switch") && c.contains("frame 5")),
+            "{d:?}"
+        );
+    }
+
+    #[test]
+    fn schema_changes_are_reported() {
+        let golden: Vec<i32> = vec![0; 20];
+        let g = StoredTrace {
+            header: header(&golden, FIELDS),
+            values: golden.clone(),
+        };
+        let other: Vec<i32> = vec![0; 10];
+        let d = compare(
+            &g,
+            &header(&other, &[("v_v", "I14Q18")]),
+            &other,
+            &Tolerances::default(),
+            0.001,
+        );
+        assert!(d.schema.iter().any(|s| s.contains("backlash")), "{d:?}");
+    }
+}

@@ -1,0 +1,288 @@
+//! The golden trace file (`.dbtrace`): every state of every tick as raw
+//! integers, columnar, each column delta-encoded and zstd-compressed, with a
+//! checksum over the whole file so a truncated or corrupted file is reported
+//! as such and never trusted.
+//!
+//! Layout (little endian):
+//!
+//! ```text
+//! "DBTRACE1"                     magic, 8 bytes
+//! u32 header length, header      JSON: TraceHeader
+//! per field: u32 length, bytes   zstd(delta-encoded i32 column)
+//! u64                            FNV-1a 64 of everything before it
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::firmware::frame::{Field, Format};
+
+const MAGIC: &[u8; 8] = b"DBTRACE1";
+/// zstd level: small files, fast enough to write the corpus in a second.
+const ZSTD_LEVEL: i32 = 9;
+
+/// What a trace file says about itself.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TraceHeader {
+    pub recording: String,
+    pub pipeline: String,
+    pub frames: u64,
+    pub fields: Vec<FieldHeader>,
+    /// FNV-1a 64 of the raw row-major values, hex: the trace's identity.
+    pub trace_hash: String,
+    /// FNV-1a 64 of the calibration's raw integers, hex.
+    pub calibration_hash: String,
+    /// Events the replay counted (wrap, saturate, domain).
+    pub events: u64,
+}
+
+/// A field as the file records it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FieldHeader {
+    pub name: String,
+    /// `I14Q18`, `count` or `flag`.
+    pub format: String,
+    pub unit: String,
+}
+
+impl FieldHeader {
+    pub fn of(f: &Field) -> FieldHeader {
+        FieldHeader {
+            name: f.name.to_string(),
+            format: f.format_name(),
+            unit: f.unit.to_string(),
+        }
+    }
+
+    /// Fraction bits when the field is an IQ number.
+    pub fn q(&self) -> Option<u32> {
+        crate::q::QFormat::parse(&self.format).ok().map(|f| f.q())
+    }
+}
+
+/// Fraction bits of a firmware field, when it is an IQ number.
+pub fn field_q(f: &Field) -> Option<u32> {
+    match f.format {
+        Format::Q(q) => Some(q),
+        Format::Count | Format::Flag => None,
+    }
+}
+
+/// A trace as stored: header and row-major values.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StoredTrace {
+    pub header: TraceHeader,
+    pub values: Vec<i32>,
+}
+
+/// A trace file that cannot be trusted or written.
+#[derive(Debug, thiserror::Error)]
+pub enum TraceFileError {
+    #[error("{file}: cannot read: {source}")]
+    Read {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}: cannot write: {source}")]
+    Write {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}: golden trace is corrupt or truncated ({what}); regenerate it with `drivebench bless` after review")]
+    Corrupt { file: PathBuf, what: String },
+}
+
+/// FNV-1a, 64 bit.
+pub fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// The identity of a row-major trace.
+pub fn trace_hash(values: &[i32]) -> String {
+    format!(
+        "{:016x}",
+        fnv1a(values.iter().flat_map(|v| v.to_le_bytes()))
+    )
+}
+
+/// Encodes a trace file.
+pub fn encode(header: &TraceHeader, values: &[i32]) -> Vec<u8> {
+    let width = header.fields.len().max(1);
+    let mut out = Vec::new();
+    out.extend_from_slice(MAGIC);
+    let json = serde_json::to_vec(header).expect("a header serialises");
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(&json);
+    for j in 0..header.fields.len() {
+        let mut prev = 0i32;
+        let mut raw = Vec::with_capacity(values.len() / width * 4);
+        for &v in values.iter().skip(j).step_by(width) {
+            raw.extend_from_slice(&v.wrapping_sub(prev).to_le_bytes());
+            prev = v;
+        }
+        let packed = zstd::bulk::compress(&raw, ZSTD_LEVEL).expect("zstd compresses in memory");
+        out.extend_from_slice(&(packed.len() as u32).to_le_bytes());
+        out.extend_from_slice(&packed);
+    }
+    let h = fnv1a(out.iter().copied());
+    out.extend_from_slice(&h.to_le_bytes());
+    out
+}
+
+/// Decodes and verifies a trace file's bytes; `file` labels errors.
+pub fn decode(bytes: &[u8], file: &Path) -> Result<StoredTrace, TraceFileError> {
+    let corrupt = |what: String| TraceFileError::Corrupt {
+        file: file.to_path_buf(),
+        what,
+    };
+    if bytes.len() < MAGIC.len() + 4 + 8 || &bytes[..8] != MAGIC {
+        return Err(corrupt(
+            "not a drivebench trace: bad magic or too short".into(),
+        ));
+    }
+    let (body, tail) = bytes.split_at(bytes.len() - 8);
+    let stored = u64::from_le_bytes(tail.try_into().expect("8 bytes"));
+    if fnv1a(body.iter().copied()) != stored {
+        return Err(corrupt("checksum mismatch".into()));
+    }
+    let mut at = 8usize;
+    let mut take = |n: usize, what: &str| -> Result<&[u8], TraceFileError> {
+        let s = body
+            .get(at..at + n)
+            .ok_or_else(|| corrupt(format!("{what} runs past the end")))?;
+        at += n;
+        Ok(s)
+    };
+    let len = u32::from_le_bytes(take(4, "header length")?.try_into().expect("4 bytes")) as usize;
+    let header: TraceHeader = serde_json::from_slice(take(len, "header")?)
+        .map_err(|e| corrupt(format!("header: {e}")))?;
+    let frames = header.frames as usize;
+    let width = header.fields.len();
+    let mut values = vec![0i32; frames * width];
+    for j in 0..width {
+        let len =
+            u32::from_le_bytes(take(4, "column length")?.try_into().expect("4 bytes")) as usize;
+        let raw = zstd::bulk::decompress(take(len, "column")?, frames * 4 + 1)
+            .map_err(|e| corrupt(format!("column {}: {e}", header.fields[j].name)))?;
+        if raw.len() != frames * 4 {
+            return Err(corrupt(format!(
+                "column {} has {} values, the header says {frames}",
+                header.fields[j].name,
+                raw.len() / 4
+            )));
+        }
+        let mut prev = 0i32;
+        for (k, chunk) in raw.chunks_exact(4).enumerate() {
+            prev = prev.wrapping_add(i32::from_le_bytes(chunk.try_into().expect("4 bytes")));
+            values[k * width + j] = prev;
+        }
+    }
+    if trace_hash(&values) != header.trace_hash {
+        return Err(corrupt(
+            "the values do not match the header's trace hash".into(),
+        ));
+    }
+    Ok(StoredTrace { header, values })
+}
+
+/// Reads and verifies a trace file.
+pub fn read(file: &Path) -> Result<StoredTrace, TraceFileError> {
+    let bytes = std::fs::read(file).map_err(|source| TraceFileError::Read {
+        file: file.to_path_buf(),
+        source,
+    })?;
+    decode(&bytes, file)
+}
+
+/// Writes bytes atomically: a temporary file beside `file`, then a rename.
+pub fn write_atomic(file: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = file
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir)?;
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, file).inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })
+}
+
+/// Writes a trace file atomically.
+pub fn write(file: &Path, header: &TraceHeader, values: &[i32]) -> Result<(), TraceFileError> {
+    write_atomic(file, &encode(header, values)).map_err(|source| TraceFileError::Write {
+        file: file.to_path_buf(),
+        source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> (TraceHeader, Vec<i32>) {
+        let values: Vec<i32> = (0..300).map(|k| (k * 7919) % 1000 - 500).collect();
+        let header = TraceHeader {
+            recording: "r".into(),
+            pipeline: "kf5".into(),
+            frames: 100,
+            fields: ["a", "b", "c"]
+                .iter()
+                .map(|n| FieldHeader {
+                    name: n.to_string(),
+                    format: "I14Q18".into(),
+                    unit: "rpm".into(),
+                })
+                .collect(),
+            trace_hash: trace_hash(&values),
+            calibration_hash: "0".into(),
+            events: 0,
+        };
+        (header, values)
+    }
+
+    #[test]
+    fn round_trip() {
+        let (h, v) = sample();
+        let bytes = encode(&h, &v);
+        let t = decode(&bytes, Path::new("t.dbtrace")).unwrap();
+        assert_eq!(t.header, h);
+        assert_eq!(t.values, v);
+    }
+
+    #[test]
+    fn truncation_and_corruption_are_reported() {
+        let (h, v) = sample();
+        let bytes = encode(&h, &v);
+        for cut in [bytes.len() - 1, bytes.len() / 2, 10] {
+            let e = decode(&bytes[..cut], Path::new("t.dbtrace"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("t.dbtrace") && e.contains("corrupt or truncated"),
+                "{e}"
+            );
+        }
+        let mut flipped = bytes.clone();
+        let mid = flipped.len() / 2;
+        flipped[mid] ^= 0x40;
+        let e = decode(&flipped, Path::new("t.dbtrace"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("checksum"), "{e}");
+    }
+}
