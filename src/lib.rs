@@ -22,6 +22,7 @@ pub mod firmware;
 pub mod golden;
 pub mod loader;
 pub mod metrics;
+pub mod profile;
 pub mod q;
 pub mod replay;
 pub mod twin;

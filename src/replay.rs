@@ -161,14 +161,19 @@ fn run<A: FromCalibration>(
     kind: PipelineKind,
     inputs: &DriveInputs,
     scheduler: &Scheduler,
+    capture: bool,
     to_num: impl Fn(i32) -> A::Num<18>,
 ) -> Result<Trace<A::Value>, LoadError> {
     match kind {
         PipelineKind::Kf5 | PipelineKind::Kf5Rls => {
-            run_filter::<A, 5, 6, 2>(ar, cal, kind, inputs, scheduler, to_num)
+            run_filter::<A, 5, 6, 2>(ar, cal, kind, inputs, scheduler, capture, to_num)
         }
-        PipelineKind::Kf6 => run_filter::<A, 6, 7, 2>(ar, cal, kind, inputs, scheduler, to_num),
-        PipelineKind::Kf4 => run_filter::<A, 4, 6, 1>(ar, cal, kind, inputs, scheduler, to_num),
+        PipelineKind::Kf6 => {
+            run_filter::<A, 6, 7, 2>(ar, cal, kind, inputs, scheduler, capture, to_num)
+        }
+        PipelineKind::Kf4 => {
+            run_filter::<A, 4, 6, 1>(ar, cal, kind, inputs, scheduler, capture, to_num)
+        }
     }
 }
 
@@ -178,24 +183,26 @@ fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize
     kind: PipelineKind,
     inputs: &DriveInputs,
     scheduler: &Scheduler,
+    capture: bool,
     to_num: impl Fn(i32) -> A::Num<18>,
 ) -> Result<Trace<A::Value>, LoadError> {
     let mut pipeline = loader::pipeline::<A, N, T, M>(ar, cal, kind)?;
     let fields = pipeline.fields();
     let width = fields.len();
-    let mut values = vec![A::Value::default(); width * inputs.frames.len()];
-    for (k, (frame, row)) in inputs
-        .frames
-        .iter()
-        .zip(values.chunks_exact_mut(width))
-        .enumerate()
-    {
+    let rows = if capture { inputs.frames.len() } else { 1 };
+    let mut values = vec![A::Value::default(); width * rows];
+    for (k, frame) in inputs.frames.iter().enumerate() {
         pipeline.inputs = FrameInputs {
             torque: frame.torque.map(&to_num),
             hall_rpm: to_num(frame.hall_rpm),
         };
         scheduler.step(ar, k as u64, &mut pipeline);
-        pipeline.snapshot(row);
+        if capture {
+            pipeline.snapshot(&mut values[k * width..(k + 1) * width]);
+        }
+    }
+    if !capture {
+        pipeline.snapshot(&mut values);
     }
     Ok(Trace { fields, values })
 }
@@ -209,30 +216,53 @@ pub fn run_fixed(
     budget: Budget,
 ) -> Result<FixedRun, LoadError> {
     let mut cpu = Cpu::new(costs);
+    let scheduler = Scheduler::new(budget);
     let trace = run(
         &mut cpu,
         cal,
         kind,
         inputs,
-        &Scheduler::new(budget),
+        &scheduler,
+        true,
         Iq::<18>::from_raw,
     )?;
     Ok(FixedRun { trace, cpu })
 }
 
 /// Replays with plain integer arithmetic: the same values as [`run_fixed`],
-/// with no ledger and no event counting (the bench's baseline).
+/// with no ledger and no event counting.
 pub fn run_plain(
     cal: &Calibration,
     kind: PipelineKind,
     inputs: &DriveInputs,
 ) -> Result<Trace<i32>, LoadError> {
+    let scheduler = Scheduler::new(Budget::THESIS);
     run(
         &mut Plain,
         cal,
         kind,
         inputs,
-        &Scheduler::new(Budget::THESIS),
+        &scheduler,
+        true,
+        Iq::<18>::from_raw,
+    )
+}
+
+/// Like [`run_plain`] but keeping only the last frame: the baseline of the
+/// speed benchmark (no ledger, no events, no capture).
+pub fn run_plain_last_frame(
+    cal: &Calibration,
+    kind: PipelineKind,
+    inputs: &DriveInputs,
+) -> Result<Trace<i32>, LoadError> {
+    let scheduler = Scheduler::new(Budget::THESIS);
+    run(
+        &mut Plain,
+        cal,
+        kind,
+        inputs,
+        &scheduler,
+        false,
         Iq::<18>::from_raw,
     )
 }
@@ -244,12 +274,6 @@ pub fn run_twin(
     inputs: &DriveInputs,
 ) -> Result<Trace<f64>, LoadError> {
     let to_f64 = |raw: i32| raw as f64 / (1u64 << 18) as f64;
-    run(
-        &mut Float,
-        cal,
-        kind,
-        inputs,
-        &Scheduler::new(Budget::THESIS),
-        to_f64,
-    )
+    let scheduler = Scheduler::new(Budget::THESIS);
+    run(&mut Float, cal, kind, inputs, &scheduler, true, to_f64)
 }

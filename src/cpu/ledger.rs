@@ -60,6 +60,8 @@ pub struct FrameStats {
     pub frames: u64,
     pub total_cycles: u64,
     pub over_budget: u64,
+    /// Cycles of each task over the run, indexed by [`Task::index`].
+    pub by_task: [u64; Task::COUNT],
     /// The dearest frame and its composition by block.
     pub worst: Option<FrameSummary>,
     pub worst_by_block: Vec<u32>,
@@ -206,6 +208,9 @@ impl Ledger {
         f.frames += 1;
         f.total_cycles += summary.cycles as u64;
         f.over_budget += summary.over_budget() as u64;
+        for (total, &c) in f.by_task.iter_mut().zip(&summary.by_task) {
+            *total += c as u64;
+        }
         if f.worst.is_none_or(|w| summary.cycles > w.cycles) {
             f.worst = Some(summary);
             f.worst_by_block.copy_from_slice(&self.frame_by_block);
