@@ -16,6 +16,7 @@
 
 pub mod cli;
 pub mod config;
+pub mod corpus;
 pub mod cpu;
 pub mod design;
 pub mod firmware;
@@ -25,5 +26,6 @@ pub mod metrics;
 pub mod profile;
 pub mod q;
 pub mod replay;
+pub mod summary;
 pub mod twin;
 pub mod vehicle;

@@ -1,0 +1,193 @@
+//! The corpus manifest (`golden/manifest.toml`): which recordings are golden
+//! tests, through which pipelines, with which calibrations; and where each
+//! entry's files live.
+//!
+//! ```toml
+//! [calibrations]            # per pipeline; these are the defaults
+//! kf5 = "calibrations/kf5-thesis.toml"
+//!
+//! [[entry]]
+//! recording = "speed-1000rpm-0kg"      # recordings/speed-1000rpm-0kg.mcap
+//! pipelines = ["kf5", "kf5-rls", "kf4", "kf6"]
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{self, ConfigError};
+use crate::firmware::pipeline::PipelineKind;
+
+/// The manifest's path under the repository root.
+pub const MANIFEST: &str = "golden/manifest.toml";
+
+/// One recording and the pipelines it gates.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Entry {
+    pub recording: String,
+    pub pipelines: Vec<String>,
+}
+
+/// The manifest file.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    #[serde(default)]
+    pub calibrations: BTreeMap<String, String>,
+    #[serde(default, rename = "entry")]
+    pub entries: Vec<Entry>,
+}
+
+/// One unit of gating work: a recording through one pipeline.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Case {
+    pub recording: String,
+    pub pipeline: PipelineKind,
+}
+
+impl Case {
+    /// `NAME/PIPELINE`, as reports name it.
+    pub fn id(&self) -> String {
+        format!("{}/{}", self.recording, self.pipeline)
+    }
+}
+
+/// The default calibration of a pipeline.
+pub fn default_calibration(kind: PipelineKind) -> &'static str {
+    match kind {
+        PipelineKind::Kf5 | PipelineKind::Kf5Rls => "calibrations/kf5-thesis.toml",
+        PipelineKind::Kf4 => "calibrations/kf4-thesis.toml",
+        PipelineKind::Kf6 => "calibrations/kf6-thesis.toml",
+    }
+}
+
+/// A checked-out corpus: its root directory and manifest.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Corpus {
+    pub root: PathBuf,
+    pub manifest: Manifest,
+}
+
+impl Corpus {
+    /// Reads `root/golden/manifest.toml`; a pipeline name that does not
+    /// exist or a recording listed twice is an error naming it.
+    pub fn open(root: &Path) -> Result<Corpus, ConfigError> {
+        let file = root.join(MANIFEST);
+        let manifest: Manifest = config::parse_toml(&config::read_text(&file)?, &file)?;
+        let mut seen = std::collections::BTreeSet::new();
+        for (i, e) in manifest.entries.iter().enumerate() {
+            if !seen.insert(&e.recording) {
+                return Err(ConfigError::invalid(
+                    &file,
+                    format!("entry[{i}].recording"),
+                    format!("`{}` is listed twice", e.recording),
+                ));
+            }
+            for p in &e.pipelines {
+                PipelineKind::parse(p)
+                    .map_err(|m| ConfigError::invalid(&file, format!("entry[{i}].pipelines"), m))?;
+            }
+        }
+        for p in manifest.calibrations.keys() {
+            PipelineKind::parse(p).map_err(|m| ConfigError::invalid(&file, "calibrations", m))?;
+        }
+        Ok(Corpus {
+            root: root.to_path_buf(),
+            manifest,
+        })
+    }
+
+    /// Every case, in manifest order.
+    pub fn cases(&self) -> Vec<Case> {
+        self.manifest
+            .entries
+            .iter()
+            .flat_map(|e| {
+                e.pipelines.iter().map(move |p| Case {
+                    recording: e.recording.clone(),
+                    pipeline: PipelineKind::parse(p).expect("checked on open"),
+                })
+            })
+            .collect()
+    }
+
+    /// The recording file of a case.
+    pub fn recording_path(&self, name: &str) -> PathBuf {
+        self.root.join("recordings").join(format!("{name}.mcap"))
+    }
+
+    /// The calibration a pipeline uses here.
+    pub fn calibration_path(&self, kind: PipelineKind) -> PathBuf {
+        let rel = self
+            .manifest
+            .calibrations
+            .get(kind.name())
+            .map(String::as_str)
+            .unwrap_or(default_calibration(kind));
+        self.root.join(rel)
+    }
+
+    /// The golden trace of a case.
+    pub fn trace_path(&self, case: &Case) -> PathBuf {
+        self.root
+            .join("golden")
+            .join(&case.recording)
+            .join(format!("{}.dbtrace", case.pipeline))
+    }
+
+    /// The tolerance file, if any.
+    pub fn tolerances_path(&self) -> PathBuf {
+        self.root.join("golden/tolerances.toml")
+    }
+
+    /// Writes the manifest back, atomically.
+    pub fn save(&self) -> std::io::Result<()> {
+        let text = toml::to_string(&self.manifest).map_err(std::io::Error::other)?;
+        let header = "# The golden corpus: each entry replays recordings/RECORDING.mcap through\n# each pipeline and gates it against golden/RECORDING/PIPELINE.dbtrace.\n\n";
+        crate::golden::trace_file::write_atomic(
+            &self.root.join(MANIFEST),
+            format!("{header}{text}").as_bytes(),
+        )
+    }
+}
+
+/// Shard `k` of `n` (1-based): every `n`-th case from the `k`-th. Shards
+/// partition the cases: each is in exactly one.
+pub fn shard<T: Clone>(items: &[T], k: usize, n: usize) -> Vec<T> {
+    items.iter().skip(k - 1).step_by(n).cloned().collect()
+}
+
+/// Parses `K/N` with 1 ≤ K ≤ N.
+pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("`{s}` is not a shard: write K/N with 1 <= K <= N, e.g. 2/4");
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n): (usize, usize) = (
+        k.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if k == 0 || n == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_partition_exactly() {
+        let items: Vec<usize> = (0..23).collect();
+        for n in 1..=6 {
+            let mut all: Vec<usize> = (1..=n).flat_map(|k| shard(&items, k, n)).collect();
+            all.sort();
+            assert_eq!(all, items, "n = {n}");
+        }
+        assert_eq!(parse_shard("2/4"), Ok((2, 4)));
+        assert!(
+            parse_shard("0/4").is_err() && parse_shard("5/4").is_err() && parse_shard("x").is_err()
+        );
+    }
+}
