@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod design;
 mod q;
 
 /// How a subcommand ended, when it ran to completion.
@@ -55,6 +56,8 @@ pub struct Cli {
 enum Command {
     /// Show a value in an IQ format: raw integer, represented value, error.
     Q(q::Args),
+    /// Offline design: models, discretisation, Kalman gain, mass Jacobians, calibration.
+    Design(design::Args),
 }
 
 /// Parses the arguments, runs the subcommand, maps the result to an exit
@@ -74,6 +77,7 @@ pub fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Q(args) => q::run(args),
+        Command::Design(args) => design::run(args),
     };
     match result {
         Ok(Outcome::Success) => ExitCode::SUCCESS,

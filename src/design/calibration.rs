@@ -361,6 +361,10 @@ pub struct Meta {
     pub estimator_period_s: f64,
     /// Measurement/correction period, s (5 ms).
     pub correction_period_s: f64,
+    /// Entries whose Q format was chosen on the command line, not the
+    /// default (`kf.gain.k = "I20Q12"`).
+    #[serde(default)]
+    pub format_overrides: std::collections::BTreeMap<String, String>,
 }
 
 /// Conversions between SI and firmware units (6.29–6.36).

@@ -1,6 +1,15 @@
 //! Offline design (host side, f64): the continuous models of thesis §6.2,
-//! §6.3 and §6.5, their rescaling to firmware units, discretisation, the
-//! steady-state Kalman gains, the mass Jacobians, and the quantised
-//! [`calibration::Calibration`] the fixed-point firmware loads.
+//! §6.3 and §6.5 ([`model`]), their rescaling to firmware units ([`units`]),
+//! discretisation ([`discretise`]), the steady-state Kalman gains
+//! ([`dare`]), the mass Jacobians ([`jacobian`]), the thesis' presets
+//! ([`presets`]), and the quantised [`calibration::Calibration`] the
+//! fixed-point firmware loads, assembled by [`build`].
 
+pub mod build;
 pub mod calibration;
+pub mod dare;
+pub mod discretise;
+pub mod jacobian;
+pub mod model;
+pub mod presets;
+pub mod units;

@@ -1,0 +1,575 @@
+//! The whole offline design for one estimator model: continuous models →
+//! firmware units → discrete 1 ms and 5 ms models → steady-state gain →
+//! mass Jacobians → quantised [`Calibration`].
+
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+
+use nalgebra::{Complex, DMatrix};
+use serde::Serialize;
+
+use crate::design::calibration::{
+    self as cal, Biquad, Calibration, EntryError, GainRate, ModelKind, QMatrix, QScalar,
+    DEFAULT_FORMAT, FINE_FORMAT, KF_FORMAT, RLS_FORMAT,
+};
+use crate::design::dare::{self, DareError, Detectability, KalmanDesign};
+use crate::design::discretise::{self, Discrete, Method};
+use crate::design::jacobian::{self, Jacobians, MassPoint, WorstError};
+use crate::design::model::{self, DesignVehicle, DrivelineParams, Mode, RlsModel, StateSpace};
+use crate::design::presets::{to_rows, NoiseMatrix};
+use crate::design::units;
+use crate::q::QFormat;
+use crate::vehicle::G;
+
+/// The prediction period (§6.2.3).
+pub const TS_1MS: f64 = 0.001;
+/// The measurement/correction period (§6.2.5).
+pub const TS_5MS: f64 = 0.005;
+/// Loads over which the Jacobian correction is checked (Figs. 6.25–6.28).
+pub const ACCURACY_MAX_LOAD_KG: f64 = 750.0;
+/// … in this many steps (50 kg).
+pub const ACCURACY_STEPS: usize = 15;
+
+/// What to design.
+#[derive(Debug, Clone)]
+pub struct DesignOptions {
+    pub kind: ModelKind,
+    pub method: Method,
+    pub gain_rate: GainRate,
+    pub detectability: Detectability,
+    pub q: NoiseMatrix,
+    pub r: NoiseMatrix,
+    /// The load of the second Jacobian design (250 kg, §6.3.5).
+    pub jacobian_load_kg: f64,
+    /// Q format per entry name (`kf.gain.k`), overriding the defaults.
+    pub format_overrides: BTreeMap<String, QFormat>,
+}
+
+/// Why a design failed; messages name the model, mode, rate and matrix.
+#[derive(Debug, thiserror::Error)]
+pub enum DesignError {
+    #[error("{kind} {mode}-mode gain on the {rate} model (Q from {q}, R from {r}): {source}")]
+    Gain {
+        kind: ModelKind,
+        mode: Mode,
+        rate: GainRate,
+        q: String,
+        r: String,
+        #[source]
+        source: DareError,
+    },
+    #[error("{0}")]
+    Noise(String),
+    #[error("calibration: {0}")]
+    Entry(#[from] EntryError),
+}
+
+/// One mode's model at both rates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModeModel {
+    /// Continuous, firmware units.
+    pub continuous: StateSpace,
+    pub d1: Discrete,
+    pub d5: Discrete,
+    /// max |Δ| between `method` and the matrix exponential at 1 ms (A, B)
+    /// and 5 ms.
+    pub vs_expm_1ms: (f64, f64),
+    pub vs_expm_5ms: (f64, f64),
+}
+
+/// Both modes of one model at one mass.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Models {
+    pub params: DrivelineParams,
+    pub contact: ModeModel,
+    pub backlash: ModeModel,
+}
+
+/// Builds the contact and backlash models of `kind` at `load_kg`.
+pub fn models(v: &DesignVehicle, kind: ModelKind, load_kg: f64, method: Method) -> Models {
+    let params = v.params(load_kg);
+    let one = |mode: Mode| {
+        let si = model::continuous(kind, mode, &params);
+        let fw = units::rescale(kind, &params, &si);
+        let d1 = discretise::discretise(&fw.a, &fw.b, TS_1MS, method);
+        let d5 = discretise::discretise(&fw.a, &fw.b, TS_5MS, method);
+        let e1 = discretise::expm(&fw.a, &fw.b, TS_1MS);
+        let e5 = discretise::expm(&fw.a, &fw.b, TS_5MS);
+        ModeModel {
+            vs_expm_1ms: discretise::max_difference(&d1, &e1),
+            vs_expm_5ms: discretise::max_difference(&d5, &e5),
+            continuous: fw,
+            d1,
+            d5,
+        }
+    };
+    Models {
+        params,
+        contact: one(Mode::Contact),
+        backlash: one(Mode::Backlash),
+    }
+}
+
+/// The complete design.
+#[derive(Debug, Clone)]
+pub struct Design {
+    pub vehicle: DesignVehicle,
+    pub options: DesignOptions,
+    pub models: Models,
+    pub gain: KalmanDesign,
+    pub jacobians: Jacobians,
+    pub jacobian_accuracy: Vec<WorstError>,
+    pub rls: RlsModel,
+}
+
+fn gain_at(m: &Models, opts: &DesignOptions) -> Result<KalmanDesign, DesignError> {
+    let d = match opts.gain_rate {
+        GainRate::Ms1 => &m.contact.d1,
+        GainRate::Ms5 => &m.contact.d5,
+    };
+    dare::steady_state_gain(
+        &d.a,
+        &m.contact.continuous.c,
+        &opts.q.matrix,
+        &opts.r.matrix,
+        opts.detectability,
+    )
+    .map_err(|source| DesignError::Gain {
+        kind: opts.kind,
+        mode: Mode::Contact,
+        rate: opts.gain_rate,
+        q: opts.q.source.clone(),
+        r: opts.r.source.clone(),
+        source,
+    })
+}
+
+fn mass_point(m: &Models, k: &DMatrix<f64>) -> MassPoint {
+    MassPoint {
+        a_contact: m.contact.d1.a.clone(),
+        a_backlash: m.backlash.d1.a.clone(),
+        b: m.contact.d1.b.clone(),
+        k: k.clone(),
+    }
+}
+
+/// Runs the design.
+pub fn design(vehicle: &DesignVehicle, options: &DesignOptions) -> Result<Design, DesignError> {
+    let n = options.kind.states();
+    let p = options.kind.outputs();
+    if options.q.matrix.shape() != (n, n) {
+        return Err(DesignError::Noise(format!(
+            "Q from {} is {}x{}, {} has {n} states",
+            options.q.source,
+            options.q.matrix.nrows(),
+            options.q.matrix.ncols(),
+            options.kind
+        )));
+    }
+    if options.r.matrix.shape() != (p, p) {
+        return Err(DesignError::Noise(format!(
+            "R from {} is {}x{}, {} has {p} measurements",
+            options.r.source,
+            options.r.matrix.nrows(),
+            options.r.matrix.ncols(),
+            options.kind
+        )));
+    }
+    let models0 = models(vehicle, options.kind, 0.0, options.method);
+    let gain = gain_at(&models0, options)?;
+    let no_load = mass_point(&models0, &gain.k);
+    let load = options.jacobian_load_kg;
+    let models_l = models(vehicle, options.kind, load, options.method);
+    let gain_l = gain_at(&models_l, options)?;
+    let jacobians = jacobian::secant(
+        &no_load,
+        &mass_point(&models_l, &gain_l.k),
+        models0.params.mv,
+        load,
+    );
+    let loads: Vec<f64> = (0..=ACCURACY_STEPS)
+        .map(|i| i as f64 * ACCURACY_MAX_LOAD_KG / ACCURACY_STEPS as f64)
+        .collect();
+    let jacobian_accuracy = jacobian::accuracy(&jacobians, &no_load, &loads, |l| {
+        let m = models(vehicle, options.kind, l, options.method);
+        let g = gain_at(&m, options)?;
+        Ok::<_, DesignError>(mass_point(&m, &g.k))
+    })?;
+    Ok(Design {
+        vehicle: vehicle.clone(),
+        options: options.clone(),
+        models: models0,
+        gain,
+        jacobians,
+        jacobian_accuracy,
+        rls: RlsModel::new(vehicle),
+    })
+}
+
+/// Default Q format of each calibration entry (before overrides).
+pub fn default_format(entry: &str) -> QFormat {
+    let small = [
+        "units.rad_s_per_rpm",
+        "units.vehicle_mps_per_motor_rpm",
+        "units.nm_per_fw_torque",
+        "backlash_switch.damping_over_stiffness_s",
+        "mass_correction.inv_model_mass_no_load",
+    ];
+    if small.contains(&entry) {
+        return FINE_FORMAT;
+    }
+    let large = [
+        "mass_correction.vehicle_mass_no_load_kg",
+        "mass_correction.model_mass_no_load_kg",
+        "mass_correction.jacobian_load_kg",
+        "rls.mass_per_inertia",
+        "rls.mass_unloaded_kg",
+        "rls.select_delta_kg",
+    ];
+    if entry.starts_with("units.") || large.contains(&entry) {
+        return DEFAULT_FORMAT;
+    }
+    if entry.starts_with("rls.") {
+        return RLS_FORMAT;
+    }
+    KF_FORMAT
+}
+
+/// Every calibration entry name (whose format `--format` can override), in
+/// file order; the same for every model.
+pub const ENTRY_NAMES: &[&str] = &[
+    "units.rpm_per_rad_s",
+    "units.rad_s_per_rpm",
+    "units.motor_rpm_per_vehicle_mps",
+    "units.vehicle_mps_per_motor_rpm",
+    "units.motor_rpm_per_axle_rad_s",
+    "units.fw_torque_per_nm",
+    "units.fw_torque_per_wheel_n",
+    "units.nm_per_fw_torque",
+    "backlash_switch.half_gap_rpm_s",
+    "backlash_switch.damping_over_stiffness_s",
+    "stiction.max_stationary_fw",
+    "stiction.max_moving_fw",
+    "stiction.stationary_per_kg_fw",
+    "stiction.moving_per_kg_fw",
+    "kf.c",
+    "kf.contact.a_d_1ms",
+    "kf.contact.b_d_1ms",
+    "kf.contact.a_d_5ms",
+    "kf.contact.b_d_5ms",
+    "kf.backlash.a_d_1ms",
+    "kf.backlash.b_d_1ms",
+    "kf.backlash.a_d_5ms",
+    "kf.backlash.b_d_5ms",
+    "kf.gain.k",
+    "kf.gain.k_per_step",
+    "mass_correction.vehicle_mass_no_load_kg",
+    "mass_correction.model_mass_no_load_kg",
+    "mass_correction.inv_model_mass_no_load",
+    "mass_correction.jacobian_load_kg",
+    "mass_correction.j_a_d_contact",
+    "mass_correction.j_a_d_backlash",
+    "mass_correction.j_b_d",
+    "mass_correction.j_k",
+    "rls.forgetting",
+    "rls.inv_forgetting",
+    "rls.p_initial",
+    "rls.theta_unloaded",
+    "rls.j_total_unloaded_kgm2",
+    "rls.j_axle_kgm2",
+    "rls.mass_per_inertia",
+    "rls.b_total_nm_per_rad_s",
+    "rls.stiction_torque_per_kg",
+    "rls.mass_unloaded_kg",
+    "rls.enable_min_torque_nm",
+    "rls.enable_min_accel_rad_s2",
+    "rls.select_delta_kg",
+    "rls.prefilter.b0",
+    "rls.prefilter.b1",
+    "rls.prefilter.b2",
+    "rls.prefilter.a1",
+    "rls.prefilter.a2",
+];
+
+/// RLS constants that are drivebench's choices (the thesis gives no value).
+pub mod rls_choices {
+    /// Initial covariance P₀ (Θ² per (Nm)⁻²…): one.
+    pub const P_INITIAL: f64 = 1.0;
+    /// Enable threshold on |filtered torque|, Nm (10 % of peak).
+    pub const ENABLE_MIN_TORQUE_NM: f64 = 5.0;
+    /// Enable threshold on |filtered acceleration|, rad/s² (~190 rpm/s).
+    pub const ENABLE_MIN_ACCEL_RAD_S2: f64 = 20.0;
+}
+
+/// 2nd-order Butterworth low-pass by the bilinear transform with
+/// pre-warping: (b0, b1, b2, a1, a2).
+pub fn butterworth2(cutoff_hz: f64, ts: f64) -> (f64, f64, f64, f64, f64) {
+    let k = (PI * cutoff_hz * ts).tan();
+    let s2 = std::f64::consts::SQRT_2;
+    let norm = 1.0 / (1.0 + s2 * k + k * k);
+    let b0 = k * k * norm;
+    (
+        b0,
+        2.0 * b0,
+        b0,
+        2.0 * (k * k - 1.0) * norm,
+        (1.0 - s2 * k + k * k) * norm,
+    )
+}
+
+impl Design {
+    fn format(&self, entry: &str) -> QFormat {
+        self.options
+            .format_overrides
+            .get(entry)
+            .copied()
+            .unwrap_or_else(|| default_format(entry))
+    }
+
+    fn scalar(&self, entry: &str, value: f64) -> Result<QScalar, EntryError> {
+        QScalar::new(entry, value, self.format(entry))
+    }
+
+    fn matrix(&self, entry: &str, m: &DMatrix<f64>) -> Result<QMatrix, EntryError> {
+        QMatrix::new(entry, &to_rows(m), self.format(entry))
+    }
+
+    /// The quantised calibration; `vehicle_file` is recorded as given.
+    pub fn calibration(&self) -> Result<Calibration, EntryError> {
+        let o = &self.options;
+        let p = &self.models.params;
+        let v = &self.vehicle.vehicle;
+        let meta = cal::Meta {
+            schema_version: cal::SCHEMA_VERSION,
+            drivebench_version: env!("CARGO_PKG_VERSION").to_string(),
+            vehicle_file: self.vehicle.file.display().to_string(),
+            vehicle_name: v.name.clone(),
+            model: o.kind,
+            q_source: o.q.source.clone(),
+            r_source: o.r.source.clone(),
+            gain_rate: o.gain_rate,
+            discretisation: o.method.name().to_string(),
+            taylor_order: o.method.order(),
+            estimator_period_s: TS_1MS,
+            correction_period_s: TS_5MS,
+            format_overrides: o
+                .format_overrides
+                .iter()
+                .map(|(k, f)| (k.clone(), f.to_string()))
+                .collect(),
+        };
+        let units = cal::Units {
+            rpm_per_rad_s: self.scalar("units.rpm_per_rad_s", units::RPM_PER_RAD_S)?,
+            rad_s_per_rpm: self.scalar("units.rad_s_per_rpm", 1.0 / units::RPM_PER_RAD_S)?,
+            motor_rpm_per_vehicle_mps: self.scalar(
+                "units.motor_rpm_per_vehicle_mps",
+                units::motor_rpm_per_vehicle_mps(p),
+            )?,
+            vehicle_mps_per_motor_rpm: self.scalar(
+                "units.vehicle_mps_per_motor_rpm",
+                1.0 / units::motor_rpm_per_vehicle_mps(p),
+            )?,
+            motor_rpm_per_axle_rad_s: self.scalar(
+                "units.motor_rpm_per_axle_rad_s",
+                units::motor_rpm_per_axle_rad_s(p),
+            )?,
+            fw_torque_per_nm: self.scalar("units.fw_torque_per_nm", units::FW_TORQUE_PER_NM)?,
+            fw_torque_per_wheel_n: self.scalar(
+                "units.fw_torque_per_wheel_n",
+                units::fw_torque_per_wheel_n(p),
+            )?,
+            nm_per_fw_torque: self
+                .scalar("units.nm_per_fw_torque", 1.0 / units::FW_TORQUE_PER_NM)?,
+        };
+        let backlash_switch = cal::BacklashSwitch {
+            half_gap_rpm_s: self.scalar(
+                "backlash_switch.half_gap_rpm_s",
+                self.vehicle.vehicle.backlash_rad_at_motor() / 2.0 * units::RPM_PER_RAD_S,
+            )?,
+            damping_over_stiffness_s: self
+                .scalar("backlash_switch.damping_over_stiffness_s", p.cg / p.kg)?,
+        };
+        let fw_per_n = units::fw_torque_per_wheel_n(p);
+        let m_body = self.vehicle.body_mass_no_load_kg();
+        let cr0 = v.rolling.cr0;
+        let cr0_moving = cr0 * v.rolling.cr0_moving_scaler;
+        let stiction = cal::Stiction {
+            max_stationary_fw: self
+                .scalar("stiction.max_stationary_fw", cr0 * m_body * G * fw_per_n)?,
+            max_moving_fw: self
+                .scalar("stiction.max_moving_fw", cr0_moving * m_body * G * fw_per_n)?,
+            stationary_per_kg_fw: self
+                .scalar("stiction.stationary_per_kg_fw", cr0 * G * fw_per_n)?,
+            moving_per_kg_fw: self
+                .scalar("stiction.moving_per_kg_fw", cr0_moving * G * fw_per_n)?,
+        };
+        let mode = |name: &str, m: &ModeModel| -> Result<cal::ModeMatrices, EntryError> {
+            Ok(cal::ModeMatrices {
+                a_d_1ms: self.matrix(&format!("kf.{name}.a_d_1ms"), &m.d1.a)?,
+                b_d_1ms: self.matrix(&format!("kf.{name}.b_d_1ms"), &m.d1.b)?,
+                a_d_5ms: self.matrix(&format!("kf.{name}.a_d_5ms"), &m.d5.a)?,
+                b_d_5ms: self.matrix(&format!("kf.{name}.b_d_5ms"), &m.d5.b)?,
+            })
+        };
+        let steps = (TS_5MS / TS_1MS).round() as u32;
+        let g = &self.gain;
+        let kf = cal::KalmanCalibration {
+            states: model::state_names(o.kind),
+            inputs: model::input_names(),
+            outputs: model::output_names(o.kind),
+            c: self.matrix("kf.c", &self.models.contact.continuous.c)?,
+            contact: mode("contact", &self.models.contact)?,
+            backlash: mode("backlash", &self.models.backlash)?,
+            gain: cal::Gain {
+                rate: o.gain_rate,
+                correction_steps: steps,
+                k: self.matrix("kf.gain.k", &g.k)?,
+                k_per_step: self.matrix("kf.gain.k_per_step", &(&g.k / steps as f64))?,
+                q_diag: o.q.matrix.diagonal().iter().copied().collect(),
+                r_diag: o.r.matrix.diagonal().iter().copied().collect(),
+                error_dynamics_spectral_radius: g.spectral_radius,
+                unobservable_marginal_modes: g.unobservable_marginal.clone(),
+            },
+        };
+        let j = &self.jacobians;
+        let mass_correction = cal::MassCorrection {
+            vehicle_mass_no_load_kg: self
+                .scalar("mass_correction.vehicle_mass_no_load_kg", m_body)?,
+            model_mass_no_load_kg: self.scalar("mass_correction.model_mass_no_load_kg", p.mv)?,
+            inv_model_mass_no_load: self
+                .scalar("mass_correction.inv_model_mass_no_load", 1.0 / p.mv)?,
+            jacobian_load_kg: self.scalar("mass_correction.jacobian_load_kg", j.load)?,
+            j_a_d_contact: self.matrix("mass_correction.j_a_d_contact", &j.a_contact)?,
+            j_a_d_backlash: self.matrix("mass_correction.j_a_d_backlash", &j.a_backlash)?,
+            j_b_d: self.matrix("mass_correction.j_b_d", &j.b)?,
+            j_k: self.matrix("mass_correction.j_k", &j.k)?,
+            worst_relative_error: self
+                .jacobian_accuracy
+                .iter()
+                .map(|w| (w.matrix.clone(), w.rel_error))
+                .collect(),
+        };
+        let r = &self.rls;
+        let (b0, b1, b2, a1, a2) = butterworth2(10.0, TS_5MS);
+        let rls = cal::Rls {
+            period_s: TS_5MS,
+            forgetting: self.scalar("rls.forgetting", 0.98)?,
+            inv_forgetting: self.scalar("rls.inv_forgetting", 1.0 / 0.98)?,
+            p_initial: self.scalar("rls.p_initial", rls_choices::P_INITIAL)?,
+            theta_unloaded: self.scalar("rls.theta_unloaded", 1.0 / r.j_total_no_load)?,
+            j_total_unloaded_kgm2: self.scalar("rls.j_total_unloaded_kgm2", r.j_total_no_load)?,
+            j_axle_kgm2: self.scalar("rls.j_axle_kgm2", r.j_axle)?,
+            mass_per_inertia: self.scalar("rls.mass_per_inertia", r.mass_per_inertia)?,
+            b_total_nm_per_rad_s: self.scalar("rls.b_total_nm_per_rad_s", r.b_total)?,
+            stiction_torque_per_kg: self
+                .scalar("rls.stiction_torque_per_kg", r.stiction_torque_per_kg)?,
+            mass_unloaded_kg: self.scalar("rls.mass_unloaded_kg", r.mass_no_load)?,
+            enable_min_torque_nm: self.scalar(
+                "rls.enable_min_torque_nm",
+                rls_choices::ENABLE_MIN_TORQUE_NM,
+            )?,
+            enable_min_accel_rad_s2: self.scalar(
+                "rls.enable_min_accel_rad_s2",
+                rls_choices::ENABLE_MIN_ACCEL_RAD_S2,
+            )?,
+            select_delta_kg: self.scalar("rls.select_delta_kg", 10.0)?,
+            select_samples: 20,
+            reset_stationary_s: 2.0,
+            reset_stationary_iterations: (2.0 / TS_5MS).round() as u32,
+            prefilter: Biquad {
+                cutoff_hz: 10.0,
+                sample_period_s: TS_5MS,
+                b0: self.scalar("rls.prefilter.b0", b0)?,
+                b1: self.scalar("rls.prefilter.b1", b1)?,
+                b2: self.scalar("rls.prefilter.b2", b2)?,
+                a1: self.scalar("rls.prefilter.a1", a1)?,
+                a2: self.scalar("rls.prefilter.a2", a2)?,
+            },
+        };
+        let c = Calibration {
+            meta,
+            units,
+            backlash_switch,
+            stiction,
+            kf,
+            mass_correction,
+            rls,
+        };
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The design in machine-readable form (`--json`), f64, firmware units.
+    pub fn to_json(&self) -> serde_json::Value {
+        #[derive(Serialize)]
+        struct Mode<'a> {
+            a_d_1ms: Vec<Vec<f64>>,
+            b_d_1ms: Vec<Vec<f64>>,
+            a_d_5ms: Vec<Vec<f64>>,
+            b_d_5ms: Vec<Vec<f64>>,
+            c: Vec<Vec<f64>>,
+            a_continuous: Vec<Vec<f64>>,
+            b_continuous: Vec<Vec<f64>>,
+            taylor_vs_expm_max_diff: [f64; 4],
+            #[serde(skip_serializing_if = "Option::is_none")]
+            k: Option<&'a Vec<Vec<f64>>>,
+        }
+        let k = to_rows(&self.gain.k);
+        let mode = |m: &ModeModel, k: Option<&'_ Vec<Vec<f64>>>| {
+            serde_json::to_value(Mode {
+                a_d_1ms: to_rows(&m.d1.a),
+                b_d_1ms: to_rows(&m.d1.b),
+                a_d_5ms: to_rows(&m.d5.a),
+                b_d_5ms: to_rows(&m.d5.b),
+                c: to_rows(&m.continuous.c),
+                a_continuous: to_rows(&m.continuous.a),
+                b_continuous: to_rows(&m.continuous.b),
+                taylor_vs_expm_max_diff: [
+                    m.vs_expm_1ms.0,
+                    m.vs_expm_1ms.1,
+                    m.vs_expm_5ms.0,
+                    m.vs_expm_5ms.1,
+                ],
+                k,
+            })
+            .unwrap_or(serde_json::Value::Null)
+        };
+        let zero_k = to_rows(&(&self.gain.k * 0.0));
+        let eig =
+            |v: &[Complex<f64>]| -> Vec<[f64; 2]> { v.iter().map(|c| [c.re, c.im]).collect() };
+        serde_json::json!({
+            "model": self.options.kind.name(),
+            "vehicle_file": self.vehicle.file.display().to_string(),
+            "units": "speeds motor rpm, positions motor rpm·s, torques/forces 0.01 Nm at the motor",
+            "gain_rate": self.options.gain_rate.name(),
+            "discretisation": { "method": self.options.method.name(), "order": self.options.method.order() },
+            "q": to_rows(&self.options.q.matrix),
+            "r": to_rows(&self.options.r.matrix),
+            "q_source": self.options.q.source,
+            "r_source": self.options.r.source,
+            "modes": {
+                "contact": mode(&self.models.contact, Some(&k)),
+                "backlash": mode(&self.models.backlash, Some(&zero_k)),
+            },
+            "gain": {
+                "k": k,
+                "dare_residual": self.gain.residual,
+                "iterations": self.gain.iterations,
+                "error_dynamics": "(I - K C) A",
+                "error_eigenvalues": eig(&self.gain.error_eigenvalues),
+                "spectral_radius": self.gain.spectral_radius,
+                "unobservable_marginal_modes": self.gain.unobservable_marginal,
+            },
+            "jacobians": {
+                "wrt": "1/m_v",
+                "model_mass_no_load_kg": self.jacobians.mass_no_load,
+                "load_kg": self.jacobians.load,
+                "j_a_d_contact": to_rows(&self.jacobians.a_contact),
+                "j_a_d_backlash": to_rows(&self.jacobians.a_backlash),
+                "j_b_d": to_rows(&self.jacobians.b),
+                "j_k": to_rows(&self.jacobians.k),
+                "accuracy_0_to_750kg": self.jacobian_accuracy,
+            },
+        })
+    }
+}
