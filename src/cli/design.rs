@@ -393,7 +393,12 @@ pub fn run(args: Args) -> CmdResult {
         &args.formats,
     )?;
     let design = build::design(&vehicle, &opts)?;
-    let cal = design.calibration()?;
+    let cal = design.calibration().map_err(|e| {
+        BadInput(format!(
+            "{}: {kind} calibration (the design's constants in their Q formats): {e}",
+            args.vehicle.display()
+        ))
+    })?;
     let text = summary(&design, &cal);
     if args.json {
         let mut json = design.to_json();
@@ -420,4 +425,42 @@ pub fn run(args: Args) -> CmdResult {
         println!("{msg}");
     }
     Ok(Outcome::Success)
+}
+
+/// Re-runs the design a calibration's metadata records (vehicle file, model,
+/// Q/R sources, gain rate, discretisation, format overrides): the check that
+/// a shipped calibration is what the code generates.
+pub fn regenerate(
+    meta: &crate::design::calibration::Meta,
+) -> Result<crate::design::calibration::Calibration, BadInput> {
+    let vehicle = DesignVehicle::load(Path::new(&meta.vehicle_file))?;
+    let source = |s: &str| -> Result<String, BadInput> {
+        s.strip_prefix("preset:")
+            .or_else(|| s.strip_prefix("file:"))
+            .map(str::to_string)
+            .ok_or_else(|| BadInput(format!("noise source `{s}` is neither preset: nor file:")))
+    };
+    let q = source(&meta.q_source)?;
+    let r_path = meta.r_source.strip_prefix("file:").map(PathBuf::from);
+    let method = match (meta.discretisation.as_str(), meta.taylor_order) {
+        ("expm", _) => Method::Expm,
+        ("taylor", order) => Method::Taylor { order },
+        (other, _) => return Err(BadInput(format!("unknown discretisation `{other}`"))),
+    };
+    let formats: Vec<String> = meta
+        .format_overrides
+        .iter()
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect();
+    let opts = options(
+        meta.model,
+        Some(&q),
+        r_path.as_deref(),
+        meta.gain_rate,
+        method,
+        Detectability::AllowMarginal,
+        &formats,
+    )?;
+    let design = build::design(&vehicle, &opts)?;
+    Ok(design.calibration()?)
 }

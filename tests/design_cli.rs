@@ -1,0 +1,275 @@
+//! `drivebench design` through the real binary: success, and bad input
+//! (exit 2, an error naming the matrix, entry or key, nothing written).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use drivebench::design::calibration::Calibration;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_drivebench"))
+}
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("drivebench-design-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn design(args: &[&str], out: &Path) -> Output {
+    bin()
+        .arg("design")
+        .args(args)
+        .arg("-o")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// exit 2, an error on stderr containing every `needle`, no output file.
+fn assert_bad_input(o: &Output, out: &Path, needles: &[&str]) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "stderr: {err}");
+    assert!(err.starts_with("drivebench: error:"), "{err}");
+    for n in needles {
+        assert!(err.contains(n), "`{n}` not in: {err}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!out.exists(), "{} was written", out.display());
+}
+
+#[test]
+fn writes_a_loadable_calibration_and_json() {
+    let d = tmp_dir("ok");
+    let out = d.join("kf5.toml");
+    let o = design(
+        &[
+            "data/vehicles/thesis-appendix.toml",
+            "--model",
+            "kf5",
+            "--json",
+        ],
+        &out,
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let cal = Calibration::load(&out).unwrap();
+    assert_eq!(cal.meta.model.name(), "kf5");
+    assert_eq!(cal.meta.gain_rate.name(), "1ms");
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let a = &json["modes"]["contact"]["a_d_1ms"];
+    assert_eq!(a.as_array().unwrap().len(), 5);
+    // the JSON and the calibration carry the same design
+    let a00 = a[0][0].as_f64().unwrap();
+    assert_eq!(a00, cal.kf.contact.a_d_1ms.value[0][0]);
+    for key in ["a_d_5ms", "b_d_1ms", "b_d_5ms", "c", "k"] {
+        assert!(json["modes"]["backlash"][key].is_array(), "{key}");
+    }
+    for key in ["j_a_d_contact", "j_a_d_backlash", "j_b_d", "j_k"] {
+        assert!(json["jacobians"][key].is_array(), "{key}");
+    }
+    assert!(json["q"].is_array() && json["r"].is_array());
+    let summary = stderr(&o);
+    assert!(
+        summary.contains("eigenvalues") && summary.contains("quantisation"),
+        "{summary}"
+    );
+
+    // 5 ms gain, expm, kf4 and kf6 also design; the rate is recorded
+    let out5 = d.join("kf4.toml");
+    let o = design(
+        &[
+            "data/vehicles/thesis.toml",
+            "--model",
+            "kf4",
+            "--gain-rate",
+            "5ms",
+            "--discretisation",
+            "expm",
+        ],
+        &out5,
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let cal = Calibration::load(&out5).unwrap();
+    assert_eq!(cal.meta.gain_rate.name(), "5ms");
+    assert_eq!(cal.meta.discretisation, "expm");
+    let o = design(
+        &["data/vehicles/thesis.toml", "--model", "kf6"],
+        &d.join("kf6.toml"),
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+}
+
+#[test]
+fn not_detectable_is_an_error() {
+    let d = tmp_dir("detect");
+    let out = d.join("c.toml");
+    let o = design(
+        &[
+            "data/vehicles/thesis-appendix.toml",
+            "--model",
+            "kf5",
+            "--strict-detectability",
+        ],
+        &out,
+    );
+    assert_bad_input(
+        &o,
+        &out,
+        &[
+            "kf5 contact-mode gain",
+            "(A, C) is not detectable",
+            "on the unit circle",
+        ],
+    );
+}
+
+#[test]
+fn r_not_positive_definite() {
+    let d = tmp_dir("r");
+    let r = d.join("r.toml");
+    std::fs::write(&r, "r_diag = [0.5, 0.0]\n").unwrap();
+    let out = d.join("c.toml");
+    let o = design(
+        &[
+            "data/vehicles/thesis.toml",
+            "--model",
+            "kf5",
+            "--r",
+            r.to_str().unwrap(),
+        ],
+        &out,
+    );
+    assert_bad_input(&o, &out, &["R is not positive definite", "R[1][1] = 0"]);
+    // wrong size names the key
+    std::fs::write(&r, "r_diag = [0.5]\n").unwrap();
+    let o = design(
+        &[
+            "data/vehicles/thesis.toml",
+            "--model",
+            "kf5",
+            "--r",
+            r.to_str().unwrap(),
+        ],
+        &out,
+    );
+    assert_bad_input(&o, &out, &["r_diag", "has 1 entries, the model needs 2"]);
+}
+
+#[test]
+fn q_negative_diagonal() {
+    let d = tmp_dir("q");
+    let q = d.join("q.toml");
+    std::fs::write(
+        &q,
+        "q_diag = [8.698e-5, 0.0881, -2.758e-4, 0.177, 8.995e-6]\n",
+    )
+    .unwrap();
+    let out = d.join("c.toml");
+    let o = design(
+        &[
+            "data/vehicles/thesis.toml",
+            "--model",
+            "kf5",
+            "--q",
+            q.to_str().unwrap(),
+        ],
+        &out,
+    );
+    assert_bad_input(&o, &out, &["Q[2][2] = -0.0002758 is negative", "q.toml"]);
+    let o = design(
+        &[
+            "data/vehicles/thesis.toml",
+            "--model",
+            "kf5",
+            "--q",
+            "genetic_algorthm",
+        ],
+        &out,
+    );
+    assert_bad_input(&o, &out, &["neither a kf5 preset", "genetic_algorithm"]);
+}
+
+#[test]
+fn constant_overflowing_its_format() {
+    let d = tmp_dir("overflow");
+    let out = d.join("c.toml");
+    // a declared format too narrow for A_d-co[1][0] = -8.1
+    let o = design(
+        &[
+            "data/vehicles/thesis.toml",
+            "--model",
+            "kf5",
+            "--format",
+            "kf.contact.a_d_1ms=I2Q30",
+        ],
+        &out,
+    );
+    assert_bad_input(
+        &o,
+        &out,
+        &["kf.contact.a_d_1ms[1][0]", "does not fit I2Q30"],
+    );
+    // a 30 t hauler: its stiction force at the motor, C_r0 m g r/n = 8857
+    // (0.01 Nm), overflows the ±8192 of I14Q18
+    let text = std::fs::read_to_string("data/vehicles/thesis.toml")
+        .unwrap()
+        .replace("unloaded_mass_kg = 482.5", "unloaded_mass_kg = 30000.0");
+    let v = d.join("hauler.toml");
+    std::fs::write(&v, text).unwrap();
+    let o = design(&[v.to_str().unwrap(), "--model", "kf5"], &out);
+    assert_bad_input(
+        &o,
+        &out,
+        &["stiction.max_stationary_fw", "does not fit I14Q18"],
+    );
+    let o = design(
+        &[
+            "data/vehicles/thesis.toml",
+            "--model",
+            "kf5",
+            "--format",
+            "kf.gain.kk=I20Q12",
+        ],
+        &out,
+    );
+    assert_bad_input(&o, &out, &["`kf.gain.kk` is not a calibration entry"]);
+}
+
+#[test]
+fn vehicle_missing_a_parameter() {
+    let d = tmp_dir("vehicle");
+    let text = std::fs::read_to_string("data/vehicles/thesis-appendix.toml").unwrap();
+    let out = d.join("c.toml");
+    let v = d.join("v.toml");
+    std::fs::write(&v, text.replace("gear_ratio = 12.28", "")).unwrap();
+    let o = design(&[v.to_str().unwrap(), "--model", "kf5"], &out);
+    assert_bad_input(&o, &out, &["v.toml", "gear_ratio"]);
+    std::fs::write(&v, text.replace("vehicle_mass_kg = 529.0", "")).unwrap();
+    let o = design(&[v.to_str().unwrap(), "--model", "kf5"], &out);
+    assert_bad_input(&o, &out, &["v.toml", "vehicle_mass_kg"]);
+    let o = design(&["no/such/vehicle.toml", "--model", "kf5"], &out);
+    assert_bad_input(&o, &out, &["no/such/vehicle.toml", "cannot read"]);
+}
+
+#[test]
+fn failed_design_leaves_the_old_file() {
+    let d = tmp_dir("keep");
+    let out = d.join("c.toml");
+    std::fs::write(&out, "old").unwrap();
+    let o = design(
+        &[
+            "data/vehicles/thesis.toml",
+            "--model",
+            "kf5",
+            "--strict-detectability",
+        ],
+        &out,
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "old");
+}
