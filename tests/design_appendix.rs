@@ -155,8 +155,9 @@ fn k_ga_rows_1_2_4_from_the_1ms_dare() {
     assert!(e.abs() > 0.1, "{e}");
 }
 
-/// The Jacobian correction is accurate over 0–750 kg (Figs. 6.25–6.28 show
-/// errors of a few % at the extremes; the inverse-mass secant does better).
+/// The Jacobian correction over 0–750 kg: a few % at 750 kg, like Figs.
+/// 6.25–6.28 (the matrices are linear in 1/m_v, the correction is in
+/// 1/m_body), exact at 0 and 250 kg.
 #[test]
 fn jacobian_accuracy_over_the_load_range() {
     let v = appendix_vehicle();
@@ -175,10 +176,10 @@ fn jacobian_accuracy_over_the_load_range() {
             .unwrap()
             .rel_error
     };
-    assert!(by("a_d_contact") < 1e-3);
-    assert!(by("a_d_backlash") < 1e-6);
-    assert!(by("b_d") < 1e-3);
-    assert!(by("k") < 0.05);
+    assert!(by("a_d_contact") < 0.05);
+    assert!(by("a_d_backlash") < 1e-5);
+    assert!(by("b_d") < 0.05);
+    assert!(by("k") < 0.06);
     // the secant is exact at the two design points: at +250 kg the corrected
     // A_d equals the designed one
     let m250 = models(&v, ModelKind::Kf5, 250.0, Method::THESIS);
@@ -190,10 +191,28 @@ fn jacobian_accuracy_over_the_load_range() {
     };
     let c = d.jacobians.correct(&no_load, 250.0);
     assert!((&c.a_contact - &m250.contact.d1.a).abs().max() < 1e-12);
-    // sign and size against A.17: J_A_d-co[3][0] is positive, O(100)
+    // against A.17 and A.19 (independent data): the entries set by the
+    // stiffness and the mass — vehicle rows 3 and 4, the θ_m, d_v, θ_bl
+    // columns of J_A_d-co and the F_stic column of J_B_d — agree within 1 %
+    // when the Jacobian is taken in 1/(body mass), as here. (The damping and
+    // motor-side entries do not: with c_g = 9.6 instead of 25.13 every entry
+    // of A.17 but the v_v column and all of A.19 agree within 0.2 %, so the
+    // thesis evidently computed its Jacobians with the GA damping of Table
+    // 5.2, not with the parameters behind A.1.)
     let ap = appendix(ModelKind::Kf5).unwrap();
-    let j = &d.jacobians.a_contact;
-    let jt = ap.j_a_d_contact.unwrap();
-    eprintln!("J_A_d-co[3][0] {} vs A.17 {}", j[(3, 0)], jt[3][0]);
-    assert!(j[(3, 0)] > 0.0 && (j[(3, 0)] / jt[3][0]).log10().abs() < 0.2);
+    let ja = ap.j_a_d_contact.unwrap();
+    let jb = ap.j_b_d.unwrap();
+    for i in [2, 3] {
+        for j in [0, 2, 4] {
+            let e = (d.jacobians.a_contact[(i, j)] - ja[i][j]) / ja[i][j];
+            eprintln!(
+                "J_A_d-co[{i}][{j}] {:.4e} vs A.17 {:.4e}",
+                d.jacobians.a_contact[(i, j)],
+                ja[i][j]
+            );
+            assert!(e.abs() < 0.01, "J_A_d-co[{i}][{j}]: {e}");
+        }
+        let e = (d.jacobians.b[(i, 1)] - jb[i][1]) / jb[i][1];
+        assert!(e.abs() < 0.01, "J_B_d[{i}][1]: {e}");
+    }
 }
