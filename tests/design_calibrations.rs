@@ -86,3 +86,34 @@ fn tampered_calibrations_are_rejected_naming_the_entry() {
         "{err}"
     );
 }
+
+#[test]
+fn calibration_round_trips_through_its_text() {
+    for file in SHIPPED {
+        let cal = Calibration::load(Path::new(file)).unwrap();
+        let text = cal.to_toml_string().unwrap();
+        let back = Calibration::from_toml_str(&text, Path::new(file)).unwrap();
+        assert_eq!(back, cal, "{file}");
+    }
+}
+
+#[test]
+fn firmware_constants_in_firmware_units() {
+    let cal = Calibration::load(Path::new(SHIPPED[0])).unwrap();
+    // 20° of backlash at the motor: half of it is 10° = 10/6 rpm·s
+    // (1 rpm·s = 6°)
+    assert!((cal.backlash_switch.half_gap_rpm_s.value - 10.0 / 6.0).abs() < 1e-12);
+    // 1 rpm = 2π/60 rad/s
+    let rad = cal.units.rad_s_per_rpm.represented();
+    assert!((rad - std::f64::consts::TAU / 60.0).abs() < 1e-9);
+    // selection rule and reset (§6.3.2, §6.3.4)
+    assert_eq!(cal.rls.select_samples, 20);
+    assert_eq!(cal.rls.select_delta_kg.value, 10.0);
+    assert_eq!(cal.rls.reset_stationary_iterations, 400);
+    assert_eq!(cal.rls.forgetting.format.to_string(), "I9Q23");
+    assert_eq!(cal.kf.gain.correction_steps, 5);
+    // the mass the RLS would report for the unloaded Θ is the body mass
+    let j = 1.0 / cal.rls.theta_unloaded.value;
+    let m = (j - cal.rls.j_axle_kgm2.value) * cal.rls.mass_per_inertia.value;
+    assert!((m - 482.5).abs() < 1e-6, "{m}");
+}

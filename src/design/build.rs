@@ -574,3 +574,37 @@ impl Design {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// |H(e^{jωT})| of the pre-filter: 1 at DC, 1/√2 at the 10 Hz cut-off,
+    /// falling 40 dB/decade above.
+    #[test]
+    fn butterworth_prefilter_response() {
+        let ts = TS_5MS;
+        let (b0, b1, b2, a1, a2) = butterworth2(10.0, ts);
+        let gain = |f: f64| {
+            let w = 2.0 * PI * f * ts;
+            let z1 = Complex::new(w.cos(), -w.sin());
+            let z2 = z1 * z1;
+            ((z1 * b1 + z2 * b2 + b0) / (z1 * a1 + z2 * a2 + 1.0)).norm()
+        };
+        assert!((gain(0.0) - 1.0).abs() < 1e-12);
+        assert!((gain(10.0) - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12);
+        assert!(gain(40.0) < 0.1);
+    }
+
+    #[test]
+    fn default_formats_follow_the_thesis() {
+        assert_eq!(default_format("kf.contact.a_d_1ms").to_string(), "I14Q18");
+        assert_eq!(default_format("kf.gain.k").to_string(), "I14Q18");
+        assert_eq!(default_format("rls.forgetting").to_string(), "I9Q23");
+        assert_eq!(
+            default_format("rls.stiction_torque_per_kg").to_string(),
+            "I9Q23"
+        );
+        assert_eq!(default_format("rls.mass_per_inertia").to_string(), "I16Q16");
+    }
+}

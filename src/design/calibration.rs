@@ -924,6 +924,22 @@ pub fn differing_entries(a: &Calibration, b: &Calibration) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Any value in range quantises to within half an LSB, survives a
+        /// trip through TOML bit for bit, and validates.
+        #[test]
+        fn quantisation_round_trips(x in -8192.0f64..8191.9999, q in 1u32..=30) {
+            let f = QFormat::new(q).unwrap();
+            let x = x.clamp(f.min_value(), f.max_value());
+            let s = QScalar::new("x", x, f).unwrap();
+            prop_assert!((s.represented() - x).abs() <= f.resolution() / 2.0);
+            let back: QScalar = toml::from_str(&toml::to_string(&s).unwrap()).unwrap();
+            prop_assert_eq!(&back, &s);
+            back.validate("x").unwrap();
+        }
+    }
 
     #[test]
     fn scalar_round_trips_and_checks_raw() {
