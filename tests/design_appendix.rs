@@ -155,9 +155,9 @@ fn k_ga_rows_1_2_4_from_the_1ms_dare() {
     assert!(e.abs() > 0.1, "{e}");
 }
 
-/// The Jacobian correction over 0–750 kg: a few % at 750 kg, like Figs.
-/// 6.25–6.28 (the matrices are linear in 1/m_v, the correction is in
-/// 1/m_body), exact at 0 and 250 kg.
+/// The Jacobian correction is accurate over 0–750 kg (Figs. 6.25–6.28 show
+/// errors of a few % at the extremes, as a secant in 1/m_body gives; the
+/// secant in 1/m_v, which the matrices are nearly linear in, does better).
 #[test]
 fn jacobian_accuracy_over_the_load_range() {
     let v = appendix_vehicle();
@@ -176,10 +176,10 @@ fn jacobian_accuracy_over_the_load_range() {
             .unwrap()
             .rel_error
     };
-    assert!(by("a_d_contact") < 0.05);
-    assert!(by("a_d_backlash") < 1e-5);
-    assert!(by("b_d") < 0.05);
-    assert!(by("k") < 0.06);
+    assert!(by("a_d_contact") < 1e-3);
+    assert!(by("a_d_backlash") < 1e-6);
+    assert!(by("b_d") < 1e-3);
+    assert!(by("k") < 0.05);
     // the secant is exact at the two design points: at +250 kg the corrected
     // A_d equals the designed one
     let m250 = models(&v, ModelKind::Kf5, 250.0, Method::THESIS);
@@ -191,28 +191,32 @@ fn jacobian_accuracy_over_the_load_range() {
     };
     let c = d.jacobians.correct(&no_load, 250.0);
     assert!((&c.a_contact - &m250.contact.d1.a).abs().max() < 1e-12);
-    // against A.17 and A.19 (independent data): the entries set by the
-    // stiffness and the mass — vehicle rows 3 and 4, the θ_m, d_v, θ_bl
-    // columns of J_A_d-co and the F_stic column of J_B_d — agree within 1 %
-    // when the Jacobian is taken in 1/(body mass), as here. (The damping and
-    // motor-side entries do not: with c_g = 9.6 instead of 25.13 every entry
-    // of A.17 but the v_v column and all of A.19 agree within 0.2 %, so the
-    // thesis evidently computed its Jacobians with the GA damping of Table
-    // 5.2, not with the parameters behind A.1.)
+    // against A.17 and A.19 (independent data). The thesis' values are
+    // secants in 1/(body mass) (482.5 kg), not in 1/m_v: converting ours,
+    // J_body = J_v · Δ(1/m_v)/Δ(1/m_body) over the same +250 kg, the entries
+    // set by the stiffness and the mass — vehicle rows 3 and 4, the θ_m, d_v
+    // and θ_bl columns of J_A_d-co, and the F_stic column of J_B_d — agree
+    // within 1 %. (The damping and motor-side entries do not; with
+    // c_g = 9.6 instead of 25.13, all of A.19 and A.17 but its v_v column
+    // agree within 0.2 %: the thesis evidently computed its Jacobians with
+    // the GA damping of Table 5.2, not with the parameters behind A.1.)
+    let mv = d.jacobians.mass_no_load;
+    let mb = v.body_mass_no_load_kg();
+    let to_body = (1.0 / (mv + 250.0) - 1.0 / mv) / (1.0 / (mb + 250.0) - 1.0 / mb);
     let ap = appendix(ModelKind::Kf5).unwrap();
     let ja = ap.j_a_d_contact.unwrap();
     let jb = ap.j_b_d.unwrap();
     for i in [2, 3] {
         for j in [0, 2, 4] {
-            let e = (d.jacobians.a_contact[(i, j)] - ja[i][j]) / ja[i][j];
+            let mine = d.jacobians.a_contact[(i, j)] * to_body;
+            let e = (mine - ja[i][j]) / ja[i][j];
             eprintln!(
-                "J_A_d-co[{i}][{j}] {:.4e} vs A.17 {:.4e}",
-                d.jacobians.a_contact[(i, j)],
+                "J_A_d-co[{i}][{j}] {mine:.4e} (1/m_body) vs A.17 {:.4e}",
                 ja[i][j]
             );
             assert!(e.abs() < 0.01, "J_A_d-co[{i}][{j}]: {e}");
         }
-        let e = (d.jacobians.b[(i, 1)] - jb[i][1]) / jb[i][1];
+        let e = (d.jacobians.b[(i, 1)] * to_body - jb[i][1]) / jb[i][1];
         assert!(e.abs() < 0.01, "J_B_d[{i}][1]: {e}");
     }
 }

@@ -313,7 +313,7 @@ pub fn summary(d: &Design, cal: &crate::design::calibration::Calibration) -> Str
     );
     let _ = writeln!(
         s,
-        "  Jacobians (6.47–6.50, in 1/m, m = {:.2} kg body mass, +{} kg): worst relative error over 0–{} kg:",
+        "  Jacobians (6.47–6.50, in 1/m_v; m_v = {:.2} kg, +{} kg): worst relative error over 0–{} kg:",
         d.jacobians.mass_no_load,
         d.jacobians.load,
         build::ACCURACY_MAX_LOAD_KG

@@ -184,7 +184,7 @@ pub fn design(vehicle: &DesignVehicle, options: &DesignOptions) -> Result<Design
     let jacobians = jacobian::secant(
         &no_load,
         &mass_point(&models_l, &gain_l.k),
-        vehicle.body_mass_no_load_kg(),
+        models0.params.mv,
         load,
     );
     let loads: Vec<f64> = (0..=ACCURACY_STEPS)
@@ -213,7 +213,7 @@ pub fn default_format(entry: &str) -> QFormat {
         "units.vehicle_mps_per_motor_rpm",
         "units.nm_per_fw_torque",
         "backlash_switch.damping_over_stiffness_s",
-        "mass_correction.inv_vehicle_mass_no_load",
+        "mass_correction.inv_model_mass_no_load",
     ];
     if small.contains(&entry) {
         return FINE_FORMAT;
@@ -265,7 +265,7 @@ pub const ENTRY_NAMES: &[&str] = &[
     "kf.gain.k_per_step",
     "mass_correction.vehicle_mass_no_load_kg",
     "mass_correction.model_mass_no_load_kg",
-    "mass_correction.inv_vehicle_mass_no_load",
+    "mass_correction.inv_model_mass_no_load",
     "mass_correction.jacobian_load_kg",
     "mass_correction.j_a_d_contact",
     "mass_correction.j_a_d_backlash",
@@ -436,8 +436,8 @@ impl Design {
             vehicle_mass_no_load_kg: self
                 .scalar("mass_correction.vehicle_mass_no_load_kg", m_body)?,
             model_mass_no_load_kg: self.scalar("mass_correction.model_mass_no_load_kg", p.mv)?,
-            inv_vehicle_mass_no_load: self
-                .scalar("mass_correction.inv_vehicle_mass_no_load", 1.0 / m_body)?,
+            inv_model_mass_no_load: self
+                .scalar("mass_correction.inv_model_mass_no_load", 1.0 / p.mv)?,
             jacobian_load_kg: self.scalar("mass_correction.jacobian_load_kg", j.load)?,
             j_a_d_contact: self.matrix("mass_correction.j_a_d_contact", &j.a_contact)?,
             j_a_d_backlash: self.matrix("mass_correction.j_a_d_backlash", &j.a_backlash)?,
@@ -561,9 +561,8 @@ impl Design {
                 "unobservable_marginal_modes": self.gain.unobservable_marginal,
             },
             "jacobians": {
-                "wrt": "1/m (body mass + load, the mass the RLS selects)",
-                "reference_mass_no_load_kg": self.jacobians.mass_no_load,
-                "model_mass_no_load_kg": self.models.params.mv,
+                "wrt": "1/m_v",
+                "model_mass_no_load_kg": self.jacobians.mass_no_load,
                 "load_kg": self.jacobians.load,
                 "j_a_d_contact": to_rows(&self.jacobians.a_contact),
                 "j_a_d_backlash": to_rows(&self.jacobians.a_backlash),

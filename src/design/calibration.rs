@@ -28,9 +28,9 @@
 //!   (§6.2.5); `kf.gain.k_per_step` is K / 5 already quantised.
 //! - `kf.contact.a_d_5ms`, … : the 5 ms matrices (used for a 5 ms gain).
 //! - `mass_correction`: J_A_d-co, J_A_d-bl, J_B_d, J_K (6.47–6.50) with
-//!   respect to the inverse vehicle (body) mass; the firmware applies
-//!   X = X_no-load + J · (1/m − 1/m_no-load) with m the selected RLS mass
-//!   (6.52–6.55, see [`MassCorrection`]) once a mass is selected.
+//!   respect to the inverse model mass; the firmware applies
+//!   X = X_no-load + J · (1/m_v − 1/m_v,no-load) (6.52–6.55, see
+//!   [`MassCorrection`]) once a mass is selected.
 //! - `stiction`: F_stic limits (6.17) and their per-kg slopes (6.43).
 //! - `rls`: the mass estimator constants (6.41–6.46).
 //! - `backlash_switch`: the mode condition (6.26) in firmware units.
@@ -363,7 +363,8 @@ pub struct Meta {
     pub correction_period_s: f64,
     /// Entries whose Q format was chosen on the command line, not the
     /// default (`kf.gain.k = "I20Q12"`).
-    #[serde(default)]
+    /// Omitted when empty, so files stay loadable by the first schema.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub format_overrides: std::collections::BTreeMap<String, String>,
 }
 
@@ -449,13 +450,14 @@ pub struct KalmanCalibration {
 ///
 /// The thesis prints 6.47 with `1/(m_full − m_no)` and 6.52 with
 /// `× 1/m_load`; a Jacobian with respect to the *inverse mass* (which the
-/// matrices are almost linear in) is what its appendix values are (A.17 and
-/// A.19's vehicle rows within ~1 %), with m the body mass the RLS estimates
-/// (6.42; `vehicle_mass_no_load_kg` = m_no, 482.5 kg), not the model mass
-/// m_v (which adds the wheel-referred rotating inertia):
-/// J = (X(m_no + Δm) − X(m_no)) / (1/(m_no + Δm) − 1/m_no),
-/// X(m) ≈ X_no-load + J · (1/m − 1/m_no), m = m_no + m_load = the selected
-/// RLS mass.
+/// matrices are almost linear in) is what its appendix values are, so
+/// drivebench defines, with m_v the model mass (vehicle plus wheel-referred
+/// rotating inertia):
+/// J = (X(m_v,no + Δm) − X(m_v,no)) / (1/(m_v,no + Δm) − 1/m_v,no),
+/// X(m_load) ≈ X_no-load + J · (1/(m_v,no + m_load) − 1/m_v,no).
+/// (The thesis' A.17/A.19 values are the same secant taken in 1/m_body:
+/// J_thesis ≈ J · Δ(1/m_v)/Δ(1/m_body); drivebench keeps 1/m_v, in which the
+/// matrices are nearly linear: 2.5e-4 worst error at 750 kg instead of 3.5 %.)
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MassCorrection {
@@ -463,8 +465,8 @@ pub struct MassCorrection {
     pub vehicle_mass_no_load_kg: QScalar,
     /// Model mass m_v with no load, kg (body + (J_s + J_front)/r²).
     pub model_mass_no_load_kg: QScalar,
-    /// 1 / m_no-load (body mass), 1/kg: the reference of the Jacobians.
-    pub inv_vehicle_mass_no_load: QScalar,
+    /// 1 / m_v,no-load, 1/kg.
+    pub inv_model_mass_no_load: QScalar,
     /// The load of the second design point, kg (250).
     pub jacobian_load_kg: QScalar,
     /// J_A_d-co (6.47), 1 ms.
@@ -699,7 +701,7 @@ impl Calibration {
         for (n, e) in [
             ("vehicle_mass_no_load_kg", &mc.vehicle_mass_no_load_kg),
             ("model_mass_no_load_kg", &mc.model_mass_no_load_kg),
-            ("inv_vehicle_mass_no_load", &mc.inv_vehicle_mass_no_load),
+            ("inv_model_mass_no_load", &mc.inv_model_mass_no_load),
             ("jacobian_load_kg", &mc.jacobian_load_kg),
         ] {
             v.push((format!("mass_correction.{n}"), S(e)));

@@ -1,15 +1,11 @@
 //! Mass Jacobians of the discrete matrices (thesis §6.3.5, 6.47–6.50) and
 //! their accuracy over a load range (as Figs. 6.25–6.28).
 //!
-//! The discrete matrices are almost linear in the inverse of the vehicle
-//! mass, so each Jacobian is the secant in 1/m between the no-load design
+//! The discrete matrices are almost linear in the inverse of the model mass
+//! m_v, so each Jacobian is the secant in 1/m_v between the no-load design
 //! and a design with `load` kg more (250 kg in the thesis):
 //! J_X = (X(m_no + load) − X(m_no)) / (1/(m_no + load) − 1/m_no),
 //! and the correction (6.52–6.55) is X(m) ≈ X(m_no) + J_X (1/m − 1/m_no).
-//! m is the body mass that the RLS estimates (6.42) — 482.5 kg unloaded —
-//! so the firmware can use the selected mass directly; the models
-//! themselves use m_v = m + the wheel-referred rotating inertia, and
-//! the (small) non-linearity this adds is in the accuracy report.
 //! (The thesis prints the denominator as 1/(m_full − m_no) and the
 //! correction as J × 1/m_load; read literally the correction would diverge
 //! at zero load, and its Appendix A.17 values have the sign and size of the
@@ -29,7 +25,7 @@ pub struct Jacobians {
     pub b: DMatrix<f64>,
     /// J_K_d-co (6.50).
     pub k: DMatrix<f64>,
-    /// The reference mass m_no (body mass, no load), kg.
+    /// m_v with no load, kg.
     pub mass_no_load: f64,
     /// The load of the second design, kg.
     pub load: f64,
