@@ -56,6 +56,12 @@ pub enum DareError {
         consequence: &'static str,
     },
     #[error(
+        "after {iterations} steps the error dynamics still have an observable mode on the \
+         unit circle: the Riccati recursion has not converged (is the model marginally \
+         unstable, e.g. rounded from printed values?)"
+    )]
+    ObservableMarginal { iterations: usize },
+    #[error(
         "the Riccati recursion did not settle in {iterations} steps (last relative gain \
          change {change:e}); (A, C) may not be detectable"
     )]
@@ -333,7 +339,7 @@ pub fn steady_state_gain(
     for v in &marginal_vectors {
         let cv = (c * v).abs().max();
         if cv > 1e-8 * c.abs().max() {
-            return Err(DareError::NotConverged { iterations, change });
+            return Err(DareError::ObservableMarginal { iterations });
         }
     }
     let proj = if marginal_vectors.is_empty() {
