@@ -453,4 +453,55 @@ mod tests {
             assert!(s.abs() < 1e-9 * m.a[(row, 0)].abs(), "row {row}: {s}");
         }
     }
+
+    /// The 4-state model is the 5-state one seen through
+    /// z = (ω_m, v_v, θ_diff = θ_m − n d_v/r − n θ_bl) (6.69): T A₅ = A₄ T
+    /// and T B₅ = B₄ in both modes, and F_load enters like F_stic.
+    #[test]
+    fn four_state_is_the_five_state_model_projected() {
+        let p = DesignVehicle::thesis().params(100.0);
+        let t = DMatrix::from_row_slice(
+            3,
+            5,
+            &[
+                0.0,
+                1.0,
+                0.0,
+                0.0,
+                0.0, //
+                0.0,
+                0.0,
+                0.0,
+                1.0,
+                0.0, //
+                1.0,
+                0.0,
+                -p.n / p.r,
+                0.0,
+                -p.n,
+            ],
+        );
+        for mode in Mode::ALL {
+            let m5 = continuous(ModelKind::Kf5, mode, &p);
+            let m4 = continuous(ModelKind::Kf4, mode, &p);
+            let a4 = m4.a.view((0, 0), (3, 3)).into_owned();
+            let lhs = &t * &m5.a;
+            let rhs = &a4 * &t;
+            let scale = lhs.abs().max();
+            assert!(
+                (&lhs - &rhs).abs().max() < 1e-12 * scale,
+                "{mode}: {lhs} vs {rhs}"
+            );
+            let b4 = m4.b.view((0, 0), (3, 2)).into_owned();
+            assert!((&t * &m5.b - b4).abs().max() < 1e-12);
+            assert_eq!(m4.a[(1, 3)], m4.b[(1, 1)]);
+            let m6 = continuous(ModelKind::Kf6, mode, &p);
+            assert_eq!(m6.a[(3, 5)], m6.b[(3, 1)]);
+            assert_eq!(
+                m6.a.view((0, 0), (5, 5)).into_owned(),
+                m5.a,
+                "kf6 extends kf5"
+            );
+        }
+    }
 }
