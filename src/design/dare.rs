@@ -472,13 +472,10 @@ mod tests {
         // unstable and unobservable: never
         let a = m(2, 2, &[0.9, 0.0, 0.0, 1.01]);
         let e = steady_state_gain(&a, &c, &q, &r, Detectability::AllowMarginal).unwrap_err();
-        assert!(
-            matches!(
-                e,
-                DareError::NotDetectable { .. } | DareError::NotConverged { .. }
-            ),
-            "{e}"
-        );
+        match e {
+            DareError::NotDetectable { modulus, .. } => assert!((modulus - 1.01).abs() < 1e-9),
+            other => panic!("{other}"),
+        }
     }
 
     #[test]
