@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod costs;
+pub mod design;
 mod q;
 
 /// How a subcommand ended, when it ran to completion.
@@ -58,6 +59,8 @@ enum Command {
     Q(q::Args),
     /// Print the C28x cycle cost table with each entry's source.
     Costs(costs::Args),
+    /// Offline design: models, discretisation, Kalman gain, mass Jacobians, calibration.
+    Design(design::Args),
 }
 
 /// Parses the arguments, runs the subcommand, maps the result to an exit
@@ -78,6 +81,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Q(args) => q::run(args),
         Command::Costs(args) => costs::run(args),
+        Command::Design(args) => design::run(args),
     };
     match result {
         Ok(Outcome::Success) => ExitCode::SUCCESS,

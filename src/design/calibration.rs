@@ -361,6 +361,11 @@ pub struct Meta {
     pub estimator_period_s: f64,
     /// Measurement/correction period, s (5 ms).
     pub correction_period_s: f64,
+    /// Entries whose Q format was chosen on the command line, not the
+    /// default (`kf.gain.k = "I20Q12"`).
+    /// Omitted when empty, so files stay loadable by the first schema.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub format_overrides: std::collections::BTreeMap<String, String>,
 }
 
 /// Conversions between SI and firmware units (6.29–6.36).
@@ -450,6 +455,9 @@ pub struct KalmanCalibration {
 /// rotating inertia):
 /// J = (X(m_v,no + Δm) − X(m_v,no)) / (1/(m_v,no + Δm) − 1/m_v,no),
 /// X(m_load) ≈ X_no-load + J · (1/(m_v,no + m_load) − 1/m_v,no).
+/// (The thesis' A.17/A.19 values are the same secant taken in 1/m_body:
+/// J_thesis ≈ J · Δ(1/m_v)/Δ(1/m_body); drivebench keeps 1/m_v, in which the
+/// matrices are nearly linear: 2.5e-4 worst error at 750 kg instead of 3.5 %.)
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MassCorrection {
@@ -918,6 +926,22 @@ pub fn differing_entries(a: &Calibration, b: &Calibration) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Any value in range quantises to within half an LSB, survives a
+        /// trip through TOML bit for bit, and validates.
+        #[test]
+        fn quantisation_round_trips(x in -8192.0f64..8191.9999, q in 1u32..=30) {
+            let f = QFormat::new(q).unwrap();
+            let x = x.clamp(f.min_value(), f.max_value());
+            let s = QScalar::new("x", x, f).unwrap();
+            prop_assert!((s.represented() - x).abs() <= f.resolution() / 2.0);
+            let back: QScalar = toml::from_str(&toml::to_string(&s).unwrap()).unwrap();
+            prop_assert_eq!(&back, &s);
+            back.validate("x").unwrap();
+        }
+    }
 
     #[test]
     fn scalar_round_trips_and_checks_raw() {
