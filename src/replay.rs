@@ -119,6 +119,42 @@ impl DriveInputs {
     }
 }
 
+impl DriveInputs {
+    /// A synthetic drive with no recording behind it, for benchmarks and
+    /// tests of the firmware alone (it is not a plant: no backlash, no
+    /// tyres): the motor speed of a one-mass vehicle (J = 0.154 kg m² at the
+    /// motor) under 20 Nm up to `top_rpm`, 3 Nm to hold it, coasting for the
+    /// last quarter; Hall speed every 5 ms with a 0.2 % deterministic ripple.
+    pub fn one_mass_drive(seconds: f64, top_rpm: f64) -> DriveInputs {
+        let n = (seconds * 1000.0) as usize;
+        let j_total = 0.154;
+        let mut w_rpm = 0.0f64;
+        let (mut t_times, mut t_nm, mut h_times, mut h_rpm) = (vec![], vec![], vec![], vec![]);
+        for k in 0..n {
+            let torque = match (k < n * 3 / 4, w_rpm < top_rpm) {
+                (true, true) => 20.0,
+                (true, false) => 3.0,
+                (false, _) => 0.0,
+            };
+            let loss = if w_rpm > 1.0 {
+                1.5 + 0.0007 * w_rpm
+            } else {
+                0.0
+            };
+            let accel = (torque - loss) / j_total;
+            w_rpm = (w_rpm + accel * 0.001 * 30.0 / std::f64::consts::PI).max(0.0);
+            t_times.push(k as i64 * NS_PER_FRAME);
+            t_nm.push(torque);
+            if k % 5 == 0 {
+                h_times.push(k as i64 * NS_PER_FRAME);
+                h_rpm.push(w_rpm * (1.0 + 0.002 * ((k / 5) as f64 * 1.7).sin()));
+            }
+        }
+        DriveInputs::new(&t_times, &t_nm, &h_times, &h_rpm)
+            .expect("the synthetic drive fits I14Q18")
+    }
+}
+
 /// A replay's frames: one row of values per 1 ms frame, one column per field.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trace<V> {
