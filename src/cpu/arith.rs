@@ -84,6 +84,25 @@ pub trait Arith {
     #[inline(always)]
     fn end_frame(&mut self, _budget: u32) {}
 
+    /// A row of a matrix product as the C code writes it, `Σ _IQmpy(row[j],
+    /// x[j])`: one multiply per non-zero entry, one add per term after the
+    /// first, each product truncated on its own. Zero entries are terms the
+    /// code does not contain and cost nothing.
+    #[inline(always)]
+    fn dot<const N: usize, const Q: u32>(&mut self, row: &[Self::Num<Q>; N], x: &[Self::Num<Q>; N]) -> Self::Num<Q> {
+        let mut acc: Option<Self::Num<Q>> = None;
+        for (&a, &xj) in row.iter().zip(x) {
+            if a != Self::zero() {
+                let p = self.mpy(a, xj);
+                acc = Some(match acc {
+                    None => p,
+                    Some(s) => self.add(s, p),
+                });
+            }
+        }
+        acc.unwrap_or(Self::zero())
+    }
+
     /// `a < b`, as compare and branch.
     #[inline(always)]
     fn lt<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> bool {
@@ -179,6 +198,14 @@ impl Arith for Cpu {
     #[inline(always)]
     fn task(&mut self, task: Task, f: impl FnOnce(&mut Self)) {
         Cpu::task(self, task, f)
+    }
+    /// The same values, cycles and events as the default, with the cycles of
+    /// the row charged once: one add to the ledger per row instead of two
+    /// per term keeps the ledger's counter out of the products' critical
+    /// path.
+    #[inline(always)]
+    fn dot<const N: usize, const Q: u32>(&mut self, row: &[Iq<Q>; N], x: &[Iq<Q>; N]) -> Iq<Q> {
+        Cpu::dot(self, row, x)
     }
     #[inline(always)]
     fn end_frame(&mut self, budget: u32) {

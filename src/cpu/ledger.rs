@@ -8,6 +8,10 @@
 use super::cost::{CostTable, Op};
 use super::scheduler::Task;
 
+/// Most blocks a ledger holds.
+pub const MAX_BLOCKS: usize = 64;
+const BLOCK_MASK: usize = MAX_BLOCKS - 1;
+
 /// A registered firmware block (`kf5.predict`, `rls.update`, ...). Block 0 is
 /// `(unattributed)`: cycles charged outside any block.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -86,8 +90,10 @@ pub struct Ledger {
     /// `frame_cycles` when cycles were last attributed to a block.
     attributed: u32,
     frame_by_task: [u32; Task::COUNT],
-    frame_by_block: Vec<u32>,
-    blocks: Vec<BlockStats>,
+    /// Indexed by `BlockId & BLOCK_MASK`: fixed arrays keep bounds checks
+    /// out of the charge path.
+    frame_by_block: Box<[u32; MAX_BLOCKS]>,
+    blocks: Box<[BlockStats; MAX_BLOCKS]>,
     frames: FrameStats,
     history: Option<Vec<u32>>,
     frame_index: u64,
@@ -103,8 +109,8 @@ impl Ledger {
             frame_cycles: 0,
             attributed: 0,
             frame_by_task: [0; Task::COUNT],
-            frame_by_block: Vec::new(),
-            blocks: Vec::new(),
+            frame_by_block: Box::new([0; MAX_BLOCKS]),
+            blocks: Box::new([BlockStats::default(); MAX_BLOCKS]),
             frames: FrameStats::default(),
             history: Some(Vec::new()),
             frame_index: 0,
@@ -117,10 +123,9 @@ impl Ledger {
         if let Some(i) = self.names.iter().position(|n| n == name) {
             return BlockId(i as u16);
         }
-        let id = BlockId(u16::try_from(self.names.len()).expect("fewer than 65536 blocks"));
+        assert!(self.names.len() < MAX_BLOCKS, "at most {MAX_BLOCKS} blocks");
+        let id = BlockId(self.names.len() as u16);
         self.names.push(name.to_string());
-        self.frame_by_block.push(0);
-        self.blocks.push(BlockStats::default());
         self.frames.worst_by_block.push(0);
         id
     }
@@ -147,7 +152,7 @@ impl Ledger {
     /// block.
     #[inline(always)]
     fn flush(&mut self) {
-        self.frame_by_block[self.current.index()] += self.frame_cycles - self.attributed;
+        self.frame_by_block[self.current.index() & BLOCK_MASK] += self.frame_cycles - self.attributed;
         self.attributed = self.frame_cycles;
     }
 
@@ -157,7 +162,7 @@ impl Ledger {
         self.flush();
         let outer = self.current;
         self.current = id;
-        (outer, self.frame_by_block[id.index()])
+        (outer, self.frame_by_block[id.index() & BLOCK_MASK])
     }
 
     /// Leaves the block entered by the matching [`Ledger::enter`].
@@ -165,14 +170,14 @@ impl Ledger {
     pub(crate) fn leave(&mut self, (outer, before): (BlockId, u32)) {
         self.flush();
         let id = self.current;
-        let spent = self.frame_by_block[id.index()] - before;
+        let spent = self.frame_by_block[id.index() & BLOCK_MASK] - before;
         self.current = outer;
         self.end_call(id, spent);
     }
 
     #[inline(always)]
     fn end_call(&mut self, id: BlockId, spent: u32) {
-        let s = &mut self.blocks[id.index()];
+        let s = &mut self.blocks[id.index() & BLOCK_MASK];
         s.calls += 1;
         s.max_call = s.max_call.max(spent);
     }
@@ -201,7 +206,8 @@ impl Ledger {
             by_task: self.frame_by_task,
             budget,
         };
-        for (stats, &c) in self.blocks.iter_mut().zip(&self.frame_by_block) {
+        let n = self.names.len();
+        for (stats, &c) in self.blocks[..n].iter_mut().zip(&self.frame_by_block[..n]) {
             stats.cycles += c as u64;
         }
         let f = &mut self.frames;
@@ -213,12 +219,12 @@ impl Ledger {
         }
         if f.worst.is_none_or(|w| summary.cycles > w.cycles) {
             f.worst = Some(summary);
-            f.worst_by_block.copy_from_slice(&self.frame_by_block);
+            f.worst_by_block.copy_from_slice(&self.frame_by_block[..n]);
         }
         if let Some(h) = &mut self.history {
             h.push(summary.cycles);
         }
-        self.frame_by_block.fill(0);
+        self.frame_by_block[..n].fill(0);
         self.frame_by_task = [0; Task::COUNT];
         self.frame_cycles = 0;
         self.attributed = 0;
@@ -246,7 +252,7 @@ impl Ledger {
     pub fn blocks(&self) -> impl Iterator<Item = (BlockId, &str, &BlockStats)> {
         self.names
             .iter()
-            .zip(&self.blocks)
+            .zip(self.blocks.iter())
             .enumerate()
             .map(|(i, (n, s))| (BlockId(i as u16), n.as_str(), s))
     }

@@ -22,6 +22,7 @@ pub mod ledger;
 pub mod scheduler;
 
 pub use arith::{Arith, Plain};
+
 pub use cost::{Basis, CostEntry, CostTable, Op};
 pub use events::{EventRecord, EventTally};
 pub use ledger::{BlockId, BlockStats, FrameStats, FrameSummary, Ledger};
@@ -151,15 +152,47 @@ impl Cpu {
     fn take<T>(&mut self, op: Op, outcome: Outcome<T>) -> T {
         self.ledger.charge(op);
         if let Some(event) = outcome.event {
-            self.events.record(EventRecord {
-                frame: self.ledger.frame_index(),
-                task: self.ledger.task,
-                block: self.ledger.current,
-                op,
-                event,
-            });
+            self.record(op, event);
         }
         outcome.value
+    }
+
+    /// `Σ _IQmpy(row[j], x[j])` over the non-zero entries, charged once for
+    /// the row (see [`Arith::dot`]).
+    #[inline(always)]
+    pub fn dot<const N: usize, const Q: u32>(&mut self, row: &[Iq<Q>; N], x: &[Iq<Q>; N]) -> Iq<Q> {
+        let mut acc = Iq::<Q>::ZERO;
+        let mut terms = 0u32;
+        for (&a, &xj) in row.iter().zip(x) {
+            if a != Iq::ZERO {
+                let p = a.mpy(xj);
+                if let Some(event) = p.event {
+                    self.record(Op::IqMpy, event);
+                }
+                // the first term is the product itself: 0 + p cannot wrap
+                let s = acc.add(p.value);
+                if let Some(event) = s.event {
+                    self.record(Op::Add, event);
+                }
+                acc = s.value;
+                terms += 1;
+            }
+        }
+        self.charge_n(Op::IqMpy, terms);
+        self.charge_n(Op::Add, terms.saturating_sub(1));
+        acc
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn record(&mut self, op: Op, event: crate::q::Event) {
+        self.events.record(EventRecord {
+            frame: self.ledger.frame_index(),
+            task: self.ledger.task,
+            block: self.ledger.current,
+            op,
+            event,
+        });
     }
 
     /// `a + b`, wrapping (`ADDL`).

@@ -5,25 +5,11 @@
 
 use crate::cpu::Arith;
 
-/// `row · x`, charging one multiply per non-zero entry and one add per term
-/// after the first.
+/// `row · x` ([`Arith::dot`]): one multiply per non-zero entry and one
+/// add per term after the first.
 #[inline(always)]
-pub fn dot<A: Arith, const N: usize, const Q: u32>(
-    ar: &mut A,
-    row: &[A::Num<Q>; N],
-    x: &[A::Num<Q>; N],
-) -> A::Num<Q> {
-    let mut acc: Option<A::Num<Q>> = None;
-    for (&a, &xj) in row.iter().zip(x) {
-        if a != A::zero() {
-            let p = ar.mpy(a, xj);
-            acc = Some(match acc {
-                None => p,
-                Some(s) => ar.add(s, p),
-            });
-        }
-    }
-    acc.unwrap_or(A::zero())
+pub fn dot<A: Arith, const N: usize, const Q: u32>(ar: &mut A, row: &[A::Num<Q>; N], x: &[A::Num<Q>; N]) -> A::Num<Q> {
+    ar.dot(row, x)
 }
 
 /// `M x` for an `R × C` matrix.
