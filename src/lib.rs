@@ -16,5 +16,6 @@
 
 pub mod cli;
 pub mod config;
+pub mod plant;
 pub mod q;
 pub mod vehicle;

@@ -97,6 +97,10 @@ pub type I9Q23 = Iq<23>;
 /// I2Q30: range ±2, for coefficients below one.
 pub type I2Q30 = Iq<30>;
 
+// `add`, `sub`, `neg` and `div` return an `Outcome` carrying the event; the
+// std operator traits would have to drop it, so they are deliberately not
+// implemented.
+#[allow(clippy::should_implement_trait)]
 impl<const Q: u32> Iq<Q> {
     /// Rejects formats outside 1..=30 at compile time.
     const FORMAT_OK: () = assert!(Q >= 1 && Q <= 30, "IQ formats are Q1..=Q30");

@@ -1,0 +1,59 @@
+//! The fixed-step integrator: classical 4th-order Runge–Kutta on a
+//! fixed-size state. The plant holds its hybrid modes (stick/slip, brakes)
+//! constant over a step and re-evaluates them between steps; the backlash
+//! stops of eq. 4.12 are handled inside the derivative and by clamping.
+
+/// One RK4 step of size `h` for ẋ = f(x). `f` writes the derivative into
+/// its second argument. No allocation.
+#[inline]
+pub fn rk4_step<const N: usize>(
+    x: &mut [f64; N],
+    h: f64,
+    mut f: impl FnMut(&[f64; N], &mut [f64; N]),
+) {
+    let mut k1 = [0.0; N];
+    let mut k2 = [0.0; N];
+    let mut k3 = [0.0; N];
+    let mut k4 = [0.0; N];
+    let mut tmp = [0.0; N];
+    f(x, &mut k1);
+    for i in 0..N {
+        tmp[i] = x[i] + 0.5 * h * k1[i];
+    }
+    f(&tmp, &mut k2);
+    for i in 0..N {
+        tmp[i] = x[i] + 0.5 * h * k2[i];
+    }
+    f(&tmp, &mut k3);
+    for i in 0..N {
+        tmp[i] = x[i] + h * k3[i];
+    }
+    f(&tmp, &mut k4);
+    for i in 0..N {
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rk4_is_fourth_order_on_an_oscillator() {
+        // ẍ = −x from (1, 0): x(t) = cos t
+        let run = |h: f64| {
+            let mut x = [1.0, 0.0];
+            let n = (1.0 / h).round() as usize;
+            for _ in 0..n {
+                rk4_step(&mut x, h, |s, d| {
+                    d[0] = s[1];
+                    d[1] = -s[0];
+                });
+            }
+            (x[0] - 1f64.cos()).abs()
+        };
+        let (e1, e2) = (run(0.1), run(0.05));
+        let order = (e1 / e2).log2();
+        assert!(order > 3.8 && order < 4.2, "order {order}");
+    }
+}

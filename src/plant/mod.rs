@@ -1,0 +1,736 @@
+//! The vehicle plant (host side, f64): the full model of thesis chapter 4
+//! with the parameters of chapter 5, integrated with a fixed step.
+//!
+//! Drivetrain: motor inertia/friction/stiction ([`motor`], 4.5, 4.6), gear
+//! ratio (4.7, 4.8), Nordin backlash with axle stiffness and damping
+//! ([`backlash`], 4.12–4.15), optional tyre torsional flex (three-mass,
+//! k_w, c_w, §4.2.6, §5.3.1). Vehicle: drag, gradient and rolling
+//! resistance ([`resistance`], 4.16–4.24), half-car suspension with load
+//! transfer and torque reaction ([`suspension`], 4.25–4.50), rear-wheel
+//! slip by the magic formula ([`tyre`], 4.51–4.53; front wheels free).
+//!
+//! Integration: RK4 ([`integrator`]) at a base step of 125 µs (the torque
+//! update period of the firmware, §1.4.2), split into sub-steps no longer
+//! than the backlash relaxation time c_g/k_g (so the low-damping case of
+//! §4.2.5 stays stable). Stick/slip and brake modes are held over a
+//! sub-step and re-evaluated after it.
+
+pub mod backlash;
+pub mod driver;
+pub mod integrator;
+pub mod motor;
+pub mod resistance;
+pub mod sensors;
+pub mod suspension;
+pub mod tyre;
+
+use std::f64::consts::PI;
+
+use serde::{Deserialize, Serialize};
+
+use crate::vehicle::{Surface, Vehicle, G};
+use motor::StickState;
+use resistance::{Ramp, Rolling};
+use suspension::{HalfCar, MassLayout, SuspensionRates};
+use tyre::TyreCurve;
+
+/// rad/s → rpm.
+pub const RAD_S_TO_RPM: f64 = 30.0 / PI;
+
+/// Model options a scenario may choose.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelOptions {
+    /// Tyre torsional flex k_w/c_w between axle and wheels (three-mass,
+    /// §5.3.1). Off: the two-mass drivetrain of §5.3.2.
+    pub three_mass: bool,
+    /// Half-car suspension dynamics (§4.4). Off: static loads with
+    /// quasi-static load transfer.
+    pub suspension: bool,
+    /// Rear tyre slip (§4.5). Off: the tyres always grip.
+    pub tyre_slip: bool,
+    /// Base integration step, µs (default 125).
+    pub step_us: f64,
+    /// First-order current-loop lag between demand and motor torque, ms
+    /// (0 = none: torque equals demand, §5.1.3).
+    pub current_loop_tau_ms: f64,
+    /// The gearbox model: Nordin's physical model (the plant's model) or,
+    /// for the §4.2.5 comparison only, the dead-zone model.
+    pub backlash_model: BacklashModel,
+}
+
+/// Which gearbox backlash model the plant uses (§4.2.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BacklashModel {
+    /// Nordin's physical model, eqs. 4.12–4.15.
+    Physical,
+    /// The dead-zone model, eq. 4.11 (wrong at high damping, §4.2.5).
+    DeadZone,
+}
+
+impl Default for ModelOptions {
+    fn default() -> Self {
+        ModelOptions {
+            three_mass: false,
+            suspension: true,
+            tyre_slip: true,
+            step_us: 125.0,
+            current_loop_tau_ms: 0.0,
+            backlash_model: BacklashModel::Physical,
+        }
+    }
+}
+
+/// Parameters derived once from the vehicle file, load and surface.
+#[derive(Debug, Clone)]
+pub struct Params {
+    pub n: f64,
+    pub r: f64,
+    pub kg: f64,
+    pub cg: f64,
+    /// Half the backlash gap at the wheel side, rad.
+    pub half_gap: f64,
+    pub jm: f64,
+    pub bm: f64,
+    pub tstic_m: f64,
+    /// Rear axle inertia (two-mass: with wheels; three-mass: without).
+    pub js: f64,
+    pub bs: f64,
+    pub tstic_s: f64,
+    pub jf: f64,
+    pub bf: f64,
+    pub kw: f64,
+    pub cw: f64,
+    /// Rear wheel pair inertia (three-mass only).
+    pub jw: f64,
+    pub t_peak: f64,
+    pub p_peak: f64,
+    pub drag: (f64, f64, f64),
+    pub rolling: Rolling,
+    pub mass: MassLayout,
+    pub rates: SuspensionRates,
+    pub tyre: TyreCurve,
+    pub wheelbase: f64,
+}
+
+impl Params {
+    pub fn new(v: &Vehicle, load_kg: f64, surface: Surface, three_mass: bool) -> Params {
+        let d = &v.drivetrain;
+        let jw = 2.0 * d.wheel_inertia_kgm2;
+        Params {
+            n: d.gear_ratio,
+            r: d.tyre_radius_m,
+            kg: d.axle_stiffness_nm_per_rad,
+            cg: d.axle_damping_nm_per_rad_s,
+            half_gap: 0.5 * v.backlash_rad_at_motor() / d.gear_ratio,
+            jm: d.motor_inertia_kgm2,
+            bm: d.motor_friction_nm_per_rad_s,
+            tstic_m: d.motor_stiction_nm,
+            js: if three_mass {
+                (d.shaft_wheel_inertia_kgm2 - jw).max(0.1 * d.shaft_wheel_inertia_kgm2)
+            } else {
+                d.shaft_wheel_inertia_kgm2
+            },
+            bs: d.shaft_wheel_friction_nm_per_rad_s,
+            tstic_s: d.shaft_wheel_stiction_nm,
+            jf: d.front_axle_inertia_kgm2,
+            bf: d.front_axle_friction_nm_per_rad_s,
+            kw: d.tyre_rot_stiffness_nm_per_rad,
+            cw: d.wheel_rot_damping_nm_per_rad_s,
+            jw,
+            t_peak: d.peak_motor_torque_nm,
+            p_peak: d.peak_motor_power_w,
+            drag: (
+                v.body.drag_coefficient,
+                v.body.frontal_area_m2,
+                v.body.air_density_kg_m3,
+            ),
+            rolling: Rolling {
+                cr0: v.rolling.cr0,
+                scaler: v.rolling.cr0_moving_scaler,
+                cr1: v.rolling.cr1_s_per_m,
+                cr2: v.rolling.cr2_s2_per_m2,
+            },
+            mass: MassLayout::new(v, load_kg),
+            rates: SuspensionRates::new(v),
+            tyre: TyreCurve::new(*v.tyres.for_surface(surface)),
+            wheelbase: v.body.wheelbase_m,
+        }
+    }
+}
+
+// State indices.
+const TM: usize = 0; // motor angle, rad
+const WM: usize = 1; // motor speed, rad/s
+const TBL: usize = 2; // backlash position θ_bl (wheel side), rad
+const TS: usize = 3; // rear axle angle, rad
+const WS: usize = 4; // rear axle speed, rad/s
+const TW: usize = 5; // rear wheel angle (three-mass), rad
+const WW: usize = 6; // rear wheel speed (three-mass), rad/s
+const X: usize = 7; // distance travelled (front axle track position), m
+const V: usize = 8; // vehicle speed, m/s
+const ZV: usize = 9; // half-car states (suspension::HalfCar order)
+const NS: usize = 17;
+
+/// Hybrid modes, held constant over one sub-step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Modes {
+    motor: StickState,
+    /// The vehicle body (with the rear axle when gripping) is stationary.
+    body: StickState,
+    /// Rear tyres sliding (§4.5); `slip_sign` is the sign of the slip speed
+    /// when sliding started.
+    slipping: bool,
+    slip_sign: f64,
+    brakes: bool,
+    /// Acceleration of the last sub-step (quasi-static load transfer when
+    /// the suspension is off), m/s².
+    last_accel: f64,
+}
+
+/// Intermediate quantities of one derivative evaluation.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Aux {
+    t_go: f64,
+    t_in_motor: f64,
+    /// Force on the stationary body, excluding static friction, N.
+    f_in_body: f64,
+    /// Static friction limit of the body, N (4.22).
+    f_static_body: f64,
+    /// Rear tyre force needed to keep gripping, N.
+    fx_rear_required: f64,
+    fx_rear: f64,
+    fz: (f64, f64),
+    accel: f64,
+    pitch_accel: f64,
+    slip: f64,
+    road: (f64, f64),
+}
+
+/// What a synthetic recording calls ground truth.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Truth {
+    pub motor_angle_rad: f64,
+    pub motor_speed_rad_s: f64,
+    pub motor_torque_nm: f64,
+    pub vehicle_speed_mps: f64,
+    pub distance_m: f64,
+    pub accel_mps2: f64,
+    /// Position in the backlash gap at the motor, rad (−α/2 … α/2).
+    pub backlash_rad_at_motor: f64,
+    /// Axle (shaft) twist beyond the backlash at the wheel side, rad:
+    /// θ_ds − θ_bl.
+    pub shaft_twist_rad: f64,
+    pub shaft_torque_nm: f64,
+    pub in_backlash: bool,
+    pub rear_axle_speed_rad_s: f64,
+    pub rear_wheel_speed_rad_s: f64,
+    pub front_wheel_speed_rad_s: f64,
+    pub tyre_slip: f64,
+    pub slipping: bool,
+    pub fz_front_n: f64,
+    pub fz_rear_n: f64,
+    pub pitch_rad: f64,
+    pub mass_kg: f64,
+    pub gradient_rad: f64,
+}
+
+/// The simulated vehicle.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    p: Params,
+    opts: ModelOptions,
+    ramp: Option<Ramp>,
+    x: [f64; NS],
+    modes: Modes,
+    t_ns: i64,
+    step_ns: i64,
+    substeps: u32,
+    torque: f64,
+    last_aux: Aux,
+}
+
+impl Plant {
+    /// A plant at rest on a level road (or at the foot of `ramp`), backlash
+    /// in the middle of the gap, brakes off.
+    pub fn new(
+        v: &Vehicle,
+        load_kg: f64,
+        surface: Surface,
+        ramp: Option<Ramp>,
+        opts: ModelOptions,
+    ) -> Plant {
+        let p = Params::new(v, load_kg, surface, opts.three_mass);
+        let step_ns = (opts.step_us * 1000.0).round().max(1.0) as i64;
+        let h = step_ns as f64 * 1e-9;
+        // sub-steps no longer than c_g/k_g (the in-gap relaxation time of
+        // eq. 4.13) and than 1/(c_w/J_w) for the three-mass wheel.
+        let mut h_max = h;
+        if p.cg > 0.0 && opts.backlash_model == BacklashModel::Physical {
+            h_max = h_max.min(p.cg / p.kg);
+        }
+        if opts.three_mass && opts.tyre_slip && p.cw > 0.0 {
+            h_max = h_max.min(p.jw / p.cw);
+        }
+        let substeps = (h / h_max).ceil().max(1.0) as u32;
+        let mut plant = Plant {
+            p,
+            opts,
+            ramp,
+            x: [0.0; NS],
+            modes: Modes {
+                motor: StickState { stuck: true },
+                body: StickState { stuck: true },
+                slipping: false,
+                slip_sign: 0.0,
+                brakes: false,
+                last_accel: 0.0,
+            },
+            t_ns: 0,
+            step_ns,
+            substeps,
+            torque: 0.0,
+            last_aux: Aux::default(),
+        };
+        plant.last_aux = plant.aux();
+        plant
+    }
+
+    /// The derived parameters.
+    pub fn params(&self) -> &Params {
+        &self.p
+    }
+
+    /// Base step, ns.
+    pub fn step_ns(&self) -> i64 {
+        self.step_ns
+    }
+
+    /// Sub-steps per base step.
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
+    /// Simulated time, ns.
+    pub fn time_ns(&self) -> i64 {
+        self.t_ns
+    }
+
+    /// Motor speed, rad/s (what a speed limiter or the torque envelope uses).
+    pub fn motor_speed(&self) -> f64 {
+        self.x[WM]
+    }
+
+    /// Motor angle, rad.
+    pub fn motor_angle(&self) -> f64 {
+        self.x[TM]
+    }
+
+    /// Peak torque available at the present motor speed (Fig. 5.9).
+    pub fn torque_limit(&self) -> f64 {
+        motor::peak_torque(self.x[WM], self.p.t_peak, self.p.p_peak)
+    }
+
+    /// Sets the initial vehicle speed (motor and axle turning with it, the
+    /// backlash closed on the driving side), for coast-down style starts.
+    pub fn set_initial_speed(&mut self, v: f64) {
+        self.x[V] = v;
+        self.x[WS] = v / self.p.r;
+        self.x[WW] = v / self.p.r;
+        self.x[WM] = v / self.p.r * self.p.n;
+        self.x[TBL] = self.p.half_gap * v.signum();
+        self.x[TM] = self.x[TBL] * self.p.n;
+        self.modes.motor.stuck = v == 0.0;
+        self.modes.body.stuck = v == 0.0;
+        self.last_aux = self.aux();
+    }
+
+    /// Sets the motor speed alone (the rest of the drivetrain at rest), e.g.
+    /// to start a free swing across the backlash.
+    pub fn set_motor_speed(&mut self, w: f64) {
+        self.x[WM] = w;
+        self.modes.motor.stuck = w == 0.0;
+        self.last_aux = self.aux();
+    }
+
+    /// Places the backlash against a stop (`side` = ±1) or in the middle (0).
+    pub fn set_backlash_side(&mut self, side: f64) {
+        self.x[TBL] = self.p.half_gap * side.signum();
+        self.x[TM] = self.x[TBL] * self.p.n + self.x[TS] * self.p.n;
+        self.last_aux = self.aux();
+    }
+
+    /// Advances one base step with motor torque demand `demand` (Nm, limited
+    /// to the envelope of Fig. 5.9) and the brakes on or off. Returns the
+    /// torque applied.
+    pub fn step(&mut self, demand: f64, brakes: bool) -> f64 {
+        let demand = motor::limit_torque(demand, self.x[WM], self.p.t_peak, self.p.p_peak);
+        self.modes.brakes = brakes;
+        if brakes {
+            self.x[WS] = 0.0;
+            self.x[WW] = 0.0;
+            self.x[V] = 0.0;
+            self.modes.body.stuck = true;
+            self.modes.slipping = false;
+        }
+        let h = self.step_ns as f64 * 1e-9 / self.substeps as f64;
+        for _ in 0..self.substeps {
+            // first-order current loop, exact over the sub-step
+            if self.opts.current_loop_tau_ms > 0.0 {
+                let a = (-h / (self.opts.current_loop_tau_ms * 1e-3)).exp();
+                self.torque = demand + (self.torque - demand) * a;
+            } else {
+                self.torque = demand;
+            }
+            self.substep(h);
+        }
+        self.t_ns += self.step_ns;
+        self.torque
+    }
+
+    fn substep(&mut self, h: f64) {
+        let before = self.x;
+        let this = &*self;
+        let mut x = self.x;
+        integrator::rk4_step(&mut x, h, |s, d| {
+            this.deriv(s, d);
+        });
+        self.x = x;
+        // backlash stops: θ_bl never leaves the gap (eq. 4.12)
+        if self.p.cg > 0.0 {
+            self.x[TBL] = self.x[TBL].clamp(-self.p.half_gap, self.p.half_gap);
+        }
+        let aux = self.aux();
+        // motor stiction (4.6)
+        self.x[WM] =
+            self.modes
+                .motor
+                .update(before[WM], self.x[WM], aux.t_in_motor, self.p.tstic_m);
+        if self.modes.brakes {
+            self.x[V] = 0.0;
+            self.x[WS] = 0.0;
+            self.x[WW] = 0.0;
+        } else if self.modes.slipping {
+            self.modes.body.stuck = false;
+            let (w, j) = self.rear_contact();
+            let slip_speed = self.p.r * self.x[w] - self.x[V];
+            if slip_speed * self.modes.slip_sign <= 0.0 {
+                // wheels back in step with the road: grip again, momentum kept
+                let m_body = self.p.mass.total + self.p.jf / self.p.r.powi(2);
+                let jr = j / self.p.r.powi(2);
+                let v = (m_body * self.x[V] + jr * self.p.r * self.x[w]) / (m_body + jr);
+                self.x[V] = v;
+                self.x[w] = v / self.p.r;
+                self.modes.slipping = false;
+            }
+        } else {
+            // vehicle body stiction: rolling resistance at rest (4.22, 4.23)
+            let v = self
+                .modes
+                .body
+                .update(before[V], self.x[V], aux.f_in_body, aux.f_static_body);
+            self.x[V] = v;
+            let (w, _) = self.rear_contact();
+            self.x[w] = v / self.p.r;
+            if !self.opts.three_mass {
+                self.x[WS] = self.x[V] / self.p.r;
+            }
+            if self.opts.tyre_slip
+                && !self.modes.body.stuck
+                && aux.fx_rear_required.abs() > self.p.tyre.mu_peak * aux.fz.1
+            {
+                self.modes.slipping = true;
+                self.modes.slip_sign = aux.fx_rear_required.signum();
+            }
+        }
+        self.last_aux = self.aux();
+        self.modes.last_accel = self.last_aux.accel;
+    }
+
+    /// Whether θ_bl is an integrated state (Nordin with damping) rather than
+    /// the clamped shaft angle (undamped limit, dead-zone model).
+    fn uses_gap_state(&self) -> bool {
+        self.p.cg > 0.0 && self.opts.backlash_model == BacklashModel::Physical
+    }
+
+    /// The rotating body in contact with the road at the rear and its
+    /// inertia: the axle (two-mass) or the wheels (three-mass).
+    fn rear_contact(&self) -> (usize, f64) {
+        if self.opts.three_mass {
+            (WW, self.p.jw)
+        } else {
+            (WS, self.p.js)
+        }
+    }
+
+    fn aux(&self) -> Aux {
+        let mut d = [0.0; NS];
+        self.eval(&self.x, &mut d)
+    }
+
+    fn deriv(&self, s: &[f64; NS], d: &mut [f64; NS]) {
+        self.eval(s, d);
+    }
+
+    /// The model equations: fills ẋ and returns the intermediate forces.
+    fn eval(&self, s: &[f64; NS], d: &mut [f64; NS]) -> Aux {
+        let p = &self.p;
+        let m = &self.modes;
+        let r = p.r;
+        let mut aux = Aux::default();
+
+        // --- drivetrain: gear ratio (4.7, 4.8) and backlash (4.9–4.15)
+        let theta_ds = s[TM] / p.n - s[TS];
+        let omega_ds = s[WM] / p.n - s[WS];
+        let t_go = if self.opts.backlash_model == BacklashModel::DeadZone {
+            d[TBL] = 0.0;
+            backlash::dead_zone_torque(p.kg, p.cg, theta_ds, omega_ds, p.half_gap)
+        } else if p.cg > 0.0 {
+            let w_bl = backlash::nordin_rate(theta_ds, omega_ds, s[TBL], p.half_gap, p.kg / p.cg);
+            d[TBL] = w_bl;
+            backlash::output_torque(p.kg, p.cg, theta_ds, omega_ds, s[TBL], w_bl)
+        } else {
+            d[TBL] = 0.0;
+            p.kg * (theta_ds - backlash::dead_zone_theta_bl(theta_ds, p.half_gap))
+        };
+        aux.t_go = t_go;
+
+        // --- motor (4.5, 4.6)
+        aux.t_in_motor = self.torque - t_go / p.n;
+        d[TM] = s[WM];
+        d[WM] = if m.motor.stuck {
+            0.0
+        } else {
+            (aux.t_in_motor - p.bm * s[WM] - motor::moving_stiction(p.tstic_m, s[WM])) / p.jm
+        };
+
+        // --- road and normal loads
+        let x = s[X];
+        let road = match &self.ramp {
+            Some(rp) => (rp.road_height(x), rp.road_height(x - p.wheelbase)),
+            None => (0.0, 0.0),
+        };
+        aux.road = road;
+        let hc = HalfCar {
+            z: s[ZV],
+            z_dot: s[ZV + 1],
+            pitch: s[ZV + 2],
+            pitch_dot: s[ZV + 3],
+            zu_f: s[ZV + 4],
+            zu_f_dot: s[ZV + 5],
+            zu_r: s[ZV + 6],
+            zu_r_dot: s[ZV + 7],
+        };
+        let hcf = if self.opts.suspension {
+            Some(hc.forces(&p.mass, &p.rates, road))
+        } else {
+            None
+        };
+        let ms = p.mass.sprung;
+        let hh = p.mass.h;
+        let fz = match &hcf {
+            Some(f) => f.fz,
+            None => {
+                let dfz = (ms * m.last_accel * hh + t_go) / p.wheelbase;
+                (
+                    (p.mass.fz_static.0 - dfz).max(0.0),
+                    (p.mass.fz_static.1 + dfz).max(0.0),
+                )
+            }
+        };
+        aux.fz = fz;
+        let fz_tot = fz.0 + fz.1;
+
+        // --- external longitudinal forces (4.16–4.24)
+        let v = s[V];
+        let f_drag = resistance::drag_force(p.drag.0, p.drag.1, p.drag.2, v);
+        let f_grad = resistance::gradient_force(fz_tot, road.0, road.1, p.wheelbase);
+        let moving = !m.body.stuck || m.slipping;
+        let f_roll = if moving {
+            p.rolling.moving(v, fz.0) + p.rolling.moving(v, fz.1)
+        } else {
+            0.0
+        };
+        let f_front_axle = -p.bf * v / (r * r);
+        let f_ext = f_drag + f_grad + f_roll + f_front_axle;
+
+        // --- rear axle / wheel / vehicle coupling
+        d[TS] = s[WS];
+        d[TW] = s[WW];
+        d[X] = v;
+        let m_body = p.mass.total + p.jf / (r * r);
+        // (driving force on the body, effective mass, torque reacting on the body)
+        let (f_drive, m_eff, t_react);
+        if m.brakes {
+            d[WS] = 0.0;
+            d[WW] = 0.0;
+            aux.f_in_body = 0.0;
+            aux.f_static_body = f64::INFINITY;
+            f_drive = 0.0;
+            m_eff = m_body;
+            t_react = t_go;
+        } else if !self.opts.three_mass {
+            if m.slipping {
+                aux.slip = tyre::slip(r * s[WS], v);
+                aux.fx_rear = p.tyre.force(aux.slip, fz.1);
+                d[WS] = (t_go
+                    - p.bs * s[WS]
+                    - motor::moving_stiction(p.tstic_s, s[WS])
+                    - aux.fx_rear * r)
+                    / p.js;
+                f_drive = aux.fx_rear;
+                m_eff = m_body;
+            } else {
+                f_drive = (t_go - p.bs * s[WS] - motor::moving_stiction(p.tstic_s, v)) / r;
+                m_eff = m_body + p.js / (r * r);
+            }
+            t_react = t_go;
+        } else {
+            let t_tyre = p.kw * (s[TS] - s[TW]) + p.cw * (s[WS] - s[WW]);
+            d[WS] = (t_go - t_tyre - p.bs * s[WS]) / p.js;
+            if m.slipping {
+                aux.slip = tyre::slip(r * s[WW], v);
+                aux.fx_rear = p.tyre.force(aux.slip, fz.1);
+                d[WW] =
+                    (t_tyre - motor::moving_stiction(p.tstic_s, s[WW]) - aux.fx_rear * r) / p.jw;
+                f_drive = aux.fx_rear;
+                m_eff = m_body;
+            } else {
+                f_drive = (t_tyre - motor::moving_stiction(p.tstic_s, v)) / r;
+                m_eff = m_body + p.jw / (r * r);
+            }
+            t_react = t_tyre;
+        }
+
+        // --- longitudinal and pitch accelerations, solved together: the
+        // vehicle M·a = F + m_s·h·θ̈ (4.3, 4.4, 4.50) and the pitch
+        // J·θ̈ = M_springs + T_react + m_s·h·a (4.35, 4.48, 4.49)
+        let f_total = f_drive + f_ext;
+        let body_held = m.brakes || (m.body.stuck && !m.slipping);
+        if !m.brakes && !m.slipping {
+            // force the body sees at rest (without static friction), 4.22
+            let coupling = if self.opts.three_mass {
+                p.kw * (s[TS] - s[TW]) + p.cw * s[WS]
+            } else {
+                t_go
+            };
+            aux.f_in_body = coupling / r + f_drag + f_grad;
+            aux.f_static_body = p.rolling.stationary_limit(fz_tot) + p.tstic_s / r;
+        }
+        let (a, pitch_acc) = match &hcf {
+            Some(f) => {
+                let jp = p.mass.pitch_inertia;
+                let m_sp = hc.pitch_moment(&p.mass, f, t_react);
+                let (zdd, zfd, zrd) = hc.vertical_accels(&p.mass, f);
+                d[ZV] = s[ZV + 1];
+                d[ZV + 1] = zdd;
+                d[ZV + 2] = s[ZV + 3];
+                d[ZV + 4] = s[ZV + 5];
+                d[ZV + 5] = zfd;
+                d[ZV + 6] = s[ZV + 7];
+                d[ZV + 7] = zrd;
+                let c = ms * hh;
+                let a = if body_held {
+                    0.0
+                } else {
+                    (f_total + c * m_sp / jp) / (m_eff - c * c / jp)
+                };
+                let pa = (m_sp + c * a) / jp;
+                d[ZV + 3] = pa;
+                (a, pa)
+            }
+            None => (if body_held { 0.0 } else { f_total / m_eff }, 0.0),
+        };
+        d[V] = a;
+        if !m.brakes && !m.slipping {
+            if self.opts.three_mass {
+                d[WW] = a / r;
+            } else {
+                d[WS] = a / r;
+            }
+        }
+        if m.brakes {
+            d[X] = 0.0;
+        }
+        aux.accel = a;
+        aux.pitch_accel = pitch_acc;
+        if !m.slipping && !m.brakes {
+            // tyre force needed to grip: driving force minus the wheel's own
+            // inertia share
+            let j = if self.opts.three_mass { p.jw } else { p.js };
+            aux.fx_rear_required = f_drive - j * a / (r * r);
+            aux.slip = 0.0;
+            aux.fx_rear = aux.fx_rear_required;
+        }
+        aux
+    }
+
+    /// Ground truth now.
+    pub fn truth(&self) -> Truth {
+        let p = &self.p;
+        let a = &self.last_aux;
+        let s = &self.x;
+        let theta_ds = s[TM] / p.n - s[TS];
+        let theta_bl = if self.uses_gap_state() {
+            s[TBL]
+        } else {
+            backlash::dead_zone_theta_bl(theta_ds, p.half_gap)
+        };
+        let (wheel, _) = self.rear_contact();
+        Truth {
+            motor_angle_rad: s[TM],
+            motor_speed_rad_s: s[WM],
+            motor_torque_nm: self.torque,
+            vehicle_speed_mps: s[V],
+            distance_m: s[X],
+            accel_mps2: a.accel,
+            backlash_rad_at_motor: theta_bl * p.n,
+            shaft_twist_rad: theta_ds - theta_bl,
+            shaft_torque_nm: a.t_go,
+            in_backlash: theta_bl.abs() < p.half_gap * (1.0 - 1e-9),
+            rear_axle_speed_rad_s: s[WS],
+            rear_wheel_speed_rad_s: s[wheel],
+            front_wheel_speed_rad_s: s[V] / p.r,
+            tyre_slip: a.slip,
+            slipping: self.modes.slipping,
+            fz_front_n: a.fz.0,
+            fz_rear_n: a.fz.1,
+            pitch_rad: s[ZV + 2],
+            mass_kg: p.mass.total,
+            gradient_rad: resistance::vehicle_angle(a.road.0, a.road.1, p.wheelbase),
+        }
+    }
+
+    /// Total mechanical energy of the drivetrain and vehicle (kinetic,
+    /// shaft and tyre springs, suspension, gravity on the ramp), J. Used by
+    /// the conservation test.
+    pub fn energy(&self) -> f64 {
+        let p = &self.p;
+        let s = &self.x;
+        let t = self.truth();
+        let mut e = 0.5 * p.jm * s[WM].powi(2) + 0.5 * p.kg * t.shaft_twist_rad.powi(2);
+        let m_body = p.mass.total + p.jf / p.r.powi(2);
+        e += 0.5 * m_body * s[V].powi(2);
+        e += 0.5 * p.js * s[WS].powi(2);
+        if self.opts.three_mass {
+            e += 0.5 * p.jw * s[WW].powi(2) + 0.5 * p.kw * (s[TS] - s[TW]).powi(2);
+        }
+        if self.opts.suspension {
+            let m = &p.mass;
+            let k = &p.rates;
+            let zb_f = s[ZV] + m.l_front * s[ZV + 2].sin();
+            let zb_r = s[ZV] - m.l_rear * s[ZV + 2].sin();
+            e += 0.5 * m.sprung * s[ZV + 1].powi(2)
+                + 0.5 * m.pitch_inertia * s[ZV + 3].powi(2)
+                + 0.5 * m.unsprung_front * s[ZV + 5].powi(2)
+                + 0.5 * m.unsprung_rear * s[ZV + 7].powi(2)
+                + 0.5 * k.k_f * (zb_f - s[ZV + 4]).powi(2)
+                + 0.5 * k.k_r * (zb_r - s[ZV + 6]).powi(2)
+                + 0.5 * k.kt_f * s[ZV + 4].powi(2)
+                + 0.5 * k.kt_r * s[ZV + 6].powi(2);
+        }
+        let _ = G;
+        e
+    }
+}

@@ -1,0 +1,377 @@
+//! Tests that would catch a wrong vehicle model (issue 3, §1).
+
+use drivebench::plant::driver::{Driver, Measured, Profile, SpeedDriver, SpeedPi, TorqueDriver};
+use drivebench::plant::{BacklashModel, ModelOptions, Plant, RAD_S_TO_RPM};
+use drivebench::vehicle::{Surface, Vehicle};
+
+fn two_mass() -> ModelOptions {
+    ModelOptions {
+        suspension: false,
+        tyre_slip: false,
+        three_mass: false,
+        ..ModelOptions::default()
+    }
+}
+
+/// Drives the plant with a torque driver fed with *true* motor speed.
+fn run_torque(
+    plant: &mut Plant,
+    d: &mut TorqueDriver,
+    seconds: f64,
+    mut each: impl FnMut(&Plant, f64),
+) {
+    let n = (seconds * 1e9 / plant.step_ns() as f64).round() as i64;
+    for _ in 0..n {
+        let m = Measured {
+            t_ns: plant.time_ns(),
+            motor_speed_rpm: plant.motor_speed() * RAD_S_TO_RPM,
+            new_speed_sample: true,
+            quadrature_counts: 0,
+            torque_limit_nm: plant.torque_limit(),
+        };
+        let c = d.command(&m);
+        let applied = plant.step(c.torque_nm, c.brakes);
+        each(plant, applied);
+    }
+}
+
+#[derive(Debug)]
+struct Reversal {
+    /// time the backlash was entered on the reversal, s
+    entry_s: f64,
+    /// time the applied motor torque crossed zero, s
+    torque_zero_s: f64,
+    /// shaft twist at entry, rad
+    twist_at_entry: f64,
+    /// most negative transmitted torque while the gap was closed on the
+    /// driving (positive) side, Nm (< 0 means pulling)
+    worst_pull_nm: f64,
+}
+
+/// §4.2.5: 25 Nm until 2000 rpm, then −25 Nm (fast ramp), two-mass model.
+fn reversal(cg: f64, model: BacklashModel) -> Reversal {
+    let mut v = Vehicle::thesis();
+    v.drivetrain.axle_damping_nm_per_rad_s = cg;
+    let opts = ModelOptions {
+        backlash_model: model,
+        ..two_mass()
+    };
+    let mut plant = Plant::new(&v, 0.0, Surface::Dry, None, opts);
+    let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 25.0)]), 5000.0, None, false);
+    let mut reversed_at = None;
+    let mut r = Reversal {
+        entry_s: f64::NAN,
+        torque_zero_s: f64::NAN,
+        twist_at_entry: f64::NAN,
+        worst_pull_nm: 0.0,
+    };
+    let mut was_contact = false;
+    let n = (3.0e9 / plant.step_ns() as f64) as i64;
+    let mut prev_torque = 0.0;
+    for _ in 0..n {
+        let t = plant.time_ns() as f64 * 1e-9;
+        let m = Measured {
+            t_ns: plant.time_ns(),
+            motor_speed_rpm: plant.motor_speed() * RAD_S_TO_RPM,
+            new_speed_sample: true,
+            quadrature_counts: 0,
+            torque_limit_nm: plant.torque_limit(),
+        };
+        if reversed_at.is_none() && m.motor_speed_rpm >= 2000.0 {
+            reversed_at = Some(t);
+            d.profile = Profile::new(vec![(0.0, -25.0)]);
+        }
+        let c = d.command(&m);
+        let applied = plant.step(c.torque_nm, c.brakes);
+        let tr = plant.truth();
+        let t = plant.time_ns() as f64 * 1e-9;
+        if reversed_at.is_some() {
+            if r.torque_zero_s.is_nan() && prev_torque > 0.0 && applied <= 0.0 {
+                r.torque_zero_s = t;
+            }
+            if was_contact && tr.in_backlash && r.entry_s.is_nan() {
+                r.entry_s = t;
+                r.twist_at_entry = tr.shaft_twist_rad;
+            }
+        }
+        let half = plant.params().half_gap * plant.params().n;
+        if !tr.in_backlash
+            && tr.backlash_rad_at_motor > 0.0
+            && tr.backlash_rad_at_motor >= half * 0.999
+        {
+            was_contact = true;
+            r.worst_pull_nm = r.worst_pull_nm.min(tr.shaft_torque_nm);
+        }
+        prev_torque = applied;
+    }
+    r
+}
+
+#[test]
+fn backlash_experiment_4_2_5() {
+    for &cg in &[0.15, 15.0, 150.0] {
+        let phys = reversal(cg, BacklashModel::Physical);
+        let dz = reversal(cg, BacklashModel::DeadZone);
+        eprintln!("cg {cg}: physical {phys:?}\n        dead-zone {dz:?}");
+        assert!(phys.entry_s.is_finite() && dz.entry_s.is_finite());
+        // the physical model never pulls across the gap
+        assert!(
+            phys.worst_pull_nm > -1e-6,
+            "cg {cg}: pull {}",
+            phys.worst_pull_nm
+        );
+        if cg >= 15.0 {
+            // enters the backlash with the shaft still twisted (§4.2.4: "it
+            // is possible for the backlash to be entered whilst the shaft is
+            // still twisted"): the twist at entry is a sizeable fraction of
+            // the 25 Nm contact twist (25·12.28/9100 = 0.034 rad)
+            assert!(
+                phys.twist_at_entry > 0.1 * 25.0 * 12.28 / 9100.0,
+                "cg {cg}: {phys:?}"
+            );
+            // and earlier than the dead-zone model, which only enters once
+            // the twist has unwound, after pulling across the gap
+            assert!(phys.twist_at_entry > 0.0, "cg {cg}: {phys:?}");
+            assert!(
+                dz.entry_s > phys.entry_s,
+                "cg {cg}: dz {dz:?} phys {phys:?}"
+            );
+            assert!(dz.worst_pull_nm < -1.0, "cg {cg}: {dz:?}");
+        }
+    }
+    // at very low damping the two models agree (§4.2.5.2)
+    let (p, d) = (
+        reversal(0.15, BacklashModel::Physical),
+        reversal(0.15, BacklashModel::DeadZone),
+    );
+    assert!((p.entry_s - d.entry_s).abs() < 0.5e-3, "{p:?} {d:?}");
+    assert!(p.twist_at_entry.abs() < 1e-4, "{p:?}");
+}
+
+/// A vehicle without any loss: no friction, stiction, damping, rolling
+/// resistance or drag.
+fn lossless() -> Vehicle {
+    let mut v = Vehicle::thesis();
+    let d = &mut v.drivetrain;
+    d.motor_friction_nm_per_rad_s = 0.0;
+    d.motor_stiction_nm = 0.0;
+    d.shaft_wheel_friction_nm_per_rad_s = 0.0;
+    d.shaft_wheel_stiction_nm = 0.0;
+    d.front_axle_friction_nm_per_rad_s = 0.0;
+    d.axle_damping_nm_per_rad_s = 0.0;
+    d.wheel_rot_damping_nm_per_rad_s = 0.0;
+    v.rolling.cr0 = 0.0;
+    v.rolling.cr1_s_per_m = 0.0;
+    v.rolling.cr2_s2_per_m2 = 0.0;
+    v.body.drag_coefficient = 0.0;
+    v
+}
+
+/// Energy tolerance of the conservation test, relative.
+const ENERGY_TOL: f64 = 1e-4;
+
+#[test]
+fn no_torque_no_losses_conserves_energy() {
+    for three_mass in [false, true] {
+        let v = lossless();
+        let opts = ModelOptions {
+            three_mass,
+            ..two_mass()
+        };
+        let mut plant = Plant::new(&v, 0.0, Surface::Dry, None, opts);
+        // the motor swings across the gap at 1000 rpm and hits the vehicle
+        plant.set_motor_speed(1000.0 / RAD_S_TO_RPM);
+        let e0 = plant.energy();
+        let mut worst = 0.0f64;
+        let mut impacts = 0;
+        let mut was_gap = true;
+        let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 0.0)]), 1e9, None, false);
+        run_torque(&mut plant, &mut d, 2.0, |p, _| {
+            worst = worst.max((p.energy() - e0).abs() / e0);
+            let gap = p.truth().in_backlash;
+            if was_gap && !gap {
+                impacts += 1;
+            }
+            was_gap = gap;
+        });
+        let t = plant.truth();
+        eprintln!("three_mass {three_mass}: e0 {e0:.4} J, worst drift {worst:.2e}, impacts {impacts}, v {:.4}", t.vehicle_speed_mps);
+        assert!(impacts >= 2, "the test must exercise impacts: {impacts}");
+        assert!(t.vehicle_speed_mps > 0.01, "energy went into the vehicle");
+        assert!(worst < ENERGY_TOL, "three_mass {three_mass}: drift {worst}");
+    }
+    // and with the thesis' losses the same swing loses energy (the test can fail)
+    let mut plant = Plant::new(&Vehicle::thesis(), 0.0, Surface::Dry, None, two_mass());
+    plant.set_motor_speed(1000.0 / RAD_S_TO_RPM);
+    let e0 = plant.energy();
+    let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 0.0)]), 1e9, None, false);
+    run_torque(&mut plant, &mut d, 0.5, |_, _| {});
+    assert!(plant.energy() < 0.9 * e0);
+}
+
+#[test]
+fn locked_wheels_isolate_the_drivetrain() {
+    // §5.2.2/5.2.3: brakes on, 37.5 Nm applied then removed
+    let run = |load: f64, surface: Surface| {
+        let mut plant = Plant::new(
+            &Vehicle::thesis(),
+            load,
+            surface,
+            None,
+            ModelOptions::default(),
+        );
+        let mut d = TorqueDriver::new(
+            Profile::new(vec![(0.0, 37.5), (1.0, 37.5), (1.0, 0.0)]),
+            1e6,
+            None,
+            true,
+        );
+        let mut angles = Vec::new();
+        let mut held = None;
+        let mut moved = 0.0f64;
+        run_torque(&mut plant, &mut d, 2.0, |p, _| {
+            let t = p.truth();
+            angles.push(t.motor_angle_rad);
+            moved = moved.max(t.vehicle_speed_mps.abs()).max(t.distance_m.abs());
+            if p.time_ns() == 990_000_000 {
+                held = Some(t);
+            }
+        });
+        (angles, held.expect("sampled at 0.99 s"), moved)
+    };
+    let (a, held, moved) = run(0.0, Surface::Dry);
+    assert_eq!(moved, 0.0, "the vehicle must not move with the brakes on");
+    // steady wind-up: backlash closed, shaft twisted by T·n/k_g at the wheel
+    let v = Vehicle::thesis();
+    let n = v.drivetrain.gear_ratio;
+    let twist = 37.5 * n / v.drivetrain.axle_stiffness_nm_per_rad;
+    assert!(
+        (held.shaft_twist_rad - twist).abs() < 0.005 * twist,
+        "{held:?}"
+    );
+    let expect_angle = v.backlash_rad_at_motor() / 2.0 + twist * n;
+    assert!(
+        (held.motor_angle_rad - expect_angle).abs() < 0.005 * expect_angle,
+        "{held:?}"
+    );
+    // after release the motor swings back into the gap
+    assert!(a.iter().skip(8000).any(|&th| th < expect_angle - twist * n));
+    // mass, load and road surface have no influence at all
+    let (b, _, _) = run(500.0, Surface::Icy);
+    assert_eq!(a, b);
+}
+
+#[test]
+fn steady_speed_balances_the_5_3_2_losses() {
+    let v = Vehicle::thesis();
+    let mut plant = Plant::new(&v, 0.0, Surface::Dry, None, ModelOptions::default());
+    let pi = SpeedPi::new(117.0, 32.0, 0.001);
+    let mut d = SpeedDriver::new(Profile::new(vec![(0.0, 1500.0)]), 1000.0, pi, None);
+    let n = (12.0e9 / plant.step_ns() as f64) as i64;
+    let (mut sum_t, mut k) = (0.0, 0);
+    let mut last = plant.truth();
+    for i in 0..n {
+        let m = Measured {
+            t_ns: plant.time_ns(),
+            motor_speed_rpm: plant.motor_speed() * RAD_S_TO_RPM,
+            new_speed_sample: i % 40 == 0,
+            quadrature_counts: 0,
+            torque_limit_nm: plant.torque_limit(),
+        };
+        let c = d.command(&m);
+        let applied = plant.step(c.torque_nm, false);
+        if plant.time_ns() > 10_000_000_000 {
+            sum_t += applied;
+            k += 1;
+            last = plant.truth();
+        }
+    }
+    let t_mean = sum_t / k as f64;
+    // the losses of §4.3/§5.3.2 referred to the motor, from the vehicle file
+    let dt = &v.drivetrain;
+    let (nn, r) = (dt.gear_ratio, dt.tyre_radius_m);
+    let w = last.motor_speed_rad_s;
+    let vv = w / nn * r;
+    let fz = v.total_mass_kg(0.0) * drivebench::vehicle::G;
+    let motor = dt.motor_friction_nm_per_rad_s * w + dt.motor_stiction_nm;
+    let axle = dt.shaft_wheel_friction_nm_per_rad_s * vv / r
+        + dt.shaft_wheel_stiction_nm
+        + dt.front_axle_friction_nm_per_rad_s * vv / r;
+    let ro = &v.rolling;
+    let rolling =
+        (ro.cr0 * ro.cr0_moving_scaler + ro.cr1_s_per_m * vv + ro.cr2_s2_per_m2 * vv * vv) * fz * r;
+    let drag =
+        v.body.drag_coefficient * v.body.frontal_area_m2 * v.body.air_density_kg_m3 * vv * vv * r;
+    let expect = motor + (axle + rolling + drag) / nn;
+    eprintln!(
+        "1500 rpm: torque {t_mean:.4} Nm, losses {expect:.4} Nm (motor {motor:.3}, axle {:.3}, rolling {:.3}, drag {:.3}) at {:.1} rpm",
+        axle / nn, rolling / nn, drag / nn, w * RAD_S_TO_RPM
+    );
+    assert!((w * RAD_S_TO_RPM - 1500.0).abs() < 5.0);
+    assert!(
+        (t_mean - expect).abs() < 0.01 * expect,
+        "{t_mean} vs {expect}"
+    );
+}
+
+/// Convergence tolerance: halving the 125 µs step moves the motor speed by
+/// less than this, rpm (0.13 % of the 1860 rpm peak), and the vehicle speed by
+/// less than 3e-3 m/s. The largest difference sits at the backlash impact
+/// after the reversal (the stop is a kink, so the error there is first
+/// order: halving again halves it, see CONV_DEBUG).
+const CONVERGENCE_RPM: f64 = 2.5;
+
+#[test]
+fn halving_the_step_converges() {
+    let run = |step_us: f64| {
+        let opts = ModelOptions {
+            step_us,
+            ..ModelOptions::default()
+        };
+        let mut plant = Plant::new(&Vehicle::thesis(), 0.0, Surface::Dry, None, opts);
+        let prof = Profile::new(vec![
+            (0.0, 25.0),
+            (1.5, 25.0),
+            (1.5, -25.0),
+            (2.5, -25.0),
+            (2.5, 0.0),
+        ]);
+        let mut d = TorqueDriver::new(prof, 500.0, None, false);
+        let mut out = Vec::new();
+        run_torque(&mut plant, &mut d, 3.0, |p, _| {
+            if p.time_ns() % 1_000_000 == 0 {
+                let t = p.truth();
+                out.push((t.motor_speed_rad_s * RAD_S_TO_RPM, t.vehicle_speed_mps));
+            }
+        });
+        out
+    };
+    let (a, b) = (run(125.0), run(62.5));
+    if std::env::var("CONV_DEBUG").is_ok() {
+        let c = run(31.25);
+        let e = |x: &[(f64, f64)], y: &[(f64, f64)]| {
+            x.iter()
+                .zip(y)
+                .enumerate()
+                .map(|(i, (p, q))| ((p.0 - q.0).abs(), i))
+                .fold((0.0, 0), |m, z| if z.0 > m.0 { z } else { m })
+        };
+        eprintln!("125 vs 62.5 {:?}; 62.5 vs 31.25 {:?}", e(&a, &b), e(&b, &c));
+    }
+    assert_eq!(a.len(), b.len());
+    let dw = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x.0 - y.0).abs())
+        .fold(0.0, f64::max);
+    let dv = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x.1 - y.1).abs())
+        .fold(0.0, f64::max);
+    let peak = a.iter().map(|x| x.0.abs()).fold(0.0, f64::max);
+    eprintln!("convergence: max |Δω_m| {dw:.4} rpm (peak {peak:.0} rpm), max |Δv| {dv:.2e} m/s");
+    assert!(peak > 1000.0, "the run must reach speed: {peak}");
+    assert!(dw < CONVERGENCE_RPM, "{dw}");
+    assert!(dv < 3e-3, "{dv}");
+}
