@@ -18,4 +18,7 @@ pub mod cli;
 pub mod config;
 pub mod plant;
 pub mod q;
+pub mod recording;
+pub mod scenario;
+pub mod synth;
 pub mod vehicle;

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod q;
+mod synth;
 
 /// How a subcommand ended, when it ran to completion.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,6 +56,8 @@ pub struct Cli {
 enum Command {
     /// Show a value in an IQ format: raw integer, represented value, error.
     Q(q::Args),
+    /// Synthesise MCAP recordings from scenario files (closed-loop plant).
+    Synth(synth::Args),
 }
 
 /// Parses the arguments, runs the subcommand, maps the result to an exit
@@ -74,6 +77,7 @@ pub fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Q(args) => q::run(args),
+        Command::Synth(args) => synth::run(args),
     };
     match result {
         Ok(Outcome::Success) => ExitCode::SUCCESS,

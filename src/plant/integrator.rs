@@ -6,9 +6,18 @@
 /// One RK4 step of size `h` for ẋ = f(x). `f` writes the derivative into
 /// its second argument. No allocation.
 #[inline]
-pub fn rk4_step<const N: usize>(
+pub fn rk4_step<const N: usize>(x: &mut [f64; N], h: f64, f: impl FnMut(&[f64; N], &mut [f64; N])) {
+    rk4_step_k1(x, h, None, f)
+}
+
+/// [`rk4_step`] with the first stage ẋ(x) supplied when the caller already
+/// has it (the derivative at the end of the previous step with unchanged
+/// inputs: the same numbers, one evaluation fewer).
+#[inline]
+pub fn rk4_step_k1<const N: usize>(
     x: &mut [f64; N],
     h: f64,
+    k1_known: Option<&[f64; N]>,
     mut f: impl FnMut(&[f64; N], &mut [f64; N]),
 ) {
     let mut k1 = [0.0; N];
@@ -16,7 +25,10 @@ pub fn rk4_step<const N: usize>(
     let mut k3 = [0.0; N];
     let mut k4 = [0.0; N];
     let mut tmp = [0.0; N];
-    f(x, &mut k1);
+    match k1_known {
+        Some(k) => k1 = *k,
+        None => f(x, &mut k1),
+    }
     for i in 0..N {
         tmp[i] = x[i] + 0.5 * h * k1[i];
     }

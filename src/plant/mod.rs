@@ -112,13 +112,60 @@ pub struct Params {
     pub rates: SuspensionRates,
     pub tyre: TyreCurve,
     pub wheelbase: f64,
+    /// Reciprocals and combinations used in the hot path (no divisions
+    /// there).
+    pub k: Precomputed,
+}
+
+/// Constants derived once so the derivative needs no division.
+#[derive(Debug, Clone, Copy)]
+pub struct Precomputed {
+    pub inv_n: f64,
+    pub kg_over_cg: f64,
+    pub inv_jm: f64,
+    pub inv_js: f64,
+    pub inv_jw: f64,
+    pub inv_r: f64,
+    pub inv_r2: f64,
+    pub inv_wheelbase: f64,
+    pub inv_jp: f64,
+    /// Vehicle mass with the front wheels' inertia, kg.
+    pub m_body: f64,
+    /// 1/M for the three couplings (0: axle gripping, 1: sliding, 2:
+    /// three-mass wheel gripping), without and with the pitch coupling.
+    pub inv_m: [f64; 3],
+    pub inv_m_pitch: [f64; 3],
+}
+
+impl Precomputed {
+    fn new(p: &Params) -> Precomputed {
+        let r2 = p.r * p.r;
+        let m_body = p.mass.total + p.jf / r2;
+        let ms = [m_body + p.js / r2, m_body, m_body + p.jw / r2];
+        let c = p.mass.sprung * p.mass.h;
+        let jp = p.mass.pitch_inertia;
+        Precomputed {
+            inv_n: 1.0 / p.n,
+            kg_over_cg: if p.cg > 0.0 { p.kg / p.cg } else { 0.0 },
+            inv_jm: 1.0 / p.jm,
+            inv_js: 1.0 / p.js,
+            inv_jw: 1.0 / p.jw,
+            inv_r: 1.0 / p.r,
+            inv_r2: 1.0 / r2,
+            inv_wheelbase: 1.0 / p.wheelbase,
+            inv_jp: 1.0 / jp,
+            m_body,
+            inv_m: ms.map(|m| 1.0 / m),
+            inv_m_pitch: ms.map(|m| 1.0 / (m - c * c / jp)),
+        }
+    }
 }
 
 impl Params {
     pub fn new(v: &Vehicle, load_kg: f64, surface: Surface, three_mass: bool) -> Params {
         let d = &v.drivetrain;
         let jw = 2.0 * d.wheel_inertia_kgm2;
-        Params {
+        let mut p = Params {
             n: d.gear_ratio,
             r: d.tyre_radius_m,
             kg: d.axle_stiffness_nm_per_rad,
@@ -156,7 +203,23 @@ impl Params {
             rates: SuspensionRates::new(v),
             tyre: TyreCurve::new(*v.tyres.for_surface(surface)),
             wheelbase: v.body.wheelbase_m,
-        }
+            k: Precomputed {
+                inv_n: 0.0,
+                kg_over_cg: 0.0,
+                inv_jm: 0.0,
+                inv_js: 0.0,
+                inv_jw: 0.0,
+                inv_r: 0.0,
+                inv_r2: 0.0,
+                inv_wheelbase: 0.0,
+                inv_jp: 0.0,
+                m_body: 0.0,
+                inv_m: [0.0; 3],
+                inv_m_pitch: [0.0; 3],
+            },
+        };
+        p.k = Precomputed::new(&p);
+        p
     }
 }
 
@@ -226,6 +289,7 @@ pub struct Truth {
     pub in_backlash: bool,
     pub rear_axle_speed_rad_s: f64,
     pub rear_wheel_speed_rad_s: f64,
+    pub rear_wheel_angle_rad: f64,
     pub front_wheel_speed_rad_s: f64,
     pub tyre_slip: f64,
     pub slipping: bool,
@@ -249,6 +313,10 @@ pub struct Plant {
     substeps: u32,
     torque: f64,
     last_aux: Aux,
+    /// ẋ at the present state, valid for motor torque `deriv_torque` (reused
+    /// as the first RK4 stage of the next sub-step when nothing changed).
+    last_deriv: [f64; NS],
+    deriv_torque: Option<f64>,
 }
 
 impl Plant {
@@ -292,6 +360,8 @@ impl Plant {
             substeps,
             torque: 0.0,
             last_aux: Aux::default(),
+            last_deriv: [0.0; NS],
+            deriv_torque: None,
         };
         plant.last_aux = plant.aux();
         plant
@@ -344,6 +414,7 @@ impl Plant {
         self.modes.motor.stuck = v == 0.0;
         self.modes.body.stuck = v == 0.0;
         self.last_aux = self.aux();
+        self.deriv_torque = None;
     }
 
     /// Sets the motor speed alone (the rest of the drivetrain at rest), e.g.
@@ -352,6 +423,7 @@ impl Plant {
         self.x[WM] = w;
         self.modes.motor.stuck = w == 0.0;
         self.last_aux = self.aux();
+        self.deriv_torque = None;
     }
 
     /// Places the backlash against a stop (`side` = ±1) or in the middle (0).
@@ -359,6 +431,13 @@ impl Plant {
         self.x[TBL] = self.p.half_gap * side.signum();
         self.x[TM] = self.x[TBL] * self.p.n + self.x[TS] * self.p.n;
         self.last_aux = self.aux();
+        self.deriv_torque = None;
+    }
+
+    /// The torque the motor would apply for `demand` at the present speed
+    /// (the envelope of Fig. 5.9).
+    pub fn limit_demand(&self, demand: f64) -> f64 {
+        motor::limit_torque(demand, self.x[WM], self.p.t_peak, self.p.p_peak)
     }
 
     /// Advances one base step with motor torque demand `demand` (Nm, limited
@@ -367,7 +446,11 @@ impl Plant {
     pub fn step(&mut self, demand: f64, brakes: bool) -> f64 {
         let demand = motor::limit_torque(demand, self.x[WM], self.p.t_peak, self.p.p_peak);
         self.modes.brakes = brakes;
+        if brakes != self.modes.brakes {
+            self.deriv_torque = None;
+        }
         if brakes {
+            self.deriv_torque = None;
             self.x[WS] = 0.0;
             self.x[WW] = 0.0;
             self.x[V] = 0.0;
@@ -378,7 +461,7 @@ impl Plant {
         for _ in 0..self.substeps {
             // first-order current loop, exact over the sub-step
             if self.opts.current_loop_tau_ms > 0.0 {
-                let a = (-h / (self.opts.current_loop_tau_ms * 1e-3)).exp();
+                let a = libm::exp(-h / (self.opts.current_loop_tau_ms * 1e-3));
                 self.torque = demand + (self.torque - demand) * a;
             } else {
                 self.torque = demand;
@@ -393,7 +476,12 @@ impl Plant {
         let before = self.x;
         let this = &*self;
         let mut x = self.x;
-        integrator::rk4_step(&mut x, h, |s, d| {
+        let k1 = if self.deriv_torque == Some(self.torque) {
+            Some(&self.last_deriv)
+        } else {
+            None
+        };
+        integrator::rk4_step_k1(&mut x, h, k1, |s, d| {
             this.deriv(s, d);
         });
         self.x = x;
@@ -401,7 +489,9 @@ impl Plant {
         if self.p.cg > 0.0 {
             self.x[TBL] = self.x[TBL].clamp(-self.p.half_gap, self.p.half_gap);
         }
-        let aux = self.aux();
+        let mut d_after = [0.0; NS];
+        let aux = self.eval(&self.x, &mut d_after);
+        let (x_chk, modes_chk) = (self.x, self.modes);
         // motor stiction (4.6)
         self.x[WM] =
             self.modes
@@ -444,8 +534,23 @@ impl Plant {
                 self.modes.slip_sign = aux.fx_rear_required.signum();
             }
         }
-        self.last_aux = self.aux();
+        // re-evaluate only if a mode switched (a stick, slip or grip event
+        // resets speeds); otherwise the only change is rounding, e.g. the
+        // axle speed re-tied to the vehicle speed
+        let _ = x_chk;
+        if self.modes != modes_chk {
+            self.last_aux = self.eval(&self.x, &mut d_after);
+        } else {
+            self.last_aux = aux;
+        }
+        let accel_changed = self.modes.last_accel != self.last_aux.accel;
         self.modes.last_accel = self.last_aux.accel;
+        self.last_deriv = d_after;
+        self.deriv_torque = if accel_changed && !self.opts.suspension {
+            None
+        } else {
+            Some(self.torque)
+        };
     }
 
     /// Whether θ_bl is an integrated state (Nordin with damping) rather than
@@ -481,13 +586,14 @@ impl Plant {
         let mut aux = Aux::default();
 
         // --- drivetrain: gear ratio (4.7, 4.8) and backlash (4.9–4.15)
-        let theta_ds = s[TM] / p.n - s[TS];
-        let omega_ds = s[WM] / p.n - s[WS];
+        let k = &p.k;
+        let theta_ds = s[TM] * k.inv_n - s[TS];
+        let omega_ds = s[WM] * k.inv_n - s[WS];
         let t_go = if self.opts.backlash_model == BacklashModel::DeadZone {
             d[TBL] = 0.0;
             backlash::dead_zone_torque(p.kg, p.cg, theta_ds, omega_ds, p.half_gap)
         } else if p.cg > 0.0 {
-            let w_bl = backlash::nordin_rate(theta_ds, omega_ds, s[TBL], p.half_gap, p.kg / p.cg);
+            let w_bl = backlash::nordin_rate(theta_ds, omega_ds, s[TBL], p.half_gap, k.kg_over_cg);
             d[TBL] = w_bl;
             backlash::output_torque(p.kg, p.cg, theta_ds, omega_ds, s[TBL], w_bl)
         } else {
@@ -497,12 +603,12 @@ impl Plant {
         aux.t_go = t_go;
 
         // --- motor (4.5, 4.6)
-        aux.t_in_motor = self.torque - t_go / p.n;
+        aux.t_in_motor = self.torque - t_go * k.inv_n;
         d[TM] = s[WM];
         d[WM] = if m.motor.stuck {
             0.0
         } else {
-            (aux.t_in_motor - p.bm * s[WM] - motor::moving_stiction(p.tstic_m, s[WM])) / p.jm
+            (aux.t_in_motor - p.bm * s[WM] - motor::moving_stiction(p.tstic_m, s[WM])) * k.inv_jm
         };
 
         // --- road and normal loads
@@ -532,7 +638,7 @@ impl Plant {
         let fz = match &hcf {
             Some(f) => f.fz,
             None => {
-                let dfz = (ms * m.last_accel * hh + t_go) / p.wheelbase;
+                let dfz = (ms * m.last_accel * hh + t_go) * k.inv_wheelbase;
                 (
                     (p.mass.fz_static.0 - dfz).max(0.0),
                     (p.mass.fz_static.1 + dfz).max(0.0),
@@ -545,21 +651,24 @@ impl Plant {
         // --- external longitudinal forces (4.16–4.24)
         let v = s[V];
         let f_drag = resistance::drag_force(p.drag.0, p.drag.1, p.drag.2, v);
-        let f_grad = resistance::gradient_force(fz_tot, road.0, road.1, p.wheelbase);
+        let f_grad = if self.ramp.is_some() {
+            resistance::gradient_force(fz_tot, road.0, road.1, p.wheelbase)
+        } else {
+            0.0
+        };
         let moving = !m.body.stuck || m.slipping;
         let f_roll = if moving {
             p.rolling.moving(v, fz.0) + p.rolling.moving(v, fz.1)
         } else {
             0.0
         };
-        let f_front_axle = -p.bf * v / (r * r);
+        let f_front_axle = -p.bf * v * k.inv_r2;
         let f_ext = f_drag + f_grad + f_roll + f_front_axle;
 
         // --- rear axle / wheel / vehicle coupling
         d[TS] = s[WS];
         d[TW] = s[WW];
         d[X] = v;
-        let m_body = p.mass.total + p.jf / (r * r);
         // (driving force on the body, effective mass, torque reacting on the body)
         let (f_drive, m_eff, t_react);
         if m.brakes {
@@ -568,7 +677,7 @@ impl Plant {
             aux.f_in_body = 0.0;
             aux.f_static_body = f64::INFINITY;
             f_drive = 0.0;
-            m_eff = m_body;
+            m_eff = 1;
             t_react = t_go;
         } else if !self.opts.three_mass {
             if m.slipping {
@@ -578,27 +687,27 @@ impl Plant {
                     - p.bs * s[WS]
                     - motor::moving_stiction(p.tstic_s, s[WS])
                     - aux.fx_rear * r)
-                    / p.js;
+                    * k.inv_js;
                 f_drive = aux.fx_rear;
-                m_eff = m_body;
+                m_eff = 1;
             } else {
-                f_drive = (t_go - p.bs * s[WS] - motor::moving_stiction(p.tstic_s, v)) / r;
-                m_eff = m_body + p.js / (r * r);
+                f_drive = (t_go - p.bs * s[WS] - motor::moving_stiction(p.tstic_s, v)) * k.inv_r;
+                m_eff = 0;
             }
             t_react = t_go;
         } else {
             let t_tyre = p.kw * (s[TS] - s[TW]) + p.cw * (s[WS] - s[WW]);
-            d[WS] = (t_go - t_tyre - p.bs * s[WS]) / p.js;
+            d[WS] = (t_go - t_tyre - p.bs * s[WS]) * k.inv_js;
             if m.slipping {
                 aux.slip = tyre::slip(r * s[WW], v);
                 aux.fx_rear = p.tyre.force(aux.slip, fz.1);
-                d[WW] =
-                    (t_tyre - motor::moving_stiction(p.tstic_s, s[WW]) - aux.fx_rear * r) / p.jw;
+                d[WW] = (t_tyre - motor::moving_stiction(p.tstic_s, s[WW]) - aux.fx_rear * r)
+                    * k.inv_jw;
                 f_drive = aux.fx_rear;
-                m_eff = m_body;
+                m_eff = 1;
             } else {
-                f_drive = (t_tyre - motor::moving_stiction(p.tstic_s, v)) / r;
-                m_eff = m_body + p.jw / (r * r);
+                f_drive = (t_tyre - motor::moving_stiction(p.tstic_s, v)) * k.inv_r;
+                m_eff = 2;
             }
             t_react = t_tyre;
         }
@@ -615,12 +724,11 @@ impl Plant {
             } else {
                 t_go
             };
-            aux.f_in_body = coupling / r + f_drag + f_grad;
-            aux.f_static_body = p.rolling.stationary_limit(fz_tot) + p.tstic_s / r;
+            aux.f_in_body = coupling * k.inv_r + f_drag + f_grad;
+            aux.f_static_body = p.rolling.stationary_limit(fz_tot) + p.tstic_s * k.inv_r;
         }
         let (a, pitch_acc) = match &hcf {
             Some(f) => {
-                let jp = p.mass.pitch_inertia;
                 let m_sp = hc.pitch_moment(&p.mass, f, t_react);
                 let (zdd, zfd, zrd) = hc.vertical_accels(&p.mass, f);
                 d[ZV] = s[ZV + 1];
@@ -634,20 +742,27 @@ impl Plant {
                 let a = if body_held {
                     0.0
                 } else {
-                    (f_total + c * m_sp / jp) / (m_eff - c * c / jp)
+                    (f_total + c * m_sp * k.inv_jp) * k.inv_m_pitch[m_eff]
                 };
-                let pa = (m_sp + c * a) / jp;
+                let pa = (m_sp + c * a) * k.inv_jp;
                 d[ZV + 3] = pa;
                 (a, pa)
             }
-            None => (if body_held { 0.0 } else { f_total / m_eff }, 0.0),
+            None => (
+                if body_held {
+                    0.0
+                } else {
+                    f_total * k.inv_m[m_eff]
+                },
+                0.0,
+            ),
         };
         d[V] = a;
         if !m.brakes && !m.slipping {
             if self.opts.three_mass {
-                d[WW] = a / r;
+                d[WW] = a * k.inv_r;
             } else {
-                d[WS] = a / r;
+                d[WS] = a * k.inv_r;
             }
         }
         if m.brakes {
@@ -659,7 +774,7 @@ impl Plant {
             // tyre force needed to grip: driving force minus the wheel's own
             // inertia share
             let j = if self.opts.three_mass { p.jw } else { p.js };
-            aux.fx_rear_required = f_drive - j * a / (r * r);
+            aux.fx_rear_required = f_drive - j * a * k.inv_r2;
             aux.slip = 0.0;
             aux.fx_rear = aux.fx_rear_required;
         }
@@ -691,6 +806,7 @@ impl Plant {
             in_backlash: theta_bl.abs() < p.half_gap * (1.0 - 1e-9),
             rear_axle_speed_rad_s: s[WS],
             rear_wheel_speed_rad_s: s[wheel],
+            rear_wheel_angle_rad: s[wheel - 1],
             front_wheel_speed_rad_s: s[V] / p.r,
             tyre_slip: a.slip,
             slipping: self.modes.slipping,

@@ -17,12 +17,17 @@ pub struct Ramp {
 }
 
 impl Ramp {
+    #[inline]
+    fn sin_angle(&self) -> f64 {
+        libm::sin(self.angle_rad)
+    }
+
     /// Eqs. 4.20/4.21 integrated in closed form: z = ∫ v·sin θ dt =
     /// sin θ·(x − x_start) once the axle at track position `x` is on the ramp.
     #[inline]
     pub fn road_height(&self, x: f64) -> f64 {
         if x > self.start_m {
-            self.angle_rad.sin() * (x - self.start_m)
+            self.sin_angle() * (x - self.start_m)
         } else {
             0.0
         }
@@ -32,7 +37,7 @@ impl Ramp {
 /// Eq. 4.17: θ_veh = asin((z_road-f − z_road-r)/l).
 #[inline]
 pub fn vehicle_angle(z_front: f64, z_rear: f64, wheelbase: f64) -> f64 {
-    ((z_front - z_rear) / wheelbase).clamp(-1.0, 1.0).asin()
+    libm::asin(((z_front - z_rear) / wheelbase).clamp(-1.0, 1.0))
 }
 
 /// Eq. 4.19: F_grad = (Fz_f + Fz_r)·(z_road-f − z_road-r)/l, signed to

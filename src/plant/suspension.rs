@@ -30,6 +30,8 @@ pub struct MassLayout {
     pub pitch_inertia: f64,
     /// Static normal loads (Fz_f, Fz_r), N.
     pub fz_static: (f64, f64),
+    /// 1/m_s, 1/m_usp-f, 1/m_usp-r.
+    pub inv_masses: (f64, f64, f64),
 }
 
 impl MassLayout {
@@ -69,6 +71,7 @@ impl MassLayout {
             h,
             pitch_inertia: j,
             fz_static: (fz_f, fz_r),
+            inv_masses: (1.0 / m, 1.0 / b.unsprung_front_kg, 1.0 / b.unsprung_rear_kg),
         }
     }
 }
@@ -92,6 +95,8 @@ pub struct HalfCar {
 /// Forces of the half-car model at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HalfCarForces {
+    /// cos θ_v, computed once.
+    pub cos_pitch: f64,
     /// Suspension forces on the body, front/rear, N (4.26, 4.27).
     pub f_susp: (f64, f64),
     /// Tyre normal loads Fz_f, Fz_r including the static load, N (4.30,
@@ -132,7 +137,7 @@ impl HalfCar {
     /// under each axle.
     #[inline]
     pub fn forces(&self, m: &MassLayout, k: &SuspensionRates, z_road: (f64, f64)) -> HalfCarForces {
-        let (sp, cp) = (self.pitch.sin(), self.pitch.cos());
+        let (sp, cp) = libm::sincos(self.pitch);
         let zb_f = self.z + m.l_front * sp;
         let zb_r = self.z - m.l_rear * sp;
         let zb_f_dot = self.z_dot + m.l_front * cp * self.pitch_dot;
@@ -142,6 +147,7 @@ impl HalfCar {
         let ft_f = -k.kt_f * (self.zu_f - z_road.0);
         let ft_r = -k.kt_r * (self.zu_r - z_road.1);
         HalfCarForces {
+            cos_pitch: cp,
             f_susp: (f_sf, f_sr),
             fz: (
                 (m.fz_static.0 + ft_f).max(0.0),
@@ -159,7 +165,7 @@ impl HalfCar {
     /// solves it together with the longitudinal force of eq. 4.50.
     #[inline]
     pub fn pitch_moment(&self, m: &MassLayout, f: &HalfCarForces, rear_wheel_torque: f64) -> f64 {
-        let cp = self.pitch.cos();
+        let cp = f.cos_pitch;
         m.l_front * cp * f.f_susp.0 - m.l_rear * cp * f.f_susp.1 + rear_wheel_torque
     }
 
@@ -167,9 +173,9 @@ impl HalfCar {
     #[inline]
     pub fn vertical_accels(&self, m: &MassLayout, f: &HalfCarForces) -> (f64, f64, f64) {
         (
-            (f.f_susp.0 + f.f_susp.1) / m.sprung,
-            (f.f_tyre_dev.0 - f.f_susp.0) / m.unsprung_front,
-            (f.f_tyre_dev.1 - f.f_susp.1) / m.unsprung_rear,
+            (f.f_susp.0 + f.f_susp.1) * m.inv_masses.0,
+            (f.f_tyre_dev.0 - f.f_susp.0) * m.inv_masses.1,
+            (f.f_tyre_dev.1 - f.f_susp.1) * m.inv_masses.2,
         )
     }
 }

@@ -23,7 +23,7 @@ pub fn slip(wheel_surface_speed: f64, vehicle_speed: f64) -> f64 {
 #[inline]
 pub fn magic_formula(mf: &MagicFormula, s: f64) -> f64 {
     let bs = mf.b * s;
-    mf.mu_max * (mf.c * (bs - mf.e * (bs - bs.atan())).atan()).sin()
+    mf.mu_max * libm::sin(mf.c * libm::atan(bs - mf.e * (bs - libm::atan(bs))))
 }
 
 /// A surface's tyre curve with its peak located once.

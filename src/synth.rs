@@ -1,0 +1,247 @@
+//! Closed-loop synthesis: a scenario's driver drives the plant, the sensors
+//! observe it, and everything lands in a [`Recording`] (see
+//! `docs/recording-format.md`). Deterministic: the same scenario and seed
+//! give the same recording, and so the same MCAP bytes.
+
+use std::collections::BTreeMap;
+use std::f64::consts::TAU;
+
+use crate::plant::driver::{Command, Driver, Measured};
+use crate::plant::sensors::{Accelerometer, EdgeEncoder, EdgeTimingSpeed, WheelSpeedSensor};
+use crate::plant::{Plant, RAD_S_TO_RPM};
+use crate::recording::schema::{
+    self, ACCELEROMETER, DRIVER, HALL, QUADRATURE, TORQUE_DEMAND, TRUTH, TRUTH_VEHICLE, WHEEL_SPEED,
+};
+use crate::recording::{Channel, Recording, META_RUN, META_SCENARIO, META_VEHICLE};
+use crate::scenario::Scenario;
+use crate::vehicle::G;
+
+/// Hall edges per motor revolution (§5.1.3).
+pub const HALL_EDGES_PER_REV: usize = 24;
+/// Quadrature edges per motor revolution (64 ppr, §5.1.3).
+pub const QUADRATURE_EDGES_PER_REV: usize = 256;
+/// No Hall edge for this long: speed reported as 0.
+pub const HALL_TIMEOUT_NS: i64 = 100_000_000;
+
+/// Torque demand resolution, Nm: the firmware's 0.01 Nm unit (§6.2.3).
+pub const TORQUE_LSB_NM: f64 = 0.01;
+
+/// Sensor noise stream ids (one ChaCha8 stream each).
+const STREAM_HALL: u64 = 1;
+const STREAM_QUAD: u64 = 2;
+const STREAM_WHEEL_FL: u64 = 3;
+const STREAM_WHEEL_RR: u64 = 4;
+const STREAM_ACCEL: u64 = 5;
+
+fn channel(topic: &str, duration_s: f64) -> Channel {
+    let spec = schema::spec(topic).expect("drivebench channel");
+    let mut c = Channel::from_spec(spec);
+    let n = (duration_s * 1e9 / spec.period_ns as f64) as usize + 1;
+    c.times_ns.reserve(n);
+    c.values.reserve(n * c.fields.len());
+    c
+}
+
+/// Runs `sc` with `seed` (the scenario's own unless overridden) and returns
+/// the recording. `progress` is called with the fraction done, about every
+/// 1 % of the run.
+pub fn synthesise(
+    sc: &Scenario,
+    seed: u64,
+    driver: Option<Box<dyn Driver>>,
+    mut progress: impl FnMut(f64),
+) -> Recording {
+    let f = &sc.file;
+    let mut plant = Plant::new(&sc.vehicle, f.load_kg, f.surface, sc.ramp(), f.model);
+    if f.initial_speed_mps != 0.0 {
+        plant.set_initial_speed(f.initial_speed_mps);
+    }
+    let mut driver = driver.unwrap_or_else(|| sc.driver());
+    let noise = sc.noise();
+    let r = plant.params().r;
+    let jitter_ns = noise.edge_timing_jitter_us * 1e3;
+    let mut hall = EdgeEncoder::new(
+        HALL_EDGES_PER_REV,
+        noise.hall_edge_placement_deg.to_radians(),
+        jitter_ns,
+        seed,
+        STREAM_HALL,
+        0.0,
+    );
+    let mut hall_speed = EdgeTimingSpeed::new(TAU / HALL_EDGES_PER_REV as f64, HALL_TIMEOUT_NS);
+    let mut quad = EdgeEncoder::new(QUADRATURE_EDGES_PER_REV, 0.0, 0.0, seed, STREAM_QUAD, 0.0);
+    // magnet placement error as an angle on a ring of ~0.1 m radius
+    let wheel_sd = noise.wheel_magnet_placement_mm * 1e-3 / 0.1;
+    let mut wheel_fl = WheelSpeedSensor::new(wheel_sd, jitter_ns, seed, STREAM_WHEEL_FL);
+    let mut wheel_rr = WheelSpeedSensor::new(wheel_sd, jitter_ns, seed, STREAM_WHEEL_RR);
+    let mut accel = Accelerometer::new(
+        noise.accel_noise_mps2,
+        noise.accel_lsb_mps2,
+        seed,
+        STREAM_ACCEL,
+    );
+    let t0 = plant.truth();
+    hall.reset(t0.motor_angle_rad);
+    quad.reset(t0.motor_angle_rad);
+    wheel_fl.encoder.reset(t0.distance_m / r);
+    wheel_rr.encoder.reset(t0.rear_wheel_angle_rad);
+
+    let dur = f.duration_s;
+    let mut ch_torque = channel(TORQUE_DEMAND, dur);
+    let mut ch_hall = channel(HALL, dur);
+    let mut ch_quad = channel(QUADRATURE, dur);
+    let mut ch_wheel = channel(WHEEL_SPEED, dur);
+    let mut ch_accel = channel(ACCELEROMETER, dur);
+    let mut ch_driver = channel(DRIVER, dur);
+    let mut ch_truth = channel(TRUTH, dur);
+    let mut ch_truth_v = channel(TRUTH_VEHICLE, dur);
+
+    let step = plant.step_ns();
+    let end_ns = (dur * 1e9).round() as i64;
+    let mode = sc.mode_code() as f64;
+    let mut measured = Measured::default();
+    let mut next_progress = 0i64;
+    let mut hall_count = hall.count();
+    let mut t = 0i64;
+    let mut truth = plant.truth();
+    loop {
+        // --- samples at time t (state at t, sensors up to t)
+        let new_speed = t % 5_000_000 == 0;
+        if new_speed {
+            let s = hall_speed.sample(t);
+            measured.motor_speed_rpm = s.speed * RAD_S_TO_RPM;
+            ch_hall.push(
+                t,
+                &[measured.motor_speed_rpm, s.edges as f64, hall_count as f64],
+            );
+            ch_quad.push(t, &[quad.count() as f64]);
+        }
+        if t % 10_000_000 == 0 {
+            let fl = wheel_fl.speed(t) * r;
+            let rr = wheel_rr.speed(t) * r;
+            ch_wheel.push(t, &[fl, rr]);
+            if t == 0 {
+                accel.accumulate(
+                    truth.accel_mps2 + G * libm::sin(truth.pitch_rad + truth.gradient_rad),
+                );
+            }
+            ch_accel.push(t, &[accel.sample()]);
+        }
+        // --- the driver at t
+        measured.t_ns = t;
+        measured.new_speed_sample = new_speed;
+        measured.quadrature_counts = quad.count();
+        measured.torque_limit_nm = plant.torque_limit();
+        let cmd: Command = driver.command(&measured);
+        let demand = (plant.limit_demand(cmd.torque_nm) / TORQUE_LSB_NM).round() * TORQUE_LSB_NM;
+        if t % 1_000_000 == 0 {
+            ch_torque.push(t, &[demand]);
+            ch_truth.push(
+                t,
+                &[
+                    truth.motor_speed_rad_s * RAD_S_TO_RPM,
+                    truth.motor_angle_rad,
+                    truth.motor_torque_nm,
+                    truth.vehicle_speed_mps,
+                    truth.backlash_rad_at_motor,
+                    f64::from(u8::from(truth.in_backlash)),
+                    truth.shaft_twist_rad,
+                    truth.shaft_torque_nm,
+                ],
+            );
+        }
+        if t % 10_000_000 == 0 {
+            ch_truth_v.push(
+                t,
+                &[
+                    truth.distance_m,
+                    truth.accel_mps2,
+                    truth.rear_wheel_speed_rad_s,
+                    truth.front_wheel_speed_rad_s,
+                    truth.tyre_slip,
+                    f64::from(u8::from(truth.slipping)),
+                    truth.fz_front_n,
+                    truth.fz_rear_n,
+                    truth.pitch_rad,
+                    truth.mass_kg,
+                    truth.gradient_rad,
+                ],
+            );
+        }
+        if t % 10_000_000 == 0 {
+            let sd = if cmd.speed_demand_rpm.is_finite() {
+                cmd.speed_demand_rpm
+            } else {
+                0.0
+            };
+            ch_driver.push(t, &[mode, sd, cmd.pedal, f64::from(u8::from(cmd.brakes))]);
+        }
+        if t >= end_ns {
+            break;
+        }
+        // --- advance the plant over [t, t + step]
+        plant.step(demand, cmd.brakes);
+        let t1 = t + step;
+        let after = plant.truth();
+        let mut c = hall_count;
+        hall.advance(
+            t,
+            truth.motor_angle_rad,
+            t1,
+            after.motor_angle_rad,
+            |te, d| {
+                c += d;
+                hall_speed.edge(te, c);
+            },
+        );
+        hall_count = c;
+        quad.advance(
+            t,
+            truth.motor_angle_rad,
+            t1,
+            after.motor_angle_rad,
+            |_, _| {},
+        );
+        wheel_fl.advance(t, truth.distance_m / r, t1, after.distance_m / r);
+        wheel_rr.advance(
+            t,
+            truth.rear_wheel_angle_rad,
+            t1,
+            after.rear_wheel_angle_rad,
+        );
+        accel.accumulate(after.accel_mps2 + G * libm::sin(after.pitch_rad + after.gradient_rad));
+        t = t1;
+        truth = after;
+        if t >= next_progress {
+            progress(t as f64 / end_ns as f64);
+            next_progress += end_ns / 100 + 1;
+        }
+    }
+    progress(1.0);
+
+    let mut metadata = BTreeMap::new();
+    let mut run = BTreeMap::new();
+    run.insert(
+        "drivebench_version".to_string(),
+        env!("CARGO_PKG_VERSION").to_string(),
+    );
+    run.insert("seed".to_string(), seed.to_string());
+    run.insert("scenario".to_string(), sc.name.clone());
+    run.insert("kind".to_string(), "synthetic".to_string());
+    run.insert("step_ns".to_string(), step.to_string());
+    run.insert("substeps".to_string(), plant.substeps().to_string());
+    metadata.insert(META_RUN.to_string(), run);
+    let mut s = BTreeMap::new();
+    s.insert("file".to_string(), sc.name.clone());
+    s.insert("toml".to_string(), sc.text.clone());
+    metadata.insert(META_SCENARIO.to_string(), s);
+    let mut v = BTreeMap::new();
+    v.insert("toml".to_string(), sc.vehicle_text.clone());
+    metadata.insert(META_VEHICLE.to_string(), v);
+    Recording {
+        channels: vec![
+            ch_torque, ch_hall, ch_quad, ch_wheel, ch_accel, ch_driver, ch_truth, ch_truth_v,
+        ],
+        metadata,
+    }
+}

@@ -1,0 +1,280 @@
+//! The MCAP recording format: round trip, determinism, and the validating
+//! reader's errors (file, channel, time).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use drivebench::recording::schema::{self, HALL, TORQUE_DEMAND};
+use drivebench::recording::{from_mcap_bytes, to_mcap_bytes, write_mcap, Channel, Recording};
+use drivebench::scenario::Scenario;
+use drivebench::synth::synthesise;
+
+const SC: &str = r#"
+description = "short torque run"
+duration_s = 0.5
+seed = 9
+[driver]
+kind = "torque"
+profile = [[0.0, 20.0]]
+"#;
+
+fn small() -> Recording {
+    let sc = Scenario::from_toml_str(SC, Path::new("short.toml")).expect("valid scenario");
+    synthesise(&sc, 9, None, |_| {})
+}
+
+fn minimal(torque_times: &[i64], hall_times: &[i64]) -> Recording {
+    let mut t = Channel::from_spec(schema::spec(TORQUE_DEMAND).expect("known"));
+    for &x in torque_times {
+        t.push(x, &[1.0]);
+    }
+    let mut h = Channel::from_spec(schema::spec(HALL).expect("known"));
+    for &x in hall_times {
+        h.push(x, &[100.0, 2.0, 5.0]);
+    }
+    Recording {
+        channels: vec![t, h],
+        metadata: BTreeMap::new(),
+    }
+}
+
+fn err_of(bytes: &[u8]) -> String {
+    from_mcap_bytes(bytes, Path::new("bad.mcap"))
+        .expect_err("must be rejected")
+        .to_string()
+}
+
+#[test]
+fn round_trip_is_exact_and_carries_metadata() {
+    let rec = small();
+    let bytes = to_mcap_bytes(&rec, Path::new("x.mcap")).expect("writes");
+    let back = from_mcap_bytes(&bytes, Path::new("x.mcap")).expect("reads");
+    assert_eq!(back, rec);
+    let run = &back.metadata["drivebench.run"];
+    assert_eq!(run["seed"], "9");
+    assert_eq!(run["drivebench_version"], env!("CARGO_PKG_VERSION"));
+    assert!(back.metadata["drivebench.scenario"]["toml"].contains("short torque run"));
+    assert!(back.metadata["drivebench.vehicle"]["toml"].contains("gear_ratio = 12.28"));
+    // replay's view: torque demand per 1 ms tick and Hall speed per 5 ms
+    let tq = back.torque_demand().expect("torque");
+    let hs = back.hall_speed().expect("hall");
+    assert_eq!(tq.times_ns.len(), 501);
+    assert_eq!(hs.times_ns.len(), 101);
+    assert_eq!(tq.times_ns[1] - tq.times_ns[0], 1_000_000);
+    assert!(
+        tq.values
+            .iter()
+            .all(|v| (v * 100.0 - (v * 100.0).round()).abs() < 1e-6),
+        "0.01 Nm steps"
+    );
+    assert!(
+        *hs.values.last().expect("samples") > 10.0,
+        "the motor turns"
+    );
+}
+
+#[test]
+fn same_scenario_same_seed_same_bytes() {
+    let a = to_mcap_bytes(&small(), Path::new("a")).expect("a");
+    let b = to_mcap_bytes(&small(), Path::new("b")).expect("b");
+    assert_eq!(a, b);
+    let sc = Scenario::from_toml_str(SC, Path::new("short.toml")).expect("valid");
+    let c = to_mcap_bytes(&synthesise(&sc, 10, None, |_| {}), Path::new("c")).expect("c");
+    assert_ne!(a, c, "another seed gives other noise");
+}
+
+#[test]
+fn the_file_is_standard_mcap() {
+    let bytes = to_mcap_bytes(&small(), Path::new("x")).expect("writes");
+    assert_eq!(&bytes[..8], b"\x89MCAP0\r\n");
+    let summary = mcap::read::Summary::read(&bytes)
+        .expect("summary")
+        .expect("present");
+    assert!(!summary.chunk_indexes.is_empty());
+    for ci in &summary.chunk_indexes {
+        assert_eq!(ci.compression, "zstd");
+        assert!(!ci.message_index_offsets.is_empty(), "message indexes");
+    }
+    let mut topics: Vec<String> = summary.channels.values().map(|c| c.topic.clone()).collect();
+    topics.sort();
+    assert_eq!(topics.len(), 8);
+    for c in summary.channels.values() {
+        assert_eq!(c.message_encoding, "json");
+        let s = c.schema.as_ref().expect("schema");
+        assert_eq!(s.encoding, "jsonschema");
+        let js: serde_json::Value = serde_json::from_slice(&s.data).expect("schema is JSON");
+        assert_eq!(js["type"], "object");
+    }
+    // every message is plain JSON an ordinary reader can decode
+    for m in mcap::MessageStream::new(&bytes).expect("stream") {
+        let m = m.expect("message");
+        let v: serde_json::Value = serde_json::from_slice(&m.data).expect("json");
+        assert!(v.is_object());
+    }
+}
+
+#[test]
+fn write_is_atomic() {
+    let dir = std::env::temp_dir().join(format!("drivebench-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let out = dir.join("x.mcap");
+    let mut bad = small();
+    bad.channels[0].values[3] = f64::NAN;
+    let e = write_mcap(&bad, &out)
+        .expect_err("NaN cannot be written")
+        .to_string();
+    assert!(
+        e.contains("/drive/torque_demand") && e.contains("t = 0.003"),
+        "{e}"
+    );
+    assert!(
+        std::fs::read_dir(&dir).expect("list").next().is_none(),
+        "nothing left behind"
+    );
+    write_mcap(&small(), &out).expect("writes");
+    assert!(out.exists());
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+#[test]
+fn truncated_or_corrupt_files_are_rejected() {
+    let bytes = to_mcap_bytes(&small(), Path::new("x")).expect("writes");
+    for cut in [10, bytes.len() / 2, bytes.len() - 5] {
+        let e = err_of(&bytes[..cut]);
+        assert!(
+            e.contains("bad.mcap") && (e.contains("truncated") || e.contains("corrupt")),
+            "{e}"
+        );
+    }
+    // flip a byte inside the first chunk's compressed data: CRC or zstd fails
+    let mut c = bytes.clone();
+    let mid = 400.min(c.len() / 3);
+    c[mid] ^= 0x5a;
+    let e = err_of(&c);
+    assert!(e.contains("bad.mcap"), "{e}");
+    assert!(err_of(b"not an mcap file at all").contains("bad.mcap"));
+}
+
+#[test]
+fn missing_channels_are_named() {
+    let mut r = minimal(&[0, 1_000_000], &[0, 5_000_000]);
+    r.channels.remove(1);
+    let bytes = to_mcap_bytes(&r, Path::new("x")).expect("writes");
+    let e = err_of(&bytes);
+    assert!(
+        e.contains("/sensors/hall") && e.contains("missing channel"),
+        "{e}"
+    );
+}
+
+#[test]
+fn timestamps_are_checked_per_channel() {
+    let ok = minimal(&[0, 1_000_000, 2_000_000], &[0, 5_000_000]);
+    from_mcap_bytes(
+        &to_mcap_bytes(&ok, Path::new("x")).expect("w"),
+        Path::new("x"),
+    )
+    .expect("valid");
+    let cases: [(&[i64], &str, &str); 4] = [
+        (
+            &[0, 1_000_000, 1_000_000],
+            "duplicate timestamp",
+            "t = 0.001000",
+        ),
+        (
+            &[0, 1_000_000, 2_000_000, 1_500_000],
+            "backwards",
+            "t = 0.001500",
+        ),
+        (
+            &[0, 1_000_000, 5_000_000],
+            "gap of 4.000 ms",
+            "t = 0.005000",
+        ),
+        (&[0, 500_000, 1_000_000], "rate mismatch", "t = 0.000500"),
+    ];
+    for (times, what, when) in cases {
+        let r = minimal(times, &[0, 5_000_000]);
+        let e = err_of(&to_mcap_bytes(&r, Path::new("x")).expect("writes"));
+        assert!(
+            e.contains("/drive/torque_demand") && e.contains(what) && e.contains(when),
+            "{what}: {e}"
+        );
+    }
+}
+
+/// Writes an MCAP by hand with the given torque-demand schema name and
+/// message payloads (plus a valid Hall channel).
+fn hand_made(schema_name: &str, payloads: &[&str]) -> Vec<u8> {
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+        .create(std::io::Cursor::new(Vec::new()))
+        .expect("writer");
+    let spec = schema::spec(TORQUE_DEMAND).expect("known");
+    let sid = w
+        .add_schema(schema_name, "jsonschema", spec.json_schema().as_bytes())
+        .expect("schema");
+    let mut meta = BTreeMap::new();
+    meta.insert("period_ns".to_string(), "1000000".to_string());
+    let cid = w
+        .add_channel(sid, TORQUE_DEMAND, "json", &meta)
+        .expect("channel");
+    let hs = schema::spec(HALL).expect("known");
+    let hsid = w
+        .add_schema(hs.schema_name, "jsonschema", hs.json_schema().as_bytes())
+        .expect("schema");
+    meta.insert("period_ns".to_string(), "5000000".to_string());
+    let hid = w.add_channel(hsid, HALL, "json", &meta).expect("channel");
+    for (i, p) in payloads.iter().enumerate() {
+        let t = i as u64 * 1_000_000;
+        let h = mcap::records::MessageHeader {
+            channel_id: cid,
+            sequence: i as u32,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&h, p.as_bytes()).expect("message");
+    }
+    let h = mcap::records::MessageHeader {
+        channel_id: hid,
+        sequence: 0,
+        log_time: 0,
+        publish_time: 0,
+    };
+    w.write_to_known_channel(&h, br#"{"speed_rpm":0.0,"edges":0,"position_edges":0}"#)
+        .expect("message");
+    w.finish().expect("finish");
+    w.into_inner().into_inner()
+}
+
+#[test]
+fn unknown_schemas_and_bad_values_are_rejected() {
+    let good = hand_made(
+        "drivebench.TorqueDemand",
+        &[r#"{"torque_nm":1.0}"#, r#"{"torque_nm":2.0}"#],
+    );
+    from_mcap_bytes(&good, Path::new("x")).expect("the hand-made file is valid");
+    let e = err_of(&hand_made("foo.Bar", &[r#"{"torque_nm":1.0}"#]));
+    assert!(
+        e.contains("/drive/torque_demand") && e.contains("unknown schema `foo.Bar`"),
+        "{e}"
+    );
+    for (payload, what) in [
+        (r#"{"torque_nm":NaN}"#, "not valid JSON"),
+        (r#"{"torque_nm":null}"#, "not a finite number"),
+        (r#"{"torque_nm":1e999}"#, "JSON"),
+        (r#"{"torque_nm":"1.0"}"#, "not a finite number"),
+        (r#"{"torq":1.0}"#, "field torque_nm missing"),
+        (r#"[1.0]"#, "not a JSON object"),
+    ] {
+        let e = err_of(&hand_made(
+            "drivebench.TorqueDemand",
+            &[r#"{"torque_nm":1.0}"#, payload],
+        ));
+        assert!(
+            e.contains("/drive/torque_demand") && e.contains("t = 0.001000") && e.contains(what),
+            "{payload}: {e}"
+        );
+    }
+}
