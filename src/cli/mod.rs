@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 mod costs;
 pub mod design;
 mod q;
+mod synth;
 
 /// How a subcommand ended, when it ran to completion.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -61,6 +62,8 @@ enum Command {
     Costs(costs::Args),
     /// Offline design: models, discretisation, Kalman gain, mass Jacobians, calibration.
     Design(design::Args),
+    /// Synthesise MCAP recordings from scenario files (closed-loop plant).
+    Synth(synth::Args),
 }
 
 /// Parses the arguments, runs the subcommand, maps the result to an exit
@@ -82,6 +85,7 @@ pub fn main() -> ExitCode {
         Command::Q(args) => q::run(args),
         Command::Costs(args) => costs::run(args),
         Command::Design(args) => design::run(args),
+        Command::Synth(args) => synth::run(args),
     };
     match result {
         Ok(Outcome::Success) => ExitCode::SUCCESS,

@@ -89,7 +89,11 @@ pub trait Arith {
     /// first, each product truncated on its own. Zero entries are terms the
     /// code does not contain and cost nothing.
     #[inline(always)]
-    fn dot<const N: usize, const Q: u32>(&mut self, row: &[Self::Num<Q>; N], x: &[Self::Num<Q>; N]) -> Self::Num<Q> {
+    fn dot<const N: usize, const Q: u32>(
+        &mut self,
+        row: &[Self::Num<Q>; N],
+        x: &[Self::Num<Q>; N],
+    ) -> Self::Num<Q> {
         let mut acc: Option<Self::Num<Q>> = None;
         for (&a, &xj) in row.iter().zip(x) {
             if a != Self::zero() {

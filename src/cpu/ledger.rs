@@ -152,7 +152,8 @@ impl Ledger {
     /// block.
     #[inline(always)]
     fn flush(&mut self) {
-        self.frame_by_block[self.current.index() & BLOCK_MASK] += self.frame_cycles - self.attributed;
+        self.frame_by_block[self.current.index() & BLOCK_MASK] +=
+            self.frame_cycles - self.attributed;
         self.attributed = self.frame_cycles;
     }
 

@@ -8,7 +8,11 @@ use crate::cpu::Arith;
 /// `row · x` ([`Arith::dot`]): one multiply per non-zero entry and one
 /// add per term after the first.
 #[inline(always)]
-pub fn dot<A: Arith, const N: usize, const Q: u32>(ar: &mut A, row: &[A::Num<Q>; N], x: &[A::Num<Q>; N]) -> A::Num<Q> {
+pub fn dot<A: Arith, const N: usize, const Q: u32>(
+    ar: &mut A,
+    row: &[A::Num<Q>; N],
+    x: &[A::Num<Q>; N],
+) -> A::Num<Q> {
     ar.dot(row, x)
 }
 
