@@ -40,6 +40,8 @@ pub enum InputError {
 pub struct RawFrameInputs {
     pub torque: [i32; 8],
     pub hall_rpm: i32,
+    /// A Hall edge arrived in the sample's window.
+    pub hall_fresh: bool,
 }
 
 /// A recording's inputs, frame by frame.
@@ -71,7 +73,7 @@ fn hold(times: &[i64], i: &mut usize, t: i64) -> Option<usize> {
 
 impl DriveInputs {
     /// Builds the frames from the torque demand (Nm, any rate) and the Hall
-    /// speed (rpm, 5 ms). Times are ns and must be sorted (the recording
+    /// speed (rpm, 5 ms), every Hall sample fresh. Times are ns and must be sorted (the recording
     /// reader checks that). Frames run from the first torque sample to the
     /// last.
     pub fn new(
@@ -79,6 +81,19 @@ impl DriveInputs {
         torque_nm: &[f64],
         hall_times: &[i64],
         hall_rpm: &[f64],
+    ) -> Result<DriveInputs, InputError> {
+        let fresh = vec![true; hall_times.len()];
+        DriveInputs::with_freshness(torque_times, torque_nm, hall_times, hall_rpm, &fresh)
+    }
+
+    /// Like [`DriveInputs::new`], with `hall_fresh[i]` false where Hall
+    /// sample `i` saw no edge in its window.
+    pub fn with_freshness(
+        torque_times: &[i64],
+        torque_nm: &[f64],
+        hall_times: &[i64],
+        hall_rpm: &[f64],
+        hall_fresh: &[bool],
     ) -> Result<DriveInputs, InputError> {
         const TORQUE: &str = "/drive/torque_demand";
         const HALL: &str = "/sensors/hall";
@@ -109,10 +124,12 @@ impl DriveInputs {
                 *slot = hold(torque_times, &mut ti, t + s as i64 * NS_PER_SLOT)
                     .map_or(0, |i| torque_raw[i]);
             }
-            let hall = hold(hall_times, &mut hi, t).map_or(0, |i| hall_raw[i]);
+            let (hall, fresh) =
+                hold(hall_times, &mut hi, t).map_or((0, false), |i| (hall_raw[i], hall_fresh[i]));
             frames.push(RawFrameInputs {
                 torque,
                 hall_rpm: hall,
+                hall_fresh: fresh,
             });
         }
         Ok(DriveInputs { t0_ns: t0, frames })
@@ -231,6 +248,7 @@ fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize
         pipeline.inputs = FrameInputs {
             torque: frame.torque.map(&to_num),
             hall_rpm: to_num(frame.hall_rpm),
+            hall_fresh: frame.hall_fresh,
         };
         scheduler.step(ar, k as u64, &mut pipeline);
         if capture {

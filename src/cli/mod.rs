@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 mod costs;
 pub mod design;
 mod q;
+mod replay;
 mod synth;
 
 /// How a subcommand ended, when it ran to completion.
@@ -64,6 +65,8 @@ enum Command {
     Design(design::Args),
     /// Synthesise MCAP recordings from scenario files (closed-loop plant).
     Synth(synth::Args),
+    /// Replay a recording through a firmware pipeline and summarise it.
+    Replay(replay::Args),
 }
 
 /// Parses the arguments, runs the subcommand, maps the result to an exit
@@ -86,6 +89,7 @@ pub fn main() -> ExitCode {
         Command::Costs(args) => costs::run(args),
         Command::Design(args) => design::run(args),
         Command::Synth(args) => synth::run(args),
+        Command::Replay(args) => replay::run(args),
     };
     match result {
         Ok(Outcome::Success) => ExitCode::SUCCESS,

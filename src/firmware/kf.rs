@@ -259,7 +259,13 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     pub fn predict(&mut self, ar: &mut A, torque: A::Num<Q>) {
         let b = self.blocks;
         let v_v = self.x[self.c.layout.v_v];
-        self.f_stic = ar.block(b.stiction, |ar| self.stiction.input(ar, torque, v_v));
+        // the force at the wheels is the motor's only through a closed gap
+        let wheel_force = if ar.branch(self.mode == Mode::Contact) {
+            torque
+        } else {
+            A::zero()
+        };
+        self.f_stic = ar.block(b.stiction, |ar| self.stiction.input(ar, wheel_force, v_v));
         let theta_bl_before = self.theta_bl;
         let twist_before = self.x[self.c.layout.twist];
         let slip_before = ar.sub(self.x[self.c.layout.omega_m], v_v);
@@ -329,8 +335,10 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         }
     }
 
-    /// The 5 ms step: a Hall speed sample (motor rpm) arrives.
-    pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>) {
+    /// The 5 ms step: a Hall speed sample (motor rpm) arrives. `fresh` is
+    /// false when no Hall edge arrived in the window: the speed is then only
+    /// a bound, and there is no correction.
+    pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool) {
         let b = self.blocks;
         ar.block(b.correct, |ar| {
             let mut e = [A::zero(); M];
@@ -338,7 +346,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 let step = ar.mpy(hall_rpm, self.c.hall_period);
                 self.theta_measured = ar.wrapping_add(self.theta_measured, step);
             }
-            if !ar.branch(self.mode == Mode::Contact) {
+            if !ar.branch(self.mode == Mode::Contact && fresh) {
                 self.pending_steps = 0;
                 return;
             }

@@ -68,6 +68,8 @@ impl std::fmt::Display for PipelineKind {
 pub struct FrameInputs<A: Arith> {
     pub torque: [A::Num<Q>; FAST_SLOTS_PER_FRAME as usize],
     pub hall_rpm: A::Num<Q>,
+    /// A Hall edge arrived in the sample's 5 ms window.
+    pub hall_fresh: bool,
 }
 
 impl<A: Arith> Default for FrameInputs<A> {
@@ -75,6 +77,7 @@ impl<A: Arith> Default for FrameInputs<A> {
         FrameInputs {
             torque: [A::zero(); FAST_SLOTS_PER_FRAME as usize],
             hall_rpm: A::zero(),
+            hall_fresh: false,
         }
     }
 }
@@ -132,6 +135,7 @@ const KF_TAIL: &[Field] = &[
         "torque demand latched by the 125 µs task",
     ),
     Field::q("hall_rpm", 18, "rpm", "latest Hall speed sample"),
+    Field::flag("hall_fresh", "a Hall edge arrived in the sample's window"),
 ];
 
 const RLS_FIELDS: &[Field] = &[
@@ -263,6 +267,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         put(q(kf.stiction.stationary));
         put(q(self.torque_demand));
         put(q(self.inputs.hall_rpm));
+        put(A::export_count(self.inputs.hall_fresh as u32));
         if let Some((rls, mc)) = &self.mass {
             let r = A::export::<23>;
             put(r(rls.theta));
@@ -304,7 +309,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
 
     fn slow(&mut self, ar: &mut A) {
         let hall = self.inputs.hall_rpm;
-        self.kf.measure(ar, hall);
+        self.kf.measure(ar, hall, self.inputs.hall_fresh);
         if let Some((rls, correction)) = &mut self.mass {
             match rls.update(ar, self.torque_demand, hall) {
                 RlsOutcome::Selected => correction.begin(ar, &mut self.kf, rls.selected_kg),

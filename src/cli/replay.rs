@@ -1,0 +1,56 @@
+//! `drivebench replay RECORDING`: a recording through a pipeline, tick by
+//! tick; prints the summary (accuracy, twin, events, cycles).
+
+use std::path::PathBuf;
+
+use crate::corpus::default_calibration;
+use crate::cpu::{Budget, CostTable};
+use crate::firmware::pipeline::PipelineKind;
+use crate::golden::trace_file;
+use crate::session;
+
+use super::{BadInput, CmdResult, Outcome};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The recording (MCAP).
+    recording: PathBuf,
+    /// kf5, kf5-rls, kf4 or kf6.
+    #[arg(long, default_value = "kf5")]
+    pipeline: String,
+    /// Calibration file (default: calibrations/<model>-thesis.toml).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// Write every frame (raw integers) to this trace file (.dbtrace).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> CmdResult {
+    let pipeline = PipelineKind::parse(&args.pipeline).map_err(BadInput)?;
+    let calibration = args
+        .calibration
+        .unwrap_or_else(|| PathBuf::from(default_calibration(pipeline)));
+    let s = session::run(
+        &args.recording,
+        pipeline,
+        &calibration,
+        &CostTable::shipped(),
+        Budget::THESIS,
+    )?;
+    if let Some(out) = &args.output {
+        trace_file::write(out, &s.header, &s.fixed.trace.values)?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&s.summary).map_err(|e| BadInput(e.to_string()))?
+        );
+    } else {
+        print!("{}", s.summary);
+    }
+    Ok(Outcome::Success)
+}

@@ -1,0 +1,124 @@
+//! A recording, read and validated, turned into what a replay needs: the
+//! firmware's inputs per frame, and, when the recording has them, the ground
+//! truth and the measurements for the thesis' metrics.
+
+use std::path::Path;
+
+use crate::recording::{self, schema, Recording, RecordingError};
+use crate::replay::{DriveInputs, InputError};
+use crate::summary::{Measured, Truth};
+
+/// A recording that cannot be replayed: the message names the file, and the
+/// channel and time where it applies.
+#[derive(Debug, thiserror::Error)]
+pub enum DriveError {
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    #[error("{file}: {message}")]
+    Channel { file: String, message: String },
+    #[error("{file}: {source}")]
+    Input {
+        file: String,
+        #[source]
+        source: InputError,
+    },
+}
+
+/// Conversions the metrics need, from the calibration's `units`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Conversions {
+    /// Motor rpm per vehicle m/s, (30/π)(n/r) (6.33).
+    pub motor_rpm_per_vehicle_mps: f64,
+}
+
+/// What a replay reads from a recording.
+#[derive(Debug, Clone)]
+pub struct Drive {
+    pub recording: Recording,
+    pub inputs: DriveInputs,
+    pub truth: Option<Truth>,
+    pub measured: Measured,
+}
+
+/// The newest sample at or before `t` of a sorted series.
+fn at(times: &[i64], values: &[f64], t: i64) -> Option<f64> {
+    let i = times.partition_point(|&x| x <= t);
+    (i > 0).then(|| values[i - 1])
+}
+
+/// Reads a recording and prepares its replay.
+pub fn load(file: &Path, conv: Conversions) -> Result<Drive, DriveError> {
+    let rec = recording::read_mcap(file)?;
+    from_recording(rec, file, conv)
+}
+
+/// Prepares the replay of a recording already read.
+pub fn from_recording(rec: Recording, file: &Path, conv: Conversions) -> Result<Drive, DriveError> {
+    let name = file.display().to_string();
+    let channel = |message: String| DriveError::Channel {
+        file: name.clone(),
+        message,
+    };
+    let torque = rec.torque_demand().map_err(channel)?;
+    let hall = rec.hall_speed().map_err(channel)?;
+    let edges = rec.series(schema::HALL, "edges").map_err(channel)?;
+    let fresh: Vec<bool> = edges.values.iter().map(|&e| e > 0.0).collect();
+    let inputs = DriveInputs::with_freshness(
+        &torque.times_ns,
+        &torque.values,
+        &hall.times_ns,
+        &hall.values,
+        &fresh,
+    )
+    .map_err(|source| DriveError::Input {
+        file: name.clone(),
+        source,
+    })?;
+    let frames = inputs.frames.len();
+    // frame k's snapshot is the estimate for t0 + (k + 1) ms
+    let frame_time = |k: usize| inputs.t0_ns + (k as i64 + 1) * 1_000_000;
+    let truth = rec.channel(schema::TRUTH).map(|_| {
+        let col = |field: &str| rec.series(schema::TRUTH, field).ok();
+        let sample = |s: &Option<recording::Series>, k: usize, scale: f64| {
+            s.as_ref()
+                .and_then(|s| at(&s.times_ns, &s.values, frame_time(k)))
+                .unwrap_or(0.0)
+                * scale
+        };
+        let motor = col("motor_speed_rpm");
+        let vehicle = col("vehicle_speed_mps");
+        let mass = rec.series(schema::TRUTH_VEHICLE, "mass_kg").ok();
+        Truth {
+            motor_rpm: (0..frames).map(|k| sample(&motor, k, 1.0)).collect(),
+            vehicle_rpm: (0..frames)
+                .map(|k| sample(&vehicle, k, conv.motor_rpm_per_vehicle_mps))
+                .collect(),
+            mass_kg: (0..frames).map(|k| sample(&mass, k, 1.0)).collect(),
+        }
+    });
+    let hall_times: Vec<i64> = (0..frames).step_by(5).map(frame_time).collect();
+    let measured = Measured {
+        motor_rpm: hall_times
+            .iter()
+            .map(|&t| at(&hall.times_ns, &hall.values, t).unwrap_or(0.0))
+            .collect(),
+        vehicle_rpm: rec
+            .series(schema::WHEEL_SPEED, "front_left_mps")
+            .ok()
+            .map(|w| {
+                hall_times
+                    .iter()
+                    .map(|&t| {
+                        at(&w.times_ns, &w.values, t).unwrap_or(0.0)
+                            * conv.motor_rpm_per_vehicle_mps
+                    })
+                    .collect()
+            }),
+    };
+    Ok(Drive {
+        recording: rec,
+        inputs,
+        truth,
+        measured,
+    })
+}

@@ -1,0 +1,117 @@
+//! One replay session, host side: a recording, a pipeline and a calibration
+//! in; the fixed-point run, its twin and the summary out. `replay`, `check`,
+//! `bless`, `add` and `profile` all start here.
+
+use std::path::{Path, PathBuf};
+
+use crate::cpu::{Budget, CostTable};
+use crate::design::calibration::{Calibration, CalibrationError};
+use crate::drive::{self, Conversions, Drive, DriveError};
+use crate::firmware::pipeline::PipelineKind;
+use crate::golden::trace_file::{fnv1a, trace_hash, FieldHeader, TraceHeader};
+use crate::loader::LoadError;
+use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
+use crate::summary::Summary;
+
+/// Why a session could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error(transparent)]
+    Drive(#[from] DriveError),
+    #[error(transparent)]
+    Calibration(#[from] CalibrationError),
+    #[error("{file}: {source}")]
+    Load {
+        file: PathBuf,
+        #[source]
+        source: LoadError,
+    },
+}
+
+/// What a session produced.
+#[derive(Debug, Clone)]
+pub struct Session {
+    pub pipeline: PipelineKind,
+    pub drive: Drive,
+    pub calibration: Calibration,
+    pub fixed: FixedRun,
+    pub twin: Trace<f64>,
+    pub header: TraceHeader,
+    pub summary: Summary,
+}
+
+/// The identity of a calibration: a hash of its raw integers.
+pub fn calibration_hash(cal: &Calibration) -> String {
+    let mut bytes = Vec::new();
+    for (name, entry) in cal.entries() {
+        bytes.extend_from_slice(name.as_bytes());
+        match entry {
+            crate::design::calibration::EntryRef::Scalar(s) => {
+                bytes.extend_from_slice(&s.raw.to_le_bytes())
+            }
+            crate::design::calibration::EntryRef::Matrix(m) => {
+                for v in m.raw.iter().flatten() {
+                    bytes.extend_from_slice(&v.to_le_bytes());
+                }
+            }
+        }
+    }
+    format!("{:016x}", fnv1a(bytes))
+}
+
+/// The name a recording goes by: its file stem.
+pub fn recording_name(file: &Path) -> String {
+    file.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Replays `recording` through `pipeline` with `calibration`.
+pub fn run(
+    recording: &Path,
+    pipeline: PipelineKind,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+) -> Result<Session, SessionError> {
+    let cal = Calibration::load(calibration)?;
+    let conv = Conversions {
+        motor_rpm_per_vehicle_mps: cal.units.motor_rpm_per_vehicle_mps.value,
+    };
+    let drive = drive::load(recording, conv)?;
+    let load_err = |source| SessionError::Load {
+        file: calibration.to_path_buf(),
+        source,
+    };
+    let fixed = run_fixed(&cal, pipeline, &drive.inputs, costs, budget).map_err(load_err)?;
+    let twin = run_twin(&cal, pipeline, &drive.inputs).map_err(load_err)?;
+    let hash = trace_hash(&fixed.trace.values);
+    let name = recording_name(recording);
+    let header = TraceHeader {
+        recording: name.clone(),
+        pipeline: pipeline.name().to_string(),
+        frames: fixed.trace.frames() as u64,
+        fields: fixed.trace.fields.iter().map(FieldHeader::of).collect(),
+        trace_hash: hash.clone(),
+        calibration_hash: calibration_hash(&cal),
+        events: fixed.cpu.events().total(),
+    };
+    let summary = Summary::new(
+        &name,
+        pipeline.name(),
+        &fixed,
+        &twin,
+        drive.truth.as_ref(),
+        Some(&drive.measured),
+        hash,
+    );
+    Ok(Session {
+        pipeline,
+        drive,
+        calibration: cal,
+        fixed,
+        twin,
+        header,
+        summary,
+    })
+}
