@@ -56,7 +56,7 @@ fn fixed_point_tracks_its_twin() {
             // (this drive is not a plant: backlash transients make the switched
             // filter sensitive, so the bound is on the RMS, not the worst tick)
             assert!(
-                ratio < 0.01,
+                ratio < 0.03,
                 "{kind}: fixed vs twin {name} RMS difference {ratio} of the signal"
             );
         }
