@@ -14,6 +14,7 @@
 //! on EV drivability (Newcastle University / Sevcon); doc comments cite its
 //! sections and equations.
 
+pub mod check;
 pub mod cli;
 pub mod config;
 pub mod corpus;
@@ -29,6 +30,7 @@ pub mod profile;
 pub mod q;
 pub mod recording;
 pub mod replay;
+pub mod report;
 pub mod scenario;
 pub mod session;
 pub mod summary;

@@ -6,8 +6,12 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod add;
+mod bless;
+mod check;
 mod costs;
 pub mod design;
+mod profile;
 mod q;
 mod replay;
 mod synth;
@@ -27,19 +31,11 @@ pub enum Outcome {
 #[derive(Debug)]
 pub struct BadInput(pub String);
 
+pub use crate::report::error_chain;
+
 impl<E: std::error::Error> From<E> for BadInput {
     fn from(e: E) -> Self {
-        let mut msg = e.to_string();
-        let mut source = e.source();
-        while let Some(s) = source {
-            let text = s.to_string();
-            if !msg.contains(&text) {
-                msg.push_str(": ");
-                msg.push_str(&text);
-            }
-            source = s.source();
-        }
-        BadInput(msg)
+        BadInput(error_chain(&e))
     }
 }
 
@@ -67,6 +63,14 @@ enum Command {
     Synth(synth::Args),
     /// Replay a recording through a firmware pipeline and summarise it.
     Replay(replay::Args),
+    /// Replay the corpus and gate every state of every tick against golden.
+    Check(check::Args),
+    /// Regenerate golden traces after review (writes only with --accept).
+    Bless(bless::Args),
+    /// Make a recording a golden test of the corpus.
+    Add(add::Args),
+    /// Modelled C28x cycles per block, task and frame against the budget.
+    Profile(profile::Args),
 }
 
 /// Parses the arguments, runs the subcommand, maps the result to an exit
@@ -90,6 +94,10 @@ pub fn main() -> ExitCode {
         Command::Design(args) => design::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Check(args) => check::run(args),
+        Command::Bless(args) => bless::run(args),
+        Command::Add(args) => add::run(args),
+        Command::Profile(args) => profile::run(args),
     };
     match result {
         Ok(Outcome::Success) => ExitCode::SUCCESS,

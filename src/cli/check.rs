@@ -1,0 +1,87 @@
+//! `drivebench check`: the main job. Replays the whole corpus and compares
+//! every state of every tick with golden. Exit 0 pass, 1 drift (or budget),
+//! 2 error.
+
+use std::path::PathBuf;
+
+use crate::check::{self, exit_code, Gate};
+use crate::corpus::{self, Corpus};
+use crate::cpu::{Budget, CostTable};
+use crate::golden::compare::Tolerances;
+use crate::golden::trace_file::write_atomic;
+use crate::report;
+
+use super::{BadInput, CmdResult, Outcome};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Check only shard K of N (1-based), e.g. 2/4.
+    #[arg(long)]
+    shard: Option<String>,
+    /// Cases replayed in parallel (results are identical for any value).
+    #[arg(long, default_value_t = default_jobs())]
+    jobs: usize,
+    /// Write the report as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write the report as JUnit XML to this file.
+    #[arg(long)]
+    junit: Option<PathBuf>,
+    /// Also fail a case whose mean frame exceeds the cycle budget.
+    #[arg(long)]
+    budget: bool,
+    /// The corpus root (holds recordings/, golden/, calibrations/).
+    #[arg(long, default_value = ".")]
+    root: PathBuf,
+}
+
+fn default_jobs() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
+}
+
+/// The gate's settings for a corpus.
+pub fn gate(corpus: &Corpus, budget_gate: bool) -> Result<Gate, BadInput> {
+    let tol_file = corpus.tolerances_path();
+    let tolerances = if tol_file.exists() {
+        Tolerances::load(&tol_file)?
+    } else {
+        Tolerances::default()
+    };
+    Ok(Gate {
+        tolerances,
+        costs: CostTable::shipped(),
+        budget: Budget::THESIS,
+        budget_gate,
+    })
+}
+
+pub fn run(args: Args) -> CmdResult {
+    if args.jobs == 0 {
+        return Err(BadInput("--jobs must be at least 1".into()));
+    }
+    let corpus = Corpus::open(&args.root)?;
+    let mut cases = corpus.cases();
+    if let Some(s) = &args.shard {
+        let (k, n) = corpus::parse_shard(s).map_err(BadInput)?;
+        cases = corpus::shard(&cases, k, n);
+    }
+    let gate = gate(&corpus, args.budget)?;
+    let reports = check::check(&corpus, &cases, &gate, args.jobs);
+    print!("{}", report::table(&reports));
+    if let Some(file) = &args.json {
+        let text = serde_json::to_string_pretty(&reports).map_err(|e| BadInput(e.to_string()))?;
+        write_atomic(file, text.as_bytes())
+            .map_err(|e| BadInput(format!("{}: {e}", file.display())))?;
+    }
+    if let Some(file) = &args.junit {
+        write_atomic(file, report::junit(&reports).as_bytes())
+            .map_err(|e| BadInput(format!("{}: {e}", file.display())))?;
+    }
+    match exit_code(&reports) {
+        0 => Ok(Outcome::Success),
+        1 => Ok(Outcome::CheckFailed),
+        _ => Err(BadInput(
+            "some cases could not be checked (see ERROR above)".into(),
+        )),
+    }
+}

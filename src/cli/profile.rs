@@ -1,0 +1,169 @@
+//! `drivebench profile RECORDING|--corpus`: the modelled C28x cycles of a
+//! replay per block, task and frame, against the budget. Exit 1 when the
+//! mean frame exceeds `--budget-us` or the worst frame `--wcet-budget-us`.
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use crate::corpus::{default_calibration, Corpus};
+use crate::cpu::{Budget, CostTable};
+use crate::firmware::pipeline::PipelineKind;
+use crate::profile::Profile;
+use crate::session;
+
+use super::{BadInput, CmdResult, Outcome};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The recording (MCAP); or --corpus.
+    #[arg(required_unless_present = "corpus")]
+    recording: Option<PathBuf>,
+    /// Profile every recording of the corpus manifest.
+    #[arg(long, conflicts_with = "recording")]
+    corpus: bool,
+    /// kf5, kf5-rls, kf4 or kf6.
+    #[arg(long, default_value = "kf5-rls")]
+    pipeline: String,
+    /// Calibration (default: calibrations/<model>-thesis.toml).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// CPU clock, MHz.
+    #[arg(long, default_value_t = 100.0)]
+    clock_mhz: f64,
+    /// Mean budget per 1 ms frame, µs.
+    #[arg(long, default_value_t = 22.0)]
+    budget_us: f64,
+    /// Worst-frame budget, µs (not checked unless given).
+    #[arg(long)]
+    wcet_budget_us: Option<f64>,
+    /// A cost table to price with instead of the shipped one.
+    #[arg(long)]
+    costs: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+    /// The corpus root for --corpus.
+    #[arg(long, default_value = ".")]
+    root: PathBuf,
+}
+
+/// µs at MHz to whole cycles, checked.
+fn cycles(us: f64, mhz: f64, what: &str) -> Result<u32, BadInput> {
+    if !(us.is_finite() && us > 0.0) {
+        return Err(BadInput(format!(
+            "{what} must be a number of µs above 0, got {us}"
+        )));
+    }
+    let c = (us * mhz).round();
+    if !(1.0..=u32::MAX as f64).contains(&c) {
+        return Err(BadInput(format!(
+            "{what} of {us} µs at {mhz} MHz is {c} cycles"
+        )));
+    }
+    Ok(c as u32)
+}
+
+#[derive(Debug, Serialize)]
+struct Verdict {
+    recording: String,
+    mean_over_budget: bool,
+    worst_over_wcet: bool,
+    profile: Profile,
+}
+
+pub fn run(args: Args) -> CmdResult {
+    let pipeline = PipelineKind::parse(&args.pipeline).map_err(BadInput)?;
+    if !(args.clock_mhz.is_finite() && args.clock_mhz > 0.0) {
+        return Err(BadInput(format!(
+            "--clock-mhz must be above 0, got {}",
+            args.clock_mhz
+        )));
+    }
+    let clock_hz = (args.clock_mhz * 1e6).round();
+    if clock_hz > u32::MAX as f64 {
+        return Err(BadInput(format!(
+            "--clock-mhz {} is beyond a 32-bit clock",
+            args.clock_mhz
+        )));
+    }
+    let budget = Budget::new(
+        clock_hz as u32,
+        cycles(args.budget_us, args.clock_mhz, "--budget-us")?,
+    )?;
+    let wcet = args
+        .wcet_budget_us
+        .map(|us| cycles(us, args.clock_mhz, "--wcet-budget-us"))
+        .transpose()?;
+    let costs = match &args.costs {
+        Some(f) => CostTable::load(f)?,
+        None => CostTable::shipped(),
+    };
+    let (recordings, calibration) = if args.corpus {
+        let corpus = Corpus::open(&args.root)?;
+        let recs = corpus
+            .manifest
+            .entries
+            .iter()
+            .filter(|e| e.pipelines.iter().any(|p| p == pipeline.name()))
+            .map(|e| corpus.recording_path(&e.recording))
+            .collect();
+        (
+            recs,
+            args.calibration
+                .clone()
+                .unwrap_or_else(|| corpus.calibration_path(pipeline)),
+        )
+    } else {
+        let cal = args
+            .calibration
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(default_calibration(pipeline)));
+        (vec![args.recording.clone().expect("clap requires it")], cal)
+    };
+    let mut verdicts = Vec::new();
+    for rec in &recordings {
+        let s = session::run(rec, pipeline, &calibration, &costs, budget)?;
+        let profile = Profile::of(&s.fixed.cpu, budget);
+        verdicts.push(Verdict {
+            recording: session::recording_name(rec),
+            mean_over_budget: profile.frames.mean > budget.cycles_per_frame as f64,
+            worst_over_wcet: wcet.is_some_and(|w| profile.frames.max > w),
+            profile,
+        });
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&verdicts).map_err(|e| BadInput(e.to_string()))?
+        );
+    } else if verdicts.len() == 1 {
+        print!("{}", verdicts[0].profile);
+    } else {
+        println!(
+            "{:<32} {:>10} {:>8} {:>8}  worst frame",
+            "recording", "mean", "p99", "max"
+        );
+        for v in &verdicts {
+            let f = &v.profile.frames;
+            println!(
+                "{:<32} {:>10.1} {:>8} {:>8}  {}",
+                v.recording, f.mean, f.p99, f.max, f.worst_frame
+            );
+        }
+        if let Some(worst) = verdicts.iter().max_by_key(|v| v.profile.frames.max) {
+            println!(
+                "\nthe dearest recording, {}:\n{}",
+                worst.recording, worst.profile
+            );
+        }
+    }
+    let over = verdicts
+        .iter()
+        .any(|v| v.mean_over_budget || v.worst_over_wcet);
+    Ok(if over {
+        Outcome::CheckFailed
+    } else {
+        Outcome::Success
+    })
+}
