@@ -10,9 +10,10 @@ use serde::Serialize;
 
 use crate::corpus::{Case, Corpus};
 use crate::cpu::{Budget, CostTable};
+use crate::design::calibration::Calibration;
 use crate::golden::compare::{compare, Drift, Tolerances};
 use crate::golden::trace_file;
-use crate::session::{self, Session};
+use crate::session::{self, GateRun};
 
 /// The frame budget verdict of a case, when the budget gate is on.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -86,20 +87,42 @@ pub fn parallel_map<T: Sync, R: Send>(
         .collect()
 }
 
-/// Replays one case (no comparison).
-pub fn replay_case(corpus: &Corpus, case: &Case, gate: &Gate) -> Result<Session, String> {
-    session::run(
-        &corpus.recording_path(&case.recording),
-        case.pipeline,
-        &corpus.calibration_path(case.pipeline),
-        &gate.costs,
-        gate.budget,
-    )
-    .map_err(|e| crate::report::error_chain(&e))
+/// Replays the cases of one recording, reading it once; results in the
+/// order of `cases`.
+pub fn replay_recording(
+    corpus: &Corpus,
+    recording: &str,
+    cases: &[&Case],
+    gate: &Gate,
+) -> Vec<Result<GateRun, String>> {
+    let file = corpus.recording_path(recording);
+    let text = |e: &dyn std::error::Error| crate::report::error_chain(e);
+    let mut drive = None;
+    cases
+        .iter()
+        .map(|case| {
+            let cal_file = corpus.calibration_path(case.pipeline);
+            let cal = Calibration::load(&cal_file).map_err(|e| text(&e))?;
+            if drive.is_none() {
+                drive = Some(session::load_drive(&file, &cal).map_err(|e| text(&e))?);
+            }
+            let d = drive.as_ref().expect("just read");
+            session::replay(
+                d,
+                &file,
+                case.pipeline,
+                &cal,
+                &cal_file,
+                &gate.costs,
+                gate.budget,
+            )
+            .map_err(|e| text(&e))
+        })
+        .collect()
 }
 
-fn budget_verdict(s: &Session, gate: &Gate) -> BudgetVerdict {
-    let f = s.fixed.cpu.ledger().frames();
+fn budget_verdict(run: &GateRun, gate: &Gate) -> BudgetVerdict {
+    let f = run.fixed.cpu.ledger().frames();
     let mean = f.total_cycles as f64 / f.frames.max(1) as f64;
     BudgetVerdict {
         mean_cycles: mean,
@@ -110,27 +133,13 @@ fn budget_verdict(s: &Session, gate: &Gate) -> BudgetVerdict {
     }
 }
 
-/// Checks one case against its golden trace.
-pub fn check_case(corpus: &Corpus, case: &Case, gate: &Gate) -> CaseReport {
-    let verdict = match replay_case(corpus, case, gate) {
-        Err(message) => Verdict::Error { message },
-        Ok(s) => judge(&corpus.trace_path(case), &s, gate),
-    };
-    CaseReport {
-        case: case.id(),
-        recording: case.recording.clone(),
-        pipeline: case.pipeline.name().to_string(),
-        verdict,
-    }
-}
-
-fn judge(golden_file: &Path, s: &Session, gate: &Gate) -> Verdict {
+fn judge(golden_file: &Path, run: &GateRun, gate: &Gate) -> Verdict {
     if !golden_file.exists() {
         return Verdict::Error {
             message: format!(
                 "{}: no golden trace yet: review the replay and run `drivebench bless {} --accept`",
                 golden_file.display(),
-                s.header.recording
+                run.header.recording
             ),
         };
     }
@@ -144,17 +153,17 @@ fn judge(golden_file: &Path, s: &Session, gate: &Gate) -> Verdict {
     };
     let drift = compare(
         &golden,
-        &s.header,
-        &s.fixed.trace.values,
+        &run.header,
+        &run.fixed.trace.values,
         &gate.tolerances,
         1e-3,
     );
-    let budget = gate.budget_gate.then(|| budget_verdict(s, gate));
+    let budget = gate.budget_gate.then(|| budget_verdict(run, gate));
     let over = budget.as_ref().is_some_and(|b| b.over);
     if drift.is_clean() && !over {
         Verdict::Pass {
-            frames: s.header.frames,
-            trace_hash: s.header.trace_hash.clone(),
+            frames: run.header.frames,
+            trace_hash: run.header.trace_hash.clone(),
         }
     } else {
         Verdict::Fail {
@@ -164,9 +173,48 @@ fn judge(golden_file: &Path, s: &Session, gate: &Gate) -> Verdict {
     }
 }
 
-/// Checks cases on `jobs` threads.
+/// The cases grouped by recording, each recording once, in first-seen order.
+fn by_recording(cases: &[Case]) -> Vec<(String, Vec<usize>)> {
+    let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
+    for (i, c) in cases.iter().enumerate() {
+        match groups.iter_mut().find(|g| g.0 == c.recording) {
+            Some(g) => g.1.push(i),
+            None => groups.push((c.recording.clone(), vec![i])),
+        }
+    }
+    groups
+}
+
+/// Checks cases on `jobs` threads (recordings in parallel, each read once);
+/// reports in case order whatever `jobs` is.
 pub fn check(corpus: &Corpus, cases: &[Case], gate: &Gate, jobs: usize) -> Vec<CaseReport> {
-    parallel_map(cases, jobs, |case| check_case(corpus, case, gate))
+    let groups = by_recording(cases);
+    let done = parallel_map(&groups, jobs, |(recording, idx)| {
+        let group: Vec<&Case> = idx.iter().map(|&i| &cases[i]).collect();
+        let runs = replay_recording(corpus, recording, &group, gate);
+        idx.iter()
+            .zip(group)
+            .zip(runs)
+            .map(|((&i, case), run)| {
+                let verdict = match run {
+                    Err(message) => Verdict::Error { message },
+                    Ok(run) => judge(&corpus.trace_path(case), &run, gate),
+                };
+                (
+                    i,
+                    CaseReport {
+                        case: case.id(),
+                        recording: case.recording.clone(),
+                        pipeline: case.pipeline.name().to_string(),
+                        verdict,
+                    },
+                )
+            })
+            .collect::<Vec<_>>()
+    });
+    let mut all: Vec<(usize, CaseReport)> = done.into_iter().flatten().collect();
+    all.sort_by_key(|(i, _)| *i);
+    all.into_iter().map(|(_, r)| r).collect()
 }
 
 /// The gate's exit: 0 all pass, 1 a case failed, 2 a case could not be

@@ -28,7 +28,7 @@ pub enum SessionError {
     },
 }
 
-/// What a session produced.
+/// A full session: the run, its twin and its summary.
 #[derive(Debug, Clone)]
 pub struct Session {
     pub pipeline: PipelineKind,
@@ -38,6 +38,13 @@ pub struct Session {
     pub twin: Trace<f64>,
     pub header: TraceHeader,
     pub summary: Summary,
+}
+
+/// What the gate needs of a replay: the fixed-point run and its header.
+#[derive(Debug, Clone)]
+pub struct GateRun {
+    pub fixed: FixedRun,
+    pub header: TraceHeader,
 }
 
 /// The identity of a calibration: a hash of its raw integers.
@@ -66,7 +73,7 @@ pub fn recording_name(file: &Path) -> String {
         .unwrap_or_default()
 }
 
-/// Replays `recording` through `pipeline` with `calibration`.
+/// Replays `recording` through `pipeline` with `calibration`, in full.
 pub fn run(
     recording: &Path,
     pipeline: PipelineKind,
@@ -75,43 +82,72 @@ pub fn run(
     budget: Budget,
 ) -> Result<Session, SessionError> {
     let cal = Calibration::load(calibration)?;
-    let conv = Conversions {
-        motor_rpm_per_vehicle_mps: cal.units.motor_rpm_per_vehicle_mps.value,
-    };
-    let drive = drive::load(recording, conv)?;
-    let load_err = |source| SessionError::Load {
+    let drive = load_drive(recording, &cal)?;
+    let gate = replay(
+        &drive,
+        recording,
+        pipeline,
+        &cal,
+        calibration,
+        costs,
+        budget,
+    )?;
+    let twin = run_twin(&cal, pipeline, &drive.inputs).map_err(|source| SessionError::Load {
         file: calibration.to_path_buf(),
         source,
-    };
-    let fixed = run_fixed(&cal, pipeline, &drive.inputs, costs, budget).map_err(load_err)?;
-    let twin = run_twin(&cal, pipeline, &drive.inputs).map_err(load_err)?;
-    let hash = trace_hash(&fixed.trace.values);
-    let name = recording_name(recording);
-    let header = TraceHeader {
-        recording: name.clone(),
-        pipeline: pipeline.name().to_string(),
-        frames: fixed.trace.frames() as u64,
-        fields: fixed.trace.fields.iter().map(FieldHeader::of).collect(),
-        trace_hash: hash.clone(),
-        calibration_hash: calibration_hash(&cal),
-        events: fixed.cpu.events().total(),
-    };
+    })?;
     let summary = Summary::new(
-        &name,
+        &gate.header.recording,
         pipeline.name(),
-        &fixed,
+        &gate.fixed,
         &twin,
         drive.truth.as_ref(),
         Some(&drive.measured),
-        hash,
+        gate.header.trace_hash.clone(),
     );
     Ok(Session {
         pipeline,
         drive,
         calibration: cal,
-        fixed,
+        fixed: gate.fixed,
         twin,
-        header,
+        header: gate.header,
         summary,
     })
+}
+
+/// Reads a recording, with the unit conversions of `cal` for its truth.
+pub fn load_drive(recording: &Path, cal: &Calibration) -> Result<Drive, SessionError> {
+    let conv = Conversions {
+        motor_rpm_per_vehicle_mps: cal.units.motor_rpm_per_vehicle_mps.value,
+    };
+    Ok(drive::load(recording, conv)?)
+}
+
+/// The fixed-point replay of a drive already read, and its trace header.
+pub fn replay(
+    drive: &Drive,
+    recording: &Path,
+    pipeline: PipelineKind,
+    cal: &Calibration,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+) -> Result<GateRun, SessionError> {
+    let fixed = run_fixed(cal, pipeline, &drive.inputs, costs, budget).map_err(|source| {
+        SessionError::Load {
+            file: calibration.to_path_buf(),
+            source,
+        }
+    })?;
+    let header = TraceHeader {
+        recording: recording_name(recording),
+        pipeline: pipeline.name().to_string(),
+        frames: fixed.trace.frames() as u64,
+        fields: fixed.trace.fields.iter().map(FieldHeader::of).collect(),
+        trace_hash: trace_hash(&fixed.trace.values),
+        calibration_hash: calibration_hash(cal),
+        events: fixed.cpu.events().total(),
+    };
+    Ok(GateRun { fixed, header })
 }

@@ -80,9 +80,12 @@ pub fn run(args: Args) -> CmdResult {
             .iter()
             .find(|c| c.id() == r.case)
             .expect("report of a case");
-        let s = check::replay_case(&corpus, case, &gate).map_err(BadInput)?;
+        let run = check::replay_recording(&corpus, &case.recording, &[case], &gate)
+            .pop()
+            .expect("one case, one run")
+            .map_err(BadInput)?;
         let file = corpus.trace_path(case);
-        trace_file::write(&file, &s.header, &s.fixed.trace.values)?;
+        trace_file::write(&file, &run.header, &run.fixed.trace.values)?;
         println!("wrote {}", file.display());
     }
     println!("\nsummaries are insta snapshots: `cargo insta test --review` (or INSTA_UPDATE=always cargo test --test corpus) to review them");
