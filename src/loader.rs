@@ -2,10 +2,10 @@
 //! place where calibration entries become the numbers the estimators hold.
 //!
 //! For the fixed-point pipelines ([`Cpu`], [`Plain`]) a constant is the raw
-//! integer of its calibration entry; when the firmware keeps it in another
-//! format than the calibration declares, it is quantised from the entry's
-//! real value into the firmware's format, and an entry that does not fit is
-//! an error naming it. The f64 twin ([`Float`]) takes the real values.
+//! integer of its calibration entry, which must be declared in the format the
+//! firmware holds it in (an entry in another format is an error naming it,
+//! never a silent re-quantisation). The f64 twin ([`Float`]) takes the real
+//! values.
 //! A few firmware constants that are not design outputs (the 1 rpm standstill
 //! threshold, the plausible Θ range) are set here, documented at their
 //! definition.
@@ -61,13 +61,14 @@ pub trait FromCalibration: Arith + Sized {
         value: f64,
         entry: &str,
     ) -> Result<Self::Num<Q>, LoadError>;
-    /// 1/m in Q28 exactly as the firmware computes it, `_IQ18div(1024, m)`.
-    fn inverse_q28(mass_kg: Self::Num<18>) -> Self::Num<DQ>;
+    /// 1/m in Q28 exactly as the firmware computes it, `_IQ16div(4096, m)`.
+    fn inverse_q28(mass_kg: Self::Num<16>) -> Self::Num<DQ>;
     /// `-a`, exactly.
     fn negated<const Q: u32>(a: Self::Num<Q>) -> Self::Num<Q>;
 
-    /// A scalar entry.
+    /// A scalar entry; its declared format must be the firmware's.
     fn scalar<const Q: u32>(s: &QScalar, entry: &str) -> Result<Self::Num<Q>, LoadError> {
+        require_format::<Q>(s.format, entry)?;
         Self::constant::<Q>(s.raw, s.format, s.value, entry)
     }
 
@@ -92,8 +93,22 @@ pub trait FromCalibration: Arith + Sized {
             .get(i)
             .and_then(|r| r.get(j))
             .ok_or_else(|| entry_error(entry, format!("has no entry [{i}][{j}]")))?;
+        require_format::<Q>(m.format, entry)?;
         Self::constant::<Q>(raw, m.format, m.value[i][j], &format!("{entry}[{i}][{j}]"))
     }
+}
+
+/// The firmware holds every constant in one format; a calibration that
+/// declares another is refused rather than silently re-quantised.
+fn require_format<const Q: u32>(format: QFormat, entry: &str) -> Result<(), LoadError> {
+    if format.q() == Q {
+        return Ok(());
+    }
+    let wanted = QFormat::new(Q).map_err(|e| entry_error(entry, e.to_string()))?;
+    Err(entry_error(
+        entry,
+        format!("is {format} in the calibration, but the firmware holds it in {wanted}: regenerate the calibration with `drivebench design` without a --format override for it"),
+    ))
 }
 
 fn iq_constant<const Q: u32>(
@@ -122,8 +137,8 @@ macro_rules! iq_from_calibration {
             ) -> Result<crate::q::Iq<Q>, LoadError> {
                 iq_constant::<Q>(raw, format, value, entry).map(crate::q::Iq::from_raw)
             }
-            fn inverse_q28(mass_kg: crate::q::Iq<18>) -> crate::q::Iq<DQ> {
-                let numerator = crate::q::Iq::<18>::from_raw(1024 << 18);
+            fn inverse_q28(mass_kg: crate::q::Iq<16>) -> crate::q::Iq<DQ> {
+                let numerator = crate::q::Iq::<16>::from_raw(4096 << 16);
                 crate::q::Iq::from_raw(numerator.div(mass_kg).ignore_event().raw())
             }
             fn negated<const Q: u32>(a: crate::q::Iq<Q>) -> crate::q::Iq<Q> {
@@ -380,7 +395,7 @@ pub fn jacobians<A: FromCalibration, const N: usize, const T: usize, const M: us
     layout: Layout,
 ) -> Result<Jacobians<A, N, T, M>, LoadError> {
     let m = &cal.mass_correction;
-    let model_mass: A::Num<18> = A::scalar(
+    let model_mass: A::Num<16> = A::scalar(
         &m.model_mass_no_load_kg,
         "mass_correction.model_mass_no_load_kg",
     )?;
@@ -400,7 +415,7 @@ pub fn jacobians<A: FromCalibration, const N: usize, const T: usize, const M: us
             "mass_correction.j_b_d",
         )?,
         gain: gain::<A, N, M>(&m.j_k, "mass_correction.j_k")?,
-        q28_numerator: A::fixed(1024.0, "1024 (Q28 numerator)")?,
+        q28_numerator: A::fixed(4096.0, "4096 (Q28 numerator)")?,
         rotating_equivalent_kg: A::fixed(
             m.model_mass_no_load_kg.value - m.vehicle_mass_no_load_kg.value,
             "mass_correction.model_mass_no_load_kg - vehicle_mass_no_load_kg",

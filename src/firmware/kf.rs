@@ -139,8 +139,8 @@ pub struct KfConstants<A: Arith, const N: usize, const T: usize, const M: usize>
     pub gain: [[A::Num<Q>; M]; N],
     /// α_bl / 2 in motor rpm·s (6.26).
     pub half_backlash: A::Num<Q>,
-    /// c_g / k_g in s (6.26).
-    pub damping_time: A::Num<Q>,
+    /// c_g / k_g in s (6.26), I2Q30.
+    pub damping_time: A::Num<30>,
     /// The 5 ms Hall period in s: speed × period = position step.
     pub hall_period: A::Num<Q>,
     /// The 1 ms estimator period in s, in Q30 (kf4's external θbl).
@@ -150,8 +150,8 @@ pub struct KfConstants<A: Arith, const N: usize, const T: usize, const M: usize>
     /// Steps per second (1000): ω_bl = Δθ_bl × 1000 (6.26).
     pub steps_per_second: i32,
     pub stiction: StictionConstants<A>,
-    /// The unloaded vehicle mass, kg.
-    pub unloaded_mass_kg: A::Num<Q>,
+    /// The unloaded vehicle mass, kg, I16Q16.
+    pub unloaded_mass_kg: A::Num<16>,
 }
 
 /// The blocks a filter charges.
@@ -212,7 +212,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     }
 
     /// Recomputes the stiction levels for a new mass (6.17).
-    pub fn set_mass(&mut self, ar: &mut A, mass_kg: A::Num<Q>) {
+    pub fn set_mass(&mut self, ar: &mut A, mass_kg: A::Num<16>) {
         self.stiction = Stiction::for_mass(ar, &self.c.stiction, mass_kg);
     }
 
@@ -324,7 +324,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         let omega_bl = ar.mpy_i32(d_bl, self.c.steps_per_second);
         let slip = ar.sub(self.x[l.omega_m], self.x[l.v_v]);
         let slip = ar.sub(slip, omega_bl);
-        let damped = ar.mpy(slip, self.c.damping_time);
+        let damped = ar.mpy_iqx::<Q, 30, Q>(slip, self.c.damping_time);
         let displacement = self.displacement(ar);
         let z = ar.add(damped, displacement);
         let z = ar.abs(z);

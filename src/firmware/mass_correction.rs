@@ -7,8 +7,8 @@
 //!
 //! with m_v the model mass: the body mass the RLS selects (6.42, 6.51) plus
 //! the wheel-referred rotating inertia, the mass the calibration's Jacobians
-//! are taken against. δ is of order 1e-3 1/kg, so it is held in Q28: the raw
-//! result of `_IQ18div(1024, m_v)` *is* 1/m_v in Q28, and the products
+//! are taken against. δ is of order 1e-3 1/kg, so it is held in Q28: with m_v in I16Q16, the raw
+//! result of `_IQ16div(4096, m_v)` *is* 1/m_v in Q28, and the products
 //! J × δ are `_IQmpyIQX(J, 18, δ, 28)` into Q18. The correction is applied as row jobs (each row of each of the
 //! three matrices); `rows_per_step` of them per 1 ms step spreads the cost
 //! over several frames, as §7.3.4 suggests, or all at once.
@@ -22,10 +22,10 @@ pub struct Jacobians<A: Arith, const N: usize, const T: usize, const M: usize> {
     pub contact: Rows<A, N, T>,
     pub backlash: Rows<A, N, T>,
     pub gain: [[A::Num<Q>; M]; N],
-    /// 1024 in Q18: `_IQ18div(1024, m)` has the raw bits of 1/m in Q28.
-    pub q28_numerator: A::Num<Q>,
+    /// 4096 in Q16: `_IQ16div(4096, m)` has the raw bits of 1/m in Q28.
+    pub q28_numerator: A::Num<16>,
     /// m_v − m_body: the wheel-referred rotating inertia as mass, kg.
-    pub rotating_equivalent_kg: A::Num<Q>,
+    pub rotating_equivalent_kg: A::Num<16>,
     /// 1/m_v,no-load in Q28.
     pub inverse_unloaded: A::Num<DQ>,
 }
@@ -76,11 +76,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
 
     /// Starts correcting for `mass_kg` (6.51): computes δ and the stiction
     /// levels of the new mass; the matrices follow in [`MassCorrection::step`].
-    pub fn begin(&mut self, ar: &mut A, kf: &mut SwitchedKf<A, N, T, M>, mass_kg: A::Num<Q>) {
+    pub fn begin(&mut self, ar: &mut A, kf: &mut SwitchedKf<A, N, T, M>, mass_kg: A::Num<16>) {
         ar.block(self.block, |ar| {
             let model_mass = ar.add(mass_kg, self.jacobians.rotating_equivalent_kg);
             let inverse = ar.div(self.jacobians.q28_numerator, model_mass);
-            let inverse = A::reinterpret::<Q, DQ>(inverse);
+            let inverse = A::reinterpret::<16, DQ>(inverse);
             self.delta = ar.sub(inverse, self.jacobians.inverse_unloaded);
             ar.charge(Op::Store);
         });

@@ -175,10 +175,10 @@ const RLS_FIELDS: &[Field] = &[
         "rad/s²",
         "acceleration pre-filter y[k-2]",
     ),
-    Field::q("rls_mass", 18, "kg", "mass from Θ (6.42)"),
+    Field::q("rls_mass", 16, "kg", "mass from Θ (6.42)"),
     Field::q(
         "selected_mass",
-        18,
+        16,
         "kg",
         "selected mass (unloaded until one is selected)",
     ),
@@ -275,8 +275,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
             put(r(rls.gain));
             rls.torque_filter.memory.iter().for_each(|&x| put(r(x)));
             rls.accel_filter.memory.iter().for_each(|&x| put(r(x)));
-            put(q(rls.mass_kg));
-            put(q(rls.selected_kg));
+            put(A::export::<16>(rls.mass_kg));
+            put(A::export::<16>(rls.selected_kg));
             put(A::export_count(rls.selected as u32));
             put(A::export_count(rls.enabled as u32));
             put(A::export_count(rls.steady_samples as u32));

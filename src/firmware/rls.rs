@@ -24,10 +24,12 @@ use crate::cpu::{BlockId, Op};
 
 /// The RLS format, I9Q23 (range ±256).
 pub const RQ: u32 = 23;
-/// The estimators' format, I14Q18, for masses and KF-side quantities.
+/// The estimators' format, I14Q18, for KF-side quantities.
 pub const KQ: u32 = 18;
+/// Masses, kg, I16Q16 (range 32768 kg).
+pub const MQ: u32 = 16;
 
-/// A format for small constants (0.01, Nm per kg), I2Q30.
+/// A format for small constants (0.01, π/30), I2Q30.
 pub const FQ: u32 = 30;
 
 /// RLS calibration in firmware units (the calibration's `rls` and `units`).
@@ -44,13 +46,13 @@ pub struct RlsConstants<A: Arith> {
     /// 0.01: firmware torque (0.01 Nm) to Nm (6.35).
     pub nm_per_fw_torque: A::Num<FQ>,
     /// π/30: rpm to rad/s (6.29).
-    pub rad_s_per_rpm: A::Num<RQ>,
+    pub rad_s_per_rpm: A::Num<FQ>,
     /// RLS samples per second (200): acceleration = Δω × this.
     pub samples_per_second: i32,
     /// b_total (6.41), Nm per rad/s at the motor.
     pub b_total: A::Num<RQ>,
     /// g C_0 r/n (6.43): stiction torque per kg, Nm/kg.
-    pub stiction_per_kg: A::Num<FQ>,
+    pub stiction_per_kg: A::Num<RQ>,
     /// Enable thresholds on the filtered torque (Nm) and acceleration (rad/s²).
     pub torque_threshold: A::Num<RQ>,
     pub accel_threshold: A::Num<RQ>,
@@ -62,11 +64,11 @@ pub struct RlsConstants<A: Arith> {
     /// J_axle (6.42): motor and drivetrain inertia, kg m².
     pub j_axle: A::Num<RQ>,
     /// n²/r² (6.42).
-    pub mass_per_inertia: A::Num<KQ>,
+    pub mass_per_inertia: A::Num<MQ>,
     /// The unloaded vehicle mass, kg.
-    pub unloaded_mass_kg: A::Num<KQ>,
+    pub unloaded_mass_kg: A::Num<MQ>,
     /// Selection: change below this (kg per sample) ...
-    pub select_delta_kg: A::Num<KQ>,
+    pub select_delta_kg: A::Num<MQ>,
     /// ... for this many consecutive samples.
     pub select_samples: u16,
     /// Stationary: |ωm| below this (rpm) ...
@@ -96,9 +98,9 @@ pub struct Rls<A: Arith> {
     pub torque_filter: Biquad<A, RQ>,
     pub accel_filter: Biquad<A, RQ>,
     /// Mass from the current Θ (6.42), kg.
-    pub mass_kg: A::Num<KQ>,
+    pub mass_kg: A::Num<MQ>,
     /// The selected mass, kg (the unloaded mass until one is selected).
-    pub selected_kg: A::Num<KQ>,
+    pub selected_kg: A::Num<MQ>,
     pub selected: bool,
     pub enabled: bool,
     /// Consecutive samples with a change below the selection limit.
@@ -156,21 +158,21 @@ impl<A: Arith> Rls<A> {
         let c = &self.c;
         let torque_nm = ar.mpy_iqx::<KQ, FQ, RQ>(torque, c.nm_per_fw_torque);
         // (6.43): stiction from the previous mass estimate, against the motion
-        let stiction = ar.mpy_iqx::<KQ, FQ, RQ>(self.mass_kg, c.stiction_per_kg);
+        let stiction = ar.mpy_iqx::<MQ, RQ, RQ>(self.mass_kg, c.stiction_per_kg);
         let stiction = if ar.lt(hall_rpm, A::zero()) {
             ar.neg(stiction)
         } else {
             stiction
         };
         // (6.41): viscous losses b_total ωm
-        let omega = ar.mpy_iqx::<KQ, RQ, KQ>(hall_rpm, c.rad_s_per_rpm);
+        let omega = ar.mpy_iqx::<KQ, FQ, KQ>(hall_rpm, c.rad_s_per_rpm);
         let friction = ar.mpy_iqx::<KQ, RQ, RQ>(omega, c.b_total);
         let f = ar.sub(torque_nm, stiction);
         let f = ar.sub(f, friction);
         // Y = dωm/dt from successive Hall samples
         let step = ar.sub(hall_rpm, self.last_rpm);
         self.last_rpm = hall_rpm;
-        let step = ar.mpy_iqx::<KQ, RQ, RQ>(step, c.rad_s_per_rpm);
+        let step = ar.mpy_iqx::<KQ, FQ, RQ>(step, c.rad_s_per_rpm);
         let y = ar.mpy_i32(step, c.samples_per_second);
         let f = self.torque_filter.step(ar, &c.prefilter, f);
         let y = self.accel_filter.step(ar, &c.prefilter, y);
@@ -247,7 +249,7 @@ impl<A: Arith> Rls<A> {
         // (6.42): m = (1/Θ − J_axle) n²/r²
         let j_total = ar.div(A::one::<RQ>(), self.theta);
         let j_vehicle = ar.sub(j_total, c.j_axle);
-        let mass = ar.mpy_iqx::<RQ, KQ, KQ>(j_vehicle, c.mass_per_inertia);
+        let mass = ar.mpy_iqx::<RQ, MQ, MQ>(j_vehicle, c.mass_per_inertia);
         let change = ar.sub(mass, self.mass_kg);
         let change = ar.abs(change);
         self.mass_kg = mass;

@@ -34,10 +34,10 @@ pub struct Stiction<A: Arith> {
 }
 
 impl<A: Arith> Stiction<A> {
-    /// The levels for a vehicle of `mass_kg` (6.17): two multiplies.
-    pub fn for_mass(cpu: &mut A, c: &StictionConstants<A>, mass_kg: A::Num<Q>) -> Stiction<A> {
-        let stationary = cpu.mpy(c.stationary_per_kg, mass_kg);
-        let moving = cpu.mpy(c.moving_per_kg, mass_kg);
+    /// The levels for a vehicle of `mass_kg` (I16Q16) (6.17): two multiplies.
+    pub fn for_mass(cpu: &mut A, c: &StictionConstants<A>, mass_kg: A::Num<16>) -> Stiction<A> {
+        let stationary = cpu.mpy_iqx::<Q, 16, Q>(c.stationary_per_kg, mass_kg);
+        let moving = cpu.mpy_iqx::<Q, 16, Q>(c.moving_per_kg, mass_kg);
         cpu.charge(Op::Store);
         cpu.charge(Op::Store);
         Stiction {
@@ -91,7 +91,7 @@ mod tests {
             moving_per_kg: q(0.7 * 0.2953),
             standstill_rpm: q(1.0),
         };
-        let s = Stiction::<Cpu>::for_mass(&mut cpu, &c, q(482.5));
+        let s = Stiction::<Cpu>::for_mass(&mut cpu, &c, crate::q::I16Q16::from_f64(482.5).unwrap());
         assert!((s.stationary.to_f64() - 142.48).abs() < 0.01, "{s:?}");
         assert!((s.moving.to_f64() - 0.7 * 142.48).abs() < 0.01, "{s:?}");
         // standstill, small push: balanced exactly (resisting force = push)
