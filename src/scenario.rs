@@ -135,7 +135,7 @@ fn default_ki() -> f64 {
     1.0
 }
 fn default_gain_scale() -> f64 {
-    0.001
+    crate::plant::driver::DEFAULT_GAIN_SCALE_NM_PER_RPM
 }
 fn default_rate() -> f64 {
     500.0

@@ -45,12 +45,23 @@ fn channel(topic: &str, duration_s: f64) -> Channel {
 /// Runs `sc` with `seed` (the scenario's own unless overridden) and returns
 /// the recording. `progress` is called with the fraction done, about every
 /// 1 % of the run.
+/// The simulation left the physically meaningful range (a model bug or
+/// parameters far outside the vehicle's).
+#[derive(Debug, thiserror::Error)]
+#[error("{scenario}: the plant diverged at t = {t_s:.6} s ({what})")]
+pub struct SynthError {
+    pub scenario: String,
+    pub t_s: f64,
+    pub what: String,
+}
+
+/// Runs the scenario; see above.
 pub fn synthesise(
     sc: &Scenario,
     seed: u64,
     driver: Option<Box<dyn Driver>>,
     mut progress: impl FnMut(f64),
-) -> Recording {
+) -> Result<Recording, SynthError> {
     let f = &sc.file;
     let mut plant = Plant::new(&sc.vehicle, f.load_kg, f.surface, sc.ramp(), f.model);
     if f.initial_speed_mps != 0.0 {
@@ -183,6 +194,19 @@ pub fn synthesise(
         plant.step(demand, cmd.brakes);
         let t1 = t + step;
         let after = plant.truth();
+        if !(after.motor_speed_rad_s.abs() < 5000.0
+            && after.vehicle_speed_mps.abs() < 100.0
+            && after.pitch_rad.abs() < 1.0)
+        {
+            return Err(SynthError {
+                scenario: sc.name.clone(),
+                t_s: t1 as f64 * 1e-9,
+                what: format!(
+                    "motor {:.1} rad/s, vehicle {:.2} m/s, pitch {:.3} rad",
+                    after.motor_speed_rad_s, after.vehicle_speed_mps, after.pitch_rad
+                ),
+            });
+        }
         let mut c = hall_count;
         hall.advance(
             t,
@@ -238,10 +262,10 @@ pub fn synthesise(
     let mut v = BTreeMap::new();
     v.insert("toml".to_string(), sc.vehicle_text.clone());
     metadata.insert(META_VEHICLE.to_string(), v);
-    Recording {
+    Ok(Recording {
         channels: vec![
             ch_torque, ch_hall, ch_quad, ch_wheel, ch_accel, ch_driver, ch_truth, ch_truth_v,
         ],
         metadata,
-    }
+    })
 }

@@ -375,3 +375,56 @@ fn halving_the_step_converges() {
     assert!(dw < CONVERGENCE_RPM, "{dw}");
     assert!(dv < 3e-3, "{dv}");
 }
+
+#[test]
+fn load_transfer_under_acceleration_with_any_load() {
+    // §4.4: accelerating moves load to the rear axle: in the mean over the
+    // (lightly damped) body bounce, ΔFz_r = (T_w + m_s·a·h + m_s·g·h·θ)/l,
+    // the wheel-torque reaction plus the inertial moment
+    for load in [0.0, 200.0, 500.0] {
+        let v = Vehicle::thesis();
+        let opts = ModelOptions {
+            tyre_slip: false,
+            ..ModelOptions::default()
+        };
+        let mut plant = Plant::new(&v, load, Surface::Dry, None, opts);
+        let fz0 = plant.truth();
+        let layout = drivebench::plant::suspension::MassLayout::new(&v, load);
+        let l = v.body.wheelbase_m;
+        let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 30.0)]), 500.0, None, false);
+        let (mut sum_dfz, mut sum_expect, mut sum_total, mut n) = (0.0, 0.0, 0.0, 0.0);
+        let mut worst_pitch = 0.0f64;
+        run_torque(&mut plant, &mut d, 2.5, |p, _| {
+            let t = p.truth();
+            worst_pitch = worst_pitch.max(t.pitch_rad.abs());
+            if p.time_ns() > 500_000_000 {
+                sum_dfz += t.fz_rear_n - fz0.fz_rear_n;
+                sum_expect += (t.shaft_torque_nm
+                    + layout.sprung
+                        * layout.h
+                        * (t.accel_mps2 + drivebench::vehicle::G * t.pitch_rad))
+                    / l;
+                sum_total += t.fz_front_n + t.fz_rear_n;
+                n += 1.0;
+            }
+        });
+        let (dfz, expect) = (sum_dfz / n, sum_expect / n);
+        let t = plant.truth();
+        let m = t.mass_kg;
+        eprintln!(
+            "load {load}: mean ΔFz_r {dfz:.1} N (expected {expect:.1}), pitch {:.4} rad",
+            t.pitch_rad
+        );
+        assert!(t.accel_mps2 > 0.3, "accelerating");
+        assert!(dfz > 200.0, "load moves to the rear: {dfz}");
+        assert!(
+            (dfz - expect).abs() < 0.05 * expect,
+            "load {load}: {dfz} vs {expect}"
+        );
+        assert!((sum_total / n - m * drivebench::vehicle::G).abs() < 0.005 * m * 9.81);
+        assert!(
+            t.pitch_rad > 0.0 && worst_pitch < 0.05,
+            "squat, nose up, small: {worst_pitch}"
+        );
+    }
+}

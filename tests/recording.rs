@@ -20,7 +20,7 @@ profile = [[0.0, 20.0]]
 
 fn small() -> Recording {
     let sc = Scenario::from_toml_str(SC, Path::new("short.toml")).expect("valid scenario");
-    synthesise(&sc, 9, None, |_| {})
+    synthesise(&sc, 9, None, |_| {}).expect("runs")
 }
 
 fn minimal(torque_times: &[i64], hall_times: &[i64]) -> Recording {
@@ -79,7 +79,11 @@ fn same_scenario_same_seed_same_bytes() {
     let b = to_mcap_bytes(&small(), Path::new("b")).expect("b");
     assert_eq!(a, b);
     let sc = Scenario::from_toml_str(SC, Path::new("short.toml")).expect("valid");
-    let c = to_mcap_bytes(&synthesise(&sc, 10, None, |_| {}), Path::new("c")).expect("c");
+    let c = to_mcap_bytes(
+        &synthesise(&sc, 10, None, |_| {}).expect("runs"),
+        Path::new("c"),
+    )
+    .expect("c");
     assert_ne!(a, c, "another seed gives other noise");
 }
 

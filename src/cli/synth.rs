@@ -70,7 +70,7 @@ fn run_one(scenario: &Path, output: &Path, seed: Option<u64>, tty: bool) -> Resu
         if let Some(pb) = &pb {
             pb.set_position((f * 1000.0) as u64);
         }
-    });
+    })?;
     if let Some(pb) = pb {
         pb.finish_and_clear();
     }
@@ -93,7 +93,7 @@ pub fn run(args: Args) -> CmdResult {
         let mut rec = None;
         for _ in 0..3 {
             let start = Instant::now();
-            let r = synthesise(&sc, seed, None, |_| {});
+            let r = synthesise(&sc, seed, None, |_| {})?;
             sim = sim.min(start.elapsed().as_secs_f64());
             rec = Some(r);
         }

@@ -100,12 +100,18 @@ pub fn rate_limit(current: f64, target: f64, rate: f64, dt: f64) -> f64 {
     current + (target - current).clamp(-step, step)
 }
 
+/// Default scale of the §2.3.3 gains: 1/4096 Nm per rpm (per rpm·s for
+/// K_i), i.e. gains read as Q12 numbers. The thesis does not state the
+/// controller's units; with this scale K_p = 80, K_i = 1 is sluggish with
+/// large speed errors during a 1000 rpm/s ramp (Fig. 2.12) and K_i = 117
+/// overshoots by about 10 % (Fig. 2.15), while 4× more proportional gain
+/// makes the loop chatter in the backlash, as §2.3.3 describes.
+pub const DEFAULT_GAIN_SCALE_NM_PER_RPM: f64 = 1.0 / 4096.0;
+
 /// The baseline speed PI of §2.2 (Fig. 2.1) on measured motor speed, run
 /// at each 5 ms speed sample. Gains are in the units of §2.3.3's tuning
-/// (K_p = 80, K_i = 1; K_p = 117, K_i = 16/32/117) scaled by
-/// `gain_scale_nm_per_rpm` (the thesis does not state the controller's
-/// units; 0.001 Nm/rpm reproduces the sluggish K_i = 1 and the overshooting
-/// K_i = 117 behaviour of Figs. 2.12–2.15).
+/// (K_p = 80, K_i = 1; K_p = 117, K_i = 16/32/117) times
+/// `gain_scale_nm_per_rpm` (see [`DEFAULT_GAIN_SCALE_NM_PER_RPM`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SpeedPi {
     pub kp: f64,

@@ -143,7 +143,7 @@ impl Precomputed {
         let m_body = p.mass.total + p.jf / r2;
         let ms = [m_body + p.js / r2, m_body, m_body + p.jw / r2];
         let c = p.mass.sprung * p.mass.h;
-        let jp = p.mass.pitch_inertia;
+        let jp = p.mass.pitch_inertia_pivot;
         Precomputed {
             inv_n: 1.0 / p.n,
             kg_over_cg: if p.cg > 0.0 { p.kg / p.cg } else { 0.0 },
@@ -838,7 +838,9 @@ impl Plant {
             let zb_f = s[ZV] + m.l_front * s[ZV + 2].sin();
             let zb_r = s[ZV] - m.l_rear * s[ZV + 2].sin();
             e += 0.5 * m.sprung * s[ZV + 1].powi(2)
-                + 0.5 * m.pitch_inertia * s[ZV + 3].powi(2)
+                + 0.5 * m.pitch_inertia_pivot * s[ZV + 3].powi(2)
+                - m.sprung * s[V] * m.h * s[ZV + 3]
+                - m.sprung * G * m.h * (1.0 - libm::cos(s[ZV + 2]))
                 + 0.5 * m.unsprung_front * s[ZV + 5].powi(2)
                 + 0.5 * m.unsprung_rear * s[ZV + 7].powi(2)
                 + 0.5 * k.k_f * (zb_f - s[ZV + 4]).powi(2)
@@ -846,7 +848,6 @@ impl Plant {
                 + 0.5 * k.kt_f * s[ZV + 4].powi(2)
                 + 0.5 * k.kt_r * s[ZV + 6].powi(2);
         }
-        let _ = G;
         e
     }
 }

@@ -28,6 +28,12 @@ pub struct MassLayout {
     /// Sprung pitch inertia about the centre of gravity, kg·m² (J_v-s, plus
     /// the load by the parallel-axis theorem).
     pub pitch_inertia: f64,
+    /// Pitch inertia about the pitch centre, the point at wheel-centre
+    /// height below the centre of gravity: J + m_s·h². Eqs. 4.35 and 4.50
+    /// together describe rotation about that point (4.50 moves the centre of
+    /// gravity by h·θ̈); with J about the centre of gravity instead, the
+    /// coupled effective mass m − (m_s h)²/J goes negative with a 200 kg load.
+    pub pitch_inertia_pivot: f64,
     /// Static normal loads (Fz_f, Fz_r), N.
     pub fz_static: (f64, f64),
     /// 1/m_s, 1/m_usp-f, 1/m_usp-r.
@@ -70,6 +76,7 @@ impl MassLayout {
             l_rear,
             h,
             pitch_inertia: j,
+            pitch_inertia_pivot: j + m * h * h,
             fz_static: (fz_f, fz_r),
             inv_masses: (1.0 / m, 1.0 / b.unsprung_front_kg, 1.0 / b.unsprung_rear_kg),
         }
@@ -157,7 +164,8 @@ impl HalfCar {
         }
     }
 
-    /// The pitch moment on the body from the springs and the wheel-torque
+    /// The pitch moment on the body about the pitch centre from the springs,
+    /// gravity and the wheel-torque
     /// reaction (4.35, 4.40–4.49 reduced to a couple: the thesis removes the
     /// vertical reaction components at the end of 4.48/4.49, which leaves
     /// the reaction torque −T_w acting on the body), nose-up positive. The
@@ -166,7 +174,10 @@ impl HalfCar {
     #[inline]
     pub fn pitch_moment(&self, m: &MassLayout, f: &HalfCarForces, rear_wheel_torque: f64) -> f64 {
         let cp = f.cos_pitch;
-        m.l_front * cp * f.f_susp.0 - m.l_rear * cp * f.f_susp.1 + rear_wheel_torque
+        // plus gravity on the centre of gravity h above the pitch centre
+        m.l_front * cp * f.f_susp.0 - m.l_rear * cp * f.f_susp.1
+            + rear_wheel_torque
+            + m.sprung * G * m.h * libm::sin(self.pitch)
     }
 
     /// Heave and unsprung accelerations (4.32–4.34): (z̈_v, z̈_usp-f, z̈_usp-r).

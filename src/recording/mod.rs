@@ -267,7 +267,7 @@ pub fn to_mcap_bytes(rec: &Recording, path: &Path) -> Result<Vec<u8>, RecordingE
     let opts = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .compression_threads(0)
-        .compression_level(3)
+        .compression_level(9)
         .chunk_size(Some(4 * 1024 * 1024))
         .profile("")
         .library(format!("drivebench {}", env!("CARGO_PKG_VERSION")));
