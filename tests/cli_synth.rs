@@ -1,0 +1,298 @@
+//! `drivebench synth` through the real binary: output, determinism, the
+//! shipped corpus, and bad input (exit 2, message naming file/key/row, no
+//! .mcap left behind).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_drivebench"))
+}
+
+/// A fresh scratch directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("drivebench-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("scratch dir");
+    d
+}
+
+const SCENARIO: &str = r#"
+description = "cli test"
+duration_s = 0.4
+seed = 5
+[driver]
+kind = "torque"
+profile = [[0.0, 15.0]]
+"#;
+
+fn run(args: &[&str]) -> (i32, String) {
+    let out = bin().args(args).output().expect("runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn entries(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .expect("list")
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn synth_writes_a_readable_deterministic_recording() {
+    let d = scratch("ok");
+    let sc = d.join("s.toml");
+    std::fs::write(&sc, SCENARIO).expect("write");
+    let (a, b, c) = (d.join("a.mcap"), d.join("b.mcap"), d.join("c.mcap"));
+    for (out, seed) in [(&a, None), (&b, None), (&c, Some("6"))] {
+        let mut args = vec![
+            "synth",
+            sc.to_str().expect("utf8"),
+            "-o",
+            out.to_str().expect("utf8"),
+        ];
+        if let Some(s) = seed {
+            args.extend(["--seed", s]);
+        }
+        let (code, err) = run(&args);
+        assert_eq!(code, 0, "{err}");
+        assert!(
+            err.is_empty(),
+            "no progress bar when not on a terminal: {err}"
+        );
+    }
+    let (ba, bb, bc) = (
+        std::fs::read(&a).expect("a"),
+        std::fs::read(&b).expect("b"),
+        std::fs::read(&c).expect("c"),
+    );
+    assert_eq!(ba, bb, "same scenario and seed, same bytes");
+    assert_ne!(ba, bc, "--seed changes the noise");
+    let rec = drivebench::recording::read_mcap(&a).expect("valid recording");
+    assert_eq!(rec.metadata["drivebench.run"]["seed"], "5");
+    assert_eq!(
+        drivebench::recording::read_mcap(&c)
+            .expect("valid")
+            .metadata["drivebench.run"]["seed"],
+        "6"
+    );
+    assert_eq!(rec.torque_demand().expect("torque").values.len(), 401);
+    assert_eq!(entries(&d), ["a.mcap", "b.mcap", "c.mcap", "s.toml"]);
+    std::fs::remove_dir_all(&d).expect("cleanup");
+}
+
+/// Runs synth on a scenario (and optional extra files) expected to be
+/// rejected; checks exit 2, the message and that no .mcap appeared.
+fn rejected(name: &str, scenario: &str, extra: &[(&str, &str)], expect: &[&str]) {
+    let d = scratch(name);
+    let sc = d.join("bad.toml");
+    std::fs::write(&sc, scenario).expect("write");
+    for (f, text) in extra {
+        std::fs::write(d.join(f), text).expect("write");
+    }
+    let before = entries(&d);
+    let out = d.join("out.mcap");
+    let (code, err) = run(&[
+        "synth",
+        sc.to_str().expect("utf8"),
+        "-o",
+        out.to_str().expect("utf8"),
+    ]);
+    assert_eq!(code, 2, "{name}: {err}");
+    for e in expect {
+        assert!(err.contains(e), "{name}: `{e}` not in: {err}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(entries(&d), before, "{name}: nothing written");
+    std::fs::remove_dir_all(&d).expect("cleanup");
+}
+
+#[test]
+fn bad_scenarios_exit_2_naming_the_key() {
+    rejected(
+        "unknown-key",
+        &SCENARIO.replace("seed = 5", "seed = 5\nload_kgs = 3.0"),
+        &[],
+        &["bad.toml", "load_kgs"],
+    );
+    rejected(
+        "negative-mass",
+        &SCENARIO.replace("seed = 5", "seed = 5\nload_kg = -10.0"),
+        &[],
+        &["bad.toml", "load_kg", "-10"],
+    );
+    rejected(
+        "driver-key",
+        &SCENARIO.replace("kind = \"torque\"", "kind = \"torque\"\nramp = 3.0"),
+        &[],
+        &["bad.toml", "ramp"],
+    );
+    rejected(
+        "duration",
+        &SCENARIO.replace("duration_s = 0.4", "duration_s = 0.0"),
+        &[],
+        &["bad.toml", "duration_s"],
+    );
+}
+
+#[test]
+fn impossible_vehicles_exit_2_naming_the_key() {
+    let thesis = drivebench::vehicle::THESIS_VEHICLE_TOML;
+    let with_vehicle = SCENARIO.replace("seed = 5", "seed = 5\nvehicle = \"v.toml\"");
+    let zero_inertia = thesis.replace("motor_inertia_kgm2 = 0.0065", "motor_inertia_kgm2 = 0.0");
+    rejected(
+        "zero-inertia",
+        &with_vehicle,
+        &[("v.toml", &zero_inertia)],
+        &["v.toml", "drivetrain.motor_inertia_kgm2"],
+    );
+    for gap in ["0.0", "-2.0"] {
+        let bl = thesis.replace(
+            "backlash_deg_at_motor = 20.0",
+            &format!("backlash_deg_at_motor = {gap}"),
+        );
+        rejected(
+            "backlash",
+            &with_vehicle,
+            &[("v.toml", &bl)],
+            &["v.toml", "drivetrain.backlash_deg_at_motor"],
+        );
+    }
+    let neg_mass = thesis.replace("mass_kg = 186.0", "mass_kg = -186.0");
+    rejected(
+        "neg-mass",
+        &with_vehicle,
+        &[("v.toml", &neg_mass)],
+        &["v.toml", "body.components[1].mass_kg"],
+    );
+}
+
+#[test]
+fn bad_profile_csv_exits_2_naming_the_row() {
+    let sc = SCENARIO.replace("profile = [[0.0, 15.0]]", "profile_csv = \"p.csv\"");
+    let cases = [
+        ("csv-nan", "time_s,torque_nm\n0.0,1.0\n0.1,NaN\n", "row 3"),
+        ("csv-inf", "time_s,torque_nm\n0.0,1.0\n0.1,inf\n", "row 3"),
+        (
+            "csv-backwards",
+            "time_s,torque_nm\n0.0,1.0\n0.2,2.0\n0.1,3.0\n",
+            "row 4",
+        ),
+        (
+            "csv-duplicate",
+            "time_s,torque_nm\n0.0,1.0\n0.1,2.0\n0.1,3.0\n",
+            "row 4",
+        ),
+        (
+            "csv-gap",
+            "time_s,torque_nm\n0.0,1.0\n0.1,2.0\n5.0,3.0\n",
+            "row 4",
+        ),
+        ("csv-missing", "time_s,torque_nm\n0.0,1.0\n0.1,\n", "row 3"),
+        ("csv-columns", "time_s,torque_nm\n0.0,1.0,2.0\n", "row 2"),
+        ("csv-header", "t,torque_nm\n0.0,1.0\n", "row 1"),
+    ];
+    for (name, csv, row) in cases {
+        rejected(name, &sc, &[("p.csv", csv)], &["p.csv", row]);
+    }
+    // and a good one runs
+    let d = scratch("csv-ok");
+    std::fs::write(d.join("s.toml"), &sc).expect("write");
+    std::fs::write(d.join("p.csv"), "time_s,torque_nm\n0.0,0.0\n0.2,10.0\n").expect("write");
+    let (code, err) = run(&[
+        "synth",
+        d.join("s.toml").to_str().expect("utf8"),
+        "-o",
+        d.join("o.mcap").to_str().expect("utf8"),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    std::fs::remove_dir_all(&d).expect("cleanup");
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    assert_eq!(run(&["synth"]).0, 2);
+    let (code, err) = run(&["synth", "/nonexistent/x.toml", "-o", "/tmp/never.mcap"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("/nonexistent/x.toml"), "{err}");
+    assert!(!Path::new("/tmp/never.mcap").exists());
+}
+
+#[test]
+fn synth_all_regenerates_a_directory() {
+    let d = scratch("all");
+    std::fs::write(d.join("one.toml"), SCENARIO).expect("write");
+    std::fs::write(d.join("two.toml"), SCENARIO.replace("seed = 5", "seed = 7")).expect("write");
+    let (code, err) = run(&["synth", "--all", "--dir", d.to_str().expect("utf8")]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        entries(&d),
+        ["one.mcap", "one.toml", "two.mcap", "two.toml"]
+    );
+    // one bad scenario: nothing is written at all
+    std::fs::write(d.join("three.toml"), "duration_s = 1.0\n").expect("write");
+    for f in ["one.mcap", "two.mcap"] {
+        std::fs::remove_file(d.join(f)).expect("rm");
+    }
+    let (code, err) = run(&["synth", "--all", "--dir", d.to_str().expect("utf8")]);
+    assert_eq!(code, 2);
+    assert!(err.contains("three.toml"), "{err}");
+    assert_eq!(entries(&d), ["one.toml", "three.toml", "two.toml"]);
+    std::fs::remove_dir_all(&d).expect("cleanup");
+}
+
+/// A sample of the shipped corpus, regenerated byte for byte.
+#[test]
+fn shipped_corpus_regenerates_byte_for_byte() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings");
+    let d = scratch("corpus");
+    for name in [
+        "locked_50pct",
+        "reversal_25nm_neg",
+        "traction_accel_fwd_icy",
+        "csv_speed_wave",
+        "gradient_5deg_5m",
+    ] {
+        let sc = root.join(format!("{name}.toml"));
+        let out = d.join(format!("{name}.mcap"));
+        let (code, err) = run(&[
+            "synth",
+            sc.to_str().expect("utf8"),
+            "-o",
+            out.to_str().expect("utf8"),
+        ]);
+        assert_eq!(code, 0, "{name}: {err}");
+        let fresh = std::fs::read(&out).expect("fresh");
+        let shipped = std::fs::read(root.join(format!("{name}.mcap"))).expect("shipped recording");
+        assert!(
+            fresh == shipped,
+            "{name}: regenerated recording differs from recordings/{name}.mcap"
+        );
+    }
+    std::fs::remove_dir_all(&d).expect("cleanup");
+}
+
+#[test]
+fn every_shipped_recording_is_valid_and_has_its_scenario() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings");
+    let mut n = 0;
+    for e in std::fs::read_dir(&root).expect("recordings/") {
+        let p = e.expect("entry").path();
+        if p.extension().is_some_and(|x| x == "mcap") {
+            let rec = drivebench::recording::read_mcap(&p).expect("valid");
+            assert!(
+                p.with_extension("toml").exists(),
+                "{} has no scenario",
+                p.display()
+            );
+            assert_eq!(rec.channels.len(), 8);
+            n += 1;
+        }
+    }
+    assert!(n >= 45, "{n} recordings");
+}
