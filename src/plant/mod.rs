@@ -247,9 +247,6 @@ struct Modes {
     slipping: bool,
     slip_sign: f64,
     brakes: bool,
-    /// Acceleration of the last sub-step (quasi-static load transfer when
-    /// the suspension is off), m/s².
-    last_accel: f64,
 }
 
 /// Intermediate quantities of one derivative evaluation.
@@ -353,7 +350,6 @@ impl Plant {
                 slipping: false,
                 slip_sign: 0.0,
                 brakes: false,
-                last_accel: 0.0,
             },
             t_ns: 0,
             step_ns,
@@ -491,7 +487,7 @@ impl Plant {
         }
         let mut d_after = [0.0; NS];
         let aux = self.eval(&self.x, &mut d_after);
-        let (x_chk, modes_chk) = (self.x, self.modes);
+        let modes_chk = self.modes;
         // motor stiction (4.6)
         self.x[WM] =
             self.modes
@@ -537,20 +533,13 @@ impl Plant {
         // re-evaluate only if a mode switched (a stick, slip or grip event
         // resets speeds); otherwise the only change is rounding, e.g. the
         // axle speed re-tied to the vehicle speed
-        let _ = x_chk;
         if self.modes != modes_chk {
             self.last_aux = self.eval(&self.x, &mut d_after);
         } else {
             self.last_aux = aux;
         }
-        let accel_changed = self.modes.last_accel != self.last_aux.accel;
-        self.modes.last_accel = self.last_aux.accel;
         self.last_deriv = d_after;
-        self.deriv_torque = if accel_changed && !self.opts.suspension {
-            None
-        } else {
-            Some(self.torque)
-        };
+        self.deriv_torque = Some(self.torque);
     }
 
     /// Whether θ_bl is an integrated state (Nordin with damping) rather than
@@ -638,7 +627,10 @@ impl Plant {
         let fz = match &hcf {
             Some(f) => f.fz,
             None => {
-                let dfz = (ms * m.last_accel * hh + t_go) * k.inv_wheelbase;
+                // quasi-static transfer: wheel-torque reaction plus m_s·a·h
+                // with the acceleration the shaft torque alone would give
+                let a_est = t_go * k.inv_r * k.inv_m[0];
+                let dfz = (ms * a_est * hh + t_go) * k.inv_wheelbase;
                 (
                     (p.mass.fz_static.0 - dfz).max(0.0),
                     (p.mass.fz_static.1 + dfz).max(0.0),
@@ -814,7 +806,11 @@ impl Plant {
             fz_rear_n: a.fz.1,
             pitch_rad: s[ZV + 2],
             mass_kg: p.mass.total,
-            gradient_rad: resistance::vehicle_angle(a.road.0, a.road.1, p.wheelbase),
+            gradient_rad: if self.ramp.is_some() {
+                resistance::vehicle_angle(a.road.0, a.road.1, p.wheelbase)
+            } else {
+                0.0
+            },
         }
     }
 

@@ -83,6 +83,9 @@ pub struct EdgeEncoder {
     count: i64,
     last_edge_ns: Option<i64>,
     last_edge_dir: i64,
+    /// Angles of edges `count + 1` and `count`, cached.
+    up: f64,
+    down: f64,
     jitter: Normal<f64>,
     rng: ChaCha8Rng,
 }
@@ -110,16 +113,20 @@ impl EdgeEncoder {
                     + err.clamp(-0.3 * pitch, 0.3 * pitch)
             })
             .collect();
-        EdgeEncoder {
+        let mut e = EdgeEncoder {
             edges_per_rev,
             offsets,
             pitch: TAU / edges_per_rev as f64,
             count: 0,
             last_edge_ns: None,
             last_edge_dir: 0,
+            up: 0.0,
+            down: 0.0,
             jitter: normal(jitter_sd_ns),
             rng,
-        }
+        };
+        e.cache();
+        e
     }
 
     #[inline]
@@ -138,6 +145,13 @@ impl EdgeEncoder {
             c -= 1;
         }
         self.count = c;
+        self.cache();
+    }
+
+    #[inline]
+    fn cache(&mut self) {
+        self.up = self.edge_angle(self.count + 1);
+        self.down = self.edge_angle(self.count);
     }
 
     /// The shaft moved from `th0` at `t0` to `th1` at `t1` (linear in
@@ -151,10 +165,12 @@ impl EdgeEncoder {
         th1: f64,
         mut on_edge: impl FnMut(i64, i64),
     ) {
+        if th1 < self.up && th1 >= self.down {
+            return; // no edge this step (the common case)
+        }
         let dt = (t1 - t0) as f64;
         loop {
-            let up = self.edge_angle(self.count + 1);
-            let down = self.edge_angle(self.count);
+            let (up, down) = (self.up, self.down);
             let (edge, dir) = if th1 >= up {
                 (up, 1)
             } else if th1 < down {
@@ -173,6 +189,7 @@ impl EdgeEncoder {
                 t = t.max(last + 1);
             }
             self.count += dir;
+            self.cache();
             self.last_edge_ns = Some(t);
             self.last_edge_dir = dir;
             on_edge(t, dir);

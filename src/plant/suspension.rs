@@ -102,8 +102,9 @@ pub struct HalfCar {
 /// Forces of the half-car model at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HalfCarForces {
-    /// cos θ_v, computed once.
+    /// cos θ_v and sin θ_v, computed once.
     pub cos_pitch: f64,
+    pub sin_pitch: f64,
     /// Suspension forces on the body, front/rear, N (4.26, 4.27).
     pub f_susp: (f64, f64),
     /// Tyre normal loads Fz_f, Fz_r including the static load, N (4.30,
@@ -155,6 +156,7 @@ impl HalfCar {
         let ft_r = -k.kt_r * (self.zu_r - z_road.1);
         HalfCarForces {
             cos_pitch: cp,
+            sin_pitch: sp,
             f_susp: (f_sf, f_sr),
             fz: (
                 (m.fz_static.0 + ft_f).max(0.0),
@@ -177,7 +179,7 @@ impl HalfCar {
         // plus gravity on the centre of gravity h above the pitch centre
         m.l_front * cp * f.f_susp.0 - m.l_rear * cp * f.f_susp.1
             + rear_wheel_torque
-            + m.sprung * G * m.h * libm::sin(self.pitch)
+            + m.sprung * G * m.h * f.sin_pitch
     }
 
     /// Heave and unsprung accelerations (4.32–4.34): (z̈_v, z̈_usp-f, z̈_usp-r).
