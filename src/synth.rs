@@ -132,11 +132,9 @@ pub fn synthesise(
             let rr = wheel_rr.speed(t) * r;
             ch_wheel.push(t, &[fl, rr]);
             if t == 0 {
-                accel.accumulate(
-                    truth.accel_mps2 + G * libm::sin(truth.pitch_rad + truth.gradient_rad),
-                );
+                accel.accumulate_tilted(truth.accel_mps2, truth.pitch_rad + truth.gradient_rad);
             }
-            ch_accel.push(t, &[accel.sample()]);
+            ch_accel.push(t, &[accel.sample_tilted(G)]);
         }
         // --- the driver at t
         measured.t_ns = t;
@@ -233,7 +231,7 @@ pub fn synthesise(
             t1,
             after.rear_wheel_angle_rad,
         );
-        accel.accumulate(after.accel_mps2 + G * libm::sin(after.pitch_rad + after.gradient_rad));
+        accel.accumulate_tilted(after.accel_mps2, after.pitch_rad + after.gradient_rad);
         t = t1;
         truth = after;
         if t >= next_progress {

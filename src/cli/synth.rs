@@ -48,6 +48,13 @@ kp = 117.0
 ki = 32.0
 "#;
 
+/// CPU time this thread has run, s (Linux `/proc/thread-self/schedstat`).
+fn thread_cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
 fn bar(enabled: bool, label: &str) -> Option<indicatif::ProgressBar> {
     if !enabled {
         return None;
@@ -88,13 +95,19 @@ pub fn run(args: Args) -> CmdResult {
             }
         };
         let seed = args.seed.unwrap_or(sc.file.seed);
-        // best of 3 (the machine may be shared)
+        // best of 5 wall-clock runs, and the CPU time this thread actually
+        // ran (Linux schedstat), which a shared machine does not inflate
         let mut sim = f64::INFINITY;
+        let mut cpu = f64::INFINITY;
         let mut rec = None;
-        for _ in 0..3 {
+        for _ in 0..5 {
+            let c0 = thread_cpu_s();
             let start = Instant::now();
             let r = synthesise(&sc, seed, None, |_| {})?;
             sim = sim.min(start.elapsed().as_secs_f64());
+            if let (Some(a), Some(b)) = (c0, thread_cpu_s()) {
+                cpu = cpu.min(b - a);
+            }
             rec = Some(r);
         }
         let rec = rec.expect("ran");
@@ -103,13 +116,19 @@ pub fn run(args: Args) -> CmdResult {
         let total = sim + start.elapsed().as_secs_f64();
         let d = sc.file.duration_s;
         println!(
-            "synthesised {d:.1} s of {} in {sim:.3} s (best of 3): {:.0}x real time (plant + sensors + driver); \
+            "synthesised {d:.1} s of {} in {sim:.3} s wall (best of 5): {:.0}x real time (plant + sensors + driver); \
              with MCAP encoding {total:.3} s: {:.0}x ({} bytes)",
             sc.name,
             d / sim,
             d / total,
             bytes.len()
         );
+        if cpu.is_finite() {
+            println!(
+                "  CPU time of the synthesis thread {cpu:.3} s: {:.0}x real time",
+                d / cpu
+            );
+        }
         if let Some(out) = &args.output {
             write_mcap(&rec, out)?;
         }

@@ -351,6 +351,7 @@ impl WheelSpeedSensor {
 #[derive(Debug, Clone)]
 pub struct Accelerometer {
     sum: f64,
+    tilt_sum: f64,
     n: u32,
     noise: Normal<f64>,
     lsb: f64,
@@ -361,6 +362,7 @@ impl Accelerometer {
     pub fn new(noise_sd: f64, lsb: f64, seed: u64, id: u64) -> Self {
         Accelerometer {
             sum: 0.0,
+            tilt_sum: 0.0,
             n: 0,
             noise: normal(noise_sd),
             lsb,
@@ -374,15 +376,41 @@ impl Accelerometer {
         self.n += 1;
     }
 
+    /// Accumulates acceleration `a` and body angle `tilt` (pitch plus road
+    /// angle, rad) separately; [`Accelerometer::sample_tilted`] adds
+    /// g·sin(mean tilt) once per sample instead of a sine per step (the tilt
+    /// changes by micro-radians within 10 ms).
+    #[inline]
+    pub fn accumulate_tilted(&mut self, a: f64, tilt: f64) {
+        self.sum += a;
+        self.tilt_sum += tilt;
+        self.n += 1;
+    }
+
+    /// The sample of [`Accelerometer::accumulate_tilted`] inputs.
+    pub fn sample_tilted(&mut self, g: f64) -> f64 {
+        let tilt = if self.n > 0 {
+            self.tilt_sum / self.n as f64
+        } else {
+            0.0
+        };
+        self.finish(g * libm::sin(tilt))
+    }
+
     pub fn sample(&mut self) -> f64 {
+        self.finish(0.0)
+    }
+
+    fn finish(&mut self, extra: f64) -> f64 {
         let mean = if self.n > 0 {
             self.sum / self.n as f64
         } else {
             0.0
         };
         self.sum = 0.0;
+        self.tilt_sum = 0.0;
         self.n = 0;
-        let v = mean + self.noise.sample(&mut self.rng);
+        let v = mean + extra + self.noise.sample(&mut self.rng);
         if self.lsb > 0.0 {
             (v / self.lsb).round() * self.lsb
         } else {
