@@ -45,12 +45,23 @@ fn channel(topic: &str, duration_s: f64) -> Channel {
 /// Runs `sc` with `seed` (the scenario's own unless overridden) and returns
 /// the recording. `progress` is called with the fraction done, about every
 /// 1 % of the run.
+/// The simulation left the physically meaningful range (a model bug or
+/// parameters far outside the vehicle's).
+#[derive(Debug, thiserror::Error)]
+#[error("{scenario}: the plant diverged at t = {t_s:.6} s ({what})")]
+pub struct SynthError {
+    pub scenario: String,
+    pub t_s: f64,
+    pub what: String,
+}
+
+/// Runs the scenario; see above.
 pub fn synthesise(
     sc: &Scenario,
     seed: u64,
     driver: Option<Box<dyn Driver>>,
     mut progress: impl FnMut(f64),
-) -> Recording {
+) -> Result<Recording, SynthError> {
     let f = &sc.file;
     let mut plant = Plant::new(&sc.vehicle, f.load_kg, f.surface, sc.ramp(), f.model);
     if f.initial_speed_mps != 0.0 {
@@ -121,11 +132,9 @@ pub fn synthesise(
             let rr = wheel_rr.speed(t) * r;
             ch_wheel.push(t, &[fl, rr]);
             if t == 0 {
-                accel.accumulate(
-                    truth.accel_mps2 + G * libm::sin(truth.pitch_rad + truth.gradient_rad),
-                );
+                accel.accumulate_tilted(truth.accel_mps2, truth.pitch_rad + truth.gradient_rad);
             }
-            ch_accel.push(t, &[accel.sample()]);
+            ch_accel.push(t, &[accel.sample_tilted(G)]);
         }
         // --- the driver at t
         measured.t_ns = t;
@@ -183,6 +192,19 @@ pub fn synthesise(
         plant.step(demand, cmd.brakes);
         let t1 = t + step;
         let after = plant.truth();
+        if !(after.motor_speed_rad_s.abs() < 5000.0
+            && after.vehicle_speed_mps.abs() < 100.0
+            && after.pitch_rad.abs() < 1.0)
+        {
+            return Err(SynthError {
+                scenario: sc.name.clone(),
+                t_s: t1 as f64 * 1e-9,
+                what: format!(
+                    "motor {:.1} rad/s, vehicle {:.2} m/s, pitch {:.3} rad",
+                    after.motor_speed_rad_s, after.vehicle_speed_mps, after.pitch_rad
+                ),
+            });
+        }
         let mut c = hall_count;
         hall.advance(
             t,
@@ -209,7 +231,7 @@ pub fn synthesise(
             t1,
             after.rear_wheel_angle_rad,
         );
-        accel.accumulate(after.accel_mps2 + G * libm::sin(after.pitch_rad + after.gradient_rad));
+        accel.accumulate_tilted(after.accel_mps2, after.pitch_rad + after.gradient_rad);
         t = t1;
         truth = after;
         if t >= next_progress {
@@ -238,10 +260,10 @@ pub fn synthesise(
     let mut v = BTreeMap::new();
     v.insert("toml".to_string(), sc.vehicle_text.clone());
     metadata.insert(META_VEHICLE.to_string(), v);
-    Recording {
+    Ok(Recording {
         channels: vec![
             ch_torque, ch_hall, ch_quad, ch_wheel, ch_accel, ch_driver, ch_truth, ch_truth_v,
         ],
         metadata,
-    }
+    })
 }
