@@ -36,8 +36,10 @@ pub enum Verdict {
         drift: Option<Drift>,
         budget: Option<BudgetVerdict>,
     },
-    /// The case could not be checked (bad input, missing or corrupt golden).
-    Error { message: String },
+    /// The case could not be checked: bad input (`golden: false`), or a
+    /// golden trace that is missing, corrupt or of another frame layout
+    /// (`golden: true`: what `bless` is for).
+    Error { message: String, golden: bool },
 }
 
 /// One case's report.
@@ -136,6 +138,7 @@ fn budget_verdict(run: &GateRun, gate: &Gate) -> BudgetVerdict {
 fn judge(golden_file: &Path, run: &GateRun, gate: &Gate) -> Verdict {
     if !golden_file.exists() {
         return Verdict::Error {
+            golden: true,
             message: format!(
                 "{}: no golden trace yet: review the replay and run `drivebench bless {} --accept`",
                 golden_file.display(),
@@ -147,10 +150,23 @@ fn judge(golden_file: &Path, run: &GateRun, gate: &Gate) -> Verdict {
         Ok(g) => g,
         Err(e) => {
             return Verdict::Error {
+                golden: true,
                 message: e.to_string(),
             }
         }
     };
+    if golden.header.pipeline != run.header.pipeline {
+        return Verdict::Error {
+            golden: true,
+            message: format!(
+                "{}: written for pipeline {}, not {}: run `drivebench bless {} --accept` after review",
+                golden_file.display(),
+                golden.header.pipeline,
+                run.header.pipeline,
+                run.header.recording
+            ),
+        };
+    }
     let drift = compare(
         &golden,
         &run.header,
@@ -158,6 +174,19 @@ fn judge(golden_file: &Path, run: &GateRun, gate: &Gate) -> Verdict {
         &gate.tolerances,
         1e-3,
     );
+    if !drift.schema.is_empty() {
+        // a golden of another frame layout cannot be compared state by state
+        return Verdict::Error {
+            golden: true,
+            message: format!(
+                "{}: written by another version of the {} frame ({}): review the replay and run `drivebench bless {} --accept`",
+                golden_file.display(),
+                run.header.pipeline,
+                drift.schema.join("; "),
+                run.header.recording
+            ),
+        };
+    }
     let budget = gate.budget_gate.then(|| budget_verdict(run, gate));
     let over = budget.as_ref().is_some_and(|b| b.over);
     if drift.is_clean() && !over {
@@ -197,7 +226,10 @@ pub fn check(corpus: &Corpus, cases: &[Case], gate: &Gate, jobs: usize) -> Vec<C
             .zip(runs)
             .map(|((&i, case), run)| {
                 let verdict = match run {
-                    Err(message) => Verdict::Error { message },
+                    Err(message) => Verdict::Error {
+                        message,
+                        golden: false,
+                    },
                     Ok(run) => judge(&corpus.trace_path(case), &run, gate),
                 };
                 (

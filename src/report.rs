@@ -34,7 +34,7 @@ pub fn table(reports: &[CaseReport]) -> String {
                 }
                 format!("FAIL   {}", parts.join(", "))
             }
-            Verdict::Error { message } => format!("ERROR  {message}"),
+            Verdict::Error { message, .. } => format!("ERROR  {message}"),
         };
         let _ = writeln!(out, "{:<width$}  {status}", r.case);
     }
@@ -156,7 +156,7 @@ pub fn junit(reports: &[CaseReport]) -> String {
                     xml_escape(&detail)
                 );
             }
-            Verdict::Error { message } => {
+            Verdict::Error { message, .. } => {
                 let _ = write!(
                     out,
                     ">\n      <error message=\"{}\"/>\n    </testcase>\n",

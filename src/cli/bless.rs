@@ -57,11 +57,9 @@ pub fn run(args: Args) -> CmdResult {
         .filter(|r| match &r.verdict {
             Verdict::Pass { .. } => false,
             Verdict::Fail { .. } => true,
-            // a missing or corrupt golden is what bless is for; a recording
-            // that cannot be replayed is not
-            Verdict::Error { message } => {
-                message.contains("no golden trace yet") || message.contains("corrupt or truncated")
-            }
+            // a missing, corrupt or outdated golden is what bless is for; a
+            // recording that cannot be replayed is not
+            Verdict::Error { golden, .. } => *golden,
         })
         .collect();
     if blessable.is_empty() {

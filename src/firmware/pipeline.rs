@@ -209,6 +209,21 @@ const RLS_FIELDS: &[Field] = &[
     Field::count("corrections", "Jacobian corrections started"),
 ];
 
+/// Every field name any pipeline's frame can have (for checking tolerance
+/// files).
+pub fn all_field_names() -> Vec<&'static str> {
+    let mut names: Vec<&'static str> = Vec::new();
+    for layout in [super::kf::KF5, super::kf::KF6, super::kf::KF4] {
+        names.extend(layout.names);
+        names.extend(layout.pending_names);
+    }
+    names.extend(KF_TAIL.iter().map(|f| f.name));
+    names.extend(RLS_FIELDS.iter().map(|f| f.name));
+    names.sort_unstable();
+    names.dedup();
+    names
+}
+
 impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T, M> {
     /// A filter alone, or with mass estimation.
     pub fn new(

@@ -34,6 +34,19 @@ impl Tolerances {
     /// Reads a tolerance file.
     pub fn load(file: &Path) -> Result<Tolerances, ConfigError> {
         let t: Tolerances = config::parse_toml(&config::read_text(file)?, file)?;
+        let known = crate::firmware::pipeline::all_field_names();
+        for name in t.fields.keys() {
+            if !known.contains(&name.as_str()) {
+                return Err(ConfigError::invalid(
+                    file,
+                    format!("fields.{name}"),
+                    format!(
+                        "no pipeline has a state `{name}`; known states: {}",
+                        known.join(", ")
+                    ),
+                ));
+            }
+        }
         for (name, tol) in &t.fields {
             if let Tolerance::Units(u) = tol {
                 config::require_non_negative(file, &format!("fields.{name}.units"), *u)?;
