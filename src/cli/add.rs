@@ -77,13 +77,16 @@ pub fn run(args: Args) -> CmdResult {
         .map_err(|e| BadInput(format!("{}: {e}", args.recording.display())))?;
     let mut sessions = Vec::new();
     for &p in &pipelines {
-        let s = session::run(
+        let mut s = session::run(
             &args.recording,
             p,
             &corpus.calibration_path(p),
             &CostTable::shipped(),
             Budget::THESIS,
         )?;
+        // in the corpus it goes by its new name
+        s.header.recording = name.clone();
+        s.summary.recording = name.clone();
         sessions.push(s);
     }
     let target = corpus.recording_path(&name);
@@ -133,10 +136,8 @@ pub fn run(args: Args) -> CmdResult {
                 recording: name.clone(),
                 pipeline: *p,
             };
-            let mut header = s.header.clone();
-            header.recording = name.clone();
             let file = corpus.trace_path(&case);
-            trace_file::write(&file, &header, &s.fixed.trace.values)?;
+            trace_file::write(&file, &s.header, &s.fixed.trace.values)?;
             println!("wrote {}", file.display());
         }
         println!("add the summary snapshots with `cargo insta test --review`");

@@ -1,0 +1,348 @@
+//! The drift gate through the real binary on a real (small) corpus: golden
+//! files, calibrations and recordings copied from the shipped ones into a
+//! temporary root, then altered the way users alter them.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use drivebench::design::calibration::Calibration;
+
+const ENTRIES: &[&str] = &["locked_25pct", "reversal_10nm_pos"];
+
+struct Corpus {
+    root: PathBuf,
+}
+
+impl Drop for Corpus {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.root);
+    }
+}
+
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    fs::create_dir_all(to).unwrap();
+    for e in fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        fs::copy(e.path(), to.join(e.file_name())).unwrap();
+    }
+}
+
+/// A corpus of two shipped entries in a fresh directory.
+fn corpus(tag: &str) -> Corpus {
+    let root = std::env::temp_dir().join(format!("drivebench-gate-{tag}-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&root);
+    fs::create_dir_all(root.join("recordings")).unwrap();
+    copy_dir(&repo().join("calibrations"), &root.join("calibrations"));
+    let mut manifest = String::new();
+    for e in ENTRIES {
+        fs::copy(
+            repo().join(format!("recordings/{e}.mcap")),
+            root.join(format!("recordings/{e}.mcap")),
+        )
+        .unwrap();
+        copy_dir(
+            &repo().join(format!("golden/{e}")),
+            &root.join(format!("golden/{e}")),
+        );
+        manifest.push_str(&format!("[[entry]]\nrecording = \"{e}\"\npipelines = [\"kf5\", \"kf5-rls\", \"kf4\", \"kf6\"]\n\n"));
+    }
+    fs::write(root.join("golden/manifest.toml"), manifest).unwrap();
+    Corpus { root }
+}
+
+fn drivebench(root: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_drivebench"))
+        .args(args)
+        .arg("--root")
+        .arg(root)
+        .output()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn the_shipped_golden_passes() {
+    let c = corpus("pass");
+    let o = drivebench(&c.root, &["check"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(
+        text(&o).contains("8 passed, 0 failed, 0 errors"),
+        "{}",
+        text(&o)
+    );
+}
+
+#[test]
+fn one_lsb_in_a_calibration_fails_the_gate_and_names_the_first_tick_and_state() {
+    let c = corpus("lsb");
+    let file = c.root.join("calibrations/kf4-thesis.toml");
+    let mut cal = Calibration::load(&file).unwrap();
+    let m = &mut cal.kf.contact.a_d_1ms;
+    m.raw[1][1] += 1;
+    m.value[1][1] = m.format.to_f64(m.raw[1][1]);
+    cal.save(&file).unwrap();
+    let o = drivebench(&c.root, &["check"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let t = text(&o);
+    // only kf4 uses this calibration: the kf5 family still passes
+    assert!(
+        t.contains("reversal_10nm_pos/kf4") && t.contains("FAIL"),
+        "{t}"
+    );
+    assert!(
+        t.contains("reversal_10nm_pos/kf5  ") || t.contains("reversal_10nm_pos/kf5 "),
+        "{t}"
+    );
+    assert!(t.contains("6 passed, 2 failed, 0 errors"), "{t}");
+    // the drift table names a state, its first divergent frame and time
+    let table = t
+        .split("drift in reversal_10nm_pos/kf4:")
+        .nth(1)
+        .expect("a drift section");
+    let first = table.lines().nth(2).expect("a first drifting field");
+    let cols: Vec<&str> = first.split_whitespace().collect();
+    assert!(
+        ["omega_m", "v_v", "theta_diff", "f_load"].contains(&cols[0])
+            || cols[0].starts_with("pending_"),
+        "{first}"
+    );
+    let frame: u64 = cols[1].parse().unwrap();
+    let time: f64 = cols[2].parse().unwrap();
+    assert!((time - frame as f64 * 1e-3).abs() < 1e-9, "{first}");
+    assert!(t.contains("likely cause: the calibration changed"), "{t}");
+}
+
+#[test]
+fn jobs_do_not_change_the_report() {
+    let c = corpus("jobs");
+    let (j1, j2) = (c.root.join("j1.json"), c.root.join("j2.json"));
+    let o1 = drivebench(
+        &c.root,
+        &["check", "--jobs", "1", "--json", j1.to_str().unwrap()],
+    );
+    let o2 = drivebench(
+        &c.root,
+        &["check", "--jobs", "2", "--json", j2.to_str().unwrap()],
+    );
+    assert_eq!(o1.stdout, o2.stdout);
+    assert_eq!(fs::read(&j1).unwrap(), fs::read(&j2).unwrap());
+    let junit = c.root.join("r.xml");
+    let o = drivebench(&c.root, &["check", "--junit", junit.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0));
+    let xml = fs::read_to_string(&junit).unwrap();
+    assert!(
+        xml.contains("tests=\"8\" failures=\"0\" errors=\"0\"")
+            && xml.contains("classname=\"locked_25pct\" name=\"kf5-rls\""),
+        "{xml}"
+    );
+}
+
+#[test]
+fn corrupt_and_truncated_golden_are_reported_never_trusted() {
+    let c = corpus("corrupt");
+    let flipped = c.root.join("golden/locked_25pct/kf5.dbtrace");
+    let mut bytes = fs::read(&flipped).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 1;
+    fs::write(&flipped, bytes).unwrap();
+    let cut = c.root.join("golden/reversal_10nm_pos/kf6.dbtrace");
+    let bytes = fs::read(&cut).unwrap();
+    fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let o = drivebench(&c.root, &["check"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let t = text(&o);
+    for case in ["locked_25pct/kf5 ", "reversal_10nm_pos/kf6 "] {
+        let line = t
+            .lines()
+            .find(|l| l.starts_with(case))
+            .unwrap_or_else(|| panic!("{case}: {t}"));
+        assert!(
+            line.contains("ERROR")
+                && line.contains("corrupt or truncated")
+                && line.contains("drivebench bless"),
+            "{line}"
+        );
+    }
+    assert!(t.contains("6 passed, 0 failed, 2 errors"), "{t}");
+}
+
+#[test]
+fn shards_cover_the_corpus_exactly_once() {
+    let c = corpus("shard");
+    let mut seen = Vec::new();
+    for k in 1..=3 {
+        let f = c.root.join(format!("s{k}.json"));
+        let o = drivebench(
+            &c.root,
+            &[
+                "check",
+                "--shard",
+                &format!("{k}/3"),
+                "--json",
+                f.to_str().unwrap(),
+            ],
+        );
+        assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+        let v: serde_json::Value = serde_json::from_str(&fs::read_to_string(&f).unwrap()).unwrap();
+        seen.extend(
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|r| r["case"].as_str().unwrap().to_string()),
+        );
+    }
+    let mut all = seen.clone();
+    all.sort();
+    all.dedup();
+    assert_eq!(all.len(), seen.len(), "a case ran in two shards: {seen:?}");
+    assert_eq!(all.len(), 8, "{seen:?}");
+    let o = drivebench(&c.root, &["check", "--shard", "4/3"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn missing_golden_says_how_to_fix_it_and_bless_writes_only_with_accept() {
+    let c = corpus("bless");
+    let golden = c.root.join("golden/locked_25pct/kf4.dbtrace");
+    let original = fs::read(&golden).unwrap();
+    fs::remove_file(&golden).unwrap();
+    let o = drivebench(&c.root, &["check"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o).contains("no golden trace yet")
+            && text(&o).contains("drivebench bless locked_25pct --accept"),
+        "{}",
+        text(&o)
+    );
+    let o = drivebench(&c.root, &["bless", "locked_25pct"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(
+        !golden.exists(),
+        "bless without --accept wrote {}",
+        golden.display()
+    );
+    let o = drivebench(&c.root, &["bless", "locked_25pct", "--accept"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    // the same bytes as the shipped golden: replay is deterministic
+    assert_eq!(fs::read(&golden).unwrap(), original);
+    assert_eq!(drivebench(&c.root, &["check"]).status.code(), Some(0));
+    let o = drivebench(&c.root, &["bless", "nonexistent"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn tolerance_naming_an_unknown_state_is_refused() {
+    let c = corpus("tol");
+    fs::write(
+        c.root.join("golden/tolerances.toml"),
+        "[fields]\nvelocity = { lsb = 2 }\n",
+    )
+    .unwrap();
+    let o = drivebench(&c.root, &["check"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o).contains("fields.velocity") && text(&o).contains("no pipeline has a state"),
+        "{}",
+        text(&o)
+    );
+    // a known one is accepted and still passes
+    fs::write(
+        c.root.join("golden/tolerances.toml"),
+        "[fields]\nv_v = { lsb = 2 }\nomega_m = { units = 0.01 }\n",
+    )
+    .unwrap();
+    assert_eq!(drivebench(&c.root, &["check"]).status.code(), Some(0));
+}
+
+#[test]
+fn a_recording_missing_a_channel_is_an_error_before_the_first_tick() {
+    let c = corpus("channel");
+    let file = c.root.join("recordings/locked_25pct.mcap");
+    let mut rec = drivebench::recording::read_mcap(&file).unwrap();
+    rec.channels.retain(|ch| ch.topic != "/sensors/hall");
+    drivebench::recording::write_mcap(&rec, &file).unwrap();
+    let o = drivebench(&c.root, &["check"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let line = text(&o)
+        .lines()
+        .find(|l| l.starts_with("locked_25pct/kf5 "))
+        .unwrap()
+        .to_string();
+    assert!(
+        line.contains("locked_25pct.mcap") && line.contains("/sensors/hall"),
+        "{line}"
+    );
+}
+
+#[test]
+fn add_makes_a_recording_a_golden_test() {
+    let c = corpus("add");
+    let src = c.root.join("field_log.mcap");
+    fs::copy(repo().join("recordings/locked_50pct.mcap"), &src).unwrap();
+    let o = drivebench(
+        &c.root,
+        &[
+            "add",
+            src.to_str().unwrap(),
+            "--name",
+            "my_log",
+            "--pipelines",
+            "kf5,kf4",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(c.root.join("recordings/my_log.mcap").exists());
+    let origin = fs::read_to_string(c.root.join("recordings/my_log.origin.toml")).unwrap();
+    assert!(
+        origin.contains("field_log.mcap") && origin.contains("fnv1a64"),
+        "{origin}"
+    );
+    assert!(
+        text(&o).contains("recording my_log  pipeline kf4"),
+        "{}",
+        text(&o)
+    );
+    let manifest = fs::read_to_string(c.root.join("golden/manifest.toml")).unwrap();
+    assert!(manifest.contains("my_log"), "{manifest}");
+    // not blessed yet: the gate says so
+    let o = drivebench(&c.root, &["check"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o).contains("drivebench bless my_log --accept"),
+        "{}",
+        text(&o)
+    );
+    assert_eq!(
+        drivebench(&c.root, &["bless", "my_log", "--accept"])
+            .status
+            .code(),
+        Some(0)
+    );
+    let o = drivebench(&c.root, &["check"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("10 passed"), "{}", text(&o));
+    // adding the same name twice, or a file that is not a recording, is refused
+    assert_eq!(
+        drivebench(&c.root, &["add", src.to_str().unwrap(), "--name", "my_log"])
+            .status
+            .code(),
+        Some(2)
+    );
+    let junk = c.root.join("junk.mcap");
+    fs::write(&junk, b"not an mcap file").unwrap();
+    let o = drivebench(&c.root, &["add", junk.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(!c.root.join("recordings/junk.mcap").exists());
+}
