@@ -22,6 +22,8 @@ pub mod cpu;
 pub mod design;
 pub mod drive;
 pub mod firmware;
+#[cfg(feature = "parquet")]
+pub mod frames_parquet;
 pub mod golden;
 pub mod loader;
 pub mod metrics;

@@ -29,6 +29,11 @@ pub const STANDSTILL_RPM: f64 = 1.0;
 /// Θ outside [Θ_unloaded / THETA_RANGE, Θ_unloaded · THETA_RANGE] is taken
 /// as corrupted by a wrap or saturation, and the RLS re-initialises.
 pub const THETA_RANGE: f64 = 8.0;
+/// The RLS acceleration input is clamped to ±this, rad/s²: the pre-filter
+/// multiplies its last output by −a1 ≈ 1.56, and that partial sum must stay
+/// inside I9Q23's ±256. 128 rad/s² is 1220 rpm/s at the motor, above the
+/// 1000 rpm/s speed-mode ramps; Hall steps beyond it are noise.
+pub const RLS_ACCEL_LIMIT: f64 = 128.0;
 /// Jacobian rows applied per 1 ms step (15 = the whole correction at once).
 pub const DEFAULT_CORRECTION_ROWS_PER_STEP: u8 = 15;
 
@@ -367,6 +372,7 @@ pub fn rls_constants<A: FromCalibration>(cal: &Calibration) -> Result<RlsConstan
         nm_per_fw_torque: A::scalar(&cal.units.nm_per_fw_torque, "units.nm_per_fw_torque")?,
         rad_s_per_rpm: A::scalar(&cal.units.rad_s_per_rpm, "units.rad_s_per_rpm")?,
         samples_per_second: samples,
+        accel_limit: A::fixed(RLS_ACCEL_LIMIT, "loader::RLS_ACCEL_LIMIT")?,
         b_total: A::scalar(&r.b_total_nm_per_rad_s, "rls.b_total_nm_per_rad_s")?,
         stiction_per_kg: A::scalar(&r.stiction_torque_per_kg, "rls.stiction_torque_per_kg")?,
         torque_threshold: A::scalar(&r.enable_min_torque_nm, "rls.enable_min_torque_nm")?,

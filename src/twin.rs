@@ -64,6 +64,10 @@ impl Arith for Float {
         }
     }
     #[inline(always)]
+    fn sat<const Q: u32>(&mut self, a: f64, pos: f64, neg: f64) -> f64 {
+        a.clamp(neg, pos)
+    }
+    #[inline(always)]
     fn mpy_i32<const Q: u32>(&mut self, a: f64, n: i32) -> f64 {
         a * n as f64
     }

@@ -21,12 +21,26 @@ pub struct Args {
     /// Calibration file (default: calibrations/<model>-thesis.toml).
     #[arg(long)]
     calibration: Option<PathBuf>,
-    /// Write every frame (raw integers) to this trace file (.dbtrace).
+    /// Write every frame (raw integers): FRAMES.parquet (for Python and
+    /// polars; Q formats and units in its metadata) or TRACE.dbtrace.
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+}
+
+fn write_frames(out: &std::path::Path, header: &trace_file::TraceHeader, values: &[i32]) -> Result<(), BadInput> {
+    match out.extension().and_then(|e| e.to_str()) {
+        Some("dbtrace") => Ok(trace_file::write(out, header, values)?),
+        #[cfg(feature = "parquet")]
+        Some("parquet") => Ok(crate::frames_parquet::write(out, header, values)?),
+        _ => Err(BadInput(format!(
+            "{}: write frames to a .parquet{} or .dbtrace file",
+            out.display(),
+            if cfg!(feature = "parquet") { "" } else { " (needs the `parquet` feature)" }
+        ))),
+    }
 }
 
 pub fn run(args: Args) -> CmdResult {
@@ -42,7 +56,7 @@ pub fn run(args: Args) -> CmdResult {
         Budget::THESIS,
     )?;
     if let Some(out) = &args.output {
-        trace_file::write(out, &s.header, &s.fixed.trace.values)?;
+        write_frames(out, &s.header, &s.fixed.trace.values)?;
     }
     if args.json {
         println!(

@@ -51,6 +51,8 @@ pub trait Arith {
         a: Self::Num<Q>,
         b: Self::Num<B>,
     ) -> Self::Num<R>;
+    /// `_IQsat(a, pos, neg)`.
+    fn sat<const Q: u32>(&mut self, a: Self::Num<Q>, pos: Self::Num<Q>, neg: Self::Num<Q>) -> Self::Num<Q>;
     /// `_IQdiv(a, b)`.
     fn div<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
     /// `_IQmpyI32(a, n)`.
@@ -165,6 +167,10 @@ impl Arith for Cpu {
         Cpu::div(self, a, b)
     }
     #[inline(always)]
+    fn sat<const Q: u32>(&mut self, a: Iq<Q>, pos: Iq<Q>, neg: Iq<Q>) -> Iq<Q> {
+        Cpu::sat(self, a, pos, neg)
+    }
+    #[inline(always)]
     fn mpy_i32<const Q: u32>(&mut self, a: Iq<Q>, n: i32) -> Iq<Q> {
         Cpu::mpy_i32(self, a, n)
     }
@@ -270,6 +276,10 @@ impl Arith for Plain {
     #[inline(always)]
     fn div<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
         a.div(b).ignore_event()
+    }
+    #[inline(always)]
+    fn sat<const Q: u32>(&mut self, a: Iq<Q>, pos: Iq<Q>, neg: Iq<Q>) -> Iq<Q> {
+        a.sat(pos, neg).ignore_event()
     }
     #[inline(always)]
     fn mpy_i32<const Q: u32>(&mut self, a: Iq<Q>, n: i32) -> Iq<Q> {

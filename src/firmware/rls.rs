@@ -49,6 +49,9 @@ pub struct RlsConstants<A: Arith> {
     pub rad_s_per_rpm: A::Num<FQ>,
     /// RLS samples per second (200): acceleration = Δω × this.
     pub samples_per_second: i32,
+    /// |acceleration| is clamped to this (rad/s², I14Q18) before the
+    /// pre-filter, whose sums must stay inside I9Q23.
+    pub accel_limit: A::Num<KQ>,
     /// b_total (6.41), Nm per rad/s at the motor.
     pub b_total: A::Num<RQ>,
     /// g C_0 r/n (6.43): stiction torque per kg, Nm/kg.
@@ -103,6 +106,8 @@ pub struct Rls<A: Arith> {
     pub selected_kg: A::Num<MQ>,
     pub selected: bool,
     pub enabled: bool,
+    /// Initialised on this drive (cleared by the stationary reset).
+    pub initialised: bool,
     /// Consecutive samples with a change below the selection limit.
     pub steady_samples: u16,
     /// Consecutive stationary samples.
@@ -130,6 +135,7 @@ impl<A: Arith> Rls<A> {
             selected_kg: c.unloaded_mass_kg,
             selected: false,
             enabled: false,
+            initialised: false,
             steady_samples: 0,
             stationary_samples: 0,
             recoveries: 0,
@@ -172,8 +178,13 @@ impl<A: Arith> Rls<A> {
         // Y = dωm/dt from successive Hall samples
         let step = ar.sub(hall_rpm, self.last_rpm);
         self.last_rpm = hall_rpm;
-        let step = ar.mpy_iqx::<KQ, FQ, RQ>(step, c.rad_s_per_rpm);
+        // in I14Q18 first: a Hall step of 12 rpm in 5 ms is already 256 rad/s²
+        let step = ar.mpy_iqx::<KQ, FQ, KQ>(step, c.rad_s_per_rpm);
         let y = ar.mpy_i32(step, c.samples_per_second);
+        // clamped so the pre-filter's sums stay inside I9Q23 (±256)
+        let neg = ar.neg(c.accel_limit);
+        let y = ar.sat(y, c.accel_limit, neg);
+        let y = ar.convert::<KQ, RQ>(y);
         let f = self.torque_filter.step(ar, &c.prefilter, f);
         let y = self.accel_filter.step(ar, &c.prefilter, y);
         (f, y)
@@ -189,12 +200,14 @@ impl<A: Arith> Rls<A> {
             self.enabled = false;
             return;
         }
-        if ar.branch(!self.enabled) {
-            // initialised just before enabling, from the unloaded mass
+        if ar.branch(!self.initialised) {
+            // initialised just before it is first enabled on a drive, from the
+            // unloaded mass; later pauses below the thresholds keep Θ and P
             self.theta = self.c.theta_unloaded;
             self.p = self.c.p_initial;
-            self.enabled = true;
+            self.initialised = true;
         }
+        self.enabled = true;
         let c = &self.c;
         let pf = ar.mpy(self.p, f);
         let fpf = ar.mpy(f, pf);
@@ -237,6 +250,7 @@ impl<A: Arith> Rls<A> {
             self.steady_samples = 0;
             self.theta = c.theta_unloaded;
             self.p = c.p_initial;
+            self.initialised = false;
             return if was {
                 RlsOutcome::Reset
             } else {
