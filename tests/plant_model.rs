@@ -428,3 +428,43 @@ fn load_transfer_under_acceleration_with_any_load() {
         );
     }
 }
+
+#[test]
+fn suspension_energy_balances_the_torque_reaction_work() {
+    // The half car and its coupling to the longitudinal motion (4.26–4.50),
+    // undamped, on a lossless vehicle: the only energy that enters or leaves
+    // is the work of the wheel-torque reaction on the body (4.40–4.49 apply
+    // it to the body but the drivetrain does not feel the body pitch), so
+    // E(t) − E(0) = ∫ T_w·θ̇_v dt.
+    let mut v = lossless();
+    v.suspension.c_front_n_per_mps = 0.0;
+    v.suspension.c_rear_n_per_mps = 0.0;
+    let opts = ModelOptions {
+        suspension: true,
+        ..two_mass()
+    };
+    let mut plant = Plant::new(&v, 200.0, Surface::Dry, None, opts);
+    plant.set_motor_speed(1000.0 / RAD_S_TO_RPM);
+    let e0 = plant.energy();
+    let h = plant.step_ns() as f64 * 1e-9;
+    let mut work = 0.0;
+    let mut prev = plant.truth().shaft_torque_nm * plant.truth().pitch_rate_rad_s;
+    let (mut worst, mut max_work, mut max_pitch) = (0.0f64, 0.0f64, 0.0f64);
+    let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 0.0)]), 1e9, None, false);
+    run_torque(&mut plant, &mut d, 2.0, |p, _| {
+        let t = p.truth();
+        let now = t.shaft_torque_nm * t.pitch_rate_rad_s;
+        work += 0.5 * h * (prev + now);
+        prev = now;
+        worst = worst.max((p.energy() - e0 - work).abs() / e0);
+        max_work = max_work.max(work.abs() / e0);
+        max_pitch = max_pitch.max(t.pitch_rad.abs());
+    });
+    eprintln!("suspension: energy balance error {worst:.2e} of E0 (reaction work up to {max_work:.2e}), max pitch {max_pitch:.2e} rad");
+    assert!(max_pitch > 1e-4, "the body must pitch: {max_pitch}");
+    assert!(
+        max_work > 1e-2,
+        "the test must see reaction work: {max_work}"
+    );
+    assert!(worst < 5e-4, "{worst}");
+}

@@ -293,6 +293,7 @@ pub struct Truth {
     pub fz_front_n: f64,
     pub fz_rear_n: f64,
     pub pitch_rad: f64,
+    pub pitch_rate_rad_s: f64,
     pub mass_kg: f64,
     pub gradient_rad: f64,
 }
@@ -805,6 +806,7 @@ impl Plant {
             fz_front_n: a.fz.0,
             fz_rear_n: a.fz.1,
             pitch_rad: s[ZV + 2],
+            pitch_rate_rad_s: s[ZV + 3],
             mass_kg: p.mass.total,
             gradient_rad: if self.ramp.is_some() {
                 resistance::vehicle_angle(a.road.0, a.road.1, p.wheelbase)
