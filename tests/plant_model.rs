@@ -468,3 +468,134 @@ fn suspension_energy_balances_the_torque_reaction_work() {
     );
     assert!(worst < 5e-4, "{worst}");
 }
+
+#[test]
+fn gradient_pulls_the_vehicle_back_by_m_g_sin_theta() {
+    use drivebench::plant::resistance::Ramp;
+    let v = Vehicle::thesis();
+    let angle = 5f64.to_radians();
+    // both axles already on the ramp
+    let ramp = Ramp {
+        start_m: -5.0,
+        angle_rad: angle,
+    };
+    let opts = ModelOptions {
+        tyre_slip: false,
+        ..ModelOptions::default()
+    };
+    let mut plant = Plant::new(&v, 0.0, Surface::Dry, Some(ramp), opts);
+    let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 0.0)]), 1e9, None, false);
+    run_torque(&mut plant, &mut d, 1.0, |_, _| {});
+    let t = plant.truth();
+    assert!((t.gradient_rad - angle).abs() < 1e-9, "{}", t.gradient_rad);
+    assert!(
+        t.vehicle_speed_mps < -0.5,
+        "rolls back: {}",
+        t.vehicle_speed_mps
+    );
+    // mean deceleration ≈ (m g sin θ − rolling − stiction)/M_eff
+    let m = t.mass_kg;
+    let m_eff = m
+        + (v.drivetrain.shaft_wheel_inertia_kgm2 + v.drivetrain.front_axle_inertia_kgm2)
+            / 0.21f64.powi(2)
+        + v.drivetrain.motor_inertia_kgm2 * (12.28f64 / 0.21).powi(2);
+    let f_grad = m * 9.81 * angle.sin();
+    let f_roll = v.rolling.cr0 * v.rolling.cr0_moving_scaler * m * 9.81
+        + v.drivetrain.shaft_wheel_stiction_nm / 0.21;
+    let expect = -(f_grad - f_roll) / m_eff;
+    let mean_a = t.vehicle_speed_mps / 1.0;
+    assert!(
+        (mean_a - expect).abs() < 0.1 * expect.abs(),
+        "{mean_a} vs {expect}"
+    );
+    // holding torque: m g sin θ · r / n plus a little keeps it still
+    let hold = f_grad * 0.21 / 12.28;
+    let mut plant = Plant::new(&v, 0.0, Surface::Dry, Some(ramp), opts);
+    let mut d = TorqueDriver::new(Profile::new(vec![(0.0, hold)]), 1e9, None, false);
+    run_torque(&mut plant, &mut d, 1.0, |_, _| {});
+    let t = plant.truth();
+    // (it settles back while the backlash closes, then holds)
+    assert!(
+        t.vehicle_speed_mps.abs() < 1e-3 && t.distance_m.abs() < 0.05,
+        "held on the ramp: {t:?}"
+    );
+}
+
+#[test]
+fn traction_is_limited_by_mu_times_the_rear_load() {
+    // 50 Nm at the motor = 2924 N at the tyres: more than μ·Fz_r on every
+    // surface, so the rear wheels spin and the vehicle accelerates at about
+    // μ·Fz_r/m; a gentle 40 % of the traction limit grips
+    let v = Vehicle::thesis();
+    for (surface, mu, gentle) in [
+        (Surface::Dry, 0.6, 12.0),
+        (Surface::Wet, 0.5, 10.0),
+        (Surface::Icy, 0.2, 4.0),
+    ] {
+        let mut plant = Plant::new(&v, 0.0, surface, None, ModelOptions::default());
+        let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 50.0)]), 500.0, Some(4500.0), false);
+        // (above 1528 rpm the 8 kW envelope cuts the torque and dry tyres
+        // grip again, so look at the first 0.6 s)
+        let curve = drivebench::plant::tyre::TyreCurve::new(*v.tyres.for_surface(surface));
+        let layout = drivebench::plant::suspension::MassLayout::new(&v, 0.0);
+        let m_body = layout.total + v.drivetrain.front_axle_inertia_kgm2 / 0.0441;
+        // x momentum of vehicle and pitching body (4.4 with 4.50)
+        let momentum = |t: &drivebench::plant::Truth| {
+            m_body * t.vehicle_speed_mps - layout.sprung * layout.h * t.pitch_rate_rad_s
+        };
+        let (mut slipped, mut sum_a, mut sum_fz, mut impulse, mut n) = (true, 0.0, 0.0, 0.0, 0.0);
+        let mut p0 = None;
+        run_torque(&mut plant, &mut d, 0.6, |p, _| {
+            let t = p.truth();
+            if p.time_ns() > 300_000_000 {
+                p0.get_or_insert(momentum(&t));
+                slipped &= t.slipping;
+                sum_a += t.accel_mps2;
+                sum_fz += t.fz_rear_n;
+                // the sliding friction of eq. 4.52 at the present slip, less
+                // rolling resistance (4.24) and drag (4.16)
+                let vv = t.vehicle_speed_mps;
+                let ro = &v.rolling;
+                let roll = (ro.cr0 * ro.cr0_moving_scaler
+                    + ro.cr1_s_per_m * vv
+                    + ro.cr2_s2_per_m2 * vv * vv)
+                    * (t.fz_front_n + t.fz_rear_n);
+                let drag = 2.0 * 1.2 * vv * vv;
+                impulse += (curve.mu_sliding(t.tyre_slip) * t.fz_rear_n - roll - drag) * 125e-6;
+                n += 1.0;
+            }
+        });
+        let t = plant.truth();
+        let a_max = mu * (sum_fz / n) / t.mass_kg;
+        eprintln!("{surface:?}: slipped {slipped}, mean a {:.3} (μFz/m {a_max:.3}), wheel {:.1} rad/s vs v/r {:.1}", sum_a / n, t.rear_wheel_speed_rad_s, t.vehicle_speed_mps / 0.21);
+        assert!(slipped, "{surface:?}: sliding throughout 0.3–0.6 s");
+        assert!(
+            t.rear_wheel_speed_rad_s * 0.21 > 1.2 * t.vehicle_speed_mps,
+            "{surface:?}: wheels spin"
+        );
+        // never more than the peak, and the momentum gained is the impulse
+        // of the sliding tyre force
+        assert!(
+            sum_a / n < a_max,
+            "{surface:?}: {} vs peak {a_max}",
+            sum_a / n
+        );
+        let gained = momentum(&t) - p0.expect("window sampled");
+        eprintln!("  momentum gained {gained:.2} N s, tyre impulse {impulse:.2} N s");
+        assert!(
+            (gained - impulse).abs() < 0.03 * impulse.abs() + 0.5,
+            "{surface:?}: {gained} vs {impulse}"
+        );
+        let mut plant = Plant::new(&v, 0.0, surface, None, ModelOptions::default());
+        let mut d = TorqueDriver::new(Profile::new(vec![(0.0, gentle)]), 50.0, None, false);
+        let mut slipped = false;
+        run_torque(&mut plant, &mut d, 1.0, |p, _| {
+            slipped |= p.truth().slipping
+        });
+        assert!(!slipped, "{surface:?}: {gentle} Nm must grip");
+        assert!(
+            plant.truth().vehicle_speed_mps > 0.1,
+            "{surface:?}: and move"
+        );
+    }
+}

@@ -360,8 +360,28 @@ impl Plant {
             last_deriv: [0.0; NS],
             deriv_torque: None,
         };
+        plant.settle_on_road();
         plant.last_aux = plant.aux();
         plant
+    }
+
+    /// Starts the half car in equilibrium on the road under it (a vehicle
+    /// placed on a ramp rather than driven onto it).
+    fn settle_on_road(&mut self) {
+        let Some(rp) = self.ramp else { return };
+        let (zf, zr) = (
+            rp.road_height(self.x[X]),
+            rp.road_height(self.x[X] - self.p.wheelbase),
+        );
+        if zf == 0.0 && zr == 0.0 {
+            return;
+        }
+        let m = &self.p.mass;
+        let sp = ((zf - zr) / self.p.wheelbase).clamp(-1.0, 1.0);
+        self.x[ZV + 2] = libm::asin(sp);
+        self.x[ZV] = zf - m.l_front * sp;
+        self.x[ZV + 4] = zf;
+        self.x[ZV + 6] = zr;
     }
 
     /// The derived parameters.
