@@ -8,7 +8,7 @@ use std::f64::consts::TAU;
 
 use crate::plant::driver::{Command, Driver, Measured};
 use crate::plant::sensors::{Accelerometer, EdgeEncoder, EdgeTimingSpeed, WheelSpeedSensor};
-use crate::plant::{Plant, RAD_S_TO_RPM};
+use crate::plant::{Plant, Truth, RAD_S_TO_RPM};
 use crate::recording::schema::{
     self, ACCELEROMETER, DRIVER, HALL, QUADRATURE, TORQUE_DEMAND, TRUTH, TRUTH_VEHICLE, WHEEL_SPEED,
 };
@@ -114,7 +114,7 @@ pub fn synthesise(
     let mut next_progress = 0i64;
     let mut hall_count = hall.count();
     let mut t = 0i64;
-    let mut truth = plant.truth();
+    let mut kin = plant.kinematics();
     loop {
         // --- samples at time t (state at t, sensors up to t)
         let new_speed = t % 5_000_000 == 0;
@@ -127,12 +127,17 @@ pub fn synthesise(
             );
             ch_quad.push(t, &[quad.count() as f64]);
         }
+        let truth = if t % 1_000_000 == 0 {
+            plant.truth()
+        } else {
+            Truth::default()
+        };
         if t % 10_000_000 == 0 {
             let fl = wheel_fl.speed(t) * r;
             let rr = wheel_rr.speed(t) * r;
             ch_wheel.push(t, &[fl, rr]);
             if t == 0 {
-                accel.accumulate_tilted(truth.accel_mps2, truth.pitch_rad + truth.gradient_rad);
+                accel.accumulate_tilted(kin.accel_mps2, kin.tilt_rad);
             }
             ch_accel.push(t, &[accel.sample_tilted(G)]);
         }
@@ -191,24 +196,24 @@ pub fn synthesise(
         // --- advance the plant over [t, t + step]
         plant.step(demand, cmd.brakes);
         let t1 = t + step;
-        let after = plant.truth();
+        let after = plant.kinematics();
         if !(after.motor_speed_rad_s.abs() < 5000.0
             && after.vehicle_speed_mps.abs() < 100.0
-            && after.pitch_rad.abs() < 1.0)
+            && after.tilt_rad.abs() < 1.0)
         {
             return Err(SynthError {
                 scenario: sc.name.clone(),
                 t_s: t1 as f64 * 1e-9,
                 what: format!(
                     "motor {:.1} rad/s, vehicle {:.2} m/s, pitch {:.3} rad",
-                    after.motor_speed_rad_s, after.vehicle_speed_mps, after.pitch_rad
+                    after.motor_speed_rad_s, after.vehicle_speed_mps, after.tilt_rad
                 ),
             });
         }
         let mut c = hall_count;
         hall.advance(
             t,
-            truth.motor_angle_rad,
+            kin.motor_angle_rad,
             t1,
             after.motor_angle_rad,
             |te, d| {
@@ -217,23 +222,12 @@ pub fn synthesise(
             },
         );
         hall_count = c;
-        quad.advance(
-            t,
-            truth.motor_angle_rad,
-            t1,
-            after.motor_angle_rad,
-            |_, _| {},
-        );
-        wheel_fl.advance(t, truth.distance_m / r, t1, after.distance_m / r);
-        wheel_rr.advance(
-            t,
-            truth.rear_wheel_angle_rad,
-            t1,
-            after.rear_wheel_angle_rad,
-        );
-        accel.accumulate_tilted(after.accel_mps2, after.pitch_rad + after.gradient_rad);
+        quad.advance(t, kin.motor_angle_rad, t1, after.motor_angle_rad, |_, _| {});
+        wheel_fl.advance(t, kin.distance_m / r, t1, after.distance_m / r);
+        wheel_rr.advance(t, kin.rear_wheel_angle_rad, t1, after.rear_wheel_angle_rad);
+        accel.accumulate_tilted(after.accel_mps2, after.tilt_rad);
         t = t1;
-        truth = after;
+        kin = after;
         if t >= next_progress {
             progress(t as f64 / end_ns as f64);
             next_progress += end_ns / 100 + 1;

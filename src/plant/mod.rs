@@ -268,6 +268,19 @@ struct Aux {
     road: (f64, f64),
 }
 
+/// Per-step inputs of the sensor models.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Kinematics {
+    pub motor_angle_rad: f64,
+    pub motor_speed_rad_s: f64,
+    pub vehicle_speed_mps: f64,
+    pub distance_m: f64,
+    pub rear_wheel_angle_rad: f64,
+    pub accel_mps2: f64,
+    /// Body pitch plus road angle, rad (what tilts the accelerometer).
+    pub tilt_rad: f64,
+}
+
 /// What a synthetic recording calls ground truth.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Truth {
@@ -792,6 +805,32 @@ impl Plant {
             aux.fx_rear = aux.fx_rear_required;
         }
         aux
+    }
+
+    /// The few quantities the sensors need every step (cheaper than
+    /// [`Plant::truth`]).
+    #[inline]
+    pub fn kinematics(&self) -> Kinematics {
+        let s = &self.x;
+        let (wheel, _) = self.rear_contact();
+        Kinematics {
+            motor_angle_rad: s[TM],
+            motor_speed_rad_s: s[WM],
+            vehicle_speed_mps: s[V],
+            distance_m: s[X],
+            rear_wheel_angle_rad: s[wheel - 1],
+            accel_mps2: self.last_aux.accel,
+            tilt_rad: s[ZV + 2]
+                + if self.ramp.is_some() {
+                    resistance::vehicle_angle(
+                        self.last_aux.road.0,
+                        self.last_aux.road.1,
+                        self.p.wheelbase,
+                    )
+                } else {
+                    0.0
+                },
+        }
     }
 
     /// Ground truth now.
