@@ -140,12 +140,30 @@ impl SuspensionRates {
     }
 }
 
+/// sin and cos of a body pitch angle: Taylor series to the φ⁹ / φ¹⁰ terms
+/// for |φ| < 0.1 rad (truncation below 3e-17, under one ulp), `libm`
+/// otherwise. Pitch angles stay around 0.01 rad, and this is a few times
+/// cheaper than a general sincos.
+#[inline]
+pub fn small_sincos(x: f64) -> (f64, f64) {
+    if x.abs() < 0.1 {
+        let x2 = x * x;
+        let s = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0))));
+        let c = 1.0
+            - x2 / 2.0
+                * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0))));
+        (s, c)
+    } else {
+        libm::sincos(x)
+    }
+}
+
 impl HalfCar {
     /// Eqs. 4.26–4.31 with the body points of 4.28/4.29 and road heights
     /// under each axle.
     #[inline]
     pub fn forces(&self, m: &MassLayout, k: &SuspensionRates, z_road: (f64, f64)) -> HalfCarForces {
-        let (sp, cp) = libm::sincos(self.pitch);
+        let (sp, cp) = small_sincos(self.pitch);
         let zb_f = self.z + m.l_front * sp;
         let zb_r = self.z - m.l_rear * sp;
         let zb_f_dot = self.z_dot + m.l_front * cp * self.pitch_dot;
@@ -196,6 +214,21 @@ impl HalfCar {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn small_sincos_matches_libm() {
+        for i in -1000..=1000 {
+            let x = i as f64 * 1.3e-4;
+            let (s, c) = small_sincos(x);
+            let (ls, lc) = libm::sincos(x);
+            assert!(
+                (s - ls).abs() <= 2.0 * f64::EPSILON * ls.abs().max(1e-300),
+                "{x}"
+            );
+            assert!((c - lc).abs() <= 2.0 * f64::EPSILON, "{x}");
+        }
+        assert_eq!(small_sincos(0.5), libm::sincos(0.5));
+    }
 
     #[test]
     fn layout_matches_5_2_5() {
