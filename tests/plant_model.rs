@@ -599,3 +599,36 @@ fn traction_is_limited_by_mu_times_the_rear_load() {
         );
     }
 }
+
+#[test]
+fn breakaway_needs_the_stationary_rolling_resistance() {
+    // 4.22/4.23 with the motor and axle stiction: the vehicle stays put below
+    // C_r0·Fz (+ T_stic-s/r) at the wheels plus T_stic-m at the motor, and
+    // moves above it
+    let v = Vehicle::thesis();
+    let (n, r) = (v.drivetrain.gear_ratio, v.drivetrain.tyre_radius_m);
+    let fz = v.total_mass_kg(0.0) * drivebench::vehicle::G;
+    let threshold = (v.rolling.cr0 * fz + v.drivetrain.shaft_wheel_stiction_nm / r) * r / n
+        + v.drivetrain.motor_stiction_nm;
+    for (factor, moves) in [(0.9, false), (1.1, true)] {
+        // backlash already closed and a slow ramp, so no impact kicks it loose
+        // (an impact does: the stiction at rest is 1/0.7 of the moving one)
+        let mut plant = Plant::new(&v, 0.0, Surface::Dry, None, ModelOptions::default());
+        plant.set_backlash_side(1.0);
+        let mut d = TorqueDriver::new(
+            Profile::new(vec![(0.0, factor * threshold)]),
+            5.0,
+            None,
+            false,
+        );
+        let mut dist = 0.0f64;
+        run_torque(&mut plant, &mut d, 1.5, |p, _| {
+            dist = dist.max(p.truth().distance_m.abs())
+        });
+        assert_eq!(
+            dist > 1e-3,
+            moves,
+            "{factor} × {threshold:.3} Nm: moved {dist} m"
+        );
+    }
+}
