@@ -7,41 +7,45 @@
 /// its second argument. No allocation.
 #[inline]
 pub fn rk4_step<const N: usize>(x: &mut [f64; N], h: f64, f: impl FnMut(&[f64; N], &mut [f64; N])) {
-    rk4_step_k1(x, h, None, f)
+    rk4_step_k1(x, h, None, N, f)
 }
 
 /// [`rk4_step`] with the first stage ẋ(x) supplied when the caller already
 /// has it (the derivative at the end of the previous step with unchanged
-/// inputs: the same numbers, one evaluation fewer).
+/// inputs: the same numbers, one evaluation fewer). Only the first `active`
+/// states are advanced (the rest stay as they are: a plant without
+/// suspension does not carry its states through the stages).
 #[inline]
 pub fn rk4_step_k1<const N: usize>(
     x: &mut [f64; N],
     h: f64,
     k1_known: Option<&[f64; N]>,
+    active: usize,
     mut f: impl FnMut(&[f64; N], &mut [f64; N]),
 ) {
+    let n = active.min(N);
     let mut k1 = [0.0; N];
     let mut k2 = [0.0; N];
     let mut k3 = [0.0; N];
     let mut k4 = [0.0; N];
-    let mut tmp = [0.0; N];
+    let mut tmp = *x;
     match k1_known {
         Some(k) => k1 = *k,
         None => f(x, &mut k1),
     }
-    for i in 0..N {
+    for i in 0..n {
         tmp[i] = x[i] + 0.5 * h * k1[i];
     }
     f(&tmp, &mut k2);
-    for i in 0..N {
+    for i in 0..n {
         tmp[i] = x[i] + 0.5 * h * k2[i];
     }
     f(&tmp, &mut k3);
-    for i in 0..N {
+    for i in 0..n {
         tmp[i] = x[i] + h * k3[i];
     }
     f(&tmp, &mut k4);
-    for i in 0..N {
+    for i in 0..n {
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
 }

@@ -511,7 +511,8 @@ impl Plant {
         } else {
             None
         };
-        integrator::rk4_step_k1(&mut x, h, k1, |s, d| {
+        let active = if self.opts.suspension { NS } else { ZV };
+        integrator::rk4_step_k1(&mut x, h, k1, active, |s, d| {
             this.deriv(s, d);
         });
         self.x = x;
