@@ -261,9 +261,14 @@ impl ChannelSpec {
             .collect()
     }
 
-    /// The JSON Schema (draft 2020-12) of the channel's messages.
+    /// The JSON Schema (draft 2020-12) of the channel's messages, compact
+    /// with keys sorted (built from `BTreeMap`s, so the text does not depend
+    /// on serde_json's `preserve_order` feature: recordings embed it and the
+    /// reader compares it byte for byte).
     pub fn json_schema(&self) -> String {
-        let mut props = serde_json::Map::new();
+        use serde_json::Value;
+        use std::collections::BTreeMap;
+        let mut props: BTreeMap<&str, BTreeMap<&str, Value>> = BTreeMap::new();
         for f in self.fields {
             let ty = match f.kind {
                 FieldKind::Number { .. } => "number",
@@ -275,21 +280,34 @@ impl ChannelSpec {
             } else {
                 format!("{} [{}]", f.description, f.unit)
             };
-            props.insert(
-                f.name.to_string(),
-                serde_json::json!({ "type": ty, "description": desc }),
-            );
+            let mut p = BTreeMap::new();
+            p.insert("description", Value::String(desc));
+            p.insert("type", Value::String(ty.to_string()));
+            props.insert(f.name, p);
         }
         let required: Vec<&str> = self.fields.iter().map(|f| f.name).collect();
-        let schema = serde_json::json!({
-            "$schema": "https://json-schema.org/draft/2020-12/schema",
-            "title": self.schema_name,
-            "description": self.description,
-            "type": "object",
-            "properties": props,
-            "required": required,
-            "additionalProperties": false,
-        });
-        schema.to_string()
+        #[derive(serde::Serialize)]
+        struct Schema<'a> {
+            #[serde(rename = "$schema")]
+            schema: &'a str,
+            #[serde(rename = "additionalProperties")]
+            additional: bool,
+            description: &'a str,
+            properties: BTreeMap<&'a str, BTreeMap<&'a str, Value>>,
+            required: Vec<&'a str>,
+            title: &'a str,
+            #[serde(rename = "type")]
+            ty: &'a str,
+        }
+        let schema = Schema {
+            schema: "https://json-schema.org/draft/2020-12/schema",
+            additional: false,
+            description: self.description,
+            properties: props,
+            required,
+            title: self.schema_name,
+            ty: "object",
+        };
+        serde_json::to_string(&schema).expect("a schema always serialises")
     }
 }
