@@ -46,6 +46,9 @@ struct Reversal {
     /// most negative transmitted torque while the gap was closed on the
     /// driving (positive) side, Nm (< 0 means pulling)
     worst_pull_nm: f64,
+    /// time the transmitted (shaft) torque first reached zero on the
+    /// reversal, s
+    shaft_zero_s: f64,
 }
 
 /// §4.2.5: 25 Nm until 2000 rpm, then −25 Nm (fast ramp), two-mass model.
@@ -64,6 +67,7 @@ fn reversal(cg: f64, model: BacklashModel) -> Reversal {
         torque_zero_s: f64::NAN,
         twist_at_entry: f64::NAN,
         worst_pull_nm: 0.0,
+        shaft_zero_s: f64::NAN,
     };
     let mut was_contact = false;
     let n = (3.0e9 / plant.step_ns() as f64) as i64;
@@ -88,6 +92,9 @@ fn reversal(cg: f64, model: BacklashModel) -> Reversal {
         if reversed_at.is_some() {
             if r.torque_zero_s.is_nan() && prev_torque > 0.0 && applied <= 0.0 {
                 r.torque_zero_s = t;
+            }
+            if r.shaft_zero_s.is_nan() && tr.shaft_torque_nm <= 0.0 {
+                r.shaft_zero_s = t;
             }
             if was_contact && tr.in_backlash && r.entry_s.is_nan() {
                 r.entry_s = t;
