@@ -46,6 +46,9 @@ struct Reversal {
     /// most negative transmitted torque while the gap was closed on the
     /// driving (positive) side, Nm (< 0 means pulling)
     worst_pull_nm: f64,
+    /// time the transmitted (shaft) torque first reached zero on the
+    /// reversal, s
+    shaft_zero_s: f64,
 }
 
 /// §4.2.5: 25 Nm until 2000 rpm, then −25 Nm (fast ramp), two-mass model.
@@ -64,6 +67,7 @@ fn reversal(cg: f64, model: BacklashModel) -> Reversal {
         torque_zero_s: f64::NAN,
         twist_at_entry: f64::NAN,
         worst_pull_nm: 0.0,
+        shaft_zero_s: f64::NAN,
     };
     let mut was_contact = false;
     let n = (3.0e9 / plant.step_ns() as f64) as i64;
@@ -88,6 +92,9 @@ fn reversal(cg: f64, model: BacklashModel) -> Reversal {
         if reversed_at.is_some() {
             if r.torque_zero_s.is_nan() && prev_torque > 0.0 && applied <= 0.0 {
                 r.torque_zero_s = t;
+            }
+            if r.shaft_zero_s.is_nan() && tr.shaft_torque_nm <= 0.0 {
+                r.shaft_zero_s = t;
             }
             if was_contact && tr.in_backlash && r.entry_s.is_nan() {
                 r.entry_s = t;
@@ -425,6 +432,210 @@ fn load_transfer_under_acceleration_with_any_load() {
         assert!(
             t.pitch_rad > 0.0 && worst_pitch < 0.05,
             "squat, nose up, small: {worst_pitch}"
+        );
+    }
+}
+
+#[test]
+fn suspension_energy_balances_the_torque_reaction_work() {
+    // The half car and its coupling to the longitudinal motion (4.26–4.50),
+    // undamped, on a lossless vehicle: the only energy that enters or leaves
+    // is the work of the wheel-torque reaction on the body (4.40–4.49 apply
+    // it to the body but the drivetrain does not feel the body pitch), so
+    // E(t) − E(0) = ∫ T_w·θ̇_v dt.
+    let mut v = lossless();
+    v.suspension.c_front_n_per_mps = 0.0;
+    v.suspension.c_rear_n_per_mps = 0.0;
+    let opts = ModelOptions {
+        suspension: true,
+        ..two_mass()
+    };
+    let mut plant = Plant::new(&v, 200.0, Surface::Dry, None, opts);
+    plant.set_motor_speed(1000.0 / RAD_S_TO_RPM);
+    let e0 = plant.energy();
+    let h = plant.step_ns() as f64 * 1e-9;
+    let mut work = 0.0;
+    let mut prev = plant.truth().shaft_torque_nm * plant.truth().pitch_rate_rad_s;
+    let (mut worst, mut max_work, mut max_pitch) = (0.0f64, 0.0f64, 0.0f64);
+    let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 0.0)]), 1e9, None, false);
+    run_torque(&mut plant, &mut d, 2.0, |p, _| {
+        let t = p.truth();
+        let now = t.shaft_torque_nm * t.pitch_rate_rad_s;
+        work += 0.5 * h * (prev + now);
+        prev = now;
+        worst = worst.max((p.energy() - e0 - work).abs() / e0);
+        max_work = max_work.max(work.abs() / e0);
+        max_pitch = max_pitch.max(t.pitch_rad.abs());
+    });
+    eprintln!("suspension: energy balance error {worst:.2e} of E0 (reaction work up to {max_work:.2e}), max pitch {max_pitch:.2e} rad");
+    assert!(max_pitch > 1e-4, "the body must pitch: {max_pitch}");
+    assert!(
+        max_work > 1e-2,
+        "the test must see reaction work: {max_work}"
+    );
+    assert!(worst < 5e-4, "{worst}");
+}
+
+#[test]
+fn gradient_pulls_the_vehicle_back_by_m_g_sin_theta() {
+    use drivebench::plant::resistance::Ramp;
+    let v = Vehicle::thesis();
+    let angle = 5f64.to_radians();
+    // both axles already on the ramp
+    let ramp = Ramp {
+        start_m: -5.0,
+        angle_rad: angle,
+    };
+    let opts = ModelOptions {
+        tyre_slip: false,
+        ..ModelOptions::default()
+    };
+    let mut plant = Plant::new(&v, 0.0, Surface::Dry, Some(ramp), opts);
+    let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 0.0)]), 1e9, None, false);
+    run_torque(&mut plant, &mut d, 1.0, |_, _| {});
+    let t = plant.truth();
+    assert!((t.gradient_rad - angle).abs() < 1e-9, "{}", t.gradient_rad);
+    assert!(
+        t.vehicle_speed_mps < -0.5,
+        "rolls back: {}",
+        t.vehicle_speed_mps
+    );
+    // mean deceleration ≈ (m g sin θ − rolling − stiction)/M_eff
+    let m = t.mass_kg;
+    let m_eff = m
+        + (v.drivetrain.shaft_wheel_inertia_kgm2 + v.drivetrain.front_axle_inertia_kgm2)
+            / 0.21f64.powi(2)
+        + v.drivetrain.motor_inertia_kgm2 * (12.28f64 / 0.21).powi(2);
+    let f_grad = m * 9.81 * angle.sin();
+    let f_roll = v.rolling.cr0 * v.rolling.cr0_moving_scaler * m * 9.81
+        + v.drivetrain.shaft_wheel_stiction_nm / 0.21;
+    let expect = -(f_grad - f_roll) / m_eff;
+    let mean_a = t.vehicle_speed_mps / 1.0;
+    assert!(
+        (mean_a - expect).abs() < 0.1 * expect.abs(),
+        "{mean_a} vs {expect}"
+    );
+    // holding torque: m g sin θ · r / n plus a little keeps it still
+    let hold = f_grad * 0.21 / 12.28;
+    let mut plant = Plant::new(&v, 0.0, Surface::Dry, Some(ramp), opts);
+    let mut d = TorqueDriver::new(Profile::new(vec![(0.0, hold)]), 1e9, None, false);
+    run_torque(&mut plant, &mut d, 1.0, |_, _| {});
+    let t = plant.truth();
+    // (it settles back while the backlash closes, then holds)
+    assert!(
+        t.vehicle_speed_mps.abs() < 1e-3 && t.distance_m.abs() < 0.05,
+        "held on the ramp: {t:?}"
+    );
+}
+
+#[test]
+fn traction_is_limited_by_mu_times_the_rear_load() {
+    // 50 Nm at the motor = 2924 N at the tyres: more than μ·Fz_r on every
+    // surface, so the rear wheels spin and the vehicle accelerates at about
+    // μ·Fz_r/m; a gentle 40 % of the traction limit grips
+    let v = Vehicle::thesis();
+    for (surface, mu, gentle) in [
+        (Surface::Dry, 0.6, 12.0),
+        (Surface::Wet, 0.5, 10.0),
+        (Surface::Icy, 0.2, 4.0),
+    ] {
+        let mut plant = Plant::new(&v, 0.0, surface, None, ModelOptions::default());
+        let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 50.0)]), 500.0, Some(4500.0), false);
+        // (above 1528 rpm the 8 kW envelope cuts the torque and dry tyres
+        // grip again, so look at the first 0.6 s)
+        let curve = drivebench::plant::tyre::TyreCurve::new(*v.tyres.for_surface(surface));
+        let layout = drivebench::plant::suspension::MassLayout::new(&v, 0.0);
+        let m_body = layout.total + v.drivetrain.front_axle_inertia_kgm2 / 0.0441;
+        // x momentum of vehicle and pitching body (4.4 with 4.50)
+        let momentum = |t: &drivebench::plant::Truth| {
+            m_body * t.vehicle_speed_mps - layout.sprung * layout.h * t.pitch_rate_rad_s
+        };
+        let (mut slipped, mut sum_a, mut sum_fz, mut impulse, mut n) = (true, 0.0, 0.0, 0.0, 0.0);
+        let mut p0 = None;
+        run_torque(&mut plant, &mut d, 0.6, |p, _| {
+            let t = p.truth();
+            if p.time_ns() > 300_000_000 {
+                p0.get_or_insert(momentum(&t));
+                slipped &= t.slipping;
+                sum_a += t.accel_mps2;
+                sum_fz += t.fz_rear_n;
+                // the sliding friction of eq. 4.52 at the present slip, less
+                // rolling resistance (4.24) and drag (4.16)
+                let vv = t.vehicle_speed_mps;
+                let ro = &v.rolling;
+                let roll = (ro.cr0 * ro.cr0_moving_scaler
+                    + ro.cr1_s_per_m * vv
+                    + ro.cr2_s2_per_m2 * vv * vv)
+                    * (t.fz_front_n + t.fz_rear_n);
+                let drag = 2.0 * 1.2 * vv * vv;
+                impulse += (curve.mu_sliding(t.tyre_slip) * t.fz_rear_n - roll - drag) * 125e-6;
+                n += 1.0;
+            }
+        });
+        let t = plant.truth();
+        let a_max = mu * (sum_fz / n) / t.mass_kg;
+        eprintln!("{surface:?}: slipped {slipped}, mean a {:.3} (μFz/m {a_max:.3}), wheel {:.1} rad/s vs v/r {:.1}", sum_a / n, t.rear_wheel_speed_rad_s, t.vehicle_speed_mps / 0.21);
+        assert!(slipped, "{surface:?}: sliding throughout 0.3–0.6 s");
+        assert!(
+            t.rear_wheel_speed_rad_s * 0.21 > 1.2 * t.vehicle_speed_mps,
+            "{surface:?}: wheels spin"
+        );
+        // never more than the peak, and the momentum gained is the impulse
+        // of the sliding tyre force
+        assert!(
+            sum_a / n < a_max,
+            "{surface:?}: {} vs peak {a_max}",
+            sum_a / n
+        );
+        let gained = momentum(&t) - p0.expect("window sampled");
+        eprintln!("  momentum gained {gained:.2} N s, tyre impulse {impulse:.2} N s");
+        assert!(
+            (gained - impulse).abs() < 0.03 * impulse.abs() + 0.5,
+            "{surface:?}: {gained} vs {impulse}"
+        );
+        let mut plant = Plant::new(&v, 0.0, surface, None, ModelOptions::default());
+        let mut d = TorqueDriver::new(Profile::new(vec![(0.0, gentle)]), 50.0, None, false);
+        let mut slipped = false;
+        run_torque(&mut plant, &mut d, 1.0, |p, _| {
+            slipped |= p.truth().slipping
+        });
+        assert!(!slipped, "{surface:?}: {gentle} Nm must grip");
+        assert!(
+            plant.truth().vehicle_speed_mps > 0.1,
+            "{surface:?}: and move"
+        );
+    }
+}
+
+#[test]
+fn breakaway_needs_the_stationary_rolling_resistance() {
+    // 4.22/4.23 with the motor and axle stiction: the vehicle stays put below
+    // C_r0·Fz (+ T_stic-s/r) at the wheels plus T_stic-m at the motor, and
+    // moves above it
+    let v = Vehicle::thesis();
+    let (n, r) = (v.drivetrain.gear_ratio, v.drivetrain.tyre_radius_m);
+    let fz = v.total_mass_kg(0.0) * drivebench::vehicle::G;
+    let threshold = (v.rolling.cr0 * fz + v.drivetrain.shaft_wheel_stiction_nm / r) * r / n
+        + v.drivetrain.motor_stiction_nm;
+    for (factor, moves) in [(0.9, false), (1.1, true)] {
+        // backlash already closed and a slow ramp, so no impact kicks it loose
+        // (an impact does: the stiction at rest is 1/0.7 of the moving one)
+        let mut plant = Plant::new(&v, 0.0, Surface::Dry, None, ModelOptions::default());
+        plant.set_backlash_side(1.0);
+        let mut d = TorqueDriver::new(
+            Profile::new(vec![(0.0, factor * threshold)]),
+            5.0,
+            None,
+            false,
+        );
+        let mut dist = 0.0f64;
+        run_torque(&mut plant, &mut d, 1.5, |p, _| {
+            dist = dist.max(p.truth().distance_m.abs())
+        });
+        assert_eq!(
+            dist > 1e-3,
+            moves,
+            "{factor} × {threshold:.3} Nm: moved {dist} m"
         );
     }
 }

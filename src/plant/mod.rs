@@ -268,6 +268,19 @@ struct Aux {
     road: (f64, f64),
 }
 
+/// Per-step inputs of the sensor models.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Kinematics {
+    pub motor_angle_rad: f64,
+    pub motor_speed_rad_s: f64,
+    pub vehicle_speed_mps: f64,
+    pub distance_m: f64,
+    pub rear_wheel_angle_rad: f64,
+    pub accel_mps2: f64,
+    /// Body pitch plus road angle, rad (what tilts the accelerometer).
+    pub tilt_rad: f64,
+}
+
 /// What a synthetic recording calls ground truth.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Truth {
@@ -293,6 +306,7 @@ pub struct Truth {
     pub fz_front_n: f64,
     pub fz_rear_n: f64,
     pub pitch_rad: f64,
+    pub pitch_rate_rad_s: f64,
     pub mass_kg: f64,
     pub gradient_rad: f64,
 }
@@ -359,8 +373,28 @@ impl Plant {
             last_deriv: [0.0; NS],
             deriv_torque: None,
         };
+        plant.settle_on_road();
         plant.last_aux = plant.aux();
         plant
+    }
+
+    /// Starts the half car in equilibrium on the road under it (a vehicle
+    /// placed on a ramp rather than driven onto it).
+    fn settle_on_road(&mut self) {
+        let Some(rp) = self.ramp else { return };
+        let (zf, zr) = (
+            rp.road_height(self.x[X]),
+            rp.road_height(self.x[X] - self.p.wheelbase),
+        );
+        if zf == 0.0 && zr == 0.0 {
+            return;
+        }
+        let m = &self.p.mass;
+        let sp = ((zf - zr) / self.p.wheelbase).clamp(-1.0, 1.0);
+        self.x[ZV + 2] = libm::asin(sp);
+        self.x[ZV] = zf - m.l_front * sp;
+        self.x[ZV + 4] = zf;
+        self.x[ZV + 6] = zr;
     }
 
     /// The derived parameters.
@@ -477,7 +511,8 @@ impl Plant {
         } else {
             None
         };
-        integrator::rk4_step_k1(&mut x, h, k1, |s, d| {
+        let active = if self.opts.suspension { NS } else { ZV };
+        integrator::rk4_step_k1(&mut x, h, k1, active, |s, d| {
             this.deriv(s, d);
         });
         self.x = x;
@@ -773,6 +808,32 @@ impl Plant {
         aux
     }
 
+    /// The few quantities the sensors need every step (cheaper than
+    /// [`Plant::truth`]).
+    #[inline]
+    pub fn kinematics(&self) -> Kinematics {
+        let s = &self.x;
+        let (wheel, _) = self.rear_contact();
+        Kinematics {
+            motor_angle_rad: s[TM],
+            motor_speed_rad_s: s[WM],
+            vehicle_speed_mps: s[V],
+            distance_m: s[X],
+            rear_wheel_angle_rad: s[wheel - 1],
+            accel_mps2: self.last_aux.accel,
+            tilt_rad: s[ZV + 2]
+                + if self.ramp.is_some() {
+                    resistance::vehicle_angle(
+                        self.last_aux.road.0,
+                        self.last_aux.road.1,
+                        self.p.wheelbase,
+                    )
+                } else {
+                    0.0
+                },
+        }
+    }
+
     /// Ground truth now.
     pub fn truth(&self) -> Truth {
         let p = &self.p;
@@ -805,6 +866,7 @@ impl Plant {
             fz_front_n: a.fz.0,
             fz_rear_n: a.fz.1,
             pitch_rad: s[ZV + 2],
+            pitch_rate_rad_s: s[ZV + 3],
             mass_kg: p.mass.total,
             gradient_rad: if self.ramp.is_some() {
                 resistance::vehicle_angle(a.road.0, a.road.1, p.wheelbase)
