@@ -23,8 +23,14 @@ pub fn dataframe(header: &TraceHeader, values: &[i32]) -> PolarsResult<DataFrame
     let width = header.fields.len().max(1);
     let frames = values.len() / width;
     let mut columns: Vec<Column> = Vec::with_capacity(width + 2);
-    columns.push(Column::new("frame".into(), (0..frames as u32).collect::<Vec<u32>>()));
-    columns.push(Column::new("time_s".into(), (0..frames).map(|k| k as f64 * 1e-3).collect::<Vec<f64>>()));
+    columns.push(Column::new(
+        "frame".into(),
+        (0..frames as u32).collect::<Vec<u32>>(),
+    ));
+    columns.push(Column::new(
+        "time_s".into(),
+        (0..frames).map(|k| k as f64 * 1e-3).collect::<Vec<f64>>(),
+    ));
     for (j, f) in header.fields.iter().enumerate() {
         let col: Vec<i32> = values.iter().skip(j).step_by(width).copied().collect();
         columns.push(Column::new(f.name.as_str().into(), col));
@@ -47,7 +53,10 @@ pub fn write(file: &Path, header: &TraceHeader, values: &[i32]) -> Result<(), Pa
             ("drivebench.recording".to_string(), header.recording.clone()),
             ("drivebench.pipeline".to_string(), header.pipeline.clone()),
             ("drivebench.fields".to_string(), meta),
-            ("drivebench.trace_hash".to_string(), header.trace_hash.clone()),
+            (
+                "drivebench.trace_hash".to_string(),
+                header.trace_hash.clone(),
+            ),
         ])))
         .finish(&mut df)
         .map_err(|e| err(e.to_string()))?;

@@ -30,7 +30,11 @@ pub struct Args {
     json: bool,
 }
 
-fn write_frames(out: &std::path::Path, header: &trace_file::TraceHeader, values: &[i32]) -> Result<(), BadInput> {
+fn write_frames(
+    out: &std::path::Path,
+    header: &trace_file::TraceHeader,
+    values: &[i32],
+) -> Result<(), BadInput> {
     match out.extension().and_then(|e| e.to_str()) {
         Some("dbtrace") => Ok(trace_file::write(out, header, values)?),
         #[cfg(feature = "parquet")]
@@ -38,7 +42,11 @@ fn write_frames(out: &std::path::Path, header: &trace_file::TraceHeader, values:
         _ => Err(BadInput(format!(
             "{}: write frames to a .parquet{} or .dbtrace file",
             out.display(),
-            if cfg!(feature = "parquet") { "" } else { " (needs the `parquet` feature)" }
+            if cfg!(feature = "parquet") {
+                ""
+            } else {
+                " (needs the `parquet` feature)"
+            }
         ))),
     }
 }

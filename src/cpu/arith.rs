@@ -52,7 +52,12 @@ pub trait Arith {
         b: Self::Num<B>,
     ) -> Self::Num<R>;
     /// `_IQsat(a, pos, neg)`.
-    fn sat<const Q: u32>(&mut self, a: Self::Num<Q>, pos: Self::Num<Q>, neg: Self::Num<Q>) -> Self::Num<Q>;
+    fn sat<const Q: u32>(
+        &mut self,
+        a: Self::Num<Q>,
+        pos: Self::Num<Q>,
+        neg: Self::Num<Q>,
+    ) -> Self::Num<Q>;
     /// `_IQdiv(a, b)`.
     fn div<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
     /// `_IQmpyI32(a, n)`.
