@@ -290,16 +290,7 @@ pub fn run_plain(
     kind: PipelineKind,
     inputs: &DriveInputs,
 ) -> Result<Trace<i32>, LoadError> {
-    let scheduler = Scheduler::new(Budget::THESIS);
-    run(
-        &mut Plain,
-        cal,
-        kind,
-        inputs,
-        &scheduler,
-        true,
-        Iq::<18>::from_raw,
-    )
+    plain(cal, kind, inputs, true)
 }
 
 /// Like [`run_plain`] but keeping only the last frame: the baseline of the
@@ -309,6 +300,15 @@ pub fn run_plain_last_frame(
     kind: PipelineKind,
     inputs: &DriveInputs,
 ) -> Result<Trace<i32>, LoadError> {
+    plain(cal, kind, inputs, false)
+}
+
+fn plain(
+    cal: &Calibration,
+    kind: PipelineKind,
+    inputs: &DriveInputs,
+    capture: bool,
+) -> Result<Trace<i32>, LoadError> {
     let scheduler = Scheduler::new(Budget::THESIS);
     run(
         &mut Plain,
@@ -316,7 +316,7 @@ pub fn run_plain_last_frame(
         kind,
         inputs,
         &scheduler,
-        false,
+        capture,
         Iq::<18>::from_raw,
     )
 }

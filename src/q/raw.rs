@@ -108,14 +108,7 @@ pub fn div(num: i32, den: i32, q: u32) -> Raw {
     } else {
         (num as i64, den as i64)
     };
-    let r = ((n << (q + 1)) + d).div_euclid(2 * d);
-    if r > i32::MAX as i64 {
-        (i32::MAX, Some(Event::Saturate))
-    } else if r < i32::MIN as i64 {
-        (i32::MIN, Some(Event::Saturate))
-    } else {
-        (r as i32, None)
-    }
+    sat64(((n << (q + 1)) + d).div_euclid(2 * d))
 }
 
 /// `_IQNsqrt(a)`: √a in the same format, rounded to nearest; 0 for `a <= 0`
