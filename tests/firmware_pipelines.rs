@@ -108,11 +108,14 @@ fn positions_wrap_without_a_jump_in_any_output() {
     }
 }
 
-/// The RLS acceleration, Δω × 200 in I9Q23, wraps when the Hall speed steps
-/// by more than about 12 rpm in 5 ms (Fig. 6.23): on this drive's ripple at
-/// speed it does, the twin does not, and the bench says where.
+/// The RLS acceleration, Δω × 200, would leave I9Q23 (±256) when the Hall
+/// speed steps by more than about 12 rpm in 5 ms (Fig. 6.23). It is computed
+/// in I14Q18 and clamped to ±128 rad/s² before the pre-filter: on this
+/// drive's ripple at speed the clamp acts, the ledger counts it as a
+/// saturation in `rls.prefilter`, nothing wraps, and the fixed-point Θ stays
+/// with its twin (which clamps the same way).
 #[test]
-fn rls_wraps_on_hall_ripple_and_the_events_say_where() {
+fn rls_acceleration_spikes_are_clamped_and_counted() {
     let inputs = drive(4.0, 3000.0);
     let cal = calibration(PipelineKind::Kf5Rls);
     let fixed = run_fixed(
@@ -124,22 +127,30 @@ fn rls_wraps_on_hall_ripple_and_the_events_say_where() {
     )
     .unwrap();
     let events = fixed.cpu.events();
-    let first = events
-        .log()
-        .first()
-        .expect("the RLS input wraps on this drive");
+    let first = events.log().first().expect("the clamp acts on this drive");
     assert_eq!(fixed.cpu.ledger().block_name(first.block), "rls.prefilter");
-    assert_eq!(first.op, drivebench::cpu::Op::IqMpyI32);
-    assert_eq!(first.event, drivebench::q::Event::Wrap);
-    // before the first wrap the fixed-point Θ is the twin's to 0.1 %
+    assert_eq!(first.op, drivebench::cpu::Op::IqSat);
+    assert_eq!(first.event, drivebench::q::Event::Saturate);
+    assert!(
+        events
+            .log()
+            .iter()
+            .all(|e| e.event != drivebench::q::Event::Wrap),
+        "{:?}",
+        events.log()
+    );
     let twin = run_twin(&cal, PipelineKind::Kf5Rls, &inputs).unwrap();
     let j = fixed.trace.field("rls_theta").unwrap();
-    let k = first.frame as usize;
-    let (a, b) = (
-        fixed.trace.column(j).nth(k - 1).unwrap() as f64 / 8388608.0,
-        twin.column(j).nth(k - 1).unwrap(),
+    let worst = fixed
+        .trace
+        .column(j)
+        .zip(twin.column(j))
+        .map(|(a, b)| (a as f64 / 8388608.0 - b).abs() / b.abs().max(1e-9))
+        .fold(0.0f64, f64::max);
+    assert!(
+        worst < 0.01,
+        "Θ differs from the twin by {worst} (relative)"
     );
-    assert!((a - b).abs() < 1e-3 * b, "Θ {a} against the twin's {b}");
 }
 
 #[test]
