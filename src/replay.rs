@@ -270,6 +270,7 @@ pub fn run_fixed(
     budget: Budget,
 ) -> Result<FixedRun, LoadError> {
     let mut cpu = Cpu::new(costs);
+    cpu.ledger_mut().reserve_frames(inputs.frames.len());
     let scheduler = Scheduler::new(budget);
     let trace = run(
         &mut cpu,

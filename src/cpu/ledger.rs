@@ -15,7 +15,7 @@ const BLOCK_MASK: usize = MAX_BLOCKS - 1;
 /// A registered firmware block (`kf5.predict`, `rls.update`, ...). Block 0 is
 /// `(unattributed)`: cycles charged outside any block.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct BlockId(u16);
+pub struct BlockId(u32);
 
 impl BlockId {
     /// Cycles charged outside any block.
@@ -121,10 +121,10 @@ impl Ledger {
 
     pub(crate) fn add_block(&mut self, name: &str) -> BlockId {
         if let Some(i) = self.names.iter().position(|n| n == name) {
-            return BlockId(i as u16);
+            return BlockId(i as u32);
         }
         assert!(self.names.len() < MAX_BLOCKS, "at most {MAX_BLOCKS} blocks");
-        let id = BlockId(self.names.len() as u16);
+        let id = BlockId(self.names.len() as u32);
         self.names.push(name.to_string());
         self.frames.worst_by_block.push(0);
         id
@@ -233,6 +233,14 @@ impl Ledger {
         summary
     }
 
+    /// Makes room for `frames` more frames' totals, so keeping the history
+    /// does not reallocate during a run.
+    pub fn reserve_frames(&mut self, frames: usize) {
+        if let Some(h) = &mut self.history {
+            h.reserve(frames);
+        }
+    }
+
     /// Stops keeping every frame's total (for long runs that need only the
     /// statistics).
     pub fn forget_history(&mut self) {
@@ -255,7 +263,7 @@ impl Ledger {
             .iter()
             .zip(self.blocks.iter())
             .enumerate()
-            .map(|(i, (n, s))| (BlockId(i as u16), n.as_str(), s))
+            .map(|(i, (n, s))| (BlockId(i as u32), n.as_str(), s))
     }
 
     /// Frame statistics of the run so far.
