@@ -32,19 +32,22 @@ mod tests {
     use crate::cpu::{CostTable, Cpu, Op};
     use crate::q::I14Q18;
 
-    fn q(x: f64) -> I14Q18 {
-        I14Q18::from_f64(x).unwrap()
+    /// A real value in I14Q18 (host-side test helper).
+    macro_rules! q {
+        ($x:expr) => {
+            I14Q18::from_f64($x).unwrap()
+        };
     }
 
     #[test]
     fn products_truncate_one_by_one_and_zeros_cost_nothing() {
         let costs = CostTable::shipped();
         let mut cpu = Cpu::new(&costs);
-        let m = [[q(0.5), I14Q18::ZERO, q(-2.0)], [I14Q18::ZERO; 3]];
-        let x = [q(3.0), q(100.0), I14Q18::from_raw(-1)];
+        let m = [[q!(0.5), I14Q18::ZERO, q!(-2.0)], [I14Q18::ZERO; 3]];
+        let x = [q!(3.0), q!(100.0), I14Q18::from_raw(-1)];
         let y = mat_vec(&mut cpu, &m, &x);
         // 0.5·3 = 1.5 exactly; −2 × (−1 LSB) = +2 LSB
-        assert_eq!(y[0].raw(), q(1.5).raw() + 2);
+        assert_eq!(y[0].raw(), q!(1.5).raw() + 2);
         assert_eq!(y[1], I14Q18::ZERO);
         // two multiplies and one add, nothing for the zero row
         let expected = 2 * costs.cycles(Op::IqMpy) + costs.cycles(Op::Add);

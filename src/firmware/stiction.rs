@@ -79,28 +79,31 @@ mod tests {
     use crate::cpu::{CostTable, Cpu};
     use crate::q::I14Q18;
 
-    fn q(x: f64) -> I14Q18 {
-        I14Q18::from_f64(x).unwrap()
+    /// A real value in I14Q18 (host-side test helper).
+    macro_rules! q {
+        ($x:expr) => {
+            I14Q18::from_f64($x).unwrap()
+        };
     }
 
     #[test]
     fn levels_and_signs_follow_6_18() {
         let mut cpu = Cpu::new(&CostTable::shipped());
         let c = StictionConstants {
-            stationary_per_kg: q(0.2953),
-            moving_per_kg: q(0.7 * 0.2953),
-            standstill_rpm: q(1.0),
+            stationary_per_kg: q!(0.2953),
+            moving_per_kg: q!(0.7 * 0.2953),
+            standstill_rpm: q!(1.0),
         };
         let s = Stiction::<Cpu>::for_mass(&mut cpu, &c, crate::q::I16Q16::from_f64(482.5).unwrap());
         assert!((s.stationary.to_f64() - 142.48).abs() < 0.01, "{s:?}");
         assert!((s.moving.to_f64() - 0.7 * 142.48).abs() < 0.01, "{s:?}");
         // standstill, small push: balanced exactly (resisting force = push)
-        assert_eq!(s.input(&mut cpu, q(50.0), q(0.0)), q(50.0));
-        assert_eq!(s.input(&mut cpu, q(-50.0), q(0.5)), q(-50.0));
+        assert_eq!(s.input(&mut cpu, q!(50.0), q!(0.0)), q!(50.0));
+        assert_eq!(s.input(&mut cpu, q!(-50.0), q!(0.5)), q!(-50.0));
         // standstill, big push: clamped to the stationary level
-        assert_eq!(s.input(&mut cpu, q(1000.0), q(0.0)), s.stationary);
+        assert_eq!(s.input(&mut cpu, q!(1000.0), q!(0.0)), s.stationary);
         // moving: opposes the velocity whatever the torque
-        assert_eq!(s.input(&mut cpu, q(1000.0), q(300.0)), s.moving);
-        assert_eq!(s.input(&mut cpu, q(1000.0), q(-300.0)), cpu.neg(s.moving));
+        assert_eq!(s.input(&mut cpu, q!(1000.0), q!(300.0)), s.moving);
+        assert_eq!(s.input(&mut cpu, q!(1000.0), q!(-300.0)), cpu.neg(s.moving));
     }
 }
