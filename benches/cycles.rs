@@ -104,7 +104,11 @@ fn plant_step(c: &mut Criterion) {
         b.iter(|| {
             for _ in 0..8 {
                 k += 1;
-                let demand = if (k / 4000) % 2 == 0 { 25.0 } else { -25.0 };
+                let demand = if (k / 4000).is_multiple_of(2) {
+                    25.0
+                } else {
+                    -25.0
+                };
                 std::hint::black_box(plant.step(demand, false));
             }
         })
