@@ -25,7 +25,11 @@ fn corpus_entry(name: &str) {
         .collect();
     assert!(!cases.is_empty(), "{name} is not in golden/manifest.toml");
     let gate = Gate {
-        tolerances: Tolerances::load(&corpus.tolerances_path()).unwrap_or_default(),
+        tolerances: if corpus.tolerances_path().exists() {
+            Tolerances::load(&corpus.tolerances_path()).unwrap()
+        } else {
+            Tolerances::default()
+        },
         costs: CostTable::shipped(),
         budget: Budget::THESIS,
         budget_gate: false,
