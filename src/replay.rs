@@ -95,8 +95,7 @@ impl DriveInputs {
         hall_rpm: &[f64],
         hall_fresh: &[bool],
     ) -> Result<DriveInputs, InputError> {
-        const TORQUE: &str = "/drive/torque_demand";
-        const HALL: &str = "/sensors/hall";
+        use crate::recording::schema::{HALL, TORQUE_DEMAND as TORQUE};
         let (&t0, &t_end) = match (torque_times.first(), torque_times.last()) {
             (Some(a), Some(b)) => (a, b),
             _ => return Err(InputError::Empty { channel: TORQUE }),

@@ -3,7 +3,7 @@
 //! a fixed-point replay with its twin separates quantisation error from a
 //! change of algorithm. Host side only.
 
-use crate::cpu::{Arith, BlockId, Op};
+use crate::cpu::Arith;
 
 /// f64 arithmetic behind the firmware's [`Arith`] interface: the format of a
 /// number is only a label; nothing is charged or counted.
@@ -87,18 +87,5 @@ impl Arith for Float {
     #[inline(always)]
     fn wrapping_sub<const Q: u32>(&mut self, a: f64, b: f64) -> f64 {
         a - b
-    }
-    #[inline(always)]
-    fn branch(&mut self, taken: bool) -> bool {
-        taken
-    }
-    #[inline(always)]
-    fn charge(&mut self, _op: Op) {}
-    fn register_block(&mut self, _name: &str) -> BlockId {
-        BlockId::UNATTRIBUTED
-    }
-    #[inline(always)]
-    fn block<R>(&mut self, _id: BlockId, f: impl FnOnce(&mut Self) -> R) -> R {
-        f(self)
     }
 }

@@ -73,14 +73,26 @@ pub trait Arith {
     fn wrapping_add<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
     /// Modular difference of two wrapping positions.
     fn wrapping_sub<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> Self::Num<Q>;
+    // Cost accounting: the defaults are for arithmetics that keep none (the
+    // plain integers, the f64 twin); the emulated CPU overrides them.
+
     /// A conditional branch: charges it and returns `taken`.
-    fn branch(&mut self, taken: bool) -> bool;
+    #[inline(always)]
+    fn branch(&mut self, taken: bool) -> bool {
+        taken
+    }
     /// Charges an operation with no value (load, store, compare, call ...).
-    fn charge(&mut self, op: Op);
+    #[inline(always)]
+    fn charge(&mut self, _op: Op) {}
     /// Registers a named block (set-up only).
-    fn register_block(&mut self, name: &str) -> BlockId;
+    fn register_block(&mut self, _name: &str) -> BlockId {
+        BlockId::UNATTRIBUTED
+    }
     /// Runs `f` as block `id`.
-    fn block<R>(&mut self, id: BlockId, f: impl FnOnce(&mut Self) -> R) -> R;
+    #[inline(always)]
+    fn block<R>(&mut self, _id: BlockId, f: impl FnOnce(&mut Self) -> R) -> R {
+        f(self)
+    }
     /// Runs one task's work (the CPU accounts its cycles to the task).
     #[inline(always)]
     fn task(&mut self, _task: Task, f: impl FnOnce(&mut Self)) {
@@ -305,18 +317,5 @@ impl Arith for Plain {
     #[inline(always)]
     fn wrapping_sub<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
         a.wrapping_sub(b)
-    }
-    #[inline(always)]
-    fn branch(&mut self, taken: bool) -> bool {
-        taken
-    }
-    #[inline(always)]
-    fn charge(&mut self, _op: Op) {}
-    fn register_block(&mut self, _name: &str) -> BlockId {
-        BlockId::UNATTRIBUTED
-    }
-    #[inline(always)]
-    fn block<R>(&mut self, _id: BlockId, f: impl FnOnce(&mut Self) -> R) -> R {
-        f(self)
     }
 }
