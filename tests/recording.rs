@@ -228,6 +228,15 @@ fn timestamps_are_checked_per_channel() {
 /// Writes an MCAP by hand with the given torque-demand schema name and
 /// message payloads (plus a valid Hall channel).
 fn hand_made(schema_name: &str, payloads: &[&str]) -> Vec<u8> {
+    hand_made_with_hall(
+        schema_name,
+        payloads,
+        r#"{"speed_rpm":0.0,"edges":0,"position_edges":0}"#,
+    )
+}
+
+/// [`hand_made`] with the Hall message at t = 0 given too.
+fn hand_made_with_hall(schema_name: &str, payloads: &[&str], hall: &str) -> Vec<u8> {
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .compression_threads(0)
@@ -264,7 +273,7 @@ fn hand_made(schema_name: &str, payloads: &[&str]) -> Vec<u8> {
         log_time: 0,
         publish_time: 0,
     };
-    w.write_to_known_channel(&h, br#"{"speed_rpm":0.0,"edges":0,"position_edges":0}"#)
+    w.write_to_known_channel(&h, hall.as_bytes())
         .expect("message");
     w.finish().expect("finish");
     w.into_inner().into_inner()
@@ -284,11 +293,12 @@ fn unknown_schemas_and_bad_values_are_rejected() {
     );
     for (payload, what) in [
         (r#"{"torque_nm":NaN}"#, "not valid JSON"),
-        (r#"{"torque_nm":null}"#, "not a finite number"),
+        (r#"{"torque_nm":null}"#, "to be a finite number"),
         (r#"{"torque_nm":1e999}"#, "JSON"),
-        (r#"{"torque_nm":"1.0"}"#, "not a finite number"),
-        (r#"{"torq":1.0}"#, "field torque_nm missing"),
-        (r#"[1.0]"#, "not a JSON object"),
+        (r#"{"torque_nm":"1.0"}"#, "to be a finite number"),
+        (r#"{"torq":1.0}"#, "field `torq` the schema does not list"),
+        (r#"{}"#, "field torque_nm missing"),
+        (r#"[1.0]"#, "expected a JSON object"),
     ] {
         let e = err_of(&hand_made(
             "drivebench.TorqueDemand",
@@ -297,6 +307,247 @@ fn unknown_schemas_and_bad_values_are_rejected() {
         assert!(
             e.contains("/drive/torque_demand") && e.contains("t = 0.001000") && e.contains(what),
             "{payload}: {e}"
+        );
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Integrity: the strict reader (src/recording/mcap_reader.rs).
+
+/// The top-level records of an MCAP file: (opcode, offset of the opcode,
+/// offset past the record).
+fn top_records(b: &[u8]) -> Vec<(u8, usize, usize)> {
+    let mut out = Vec::new();
+    let mut at = 8;
+    while at + 9 <= b.len() - 8 {
+        let len = u64::from_le_bytes(b[at + 1..at + 9].try_into().unwrap()) as usize;
+        out.push((b[at], at, at + 9 + len));
+        at += 9 + len;
+    }
+    out
+}
+
+fn find(b: &[u8], opcode: u8) -> (usize, usize) {
+    top_records(b)
+        .into_iter()
+        .find(|r| r.0 == opcode)
+        .map(|r| (r.1, r.2))
+        .expect("record present")
+}
+
+/// Recomputes the data-section CRC (DataEnd) and the summary CRC (Footer)
+/// after an edit, so that the edit reaches the checks behind them.
+fn refresh_crcs(b: &mut [u8]) {
+    let footer = b.len() - 8 - 29;
+    let start = u64::from_le_bytes(b[footer + 9..footer + 17].try_into().unwrap()) as usize;
+    let data_end = start - 13; // DataEnd closes the data section
+    let crc = crc32fast::hash(&b[..data_end]);
+    b[data_end + 9..data_end + 13].copy_from_slice(&crc.to_le_bytes());
+    let crc = crc32fast::hash(&b[start..footer + 25]);
+    b[footer + 25..footer + 29].copy_from_slice(&crc.to_le_bytes());
+}
+
+fn put_u64(b: &mut [u8], at: usize, v: u64) {
+    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
+}
+
+/// A small recording with metadata, as drivebench writes it.
+fn small_bytes() -> Vec<u8> {
+    let mut r = minimal(
+        &(0..21).map(|k| k * 1_000_000).collect::<Vec<_>>(),
+        &(0..5).map(|k| k * 5_000_000).collect::<Vec<_>>(),
+    );
+    let mut m = BTreeMap::new();
+    m.insert("kind".to_string(), "test".to_string());
+    r.metadata.insert("drivebench.run".to_string(), m);
+    to_mcap_bytes(&r, Path::new("x")).expect("writes")
+}
+
+#[test]
+fn every_single_bit_flip_is_refused() {
+    let good = small_bytes();
+    from_mcap_bytes(&good, Path::new("x")).expect("the original reads");
+    let mut accepted = Vec::new();
+    for bit in 0..good.len() * 8 {
+        let mut b = good.clone();
+        b[bit / 8] ^= 1 << (bit % 8);
+        if from_mcap_bytes(&b, Path::new("bad.mcap")).is_ok() {
+            accepted.push(bit);
+        }
+    }
+    assert!(
+        accepted.is_empty(),
+        "{} of {} single-bit flips were accepted, first at bit {:?}",
+        accepted.len(),
+        good.len() * 8,
+        accepted.first()
+    );
+}
+
+#[test]
+fn every_crc_is_checked_and_named() {
+    let good = small_bytes();
+    // the data-section CRC
+    let (data_end, _) = find(&good, 0x0F);
+    let mut b = good.clone();
+    b[data_end + 9] ^= 1;
+    let e = err_of(&b);
+    assert!(
+        e.contains("bad.mcap")
+            && e.contains(&format!("DataEnd at byte {data_end}"))
+            && e.contains("CRC mismatch"),
+        "{e}"
+    );
+    // the summary CRC
+    let mut b = good.clone();
+    let footer = b.len() - 8 - 29;
+    b[footer + 25] ^= 1;
+    let e = err_of(&b);
+    assert!(
+        e.contains(&format!("Footer at byte {footer}")) && e.contains("summary CRC mismatch"),
+        "{e}"
+    );
+    // a chunk's CRC, with the outer CRCs made to agree with the edit
+    let (chunk, _) = find(&good, 0x06);
+    let mut b = good.clone();
+    b[chunk + 9 + 24] ^= 1; // the chunk's uncompressed CRC
+    refresh_crcs(&mut b);
+    let e = err_of(&b);
+    assert!(
+        e.contains(&format!("Chunk at byte {chunk}")) && e.contains("CRC mismatch"),
+        "{e}"
+    );
+    // a CRC written as 0 (not computed) is not accepted either
+    let mut b = good.clone();
+    b[chunk + 9 + 24..chunk + 9 + 28].fill(0);
+    refresh_crcs(&mut b);
+    let e = err_of(&b);
+    assert!(e.contains("CRC is 0"), "{e}");
+}
+
+#[test]
+fn lengths_and_offsets_are_bounded_before_allocating() {
+    let good = small_bytes();
+    let (chunk, _) = find(&good, 0x06);
+    // a record length near u64::MAX
+    let mut b = good.clone();
+    put_u64(&mut b, chunk + 1, u64::MAX - 3);
+    refresh_crcs(&mut b);
+    let e = err_of(&b);
+    assert!(
+        e.contains(&format!("byte {chunk}")) && e.contains("runs past the end"),
+        "{e}"
+    );
+    // a chunk that claims a huge uncompressed size
+    let mut b = good.clone();
+    put_u64(&mut b, chunk + 9 + 16, 1 << 40);
+    refresh_crcs(&mut b);
+    let e = err_of(&b);
+    assert!(
+        e.contains(&format!("Chunk at byte {chunk}")) && e.contains("limit"),
+        "{e}"
+    );
+    // a chunk that claims more than it decompresses to
+    let mut b = good.clone();
+    let size = u64::from_le_bytes(b[chunk + 25..chunk + 33].try_into().unwrap());
+    put_u64(&mut b, chunk + 9 + 16, size + 1);
+    refresh_crcs(&mut b);
+    let e = err_of(&b);
+    assert!(e.contains(&format!("Chunk at byte {chunk}")), "{e}");
+    // a metadata index pointing past the end of the file
+    let mut b = good.clone();
+    let (ix, _) = find(&b, 0x0D);
+    put_u64(&mut b, ix + 9, 1 << 50);
+    refresh_crcs(&mut b);
+    let e = err_of(&b);
+    assert!(e.contains(&format!("MetadataIndex at byte {ix}")), "{e}");
+    // a summary start past the footer
+    let mut b = good.clone();
+    let footer = b.len() - 8 - 29;
+    put_u64(&mut b, footer + 9, u64::MAX);
+    let e = err_of(&b);
+    assert!(e.contains("summary start") && e.contains("outside"), "{e}");
+}
+
+#[test]
+fn truncation_at_every_record_boundary_is_refused() {
+    let good = small_bytes();
+    let mut cuts: Vec<usize> = top_records(&good).iter().flat_map(|r| [r.1, r.2]).collect();
+    cuts.extend([0, 7, 8, good.len() - 8, good.len() - 1]);
+    for cut in cuts.into_iter().filter(|&c| c < good.len()) {
+        let e = err_of(&good[..cut]);
+        assert!(e.contains("bad.mcap"), "cut at {cut}: {e}");
+    }
+}
+
+#[test]
+fn timestamps_far_apart_do_not_wrap() {
+    let r = minimal(&[0, i64::MAX - 1], &[0]);
+    let e = err_of(&to_mcap_bytes(&r, Path::new("x")).expect("writes"));
+    assert!(
+        e.contains("/drive/torque_demand") && e.contains("gap of"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_channel_that_starts_late_is_named() {
+    let r = minimal(
+        &(0..11).map(|k| k * 1_000_000).collect::<Vec<_>>(),
+        &[1_000_000_000_000, 1_000_005_000_000],
+    );
+    let e = err_of(&to_mcap_bytes(&r, Path::new("x")).expect("writes"));
+    assert!(
+        e.contains("/sensors/hall")
+            && e.contains("starts late: 1000.000 s after /drive/torque_demand"),
+        "{e}"
+    );
+    let r = minimal(
+        &[0, 1_000_000, 2_000_000],
+        &(0..5).map(|k| k * 5_000_000).collect::<Vec<_>>(),
+    );
+    let e = err_of(&to_mcap_bytes(&r, Path::new("x")).expect("writes"));
+    assert!(
+        e.contains("/drive/torque_demand") && e.contains("ends early"),
+        "{e}"
+    );
+}
+
+#[test]
+fn counts_are_integers_in_range_and_keys_are_unique() {
+    for (hall, what) in [
+        (
+            r#"{"speed_rpm":0.0,"edges":-1,"position_edges":0}"#,
+            "edges is -1, outside 0..=",
+        ),
+        (
+            r#"{"speed_rpm":0.0,"edges":1.5,"position_edges":0}"#,
+            "to be an integer",
+        ),
+        (
+            r#"{"speed_rpm":0.0,"edges":2,"edges":3,"position_edges":0}"#,
+            "duplicate key `edges`",
+        ),
+        (
+            r#"{"speed_rpm":0.0,"speed_rpm":1.0,"edges":2,"position_edges":0}"#,
+            "duplicate key `speed_rpm`",
+        ),
+        (
+            r#"{"speed_rpm":0.0,"edges":18446744073709551616,"position_edges":0}"#,
+            "to be an integer",
+        ),
+    ] {
+        let e = err_of(&hand_made_with_hall(
+            "drivebench.TorqueDemand",
+            &[r#"{"torque_nm":1.0}"#],
+            hall,
+        ));
+        assert!(
+            e.contains("bad.mcap")
+                && e.contains("/sensors/hall")
+                && e.contains("t = 0.000000")
+                && e.contains(what),
+            "{hall}: {e}"
         );
     }
 }

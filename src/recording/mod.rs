@@ -8,7 +8,9 @@
 //! The reader validates everything it reads and names file, channel and
 //! time in its errors; replay reads recordings through it.
 
+pub mod mcap_reader;
 mod mcap_writer;
+pub mod message;
 pub mod schema;
 
 use std::collections::BTreeMap;
@@ -24,8 +26,8 @@ pub use schema::{ChannelSpec, CHANNELS};
 pub enum FieldKind {
     /// A number written with a fixed number of decimals (its resolution).
     Number { decimals: u8 },
-    /// An integer.
-    Integer,
+    /// An integer within `min..=max` (the reader refuses others).
+    Integer { min: i64, max: i64 },
     /// true/false, held as 1.0/0.0.
     Bool,
 }
@@ -61,7 +63,7 @@ impl FieldKind {
                 let s = POW10[decimals.min(9) as usize];
                 round(v * s) / s
             }
-            FieldKind::Integer => round(v),
+            FieldKind::Integer { .. } => round(v),
             FieldKind::Bool => {
                 if v != 0.0 {
                     1.0
@@ -315,7 +317,7 @@ impl JsonEncoder {
             key.append(buf);
             match f.kind {
                 FieldKind::Number { decimals } => push_fixed(buf, f.kind, decimals, v),
-                FieldKind::Integer => {
+                FieldKind::Integer { .. } => {
                     let mut b = itoa::Buffer::new();
                     buf.extend_from_slice(b.format(round(v) as i64).as_bytes());
                 }
@@ -526,28 +528,67 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordingError> {
 
 /// Parses and validates MCAP bytes (`path` labels errors).
 ///
-/// Checks: the file is complete (magic, footer, summary with chunk index);
-/// every channel is a known drivebench topic with its JSON schema; the
-/// required channels are present; each message is a JSON object with every
-/// field of the right type and finite; per channel, times strictly increase
-/// (no duplicates, nothing backwards), the spacing matches the declared rate
-/// and has no gaps.
+/// The container is checked by [`mcap_reader`] (every CRC, every length and
+/// offset, the summary against the data); then: every channel is a known
+/// drivebench topic with its JSON schema; the required channels are
+/// present; each message decodes into its channel's fields
+/// ([`message::decode_row`]: no duplicate or unknown keys, finite numbers,
+/// counts as integers in range); per channel, times strictly increase, the
+/// spacing matches the declared rate with no gaps; and every channel spans
+/// the same time as the others.
 pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, RecordingError> {
-    let corrupt =
-        |e: mcap::McapError| RecordingError::new(path, format!("truncated or corrupt MCAP: {e}"));
-    let summary = mcap::read::Summary::read(bytes)
-        .map_err(corrupt)?
-        .ok_or_else(|| RecordingError::new(path, "MCAP file has no summary section (no index)"))?;
-    if summary.chunk_indexes.is_empty() {
-        return Err(RecordingError::new(path, "MCAP file has no chunk index"));
+    let container = |e: String| RecordingError::new(path, e);
+    let decl = mcap_reader::declarations(bytes).map_err(container)?;
+    let (mut channels, by_id) = known_channels(&decl, path)?;
+    let mut row = Vec::new();
+    let metadata_records = mcap_reader::read_messages(bytes, |msg| {
+        let &k = by_id.get(&msg.channel_id).ok_or_else(|| {
+            RecordingError::new(
+                path,
+                format!(
+                    "message on channel id {} not in the summary",
+                    msg.channel_id
+                ),
+            )
+        })?;
+        let c = &mut channels[k];
+        let t = i64::try_from(msg.log_time)
+            .map_err(|_| RecordingError::at(path, &c.topic, None, "time beyond i64 ns"))?;
+        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
+        message::decode_row(&c.fields, msg.data, &mut row).map_err(err)?;
+        if let Some(&last) = c.times_ns.last() {
+            spacing(last, t, c.period_ns).map_err(err)?;
+        }
+        c.times_ns.push(t);
+        c.values.extend_from_slice(&row);
+        Ok(())
+    })
+    .map_err(|e| match e {
+        mcap_reader::ReadError::Container(m) => container(m),
+        mcap_reader::ReadError::Caller(e) => e,
+    })?;
+    same_span(&channels, path)?;
+    let mut metadata = BTreeMap::new();
+    for (name, map) in metadata_records {
+        if metadata.insert(name.clone(), map).is_some() {
+            return Err(RecordingError::new(
+                path,
+                format!("metadata record `{name}` appears twice"),
+            ));
+        }
     }
-    // channels, in channel-id order (deterministic)
-    let mut chan_ids: Vec<u16> = summary.channels.keys().copied().collect();
-    chan_ids.sort_unstable();
+    Ok(Recording { channels, metadata })
+}
+
+/// The declared channels, each checked against the drivebench topic it
+/// names; returns them in channel-id order and the id → index map.
+fn known_channels(
+    decl: &mcap_reader::Declarations,
+    path: &Path,
+) -> Result<(Vec<Channel>, BTreeMap<u16, usize>), RecordingError> {
     let mut channels: Vec<Channel> = Vec::new();
     let mut by_id: BTreeMap<u16, usize> = BTreeMap::new();
-    for id in chan_ids {
-        let ch = &summary.channels[&id];
+    for (&id, ch) in &decl.channels {
         let topic = ch.topic.as_str();
         let spec = schema::spec(topic).ok_or_else(|| {
             RecordingError::at(
@@ -557,9 +598,9 @@ pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, Recording
                 "unknown channel (not a drivebench topic)",
             )
         })?;
-        let sch = ch
-            .schema
-            .as_ref()
+        let sch = decl
+            .schemas
+            .get(&ch.schema_id)
             .ok_or_else(|| RecordingError::at(path, topic, None, "channel has no schema"))?;
         if sch.name != spec.schema_name
             || sch.encoding != SCHEMA_ENCODING
@@ -575,7 +616,7 @@ pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, Recording
                 ),
             ));
         }
-        if sch.data.as_ref() != spec.json_schema().as_bytes() {
+        if sch.data != spec.json_schema().as_bytes() {
             return Err(RecordingError::at(
                 path,
                 topic,
@@ -622,89 +663,98 @@ pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, Recording
             ));
         }
     }
-    let stream = mcap::MessageStream::new(bytes).map_err(corrupt)?;
-    let mut row = Vec::new();
-    for msg in stream {
-        let msg = msg.map_err(corrupt)?;
-        let &k = by_id.get(&msg.channel.id).ok_or_else(|| {
-            RecordingError::new(
+    Ok((channels, by_id))
+}
+
+/// The step from one sample to the next must be one period: no duplicate,
+/// nothing backwards, no gap over 1.5 periods, no spacing below 0.9 (the
+/// arithmetic is in `i128`, so no timestamp can make it wrap).
+fn spacing(last: i64, t: i64, period_ns: i64) -> Result<(), String> {
+    if t == last {
+        return Err("duplicate timestamp".into());
+    }
+    if t < last {
+        return Err(format!(
+            "timestamp goes backwards (previous {:.6} s)",
+            last as f64 * 1e-9
+        ));
+    }
+    let dt = i128::from(t) - i128::from(last);
+    let period = i128::from(period_ns);
+    if dt * 2 > period * 3 {
+        return Err(format!(
+            "gap of {:.3} ms (period {:.3} ms)",
+            dt as f64 * 1e-6,
+            period_ns as f64 * 1e-6
+        ));
+    }
+    if dt * 10 < period * 9 {
+        return Err(format!(
+            "rate mismatch: spacing {:.3} ms, declared period {:.3} ms",
+            dt as f64 * 1e-6,
+            period_ns as f64 * 1e-6
+        ));
+    }
+    Ok(())
+}
+
+/// Every channel must cover the same span of time: each starts within one
+/// period of the earliest start and ends within one period of the latest
+/// end, the period being the slower of the two channels' (or the error says
+/// which starts late or ends early). A declared channel without messages is
+/// an error too.
+fn same_span(channels: &[Channel], path: &Path) -> Result<(), RecordingError> {
+    if let Some(c) = channels.iter().find(|c| c.is_empty()) {
+        return Err(RecordingError::at(
+            path,
+            &c.topic,
+            None,
+            "channel is declared but has no messages",
+        ));
+    }
+    let first = |c: &Channel| c.times_ns[0];
+    let last = |c: &Channel| *c.times_ns.last().expect("not empty");
+    let (Some(early), Some(late)) = (
+        channels.iter().min_by_key(|c| first(c)),
+        channels.iter().max_by_key(|c| last(c)),
+    ) else {
+        return Ok(());
+    };
+    let secs = |ns: i128| ns as f64 * 1e-9;
+    let slack = |a: &Channel, b: &Channel| a.period_ns.max(b.period_ns);
+    for c in channels {
+        let starts = i128::from(first(c)) - i128::from(first(early));
+        if starts > i128::from(slack(c, early)) {
+            return Err(RecordingError::at(
                 path,
+                &c.topic,
+                Some(first(c)),
                 format!(
-                    "message on channel id {} not in the summary",
-                    msg.channel.id
+                    "starts late: {:.3} s after {} (allowed: one period, {:.3} ms)",
+                    secs(starts),
+                    early.topic,
+                    slack(c, early) as f64 * 1e-6
                 ),
-            )
-        })?;
-        let c = &mut channels[k];
-        let t = i64::try_from(msg.log_time)
-            .map_err(|_| RecordingError::at(path, &c.topic, None, "time beyond i64 ns"))?;
-        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
-        let v: serde_json::Value = serde_json::from_slice(&msg.data)
-            .map_err(|e| err(format!("message is not valid JSON: {e}")))?;
-        let obj = v
-            .as_object()
-            .ok_or_else(|| err("message is not a JSON object".into()))?;
-        row.clear();
-        for f in &c.fields {
-            let x = obj
-                .get(&f.name)
-                .ok_or_else(|| err(format!("field {} missing", f.name)))?;
-            let val = match f.kind {
-                FieldKind::Bool => match x.as_bool() {
-                    Some(b) => f64::from(u8::from(b)),
-                    None => return Err(err(format!("field {} is {x}, not a boolean", f.name))),
-                },
-                _ => match x.as_f64() {
-                    Some(n) if n.is_finite() => n,
-                    _ => {
-                        return Err(err(format!(
-                            "field {} is {x}, not a finite number (NaN/Inf?)",
-                            f.name
-                        )))
-                    }
-                },
-            };
-            row.push(val);
+            ));
         }
-        if obj.len() != c.fields.len() {
-            return Err(err("message has fields the schema does not list".into()));
-        }
-        if let Some(&last) = c.times_ns.last() {
-            if t == last {
-                return Err(err("duplicate timestamp".into()));
-            }
-            if t < last {
-                return Err(err(format!(
-                    "timestamp goes backwards (previous {:.6} s)",
-                    last as f64 * 1e-9
-                )));
-            }
-            let dt = t - last;
-            if dt * 2 > c.period_ns * 3 {
-                return Err(err(format!(
-                    "gap of {:.3} ms (period {:.3} ms)",
-                    dt as f64 * 1e-6,
-                    c.period_ns as f64 * 1e-6
-                )));
-            }
-            if dt * 10 < c.period_ns * 9 {
-                return Err(err(format!(
-                    "rate mismatch: spacing {:.3} ms, declared period {:.3} ms",
-                    dt as f64 * 1e-6,
-                    c.period_ns as f64 * 1e-6
-                )));
-            }
-        }
-        c.times_ns.push(t);
-        c.values.extend_from_slice(&row);
     }
-    // metadata
-    let mut metadata = BTreeMap::new();
-    for idx in &summary.metadata_indexes {
-        let m = mcap::read::metadata(bytes, idx).map_err(corrupt)?;
-        metadata.insert(m.name, m.metadata);
+    for c in channels {
+        let ends = i128::from(last(late)) - i128::from(last(c));
+        if ends > i128::from(slack(c, late)) {
+            return Err(RecordingError::at(
+                path,
+                &c.topic,
+                Some(last(c)),
+                format!(
+                    "ends early: {:.3} s before {} (allowed: one period, {:.3} ms)",
+                    secs(ends),
+                    late.topic,
+                    slack(c, late) as f64 * 1e-6
+                ),
+            ));
+        }
     }
-    Ok(Recording { channels, metadata })
+    Ok(())
 }
 
 #[cfg(test)]
@@ -805,7 +855,7 @@ mod tests {
                     FieldKind::Number { decimals } => {
                         text.push_str(&reference(decimals, v));
                     }
-                    FieldKind::Integer => text.push_str(&format!("{}", v.round() as i64)),
+                    FieldKind::Integer { .. } => text.push_str(&format!("{}", v.round() as i64)),
                     FieldKind::Bool => text.push_str(if v != 0.0 { "true" } else { "false" }),
                 }
             }
@@ -837,8 +887,17 @@ mod tests {
             let mut c = Channel::from_spec(spec);
             let n = seconds * 1_000_000_000 / spec.period_ns;
             for i in 0..n {
-                let row: Vec<f64> = (0..c.fields.len())
-                    .map(|j| ((i * 7 + j as i64 * 13) % 1000) as f64 * 0.0137 - 3.0)
+                let row: Vec<f64> = c
+                    .fields
+                    .iter()
+                    .enumerate()
+                    .map(|(j, f)| {
+                        let v = ((i * 7 + j as i64 * 13) % 1000) as f64 * 0.0137 - 3.0;
+                        match f.kind {
+                            FieldKind::Integer { min, max } => v.clamp(min as f64, max as f64),
+                            _ => v,
+                        }
+                    })
                     .collect();
                 c.push(i * spec.period_ns, &row);
             }

@@ -38,11 +38,28 @@ const fn num(
         description,
     }
 }
+/// The largest integer an `f64` holds exactly: a signed count's range.
+const EXACT: i64 = 1 << 53;
+
+/// A signed integer field (a position count).
 const fn int(name: &'static str, unit: &'static str, description: &'static str) -> FieldSpec {
+    ranged(name, unit, -EXACT, EXACT, description)
+}
+
+/// An integer field within `min..=max` (a count is `0..`, a mode `0..=1`).
+/// The range is checked by the reader; the JSON Schema only says
+/// `integer`, so the schemas embedded in recordings stay as they were.
+const fn ranged(
+    name: &'static str,
+    unit: &'static str,
+    min: i64,
+    max: i64,
+    description: &'static str,
+) -> FieldSpec {
     FieldSpec {
         name,
         unit,
-        kind: FieldKind::Integer,
+        kind: FieldKind::Integer { min, max },
         description,
     }
 }
@@ -90,9 +107,11 @@ pub const CHANNELS: &[ChannelSpec] = &[
                 3,
                 "motor speed from Hall edge timing (24 edges/rev)",
             ),
-            int(
+            ranged(
                 "edges",
                 "edges",
+                0,
+                EXACT,
                 "edges seen in the 5 ms window; 0 means the speed is only a bound",
             ),
             int(
@@ -155,7 +174,7 @@ pub const CHANNELS: &[ChannelSpec] = &[
         schema_name: "drivebench.DriverInputs",
         period_ns: 10_000_000,
         fields: &[
-            int("mode", "", "0 speed mode, 1 torque mode"),
+            ranged("mode", "", 0, 1, "0 speed mode, 1 torque mode"),
             num(
                 "speed_demand_rpm",
                 "rpm",
@@ -272,7 +291,7 @@ impl ChannelSpec {
         for f in self.fields {
             let ty = match f.kind {
                 FieldKind::Number { .. } => "number",
-                FieldKind::Integer => "integer",
+                FieldKind::Integer { .. } => "integer",
                 FieldKind::Bool => "boolean",
             };
             let desc = if f.unit.is_empty() {

@@ -1,0 +1,1149 @@
+//! A strict MCAP reader: the container layer of [`super::from_mcap_bytes`].
+//!
+//! A gate must never replay a corrupted file, so this reader trusts nothing
+//! it reads (MCAP format: <https://mcap.dev/spec>):
+//!
+//! - every CRC is verified — each chunk's (of its uncompressed records), the
+//!   data section's (in `DataEnd`) and the summary's (in the `Footer`); a CRC
+//!   written as 0 ("not computed") is refused, since an unchecked file could
+//!   carry any corruption;
+//! - every length and offset is bounded by the bytes around it before
+//!   anything is allocated, and decompressed chunks are bounded both per
+//!   chunk ([`MAX_CHUNK_BYTES`]) and in total (a multiple of the file size),
+//!   so no input can make the reader allocate more than its size justifies;
+//! - the summary (schemas, channels, statistics, chunk indexes, metadata
+//!   indexes, summary offsets) and the message indexes are cross-checked
+//!   against the data section, so an index can never disagree with what was
+//!   replayed.
+//!
+//! Errors name the record and its byte offset; the caller adds the file.
+//! Chunks are decompressed one at a time into one buffer with one zstd
+//! context for the whole file.
+
+use std::collections::BTreeMap;
+
+/// The MCAP magic, at both ends of the file.
+pub const MAGIC: &[u8; 8] = &[0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n'];
+
+/// The largest chunk (uncompressed) the reader accepts. drivebench writes
+/// chunks of about 4 MiB; stock writers default to 768 KiB–4 MiB.
+pub const MAX_CHUNK_BYTES: u64 = 64 << 20;
+
+/// The decompressed records of a file may not exceed this multiple of the
+/// file's size (or [`MIN_BUDGET`] for a tiny file), so a file can never make
+/// the reader allocate more than its size justifies. The shipped corpus
+/// compresses about 4.4×.
+pub const MAX_EXPANSION: u64 = 64;
+
+/// The decompression budget of a file smaller than `MIN_BUDGET / MAX_EXPANSION`.
+pub const MIN_BUDGET: u64 = 1 << 20;
+
+mod op {
+    pub const HEADER: u8 = 0x01;
+    pub const FOOTER: u8 = 0x02;
+    pub const SCHEMA: u8 = 0x03;
+    pub const CHANNEL: u8 = 0x04;
+    pub const MESSAGE: u8 = 0x05;
+    pub const CHUNK: u8 = 0x06;
+    pub const MESSAGE_INDEX: u8 = 0x07;
+    pub const CHUNK_INDEX: u8 = 0x08;
+    pub const ATTACHMENT: u8 = 0x09;
+    pub const ATTACHMENT_INDEX: u8 = 0x0A;
+    pub const STATISTICS: u8 = 0x0B;
+    pub const METADATA: u8 = 0x0C;
+    pub const METADATA_INDEX: u8 = 0x0D;
+    pub const SUMMARY_OFFSET: u8 = 0x0E;
+    pub const DATA_END: u8 = 0x0F;
+}
+
+/// The record's name, for messages.
+fn record_name(opcode: u8) -> String {
+    let name = match opcode {
+        op::HEADER => "Header",
+        op::FOOTER => "Footer",
+        op::SCHEMA => "Schema",
+        op::CHANNEL => "Channel",
+        op::MESSAGE => "Message",
+        op::CHUNK => "Chunk",
+        op::MESSAGE_INDEX => "MessageIndex",
+        op::CHUNK_INDEX => "ChunkIndex",
+        op::ATTACHMENT => "Attachment",
+        op::ATTACHMENT_INDEX => "AttachmentIndex",
+        op::STATISTICS => "Statistics",
+        op::METADATA => "Metadata",
+        op::METADATA_INDEX => "MetadataIndex",
+        op::SUMMARY_OFFSET => "SummaryOffset",
+        op::DATA_END => "DataEnd",
+        _ => return format!("unknown record (opcode 0x{opcode:02x})"),
+    };
+    name.to_string()
+}
+
+/// A schema record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SchemaRecord {
+    pub id: u16,
+    pub name: String,
+    pub encoding: String,
+    pub data: Vec<u8>,
+}
+
+/// A channel record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelRecord {
+    pub id: u16,
+    pub schema_id: u16,
+    pub topic: String,
+    pub message_encoding: String,
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// The schemas and channels a file declares, and its metadata records,
+/// taken from the (CRC-checked) summary; the data section must declare the
+/// same before its messages.
+#[derive(Debug, Default)]
+pub struct Declarations {
+    pub schemas: BTreeMap<u16, SchemaRecord>,
+    pub channels: BTreeMap<u16, ChannelRecord>,
+}
+
+/// One message, borrowed from the chunk being read.
+#[derive(Debug, Clone, Copy)]
+pub struct Message<'a> {
+    pub channel_id: u16,
+    pub log_time: u64,
+    pub data: &'a [u8],
+}
+
+/// What a reader's callback may fail with: a container fault (a string
+/// naming record and offset) or the caller's own error, passed through.
+#[derive(Debug)]
+pub enum ReadError<E> {
+    Container(String),
+    Caller(E),
+}
+
+impl<E> From<String> for ReadError<E> {
+    fn from(s: String) -> Self {
+        ReadError::Container(s)
+    }
+}
+
+/// A bounded little-endian cursor over one record's body. Every read checks
+/// the bytes left, so a length field can never reach past its record.
+struct Body<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+    /// File offset of the record (for messages) and its name.
+    offset: u64,
+    record: u8,
+}
+
+impl<'a> Body<'a> {
+    fn new(bytes: &'a [u8], offset: u64, record: u8) -> Self {
+        Body {
+            bytes,
+            pos: 0,
+            offset,
+            record,
+        }
+    }
+
+    fn fault(&self, what: &str) -> String {
+        format!(
+            "{} at byte {}: {what} (corrupt)",
+            record_name(self.record),
+            self.offset
+        )
+    }
+
+    fn take(&mut self, n: u64, what: &str) -> Result<&'a [u8], String> {
+        let left = (self.bytes.len() - self.pos) as u64;
+        if n > left {
+            return Err(self.fault(&format!(
+                "{what} needs {n} bytes, the record has {left} left"
+            )));
+        }
+        let n = n as usize;
+        let s = &self.bytes[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(s)
+    }
+
+    fn u8(&mut self, what: &str) -> Result<u8, String> {
+        Ok(self.take(1, what)?[0])
+    }
+    fn u16(&mut self, what: &str) -> Result<u16, String> {
+        let b = self.take(2, what)?;
+        Ok(u16::from_le_bytes([b[0], b[1]]))
+    }
+    fn u32(&mut self, what: &str) -> Result<u32, String> {
+        let b = self.take(4, what)?;
+        Ok(u32::from_le_bytes(b.try_into().expect("4 bytes")))
+    }
+    fn u64(&mut self, what: &str) -> Result<u64, String> {
+        let b = self.take(8, what)?;
+        Ok(u64::from_le_bytes(b.try_into().expect("8 bytes")))
+    }
+    fn bytes32(&mut self, what: &str) -> Result<&'a [u8], String> {
+        let n = self.u32(what)?;
+        self.take(u64::from(n), what)
+    }
+    fn string(&mut self, what: &str) -> Result<String, String> {
+        let b = self.bytes32(what)?;
+        std::str::from_utf8(b)
+            .map(str::to_string)
+            .map_err(|_| self.fault(&format!("{what} is not UTF-8")))
+    }
+    /// A `map<string, string>`; a repeated key is refused.
+    fn string_map(&mut self, what: &str) -> Result<BTreeMap<String, String>, String> {
+        let b = self.bytes32(what)?;
+        let mut inner = Body::new(b, self.offset, self.record);
+        let mut m = BTreeMap::new();
+        while !inner.at_end() {
+            let k = inner.string(what)?;
+            let v = inner.string(what)?;
+            if m.insert(k.clone(), v).is_some() {
+                return Err(self.fault(&format!("{what} repeats the key `{k}`")));
+            }
+        }
+        Ok(m)
+    }
+    /// A `map<u16, u64>`; a repeated key is refused.
+    fn id_map(&mut self, what: &str) -> Result<BTreeMap<u16, u64>, String> {
+        let b = self.bytes32(what)?;
+        if b.len() % 10 != 0 {
+            return Err(self.fault(&format!("{what} is {} bytes, not pairs", b.len())));
+        }
+        let mut m = BTreeMap::new();
+        for pair in b.chunks_exact(10) {
+            let k = u16::from_le_bytes([pair[0], pair[1]]);
+            let v = u64::from_le_bytes(pair[2..].try_into().expect("8 bytes"));
+            if m.insert(k, v).is_some() {
+                return Err(self.fault(&format!("{what} repeats channel id {k}")));
+            }
+        }
+        Ok(m)
+    }
+    fn at_end(&self) -> bool {
+        self.pos == self.bytes.len()
+    }
+    /// The record must have been read to its end (no trailing bytes that
+    /// a reader would silently skip).
+    fn end(self) -> Result<(), String> {
+        if self.at_end() {
+            Ok(())
+        } else {
+            Err(self.fault(&format!(
+                "{} unread bytes at the end of the record",
+                self.bytes.len() - self.pos
+            )))
+        }
+    }
+}
+
+/// One record of a record stream: opcode, body, and the file offset of its
+/// opcode.
+struct Record<'a> {
+    opcode: u8,
+    body: &'a [u8],
+    offset: u64,
+}
+
+/// Splits a byte range into records, bounding every length by the range.
+struct Records<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+    /// File offset of `bytes[0]`.
+    base: u64,
+    /// What the range is, for messages.
+    what: &'static str,
+}
+
+impl<'a> Records<'a> {
+    fn new(bytes: &'a [u8], base: u64, what: &'static str) -> Self {
+        Records {
+            bytes,
+            pos: 0,
+            base,
+            what,
+        }
+    }
+
+    fn offset(&self) -> u64 {
+        self.base + self.pos as u64
+    }
+
+    fn next_record(&mut self) -> Result<Option<Record<'a>>, String> {
+        let left = self.bytes.len() - self.pos;
+        if left == 0 {
+            return Ok(None);
+        }
+        let offset = self.offset();
+        if left < 9 {
+            return Err(format!(
+                "{} at byte {offset}: {left} bytes left, too few for a record header (truncated or corrupt)",
+                self.what
+            ));
+        }
+        let opcode = self.bytes[self.pos];
+        let len = u64::from_le_bytes(
+            self.bytes[self.pos + 1..self.pos + 9]
+                .try_into()
+                .expect("8 bytes"),
+        );
+        let room = (left - 9) as u64;
+        if len > room {
+            return Err(format!(
+                "{} at byte {offset} ({}): length {len} runs past the end of the {} ({room} bytes left) (truncated or corrupt)",
+                self.what,
+                record_name(opcode),
+                self.what
+            ));
+        }
+        let start = self.pos + 9;
+        let body = &self.bytes[start..start + len as usize];
+        self.pos = start + len as usize;
+        Ok(Some(Record {
+            opcode,
+            body,
+            offset,
+        }))
+    }
+}
+
+fn parse_schema(r: &Record) -> Result<SchemaRecord, String> {
+    let mut b = Body::new(r.body, r.offset, r.opcode);
+    let s = SchemaRecord {
+        id: b.u16("id")?,
+        name: b.string("name")?,
+        encoding: b.string("encoding")?,
+        data: b.bytes32("data")?.to_vec(),
+    };
+    b.end()?;
+    if s.id == 0 {
+        return Err(format!(
+            "Schema at byte {}: id 0 is reserved (corrupt)",
+            r.offset
+        ));
+    }
+    Ok(s)
+}
+
+fn parse_channel(r: &Record) -> Result<ChannelRecord, String> {
+    let mut b = Body::new(r.body, r.offset, r.opcode);
+    let c = ChannelRecord {
+        id: b.u16("id")?,
+        schema_id: b.u16("schema id")?,
+        topic: b.string("topic")?,
+        message_encoding: b.string("message encoding")?,
+        metadata: b.string_map("metadata")?,
+    };
+    b.end()?;
+    Ok(c)
+}
+
+fn parse_message<'a>(r: &Record<'a>) -> Result<Message<'a>, String> {
+    let mut b = Body::new(r.body, r.offset, r.opcode);
+    let channel_id = b.u16("channel id")?;
+    let _sequence = b.u32("sequence")?;
+    let log_time = b.u64("log time")?;
+    let _publish_time = b.u64("publish time")?;
+    let data = &r.body[b.pos..];
+    Ok(Message {
+        channel_id,
+        log_time,
+        data,
+    })
+}
+
+/// A chunk index as read from the summary.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct ChunkIndex {
+    start: u64,
+    end: u64,
+    chunk_start_offset: u64,
+    chunk_length: u64,
+    message_index_offsets: BTreeMap<u16, u64>,
+    message_index_length: u64,
+    compression: String,
+    compressed_size: u64,
+    uncompressed_size: u64,
+}
+
+fn parse_chunk_index(r: &Record) -> Result<ChunkIndex, String> {
+    let mut b = Body::new(r.body, r.offset, r.opcode);
+    let c = ChunkIndex {
+        start: b.u64("message start time")?,
+        end: b.u64("message end time")?,
+        chunk_start_offset: b.u64("chunk start offset")?,
+        chunk_length: b.u64("chunk length")?,
+        message_index_offsets: b.id_map("message index offsets")?,
+        message_index_length: b.u64("message index length")?,
+        compression: b.string("compression")?,
+        compressed_size: b.u64("compressed size")?,
+        uncompressed_size: b.u64("uncompressed size")?,
+    };
+    b.end()?;
+    Ok(c)
+}
+
+#[derive(Debug, PartialEq, Eq, Default)]
+struct Statistics {
+    message_count: u64,
+    schema_count: u16,
+    channel_count: u32,
+    attachment_count: u32,
+    metadata_count: u32,
+    chunk_count: u32,
+    message_start_time: u64,
+    message_end_time: u64,
+    channel_message_counts: BTreeMap<u16, u64>,
+}
+
+fn parse_statistics(r: &Record) -> Result<Statistics, String> {
+    let mut b = Body::new(r.body, r.offset, r.opcode);
+    let s = Statistics {
+        message_count: b.u64("message count")?,
+        schema_count: b.u16("schema count")?,
+        channel_count: b.u32("channel count")?,
+        attachment_count: b.u32("attachment count")?,
+        metadata_count: b.u32("metadata count")?,
+        chunk_count: b.u32("chunk count")?,
+        message_start_time: b.u64("message start time")?,
+        message_end_time: b.u64("message end time")?,
+        channel_message_counts: b.id_map("channel message counts")?,
+    };
+    b.end()?;
+    Ok(s)
+}
+
+/// What the summary section says about the data section.
+#[derive(Default)]
+struct Summary {
+    decl: Declarations,
+    statistics: Option<(u64, Statistics)>,
+    chunk_indexes: Vec<(u64, ChunkIndex)>,
+    /// (index record offset, metadata offset, metadata length, name)
+    metadata_indexes: Vec<(u64, u64, u64, String)>,
+    attachment_indexes: u64,
+}
+
+/// The footer: where the summary and its offsets start, and the summary
+/// CRC. Returns (summary_start, summary_offset_start, footer offset).
+fn footer(bytes: &[u8]) -> Result<(u64, u64, usize), String> {
+    const FOOTER_LEN: usize = 1 + 8 + 20;
+    let n = bytes.len();
+    if n < 8 || &bytes[..8] != MAGIC {
+        return Err(format!(
+            "not an MCAP file: {n} bytes, no MCAP magic at the start"
+        ));
+    }
+    if n < 8 + FOOTER_LEN + 8 || &bytes[n - 8..] != MAGIC {
+        return Err(format!(
+            "truncated MCAP file: {n} bytes, no closing magic (an interrupted write?)"
+        ));
+    }
+    let at = n - 8 - FOOTER_LEN;
+    let mut rec = Records::new(&bytes[at..n - 8], at as u64, "Footer");
+    let r = rec.next_record()?.expect("29 bytes are there");
+    if r.opcode != op::FOOTER || r.body.len() != 20 {
+        return Err(format!(
+            "truncated MCAP file: no Footer record before the closing magic (byte {at})"
+        ));
+    }
+    let mut b = Body::new(r.body, r.offset, r.opcode);
+    let summary_start = b.u64("summary start")?;
+    let summary_offset_start = b.u64("summary offset start")?;
+    let crc = b.u32("summary CRC")?;
+    let at64 = at as u64;
+    if summary_start == 0 {
+        return Err(format!(
+            "Footer at byte {at}: the file has no summary section (no index); rewrite it with a writer that emits one (e.g. `mcap recover`)"
+        ));
+    }
+    if summary_start < 8 || summary_start > at64 {
+        return Err(format!(
+            "Footer at byte {at}: summary start {summary_start} is outside the file's records (8..{at}) (corrupt)"
+        ));
+    }
+    if summary_offset_start != 0
+        && (summary_offset_start < summary_start || summary_offset_start > at64)
+    {
+        return Err(format!(
+            "Footer at byte {at}: summary offset start {summary_offset_start} is outside the summary ({summary_start}..{at}) (corrupt)"
+        ));
+    }
+    if crc == 0 {
+        return Err(format!(
+            "Footer at byte {at}: summary CRC is 0 (not computed): drivebench only reads files whose every CRC can be checked"
+        ));
+    }
+    // The CRC covers the summary up to and including summary_offset_start.
+    let covered = &bytes[summary_start as usize..at + 1 + 8 + 16];
+    let computed = crc32fast::hash(covered);
+    if computed != crc {
+        return Err(format!(
+            "Footer at byte {at}: summary CRC mismatch (stored 0x{crc:08x}, computed 0x{computed:08x}): the summary section (bytes {summary_start}..{at}) is corrupt"
+        ));
+    }
+    Ok((summary_start, summary_offset_start, at))
+}
+
+fn read_summary(
+    bytes: &[u8],
+    start: u64,
+    offsets_start: u64,
+    end: usize,
+) -> Result<Summary, String> {
+    let records_end = if offsets_start == 0 {
+        end
+    } else {
+        offsets_start as usize
+    };
+    let mut s = Summary::default();
+    let mut groups: Vec<(u8, u64, u64)> = Vec::new(); // (opcode, first offset, end offset)
+    let mut recs = Records::new(
+        &bytes[start as usize..records_end],
+        start,
+        "summary section",
+    );
+    while let Some(r) = recs.next_record()? {
+        match groups.last_mut() {
+            Some(g) if g.0 == r.opcode => g.2 = recs.offset(),
+            _ => groups.push((r.opcode, r.offset, recs.offset())),
+        }
+        match r.opcode {
+            op::SCHEMA => {
+                let sch = parse_schema(&r)?;
+                if s.decl.schemas.insert(sch.id, sch).is_some() {
+                    return Err(format!(
+                        "Schema at byte {}: a second schema with the same id in the summary (corrupt)",
+                        r.offset
+                    ));
+                }
+            }
+            op::CHANNEL => {
+                let c = parse_channel(&r)?;
+                if s.decl.channels.insert(c.id, c).is_some() {
+                    return Err(format!(
+                        "Channel at byte {}: a second channel with the same id in the summary (corrupt)",
+                        r.offset
+                    ));
+                }
+            }
+            op::STATISTICS => {
+                if s.statistics.is_some() {
+                    return Err(format!(
+                        "Statistics at byte {}: a second Statistics record (corrupt)",
+                        r.offset
+                    ));
+                }
+                s.statistics = Some((r.offset, parse_statistics(&r)?));
+            }
+            op::CHUNK_INDEX => s.chunk_indexes.push((r.offset, parse_chunk_index(&r)?)),
+            op::METADATA_INDEX => {
+                let mut b = Body::new(r.body, r.offset, r.opcode);
+                let offset = b.u64("offset")?;
+                let length = b.u64("length")?;
+                let name = b.string("name")?;
+                b.end()?;
+                s.metadata_indexes.push((r.offset, offset, length, name));
+            }
+            op::ATTACHMENT_INDEX => s.attachment_indexes += 1,
+            other => {
+                return Err(format!(
+                    "{} at byte {}: not a summary record (corrupt)",
+                    record_name(other),
+                    r.offset
+                ))
+            }
+        }
+    }
+    if offsets_start != 0 {
+        let mut recs = Records::new(
+            &bytes[offsets_start as usize..end],
+            offsets_start,
+            "summary offset section",
+        );
+        let mut listed = Vec::new();
+        while let Some(r) = recs.next_record()? {
+            if r.opcode != op::SUMMARY_OFFSET {
+                return Err(format!(
+                    "{} at byte {}: only SummaryOffset records belong in the summary offset section (corrupt)",
+                    record_name(r.opcode),
+                    r.offset
+                ));
+            }
+            let mut b = Body::new(r.body, r.offset, r.opcode);
+            let g = (
+                b.u8("group opcode")?,
+                b.u64("group start")?,
+                b.u64("group length")?,
+            );
+            b.end()?;
+            let matches = groups
+                .iter()
+                .any(|&(opc, a, z)| opc == g.0 && a == g.1 && z.checked_sub(a) == Some(g.2));
+            if !matches {
+                return Err(format!(
+                    "SummaryOffset at byte {}: group {} at byte {} ({} bytes) is not a group of the summary (corrupt)",
+                    r.offset,
+                    record_name(g.0),
+                    g.1,
+                    g.2
+                ));
+            }
+            listed.push(g.0);
+        }
+        if let Some(g) = groups.iter().find(|g| !listed.contains(&g.0)) {
+            return Err(format!(
+                "summary section: the {} group at byte {} has no SummaryOffset (corrupt)",
+                record_name(g.0),
+                g.1
+            ));
+        }
+    }
+    Ok(s)
+}
+
+/// What the data section held, to cross-check the summary against.
+#[derive(Default)]
+struct Seen {
+    schemas: BTreeMap<u16, SchemaRecord>,
+    channels: BTreeMap<u16, ChannelRecord>,
+    chunks: Vec<ChunkIndex>,
+    metadata: Vec<(u64, u64, String)>,
+    message_counts: BTreeMap<u16, u64>,
+    bounds: Option<(u64, u64)>,
+    attachments: u64,
+}
+
+impl Seen {
+    /// A schema or channel seen again must be identical.
+    fn schema(&mut self, s: SchemaRecord, offset: u64) -> Result<(), String> {
+        match self.schemas.get(&s.id) {
+            Some(old) if *old != s => Err(format!(
+                "Schema at byte {offset}: id {} redefined differently (corrupt)",
+                s.id
+            )),
+            Some(_) => Ok(()),
+            None => {
+                self.schemas.insert(s.id, s);
+                Ok(())
+            }
+        }
+    }
+    fn channel(&mut self, c: ChannelRecord, offset: u64) -> Result<(), String> {
+        if c.schema_id != 0 && !self.schemas.contains_key(&c.schema_id) {
+            return Err(format!(
+                "Channel at byte {offset}: channel {} ({}) names schema {}, not defined before it (corrupt)",
+                c.id, c.topic, c.schema_id
+            ));
+        }
+        match self.channels.get(&c.id) {
+            Some(old) if *old != c => Err(format!(
+                "Channel at byte {offset}: id {} redefined differently (corrupt)",
+                c.id
+            )),
+            Some(_) => Ok(()),
+            None => {
+                self.channels.insert(c.id, c);
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The file's declarations from its summary, checked before any message:
+/// the caller validates them (known topics, schemas) and then reads the
+/// messages with [`read_messages`].
+pub fn declarations(bytes: &[u8]) -> Result<Declarations, String> {
+    let (start, offsets_start, end) = footer(bytes)?;
+    Ok(read_summary(bytes, start, offsets_start, end)?.decl)
+}
+
+/// The metadata records of the file, in file order (name, key → value).
+pub type MetadataRecords = Vec<(String, BTreeMap<String, String>)>;
+
+/// Verifies the whole file and hands every message to `on_message` in
+/// file order. Returns the metadata records. Nothing reaches the callback
+/// before the data-section CRC has been verified; a chunk's messages
+/// reach it only after that chunk's CRC has been.
+pub fn read_messages<E>(
+    bytes: &[u8],
+    mut on_message: impl FnMut(Message) -> Result<(), E>,
+) -> Result<MetadataRecords, ReadError<E>> {
+    let (summary_start, offsets_start, footer_at) = footer(bytes)?;
+    let summary = read_summary(bytes, summary_start, offsets_start, footer_at)?;
+    let data = &bytes[..summary_start as usize];
+    // The data section ends with DataEnd, whose CRC covers everything
+    // before it.
+    let data_end_at = data
+        .len()
+        .checked_sub(13)
+        .filter(|&a| a >= 8)
+        .ok_or_else(|| {
+            format!(
+                "data section: {} bytes, too short for a DataEnd record (corrupt)",
+                data.len()
+            )
+        })?;
+    if data[data_end_at] != op::DATA_END
+        || data[data_end_at + 1..data_end_at + 9] != 4u64.to_le_bytes()
+    {
+        return Err(format!(
+            "data section: no DataEnd record just before the summary (byte {data_end_at}) (truncated or corrupt)"
+        )
+        .into());
+    }
+    let stored = u32::from_le_bytes(data[data_end_at + 9..].try_into().expect("4 bytes"));
+    if stored == 0 {
+        return Err(format!(
+            "DataEnd at byte {data_end_at}: data section CRC is 0 (not computed): drivebench only reads files whose every CRC can be checked"
+        )
+        .into());
+    }
+    let computed = crc32fast::hash(&data[..data_end_at]);
+    if computed != stored {
+        return Err(format!(
+            "DataEnd at byte {data_end_at}: data section CRC mismatch (stored 0x{stored:08x}, computed 0x{computed:08x}): bytes 0..{data_end_at} are corrupt"
+        )
+        .into());
+    }
+
+    let budget = MIN_BUDGET.max((bytes.len() as u64).saturating_mul(MAX_EXPANSION));
+    let mut inflated = 0u64;
+    let mut seen = Seen::default();
+    let mut metadata = Vec::new();
+    let mut zstd: Option<zstd::bulk::Decompressor<'static>> = None;
+    let mut chunk_buf: Vec<u8> = Vec::new();
+    let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
+    let mut first = true;
+    let mut owed: Option<OwedIndexes> = None;
+    while let Some(r) = recs.next_record()? {
+        if first {
+            if r.opcode != op::HEADER {
+                return Err(format!(
+                    "{} at byte 8: the file must begin with a Header record (corrupt)",
+                    record_name(r.opcode)
+                )
+                .into());
+            }
+            let mut b = Body::new(r.body, r.offset, r.opcode);
+            b.string("profile")?;
+            b.string("library")?;
+            b.end()?;
+            first = false;
+            continue;
+        }
+        if r.opcode != op::MESSAGE_INDEX {
+            if let Some(o) = owed.take() {
+                check_indexes_complete(&o)?;
+            }
+        }
+        match r.opcode {
+            op::HEADER => {
+                return Err(
+                    format!("Header at byte {}: a second Header (corrupt)", r.offset).into(),
+                )
+            }
+            op::SCHEMA => seen.schema(parse_schema(&r)?, r.offset)?,
+            op::CHANNEL => seen.channel(parse_channel(&r)?, r.offset)?,
+            op::MESSAGE => {
+                let m = parse_message(&r)?;
+                note_message(&mut seen, &m, r.offset)?;
+                on_message(m).map_err(ReadError::Caller)?;
+            }
+            op::CHUNK => {
+                let (index, per_channel) = read_chunk(
+                    &r,
+                    &mut seen,
+                    &mut zstd,
+                    &mut chunk_buf,
+                    &mut inflated,
+                    budget,
+                    &mut on_message,
+                )?;
+                seen.chunks.push(index);
+                owed = Some(OwedIndexes {
+                    chunk_at: r.offset,
+                    channels: per_channel,
+                    indexed: 0,
+                });
+            }
+            op::MESSAGE_INDEX => {
+                let Some(o) = owed.as_mut() else {
+                    return Err(format!(
+                        "MessageIndex at byte {}: not after a chunk (corrupt)",
+                        r.offset
+                    )
+                    .into());
+                };
+                check_message_index(&r, o.chunk_at, &mut o.channels)?;
+                o.indexed += 1;
+                let chunk = seen.chunks.last_mut().expect("owed after a chunk");
+                chunk
+                    .message_index_offsets
+                    .insert(channel_of(&r)?, r.offset);
+                chunk.message_index_length += r.body.len() as u64 + 9;
+            }
+            op::METADATA => {
+                let mut b = Body::new(r.body, r.offset, r.opcode);
+                let name = b.string("name")?;
+                let map = b.string_map("metadata")?;
+                b.end()?;
+                seen.metadata
+                    .push((r.offset, r.body.len() as u64 + 9, name.clone()));
+                metadata.push((name, map));
+            }
+            op::ATTACHMENT => seen.attachments += 1,
+            other => {
+                return Err(format!(
+                    "{} at byte {}: not a data-section record (corrupt)",
+                    record_name(other),
+                    r.offset
+                )
+                .into())
+            }
+        }
+    }
+    if first {
+        return Err("data section: no Header record (corrupt)"
+            .to_string()
+            .into());
+    }
+    if let Some(o) = owed.take() {
+        check_indexes_complete(&o)?;
+    }
+    cross_check(&summary, &seen)?;
+    Ok(metadata)
+}
+
+fn channel_of(r: &Record) -> Result<u16, String> {
+    Body::new(r.body, r.offset, r.opcode).u16("channel id")
+}
+
+/// Counts a message against the declarations seen so far.
+fn note_message(seen: &mut Seen, m: &Message, offset: u64) -> Result<(), String> {
+    if !seen.channels.contains_key(&m.channel_id) {
+        return Err(format!(
+            "Message at byte {offset}: channel id {} is not defined before it (corrupt)",
+            m.channel_id
+        ));
+    }
+    *seen.message_counts.entry(m.channel_id).or_default() += 1;
+    seen.bounds = Some(match seen.bounds {
+        None => (m.log_time, m.log_time),
+        Some((a, b)) => (a.min(m.log_time), b.max(m.log_time)),
+    });
+    Ok(())
+}
+
+/// Decompresses, verifies and walks one chunk; returns its index as read
+/// and the message index entries it owes.
+#[allow(clippy::type_complexity)]
+fn read_chunk<E>(
+    r: &Record,
+    seen: &mut Seen,
+    zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
+    buf: &mut Vec<u8>,
+    inflated: &mut u64,
+    budget: u64,
+    on_message: &mut impl FnMut(Message) -> Result<(), E>,
+) -> Result<(ChunkIndex, BTreeMap<u16, Vec<(u64, u64)>>), ReadError<E>> {
+    let mut b = Body::new(r.body, r.offset, r.opcode);
+    let start = b.u64("message start time")?;
+    let end = b.u64("message end time")?;
+    let size = b.u64("uncompressed size")?;
+    let crc = b.u32("uncompressed CRC")?;
+    let compression = b.string("compression")?;
+    let len = b.u64("records length")?;
+    let packed = b.take(len, "records")?;
+    b.end()?;
+    let at = r.offset;
+    if size > MAX_CHUNK_BYTES {
+        return Err(format!(
+            "Chunk at byte {at}: uncompressed size {size} bytes is over the {MAX_CHUNK_BYTES}-byte limit (corrupt, or rewrite with smaller chunks)"
+        )
+        .into());
+    }
+    *inflated += size;
+    if *inflated > budget {
+        return Err(format!(
+            "Chunk at byte {at}: the chunks claim {inflated} bytes uncompressed, over {budget} bytes ({MAX_EXPANSION}× the file's size, at least {MIN_BUDGET}) (corrupt)"
+        )
+        .into());
+    }
+    if crc == 0 {
+        return Err(format!(
+            "Chunk at byte {at}: CRC is 0 (not computed): drivebench only reads files whose every CRC can be checked"
+        )
+        .into());
+    }
+    let records: &[u8] = match compression.as_str() {
+        "" => {
+            if len != size {
+                return Err(format!(
+                    "Chunk at byte {at}: uncompressed chunk holds {len} bytes, its header says {size} (corrupt)"
+                )
+                .into());
+            }
+            packed
+        }
+        "zstd" => {
+            let z = match zstd {
+                Some(z) => z,
+                None => zstd.insert(zstd::bulk::Decompressor::new().map_err(|e| {
+                    format!("Chunk at byte {at}: cannot start zstd: {e}")
+                })?),
+            };
+            buf.clear();
+            buf.reserve(size as usize);
+            let n = z.decompress_to_buffer(packed, buf).map_err(|e| {
+                format!(
+                    "Chunk at byte {at}: zstd data does not decompress to its declared {size} bytes: {e} (corrupt)"
+                )
+            })?;
+            if n as u64 != size {
+                return Err(format!(
+                    "Chunk at byte {at}: decompresses to {n} bytes, its header says {size} (corrupt)"
+                )
+                .into());
+            }
+            buf
+        }
+        "lz4" => {
+            return Err(format!(
+                "Chunk at byte {at}: lz4 chunks are not supported; recompress with `mcap compress --compression zstd`"
+            )
+            .into())
+        }
+        other => {
+            return Err(format!(
+                "Chunk at byte {at}: unknown compression `{other}` (corrupt)"
+            )
+            .into())
+        }
+    };
+    let computed = crc32fast::hash(records);
+    if computed != crc {
+        return Err(format!(
+            "Chunk at byte {at}: CRC mismatch (stored 0x{crc:08x}, computed 0x{computed:08x} over its {size} uncompressed bytes): the chunk is corrupt"
+        )
+        .into());
+    }
+    let mut per_channel: BTreeMap<u16, Vec<(u64, u64)>> = BTreeMap::new();
+    let mut bounds: Option<(u64, u64)> = None;
+    let mut inner = Records::new(records, 0, "chunk");
+    while let Some(m) = inner
+        .next_record()
+        .map_err(|e| format!("Chunk at byte {at}: {e}"))?
+    {
+        let inside =
+            |e: String| format!("Chunk at byte {at}: {e} (offset {} in the chunk)", m.offset);
+        match m.opcode {
+            op::SCHEMA => seen.schema(parse_schema(&m).map_err(inside)?, at)?,
+            op::CHANNEL => seen.channel(parse_channel(&m).map_err(inside)?, at)?,
+            op::MESSAGE => {
+                let msg = parse_message(&m).map_err(inside)?;
+                note_message(seen, &msg, at)?;
+                per_channel
+                    .entry(msg.channel_id)
+                    .or_default()
+                    .push((msg.log_time, m.offset));
+                bounds = Some(match bounds {
+                    None => (msg.log_time, msg.log_time),
+                    Some((a, z)) => (a.min(msg.log_time), z.max(msg.log_time)),
+                });
+                on_message(msg).map_err(ReadError::Caller)?;
+            }
+            other => {
+                return Err(format!(
+                    "Chunk at byte {at}: {} at offset {} does not belong in a chunk (corrupt)",
+                    record_name(other),
+                    m.offset
+                )
+                .into())
+            }
+        }
+    }
+    let (t0, t1) = bounds.unwrap_or((0, 0));
+    if (t0, t1) != (start, end) {
+        return Err(format!(
+            "Chunk at byte {at}: header says messages from {start} to {end} ns, they run from {t0} to {t1} (corrupt)"
+        )
+        .into());
+    }
+    let index = ChunkIndex {
+        start,
+        end,
+        chunk_start_offset: at,
+        chunk_length: r.body.len() as u64 + 9,
+        message_index_offsets: BTreeMap::new(),
+        message_index_length: 0,
+        compression,
+        compressed_size: len,
+        uncompressed_size: size,
+    };
+    Ok((index, per_channel))
+}
+
+/// A message index must list exactly the messages its chunk holds on its
+/// channel, in order.
+fn check_message_index(
+    r: &Record,
+    chunk_at: u64,
+    owed: &mut BTreeMap<u16, Vec<(u64, u64)>>,
+) -> Result<(), String> {
+    let mut b = Body::new(r.body, r.offset, r.opcode);
+    let channel = b.u16("channel id")?;
+    let entries = b.bytes32("records")?;
+    b.end()?;
+    let expected = owed.remove(&channel).unwrap_or_default();
+    let listed: Vec<(u64, u64)> = if entries.len() % 16 == 0 {
+        entries
+            .chunks_exact(16)
+            .map(|e| {
+                (
+                    u64::from_le_bytes(e[..8].try_into().expect("8")),
+                    u64::from_le_bytes(e[8..].try_into().expect("8")),
+                )
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    if listed.is_empty() || listed != expected {
+        return Err(format!(
+            "MessageIndex at byte {}: its {} entries for channel {channel} do not match the times and offsets of that channel's {} messages in the chunk at byte {chunk_at} (corrupt)",
+            r.offset,
+            entries.len() / 16,
+            expected.len()
+        ));
+    }
+    Ok(())
+}
+
+/// After a chunk's message indexes: either every channel of the chunk was
+/// indexed, or none was (a writer may omit message indexes). `owed` holds
+/// the channels whose index did not follow, `indexed` how many did.
+fn check_indexes_complete(owed: &OwedIndexes) -> Result<(), String> {
+    match owed.channels.keys().next() {
+        Some(id) if owed.indexed > 0 => Err(format!(
+            "Chunk at byte {}: channel {id} has messages in it but no MessageIndex after it, while other channels have one (corrupt)",
+            owed.chunk_at
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// The message index entries a chunk owes: channel → [(time, offset)].
+struct OwedIndexes {
+    chunk_at: u64,
+    channels: BTreeMap<u16, Vec<(u64, u64)>>,
+    indexed: usize,
+}
+
+/// The summary must describe the data section exactly.
+fn cross_check(s: &Summary, seen: &Seen) -> Result<(), String> {
+    for (id, sch) in &s.decl.schemas {
+        if seen.schemas.get(id) != Some(sch) {
+            return Err(format!(
+                "summary section: schema {id} (`{}`) differs from the data section's (corrupt)",
+                sch.name
+            ));
+        }
+    }
+    for (id, c) in &s.decl.channels {
+        if seen.channels.get(id) != Some(c) {
+            return Err(format!(
+                "summary section: channel {id} ({}) differs from the data section's (corrupt)",
+                c.topic
+            ));
+        }
+    }
+    if let Some(id) = seen
+        .channels
+        .keys()
+        .find(|id| !s.decl.channels.contains_key(id))
+    {
+        return Err(format!(
+            "summary section: channel {id} of the data section is missing from the summary (corrupt)"
+        ));
+    }
+    if let Some((at, st)) = &s.statistics {
+        let counts: BTreeMap<u16, u64> = seen
+            .message_counts
+            .iter()
+            .filter(|(_, &n)| n > 0)
+            .map(|(&k, &n)| (k, n))
+            .collect();
+        let (t0, t1) = seen.bounds.unwrap_or((0, 0));
+        let expected = Statistics {
+            message_count: counts.values().sum(),
+            schema_count: u16::try_from(seen.schemas.len()).unwrap_or(u16::MAX),
+            channel_count: seen.channels.len() as u32,
+            attachment_count: seen.attachments as u32,
+            metadata_count: seen.metadata.len() as u32,
+            chunk_count: seen.chunks.len() as u32,
+            message_start_time: t0,
+            message_end_time: t1,
+            channel_message_counts: counts,
+        };
+        if *st != expected {
+            return Err(format!(
+                "Statistics at byte {at}: the counts or times ({} messages, {} chunks, {}..{} ns) differ from the data section ({} messages, {} chunks, {}..{} ns) (corrupt)",
+                st.message_count,
+                st.chunk_count,
+                st.message_start_time,
+                st.message_end_time,
+                expected.message_count,
+                expected.chunk_count,
+                t0,
+                t1
+            ));
+        }
+    }
+    if s.chunk_indexes.len() != seen.chunks.len() {
+        return Err(format!(
+            "summary section: {} chunk indexes for {} chunks (corrupt)",
+            s.chunk_indexes.len(),
+            seen.chunks.len()
+        ));
+    }
+    for ((at, ix), chunk) in s.chunk_indexes.iter().zip(&seen.chunks) {
+        let mut ours = chunk.clone();
+        if ix.message_index_offsets.is_empty() && ix.message_index_length == 0 {
+            ours.message_index_offsets.clear();
+            ours.message_index_length = 0;
+        }
+        if *ix != ours {
+            return Err(format!(
+                "ChunkIndex at byte {at}: does not describe the chunk at byte {} (offsets, sizes, times or message indexes differ) (corrupt)",
+                chunk.chunk_start_offset
+            ));
+        }
+    }
+    if s.metadata_indexes.len() != seen.metadata.len() {
+        return Err(format!(
+            "summary section: {} metadata indexes for {} metadata records (corrupt)",
+            s.metadata_indexes.len(),
+            seen.metadata.len()
+        ));
+    }
+    for ((at, offset, length, name), (o, l, n)) in s.metadata_indexes.iter().zip(&seen.metadata) {
+        if (offset, length, name) != (o, l, n) {
+            return Err(format!(
+                "MetadataIndex at byte {at}: points at byte {offset} ({length} bytes, `{name}`), the metadata record is at byte {o} ({l} bytes, `{n}`) (corrupt)"
+            ));
+        }
+    }
+    if s.attachment_indexes != seen.attachments {
+        return Err(format!(
+            "summary section: {} attachment indexes for {} attachments (corrupt)",
+            s.attachment_indexes, seen.attachments
+        ));
+    }
+    Ok(())
+}
