@@ -12,6 +12,7 @@ use crate::corpus::{Case, Corpus};
 use crate::cpu::{Budget, CostTable};
 use crate::design::calibration::Calibration;
 use crate::golden::compare::{compare, Drift, Tolerances};
+use crate::golden::header_check::{self, Class};
 use crate::golden::trace_file;
 use crate::session::{self, GateRun};
 
@@ -37,9 +38,26 @@ pub enum Verdict {
         budget: Option<BudgetVerdict>,
     },
     /// The case could not be checked: bad input (`golden: false`), or a
-    /// golden trace that is missing, corrupt or of another frame layout
-    /// (`golden: true`: what `bless` is for).
-    Error { message: String, golden: bool },
+    /// golden trace that is missing, corrupt or stale (`golden: true`: what
+    /// `bless` is for). `recording_changed`: the input problem is that the
+    /// recording is not the one the golden was made from.
+    Error {
+        message: String,
+        golden: bool,
+        #[serde(skip_serializing_if = "std::ops::Not::not")]
+        recording_changed: bool,
+    },
+}
+
+impl Verdict {
+    /// A golden trace that is missing, corrupt or stale.
+    fn golden_error(message: String) -> Verdict {
+        Verdict::Error {
+            message,
+            golden: true,
+            recording_changed: false,
+        }
+    }
 }
 
 /// One case's report.
@@ -135,58 +153,50 @@ fn budget_verdict(run: &GateRun, gate: &Gate) -> BudgetVerdict {
     }
 }
 
-fn judge(golden_file: &Path, run: &GateRun, gate: &Gate) -> Verdict {
+/// Judges a replay against its golden trace: the header field by field
+/// (`header_check`), then every state of every tick (`compare`).
+/// `recording_file` is the recording replayed.
+fn judge(golden_file: &Path, recording_file: &Path, run: &GateRun, gate: &Gate) -> Verdict {
+    let recording = &run.header.recording;
     if !golden_file.exists() {
-        return Verdict::Error {
-            golden: true,
-            message: format!(
-                "{}: no golden trace yet: review the replay and run `drivebench bless {} --accept`",
-                golden_file.display(),
-                run.header.recording
-            ),
-        };
+        return Verdict::golden_error(format!(
+            "{}: no golden trace yet: review the replay and run `drivebench bless {recording} --accept`",
+            golden_file.display(),
+        ));
     }
     let golden = match trace_file::read(golden_file) {
         Ok(g) => g,
-        Err(e) => {
-            return Verdict::Error {
-                golden: true,
-                message: e.to_string(),
-            }
-        }
+        Err(e) => return Verdict::golden_error(e.to_string()),
     };
-    if golden.header.pipeline != run.header.pipeline {
+    let mismatches = header_check::mismatches(&golden.header, &run.header);
+    let messages = |class: Class| -> Vec<String> {
+        mismatches
+            .iter()
+            .filter(|m| m.class == class)
+            .map(|m| m.message(golden_file, recording_file, recording))
+            .collect()
+    };
+    // a changed recording explains every other difference: say only that
+    let input = messages(Class::Input);
+    if !input.is_empty() {
         return Verdict::Error {
-            golden: true,
-            message: format!(
-                "{}: written for pipeline {}, not {}: run `drivebench bless {} --accept` after review",
-                golden_file.display(),
-                golden.header.pipeline,
-                run.header.pipeline,
-                run.header.recording
-            ),
+            message: input.join(ERROR_SEPARATOR),
+            golden: false,
+            recording_changed: true,
         };
     }
-    let drift = compare(
+    let stale = messages(Class::Golden);
+    if !stale.is_empty() {
+        return Verdict::golden_error(stale.join(ERROR_SEPARATOR));
+    }
+    let mut drift = compare(
         &golden,
         &run.header,
         &run.fixed.trace.values,
         &gate.tolerances,
         1e-3,
     );
-    if !drift.schema.is_empty() {
-        // a golden of another frame layout cannot be compared state by state
-        return Verdict::Error {
-            golden: true,
-            message: format!(
-                "{}: written by another version of the {} frame ({}): review the replay and run `drivebench bless {} --accept`",
-                golden_file.display(),
-                run.header.pipeline,
-                drift.schema.join("; "),
-                run.header.recording
-            ),
-        };
-    }
+    drift.header = messages(Class::Drift);
     let budget = gate.budget_gate.then(|| budget_verdict(run, gate));
     let over = budget.as_ref().is_some_and(|b| b.over);
     if drift.is_clean() && !over {
@@ -201,6 +211,9 @@ fn judge(golden_file: &Path, run: &GateRun, gate: &Gate) -> Verdict {
         }
     }
 }
+
+/// Between the messages of one case's error, so each starts a line.
+const ERROR_SEPARATOR: &str = "\n       ";
 
 /// The cases grouped by recording, each recording once, in first-seen order.
 fn by_recording(cases: &[Case]) -> Vec<(String, Vec<usize>)> {
@@ -229,8 +242,14 @@ pub fn check(corpus: &Corpus, cases: &[Case], gate: &Gate, jobs: usize) -> Vec<C
                     Err(message) => Verdict::Error {
                         message,
                         golden: false,
+                        recording_changed: false,
                     },
-                    Ok(run) => judge(&corpus.trace_path(case), &run, gate),
+                    Ok(run) => judge(
+                        &corpus.trace_path(case),
+                        &corpus.recording_path(&case.recording),
+                        &run,
+                        gate,
+                    ),
                 };
                 (
                     i,

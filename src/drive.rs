@@ -12,6 +12,12 @@ use crate::summary::{Measured, Truth};
 /// channel and time where it applies.
 #[derive(Debug, thiserror::Error)]
 pub enum DriveError {
+    #[error("{file}: cannot read: {source}")]
+    Read {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
     #[error(transparent)]
     Recording(#[from] RecordingError),
     #[error("{file}: {message}")]
@@ -35,6 +41,8 @@ pub struct Conversions {
 #[derive(Debug, Clone)]
 pub struct Drive {
     pub recording: Recording,
+    /// The content hash of the file's bytes (`session::recording_hash`).
+    pub recording_hash: String,
     pub inputs: DriveInputs,
     pub truth: Option<Truth>,
     pub measured: Measured,
@@ -48,12 +56,22 @@ fn at(times: &[i64], values: &[f64], t: i64) -> Option<f64> {
 
 /// Reads a recording and prepares its replay.
 pub fn load(file: &Path, conv: Conversions) -> Result<Drive, DriveError> {
-    let rec = recording::read_mcap(file)?;
-    from_recording(rec, file, conv)
+    let bytes = std::fs::read(file).map_err(|source| DriveError::Read {
+        file: file.display().to_string(),
+        source,
+    })?;
+    let rec = recording::from_mcap_bytes(&bytes, file)?;
+    from_recording(rec, file, crate::session::recording_hash(&bytes), conv)
 }
 
-/// Prepares the replay of a recording already read.
-pub fn from_recording(rec: Recording, file: &Path, conv: Conversions) -> Result<Drive, DriveError> {
+/// Prepares the replay of a recording already read, whose file bytes hash
+/// to `recording_hash`.
+pub fn from_recording(
+    rec: Recording,
+    file: &Path,
+    recording_hash: String,
+    conv: Conversions,
+) -> Result<Drive, DriveError> {
     let name = file.display().to_string();
     let channel = |message: String| DriveError::Channel {
         file: name.clone(),
@@ -119,6 +137,7 @@ pub fn from_recording(rec: Recording, file: &Path, conv: Conversions) -> Result<
     };
     Ok(Drive {
         recording: rec,
+        recording_hash,
         inputs,
         truth,
         measured,

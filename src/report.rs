@@ -25,6 +25,9 @@ pub fn table(reports: &[CaseReport]) -> String {
                     if !d.schema.is_empty() {
                         parts.push(format!("{} schema changes", d.schema.len()));
                     }
+                    if !d.header.is_empty() {
+                        parts.push(format!("{} header changes", d.header.len()));
+                    }
                 }
                 if let Some(b) = budget.as_ref().filter(|b| b.over) {
                     parts.push(format!(
@@ -45,6 +48,9 @@ pub fn table(reports: &[CaseReport]) -> String {
         let _ = writeln!(out, "\ndrift in {}:", r.case);
         for s in &d.schema {
             let _ = writeln!(out, "  schema: {s}");
+        }
+        for h in &d.header {
+            let _ = writeln!(out, "  header: {h}");
         }
         if !d.fields.is_empty() {
             let _ = writeln!(

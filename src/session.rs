@@ -8,7 +8,7 @@ use crate::cpu::{Budget, CostTable};
 use crate::design::calibration::{Calibration, CalibrationError};
 use crate::drive::{self, Conversions, Drive, DriveError};
 use crate::firmware::pipeline::PipelineKind;
-use crate::golden::trace_file::{fnv1a, trace_hash, FieldHeader, TraceHeader};
+use crate::golden::trace_file::{fnv1a, trace_hash, FieldHeader, TraceHeader, TRACE_SCHEMA};
 use crate::loader::LoadError;
 use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
 use crate::summary::Summary;
@@ -64,6 +64,12 @@ pub fn calibration_hash(cal: &Calibration) -> String {
         }
     }
     format!("{:016x}", fnv1a(bytes))
+}
+
+/// The identity of a recording file: FNV-1a 64 of its bytes, hex. A golden
+/// trace records it, so `check` can tell a changed recording from drift.
+pub fn recording_hash(bytes: &[u8]) -> String {
+    format!("{:016x}", fnv1a(bytes.iter().copied()))
 }
 
 /// The name a recording goes by: its file stem.
@@ -141,7 +147,9 @@ pub fn replay(
         }
     })?;
     let header = TraceHeader {
+        schema: TRACE_SCHEMA,
         recording: recording_name(recording),
+        recording_hash: drive.recording_hash.clone(),
         pipeline: pipeline.name().to_string(),
         frames: fixed.trace.frames() as u64,
         fields: fixed.trace.fields.iter().map(FieldHeader::of).collect(),

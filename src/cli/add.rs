@@ -10,7 +10,7 @@ use serde::Serialize;
 use crate::corpus::{Corpus, Entry};
 use crate::cpu::{Budget, CostTable};
 use crate::firmware::pipeline::PipelineKind;
-use crate::golden::trace_file::{self, fnv1a, write_atomic};
+use crate::golden::trace_file::{self, write_atomic};
 use crate::session;
 
 use super::{BadInput, CmdResult, Outcome};
@@ -107,7 +107,7 @@ pub fn run(args: Args) -> CmdResult {
     let origin = Origin {
         source: args.recording.display().to_string(),
         bytes: bytes.len() as u64,
-        fnv1a64: format!("{:016x}", fnv1a(bytes.iter().copied())),
+        fnv1a64: session::recording_hash(&bytes),
         kind,
         added_by: format!("drivebench {}", env!("CARGO_PKG_VERSION")),
     };

@@ -98,6 +98,9 @@ pub struct Drift {
     /// Differences of shape: fields added or removed, formats changed,
     /// frame counts.
     pub schema: Vec<String>,
+    /// Header fields that moved with the replay (calibration hash, event
+    /// count), one message each (`header_check`).
+    pub header: Vec<String>,
     /// Fields outside tolerance, in frame order of their first divergence.
     pub fields: Vec<FieldDrift>,
     /// What probably caused it, when the bench can tell.
@@ -107,7 +110,7 @@ pub struct Drift {
 impl Drift {
     /// No drift at all.
     pub fn is_clean(&self) -> bool {
-        self.schema.is_empty() && self.fields.is_empty()
+        self.schema.is_empty() && self.header.is_empty() && self.fields.is_empty()
     }
 }
 
@@ -125,6 +128,7 @@ pub fn compare(
         recording: now.recording.clone(),
         pipeline: now.pipeline.clone(),
         schema: Vec::new(),
+        header: Vec::new(),
         fields: Vec::new(),
         likely_causes: Vec::new(),
     };
@@ -249,7 +253,9 @@ mod tests {
 
     fn header(values: &[i32], fields: &[(&str, &str)]) -> TraceHeader {
         TraceHeader {
+            schema: crate::golden::trace_file::TRACE_SCHEMA,
             recording: "r".into(),
+            recording_hash: "h".into(),
             pipeline: "kf5".into(),
             frames: (values.len() / fields.len()) as u64,
             fields: fields

@@ -11,6 +11,12 @@
 //! per field: u32 length, bytes   zstd(delta-encoded i32 column)
 //! u64                            FNV-1a 64 of everything before it
 //! ```
+//!
+//! The header's `schema` is [`TRACE_SCHEMA`]; files written before it had
+//! none (schema 1: no `schema`, no `recording_hash`) still decode, so that
+//! `check` can say which fields are stale and `bless` can rewrite them.
+//! Nothing the header claims is trusted for allocation: the frame count is
+//! bounded by what the file's columns can hold ([`ZSTD_MAX_EXPANSION`]).
 
 use std::path::{Path, PathBuf};
 
@@ -21,12 +27,31 @@ use crate::firmware::frame::{Field, Format};
 const MAGIC: &[u8; 8] = b"DBTRACE1";
 /// zstd level: small files, fast enough to write the corpus in a second.
 const ZSTD_LEVEL: i32 = 9;
+/// The header schema this drivebench writes: 2 added `schema` and
+/// `recording_hash`.
+pub const TRACE_SCHEMA: u32 = 2;
+/// The most bytes zstd can expand one compressed byte into: a block holds
+/// at most 128 KiB (RFC 8878 §3.1.1.2.3) and an RLE block takes at least
+/// 4 bytes (3 of header, 1 of content).
+pub const ZSTD_MAX_EXPANSION: u64 = 128 * 1024 / 4;
+
+fn schema_1() -> u32 {
+    1
+}
 
 /// What a trace file says about itself.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TraceHeader {
+    /// The header schema ([`TRACE_SCHEMA`]); 1 when absent.
+    #[serde(default = "schema_1")]
+    pub schema: u32,
     pub recording: String,
+    /// The content hash of the recording file the trace was replayed from:
+    /// FNV-1a 64 of its bytes, hex (`session::recording_hash`; the
+    /// `fnv1a64` of its `.origin.toml`). Empty in schema 1.
+    #[serde(default)]
+    pub recording_hash: String,
     pub pipeline: String,
     pub frames: u64,
     pub fields: Vec<FieldHeader>,
@@ -166,8 +191,18 @@ pub fn decode(bytes: &[u8], file: &Path) -> Result<StoredTrace, TraceFileError> 
     let len = u32::from_le_bytes(take(4, "header length")?.try_into().expect("4 bytes")) as usize;
     let header: TraceHeader = serde_json::from_slice(take(len, "header")?)
         .map_err(|e| corrupt(format!("header: {e}")))?;
-    let frames = header.frames as usize;
     let width = header.fields.len();
+    // bound the claim by what the columns could hold before allocating
+    let claimed = u128::from(header.frames) * width as u128 * 4;
+    let holdable = u128::from(ZSTD_MAX_EXPANSION) * body.len() as u128;
+    if claimed > holdable {
+        return Err(corrupt(format!(
+            "the header claims {} frames of {width} fields, more than a file of {} bytes can hold",
+            header.frames,
+            bytes.len()
+        )));
+    }
+    let frames = header.frames as usize;
     let mut values = vec![0i32; frames * width];
     for j in 0..width {
         let len =
@@ -237,7 +272,9 @@ mod tests {
     fn sample() -> (TraceHeader, Vec<i32>) {
         let values: Vec<i32> = (0..300).map(|k| (k * 7919) % 1000 - 500).collect();
         let header = TraceHeader {
+            schema: TRACE_SCHEMA,
             recording: "r".into(),
+            recording_hash: "0".into(),
             pipeline: "kf5".into(),
             frames: 100,
             fields: ["a", "b", "c"]
@@ -284,5 +321,33 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("checksum"), "{e}");
+    }
+
+    #[test]
+    fn a_frame_count_no_file_could_hold_is_refused_before_allocation() {
+        let (mut h, v) = sample();
+        h.frames = 1_000_000_000_000_000;
+        let e = decode(&encode(&h, &v), Path::new("t.dbtrace"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("claims 1000000000000000 frames"), "{e}");
+    }
+
+    #[test]
+    fn a_schema_1_header_still_decodes() {
+        let (h, v) = sample();
+        let bytes = encode(&h, &v);
+        let json = serde_json::to_string(&h).unwrap();
+        let old = json
+            .replace("\"schema\":2,", "")
+            .replace("\"recording_hash\":\"0\",", "");
+        let mut out = bytes[..8].to_vec();
+        out.extend_from_slice(&(old.len() as u32).to_le_bytes());
+        out.extend_from_slice(old.as_bytes());
+        out.extend_from_slice(&bytes[12 + json.len()..bytes.len() - 8]);
+        let sum = fnv1a(out.iter().copied());
+        out.extend_from_slice(&sum.to_le_bytes());
+        let t = decode(&out, Path::new("t.dbtrace")).unwrap();
+        assert_eq!((t.header.schema, t.header.recording_hash.as_str()), (1, ""));
     }
 }

@@ -1,0 +1,192 @@
+//! A golden trace's header checked field by field against the replay that
+//! should reproduce it (issue 11): every field that disagrees is its own
+//! mismatch, classed by what it means and what fixes it.
+//!
+//! - The recording's content hash: the recording file changed since bless.
+//!   That is an input problem, not estimator drift; bless cannot fix it.
+//! - Schema, recording name, pipeline, field names, formats and units, frame
+//!   count: the golden file is stale or misplaced; `bless` rewrites it.
+//! - Calibration hash and event count: the estimator's inputs or behaviour
+//!   changed; drift, reviewed like any other.
+
+use std::path::Path;
+
+use super::trace_file::{TraceHeader, TRACE_SCHEMA};
+
+/// What a mismatch means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Class {
+    /// The recording is not the one the golden was made from.
+    Input,
+    /// The golden file is stale or misplaced: `bless` rewrites it.
+    Golden,
+    /// The replay changed: drift.
+    Drift,
+}
+
+/// One header field of a golden that disagrees with the replay.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Mismatch {
+    pub class: Class,
+    /// The header field, e.g. `fields.v_v.unit`.
+    pub field: String,
+    /// What the golden file says.
+    pub golden: String,
+    /// What the replay has (what the golden should say).
+    pub run: String,
+}
+
+impl Mismatch {
+    /// The message a person acts on: the golden file, the field, found
+    /// against expected, and the fix. `recording_file` is the recording
+    /// replayed.
+    pub fn message(&self, golden_file: &Path, recording_file: &Path, recording: &str) -> String {
+        let (file, field, found, expected) =
+            (golden_file.display(), &self.field, &self.golden, &self.run);
+        match self.class {
+            Class::Input => format!(
+                "{file}: recording changed since bless: {} hashes to {expected}, the golden was made from {found} (header `{field}`); this is an input problem, not estimator drift: restore the recording (e.g. `git checkout -- {}`), or if the new recording is meant, review its replay and run `drivebench bless {recording} --accept --recording-changed`",
+                recording_file.display(),
+                recording_file.display()
+            ),
+            Class::Golden => format!(
+                "{file}: header `{field}` is {found}, the replay expects {expected}: run `drivebench bless {recording} --accept` after review"
+            ),
+            Class::Drift => format!(
+                "{file}: header `{field}` is {found}, the replay has {expected}: review the change and run `drivebench bless {recording} --accept`"
+            ),
+        }
+    }
+}
+
+/// Every field of `golden` that disagrees with `run`, in header order.
+pub fn mismatches(golden: &TraceHeader, run: &TraceHeader) -> Vec<Mismatch> {
+    use Class::{Drift, Golden, Input};
+    let mut out = Vec::new();
+    let mut differ = |class: Class, field: &str, g: String, r: String| {
+        if g != r {
+            out.push(Mismatch {
+                class,
+                field: field.to_string(),
+                golden: g,
+                run: r,
+            });
+        }
+    };
+    let names = |h: &TraceHeader| {
+        let names: Vec<&str> = h.fields.iter().map(|f| f.name.as_str()).collect();
+        format!("[{}]", names.join(","))
+    };
+    differ(
+        Golden,
+        "schema",
+        golden.schema.to_string(),
+        TRACE_SCHEMA.to_string(),
+    );
+    differ(
+        Golden,
+        "recording",
+        golden.recording.clone(),
+        run.recording.clone(),
+    );
+    // schema 1 had no recording hash: nothing to compare, the schema says so
+    if !golden.recording_hash.is_empty() {
+        differ(
+            Input,
+            "recording_hash",
+            golden.recording_hash.clone(),
+            run.recording_hash.clone(),
+        );
+    }
+    differ(
+        Golden,
+        "pipeline",
+        golden.pipeline.clone(),
+        run.pipeline.clone(),
+    );
+    differ(
+        Golden,
+        "frames",
+        golden.frames.to_string(),
+        run.frames.to_string(),
+    );
+    differ(Golden, "fields", names(golden), names(run));
+    if names(golden) == names(run) {
+        for (g, r) in golden.fields.iter().zip(&run.fields) {
+            let key = |what: &str| format!("fields.{}.{what}", g.name);
+            differ(Golden, &key("format"), g.format.clone(), r.format.clone());
+            differ(
+                Golden,
+                &key("unit"),
+                format!("`{}`", g.unit),
+                format!("`{}`", r.unit),
+            );
+        }
+    }
+    differ(
+        Drift,
+        "calibration_hash",
+        golden.calibration_hash.clone(),
+        run.calibration_hash.clone(),
+    );
+    differ(
+        Drift,
+        "events",
+        golden.events.to_string(),
+        run.events.to_string(),
+    );
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::golden::trace_file::FieldHeader;
+
+    fn header() -> TraceHeader {
+        TraceHeader {
+            schema: TRACE_SCHEMA,
+            recording: "r".into(),
+            recording_hash: "aa".into(),
+            pipeline: "kf5".into(),
+            frames: 10,
+            fields: vec![FieldHeader {
+                name: "v_v".into(),
+                format: "I14Q18".into(),
+                unit: "rpm".into(),
+            }],
+            trace_hash: "t".into(),
+            calibration_hash: "c".into(),
+            events: 0,
+        }
+    }
+
+    #[test]
+    fn every_field_is_its_own_mismatch() {
+        let run = header();
+        assert!(mismatches(&run, &run).is_empty());
+        let mut g = header();
+        g.schema = 1;
+        g.recording_hash = "bb".into();
+        g.fields[0].unit = "m/s".into();
+        g.events = 3;
+        let m = mismatches(&g, &run);
+        let fields: Vec<(&str, Class)> = m.iter().map(|m| (m.field.as_str(), m.class)).collect();
+        assert_eq!(
+            fields,
+            [
+                ("schema", Class::Golden),
+                ("recording_hash", Class::Input),
+                ("fields.v_v.unit", Class::Golden),
+                ("events", Class::Drift)
+            ]
+        );
+        let msg = m[1].message(Path::new("g.dbtrace"), Path::new("r.mcap"), "r");
+        assert!(
+            msg.contains("g.dbtrace")
+                && msg.contains("recording changed since bless")
+                && msg.contains("not estimator drift"),
+            "{msg}"
+        );
+    }
+}
