@@ -72,7 +72,8 @@ pub struct Corpus {
 
 impl Corpus {
     /// Reads `root/golden/manifest.toml`; a pipeline name that does not
-    /// exist or a recording listed twice is an error naming it.
+    /// exist, an entry with no pipeline or a recording listed twice is an
+    /// error naming it.
     pub fn open(root: &Path) -> Result<Corpus, ConfigError> {
         let file = root.join(MANIFEST);
         let manifest: Manifest = config::parse_toml(&config::read_text(&file)?, &file)?;
@@ -83,6 +84,17 @@ impl Corpus {
                     &file,
                     format!("entry[{i}].recording"),
                     format!("`{}` is listed twice", e.recording),
+                ));
+            }
+            if e.pipelines.is_empty() {
+                return Err(ConfigError::invalid(
+                    &file,
+                    format!("entry[{i}].pipelines"),
+                    format!(
+                        "`{}` lists no pipeline: nothing to check; list at least one of {}",
+                        e.recording,
+                        PipelineKind::ALL.map(PipelineKind::name).join(", ")
+                    ),
                 ));
             }
             for p in &e.pipelines {
@@ -111,6 +123,20 @@ impl Corpus {
                 })
             })
             .collect()
+    }
+
+    /// Every case, in manifest order; a manifest without one is an error
+    /// (nothing to check is not a pass).
+    pub fn require_cases(&self) -> Result<Vec<Case>, ConfigError> {
+        let cases = self.cases();
+        if cases.is_empty() {
+            return Err(ConfigError::invalid(
+                &self.root.join(MANIFEST),
+                "entry",
+                "the manifest lists no entry: nothing to check; add a recording with `drivebench add`",
+            ));
+        }
+        Ok(cases)
     }
 
     /// The recording file of a case.

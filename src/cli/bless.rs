@@ -1,6 +1,10 @@
-//! `drivebench bless [RECORDING…] [--accept]`: regenerates golden traces
-//! after review. Prints what would change first; writes nothing without
-//! `--accept`; every write is atomic. The human-readable summaries are insta
+//! `drivebench bless [RECORDING…] [--accept] [--recording-changed]`:
+//! regenerates golden traces after review. Prints what would change first;
+//! writes nothing without `--accept`; every write is atomic. A case that
+//! cannot be replayed, or whose recording changed since bless (unless
+//! `--recording-changed`), is refused: nothing is written for it, and bless
+//! exits 2. A golden whose values are unchanged but whose header is stale
+//! gets its header rewritten, and bless says so. The human-readable summaries are insta
 //! snapshots: review them with `cargo insta review`.
 
 use std::path::PathBuf;
@@ -19,12 +23,47 @@ pub struct Args {
     /// Write the new golden traces.
     #[arg(long)]
     accept: bool,
+    /// Also bless cases whose recording changed since their golden was
+    /// made (an input change, not drift: only when the new recording is
+    /// meant).
+    #[arg(long)]
+    recording_changed: bool,
     /// The corpus root.
     #[arg(long, default_value = ".")]
     root: PathBuf,
     /// Cases replayed in parallel.
     #[arg(long, default_value_t = 2)]
     jobs: usize,
+}
+
+/// What bless would do with one case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Plan {
+    /// Passes: nothing to do.
+    Keep,
+    /// Write its golden (drift, or a missing, corrupt or stale golden).
+    Write,
+    /// Cannot be blessed: the recording cannot be replayed, or changed
+    /// since bless without `--recording-changed`.
+    Refuse,
+}
+
+fn plan(r: &CaseReport, recording_changed: bool) -> Plan {
+    match &r.verdict {
+        Verdict::Pass { .. } => Plan::Keep,
+        Verdict::Fail { .. } => Plan::Write,
+        Verdict::Error { golden: true, .. } => Plan::Write,
+        Verdict::Error {
+            recording_changed: true,
+            ..
+        } if recording_changed => Plan::Write,
+        Verdict::Error { .. } => Plan::Refuse,
+    }
+}
+
+/// Whether the golden at `file` holds exactly `trace_hash`'s values.
+fn same_values(file: &std::path::Path, trace_hash: &str) -> bool {
+    trace_file::read(file).is_ok_and(|g| g.header.trace_hash == trace_hash)
 }
 
 pub fn run(args: Args) -> CmdResult {
@@ -44,7 +83,7 @@ pub fn run(args: Args) -> CmdResult {
         }
     }
     let cases: Vec<_> = corpus
-        .cases()
+        .require_cases()?
         .into_iter()
         .filter(|c| args.recordings.is_empty() || args.recordings.contains(&c.recording))
         .collect();
@@ -52,40 +91,65 @@ pub fn run(args: Args) -> CmdResult {
     let reports = check::check(&corpus, &cases, &gate, args.jobs.max(1));
     println!("what would change:\n");
     print!("{}", report::table(&reports));
-    let blessable: Vec<&CaseReport> = reports
+    let plans: Vec<Plan> = reports
         .iter()
-        .filter(|r| match &r.verdict {
-            Verdict::Pass { .. } => false,
-            Verdict::Fail { .. } => true,
-            // a missing, corrupt or outdated golden is what bless is for; a
-            // recording that cannot be replayed is not
-            Verdict::Error { golden, .. } => *golden,
-        })
+        .map(|r| plan(r, args.recording_changed))
         .collect();
+    let planned = |want: Plan| -> Vec<&CaseReport> {
+        reports
+            .iter()
+            .zip(&plans)
+            .filter(|(_, p)| **p == want)
+            .map(|(r, _)| r)
+            .collect()
+    };
+    let refused = planned(Plan::Refuse);
+    let blessable = planned(Plan::Write);
+    let refusal = || {
+        BadInput(format!(
+            "{} cases cannot be blessed and nothing was written for them: {} (see ERROR above)",
+            refused.len(),
+            refused
+                .iter()
+                .map(|r| r.case.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ))
+    };
     if blessable.is_empty() {
         println!("\nnothing to bless");
-        return Ok(Outcome::Success);
-    }
-    if !args.accept {
+    } else if !args.accept {
         println!(
             "\n{} golden traces would be written; review the drift above and rerun with --accept",
             blessable.len()
         );
-        return Ok(Outcome::Success);
+    } else {
+        for r in &blessable {
+            let case = cases
+                .iter()
+                .find(|c| c.id() == r.case)
+                .expect("report of a case");
+            let run = check::replay_recording(&corpus, &case.recording, &[case], &gate)
+                .pop()
+                .expect("one case, one run")
+                .map_err(BadInput)?;
+            let file = corpus.trace_path(case);
+            let header_only = same_values(&file, &run.header.trace_hash);
+            trace_file::write(&file, &run.header, &run.fixed.trace.values)?;
+            if header_only {
+                println!(
+                    "rewrote the header of {} (every value unchanged)",
+                    file.display()
+                );
+            } else {
+                println!("wrote {}", file.display());
+            }
+        }
+        println!("\nsummaries are insta snapshots: `cargo insta test --review` (or INSTA_UPDATE=always cargo test --test corpus) to review them");
     }
-    for r in blessable {
-        let case = cases
-            .iter()
-            .find(|c| c.id() == r.case)
-            .expect("report of a case");
-        let run = check::replay_recording(&corpus, &case.recording, &[case], &gate)
-            .pop()
-            .expect("one case, one run")
-            .map_err(BadInput)?;
-        let file = corpus.trace_path(case);
-        trace_file::write(&file, &run.header, &run.fixed.trace.values)?;
-        println!("wrote {}", file.display());
+    if refused.is_empty() {
+        Ok(Outcome::Success)
+    } else {
+        Err(refusal())
     }
-    println!("\nsummaries are insta snapshots: `cargo insta test --review` (or INSTA_UPDATE=always cargo test --test corpus) to review them");
-    Ok(Outcome::Success)
 }

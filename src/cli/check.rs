@@ -60,10 +60,16 @@ pub fn run(args: Args) -> CmdResult {
         return Err(BadInput("--jobs must be at least 1".into()));
     }
     let corpus = Corpus::open(&args.root)?;
-    let mut cases = corpus.cases();
+    let mut cases = corpus.require_cases()?;
     if let Some(s) = &args.shard {
         let (k, n) = corpus::parse_shard(s).map_err(BadInput)?;
+        let all = cases.len();
         cases = corpus::shard(&cases, k, n);
+        if cases.is_empty() {
+            return Err(BadInput(format!(
+                "shard {k}/{n} holds no case: the corpus has {all} cases; use at most {all} shards"
+            )));
+        }
     }
     let gate = gate(&corpus, args.budget)?;
     let reports = check::check(&corpus, &cases, &gate, args.jobs);

@@ -108,13 +108,19 @@ pub fn run(args: Args) -> CmdResult {
     .priced(&BuildTerms::shipped(), build);
     let (recordings, calibration) = if args.corpus {
         let corpus = Corpus::open(&args.root)?;
-        let recs = corpus
+        let recs: Vec<PathBuf> = corpus
             .manifest
             .entries
             .iter()
             .filter(|e| e.pipelines.iter().any(|p| p == pipeline.name()))
             .map(|e| corpus.recording_path(&e.recording))
             .collect();
+        if recs.is_empty() {
+            return Err(BadInput(format!(
+                "{}: no entry lists pipeline {pipeline}: nothing to profile; choose another --pipeline or add it to an entry",
+                corpus.root.join(crate::corpus::MANIFEST).display()
+            )));
+        }
         (
             recs,
             args.calibration
