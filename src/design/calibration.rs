@@ -96,6 +96,13 @@ pub enum EntryError {
     /// shape that does not match the model.
     #[error("entry `{entry}`: {message}")]
     Shape { entry: String, message: String },
+    /// Two redundant entries that disagree (`cross_check`).
+    #[error("entries `{entry}` and `{other}` contradict each other: {message}")]
+    Contradiction {
+        entry: String,
+        other: String,
+        message: String,
+    },
 }
 
 /// One quantised constant.
@@ -606,6 +613,26 @@ pub enum CalibrationError {
     Serialise(String),
 }
 
+/// Refuses a calibration whose `meta.schema_version` is not
+/// [`SCHEMA_VERSION`]. Text that does not parse as TOML is left to the full
+/// parse to report.
+fn require_schema(text: &str, file: &Path) -> Result<(), ConfigError> {
+    let Ok(doc) = text.parse::<toml::Table>() else {
+        return Ok(());
+    };
+    let version = doc.get("meta").and_then(|m| m.get("schema_version"));
+    match version.and_then(toml::Value::as_integer) {
+        Some(v) if v == i64::from(SCHEMA_VERSION) => Ok(()),
+        Some(v) => Err(ConfigError::invalid(
+            file,
+            "meta.schema_version",
+            format!("calibration schema {v} is not one this drivebench reads (it reads schema {SCHEMA_VERSION}): regenerate the calibration with `drivebench design`"),
+        )),
+        // missing or not an integer: the full parse names it
+        None => Ok(()),
+    }
+}
+
 /// A quantised entry, by reference, for reports and checks.
 #[derive(Debug, Clone, Copy)]
 pub enum EntryRef<'a> {
@@ -620,8 +647,11 @@ impl Calibration {
         Calibration::from_toml_str(&text, file)
     }
 
-    /// Parses and validates calibration TOML; `file` labels errors.
+    /// Parses and validates calibration TOML; `file` labels errors. A
+    /// schema other than [`SCHEMA_VERSION`] is refused before anything else
+    /// is read, so its error says that rather than naming a field.
     pub fn from_toml_str(text: &str, file: &Path) -> Result<Calibration, CalibrationError> {
+        require_schema(text, file)?;
         let cal: Calibration = config::parse_toml(text, file)?;
         cal.validate().map_err(|source| CalibrationError::Entry {
             file: file.to_path_buf(),
@@ -743,8 +773,9 @@ impl Calibration {
         v
     }
 
-    /// Checks every entry (raw against value, fit, shape) and the
-    /// dimensions against the model.
+    /// Checks every entry (raw against value, fit, shape), the dimensions
+    /// against the model, and the redundant entries against each other
+    /// ([`super::cross_check`]).
     pub fn validate(&self) -> Result<(), EntryError> {
         for (name, e) in self.entries() {
             match e {
@@ -811,7 +842,7 @@ impl Calibration {
             .require_shape("mass_correction.j_a_d_backlash", n, n)?;
         mc.j_b_d.require_shape("mass_correction.j_b_d", n, 2)?;
         mc.j_k.require_shape("mass_correction.j_k", n, p)?;
-        Ok(())
+        super::cross_check::cross_check(self)
     }
 
     /// Per-entry quantisation error |represented − value|, largest first.

@@ -3,10 +3,12 @@
 //! discretisation ([`discretise`]), the steady-state Kalman gains
 //! ([`dare`]), the mass Jacobians ([`jacobian`]), the thesis' presets
 //! ([`presets`]), and the quantised [`calibration::Calibration`] the
-//! fixed-point firmware loads, assembled by [`build`].
+//! fixed-point firmware loads, assembled by [`build`], its redundant entries
+//! cross-checked by [`cross_check`].
 
 pub mod build;
 pub mod calibration;
+pub mod cross_check;
 pub mod dare;
 pub mod discretise;
 pub mod jacobian;
