@@ -49,9 +49,6 @@ pub fn table(reports: &[CaseReport]) -> String {
         for s in &d.schema {
             let _ = writeln!(out, "  schema: {s}");
         }
-        for h in &d.header {
-            let _ = writeln!(out, "  header: {h}");
-        }
         if !d.fields.is_empty() {
             let _ = writeln!(
                 out,
@@ -72,6 +69,10 @@ pub fn table(reports: &[CaseReport]) -> String {
                 f.frames_affected,
                 f.unit
             );
+        }
+        // after the states: what moved with them in the header
+        for h in &d.header {
+            let _ = writeln!(out, "  header: {h}");
         }
         for c in &d.likely_causes {
             let _ = writeln!(out, "  likely cause: {c}");

@@ -67,7 +67,8 @@ pub fn run(args: Args) -> CmdResult {
         cases = corpus::shard(&cases, k, n);
         if cases.is_empty() {
             return Err(BadInput(format!(
-                "shard {k}/{n} holds no case: the corpus has {all} cases; use at most {all} shards"
+                "shard {k}/{n} holds no case: the corpus has {all} case{}; use at most {all} shards",
+                if all == 1 { "" } else { "s" }
             )));
         }
     }

@@ -97,7 +97,7 @@ pub enum EntryError {
     #[error("entry `{entry}`: {message}")]
     Shape { entry: String, message: String },
     /// Two redundant entries that disagree (`cross_check`).
-    #[error("entries `{entry}` and `{other}` contradict each other: {message}")]
+    #[error("entry `{entry}` contradicts `{other}`: {message}")]
     Contradiction {
         entry: String,
         other: String,

@@ -35,7 +35,7 @@ fn agree(
     other: &str,
     implied: f64,
     tolerance: f64,
-    lsb_of: &str,
+    tolerance_text: &str,
 ) -> Result<(), EntryError> {
     // written so that a NaN on either side disagrees
     if (found - implied).abs() <= tolerance {
@@ -45,7 +45,7 @@ fn agree(
         entry,
         other,
         format!(
-            "`{entry}` is {found}, but from `{other}` it is {implied}, more than half an LSB of {lsb_of} apart: correct one of them, or regenerate the calibration with `drivebench design`"
+            "it is {found}, from `{other}` it is {implied}, more than {tolerance_text} apart: correct one of them, or regenerate the calibration with `drivebench design`"
         ),
     ))
 }
@@ -63,7 +63,7 @@ fn agree_in(
         other,
         implied,
         format.resolution() / 2.0,
-        &format.to_string(),
+        &format!("half an LSB of {format}"),
     )
 }
 
@@ -95,7 +95,7 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
             "meta.gain_rate",
             "kf.gain.rate",
             format!(
-                "`meta.gain_rate` is {}, but `kf.gain.rate` is {}: the gain was designed on one rate",
+                "it is {}, `kf.gain.rate` is {}: the gain was designed on one rate",
                 meta.gain_rate, g.rate
             ),
         ));
@@ -106,7 +106,7 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
             return Err(contradiction(
                 "meta.taylor_order",
                 "meta.discretisation",
-                format!("`meta.taylor_order` is {order} with `meta.discretisation` = \"{method}\": taylor needs an order of at least 1, expm has order 0"),
+                format!("it is {order} with `meta.discretisation` = \"{method}\": taylor needs an order of at least 1, expm has order 0"),
             ))
         }
     }
@@ -125,14 +125,14 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
                 return Err(contradiction(
                     &format!("meta.format_overrides.\"{entry}\""),
                     entry,
-                    format!("`meta.format_overrides` says `{entry}` is {format}, but it is {f}"),
+                    format!("it says `{entry}` is {format}, but the entry is {f}"),
                 ))
             }
             None => {
                 return Err(contradiction(
                     &format!("meta.format_overrides.\"{entry}\""),
                     entry,
-                    format!("`meta.format_overrides` names `{entry}`, which is not an entry of the calibration"),
+                    format!("it names `{entry}`, which is not an entry of the calibration"),
                 ))
             }
         }
@@ -254,7 +254,7 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
         "rls.reset_stationary_s / rls.period_s",
         iterations,
         0.5,
-        "one iteration",
+        "half an iteration",
     )?;
     let f = &r.prefilter;
     period(
