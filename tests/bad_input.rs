@@ -1,0 +1,461 @@
+//! Bad input through the real binary (issue 11, `docs/bad-input.md`): every
+//! class exits 2 (or 1, where it is drift), with a message naming the file
+//! and the entry or field, and leaves nothing written.
+//!
+//! Organised by group: gate semantics, golden headers, a changed recording,
+//! stale headers, calibrations. Each test builds its own corpus in a temporary
+//! root from the shipped files with the helpers at the top.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use drivebench::golden::trace_file::{self, StoredTrace};
+
+// ---------------------------------------------------------------- helpers
+
+/// The shipped recording the corpora here are built from.
+const RECORDING: &str = "locked_25pct";
+
+/// A corpus in a fresh temporary directory, removed on drop.
+struct Root {
+    root: PathBuf,
+}
+
+impl Drop for Root {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.root);
+    }
+}
+
+impl Root {
+    /// A corpus of the shipped [`RECORDING`] through `pipelines`, with its
+    /// shipped goldens and calibrations.
+    fn new(tag: &str, pipelines: &[&str]) -> Root {
+        let root =
+            std::env::temp_dir().join(format!("drivebench-bad-{tag}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&root);
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+        fs::create_dir_all(root.join("recordings")).unwrap();
+        fs::create_dir_all(root.join("calibrations")).unwrap();
+        fs::create_dir_all(root.join(format!("golden/{RECORDING}"))).unwrap();
+        for e in fs::read_dir(repo.join("calibrations")).unwrap() {
+            let e = e.unwrap();
+            fs::copy(e.path(), root.join("calibrations").join(e.file_name())).unwrap();
+        }
+        let rec = format!("recordings/{RECORDING}.mcap");
+        fs::copy(repo.join(&rec), root.join(&rec)).unwrap();
+        for p in pipelines {
+            let g = format!("golden/{RECORDING}/{p}.dbtrace");
+            fs::copy(repo.join(&g), root.join(&g)).unwrap();
+        }
+        let list: Vec<String> = pipelines.iter().map(|p| format!("\"{p}\"")).collect();
+        let r = Root { root };
+        r.write(
+            "golden/manifest.toml",
+            &format!(
+                "[[entry]]\nrecording = \"{RECORDING}\"\npipelines = [{}]\n",
+                list.join(", ")
+            ),
+        );
+        r
+    }
+
+    fn path(&self, rel: &str) -> PathBuf {
+        self.root.join(rel)
+    }
+
+    fn write(&self, rel: &str, text: &str) {
+        fs::write(self.path(rel), text).unwrap();
+    }
+
+    /// Runs `drivebench ARGS --root ROOT`.
+    fn run(&self, args: &[&str]) -> Output {
+        Command::new(env!("CARGO_BIN_EXE_drivebench"))
+            .args(args)
+            .arg("--root")
+            .arg(&self.root)
+            .output()
+            .unwrap()
+    }
+
+    /// Every file under the root and its bytes.
+    fn files(&self) -> BTreeMap<PathBuf, Vec<u8>> {
+        fn walk(dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
+            for e in fs::read_dir(dir).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    walk(&p, out);
+                } else {
+                    out.insert(p.clone(), fs::read(&p).unwrap());
+                }
+            }
+        }
+        let mut out = BTreeMap::new();
+        walk(&self.root, &mut out);
+        out
+    }
+
+    /// Runs `args`, and asserts exit `code`, that the output names every
+    /// one of `names`, and that no file under the root changed. Returns the
+    /// output text.
+    fn refuses(&self, args: &[&str], code: i32, names: &[&str]) -> String {
+        let before = self.files();
+        let o = self.run(args);
+        let t = text(&o);
+        assert_eq!(o.status.code(), Some(code), "{args:?}: {t}");
+        for n in names {
+            assert!(t.contains(n), "{args:?}: `{n}` not in: {t}");
+        }
+        assert!(t.contains("drivebench: error:"), "{args:?}: {t}");
+        assert!(self.files() == before, "{args:?} wrote something: {t}");
+        t
+    }
+
+    /// Rewrites a golden of [`RECORDING`] through `edit`.
+    fn edit_golden(&self, pipeline: &str, edit: impl FnOnce(&mut StoredTrace)) -> PathBuf {
+        let file = self.path(&format!("golden/{RECORDING}/{pipeline}.dbtrace"));
+        let mut g = trace_file::read(&file).unwrap();
+        edit(&mut g);
+        trace_file::write(&file, &g.header, &g.values).unwrap();
+        file
+    }
+
+    /// Replaces `from` by `to` (once, and it must be there) in a file.
+    fn replace(&self, rel: &str, from: &str, to: &str) {
+        let text = fs::read_to_string(self.path(rel)).unwrap();
+        assert!(text.contains(from), "{rel} has no `{from}`");
+        self.write(rel, &text.replacen(from, to, 1));
+    }
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// The line of the check table for case `NAME/PIPELINE`.
+fn case_line<'a>(t: &'a str, pipeline: &str) -> &'a str {
+    let case = format!("{RECORDING}/{pipeline} ");
+    t.lines()
+        .find(|l| l.starts_with(&case))
+        .unwrap_or_else(|| panic!("no line for {case}: {t}"))
+}
+
+// ---------------------------------------------------------- gate semantics
+
+#[test]
+fn an_empty_manifest_is_nothing_to_check_not_a_pass() {
+    let r = Root::new("empty", &["kf5"]);
+    r.write("golden/manifest.toml", "# no entries\n");
+    for args in [&["check"][..], &["bless"], &["bless", "--accept"]] {
+        r.refuses(
+            args,
+            2,
+            &["golden/manifest.toml", "key `entry`", "nothing to check"],
+        );
+    }
+}
+
+#[test]
+fn an_entry_with_no_pipeline_is_refused() {
+    let r = Root::new("nopipe", &["kf5"]);
+    r.write(
+        "golden/manifest.toml",
+        &format!("[[entry]]\nrecording = \"{RECORDING}\"\npipelines = []\n"),
+    );
+    r.refuses(
+        &["check"],
+        2,
+        &[
+            "golden/manifest.toml",
+            "entry[0].pipelines",
+            "lists no pipeline",
+        ],
+    );
+}
+
+#[test]
+fn a_shard_with_no_case_says_how_many_cases_there_are() {
+    let r = Root::new("shard", &["kf5", "kf4"]);
+    r.refuses(
+        &["check", "--shard", "200/200"],
+        2,
+        &["shard 200/200 holds no case: the corpus has 2 cases"],
+    );
+}
+
+#[test]
+fn profiling_a_pipeline_no_entry_lists_is_refused() {
+    let r = Root::new("profile", &["kf5"]);
+    r.refuses(
+        &["profile", "--corpus", "--pipeline", "kf6"],
+        2,
+        &["golden/manifest.toml", "no entry lists pipeline kf6"],
+    );
+}
+
+#[test]
+fn bless_refuses_a_case_it_cannot_replay_and_writes_nothing_for_it() {
+    let r = Root::new("bless", &["kf5"]);
+    r.write(&format!("recordings/{RECORDING}.mcap"), "not an mcap file");
+    fs::remove_file(r.path(&format!("golden/{RECORDING}/kf5.dbtrace"))).unwrap();
+    for args in [&["bless"][..], &["bless", "--accept"]] {
+        let t = r.refuses(
+            args,
+            2,
+            &[&format!("{RECORDING}.mcap"), "cannot be blessed"],
+        );
+        assert!(t.contains(&format!("{RECORDING}/kf5")), "{t}");
+    }
+}
+
+// ---------------------------------------------------------- golden headers
+
+#[test]
+fn each_stale_header_field_is_its_own_error_naming_file_and_field() {
+    type Edit = fn(&mut StoredTrace);
+    let cases: [(&str, Edit, &str); 6] = [
+        (
+            "recording",
+            |g| g.header.recording = "elsewhere".into(),
+            "is elsewhere",
+        ),
+        ("pipeline", |g| g.header.pipeline = "kf4".into(), "is kf4"),
+        ("schema", |g| g.header.schema = 1, "is 1"),
+        (
+            "fields.omega_m.unit",
+            |g| {
+                let f = g.header.fields.iter_mut().find(|f| f.name == "omega_m");
+                f.unwrap().unit = "furlong/fortnight".into();
+            },
+            "`furlong/fortnight`",
+        ),
+        (
+            "fields.omega_m.format",
+            |g| {
+                let f = g.header.fields.iter_mut().find(|f| f.name == "omega_m");
+                f.unwrap().format = "I20Q12".into();
+            },
+            "I20Q12",
+        ),
+        (
+            "frames",
+            |g| {
+                // a shorter golden, consistent in itself
+                let width = g.header.fields.len();
+                g.header.frames -= 1;
+                g.values.truncate(g.values.len() - width);
+                g.header.trace_hash = trace_file::trace_hash(&g.values);
+            },
+            "the replay expects",
+        ),
+    ];
+    let r = Root::new("header", &["kf5"]);
+    let pristine = r.files();
+    for (field, edit, found) in cases {
+        let file = r.edit_golden("kf5", edit);
+        let t = r.refuses(&["check"], 2, &[]);
+        let line = case_line(&t, "kf5");
+        assert!(
+            line.contains(&file.display().to_string())
+                && line.contains(&format!("header `{field}`"))
+                && line.contains(found)
+                && line.contains(&format!("drivebench bless {RECORDING} --accept")),
+            "{field}: {line}"
+        );
+        for (p, bytes) in &pristine {
+            fs::write(p, bytes).unwrap();
+        }
+    }
+}
+
+#[test]
+fn calibration_hash_and_events_in_the_header_are_drift() {
+    type Edit = fn(&mut StoredTrace);
+    let cases: [(&str, Edit); 2] = [
+        ("calibration_hash", |g| {
+            g.header.calibration_hash = "0".repeat(16)
+        }),
+        ("events", |g| g.header.events += 7),
+    ];
+    for (field, edit) in cases {
+        let r = Root::new(&format!("drift-{field}"), &["kf5"]);
+        let file = r.edit_golden("kf5", edit);
+        let before = r.files();
+        let o = r.run(&["check"]);
+        let t = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{field}: {t}");
+        assert!(
+            t.contains(&format!("header: {}: header `{field}`", file.display())),
+            "{field}: {t}"
+        );
+        assert!(r.files() == before);
+    }
+}
+
+#[test]
+fn a_frame_count_no_file_could_hold_is_an_error_not_an_allocation() {
+    let r = Root::new("frames", &["kf5"]);
+    let file = r.path(&format!("golden/{RECORDING}/kf5.dbtrace"));
+    let mut g = trace_file::read(&file).unwrap();
+    g.header.frames = 1_000_000_000_000_000;
+    fs::write(&file, trace_file::encode(&g.header, &g.values)).unwrap();
+    let t = r.refuses(&["check"], 2, &[]);
+    let line = case_line(&t, "kf5");
+    assert!(
+        line.contains(&file.display().to_string())
+            && line.contains("claims 1000000000000000 frames"),
+        "{line}"
+    );
+}
+
+// ------------------------------------------------------- a changed recording
+
+#[test]
+fn a_changed_recording_is_an_input_problem_not_drift() {
+    let r = Root::new("changed", &["kf5"]);
+    let rec_file = r.path(&format!("recordings/{RECORDING}.mcap"));
+    // a metadata record more: every sample the same, the file not
+    let mut rec = drivebench::recording::read_mcap(&rec_file).unwrap();
+    rec.metadata
+        .entry("drivebench.bad_input".into())
+        .or_default()
+        .insert("edited".into(), "yes".into());
+    drivebench::recording::write_mcap(&rec, &rec_file).unwrap();
+    let golden = r.path(&format!("golden/{RECORDING}/kf5.dbtrace"));
+    let t = r.refuses(&["check"], 2, &[]);
+    let line = case_line(&t, "kf5");
+    assert!(
+        line.contains(&golden.display().to_string())
+            && line.contains("recording changed since bless")
+            && line.contains("recording_hash")
+            && line.contains(&rec_file.display().to_string())
+            && line.contains("not estimator drift"),
+        "{line}"
+    );
+    assert!(!t.contains("drift in"), "{t}");
+    // plain bless does not take it for drift
+    r.refuses(
+        &["bless", "--accept"],
+        2,
+        &["cannot be blessed", "recording changed since bless"],
+    );
+    // said deliberately, it is blessed
+    let o = r.run(&["bless", "--accept", "--recording-changed"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert_eq!(r.run(&["check"]).status.code(), Some(0));
+}
+
+// ----------------------------------------------------------- stale headers
+
+#[test]
+fn bless_rewrites_a_stale_header_and_says_every_value_is_unchanged() {
+    let r = Root::new("stale", &["kf5"]);
+    let file = r.edit_golden("kf5", |g| {
+        g.header.fields[0].unit = "stale".into();
+        g.header.schema = 1;
+        g.header.recording_hash.clear();
+    });
+    let o = r.run(&["bless", "--accept"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(
+        text(&o).contains(&format!(
+            "rewrote the header of {} (every value unchanged)",
+            file.display()
+        )),
+        "{}",
+        text(&o)
+    );
+    let shipped = fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("golden/{RECORDING}/kf5.dbtrace")),
+    )
+    .unwrap();
+    assert_eq!(fs::read(&file).unwrap(), shipped);
+}
+
+// ------------------------------------------------------------ calibrations
+
+const KF5: &str = "calibrations/kf5-thesis.toml";
+
+#[test]
+fn an_unknown_calibration_schema_is_refused() {
+    let r = Root::new("schema", &["kf5"]);
+    r.replace(KF5, "schema_version = 1", "schema_version = 7");
+    let t = r.refuses(&["check"], 2, &[]);
+    let line = case_line(&t, "kf5");
+    assert!(
+        line.contains("kf5-thesis.toml")
+            && line.contains("meta.schema_version")
+            && line.contains("calibration schema 7"),
+        "{line}"
+    );
+}
+
+#[test]
+fn contradicting_redundant_calibration_entries_are_refused_naming_both() {
+    let edits: [(&str, &str, [&str; 2]); 6] = [
+        (
+            "correction_period_s = 0.005",
+            "correction_period_s = 4.005",
+            ["meta.correction_period_s", "kf.gain.correction_steps"],
+        ),
+        (
+            "correction_steps = 5",
+            "correction_steps = 4",
+            ["meta.correction_period_s", "kf.gain.correction_steps"],
+        ),
+        (
+            "reset_stationary_iterations = 400",
+            "reset_stationary_iterations = 401",
+            ["rls.reset_stationary_iterations", "rls.reset_stationary_s"],
+        ),
+        (
+            "reset_stationary_s = 2.0",
+            "reset_stationary_s = 3.0",
+            ["rls.reset_stationary_iterations", "rls.reset_stationary_s"],
+        ),
+        (
+            "cutoff_hz = 10.0",
+            "cutoff_hz = 12.0",
+            ["rls.prefilter.b0", "rls.prefilter.cutoff_hz"],
+        ),
+        (
+            "gain_rate = \"1ms\"",
+            "gain_rate = \"5ms\"",
+            ["meta.gain_rate", "kf.gain.rate"],
+        ),
+    ];
+    let r = Root::new("contradict", &["kf5"]);
+    let pristine = fs::read_to_string(r.path(KF5)).unwrap();
+    for (from, to, [a, b]) in edits {
+        r.replace(KF5, from, to);
+        let t = r.refuses(&["check"], 2, &[]);
+        let line = case_line(&t, "kf5");
+        assert!(
+            line.contains("kf5-thesis.toml")
+                && line.contains(&format!("`{a}`"))
+                && line.contains(b)
+                && line.contains("contradict"),
+            "{to}: {line}"
+        );
+        r.write(KF5, &pristine);
+    }
+    // a k_per_step that is not K / steps, raw and value consistent
+    let mut cal =
+        drivebench::design::calibration::Calibration::load(&r.path(KF5)).expect("shipped loads");
+    let m = &mut cal.kf.gain.k_per_step;
+    m.raw[1][1] += 1;
+    m.value[1][1] = m.format.to_f64(m.raw[1][1]);
+    cal.save(&r.path(KF5)).unwrap();
+    let t = r.refuses(&["check"], 2, &[]);
+    let line = case_line(&t, "kf5");
+    assert!(
+        line.contains("`kf.gain.k_per_step[1][1]`") && line.contains("kf.gain.k[1][1]"),
+        "{line}"
+    );
+}
