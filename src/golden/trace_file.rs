@@ -203,19 +203,25 @@ pub fn decode(bytes: &[u8], file: &Path) -> Result<StoredTrace, TraceFileError> 
         )));
     }
     let frames = header.frames as usize;
-    let mut values = vec![0i32; frames * width];
-    for j in 0..width {
+    // every column decoded and its length checked before the values are
+    // allocated: what is held then is what the file really expands to
+    let mut columns = Vec::with_capacity(width);
+    for f in &header.fields {
         let len =
             u32::from_le_bytes(take(4, "column length")?.try_into().expect("4 bytes")) as usize;
-        let raw = zstd::bulk::decompress(take(len, "column")?, frames * 4 + 1)
-            .map_err(|e| corrupt(format!("column {}: {e}", header.fields[j].name)))?;
+        let raw = decompress_column(take(len, "column")?, frames)
+            .map_err(|e| corrupt(format!("column {}: {e}", f.name)))?;
         if raw.len() != frames * 4 {
             return Err(corrupt(format!(
                 "column {} has {} values, the header says {frames}",
-                header.fields[j].name,
+                f.name,
                 raw.len() / 4
             )));
         }
+        columns.push(raw);
+    }
+    let mut values = vec![0i32; frames * width];
+    for (j, raw) in columns.iter().enumerate() {
         let mut prev = 0i32;
         for (k, chunk) in raw.chunks_exact(4).enumerate() {
             prev = prev.wrapping_add(i32::from_le_bytes(chunk.try_into().expect("4 bytes")));
@@ -228,6 +234,17 @@ pub fn decode(bytes: &[u8], file: &Path) -> Result<StoredTrace, TraceFileError> 
         ));
     }
     Ok(StoredTrace { header, values })
+}
+
+/// One column's bytes, at most one more than `frames` values' worth: the
+/// buffer grows with what the stream really holds, never to a claimed size.
+fn decompress_column(packed: &[u8], frames: usize) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let mut raw = Vec::new();
+    zstd::stream::read::Decoder::with_buffer(packed)?
+        .take(frames as u64 * 4 + 1)
+        .read_to_end(&mut raw)?;
+    Ok(raw)
 }
 
 /// Reads and verifies a trace file.
@@ -331,6 +348,15 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("claims 1000000000000000 frames"), "{e}");
+        // a claim the file could hold but its columns do not
+        h.frames = 100_000;
+        let e = decode(&encode(&h, &v), Path::new("t.dbtrace"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("column a has 100 values, the header says 100000"),
+            "{e}"
+        );
     }
 
     #[test]
