@@ -398,7 +398,17 @@ fn an_unknown_calibration_schema_is_refused() {
 
 #[test]
 fn contradicting_redundant_calibration_entries_are_refused_naming_both() {
-    let edits: [(&str, &str, [&str; 2]); 6] = [
+    let edits: [(&str, &str, [&str; 2]); 8] = [
+        (
+            "estimator_period_s = 0.001",
+            "estimator_period_s = 0.002",
+            ["meta.estimator_period_s", "kf.contact.a_d_1ms"],
+        ),
+        (
+            "outputs = [\"theta_m_rpm_s\", \"omega_m_rpm\"]",
+            "outputs = [\"omega_m_rpm\", \"theta_m_rpm_s\"]",
+            ["kf.outputs[0]", "kf.c[0]"],
+        ),
         (
             "correction_period_s = 0.005",
             "correction_period_s = 4.005",

@@ -4,8 +4,8 @@
 //! cannot be replayed, or whose recording changed since bless (unless
 //! `--recording-changed`), is refused: nothing is written for it, and bless
 //! exits 2. A golden whose values are unchanged but whose header is stale
-//! gets its header rewritten, and bless says so. The human-readable summaries are insta
-//! snapshots: review them with `cargo insta review`.
+//! gets its header rewritten, and bless says so. The human-readable
+//! summaries are insta snapshots: review them with `cargo insta review`.
 
 use std::path::PathBuf;
 

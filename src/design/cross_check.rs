@@ -8,6 +8,16 @@
 //! firmware holds in the filter's [`KF_FORMAT`], within half an LSB of it;
 //! a count of iterations within half an iteration.
 //!
+//! The redundancies: `meta.gain_rate` and `kf.gain.rate`; the
+//! discretisation and its Taylor order; `meta.format_overrides` and the
+//! entries' formats; the periods (the 1 ms of the `*_1ms` matrices, the
+//! correction period as steps × 1 ms, the RLS and pre-filter periods as the
+//! correction period) and the RLS reset time in iterations; the unit
+//! conversions and their inverses; the stiction limits as per-kg slopes times
+//! the body mass; `kf.outputs` as the states `kf.c` selects; `k_per_step` as
+//! K / steps; the inverse masses and inertias; the pre-filter coefficients as
+//! the Butterworth design of its cut-off.
+//!
 //! Derived entries that are *not* cross-checked, because they are design
 //! outputs that no other entry pins to half an LSB: the 5 ms matrices
 //! (discretised from the continuous model, not powers of the 1 ms ones), the
@@ -78,6 +88,39 @@ fn period(entry: &str, found: f64, other: &str, implied: f64) -> Result<(), Entr
     agree_in(entry, found, other, implied, KF_FORMAT)
 }
 
+/// `kf.outputs` against `kf.c`: each row of C selects one state (the
+/// firmware measures states directly), and that state is the output's name.
+fn measured_states(cal: &Calibration) -> Result<(), EntryError> {
+    let kf = &cal.kf;
+    for (i, row) in kf.c.value.iter().enumerate() {
+        let ones: Vec<usize> = (0..row.len()).filter(|&j| row[j] != 0.0).collect();
+        let selected = match ones[..] {
+            [j] if row[j] == 1.0 => kf.states.get(j),
+            _ => None,
+        };
+        let Some(state) = selected else {
+            return Err(contradiction(
+                &format!("kf.c[{i}]"),
+                &format!("kf.outputs[{i}]"),
+                format!(
+                    "row {i} of C is not a selection of one state, but `kf.outputs[{i}]` names one"
+                ),
+            ));
+        };
+        if kf.outputs.get(i) != Some(state) {
+            return Err(contradiction(
+                &format!("kf.outputs[{i}]"),
+                &format!("kf.c[{i}]"),
+                format!(
+                    "it is {:?}, but row {i} of C measures state `{state}`",
+                    kf.outputs.get(i).map_or("", String::as_str)
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Every cross-check, in file order; the first contradiction is the error.
 /// Runs after the shape checks of `Calibration::validate`.
 pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
@@ -138,6 +181,12 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
         }
     }
     period(
+        "meta.estimator_period_s",
+        meta.estimator_period_s,
+        "kf.contact.a_d_1ms (the 1 ms the prediction matrices are discretised on)",
+        0.001,
+    )?;
+    period(
         "meta.correction_period_s",
         meta.correction_period_s,
         "kf.gain.correction_steps × meta.estimator_period_s",
@@ -192,6 +241,7 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
         "stiction.moving_per_kg_fw × mass_correction.vehicle_mass_no_load_kg",
         s.moving_per_kg_fw.value * body_kg,
     )?;
+    measured_states(cal)?;
     let steps = f64::from(g.correction_steps);
     for i in 0..g.k.rows {
         for j in 0..g.k.cols {
