@@ -25,6 +25,9 @@ pub fn table(reports: &[CaseReport]) -> String {
                     if !d.schema.is_empty() {
                         parts.push(format!("{} schema changes", d.schema.len()));
                     }
+                    if !d.header.is_empty() {
+                        parts.push(format!("{} header changes", d.header.len()));
+                    }
                 }
                 if let Some(b) = budget.as_ref().filter(|b| b.over) {
                     parts.push(format!(
@@ -66,6 +69,10 @@ pub fn table(reports: &[CaseReport]) -> String {
                 f.frames_affected,
                 f.unit
             );
+        }
+        // after the states: what moved with them in the header
+        for h in &d.header {
+            let _ = writeln!(out, "  header: {h}");
         }
         for c in &d.likely_causes {
             let _ = writeln!(out, "  likely cause: {c}");
