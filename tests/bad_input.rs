@@ -101,8 +101,19 @@ impl Root {
     /// one of `names`, and that no file under the root changed. Returns the
     /// output text.
     fn refuses(&self, args: &[&str], code: i32, names: &[&str]) -> String {
+        let root = self.root.to_str().unwrap().to_string();
+        let mut with_root = args.to_vec();
+        with_root.extend(["--root", &root]);
+        self.refuses_exactly(&with_root, code, names)
+    }
+
+    /// [`Root::refuses`] for a subcommand that takes no `--root` (`replay`).
+    fn refuses_exactly(&self, args: &[&str], code: i32, names: &[&str]) -> String {
         let before = self.files();
-        let o = self.run(args);
+        let o = Command::new(env!("CARGO_BIN_EXE_drivebench"))
+            .args(args)
+            .output()
+            .unwrap();
         let t = text(&o);
         assert_eq!(o.status.code(), Some(code), "{args:?}: {t}");
         for n in names {
@@ -468,4 +479,413 @@ fn contradicting_redundant_calibration_entries_are_refused_naming_both() {
         line.contains("`kf.gain.k_per_step[1][1]`") && line.contains("kf.gain.k[1][1]"),
         "{line}"
     );
+}
+
+// ------------------------------------------------------------- recordings
+//
+// Each class corrupts the shipped recording and replays it through the
+// real binary; the strict reader (src/recording/mcap_reader.rs) must refuse
+// it, naming the file and the record and its byte offset, or the channel
+// and the time, and `-o` must leave nothing behind.
+
+/// The top-level records of an MCAP file: (opcode, offset, end).
+fn top_records(b: &[u8]) -> Vec<(u8, usize, usize)> {
+    let mut out = Vec::new();
+    let mut at = 8;
+    while at + 9 <= b.len() - 8 {
+        let len = u64::from_le_bytes(b[at + 1..at + 9].try_into().unwrap());
+        let end = at.saturating_add(9).saturating_add(len as usize);
+        out.push((b[at], at, end));
+        at = end;
+    }
+    out
+}
+
+fn first(b: &[u8], opcode: u8) -> usize {
+    top_records(b)
+        .into_iter()
+        .find(|r| r.0 == opcode)
+        .expect("record present")
+        .1
+}
+
+/// Recomputes the data-section and summary CRCs after an edit, so the edit
+/// reaches the checks behind them.
+fn refresh_crcs(b: &mut [u8]) {
+    let footer = b.len() - 8 - 29;
+    let start = u64::from_le_bytes(b[footer + 9..footer + 17].try_into().unwrap()) as usize;
+    let data_end = start - 13;
+    let crc = crc32fast::hash(&b[..data_end]);
+    b[data_end + 9..data_end + 13].copy_from_slice(&crc.to_le_bytes());
+    let crc = crc32fast::hash(&b[start..footer + 25]);
+    b[footer + 25..footer + 29].copy_from_slice(&crc.to_le_bytes());
+}
+
+fn put_u64(b: &mut [u8], at: usize, v: u64) {
+    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
+}
+
+/// The shipped recording's bytes.
+fn shipped() -> Vec<u8> {
+    fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("recordings/{RECORDING}.mcap")))
+        .unwrap()
+}
+
+/// The shipped recording decoded, edited, and written again by drivebench.
+fn rewritten(edit: impl FnOnce(&mut drivebench::recording::Recording)) -> Vec<u8> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("recordings/{RECORDING}.mcap"));
+    let mut rec = drivebench::recording::read_mcap(&path).unwrap();
+    edit(&mut rec);
+    drivebench::recording::to_mcap_bytes(&rec, &path).unwrap()
+}
+
+fn channel<'a>(
+    rec: &'a mut drivebench::recording::Recording,
+    topic: &str,
+) -> &'a mut drivebench::recording::Channel {
+    rec.channels.iter_mut().find(|c| c.topic == topic).unwrap()
+}
+
+/// A short recording written by the stock `mcap` writer (CRCs on) with
+/// the given Hall payload at t = 0 and valid torque demands.
+fn stock_with_hall(hall: &str) -> Vec<u8> {
+    use drivebench::recording::schema::{self, HALL, TORQUE_DEMAND};
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+        .create(std::io::Cursor::new(Vec::new()))
+        .unwrap();
+    let mut ids = Vec::new();
+    for (topic, period) in [(TORQUE_DEMAND, "1000000"), (HALL, "5000000")] {
+        let spec = schema::spec(topic).unwrap();
+        let sid = w
+            .add_schema(
+                spec.schema_name,
+                "jsonschema",
+                spec.json_schema().as_bytes(),
+            )
+            .unwrap();
+        let mut meta = BTreeMap::new();
+        meta.insert("period_ns".to_string(), period.to_string());
+        ids.push(w.add_channel(sid, topic, "json", &meta).unwrap());
+    }
+    let msg = |w: &mut mcap::Writer<_>, id, t: u64, data: &str| {
+        let h = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: 0,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&h, data.as_bytes()).unwrap();
+    };
+    for k in 0..5u64 {
+        msg(&mut w, ids[0], k * 1_000_000, r#"{"torque_nm":1.0}"#);
+    }
+    msg(&mut w, ids[1], 0, hall);
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
+/// Every class of corrupted recording, with what its message must name.
+fn corrupted_recordings() -> Vec<(&'static str, Vec<u8>, Vec<String>)> {
+    use drivebench::recording::schema::{DRIVER, HALL, TORQUE_DEMAND};
+    let good = shipped();
+    let n = good.len();
+    let footer = n - 8 - 29;
+    let chunk = first(&good, 0x06);
+    let data_end = first(&good, 0x0F);
+    let at = |what: &str, off: usize| vec![format!("{what} at byte {off}")];
+    let mut v: Vec<(&'static str, Vec<u8>, Vec<String>)> = vec![
+        ("empty file", Vec::new(), vec!["not an MCAP file".into()]),
+        (
+            "not MCAP at all",
+            b"time,torque\n0,1\n".to_vec(),
+            vec!["not an MCAP file".into()],
+        ),
+        (
+            "truncated in the middle",
+            good[..n / 2].to_vec(),
+            vec!["truncated".into()],
+        ),
+        (
+            "truncated by one byte",
+            good[..n - 1].to_vec(),
+            vec!["no closing magic".into()],
+        ),
+        (
+            "bytes appended after the closing magic",
+            [&good[..], b"xx"].concat(),
+            vec!["no closing magic".into()],
+        ),
+    ];
+    let mut b = good.clone();
+    b[chunk + 200] ^= 0x10;
+    v.push((
+        "one bit flipped inside a compressed chunk",
+        b,
+        at("DataEnd", data_end),
+    ));
+    let mut b = good.clone();
+    b[data_end + 9] ^= 1;
+    v.push(("data-section CRC wrong", b, at("DataEnd", data_end)));
+    let mut b = good.clone();
+    b[data_end + 9..data_end + 13].fill(0);
+    v.push(("data-section CRC written as 0", b, vec!["CRC is 0".into()]));
+    let mut b = good.clone();
+    b[footer + 25] ^= 1;
+    v.push(("summary CRC wrong", b, at("Footer", footer)));
+    let mut b = good.clone();
+    b[chunk + 9 + 24] ^= 1;
+    refresh_crcs(&mut b);
+    v.push((
+        "chunk CRC wrong (outer CRCs consistent)",
+        b,
+        at("Chunk", chunk),
+    ));
+    let mut b = good.clone();
+    put_u64(&mut b, chunk + 1, u64::MAX - 3);
+    refresh_crcs(&mut b);
+    v.push((
+        "record length near u64::MAX",
+        b,
+        vec![format!("byte {chunk}"), "runs past the end".into()],
+    ));
+    let mut b = good.clone();
+    put_u64(&mut b, chunk + 9 + 16, 1 << 40);
+    refresh_crcs(&mut b);
+    v.push(("chunk claims 1 TiB uncompressed", b, at("Chunk", chunk)));
+    let mut b = good.clone();
+    let ix = first(&b, 0x0D);
+    put_u64(&mut b, ix + 9, 1 << 50);
+    refresh_crcs(&mut b);
+    v.push((
+        "metadata index offset past the end of the file",
+        b,
+        at("MetadataIndex", ix),
+    ));
+    let mut b = good.clone();
+    put_u64(&mut b, footer + 9, u64::MAX);
+    v.push(("summary start past the footer", b, at("Footer", footer)));
+    let mut b = good.clone();
+    put_u64(&mut b, footer + 9, 0);
+    v.push(("no summary section", b, vec!["no summary".into()]));
+    let rec = |what: &'static str,
+               names: &[&str],
+               edit: Box<dyn FnOnce(&mut drivebench::recording::Recording)>| {
+        (
+            what,
+            rewritten(edit),
+            names.iter().map(|s| s.to_string()).collect(),
+        )
+    };
+    v.push(rec(
+        "Hall channel starts 1,000 s after the torque channel",
+        &[HALL, "starts late: 1000.000 s"],
+        Box::new(|r| {
+            for t in &mut channel(r, HALL).times_ns {
+                *t += 1_000_000_000_000;
+            }
+        }),
+    ));
+    v.push(rec(
+        "Hall channel ends 1 s early",
+        &[HALL, "ends early"],
+        Box::new(|r| {
+            let c = channel(r, HALL);
+            let keep = c.len() - 200;
+            c.times_ns.truncate(keep);
+            c.values.truncate(keep * 3);
+        }),
+    ));
+    v.push(rec(
+        "missing required channel",
+        &[HALL, "missing channel"],
+        Box::new(|r| r.channels.retain(|c| c.topic != HALL)),
+    ));
+    v.push(rec(
+        "torque channel and Hall channel swapped",
+        &[HALL, "rate mismatch: declared period 1000000 ns"],
+        Box::new(|r| {
+            let (a, b) = (
+                r.channels
+                    .iter()
+                    .position(|c| c.topic == TORQUE_DEMAND)
+                    .unwrap(),
+                r.channels.iter().position(|c| c.topic == HALL).unwrap(),
+            );
+            r.channels[a].topic = HALL.into();
+            r.channels[b].topic = TORQUE_DEMAND.into();
+        }),
+    ));
+    v.push(rec(
+        "duplicate timestamp",
+        &[TORQUE_DEMAND, "duplicate timestamp", "t = 0.010000"],
+        Box::new(|r| {
+            channel(r, TORQUE_DEMAND).times_ns[11] = 10_000_000;
+        }),
+    ));
+    v.push(rec(
+        "timestamp going backwards",
+        &[TORQUE_DEMAND, "backwards", "t = 0.009500"],
+        Box::new(|r| {
+            channel(r, TORQUE_DEMAND).times_ns[11] = 9_500_000;
+        }),
+    ));
+    v.push(rec(
+        "a gap of dropped samples",
+        &[TORQUE_DEMAND, "gap of 3.000 ms", "t = 0.013000"],
+        Box::new(|r| {
+            let c = channel(r, TORQUE_DEMAND);
+            for t in &mut c.times_ns[11..] {
+                *t += 2_000_000;
+            }
+        }),
+    ));
+    v.push(rec(
+        "a timestamp jump near i64::MAX (no wrap)",
+        &[TORQUE_DEMAND, "gap of"],
+        Box::new(|r| {
+            let c = channel(r, TORQUE_DEMAND);
+            let last = c.times_ns.len() - 1;
+            c.times_ns[last] = i64::MAX;
+        }),
+    ));
+    v.push(rec(
+        "samples faster than the declared rate",
+        &[HALL, "rate mismatch", "t = 0.001000"],
+        Box::new(|r| {
+            let c = channel(r, HALL);
+            for (k, t) in c.times_ns.iter_mut().enumerate() {
+                *t = k as i64 * 1_000_000;
+            }
+        }),
+    ));
+    v.push(rec(
+        "a negative edge count",
+        &[HALL, "edges is -2, outside 0..="],
+        Box::new(|r| {
+            channel(r, HALL).values[3 * 7 + 1] = -2.0;
+        }),
+    ));
+    v.push(rec(
+        "a driver mode that is neither 0 nor 1",
+        &[DRIVER, "mode is 2, outside 0..=1"],
+        Box::new(|r| {
+            channel(r, DRIVER).values[4 * 3] = 2.0;
+        }),
+    ));
+    for (what, hall, name) in [
+        (
+            "a duplicate JSON key",
+            r#"{"speed_rpm":0.0,"edges":1,"edges":2,"position_edges":0}"#,
+            "duplicate key `edges`",
+        ),
+        (
+            "a fractional edge count",
+            r#"{"speed_rpm":0.0,"edges":1.5,"position_edges":0}"#,
+            "edges to be an integer",
+        ),
+        (
+            "a count beyond 64 bits",
+            r#"{"speed_rpm":0.0,"edges":36893488147419103232,"position_edges":0}"#,
+            "edges to be an integer",
+        ),
+        (
+            "a number where a count belongs, in exponent form",
+            r#"{"speed_rpm":0.0,"edges":1e2,"position_edges":0}"#,
+            "edges to be an integer",
+        ),
+        (
+            "a field the schema does not list",
+            r#"{"speed_rpm":0.0,"edges":1,"position_edges":0,"rpm":1}"#,
+            "`rpm` the schema does not list",
+        ),
+        (
+            "a missing field",
+            r#"{"speed_rpm":0.0,"edges":1}"#,
+            "field position_edges missing",
+        ),
+        (
+            "a string where a number belongs",
+            r#"{"speed_rpm":"fast","edges":1,"position_edges":0}"#,
+            "speed_rpm to be a finite number",
+        ),
+        (
+            "a number too large for f64",
+            r#"{"speed_rpm":1e999,"edges":1,"position_edges":0}"#,
+            "not valid JSON",
+        ),
+        (
+            "a message that is not JSON",
+            r#"{"speed_rpm":0.0,"edges":1"#,
+            "not valid JSON",
+        ),
+        (
+            "a message that is a JSON array",
+            r#"[0.0,1,0]"#,
+            "a JSON object",
+        ),
+    ] {
+        v.push((
+            what,
+            stock_with_hall(hall),
+            vec![HALL.into(), "t = 0.000000".into(), name.into()],
+        ));
+    }
+    v
+}
+
+#[test]
+fn every_class_of_corrupted_recording_is_refused_by_replay() {
+    let r = Root::new("mcap", &["kf5"]);
+    let rec = r.path("bad.mcap");
+    let rec_s = rec.to_str().unwrap().to_string();
+    let out = r.path("out.dbtrace");
+    let out_s = out.to_str().unwrap().to_string();
+    let classes = corrupted_recordings();
+    assert!(classes.len() >= 35, "{} classes", classes.len());
+    for (what, bytes, names) in classes {
+        fs::write(&rec, &bytes).unwrap();
+        let mut want: Vec<&str> = vec!["bad.mcap"];
+        want.extend(names.iter().map(String::as_str));
+        let t = r.refuses_exactly(&["replay", &rec_s, "-o", &out_s], 2, &want);
+        assert!(!out.exists(), "{what}: -o left a file: {t}");
+        assert!(!t.contains("panicked"), "{what}: {t}");
+    }
+}
+
+#[test]
+fn truncation_at_every_record_boundary_is_refused_by_replay() {
+    let r = Root::new("cuts", &["kf5"]);
+    let good = shipped();
+    let rec = r.path("cut.mcap");
+    let rec_s = rec.to_str().unwrap().to_string();
+    let mut cuts: Vec<usize> = top_records(&good).iter().map(|r| r.1).collect();
+    cuts.push(good.len() - 8);
+    for cut in cuts {
+        fs::write(&rec, &good[..cut]).unwrap();
+        r.refuses_exactly(&["replay", &rec_s], 2, &["cut.mcap"]);
+    }
+}
+
+#[test]
+fn a_corrupted_recording_fails_check_bless_and_add_as_input_not_drift() {
+    let r = Root::new("flip", &["kf5"]);
+    let mut b = shipped();
+    let chunk = first(&b, 0x06);
+    b[chunk + 300] ^= 0x01;
+    let file = format!("recordings/{RECORDING}.mcap");
+    fs::write(r.path(&file), &b).unwrap();
+    let t = r.refuses(&["check"], 2, &[&file, "data section CRC mismatch"]);
+    assert!(!t.contains("drift"), "{t}");
+    r.refuses(&["bless", "--accept"], 2, &[&file, "CRC mismatch"]);
+    let other = r.path("incoming.mcap");
+    fs::write(&other, &b).unwrap();
+    let other_s = other.to_str().unwrap().to_string();
+    r.refuses(
+        &["add", &other_s, "--name", "incoming"],
+        2,
+        &["incoming.mcap", "CRC mismatch"],
+    );
+    assert!(!r.path("recordings/incoming.mcap").exists());
 }

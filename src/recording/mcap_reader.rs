@@ -441,7 +441,7 @@ fn footer(bytes: &[u8]) -> Result<(u64, u64, usize), String> {
     }
     if n < 8 + FOOTER_LEN + 8 || &bytes[n - 8..] != MAGIC {
         return Err(format!(
-            "truncated MCAP file: {n} bytes, no closing magic (an interrupted write?)"
+            "truncated MCAP file: {n} bytes, no closing magic at the end (an interrupted write, or bytes appended after the end)"
         ));
     }
     let at = n - 8 - FOOTER_LEN;
