@@ -742,12 +742,27 @@ fn corrupted_recordings() -> Vec<(&'static str, Vec<u8>, Vec<String>)> {
         }),
     ));
     v.push(rec(
-        "a timestamp jump near i64::MAX (no wrap)",
-        &[TORQUE_DEMAND, "gap of"],
+        "a timestamp jump to i64::MAX",
+        &[TORQUE_DEMAND, "beyond 2^62 ns"],
         Box::new(|r| {
             let c = channel(r, TORQUE_DEMAND);
             let last = c.times_ns.len() - 1;
             c.times_ns[last] = i64::MAX;
+        }),
+    ));
+    v.push(rec(
+        "a 1 s gap two minutes before 2^62 ns (no wrap)",
+        &[TORQUE_DEMAND, "gap of 1000.000 ms"],
+        Box::new(|r| {
+            for c in &mut r.channels {
+                for t in &mut c.times_ns {
+                    *t += (1 << 62) - 120_000_000_000;
+                }
+            }
+            let c = channel(r, TORQUE_DEMAND);
+            for t in &mut c.times_ns[20..] {
+                *t += 999_000_000;
+            }
         }),
     ));
     v.push(rec(

@@ -526,6 +526,11 @@ pub fn read_mcap(path: &Path) -> Result<Recording, RecordingError> {
     from_mcap_bytes(&bytes, path)
 }
 
+/// The latest time a recording may hold: 2^62 ns, 146 years (a log in Unix
+/// epoch nanoseconds is about 2^60.6 ns). The headroom to `i64::MAX` keeps
+/// every frame-time sum of a replay clear of overflow.
+pub const MAX_TIME_NS: i64 = 1 << 62;
+
 /// Parses and validates MCAP bytes (`path` labels errors).
 ///
 /// The container is checked by [`mcap_reader`] (every CRC, every length and
@@ -553,7 +558,19 @@ pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, Recording
         })?;
         let c = &mut channels[k];
         let t = i64::try_from(msg.log_time)
-            .map_err(|_| RecordingError::at(path, &c.topic, None, "time beyond i64 ns"))?;
+            .ok()
+            .filter(|&t| t <= MAX_TIME_NS)
+            .ok_or_else(|| {
+                RecordingError::at(
+                    path,
+                    &c.topic,
+                    None,
+                    format!(
+                        "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
+                        msg.log_time
+                    ),
+                )
+            })?;
         let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
         message::decode_row(&c.fields, msg.data, &mut row).map_err(err)?;
         if let Some(&last) = c.times_ns.last() {
