@@ -482,7 +482,7 @@ fn truncation_at_every_record_boundary_is_refused() {
 
 #[test]
 fn timestamps_far_apart_do_not_wrap() {
-    let r = minimal(&[0, i64::MAX - 1], &[0]);
+    let r = minimal(&[0, drivebench::recording::MAX_TIME_NS], &[0]);
     let e = err_of(&to_mcap_bytes(&r, Path::new("x")).expect("writes"));
     assert!(
         e.contains("/drive/torque_demand") && e.contains("gap of"),
