@@ -18,6 +18,7 @@ pub mod check;
 pub mod cli;
 pub mod config;
 pub mod corpus;
+pub mod cost_fit;
 pub mod cpu;
 pub mod design;
 pub mod drive;

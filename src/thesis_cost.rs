@@ -113,7 +113,7 @@ impl Drives {
     }
 }
 
-/// `kf5-rls` priced at every build step.
+/// `kf5-rls` priced at every build step of [`Build::steps`].
 pub fn gap(
     drives: &Drives,
     cal: &Calibration,
@@ -121,8 +121,33 @@ pub fn gap(
     terms: &BuildTerms,
     jobs: usize,
 ) -> Result<Vec<GapStep>, crate::loader::LoadError> {
+    price_steps(&Build::steps(), drives, cal, costs, terms, jobs)
+}
+
+/// `kf5-rls` priced from the thesis-c build to the thesis-faithful variant,
+/// one reading of the thesis' algorithm at a time ([`Build::readings`]).
+pub fn readings(
+    drives: &Drives,
+    cal: &Calibration,
+    costs: &CostTable,
+    terms: &BuildTerms,
+    jobs: usize,
+) -> Result<Vec<GapStep>, crate::loader::LoadError> {
+    price_steps(&Build::readings(), drives, cal, costs, terms, jobs)
+}
+
+/// `kf5-rls` priced at each of `builds`, with what each adds to the one
+/// before.
+fn price_steps(
+    builds: &[(&str, Build)],
+    drives: &Drives,
+    cal: &Calibration,
+    costs: &CostTable,
+    terms: &BuildTerms,
+    jobs: usize,
+) -> Result<Vec<GapStep>, crate::loader::LoadError> {
     let mut steps: Vec<GapStep> = Vec::new();
-    for (name, build) in Build::steps() {
+    for &(name, build) in builds {
         let cycles = drives.price(cal, PipelineKind::Kf5Rls, &costs.priced(terms, build), jobs)?;
         let added = steps.last().map_or(0.0, |s| cycles.mean - s.cycles.mean);
         steps.push(GapStep {

@@ -1,6 +1,7 @@
 //! `drivebench costs [--costs FILE] [--calibrate]`: the C28x cost table and
 //! the build terms with each entry's source; with `--calibrate`, the cost
-//! model against the thesis' 22 µs (`crate::thesis_cost`).
+//! model against the thesis' 22 µs (`crate::thesis_cost`); with `--fit`, the
+//! build terms fitted to on-target measurements (`super::costs_fit`).
 
 use std::path::PathBuf;
 
@@ -10,7 +11,7 @@ use crate::design::calibration::Calibration;
 use crate::firmware::pipeline::PipelineKind;
 use crate::thesis_cost::{self, Drives, THESIS_MEAN_CYCLES};
 
-use super::{BadInput, CmdResult, Outcome};
+use super::{costs_fit, BadInput, CmdResult, Outcome};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -30,8 +31,21 @@ pub struct Args {
     /// Threads for --calibrate.
     #[arg(long, default_value_t = 2)]
     jobs: usize,
-    /// Print --calibrate as JSON.
-    #[arg(long, requires = "calibrate")]
+    /// Fit the build terms to on-target measurements (a TOML file of mean
+    /// and max cycles per block and/or frame with the build's description;
+    /// see data/measurements/example.toml).
+    #[arg(long, value_name = "MEASURED.toml", conflicts_with_all = ["calibrate", "model_measurements"])]
+    fit: Option<PathBuf>,
+    /// Rewrite a measurement file with the cycles the model prices for it
+    /// with --build-terms (a measurement set with known terms).
+    #[arg(long, value_name = "MEASURED.toml", conflicts_with = "calibrate")]
+    model_measurements: Option<PathBuf>,
+    /// Where --fit writes the fitted build terms (for `profile
+    /// --build-terms`) and --model-measurements its file.
+    #[arg(short, long, value_name = "FILE")]
+    output: Option<PathBuf>,
+    /// Print --calibrate or --fit as JSON.
+    #[arg(long)]
     json: bool,
 }
 
@@ -46,6 +60,35 @@ pub fn run(args: Args) -> CmdResult {
     };
     if args.calibrate {
         return calibrate(&args, &table, &terms);
+    }
+    if let Some(file) = &args.fit {
+        return costs_fit::fit(
+            file,
+            args.output.as_deref(),
+            &table,
+            &terms,
+            &args.root,
+            args.json,
+        );
+    }
+    if let Some(file) = &args.model_measurements {
+        let origin = args
+            .build_terms
+            .as_ref()
+            .map_or("data/c28x_builds.toml".into(), |f| f.display().to_string());
+        return costs_fit::model_measurements(
+            file,
+            args.output.as_deref(),
+            &table,
+            &terms,
+            &origin,
+            &args.root,
+        );
+    }
+    if args.json || args.output.is_some() {
+        return Err(BadInput(
+            "--json and --output go with --calibrate, --fit or --model-measurements".into(),
+        ));
     }
     let origin = |f: &Option<PathBuf>, shipped: &str| {
         f.as_ref()
@@ -114,6 +157,8 @@ fn calibrate(args: &Args, costs: &CostTable, terms: &BuildTerms) -> CmdResult {
         .map_err(|e| BadInput(crate::report::error_chain(&e)))?;
     let gap =
         thesis_cost::gap(&drives, &cal, costs, terms, jobs).map_err(|e| BadInput(e.to_string()))?;
+    let readings = thesis_cost::readings(&drives, &cal, costs, terms, jobs)
+        .map_err(|e| BadInput(e.to_string()))?;
     let savings = thesis_cost::savings(&drives, load, costs, jobs).map_err(BadInput)?;
     if args.json {
         let out = serde_json::json!({
@@ -121,6 +166,7 @@ fn calibrate(args: &Args, costs: &CostTable, terms: &BuildTerms) -> CmdResult {
             "frames": drives.frames(),
             "thesis_mean_cycles": THESIS_MEAN_CYCLES,
             "gap": gap,
+            "readings": readings,
             "savings": savings,
         });
         println!(
@@ -149,6 +195,32 @@ fn calibrate(args: &Args, costs: &CostTable, terms: &BuildTerms) -> CmdResult {
         100.0 * total / THESIS_MEAN_CYCLES,
         THESIS_MEAN_CYCLES - total,
         100.0 * (THESIS_MEAN_CYCLES - total) / THESIS_MEAN_CYCLES
+    );
+    println!(
+        "\nthe thesis' algorithm where it differs from drivebench's firmware (thesis-faithful variant, `--build thesis`)\n"
+    );
+    println!("{:<58} {:>8} {:>8} {:>9}", "build", "mean", "worst", "adds");
+    for s in &readings {
+        println!(
+            "{:<58} {:>8.1} {:>8} {:>+9.1}",
+            s.step, s.cycles.mean, s.cycles.worst, s.added
+        );
+    }
+    let faithful = readings.last().expect("three readings").cycles.mean;
+    let band = 0.75 * THESIS_MEAN_CYCLES;
+    println!(
+        "\nthe thesis-faithful variant is priced at {faithful:.0} cycles, {:.0} % of the measured {THESIS_MEAN_CYCLES:.0}; \
+         {}",
+        100.0 * faithful / THESIS_MEAN_CYCLES,
+        if faithful >= band && faithful <= 1.25 * THESIS_MEAN_CYCLES {
+            "within ±25 %".to_string()
+        } else {
+            format!(
+                "{:.0} cycles short of the ±25 % band ({band:.0}..{:.0}); see docs/cost-model.md for the bound",
+                band - faithful,
+                1.25 * THESIS_MEAN_CYCLES
+            )
+        }
     );
     println!("\ncycles each optimisation saves (drivebench firmware build, same recordings)\n");
     println!(

@@ -10,6 +10,7 @@ mod add;
 mod bless;
 mod check;
 mod costs;
+mod costs_fit;
 pub mod design;
 mod profile;
 mod q;

@@ -16,7 +16,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::cost::{Basis, CostTable, Op};
 use crate::config::{self, ConfigError};
@@ -57,6 +57,31 @@ pub struct BuildTerms {
     pub flash_refill: Term,
     /// Linear code from flash, % more cycles on every operation.
     pub flash_fetch: Term,
+    /// The build these terms were measured on, when the file says (a file
+    /// written by `drivebench costs --fit` does).
+    pub build: Option<Build>,
+    /// How well the terms predict measurements, when they were fitted.
+    pub fit: Option<FitNote>,
+}
+
+/// What a fitted build-terms file says about its fit (`[fit]`, written by
+/// `drivebench costs --fit`): the model's known error on that build.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitNote {
+    /// The measured build, as the measurement file describes it.
+    pub description: String,
+    /// The measurement file the terms were fitted to.
+    pub measurements_file: String,
+    /// Measurements fitted.
+    pub measurements: usize,
+    /// Leave-one-out prediction error, RMS, cycles (absent when some
+    /// measurement cannot be left out).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loo_rms_cycles: Option<f64>,
+    /// Leave-one-out prediction error, RMS, % of the measured value.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loo_rms_percent: Option<f64>,
 }
 
 const KEYS: [(&str, bool); 5] = [
@@ -78,7 +103,16 @@ impl BuildTerms {
     }
 
     pub fn from_toml_str(text: &str, file: &Path) -> Result<BuildTerms, ConfigError> {
-        let mut raw: BTreeMap<String, FileTerm> = config::parse_toml(text, file)?;
+        let mut table: toml::Table = config::parse_toml(text, file)?;
+        let build: Option<Build> = section(&mut table, "build", file)?;
+        let fit: Option<FitNote> = section(&mut table, "fit", file)?;
+        let mut raw: BTreeMap<String, FileTerm> =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| ConfigError::Parse {
+                    file: file.to_path_buf(),
+                    message: e.to_string().trim_end().to_string(),
+                })?;
         if let Some(unknown) = raw.keys().find(|k| !KEYS.iter().any(|(key, _)| key == k)) {
             let known: Vec<&str> = KEYS.iter().map(|(k, _)| *k).collect();
             return Err(ConfigError::invalid(
@@ -131,7 +165,41 @@ impl BuildTerms {
             flash_data_wait: next()?,
             flash_refill: next()?,
             flash_fetch: next()?,
+            build,
+            fit,
         })
+    }
+
+    /// The file `from_toml_str` reads back: each term with its basis and
+    /// source, then `[build]` and `[fit]` when present.
+    pub fn to_toml(&self, header: &str) -> String {
+        let mut out: String = header.lines().map(|l| format!("# {l}\n")).collect();
+        for t in self.all() {
+            let field = if t.key == "flash_fetch" {
+                "percent"
+            } else {
+                "cycles"
+            };
+            out.push_str(&format!(
+                "\n[{}]\n{field} = {}\nbasis = {}\nsource = {}\n",
+                t.key,
+                t.amount,
+                toml::Value::from(t.basis.name()),
+                toml::Value::from(t.source.as_str())
+            ));
+        }
+        let mut extra = toml::Table::new();
+        if let Some(b) = &self.build {
+            extra.insert("build".into(), toml::Value::try_from(b).expect("flags"));
+        }
+        if let Some(f) = &self.fit {
+            extra.insert("fit".into(), toml::Value::try_from(f).expect("note"));
+        }
+        if !extra.is_empty() {
+            out.push('\n');
+            out.push_str(&toml::to_string(&extra).expect("tables serialise"));
+        }
+        out
     }
 
     /// Every term, in file order.
@@ -146,9 +214,29 @@ impl BuildTerms {
     }
 }
 
+/// Removes and reads the section `[key]` of `table`, if present.
+fn section<T: serde::de::DeserializeOwned>(
+    table: &mut toml::Table,
+    key: &str,
+    file: &Path,
+) -> Result<Option<T>, ConfigError> {
+    table
+        .remove(key)
+        .map(|v| {
+            v.try_into()
+                .map_err(|e: toml::de::Error| ConfigError::Parse {
+                    file: file.to_path_buf(),
+                    message: format!("[{key}]: {}", e.to_string().trim_end()),
+                })
+        })
+        .transpose()
+}
+
 /// Which build terms apply. [`Build::FIRMWARE`] (none) is the cost table as
-/// it stands; [`Build::THESIS_C`] is all of them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// it stands; [`Build::THESIS_C`] is all of them. In a file (`[build]` of a
+/// measurement or fitted build-terms file) every flag must be given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Build {
     /// Matrix rows as a generic C loop: every entry multiplied, zeros
     /// included, with a loop back-edge per entry.
@@ -161,6 +249,14 @@ pub struct Build {
     pub flash_data: bool,
     /// Code in flash: prefetch refills and linear-fetch stalls.
     pub flash_code: bool,
+    /// kf5 rows in the direct form on θm and dv, positions wrapped as they
+    /// grow (§6.2.3: "the software has to be able to deal with this when
+    /// they wrap around"; §6.5.2 names the position difference as the later
+    /// simplification): [`Optimisation::PositionDifference`] undone.
+    pub direct_positions: bool,
+    /// Divides where the thesis' equations divide: the correction "divided
+    /// by 5" (§6.2.5) and R⁻¹ of (6.46): [`Optimisation::Reciprocals`] undone.
+    pub divides: bool,
 }
 
 impl Build {
@@ -170,23 +266,78 @@ impl Build {
         c_calls: false,
         flash_data: false,
         flash_code: false,
+        direct_positions: false,
+        divides: false,
     };
+    /// drivebench's algorithm compiled as the thesis' C build: every build
+    /// term of `data/c28x_builds.toml`.
     pub const THESIS_C: Build = Build {
         dense_rows: true,
         c_temporaries: true,
         c_calls: true,
         flash_data: true,
         flash_code: true,
+        direct_positions: false,
+        divides: false,
     };
+    /// The thesis-faithful variant: the thesis C build with the algorithm as
+    /// the thesis writes it where it differs from drivebench's optimised
+    /// firmware (see [`Build::direct_positions`], [`Build::divides`] and
+    /// `crate::thesis_cost::READINGS`).
+    pub const THESIS: Build = Build {
+        direct_positions: true,
+        divides: true,
+        ..Build::THESIS_C
+    };
+
+    /// The builds `--build` names, with what each is.
+    pub const NAMED: [(&'static str, Build, &'static str); 3] = [
+        (
+            "firmware",
+            Build::FIRMWARE,
+            "drivebench's firmware: sparse rows, inline IQmath, code and constants in 0-wait SARAM",
+        ),
+        (
+            "thesis-c",
+            Build::THESIS_C,
+            "drivebench's algorithm as the thesis' C build: dense rows, compiled-C temporaries and calls, code and constants in flash",
+        ),
+        (
+            "thesis",
+            Build::THESIS,
+            "thesis-faithful: the thesis-c build with direct-form positions (§6.2.3) and divides for 1/5 and R⁻¹ (§6.2.5, 6.46)",
+        ),
+    ];
 
     /// The builds `--build` names.
     pub fn parse(name: &str) -> Result<Build, String> {
-        match name {
-            "firmware" => Ok(Build::FIRMWARE),
-            "thesis-c" => Ok(Build::THESIS_C),
-            other => Err(format!(
-                "unknown build `{other}` (known: firmware, thesis-c)"
-            )),
+        Build::NAMED
+            .iter()
+            .find(|(n, _, _)| *n == name)
+            .map(|(_, b, _)| *b)
+            .ok_or_else(|| {
+                let known: Vec<&str> = Build::NAMED.iter().map(|(n, _, _)| *n).collect();
+                format!("unknown build `{name}` (known: {})", known.join(", "))
+            })
+    }
+
+    /// The name and description of a named build, if this is one.
+    pub fn named(self) -> Option<(&'static str, &'static str)> {
+        Build::NAMED
+            .iter()
+            .find(|(_, b, _)| *b == self)
+            .map(|(n, _, d)| (*n, *d))
+    }
+
+    /// Whether `term` (a key of `data/c28x_builds.toml`) applies to this
+    /// build.
+    pub fn applies(self, term: &str) -> bool {
+        match term {
+            "c_temporary" => self.c_temporaries,
+            "c_call_setup" => self.c_calls,
+            "flash_data_wait" => self.flash_data,
+            "flash_refill" | "flash_fetch" => self.flash_code,
+            _ => false,
         }
     }
 
@@ -224,6 +375,28 @@ impl Build {
             ("+ IQmath calls from C (argument set-up)", calls),
             ("+ constant tables in flash (3 wait states)", data),
             ("+ code in flash (prefetch refills, linear fetch)", code),
+        ]
+    }
+}
+
+impl Build {
+    /// From the thesis-c build to the thesis-faithful variant one reading
+    /// of the thesis' algorithm at a time (each cited in its name).
+    pub fn readings() -> [(&'static str, Build); 3] {
+        let direct = Build {
+            direct_positions: true,
+            ..Build::THESIS_C
+        };
+        [
+            ("thesis-c build (the last step above)", Build::THESIS_C),
+            (
+                "+ direct-form positions, θm and dv wrapped (§6.2.3)",
+                direct,
+            ),
+            (
+                "+ divides: correction / 5 (§6.2.5), R⁻¹ (6.46)",
+                Build::THESIS,
+            ),
         ]
     }
 }
@@ -323,35 +496,65 @@ impl CostTable {
     /// to each operation's cycles.
     pub fn priced(&self, terms: &BuildTerms, build: Build) -> CostTable {
         let mut cycles = *self.as_array();
-        let mut add = |ops: &[Op], c: u32| {
-            for op in ops {
-                cycles[op.index()] += c;
+        for key in ADDITIVE {
+            if build.applies(key) {
+                let amount = terms.amount(key);
+                for (c, w) in cycles.iter_mut().zip(additive_weights(key)) {
+                    *c += w * amount;
+                }
             }
-        };
-        if build.c_temporaries {
-            add(&INLINE, terms.c_temporary.amount);
-        }
-        if build.c_calls {
-            add(&CALLED, terms.c_call_setup.amount);
-        }
-        if build.flash_data {
-            add(&[Op::IqMpy], terms.flash_data_wait.amount);
         }
         if build.flash_code {
-            for (op, n) in REFILLS {
-                cycles[op.index()] += n * terms.flash_refill.amount;
-            }
             for c in cycles.iter_mut() {
                 *c += (*c * terms.flash_fetch.amount + 50) / 100;
             }
         }
-        self.with_pricing(
-            cycles,
-            Pricing {
-                dense_rows: build.dense_rows,
-                ..self.pricing()
-            },
-        )
+        self.with_pricing(cycles, build.pricing(self.pricing()))
+    }
+}
+
+/// The build terms that add whole cycles per operation (`flash_fetch`, the
+/// other, stretches every operation by a percentage).
+pub const ADDITIVE: [&str; 4] = [
+    "c_temporary",
+    "c_call_setup",
+    "flash_data_wait",
+    "flash_refill",
+];
+
+/// How many times an additive term is charged on each operation, indexed by
+/// [`Op::index`]: priced cycles are the table's plus Σ amount × weight.
+pub fn additive_weights(term: &str) -> [u32; Op::COUNT] {
+    let mut w = [0u32; Op::COUNT];
+    let mut set = |op: Op, n: u32| w[op.index()] += n;
+    match term {
+        "c_temporary" => INLINE.iter().for_each(|&op| set(op, 1)),
+        "c_call_setup" => CALLED.iter().for_each(|&op| set(op, 1)),
+        "flash_data_wait" => set(Op::IqMpy, 1),
+        "flash_refill" => REFILLS.iter().for_each(|&(op, n)| set(op, n)),
+        _ => {}
+    }
+    w
+}
+
+impl Build {
+    /// The [`Pricing`] of this build on a table priced `base`.
+    pub fn pricing(self, base: Pricing) -> Pricing {
+        Pricing {
+            dense_rows: self.dense_rows,
+            direct_positions: base.direct_positions || self.direct_positions,
+            divide_reciprocals: base.divide_reciprocals || self.divides,
+        }
+    }
+}
+
+impl BuildTerms {
+    /// The size of the term `key`.
+    pub fn amount(&self, key: &str) -> u32 {
+        self.all()
+            .iter()
+            .find(|t| t.key == key)
+            .map_or(0, |t| t.amount)
     }
 }
 

@@ -24,7 +24,7 @@ pub mod scheduler;
 
 pub use arith::{Arith, Plain};
 
-pub use build::{Build, BuildTerms, Optimisation, Pricing};
+pub use build::{additive_weights, Build, BuildTerms, FitNote, Optimisation, Pricing, ADDITIVE};
 pub use cost::{Basis, CostEntry, CostTable, Op};
 pub use events::{EventRecord, EventTally};
 pub use ledger::{BlockId, BlockStats, FrameStats, FrameSummary, Ledger};
