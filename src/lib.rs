@@ -28,6 +28,7 @@ pub mod frames_parquet;
 pub mod golden;
 pub mod loader;
 pub mod metrics;
+pub mod model_error;
 pub mod num;
 pub mod plant;
 pub mod profile;

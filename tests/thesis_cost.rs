@@ -42,6 +42,14 @@ fn pricing_changes_cycles_and_never_values() {
     }
 }
 
+/// The mean cycles of each priced step.
+fn step_means(steps: &[serde_json::Value]) -> Vec<f64> {
+    steps
+        .iter()
+        .map(|s| s["cycles"]["mean"].as_f64().unwrap())
+        .collect()
+}
+
 #[test]
 fn calibrate_prices_the_corpus_step_by_step_within_the_thesis_budget() {
     let o = Command::new(env!("CARGO_BIN_EXE_drivebench"))
@@ -59,10 +67,7 @@ fn calibrate_prices_the_corpus_step_by_step_within_the_thesis_budget() {
     assert_eq!(v["recordings"], 48);
     let gap = v["gap"].as_array().unwrap();
     assert_eq!(gap.len(), 6);
-    let means: Vec<f64> = gap
-        .iter()
-        .map(|s| s["cycles"]["mean"].as_f64().unwrap())
-        .collect();
+    let means = step_means(gap);
     // every term adds cycles, and each step's `added` is the difference
     for (w, s) in means.windows(2).zip(&gap[1..]) {
         assert!(w[1] >= w[0], "{means:?}");
@@ -71,6 +76,28 @@ fn calibrate_prices_the_corpus_step_by_step_within_the_thesis_budget() {
     // the targets of the issue: kf5-rls within 2200 mean, kf4 at most half
     assert!(means[0] > 0.0 && means[0] <= 2200.0, "{means:?}");
     assert!(means[5] > means[0] * 2.0, "{means:?}");
+    // the thesis-faithful readings start at the thesis-c build and each adds
+    let readings = v["readings"].as_array().unwrap();
+    assert_eq!(readings.len(), 3);
+    let faithful = step_means(readings);
+    assert_eq!(faithful[0], means[5]);
+    assert!(
+        faithful[1] > faithful[0] && faithful[2] > faithful[1],
+        "{faithful:?}"
+    );
+    // the figures `profile` states the model's error from are the corpus's
+    let validation = drivebench::model_error::thesis_22us();
+    for (build, priced) in [
+        ("firmware", means[0]),
+        ("thesis-c", means[5]),
+        ("thesis", faithful[2]),
+    ] {
+        let stored = validation.priced[build];
+        assert!(
+            (stored - priced).abs() <= 0.01 * priced,
+            "data/c28x_validation.toml: {build} = {stored}, the corpus prices {priced:.1}"
+        );
+    }
     let savings = v["savings"].as_array().unwrap();
     assert_eq!(savings.len(), 4);
     for s in savings {

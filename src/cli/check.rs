@@ -6,9 +6,10 @@ use std::path::PathBuf;
 
 use crate::check::{self, exit_code, Gate};
 use crate::corpus::{self, Corpus};
-use crate::cpu::{Budget, CostTable};
+use crate::cpu::{Budget, Build, BuildTerms, CostTable};
 use crate::golden::compare::Tolerances;
 use crate::golden::trace_file::write_atomic;
+use crate::model_error::PricedAs;
 use crate::report;
 
 use super::{BadInput, CmdResult, Outcome};
@@ -68,6 +69,13 @@ pub fn run(args: Args) -> CmdResult {
     let gate = gate(&corpus, args.budget)?;
     let reports = check::check(&corpus, &cases, &gate, args.jobs);
     print!("{}", report::table(&reports));
+    if args.budget {
+        let priced = PricedAs::of(Build::FIRMWARE, &BuildTerms::shipped());
+        println!(
+            "\nbudget {} cycles per 1 ms frame; {priced}",
+            gate.budget.cycles_per_frame
+        );
+    }
     if let Some(file) = &args.json {
         let text = serde_json::to_string_pretty(&reports).map_err(|e| BadInput(e.to_string()))?;
         write_atomic(file, text.as_bytes())

@@ -9,6 +9,7 @@ use serde::Serialize;
 use crate::corpus::{default_calibration, Corpus};
 use crate::cpu::{Budget, Build, BuildTerms, CostTable};
 use crate::firmware::pipeline::PipelineKind;
+use crate::model_error::PricedAs;
 use crate::profile::Profile;
 use crate::session;
 
@@ -41,10 +42,17 @@ pub struct Args {
     #[arg(long)]
     costs: Option<PathBuf>,
     /// How the firmware is built: `firmware` (drivebench's: sparse rows,
-    /// inline IQmath, SARAM) or `thesis-c` (compiled C, code and constants
-    /// in flash; the terms of data/c28x_builds.toml).
-    #[arg(long, default_value = "firmware")]
-    build: String,
+    /// inline IQmath, SARAM), `thesis-c` (compiled C, code and constants in
+    /// flash; the terms of data/c28x_builds.toml) or `thesis` (thesis-c with
+    /// the thesis' own algorithm: direct-form positions, divides). Default:
+    /// the `[build]` of --build-terms when it has one (a `costs --fit`
+    /// output), else `firmware`.
+    #[arg(long)]
+    build: Option<String>,
+    /// Build terms instead of data/c28x_builds.toml, e.g. those `costs --fit
+    /// -o FILE` fitted to on-target measurements.
+    #[arg(long)]
+    build_terms: Option<PathBuf>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -72,6 +80,7 @@ fn cycles(us: f64, mhz: f64, what: &str) -> Result<u32, BadInput> {
 #[derive(Debug, Serialize)]
 struct Verdict {
     recording: String,
+    priced_as: PricedAs,
     mean_over_budget: bool,
     worst_over_wcet: bool,
     profile: Profile,
@@ -100,12 +109,21 @@ pub fn run(args: Args) -> CmdResult {
         .wcet_budget_us
         .map(|us| cycles(us, args.clock_mhz, "--wcet-budget-us"))
         .transpose()?;
-    let build = Build::parse(&args.build).map_err(BadInput)?;
+    let terms = match &args.build_terms {
+        Some(f) => BuildTerms::load(f)?,
+        None => BuildTerms::shipped(),
+    };
+    let build = match (&args.build, terms.build) {
+        (Some(name), _) => Build::parse(name).map_err(BadInput)?,
+        (None, Some(fitted)) => fitted,
+        (None, None) => Build::FIRMWARE,
+    };
+    let priced_as = PricedAs::of(build, &terms);
     let costs = match &args.costs {
         Some(f) => CostTable::load(f)?,
         None => CostTable::shipped(),
     }
-    .priced(&BuildTerms::shipped(), build);
+    .priced(&terms, build);
     let (recordings, calibration) = if args.corpus {
         let corpus = Corpus::open(&args.root)?;
         let recs = corpus
@@ -134,6 +152,7 @@ pub fn run(args: Args) -> CmdResult {
         let profile = Profile::of(&s.fixed.cpu, budget);
         verdicts.push(Verdict {
             recording: session::recording_name(rec),
+            priced_as: priced_as.clone(),
             mean_over_budget: profile.frames.mean > budget.cycles_per_frame as f64,
             worst_over_wcet: wcet.is_some_and(|w| profile.frames.max > w),
             profile,
@@ -145,8 +164,10 @@ pub fn run(args: Args) -> CmdResult {
             serde_json::to_string_pretty(&verdicts).map_err(|e| BadInput(e.to_string()))?
         );
     } else if verdicts.len() == 1 {
+        println!("{priced_as}\n");
         print!("{}", verdicts[0].profile);
     } else {
+        println!("{priced_as}\n");
         println!(
             "{:<32} {:>10} {:>8} {:>8}  worst frame",
             "recording", "mean", "p99", "max"
