@@ -27,7 +27,9 @@ fn pricing_changes_cycles_and_never_values() {
             (r.trace.values, total)
         };
         let (values, firmware) = run(&shipped);
-        let mut variants = vec![shipped.priced(&BuildTerms::shipped(), Build::THESIS_C)];
+        let terms = BuildTerms::shipped();
+        let mut variants = vec![shipped.priced(&terms, Build::THESIS_C)];
+        variants.extend(Build::readings().map(|(_, b)| shipped.priced(&terms, b)));
         variants.extend(Optimisation::ALL.iter().map(|&o| shipped.without(o)));
         for costs in &variants {
             let (v, cycles) = run(costs);
@@ -78,7 +80,7 @@ fn calibrate_prices_the_corpus_step_by_step_within_the_thesis_budget() {
     assert!(means[5] > means[0] * 2.0, "{means:?}");
     // the thesis-faithful readings start at the thesis-c build and each adds
     let readings = v["readings"].as_array().unwrap();
-    assert_eq!(readings.len(), 3);
+    assert_eq!(readings.len(), 4);
     let faithful = step_means(readings);
     assert_eq!(faithful[0], means[5]);
     assert!(

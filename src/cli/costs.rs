@@ -206,21 +206,33 @@ fn calibrate(args: &Args, costs: &CostTable, terms: &BuildTerms) -> CmdResult {
             s.step, s.cycles.mean, s.cycles.worst, s.added
         );
     }
-    let faithful = readings.last().expect("three readings").cycles.mean;
-    let band = 0.75 * THESIS_MEAN_CYCLES;
-    println!(
-        "\nthe thesis-faithful variant is priced at {faithful:.0} cycles, {:.0} % of the measured {THESIS_MEAN_CYCLES:.0}; \
-         {}",
-        100.0 * faithful / THESIS_MEAN_CYCLES,
-        if faithful >= band && faithful <= 1.25 * THESIS_MEAN_CYCLES {
+    let faithful = readings[2].cycles.mean;
+    let bound = readings[3].cycles.mean;
+    let (lo, hi) = (0.75 * THESIS_MEAN_CYCLES, 1.25 * THESIS_MEAN_CYCLES);
+    let place = |c: f64| {
+        if (lo..=hi).contains(&c) {
             "within ±25 %".to_string()
+        } else if c < lo {
+            format!(
+                "{:.0} cycles short of the ±25 % band ({lo:.0}..{hi:.0})",
+                lo - c
+            )
         } else {
             format!(
-                "{:.0} cycles short of the ±25 % band ({band:.0}..{:.0}); see docs/cost-model.md for the bound",
-                band - faithful,
-                1.25 * THESIS_MEAN_CYCLES
+                "{:.0} cycles above the ±25 % band ({lo:.0}..{hi:.0})",
+                c - hi
             )
         }
+    };
+    println!(
+        "\nthe thesis-faithful variant (sourced readings) is priced at {faithful:.0} cycles, {:.0} % of the measured {THESIS_MEAN_CYCLES:.0}: {}",
+        100.0 * faithful / THESIS_MEAN_CYCLES,
+        place(faithful)
+    );
+    println!(
+        "with the matrices recomputed every 1 ms, which §6.3.5 and §8.1 rule out, it would be {bound:.0} cycles ({:.0} %): {}",
+        100.0 * bound / THESIS_MEAN_CYCLES,
+        place(bound)
     );
     println!("\ncycles each optimisation saves (drivebench firmware build, same recordings)\n");
     println!(

@@ -69,19 +69,31 @@ pub fn fit(
         );
     }
     println!(
-        "\n{:<28} {:<8} {:<22} {:>9} {:>9} {:>9} {:>9}",
-        "recording", "pipeline", "block", "measured", "fitted", "residual", "LOO err"
+        "\n{:<28} {:<8} {:<22} {:>9} {:>9} {:>9} {:>9} {:>13}",
+        "recording",
+        "pipeline",
+        "block",
+        "measured",
+        "fitted",
+        "residual",
+        "LOO err",
+        "max meas/model"
     );
     for r in &fit.rows {
         println!(
-            "{:<28} {:<8} {:<22} {:>9.1} {:>9.1} {:>+9.2} {:>9}",
+            "{:<28} {:<8} {:<22} {:>9.1} {:>9.1} {:>+9.2} {:>9} {:>13}",
             r.recording,
             r.pipeline,
             r.block,
             r.measured,
             r.fitted,
             r.residual,
-            r.loo_error.map_or("-".into(), |e| format!("{e:+.2}"))
+            r.loo_error.map_or("-".into(), |e| format!("{e:+.2}")),
+            format!(
+                "{}/{:.0}",
+                r.measured_max.map_or("-".into(), |m| format!("{m:.0}")),
+                r.model_max
+            )
         );
     }
     match fit.loo {

@@ -141,6 +141,9 @@ pub struct FitRow {
     /// Measured − predicted by the fit without this measurement.
     pub loo_error: Option<f64>,
     pub measured_max: Option<f64>,
+    /// The dearest call or frame the fitted (rounded) terms price: checked
+    /// against `measured_max`, not fitted.
+    pub model_max: f64,
 }
 
 /// Leave-one-out prediction error over all measurements.
@@ -370,7 +373,7 @@ pub fn fit(
             prior: prior.flash_fetch.amount,
         });
     }
-    let rows: Vec<FitRow> = m
+    let mut rows: Vec<FitRow> = m
         .measurements
         .iter()
         .enumerate()
@@ -383,6 +386,7 @@ pub fn fit(
             residual: sol.residuals[i],
             loo_error: sol.loo.as_ref().map(|l| l[i]),
             measured_max: x.max,
+            model_max: 0.0,
         })
         .collect();
     let loo = sol.loo.as_ref().map(|l| {
@@ -413,6 +417,11 @@ pub fn fit(
             t.sigma.map_or(String::new(), |s| format!(" ± {s:.3}")),
             m.description
         );
+    }
+    let maxima =
+        price_all(m, &[costs.priced(&terms_file, m.build)], root).map_err(FitError::Input)?;
+    for (row, priced) in rows.iter_mut().zip(&maxima) {
+        row.model_max = priced[0].max;
     }
     terms_file.build = Some(m.build);
     terms_file.fit = Some(FitNote {

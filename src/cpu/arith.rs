@@ -142,6 +142,19 @@ pub trait Arith {
     #[inline(always)]
     fn price_direct_positions(&mut self, _rows: impl FnOnce() -> u32) {}
 
+    /// Prices a complete mass correction (6.51–6.55) on a step with none in
+    /// progress, when the pricing has the matrices recomputed every step
+    /// ([`crate::cpu::Build::mass_correction_every_step`]): `entries()`
+    /// gives the matrix entries with a Jacobian term and all entries. Nothing
+    /// is computed.
+    #[inline(always)]
+    fn price_idle_mass_correction(
+        &mut self,
+        _block: BlockId,
+        _entries: impl FnOnce() -> (u32, u32),
+    ) {
+    }
+
     /// `a < b`, as compare and branch.
     #[inline(always)]
     fn lt<const Q: u32>(&mut self, a: Self::Num<Q>, b: Self::Num<Q>) -> bool {
@@ -263,6 +276,12 @@ impl Arith for Cpu {
             Op::IqMpy
         };
         self.take(op, a.mpy(r))
+    }
+    fn price_idle_mass_correction(&mut self, block: BlockId, entries: impl FnOnce() -> (u32, u32)) {
+        let pricing = self.ledger().pricing;
+        if pricing.mass_correction_every_step {
+            self.block(block, |cpu| cpu.price_mass_correction(pricing, entries));
+        }
     }
     fn price_direct_positions(&mut self, rows: impl FnOnce() -> u32) {
         if self.ledger().pricing.direct_positions {

@@ -257,6 +257,15 @@ pub struct Build {
     /// Divides where the thesis' equations divide: the correction "divided
     /// by 5" (§6.2.5) and R⁻¹ of (6.46): [`Optimisation::Reciprocals`] undone.
     pub divides: bool,
+    /// The mass-corrected matrices (6.52–6.55) and 1/m_load (6.51)
+    /// recomputed every 1 ms step. The thesis says the opposite: "just one
+    /// multiplication is required for each entry in the matrices when the
+    /// new mass is obtained" (§6.3.5), "this only has to be done once after
+    /// each time the vehicle moves away from stationary" (§8.1). So it is
+    /// not part of [`Build::THESIS`]; it is priced only to bound what an
+    /// implementation that did it would cost.
+    #[serde(default)]
+    pub mass_correction_every_step: bool,
 }
 
 impl Build {
@@ -268,6 +277,7 @@ impl Build {
         flash_code: false,
         direct_positions: false,
         divides: false,
+        mass_correction_every_step: false,
     };
     /// drivebench's algorithm compiled as the thesis' C build: every build
     /// term of `data/c28x_builds.toml`.
@@ -279,6 +289,7 @@ impl Build {
         flash_code: true,
         direct_positions: false,
         divides: false,
+        mass_correction_every_step: false,
     };
     /// The thesis-faithful variant: the thesis C build with the algorithm as
     /// the thesis writes it where it differs from drivebench's optimised
@@ -382,7 +393,7 @@ impl Build {
 impl Build {
     /// From the thesis-c build to the thesis-faithful variant one reading
     /// of the thesis' algorithm at a time (each cited in its name).
-    pub fn readings() -> [(&'static str, Build); 3] {
+    pub fn readings() -> [(&'static str, Build); 4] {
         let direct = Build {
             direct_positions: true,
             ..Build::THESIS_C
@@ -396,6 +407,13 @@ impl Build {
             (
                 "+ divides: correction / 5 (§6.2.5), R⁻¹ (6.46)",
                 Build::THESIS,
+            ),
+            (
+                "bound, contradicted by §6.3.5/§8.1: mass matrices every 1 ms",
+                Build {
+                    mass_correction_every_step: true,
+                    ..Build::THESIS
+                },
             ),
         ]
     }
@@ -412,6 +430,9 @@ pub struct Pricing {
     /// [`Optimisation::PositionDifference`] undone: kf5/kf6 rows are priced
     /// in the direct form, θm and dv as two terms.
     pub direct_positions: bool,
+    /// [`Build::mass_correction_every_step`]: the mass-corrected matrices
+    /// priced as recomputed every 1 ms step, not once per mass selection.
+    pub mass_correction_every_step: bool,
 }
 
 /// The thesis' optimisations of the firmware blocks (§6.2.5, §6.5.2) whose
@@ -544,6 +565,8 @@ impl Build {
             dense_rows: self.dense_rows,
             direct_positions: base.direct_positions || self.direct_positions,
             divide_reciprocals: base.divide_reciprocals || self.divides,
+            mass_correction_every_step: base.mass_correction_every_step
+                || self.mass_correction_every_step,
         }
     }
 }

@@ -150,6 +150,26 @@ impl Cpu {
         self.charge_n(Op::LoopIteration, n);
     }
 
+    /// The operations of one complete mass correction (6.51–6.55), charged
+    /// without computing it: 1/m_v and δ, then per matrix entry with a
+    /// Jacobian term (every entry with `pricing.dense_rows`) one
+    /// `_IQmpyIQX`, add and store. `entries()` gives (with a term, all).
+    pub(crate) fn price_mass_correction(
+        &mut self,
+        pricing: Pricing,
+        entries: impl FnOnce() -> (u32, u32),
+    ) {
+        let (sparse, all) = entries();
+        let n = if pricing.dense_rows { all } else { sparse };
+        self.charge(Op::IqDiv);
+        self.charge_n(Op::Add, 2 + n);
+        self.charge_n(Op::IqMpy, n);
+        self.charge_n(Op::Store, 1 + n);
+        if pricing.dense_rows {
+            self.loop_overhead(n);
+        }
+    }
+
     #[inline(always)]
     fn take<T>(&mut self, op: Op, outcome: Outcome<T>) -> T {
         self.ledger.charge(op);

@@ -92,6 +92,13 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
     /// Applies the next `rows_per_step` row jobs (6.52–6.55).
     pub fn step(&mut self, ar: &mut A, kf: &mut SwitchedKf<A, N, T, M>) {
         if !ar.branch(self.next_job < Self::JOBS) {
+            let j = &self.jacobians;
+            ar.price_idle_mass_correction(self.block, || {
+                let rows = j.contact.iter().chain(&j.backlash);
+                let entries = rows.flatten().chain(j.gain.iter().flatten());
+                let nonzero = entries.filter(|v| **v != A::zero()).count() as u32;
+                (nonzero, (2 * N * T + N * M) as u32)
+            });
             return;
         }
         ar.block(self.block, |ar| {
