@@ -5,7 +5,11 @@
 //! [`gap`] prices the thesis pipeline (`kf5-rls`) over recordings once per
 //! build step of [`Build::steps`], from drivebench's firmware to the thesis'
 //! compiled-C build with code and constants in flash, so each term of the
-//! difference is a measured number of cycles. [`savings`] prices what each of
+//! difference is a measured number of cycles. [`readings`] goes on from the
+//! thesis-c build to the thesis-faithful variant, one reading of the
+//! thesis' own algorithm at a time (direct-form positions §6.2.3, divides
+//! §6.2.5 and (6.46)), then the bound the thesis rules out (mass matrices
+//! every 1 ms, against §6.3.5 and §8.1). [`savings`] prices what each of
 //! the thesis' optimisations saves by undoing it ([`CostTable::without`]),
 //! and the 4-state form by replaying `kf4` beside `kf5`. Only the pricing
 //! changes between the runs; the values are the same, bit for bit.

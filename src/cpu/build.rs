@@ -626,6 +626,25 @@ mod tests {
     }
 
     #[test]
+    fn a_written_terms_file_reads_back_with_its_build_and_fit() {
+        let mut t = BuildTerms::shipped();
+        t.c_temporary.source = "fitted: 2.0 ± 0.1 from \"x\"".into();
+        t.build = Some(Build::THESIS);
+        t.fit = Some(FitNote {
+            description: "C build".into(),
+            measurements_file: "m.toml".into(),
+            measurements: 12,
+            loo_rms_cycles: Some(0.5),
+            loo_rms_percent: None,
+        });
+        let text = t.to_toml("header\nlines");
+        assert_eq!(
+            BuildTerms::from_toml_str(&text, Path::new("f.toml")).unwrap(),
+            t
+        );
+    }
+
+    #[test]
     fn bad_terms_name_the_entry() {
         let bad = SHIPPED_BUILDS_TOML.replace("cycles = 3", "cycles = -3");
         let e = BuildTerms::from_toml_str(&bad, Path::new("b.toml")).unwrap_err();
