@@ -5,7 +5,11 @@
 //! [`gap`] prices the thesis pipeline (`kf5-rls`) over recordings once per
 //! build step of [`Build::steps`], from drivebench's firmware to the thesis'
 //! compiled-C build with code and constants in flash, so each term of the
-//! difference is a measured number of cycles. [`savings`] prices what each of
+//! difference is a measured number of cycles. [`readings`] goes on from the
+//! thesis-c build to the thesis-faithful variant, one reading of the
+//! thesis' own algorithm at a time (direct-form positions §6.2.3, divides
+//! §6.2.5 and (6.46)), then the bound the thesis rules out (mass matrices
+//! every 1 ms, against §6.3.5 and §8.1). [`savings`] prices what each of
 //! the thesis' optimisations saves by undoing it ([`CostTable::without`]),
 //! and the 4-state form by replaying `kf4` beside `kf5`. Only the pricing
 //! changes between the runs; the values are the same, bit for bit.
@@ -113,7 +117,7 @@ impl Drives {
     }
 }
 
-/// `kf5-rls` priced at every build step.
+/// `kf5-rls` priced at every build step of [`Build::steps`].
 pub fn gap(
     drives: &Drives,
     cal: &Calibration,
@@ -121,8 +125,33 @@ pub fn gap(
     terms: &BuildTerms,
     jobs: usize,
 ) -> Result<Vec<GapStep>, crate::loader::LoadError> {
+    price_steps(&Build::steps(), drives, cal, costs, terms, jobs)
+}
+
+/// `kf5-rls` priced from the thesis-c build to the thesis-faithful variant,
+/// one reading of the thesis' algorithm at a time ([`Build::readings`]).
+pub fn readings(
+    drives: &Drives,
+    cal: &Calibration,
+    costs: &CostTable,
+    terms: &BuildTerms,
+    jobs: usize,
+) -> Result<Vec<GapStep>, crate::loader::LoadError> {
+    price_steps(&Build::readings(), drives, cal, costs, terms, jobs)
+}
+
+/// `kf5-rls` priced at each of `builds`, with what each adds to the one
+/// before.
+fn price_steps(
+    builds: &[(&str, Build)],
+    drives: &Drives,
+    cal: &Calibration,
+    costs: &CostTable,
+    terms: &BuildTerms,
+    jobs: usize,
+) -> Result<Vec<GapStep>, crate::loader::LoadError> {
     let mut steps: Vec<GapStep> = Vec::new();
-    for (name, build) in Build::steps() {
+    for &(name, build) in builds {
         let cycles = drives.price(cal, PipelineKind::Kf5Rls, &costs.priced(terms, build), jobs)?;
         let added = steps.last().map_or(0.0, |s| cycles.mean - s.cycles.mean);
         steps.push(GapStep {
