@@ -481,49 +481,16 @@ fn contradicting_redundant_calibration_entries_are_refused_naming_both() {
     );
 }
 
+#[path = "support/mcap_bytes.rs"]
+mod mcap_bytes;
+use mcap_bytes::{first, put_u64, refresh_crcs, top_records};
+
 // ------------------------------------------------------------- recordings
 //
 // Each class corrupts the shipped recording and replays it through the
 // real binary; the strict reader (src/recording/mcap_reader.rs) must refuse
 // it, naming the file and the record and its byte offset, or the channel
 // and the time, and `-o` must leave nothing behind.
-
-/// The top-level records of an MCAP file: (opcode, offset, end).
-fn top_records(b: &[u8]) -> Vec<(u8, usize, usize)> {
-    let mut out = Vec::new();
-    let mut at = 8;
-    while at + 9 <= b.len() - 8 {
-        let len = u64::from_le_bytes(b[at + 1..at + 9].try_into().unwrap());
-        let end = at.saturating_add(9).saturating_add(len as usize);
-        out.push((b[at], at, end));
-        at = end;
-    }
-    out
-}
-
-fn first(b: &[u8], opcode: u8) -> usize {
-    top_records(b)
-        .into_iter()
-        .find(|r| r.0 == opcode)
-        .expect("record present")
-        .1
-}
-
-/// Recomputes the data-section and summary CRCs after an edit, so the edit
-/// reaches the checks behind them.
-fn refresh_crcs(b: &mut [u8]) {
-    let footer = b.len() - 8 - 29;
-    let start = u64::from_le_bytes(b[footer + 9..footer + 17].try_into().unwrap()) as usize;
-    let data_end = start - 13;
-    let crc = crc32fast::hash(&b[..data_end]);
-    b[data_end + 9..data_end + 13].copy_from_slice(&crc.to_le_bytes());
-    let crc = crc32fast::hash(&b[start..footer + 25]);
-    b[footer + 25..footer + 29].copy_from_slice(&crc.to_le_bytes());
-}
-
-fn put_u64(b: &mut [u8], at: usize, v: u64) {
-    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
-}
 
 /// The shipped recording's bytes.
 fn shipped() -> Vec<u8> {

@@ -311,45 +311,12 @@ fn unknown_schemas_and_bad_values_are_rejected() {
     }
 }
 
+#[path = "support/mcap_bytes.rs"]
+mod mcap_bytes;
+use mcap_bytes::{first, put_u64, refresh_crcs, top_records};
+
 // ---------------------------------------------------------------------------
 // Integrity: the strict reader (src/recording/mcap_reader.rs).
-
-/// The top-level records of an MCAP file: (opcode, offset of the opcode,
-/// offset past the record).
-fn top_records(b: &[u8]) -> Vec<(u8, usize, usize)> {
-    let mut out = Vec::new();
-    let mut at = 8;
-    while at + 9 <= b.len() - 8 {
-        let len = u64::from_le_bytes(b[at + 1..at + 9].try_into().unwrap()) as usize;
-        out.push((b[at], at, at + 9 + len));
-        at += 9 + len;
-    }
-    out
-}
-
-fn find(b: &[u8], opcode: u8) -> (usize, usize) {
-    top_records(b)
-        .into_iter()
-        .find(|r| r.0 == opcode)
-        .map(|r| (r.1, r.2))
-        .expect("record present")
-}
-
-/// Recomputes the data-section CRC (DataEnd) and the summary CRC (Footer)
-/// after an edit, so that the edit reaches the checks behind them.
-fn refresh_crcs(b: &mut [u8]) {
-    let footer = b.len() - 8 - 29;
-    let start = u64::from_le_bytes(b[footer + 9..footer + 17].try_into().unwrap()) as usize;
-    let data_end = start - 13; // DataEnd closes the data section
-    let crc = crc32fast::hash(&b[..data_end]);
-    b[data_end + 9..data_end + 13].copy_from_slice(&crc.to_le_bytes());
-    let crc = crc32fast::hash(&b[start..footer + 25]);
-    b[footer + 25..footer + 29].copy_from_slice(&crc.to_le_bytes());
-}
-
-fn put_u64(b: &mut [u8], at: usize, v: u64) {
-    b[at..at + 8].copy_from_slice(&v.to_le_bytes());
-}
 
 /// A small recording with metadata, as drivebench writes it.
 fn small_bytes() -> Vec<u8> {
@@ -388,7 +355,7 @@ fn every_single_bit_flip_is_refused() {
 fn every_crc_is_checked_and_named() {
     let good = small_bytes();
     // the data-section CRC
-    let (data_end, _) = find(&good, 0x0F);
+    let data_end = first(&good, 0x0F);
     let mut b = good.clone();
     b[data_end + 9] ^= 1;
     let e = err_of(&b);
@@ -408,7 +375,7 @@ fn every_crc_is_checked_and_named() {
         "{e}"
     );
     // a chunk's CRC, with the outer CRCs made to agree with the edit
-    let (chunk, _) = find(&good, 0x06);
+    let chunk = first(&good, 0x06);
     let mut b = good.clone();
     b[chunk + 9 + 24] ^= 1; // the chunk's uncompressed CRC
     refresh_crcs(&mut b);
@@ -428,7 +395,7 @@ fn every_crc_is_checked_and_named() {
 #[test]
 fn lengths_and_offsets_are_bounded_before_allocating() {
     let good = small_bytes();
-    let (chunk, _) = find(&good, 0x06);
+    let chunk = first(&good, 0x06);
     // a record length near u64::MAX
     let mut b = good.clone();
     put_u64(&mut b, chunk + 1, u64::MAX - 3);
@@ -456,7 +423,7 @@ fn lengths_and_offsets_are_bounded_before_allocating() {
     assert!(e.contains(&format!("Chunk at byte {chunk}")), "{e}");
     // a metadata index pointing past the end of the file
     let mut b = good.clone();
-    let (ix, _) = find(&b, 0x0D);
+    let ix = first(&b, 0x0D);
     put_u64(&mut b, ix + 9, 1 << 50);
     refresh_crcs(&mut b);
     let e = err_of(&b);

@@ -38,7 +38,8 @@ pub const MAX_EXPANSION: u64 = 64;
 /// The decompression budget of a file smaller than `MIN_BUDGET / MAX_EXPANSION`.
 pub const MIN_BUDGET: u64 = 1 << 20;
 
-mod op {
+/// MCAP opcodes (the spec's, as `mcap::records::op`); the writer uses them too.
+pub(super) mod op {
     pub const HEADER: u8 = 0x01;
     pub const FOOTER: u8 = 0x02;
     pub const SCHEMA: u8 = 0x03;

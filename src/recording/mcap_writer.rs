@@ -13,22 +13,7 @@
 
 use std::collections::BTreeMap;
 
-/// MCAP opcodes (the spec's, as `mcap::records::op`).
-mod op {
-    pub const HEADER: u8 = 0x01;
-    pub const FOOTER: u8 = 0x02;
-    pub const SCHEMA: u8 = 0x03;
-    pub const CHANNEL: u8 = 0x04;
-    pub const MESSAGE: u8 = 0x05;
-    pub const CHUNK: u8 = 0x06;
-    pub const MESSAGE_INDEX: u8 = 0x07;
-    pub const CHUNK_INDEX: u8 = 0x08;
-    pub const STATISTICS: u8 = 0x0B;
-    pub const METADATA: u8 = 0x0C;
-    pub const METADATA_INDEX: u8 = 0x0D;
-    pub const SUMMARY_OFFSET: u8 = 0x0E;
-    pub const DATA_END: u8 = 0x0F;
-}
+use super::mcap_reader::{op, MAGIC};
 
 #[inline]
 fn put_u16(b: &mut Vec<u8>, v: u16) {
@@ -132,9 +117,6 @@ pub struct McapWriter {
     chunk_indexes: Vec<ChunkIndex>,
     metadata_indexes: Vec<(u64, u64, String)>,
 }
-
-/// The MCAP magic bytes.
-const MAGIC: &[u8] = &[0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n'];
 
 impl McapWriter {
     /// A writer with empty profile and the given library string; chunks
