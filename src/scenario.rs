@@ -396,7 +396,12 @@ fn validate(f: &ScenarioFile, path: &Path) -> Result<(), ConfigError> {
 /// numbers. Rejects, naming the row: wrong column count, non-numbers,
 /// NaN/Inf, duplicate or backwards time, gaps over [`CSV_MAX_GAP_S`].
 pub fn read_profile_csv(path: &Path) -> Result<Profile, ConfigError> {
-    let text = config::read_text(path)?;
+    profile_from_csv_str(&config::read_text(path)?, path)
+}
+
+/// Parses profile CSV text as [`read_profile_csv`] does; `path` labels
+/// errors.
+pub fn profile_from_csv_str(text: &str, path: &Path) -> Result<Profile, ConfigError> {
     let mut points: Vec<(f64, f64)> = Vec::new();
     let mut lines = text
         .lines()

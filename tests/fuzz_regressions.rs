@@ -1,0 +1,66 @@
+//! Every input under `tests/fuzz_regressions/<target>/` (the minimal input
+//! of a crash `drivebench-fuzz` found, see `docs/fuzzing.md`) goes through
+//! its target again: it must be accepted or rejected, never panic.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::PathBuf;
+
+#[path = "../src/bin/drivebench-fuzz/targets.rs"]
+#[allow(dead_code)]
+mod targets;
+
+/// The regression inputs of `target`, sorted.
+fn inputs(target: &str) -> Vec<PathBuf> {
+    let dir = targets::repo_root()
+        .join("tests/fuzz_regressions")
+        .join(target);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
+        .unwrap_or_default();
+    files.retain(|f| f.extension().is_some_and(|e| e == "bin"));
+    files.sort();
+    files
+}
+
+fn replay(target: &str) {
+    for file in inputs(target) {
+        let bytes = std::fs::read(&file).unwrap();
+        let r = catch_unwind(AssertUnwindSafe(|| targets::run(target, &bytes)));
+        assert!(r.is_ok(), "{} panics the {target} reader", file.display());
+    }
+}
+
+#[test]
+fn golden_regressions() {
+    replay("golden");
+}
+
+#[test]
+fn calibration_regressions() {
+    replay("calibration");
+}
+
+#[test]
+fn scenario_regressions() {
+    replay("scenario");
+}
+
+#[test]
+fn vehicle_regressions() {
+    replay("vehicle");
+}
+
+#[test]
+fn profile_regressions() {
+    replay("profile");
+}
+
+/// The MCAP inputs abort the current reader (an allocation past any
+/// memory, which no test can catch) inside the `mcap` crate; the strict
+/// reader being written must reject them. Run with `--ignored` once it
+/// has landed, or `drivebench-fuzz --target mcap --replay FILE...`.
+#[test]
+#[ignore = "aborts the current MCAP reader: waiting for the strict reader"]
+fn mcap_regressions() {
+    replay("mcap");
+}
