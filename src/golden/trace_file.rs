@@ -21,6 +21,10 @@ use crate::firmware::frame::{Field, Format};
 const MAGIC: &[u8; 8] = b"DBTRACE1";
 /// zstd level: small files, fast enough to write the corpus in a second.
 const ZSTD_LEVEL: i32 = 9;
+/// Most values (frames × fields) a trace holds: 2^25, 128 MiB of i32, half
+/// an hour of 1 kHz frames of 20 fields. A header claiming more is corrupt,
+/// not a reason to allocate it.
+pub const MAX_VALUES: usize = 1 << 25;
 
 /// What a trace file says about itself.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -168,7 +172,15 @@ pub fn decode(bytes: &[u8], file: &Path) -> Result<StoredTrace, TraceFileError> 
         .map_err(|e| corrupt(format!("header: {e}")))?;
     let frames = header.frames as usize;
     let width = header.fields.len();
-    let mut values = vec![0i32; frames * width];
+    let total = frames
+        .checked_mul(width)
+        .filter(|&n| n <= MAX_VALUES)
+        .ok_or_else(|| {
+            corrupt(format!(
+                "{frames} frames of {width} fields is more than a trace holds ({MAX_VALUES} values)"
+            ))
+        })?;
+    let mut values = vec![0i32; total];
     for j in 0..width {
         let len =
             u32::from_le_bytes(take(4, "column length")?.try_into().expect("4 bytes")) as usize;
@@ -284,5 +296,19 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("checksum"), "{e}");
+    }
+
+    /// A header claiming more frames than a trace holds is corrupt, not an
+    /// allocation of frames × fields (fuzz: 4.6e10 frames, a 300 GB `vec!`).
+    #[test]
+    fn huge_frame_count_is_refused_before_allocating() {
+        let (mut h, v) = sample();
+        for frames in [u64::MAX, (MAX_VALUES as u64) / 3 + 1, 46_000_000_000] {
+            h.frames = frames;
+            let e = decode(&encode(&h, &v), Path::new("t.dbtrace"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("more than a trace holds"), "{e}");
+        }
     }
 }
