@@ -203,8 +203,8 @@ pub fn work(job: &Job, seeds: &Seeds) {
         if let Outcome::Panicked(what) = run_case(job.target, case, &input) {
             f.set(Slot::Panics, f.get(Slot::Panics) + 1);
             let place = what.split(": ").next().unwrap_or_default().to_string();
-            eprintln!("[{}] case {case}: {what}", job.target);
             if !seen.contains(&place) {
+                eprintln!("[{}] case {case}: {what}", job.target);
                 seen.push(place.clone());
                 let mut fails = |c: &[u8]| match run_case(job.target, case, c) {
                     Outcome::Panicked(w) => w.split(": ").next() == Some(place.as_str()),

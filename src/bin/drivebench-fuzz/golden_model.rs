@@ -193,3 +193,24 @@ pub fn mutate(bytes: &[u8], other: &[u8], rng: &mut FuzzRng) -> Option<Vec<u8>> 
     }
     Some(g.to_bytes())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn rewrites_a_trace_byte_for_byte_and_keeps_the_checksum_right() {
+        let root = crate::targets::repo_root();
+        let seeds = crate::seeds::Seeds::load("golden", &root).unwrap().small;
+        let mut rng = FuzzRng::seed_from_u64(7);
+        for seed in &seeds {
+            assert!(Golden::parse(seed).unwrap().to_bytes() == *seed);
+            for _ in 0..50 {
+                let m = mutate(seed, seed, &mut rng).unwrap();
+                let e = crate::targets::run("golden", &m).err().unwrap_or_default();
+                assert!(!e.contains("checksum"), "{e}");
+            }
+        }
+    }
+}

@@ -554,3 +554,48 @@ pub fn mutate(bytes: &[u8], other: &[u8], rng: &mut FuzzRng) -> Option<Vec<u8>> 
     }
     Some(m.to_bytes())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// The writer's own file comes back byte for byte: every fix-up
+    /// (indexes, offsets, CRCs) computes what the writer wrote.
+    #[test]
+    fn rewrites_a_written_file_byte_for_byte() {
+        let root = crate::targets::repo_root();
+        for seed in crate::seeds::Seeds::load("mcap", &root).unwrap().small {
+            let m = Mcap::parse(&seed).expect("a whole MCAP file");
+            assert!(m.data_raw.is_none() && m.summary_raw.is_none());
+            assert!(m.to_bytes() == seed);
+            let chunk = m.data.iter().find(|r| r.op == CHUNK).unwrap();
+            let c = Chunk::parse(&chunk.body).unwrap();
+            let mut again = c.clone();
+            again.set_contents(&c.contents().unwrap(), 1);
+            assert_eq!(
+                (again.crc, again.uncompressed_size),
+                (c.crc, c.uncompressed_size)
+            );
+        }
+    }
+
+    /// Mutated files keep their CRCs and indexes right (most of them:
+    /// some mutations break them on purpose): rewriting one with every
+    /// fix-up changes nothing, so the mutations reach past the checks.
+    #[test]
+    fn mutated_files_are_consistent() {
+        let root = crate::targets::repo_root();
+        let seeds = crate::seeds::Seeds::load("mcap", &root).unwrap().small;
+        let mut rng = FuzzRng::seed_from_u64(7);
+        let mut consistent = 0;
+        for k in 0..200 {
+            let seed = &seeds[k % seeds.len()];
+            let m = mutate(seed, seed, &mut rng).unwrap();
+            if Mcap::parse(&m).is_some_and(|p| p.to_bytes() == m) {
+                consistent += 1;
+            }
+        }
+        assert!(consistent > 120, "{consistent} of 200");
+    }
+}

@@ -2,6 +2,7 @@
 //! worker killed by a case (memory cap, time limit, abort) after that case,
 //! minimises the killing input in fresh processes, and sums the figures.
 
+use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, ExitStatus};
@@ -26,13 +27,14 @@ pub struct Summary {
     peak_bytes: u64,
     slowest_ns: u64,
     panics: u64,
-    deaths: Vec<String>,
+    /// Deaths by kind: how many, and the first case's index and message.
+    deaths: BTreeMap<String, (u64, String)>,
     max_rss_kib: u64,
 }
 
 impl Summary {
     pub fn crashes(&self) -> u64 {
-        self.panics + self.deaths.len() as u64
+        self.panics + self.deaths.values().map(|d| d.0).sum::<u64>()
     }
 }
 
@@ -51,8 +53,11 @@ impl fmt::Display for Summary {
             self.slowest_ns as f64 * 1e-6,
             self.crashes(),
             self.panics,
-            self.deaths.len(),
-            if self.deaths.is_empty() { String::new() } else { format!(": {}", self.deaths.join("; ")) },
+            self.crashes() - self.panics,
+            self.deaths
+                .iter()
+                .map(|(_, (n, first))| format!(": {n} × {first}"))
+                .collect::<String>(),
         )
     }
 }
@@ -157,12 +162,12 @@ pub fn fuzz(args: &Args, target: &str) -> Summary {
         Seeds::load(target, &crate::targets::repo_root()).and_then(|seeds| seeds.write(&seed_file))
     {
         eprintln!("[{target}] cannot load the seeds: {e}");
-        s.deaths.push(format!("no seeds: {e}"));
+        s.deaths
+            .insert("no seeds".into(), (1, format!("no seeds: {e}")));
         return s;
     }
     let t0 = Instant::now();
     let mut start = 0u64;
-    let mut minimised: Vec<String> = Vec::new();
     let path = case_path(args, target, "case");
     loop {
         let left_s = seconds - t0.elapsed().as_secs_f64();
@@ -186,13 +191,16 @@ pub fn fuzz(args: &Args, target: &str) -> Summary {
         let case = f.get(Slot::Case);
         let input = f.input();
         let why = death(status, &f);
-        eprintln!("[{target}] case {case}: worker died: {why}");
-        s.deaths.push(format!("case {case}: {why}"));
         s.execs += 1;
         start = case + 1;
         let kind = why.split(": ").next().unwrap_or_default().to_string();
-        if !minimised.contains(&kind) {
-            minimised.push(kind.clone());
+        let seen = s
+            .deaths
+            .entry(kind.clone())
+            .or_insert((0, format!("first case {case}: {why}")));
+        seen.0 += 1;
+        if seen.0 == 1 {
+            eprintln!("[{target}] case {case}: worker died: {why}");
             let tmp = case_path(args, target, "candidate");
             let mut fails = |c: &[u8]| {
                 std::fs::write(&tmp, c).is_ok()
