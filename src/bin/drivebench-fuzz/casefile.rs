@@ -1,5 +1,5 @@
 //! The case file: a small file shared (memory-mapped on Unix) between a
-//! worker and its supervisor, holding the worker's counters and the input
+//! forked worker and its supervisor, holding the worker's counters and the input
 //! of the case it is running. When the worker dies (memory cap, time
 //! limit, abort), the supervisor reads from it which input killed it.
 
@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicU64, Ordering::SeqCst};
 
 /// Largest input a case may have, bytes (mutations are capped to it).
 pub const MAX_INPUT: usize = 4 << 20;
-const HEADER: usize = 64;
+const HEADER: usize = 128;
 /// Room for the signature of a death (where the refused allocation came
 /// from), after the header.
 const SIGNATURE: usize = 256;
@@ -42,9 +42,16 @@ pub enum Slot {
     Panics = 6,
     /// Slowest case, ns.
     SlowestNs = 7,
+    /// A hash of the innermost frames of the refused allocation.
+    StackHash = 8,
+    /// Non-zero: name the refused allocation's frames (slow) in the
+    /// signature.
+    Classify = 9,
 }
 
-/// The mapped file.
+/// The mapped file (a handle: copies share the mapping, which lives as
+/// long as the process and is inherited by forked workers).
+#[derive(Clone, Copy)]
 pub struct CaseFile {
     base: *mut u8,
 }
@@ -66,6 +73,18 @@ impl CaseFile {
             .open(path)?;
         f.set_len(SIZE as u64)?;
         Ok(CaseFile { base: map(&f)? })
+    }
+
+    /// The handle of a mapping by its address (see [`CaseFile::address`]).
+    pub fn at(address: usize) -> CaseFile {
+        CaseFile {
+            base: address as *mut u8,
+        }
+    }
+
+    /// The mapping's address.
+    pub fn address(&self) -> usize {
+        self.base as usize
     }
 
     fn word(&self, i: usize) -> &AtomicU64 {

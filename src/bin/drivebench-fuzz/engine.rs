@@ -1,10 +1,11 @@
-//! The worker: generates each case from (seed, case index) alone, runs it
+//! The worker (a forked child of the supervisor): generates each case from (seed, case index) alone, runs it
 //! under `catch_unwind` with the memory cap armed and the watchdog timing
-//! it, keeps the counters in the case file, and minimises and records the
-//! panics it catches.
+//! it, keeps the counters in the case file, and stops at a panic at a new
+//! location for the supervisor to minimise.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicU64, Ordering::SeqCst};
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering::SeqCst};
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -13,12 +14,10 @@ use rand::{Rng, SeedableRng};
 use crate::casefile::{CaseFile, Reason, Slot};
 use crate::mutate::{havoc, FuzzRng};
 use crate::seeds::Seeds;
-use crate::{alloc, golden_model, mcap_model, minimise, regressions, targets, text_model};
+use crate::{alloc, golden_model, mcap_model, targets, text_model};
 
-/// Candidates tried when minimising a panic in process.
-const PANIC_MINIMISE_TRIES: usize = 20_000;
-
-static CASE_FILE: OnceLock<CaseFile> = OnceLock::new();
+/// The address of the case file of this worker (0 before [`enter`]).
+static CASE_FILE: AtomicUsize = AtomicUsize::new(0);
 /// When the running case started (ns since [`epoch`]); 0 when none runs.
 static CASE_START_NS: AtomicU64 = AtomicU64::new(0);
 /// Where the last panic happened and what it said.
@@ -33,16 +32,17 @@ fn now_ns() -> u64 {
     epoch().elapsed().as_nanos() as u64 + 1
 }
 
-/// The case file, once [`install`] has run.
-pub fn case_file() -> &'static CaseFile {
-    CASE_FILE.get().expect("install() maps the case file first")
+/// This worker's case file, once [`enter`] has run.
+pub fn case_file() -> CaseFile {
+    let at = CASE_FILE.load(SeqCst);
+    assert!(at != 0, "enter() sets the case file first");
+    CaseFile::at(at)
 }
 
-/// Maps the case file, silences the panic hook (recording each panic's
-/// location and message instead), hooks the allocator's refusal and starts
-/// the watchdog with `timeout`.
-pub fn install(file: CaseFile, timeout: Duration) {
-    let _ = CASE_FILE.set(file);
+/// Silences the panic hook (recording each panic's location and message
+/// instead) and hooks the allocator's refusal. Once per process, before
+/// the workers are forked.
+pub fn install_hooks() {
     std::panic::set_hook(Box::new(|info| {
         let msg = info
             .payload()
@@ -62,8 +62,52 @@ pub fn install(file: CaseFile, timeout: Duration) {
         let f = case_file();
         f.set(Slot::Refused, size as u64);
         f.set(Slot::Reason, Reason::MemoryCap as u64);
-        f.set_signature(&allocation_site());
+        f.set(Slot::StackHash, stack_hash());
+        if f.get(Slot::Classify) != 0 {
+            f.set_signature(&allocation_site());
+        }
     });
+    // load the symbols once here, so that forked workers resolve frames
+    // from the inherited cache
+    let _ = allocation_site();
+    stack_hash();
+}
+
+/// Frames hashed by [`stack_hash`]: the allocator's, then the code that
+/// asked (few enough not to reach the fuzzer's own loop, which differs
+/// between a worker and a replay).
+const HASHED_FRAMES: usize = 14;
+
+/// A hash of the return addresses of the innermost frames: cheap, and the
+/// same for the same allocation site in the workers and replays forked
+/// from one supervisor.
+#[cfg(any(target_os = "linux", target_os = "macos"))]
+fn stack_hash() -> u64 {
+    extern "C" {
+        fn backtrace(buffer: *mut *mut std::ffi::c_void, size: std::ffi::c_int) -> std::ffi::c_int;
+    }
+    let mut frames = [std::ptr::null_mut(); HASHED_FRAMES];
+    // SAFETY: backtrace writes at most HASHED_FRAMES pointers.
+    let n = unsafe { backtrace(frames.as_mut_ptr(), HASHED_FRAMES as std::ffi::c_int) };
+    let n = usize::try_from(n).unwrap_or(0);
+    drivebench::golden::trace_file::fnv1a(
+        frames[..n].iter().flat_map(|p| (*p as usize).to_le_bytes()),
+    )
+}
+
+#[cfg(not(any(target_os = "linux", target_os = "macos")))]
+fn stack_hash() -> u64 {
+    0
+}
+
+/// Starts a worker (in the forked child): its case file, cleared, and the
+/// watchdog that kills it when a case runs past `timeout`; `classify`
+/// names the frames of a refused allocation (slow: for one replay of each
+/// new death, not for every death).
+pub fn enter(file: CaseFile, timeout: Duration, classify: bool) {
+    file.reset();
+    file.set(Slot::Classify, u64::from(classify));
+    CASE_FILE.store(file.address(), SeqCst);
     let limit = timeout.as_nanos() as u64;
     std::thread::spawn(move || loop {
         std::thread::sleep(Duration::from_millis(20));
@@ -187,34 +231,41 @@ pub struct Job<'a> {
     pub start: u64,
     pub execs: u64,
     pub seconds: f64,
-    pub write: bool,
+    /// Panic locations already met in this run, one a line (shared by the
+    /// successive workers of a run).
+    pub seen: &'a Path,
 }
 
-/// Runs cases `start..` until `execs` cases or `seconds` have passed.
-/// Panics are minimised and written as regression inputs (once per
-/// distinct location).
-pub fn work(job: &Job, seeds: &Seeds) {
+/// Runs cases `start..` until `execs` cases or `seconds` have passed;
+/// returns 0, or [`NEW_PANIC`] after a panic at a new location (its input
+/// left in the case file and its message in the signature, for the
+/// supervisor to minimise out of process: a smaller candidate may abort).
+pub fn work(job: &Job, seeds: &Seeds) -> i32 {
     let f = case_file();
     let t0 = Instant::now();
-    let mut seen: Vec<String> = Vec::new();
+    let seen = std::fs::read_to_string(job.seen).unwrap_or_default();
     let mut case = job.start;
     while case - job.start < job.execs && t0.elapsed().as_secs_f64() < job.seconds {
         let input = make_case(job.target, seeds, job.seed, case);
         if let Outcome::Panicked(what) = run_case(job.target, case, &input) {
             f.set(Slot::Panics, f.get(Slot::Panics) + 1);
-            let place = what.split(": ").next().unwrap_or_default().to_string();
-            if !seen.contains(&place) {
-                eprintln!("[{}] case {case}: {what}", job.target);
-                seen.push(place.clone());
-                let mut fails = |c: &[u8]| match run_case(job.target, case, c) {
-                    Outcome::Panicked(w) => w.split(": ").next() == Some(place.as_str()),
-                    _ => false,
-                };
-                let min = minimise::minimise(job.target, &input, &mut fails, PANIC_MINIMISE_TRIES);
-                regressions::record(job.target, &min, &what, job.write);
+            let place = panic_place(&what);
+            if !seen.lines().any(|l| l == place) {
+                let _ = std::fs::write(job.seen, format!("{seen}{place}\n"));
+                f.set_signature(&what);
+                return NEW_PANIC;
             }
         }
         case += 1;
         f.set(Slot::Execs, case - job.start);
     }
+    0
+}
+
+/// Exit code of a worker that stopped at a panic at a new location.
+pub const NEW_PANIC: i32 = 4;
+
+/// What tells one panic from another: where it happened.
+pub fn panic_place(what: &str) -> &str {
+    what.split(": ").next().unwrap_or_default()
 }

@@ -6,15 +6,16 @@
 //!     drivebench-fuzz --target mcap --execs 1000000   # a long run
 //!     drivebench-fuzz --replay mcap FILE...           # run inputs once
 //!
-//! A supervisor runs each target in a worker process; the worker catches
+//! A supervisor runs each target in a forked worker; the worker catches
 //! panics itself, while a case that would allocate past the 512 MiB cap or
 //! run past the time limit kills the worker, and the supervisor takes the
-//! input from the case file, minimises it in fresh processes and restarts
-//! the worker after that case. Cases are a function of `--seed` and their
+//! input from the shared case file, minimises it in forked children and
+//! forks a new worker from the next case. Cases are a function of `--seed` and their
 //! index, so a run is reproducible.
 
 mod alloc;
 mod casefile;
+mod child;
 mod engine;
 mod golden_model;
 mod mcap_model;
@@ -65,15 +66,6 @@ pub struct Args {
     /// Run these inputs once each through --target and report.
     #[arg(long, num_args = 1.., value_name = "FILE")]
     replay: Vec<PathBuf>,
-    /// Internal: run as the worker of a supervisor.
-    #[arg(long, hide = true)]
-    worker: bool,
-    /// Internal: the worker's first case.
-    #[arg(long, hide = true, default_value_t = 0)]
-    start: u64,
-    /// Internal: which case file the worker uses.
-    #[arg(long, hide = true, default_value = "case")]
-    case_file_suffix: String,
 }
 
 fn main() -> ExitCode {
@@ -86,9 +78,9 @@ fn main() -> ExitCode {
         return ExitCode::from(2);
     }
     let timeout = Duration::from_millis(args.timeout_ms);
-    if args.worker {
-        return supervisor::worker(&args, timeout);
-    }
+    // a dying worker's abort message without a backtrace
+    std::env::set_var("RUST_BACKTRACE", "0");
+    engine::install_hooks();
     let names: Vec<&str> = if args.target == "all" {
         targets::TARGETS.to_vec()
     } else if targets::TARGETS.contains(&args.target.as_str()) {
@@ -106,9 +98,16 @@ fn main() -> ExitCode {
     }
     let mut crashes = 0;
     for name in names {
-        let s = supervisor::fuzz(&args, name);
-        println!("{s}");
-        crashes += s.crashes();
+        match supervisor::fuzz(&args, name, timeout) {
+            Ok(s) => {
+                println!("{s}");
+                crashes += s.crashes();
+            }
+            Err(e) => {
+                eprintln!("drivebench-fuzz: {name}: {e}");
+                return ExitCode::from(2);
+            }
+        }
     }
     if crashes > 0 {
         eprintln!(

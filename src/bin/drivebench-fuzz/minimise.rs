@@ -10,10 +10,14 @@ use crate::mcap_model::{parse_records, write_records, Chunk, Mcap};
 /// Whether a candidate still crashes the same way.
 pub type Fails<'a> = dyn FnMut(&[u8]) -> bool + 'a;
 
-/// Counts the candidates tried against a budget.
+/// Counts the candidates tried against a budget of tries and time.
 struct Budget {
     left: usize,
+    until: std::time::Instant,
 }
+
+/// Longest a minimisation may take, s.
+const MINIMISE_SECONDS: u64 = 30;
 
 /// `items` reduced: pieces of halving size removed while `build` of the
 /// rest still fails.
@@ -28,7 +32,7 @@ fn ddmin<T: Clone>(
         let mut progress = false;
         let mut i = 0;
         while i < cur.len() {
-            if budget.left == 0 {
+            if budget.left == 0 || std::time::Instant::now() > budget.until {
                 return cur;
             }
             budget.left -= 1;
@@ -154,7 +158,10 @@ fn reduce_golden(input: Vec<u8>, fails: &mut Fails, budget: &mut Budget) -> Vec<
 /// A minimal input that still fails like `input`, trying at most `tries`
 /// candidates.
 pub fn minimise(target: &str, input: &[u8], fails: &mut Fails, tries: usize) -> Vec<u8> {
-    let mut budget = Budget { left: tries };
+    let mut budget = Budget {
+        left: tries,
+        until: std::time::Instant::now() + std::time::Duration::from_secs(MINIMISE_SECONDS),
+    };
     let mut cur = input.to_vec();
     match target {
         "mcap" => cur = reduce_mcap(cur, fails, &mut budget),

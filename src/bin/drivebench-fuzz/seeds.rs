@@ -35,42 +35,6 @@ impl Seeds {
         }
     }
 
-    /// Writes the seeds to `file`, for workers to [`Seeds::read`] them
-    /// without deriving them again.
-    pub fn write(&self, file: &Path) -> std::io::Result<()> {
-        let mut b = Vec::new();
-        for list in [&self.small, &self.large] {
-            b.extend_from_slice(&(list.len() as u64).to_le_bytes());
-            for s in list {
-                b.extend_from_slice(&(s.len() as u64).to_le_bytes());
-                b.extend_from_slice(s);
-            }
-        }
-        std::fs::write(file, b)
-    }
-
-    /// Reads seeds written by [`Seeds::write`].
-    pub fn read(file: &Path) -> std::io::Result<Seeds> {
-        let b = std::fs::read(file)?;
-        let bad = || std::io::Error::other(format!("{}: not a seed file", file.display()));
-        let mut at = 0usize;
-        let mut next = |n: usize| -> std::io::Result<&[u8]> {
-            let s = b.get(at..at + n).ok_or_else(bad)?;
-            at += n;
-            Ok(s)
-        };
-        let mut lists = [Vec::new(), Vec::new()];
-        for list in &mut lists {
-            let count = u64::from_le_bytes(next(8)?.try_into().expect("8 bytes"));
-            for _ in 0..count {
-                let n = u64::from_le_bytes(next(8)?.try_into().expect("8 bytes")) as usize;
-                list.push(next(n)?.to_vec());
-            }
-        }
-        let [small, large] = lists;
-        Ok(Seeds { small, large })
-    }
-
     /// Loads the seeds of `target` from the repository at `root`.
     pub fn load(target: &str, root: &Path) -> std::io::Result<Seeds> {
         let files = |dir: &str, ext: &str| -> std::io::Result<Vec<Vec<u8>>> {

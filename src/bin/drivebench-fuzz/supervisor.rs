@@ -1,21 +1,22 @@
-//! The supervisor: runs a target's cases in worker processes, restarts a
-//! worker killed by a case (memory cap, time limit, abort) after that case,
-//! minimises the killing input in fresh processes, and sums the figures.
+//! The supervisor: runs a target's cases in forked workers, starts a new
+//! worker after a case that killed one (memory cap, time limit, abort),
+//! minimises the killing input in forked children, and sums the figures.
 
 use std::collections::BTreeMap;
 use std::fmt;
-use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode, ExitStatus};
+use std::path::PathBuf;
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use crate::casefile::{CaseFile, Reason, Slot};
+use crate::child::{max_rss_kib, run_in_child, Exit};
 use crate::engine::{self, Job, Outcome};
 use crate::seeds::Seeds;
 use crate::{minimise, regressions, Args};
 
-/// Candidates tried when minimising a deadly input (one process each).
-const DEATH_MINIMISE_TRIES: usize = 400;
-/// Exit code of a worker replay whose input panicked.
+/// Candidates tried when minimising a crashing input (a fork each).
+const MINIMISE_TRIES: usize = 2_000;
+/// Exit code of a replay whose input panicked.
 const PANICKED: i32 = 3;
 
 /// A target's figures.
@@ -27,7 +28,7 @@ pub struct Summary {
     peak_bytes: u64,
     slowest_ns: u64,
     panics: u64,
-    /// Deaths by kind: how many, and the first case's index and message.
+    /// Deaths by kind: how many, and the first one's case and message.
     deaths: BTreeMap<String, (u64, String)>,
     max_rss_kib: u64,
 }
@@ -43,7 +44,7 @@ impl fmt::Display for Summary {
         let rate = self.execs as f64 / self.seconds.max(1e-9);
         write!(
             f,
-            "{:<12} {:>9} execs in {:>7.1} s = {:>7.0} exec/s; peak {:.1} MiB per case (worker max RSS {:.1} MiB); slowest case {:.1} ms; crashes {} (panics {}, deaths {}{})",
+            "{:<12} {:>9} execs in {:>7.1} s = {:>7.0} exec/s; peak {:.1} MiB per case (max RSS {:.1} MiB); slowest case {:.1} ms; crashes {} (panics {}, deaths {}{})",
             self.target,
             self.execs,
             self.seconds,
@@ -55,98 +56,89 @@ impl fmt::Display for Summary {
             self.panics,
             self.crashes() - self.panics,
             self.deaths
-                .iter()
-                .map(|(_, (n, first))| format!(": {n} × {first}"))
+                .values()
+                .map(|(n, first)| format!(": {n} × {first}"))
                 .collect::<String>(),
         )
     }
 }
 
-fn case_path(args: &Args, target: &str, what: &str) -> PathBuf {
-    args.workdir.join(format!("{target}.{what}"))
+fn case_file(args: &Args, target: &str, what: &str) -> std::io::Result<CaseFile> {
+    let path: PathBuf = args.workdir.join(format!("{target}.{what}"));
+    CaseFile::open(&path)
 }
 
-/// The worker's command line (shared options first).
-fn worker_command(args: &Args, target: &str, case_file: &str) -> Command {
-    let mut c = Command::new(std::env::current_exe().expect("the fuzzer's own path"));
-    c.arg("--worker")
-        .args(["--target", target])
-        .args(["--seed", &args.seed.to_string()])
-        .args(["--timeout-ms", &args.timeout_ms.to_string()])
-        .args(["--workdir".as_ref(), args.workdir.as_os_str()])
-        .args(["--case-file-suffix", case_file])
-        .env("RUST_BACKTRACE", "0");
-    if args.no_write {
-        c.arg("--no-write");
-    }
-    c
-}
-
-/// Why a worker died, from its status and its case file.
-fn death(status: ExitStatus, f: &CaseFile) -> String {
-    match f.reason() {
-        Reason::MemoryCap => format!(
+/// Why a worker died, from its exit and its case file: the kind (what
+/// tells one bug from another; for the memory cap, the allocation site's
+/// stack hash, or its frames when classified), then `: ` and details.
+fn death(exit: Exit, f: &CaseFile) -> String {
+    match (f.reason(), exit) {
+        (Reason::MemoryCap, _) => format!(
             "memory cap ({}): a request of {} bytes would pass {} MiB",
-            f.signature(),
+            if f.get(Slot::Classify) != 0 {
+                f.signature()
+            } else {
+                format!("stack {:016x}", f.get(Slot::StackHash))
+            },
             f.get(Slot::Refused),
             crate::alloc::CAP_BYTES >> 20
         ),
-        Reason::Timeout => "time limit".to_string(),
-        Reason::None => signal_of(status),
+        (Reason::Timeout, _) => "time limit".to_string(),
+        (Reason::None, Exit::Signal(s)) => format!("killed by signal {s}"),
+        (Reason::None, Exit::Code(c)) => format!("exit code {c}"),
     }
 }
 
-#[cfg(unix)]
-fn signal_of(status: ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match status.signal() {
-        Some(s) => format!("killed by signal {s}"),
-        None => format!("exit status {status}"),
+/// Runs one input in a forked child: `None` if it was accepted or
+/// rejected, else how it crashed (`panic at …` or the death).
+fn replay_forked(
+    target: &str,
+    input: &[u8],
+    f: CaseFile,
+    timeout: Duration,
+    classify: bool,
+) -> Option<String> {
+    let exit = run_in_child(|| {
+        engine::enter(f, timeout, classify);
+        match engine::run_case(target, 0, input) {
+            Outcome::Panicked(what) => {
+                f.set_signature(&what);
+                PANICKED
+            }
+            _ => 0,
+        }
+    });
+    match exit {
+        Exit::Code(0) => None,
+        Exit::Code(PANICKED) => Some(f.signature()),
+        other => Some(death(other, &f)),
     }
 }
 
-#[cfg(not(unix))]
-fn signal_of(status: ExitStatus) -> String {
-    format!("exit status {status}")
+/// The part of a crash message that tells one bug from another.
+fn kind(why: &str) -> &str {
+    why.split(": ").next().unwrap_or_default()
 }
 
-/// The largest resident set of any worker so far, KiB.
-#[cfg(unix)]
-fn max_rss_kib() -> u64 {
-    // SAFETY: getrusage fills the struct it is given.
-    unsafe {
-        let mut u: libc::rusage = std::mem::zeroed();
-        libc::getrusage(libc::RUSAGE_CHILDREN, &mut u);
-        u.ru_maxrss.max(0) as u64
-    }
-}
-
-#[cfg(not(unix))]
-fn max_rss_kib() -> u64 {
-    0
-}
-
-/// Runs one input in a fresh worker: `None` if it passed, else how it
-/// crashed (`panic at …` or the death).
-fn replay_in_child(args: &Args, target: &str, file: &Path) -> Option<String> {
-    let mut c = worker_command(args, target, "replay");
-    c.arg("--replay")
-        .arg(file)
-        .stderr(std::process::Stdio::piped());
-    let out = c.output().expect("the worker starts");
-    if out.status.success() {
-        return None;
-    }
-    if out.status.code() == Some(PANICKED) {
-        let text = String::from_utf8_lossy(&out.stderr);
-        return Some(text.lines().last().unwrap_or("panic").to_string());
-    }
-    let f = CaseFile::open(&case_path(args, target, "replay")).expect("the case file maps");
-    Some(death(out.status, &f))
+/// Minimises a crashing input in forked replays (a candidate crashes the
+/// same way when its message has the same [`kind`]) and records it.
+fn minimise_and_record(
+    args: &Args,
+    target: &str,
+    input: &[u8],
+    why: &str,
+    f: CaseFile,
+    timeout: Duration,
+) {
+    let k = kind(why);
+    let mut fails =
+        |c: &[u8]| replay_forked(target, c, f, timeout, true).is_some_and(|w| kind(&w) == k);
+    let min = minimise::minimise(target, input, &mut fails, MINIMISE_TRIES);
+    regressions::record(target, &min, why, !args.no_write);
 }
 
 /// Fuzzes `target` for the run's execs or seconds.
-pub fn fuzz(args: &Args, target: &str) -> Summary {
+pub fn fuzz(args: &Args, target: &str, timeout: Duration) -> std::io::Result<Summary> {
     let execs = args.execs.unwrap_or(if args.seconds.is_some() {
         u64::MAX
     } else {
@@ -157,115 +149,88 @@ pub fn fuzz(args: &Args, target: &str) -> Summary {
         target: target.to_string(),
         ..Summary::default()
     };
-    let seed_file = case_path(args, target, "seeds");
-    if let Err(e) =
-        Seeds::load(target, &crate::targets::repo_root()).and_then(|seeds| seeds.write(&seed_file))
-    {
-        eprintln!("[{target}] cannot load the seeds: {e}");
-        s.deaths
-            .insert("no seeds".into(), (1, format!("no seeds: {e}")));
-        return s;
-    }
+    let seeds = Seeds::load(target, &crate::targets::repo_root())?;
+    let (worker_file, replay_file) = (
+        case_file(args, target, "case")?,
+        case_file(args, target, "replay")?,
+    );
+    let seen = args.workdir.join(format!("{target}.panics"));
+    let _ = std::fs::remove_file(&seen);
     let t0 = Instant::now();
     let mut start = 0u64;
-    let path = case_path(args, target, "case");
     loop {
         let left_s = seconds - t0.elapsed().as_secs_f64();
         if s.execs >= execs || left_s <= 0.0 {
             break;
         }
-        let status = worker_command(args, target, "case")
-            .args(["--start", &start.to_string()])
-            .args(["--execs", &(execs - s.execs).to_string()])
-            .args(["--seconds", &format!("{left_s:.3}")])
-            .status()
-            .expect("the worker starts");
-        let f = CaseFile::open(&path).expect("the case file maps");
+        let job = Job {
+            target,
+            seed: args.seed,
+            start,
+            execs: execs - s.execs,
+            seconds: left_s,
+            seen: &seen,
+        };
+        let exit = run_in_child(|| {
+            engine::enter(worker_file, timeout, true);
+            engine::work(&job, &seeds)
+        });
+        let f = worker_file;
         s.execs += f.get(Slot::Execs);
         s.peak_bytes = s.peak_bytes.max(f.get(Slot::PeakBytes));
         s.slowest_ns = s.slowest_ns.max(f.get(Slot::SlowestNs));
         s.panics += f.get(Slot::Panics);
-        if status.success() {
+        if exit == Exit::Code(0) {
             break;
         }
         let case = f.get(Slot::Case);
         let input = f.input();
-        let why = death(status, &f);
+        let hashed = if exit == Exit::Code(engine::NEW_PANIC) {
+            f.signature()
+        } else {
+            death(exit, &f)
+        };
         s.execs += 1;
         start = case + 1;
-        let kind = why.split(": ").next().unwrap_or_default().to_string();
-        let seen = s
-            .deaths
-            .entry(kind.clone())
-            .or_insert((0, format!("first case {case}: {why}")));
-        seen.0 += 1;
-        if seen.0 == 1 {
+        let k = kind(&hashed).to_string();
+        if exit == Exit::Code(engine::NEW_PANIC) {
+            eprintln!("[{target}] case {case}: {hashed}");
+            minimise_and_record(args, target, &input, &hashed, replay_file, timeout);
+        } else if let Some(seen) = s.deaths.get_mut(&k) {
+            seen.0 += 1;
+        } else {
+            // named: the same input again, with the frames resolved
+            let why = replay_forked(target, &input, replay_file, timeout, true).unwrap_or(hashed);
             eprintln!("[{target}] case {case}: worker died: {why}");
-            let tmp = case_path(args, target, "candidate");
-            let mut fails = |c: &[u8]| {
-                std::fs::write(&tmp, c).is_ok()
-                    && replay_in_child(args, target, &tmp)
-                        .is_some_and(|w| w.split(": ").next() == Some(kind.as_str()))
-            };
-            let min = minimise::minimise(target, &input, &mut fails, DEATH_MINIMISE_TRIES);
-            regressions::record(target, &min, &why, !args.no_write);
+            s.deaths
+                .insert(k.clone(), (1, format!("first case {case}: {why}")));
+            minimise_and_record(args, target, &input, &why, replay_file, timeout);
         }
     }
     s.seconds = t0.elapsed().as_secs_f64();
     s.max_rss_kib = max_rss_kib();
-    s
+    Ok(s)
 }
 
-/// The worker process: `--replay FILE` runs one input (exit 0, or
-/// [`PANICKED`]); otherwise the cases of the job.
-pub fn worker(args: &Args, timeout: Duration) -> ExitCode {
-    let target = args.target.as_str();
-    let path = case_path(args, target, &args.case_file_suffix);
-    let f = match CaseFile::open(&path) {
+/// `--replay FILE...`: each input once, in its own forked child.
+pub fn replay_files(args: &Args, target: &str, timeout: Duration) -> ExitCode {
+    let f = match case_file(args, target, "replay") {
         Ok(f) => f,
         Err(e) => {
-            eprintln!("drivebench-fuzz: cannot map {}: {e}", path.display());
+            eprintln!("drivebench-fuzz: cannot map the case file: {e}");
             return ExitCode::from(2);
         }
     };
-    f.reset();
-    engine::install(f, timeout);
-    if let Some(file) = args.replay.first() {
-        let input = std::fs::read(file).unwrap_or_default();
-        return match engine::run_case(target, 0, &input) {
-            Outcome::Panicked(what) => {
-                eprintln!("{what}");
-                ExitCode::from(PANICKED as u8)
-            }
-            _ => ExitCode::SUCCESS,
-        };
-    }
-    let seeds = match Seeds::read(&case_path(args, target, "seeds")) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("drivebench-fuzz: cannot load the seeds of {target}: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    engine::work(
-        &Job {
-            target,
-            seed: args.seed,
-            start: args.start,
-            execs: args.execs.unwrap_or(u64::MAX),
-            seconds: args.seconds.unwrap_or(f64::INFINITY),
-            write: !args.no_write,
-        },
-        &seeds,
-    );
-    ExitCode::SUCCESS
-}
-
-/// `--replay FILE...`: each input once, in its own worker.
-pub fn replay_files(args: &Args, target: &str, _timeout: Duration) -> ExitCode {
     let mut bad = 0;
     for file in &args.replay {
-        match replay_in_child(args, target, file) {
+        let input = match std::fs::read(file) {
+            Ok(b) => b,
+            Err(e) => {
+                eprintln!("drivebench-fuzz: {}: {e}", file.display());
+                return ExitCode::from(2);
+            }
+        };
+        match replay_forked(target, &input, f, timeout, true) {
             None => println!("{}: ok (no crash)", file.display()),
             Some(why) => {
                 bad += 1;

@@ -179,11 +179,107 @@ fn line_edit(text: &str, rng: &mut FuzzRng) -> String {
     s
 }
 
-/// One structure-aware mutation of TOML text.
+/// A typed edit of one `key = value` line, on the text (no parse, so as
+/// fast as a byte mutation): the value replaced by one of another type or
+/// range (numbers to huge, negative, NaN, float-for-int; strings to
+/// formats and names; arrays emptied or nested), the key renamed (an
+/// unknown key) or the line dropped (a missing key).
+fn value_edit(text: &str, rng: &mut FuzzRng) -> Option<String> {
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let candidates: Vec<usize> = (0..lines.len())
+        .filter(|&i| !lines[i].starts_with(['[', '#']) && lines[i].contains(" = "))
+        .collect();
+    if candidates.is_empty() {
+        return None;
+    }
+    let i = candidates[rng.random_range(0..candidates.len())];
+    let (key, value) = lines[i].split_once(" = ")?;
+    let (key, value) = (key.to_string(), value.trim().to_string());
+    let pick = |list: &[&str], rng: &mut FuzzRng| list[rng.random_range(0..list.len())].to_string();
+    let new = match rng.random_range(0..8) {
+        0 => return Some(without_line(&lines, i)),
+        1 => {
+            lines[i] = format!("{key}_x = {value}");
+            return Some(lines.join("\n") + "\n");
+        }
+        _ if value.starts_with('"') => match rng.random_range(0..3) {
+            0 => pick(&["0", "1.5", "[]", "true"], rng),
+            _ => format!(
+                "{:?}",
+                WILD_STRINGS[rng.random_range(0..WILD_STRINGS.len())]
+            ),
+        },
+        _ if value.starts_with('[') => match rng.random_range(0..4) {
+            0 => pick(&["[]", "[[]]", "[[], []]", "\"[]\""], rng),
+            1 => format!("[{value}]"),
+            2 => format!(
+                "{}, {}",
+                value.trim_end_matches(']'),
+                value.trim_start_matches('[')
+            ),
+            _ => {
+                let mut b = value.into_bytes();
+                replace_number(&mut b, rng);
+                String::from_utf8(b).ok()?
+            }
+        },
+        _ if value == "true" || value == "false" => pick(&["true", "false", "1", "\"yes\""], rng),
+        _ if value.contains(['.', 'e', 'E']) || value.contains("nan") || value.contains("inf") => {
+            pick(
+                &[
+                    "nan",
+                    "inf",
+                    "-inf",
+                    "1e308",
+                    "-1e308",
+                    "-0.0",
+                    "5e-324",
+                    "3",
+                    "-1",
+                    "9223372036854775807",
+                    "\"1.0\"",
+                ],
+                rng,
+            )
+        }
+        _ => pick(
+            &[
+                "1.5",
+                "-1",
+                "0",
+                "nan",
+                "4294967296",
+                "9223372036854775807",
+                "-9223372036854775808",
+                "65536",
+                "\"1\"",
+            ],
+            rng,
+        ),
+    };
+    lines[i] = format!("{key} = {new}");
+    Some(lines.join("\n") + "\n")
+}
+
+fn without_line(lines: &[String], i: usize) -> String {
+    let mut out = String::new();
+    for (k, l) in lines.iter().enumerate() {
+        if k != i {
+            out.push_str(l);
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// One structure-aware mutation of TOML text: mostly [`value_edit`]s; a
+/// typed edit of the parsed table (slower: a parse and a write) for one
+/// case in ten.
 pub fn mutate_toml(bytes: &[u8], rng: &mut FuzzRng) -> Option<Vec<u8>> {
     let text = std::str::from_utf8(bytes).ok()?;
     match rng.random_range(0..10) {
-        0..=5 => typed_edit(text, rng).map(String::into_bytes),
+        0 => typed_edit(text, rng).map(String::into_bytes),
+        1..=5 => value_edit(text, rng).map(String::into_bytes),
         6 | 7 => Some(line_edit(text, rng).into_bytes()),
         _ => {
             let mut b = bytes.to_vec();
