@@ -157,7 +157,12 @@ fn allocation_site() -> String {
         Some((a, h)) if h.len() == 16 && h.bytes().all(|b| b.is_ascii_hexdigit()) => a.to_string(),
         _ => f.to_string(),
     };
-    format!("{} in {}", strip(first), strip(ours))
+    let (first, ours) = (strip(first), strip(ours));
+    if first == ours {
+        first
+    } else {
+        format!("{first} in {ours}")
+    }
 }
 
 /// How one run of an input ended (deaths never return).

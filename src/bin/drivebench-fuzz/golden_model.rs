@@ -73,7 +73,7 @@ pub fn with_checksum(mut body: Vec<u8>) -> Vec<u8> {
 fn wild_number(rng: &mut FuzzRng) -> Value {
     match rng.random_range(0..5) {
         0 => Value::from(interesting(rng)),
-        1 => Value::from(-(interesting(rng) as i64).abs()),
+        1 => Value::from((interesting(rng) as i64).wrapping_abs().wrapping_neg()),
         2 => Value::from(rng.random_range(0..100u64)),
         3 => serde_json::Number::from_f64([0.5, -1.5, 1e300, -0.0][rng.random_range(0..4)])
             .map_or(Value::Null, Value::Number),

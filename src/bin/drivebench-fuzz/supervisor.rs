@@ -85,6 +85,9 @@ fn death(exit: Exit, f: &CaseFile) -> String {
         ),
         (Reason::Timeout, _) => "time limit".to_string(),
         (Reason::None, Exit::Signal(s)) => format!("killed by signal {s}"),
+        (Reason::None, Exit::Code(101)) => {
+            "the fuzzer itself panicked outside the target (a mutator bug)".to_string()
+        }
         (Reason::None, Exit::Code(c)) => format!("exit code {c}"),
     }
 }
