@@ -47,6 +47,8 @@ pub enum Slot {
     /// Non-zero: name the refused allocation's frames (slow) in the
     /// signature.
     Classify = 9,
+    /// Cases the target accepted (`Ok`).
+    Accepted = 10,
 }
 
 /// The mapped file (a handle: copies share the mapping, which lives as

@@ -252,14 +252,18 @@ pub fn work(job: &Job, seeds: &Seeds) -> i32 {
     let mut case = job.start;
     while case - job.start < job.execs && t0.elapsed().as_secs_f64() < job.seconds {
         let input = make_case(job.target, seeds, job.seed, case);
-        if let Outcome::Panicked(what) = run_case(job.target, case, &input) {
-            f.set(Slot::Panics, f.get(Slot::Panics) + 1);
-            let place = panic_place(&what);
-            if !seen.lines().any(|l| l == place) {
-                let _ = std::fs::write(job.seen, format!("{seen}{place}\n"));
-                f.set_signature(&what);
-                return NEW_PANIC;
+        match run_case(job.target, case, &input) {
+            Outcome::Panicked(what) => {
+                f.set(Slot::Panics, f.get(Slot::Panics) + 1);
+                let place = panic_place(&what);
+                if !seen.lines().any(|l| l == place) {
+                    let _ = std::fs::write(job.seen, format!("{seen}{place}\n"));
+                    f.set_signature(&what);
+                    return NEW_PANIC;
+                }
             }
+            Outcome::Accepted => f.set(Slot::Accepted, f.get(Slot::Accepted) + 1),
+            Outcome::Rejected => {}
         }
         case += 1;
         f.set(Slot::Execs, case - job.start);

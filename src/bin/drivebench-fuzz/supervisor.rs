@@ -24,6 +24,8 @@ const PANICKED: i32 = 3;
 pub struct Summary {
     target: String,
     execs: u64,
+    /// Cases the target accepted.
+    accepted: u64,
     seconds: f64,
     peak_bytes: u64,
     slowest_ns: u64,
@@ -44,11 +46,12 @@ impl fmt::Display for Summary {
         let rate = self.execs as f64 / self.seconds.max(1e-9);
         write!(
             f,
-            "{:<12} {:>9} execs in {:>7.1} s = {:>7.0} exec/s; peak {:.1} MiB per case (max RSS {:.1} MiB); slowest case {:.1} ms; crashes {} (panics {}, deaths {}{})",
+            "{:<12} {:>9} execs in {:>7.1} s = {:>7.0} exec/s ({:.1} % accepted); peak {:.1} MiB per case (max RSS {:.1} MiB); slowest case {:.1} ms; crashes {} (panics {}, deaths {}{})",
             self.target,
             self.execs,
             self.seconds,
             rate,
+            100.0 * self.accepted as f64 / self.execs.max(1) as f64,
             self.peak_bytes as f64 / (1 << 20) as f64,
             self.max_rss_kib as f64 / 1024.0,
             self.slowest_ns as f64 * 1e-6,
@@ -180,6 +183,7 @@ pub fn fuzz(args: &Args, target: &str, timeout: Duration) -> std::io::Result<Sum
         });
         let f = worker_file;
         s.execs += f.get(Slot::Execs);
+        s.accepted += f.get(Slot::Accepted);
         s.peak_bytes = s.peak_bytes.max(f.get(Slot::PeakBytes));
         s.slowest_ns = s.slowest_ns.max(f.get(Slot::SlowestNs));
         s.panics += f.get(Slot::Panics);
