@@ -21,6 +21,11 @@ use crate::firmware::stiction::StictionConstants;
 use crate::q::QFormat;
 use crate::twin::Float;
 
+/// The Hall sensor's edge pitch, 15° (24 edges per motor revolution,
+/// `docs/recording-format.md`), in motor rpm·s: 1/24 rev × 60 s/min.
+/// Over a window without an edge the motor turned less than this.
+pub const HALL_EDGE_PITCH_RPM_S: f64 = 60.0 / 24.0;
+
 /// A vehicle speed below this counts as standstill for F_stic (6.18), and a
 /// Hall speed below it as stationary for the RLS reset, motor rpm. The Hall
 /// speed is exactly 0 when no edge arrives in a 5 ms window, so 1 rpm is
@@ -344,6 +349,7 @@ pub fn kf_constants<A: FromCalibration, const N: usize, const T: usize, const M:
             "kf.gain.correction_steps",
         )?,
         steps_per_second: steps,
+        edge_pitch: A::fixed(HALL_EDGE_PITCH_RPM_S, "loader::HALL_EDGE_PITCH_RPM_S")?,
         stiction: StictionConstants {
             stationary_per_kg: A::scalar(
                 &cal.stiction.stationary_per_kg_fw,

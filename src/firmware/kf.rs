@@ -17,7 +17,9 @@
 //!   kf5/kf6, the measured position, its integral); in contact the correction
 //!   K_d,co (y − C x) of (6.37) is computed, divided by five and spread over
 //!   the next five 1 ms steps (Figs. 6.4, 6.5). In backlash there is none
-//!   (6.38) and what is left of the last one is dropped.
+//!   (6.38) and what is left of the last one is dropped. A window without a
+//!   Hall edge is a bound on the speed, and 100 ms of them a standstill
+//!   (see [`SwitchedKf::measure`]).
 //!
 //! ## Positions that wrap (kf5, kf6)
 //!
@@ -37,6 +39,10 @@ use crate::cpu::{Arith, BlockId, Op};
 
 /// The Kalman filters' format, I14Q18.
 pub const Q: u32 = 18;
+
+/// Stale Hall windows in a row that make a standstill: 20 × 5 ms, the
+/// sensor's 100 ms zero-speed timeout (`docs/recording-format.md`).
+pub const STANDSTILL_WINDOWS: u8 = 20;
 
 /// The 5-state filter: N = 5 states, T = 6 terms per row, M = 2 outputs.
 pub type Kf5<A> = SwitchedKf<A, 5, 6, 2>;
@@ -149,6 +155,9 @@ pub struct KfConstants<A: Arith, const N: usize, const T: usize, const M: usize>
     pub one_fifth: A::Num<Q>,
     /// Steps per second (1000): ω_bl = Δθ_bl × 1000 (6.26).
     pub steps_per_second: i32,
+    /// The Hall edge pitch, 15°, in motor rpm·s (2.5): a window without an
+    /// edge bounds the speed by it over the time since the last edge.
+    pub edge_pitch: A::Num<Q>,
     pub stiction: StictionConstants<A>,
     /// The unloaded vehicle mass, kg, I16Q16.
     pub unloaded_mass_kg: A::Num<16>,
@@ -181,6 +190,8 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     /// The stiction levels for the mass in use.
     pub stiction: Stiction<A>,
     pub mode_switches: u32,
+    /// Consecutive 5 ms windows without a Hall edge (saturating).
+    pub stale_windows: u8,
     blocks: Blocks,
 }
 
@@ -206,6 +217,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             f_stic: A::zero(),
             stiction,
             mode_switches: 0,
+            stale_windows: 0,
             blocks,
             c,
         }
@@ -341,24 +353,74 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     }
 
     /// The 5 ms step: a Hall speed sample (motor rpm) arrives. `fresh` is
-    /// false when no Hall edge arrived in the window: the speed is then only
-    /// a bound, and there is no correction.
+    /// false when no Hall edge arrived in the window.
+    ///
+    /// # Stale windows, creeping and standstill
+    ///
+    /// The thesis corrects with every 5 ms Hall sample (§6.2.4, 6.37) and
+    /// notes that with 24 edges per revolution "it is not possible to
+    /// calculate a new speed at a faster rate than 5ms at all vehicle
+    /// speeds" (§6.2.5), the speed being "based on timing between edges"
+    /// (§6.2.6); it does not say what the filter does with a window that has
+    /// no edge. Skipping the correction (what this code did) leaves a
+    /// stopped or creeping vehicle's filter open loop for as long as it
+    /// stands. A window without an edge is not a measurement of the
+    /// speed but a bound on it: the motor has turned less than one edge
+    /// pitch (15°) since the last edge, so |ωm| is at most what
+    /// the edge timing gives: 15° over the time since the last edge, at
+    /// least n × 5 ms after n windows without one (500 rpm / n). The window
+    /// is treated as a production firmware on this sensor treats it:
+    ///
+    /// - **stale window, estimate inside the bound**: no information, no
+    ///   correction (what is left of the last one is dropped);
+    /// - **stale window, estimate outside the bound**: the bound is the
+    ///   measurement: the speed innovation is the distance from ωm to the
+    ///   bound, through the designed K_d,co (6.37), so the other states
+    ///   (vv, F_load) move with ωm as the filter's correlations say; the
+    ///   measured position integrates the bounded speed, not the bound;
+    /// - **standstill**: [`STANDSTILL_WINDOWS`] stale windows in a row are
+    ///   the sensor's 100 ms zero-speed timeout. ωm and vv are zero, in
+    ///   either mode and whatever the torque (a vehicle held on its brakes:
+    ///   no model input says so), held at zero by every 1 ms step until the
+    ///   next edge, and the measured position restarts from θm. Creeping
+    ///   below one edge per window (3–6 rpm) is then a speed between zero
+    ///   and the last edge's, never an open-loop drift.
     pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool) {
         let b = self.blocks;
         ar.block(b.correct, |ar| {
-            let mut e = [A::zero(); M];
+            self.stale_windows = if ar.branch(fresh) {
+                0
+            } else {
+                self.stale_windows.saturating_add(1)
+            };
+            if ar.branch(self.at_standstill()) {
+                self.hold_standstill(ar);
+                if self.c.layout.wrapping_positions {
+                    self.theta_measured = self.x[THETA_M];
+                    ar.charge(Op::Store);
+                }
+                return;
+            }
+            let omega = self.x[self.c.layout.omega_m];
+            let speed = if fresh {
+                hall_rpm
+            } else {
+                self.bounded(ar, omega)
+            };
             if self.c.layout.wrapping_positions {
-                let step = ar.mpy(hall_rpm, self.c.hall_period);
+                let step = ar.mpy(speed, self.c.hall_period);
                 self.theta_measured = ar.wrapping_add(self.theta_measured, step);
             }
-            if !ar.branch(self.mode == Mode::Contact && fresh) {
+            let informative = fresh || speed != omega;
+            if !ar.branch(self.mode == Mode::Contact && informative) {
                 self.pending_steps = 0;
                 return;
             }
+            let mut e = [A::zero(); M];
             if M == 2 {
                 e[0] = ar.wrapping_sub(self.theta_measured, self.x[THETA_M]);
             }
-            e[M - 1] = ar.sub(hall_rpm, self.x[self.c.layout.omega_m]);
+            e[M - 1] = ar.sub(speed, omega);
             for i in 0..N {
                 let correction = dot(ar, &self.c.gain[i], &e);
                 self.pending[i] = ar.mpy_reciprocal(correction, self.c.one_fifth);
@@ -366,5 +428,39 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             }
             self.pending_steps = 5;
         });
+    }
+
+    /// ωm limited to the bound of `stale_windows` windows without an edge:
+    /// less than one edge pitch in that time, |ωm| ≤ 15° / (n × 5 ms). The
+    /// sensor's own stale sample also holds its last estimate, which is no
+    /// bound while the motor accelerates from rest, so only the edge timing
+    /// is used.
+    fn bounded(&self, ar: &mut A, omega: A::Num<Q>) -> A::Num<Q> {
+        let elapsed = ar.mpy_i32(self.c.hall_period, self.stale_windows as i32);
+        let bound = ar.div(self.c.edge_pitch, elapsed);
+        let magnitude = ar.abs(omega);
+        if !ar.lt(bound, magnitude) {
+            omega
+        } else if ar.lt(omega, A::zero()) {
+            ar.neg(bound)
+        } else {
+            bound
+        }
+    }
+
+    /// The zero-speed timeout has run out: no edge for 100 ms.
+    pub fn at_standstill(&self) -> bool {
+        self.stale_windows >= STANDSTILL_WINDOWS
+    }
+
+    /// ωm = vv = 0 and no correction pending (see [`SwitchedKf::measure`]).
+    fn hold_standstill(&mut self, ar: &mut A) {
+        let l = self.c.layout;
+        self.x[l.omega_m] = A::zero();
+        self.x[l.v_v] = A::zero();
+        ar.charge(Op::Store);
+        ar.charge(Op::Store);
+        self.pending = [A::zero(); N];
+        self.pending_steps = 0;
     }
 }

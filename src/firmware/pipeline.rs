@@ -136,6 +136,10 @@ const KF_TAIL: &[Field] = &[
     ),
     Field::q("hall_rpm", 18, "rpm", "latest Hall speed sample"),
     Field::flag("hall_fresh", "a Hall edge arrived in the sample's window"),
+    Field::count(
+        "stale_windows",
+        "consecutive Hall windows without an edge (20: standstill)",
+    ),
 ];
 
 const RLS_FIELDS: &[Field] = &[
@@ -303,6 +307,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         put(q(self.torque_demand));
         put(q(self.inputs.hall_rpm));
         put(A::export_count(self.inputs.hall_fresh as u32));
+        put(A::export_count(kf.stale_windows as u32));
         if let Some((rls, mc)) = &self.mass {
             let r = A::export::<23>;
             put(r(rls.theta));
