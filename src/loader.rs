@@ -449,6 +449,7 @@ pub fn rls_constants<A: FromCalibration>(cal: &Calibration) -> Result<RlsConstan
         select_delta_kg: A::scalar(&r.select_delta_kg, "rls.select_delta_kg")?,
         select_samples: u16::try_from(r.select_samples)
             .map_err(|_| entry_error("rls.select_samples", "must be below 65536"))?,
+        select_max_p: A::scalar(&r.select_max_p, "rls.select_max_p")?,
         stationary_rpm: A::fixed(STANDSTILL_RPM, "loader::STANDSTILL_RPM")?,
         reset_samples: u16::try_from(r.reset_stationary_iterations)
             .map_err(|_| entry_error("rls.reset_stationary_iterations", "must be below 65536"))?,

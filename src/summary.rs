@@ -411,16 +411,26 @@ impl fmt::Display for Summary {
             }
         }
         if let Some(m) = &self.mass {
-            writeln!(
-                f,
-                "\nmass: selected {} kg at {} s ({} s after moving off), true {} kg; {} corrections, {} RLS recoveries",
-                opt(m.selected_kg, 1),
-                opt(m.selected_at_s, 3),
-                opt(m.after_moving_off_s, 3),
-                opt(m.true_mass_kg, 1),
-                m.corrections,
-                m.recoveries
-            )?;
+            match m.selected_kg {
+                Some(kg) => writeln!(
+                    f,
+                    "\nmass: selected {kg:.1} kg at {} s ({} s after moving off), true {} kg; {} corrections, {} RLS recoveries",
+                    opt(m.selected_at_s, 3),
+                    opt(m.after_moving_off_s, 3),
+                    opt(m.true_mass_kg, 1),
+                    m.corrections,
+                    m.recoveries
+                )?,
+                // a valid outcome (`firmware::rls`): too little excitation
+                // for a mass the selection rule trusts, so the unloaded one
+                None => writeln!(
+                    f,
+                    "\nmass: none selected (the unloaded mass kept), true {} kg; {} corrections, {} RLS recoveries",
+                    opt(m.true_mass_kg, 1),
+                    m.corrections,
+                    m.recoveries
+                )?,
+            }
         }
         writeln!(f, "\nfixed point against the f64 twin (worst, rms)")?;
         for d in self.twin.iter().filter(|d| d.worst > 0.0) {

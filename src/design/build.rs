@@ -284,6 +284,7 @@ pub const ENTRY_NAMES: &[&str] = &[
     "rls.enable_min_torque_nm",
     "rls.enable_min_accel_rad_s2",
     "rls.select_delta_kg",
+    "rls.select_max_p",
     "rls.prefilter.b0",
     "rls.prefilter.b1",
     "rls.prefilter.b2",
@@ -303,6 +304,9 @@ pub mod rls_choices {
     pub const ENABLE_MIN_TORQUE_NM: f64 = 5.0;
     /// Enable threshold on |filtered acceleration|, rad/s² (~190 rpm/s).
     pub const ENABLE_MIN_ACCEL_RAD_S2: f64 = 20.0;
+    /// No mass is selected before P has fallen to this fraction of P₀: a
+    /// Θ that is steady only because nothing excites it is not known.
+    pub const SELECT_MAX_P_FRACTION: f64 = 0.01;
 }
 
 /// 2nd-order Butterworth low-pass by the bilinear transform with
@@ -478,6 +482,10 @@ impl Design {
             )?,
             select_delta_kg: self.scalar("rls.select_delta_kg", 10.0)?,
             select_samples: 20,
+            select_max_p: self.scalar(
+                "rls.select_max_p",
+                rls_choices::P_INITIAL * rls_choices::SELECT_MAX_P_FRACTION,
+            )?,
             reset_stationary_s: 2.0,
             reset_stationary_iterations: (2.0 / TS_5MS).round() as u32,
             prefilter: Biquad {

@@ -557,8 +557,11 @@ pub struct Rls {
     pub enable_min_accel_rad_s2: QScalar,
     /// A mass is selected when it changes by less than this per iteration…
     pub select_delta_kg: QScalar,
-    /// … for this many consecutive iterations.
+    /// … for this many consecutive enabled iterations …
     pub select_samples: u32,
+    /// … and only once P is at most this (per unit, like P₀): the minimum
+    /// excitation before a selection (drivebench's choice, 1 % of P₀).
+    pub select_max_p: QScalar,
     /// Reset to unloaded after this long stationary, s.
     pub reset_stationary_s: f64,
     /// The same in RLS iterations.
@@ -762,6 +765,7 @@ impl Calibration {
             ("enable_min_torque_nm", &r.enable_min_torque_nm),
             ("enable_min_accel_rad_s2", &r.enable_min_accel_rad_s2),
             ("select_delta_kg", &r.select_delta_kg),
+            ("select_max_p", &r.select_max_p),
             ("prefilter.b0", &r.prefilter.b0),
             ("prefilter.b1", &r.prefilter.b1),
             ("prefilter.b2", &r.prefilter.b2),

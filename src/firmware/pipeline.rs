@@ -213,7 +213,13 @@ const RLS_FIELDS: &[Field] = &[
     ),
     Field::count(
         "rls_steady_samples",
-        "consecutive samples changing less than the selection limit",
+        "consecutive enabled samples within the selection limit of the run's first",
+    ),
+    Field::q(
+        "rls_run_start_mass",
+        16,
+        "kg",
+        "mass at the first sample of the current steady run",
     ),
     Field::count("rls_stationary_samples", "consecutive stationary samples"),
     Field::count(
@@ -320,6 +326,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
             put(A::export_count(rls.selected as u32));
             put(A::export_count(rls.enabled as u32));
             put(A::export_count(rls.steady_samples as u32));
+            put(A::export::<16>(rls.run_start_kg));
             put(A::export_count(rls.stationary_samples as u32));
             put(A::export_count(rls.recoveries));
             put(A::export::<28>(mc.delta));

@@ -13,7 +13,13 @@
 //! m = (1/Θ − J_axle) n²/r², and the stiction torque of the next sample is
 //! recomputed from it (6.43). It is disabled at low torque or acceleration,
 //! initialised from the unloaded mass just before it is enabled, and a mass is
-//! *selected* once it changes by less than 10 kg per sample for 20 samples.
+//! *selected* once it has stayed within 10 kg for 20 consecutive enabled
+//! samples (§6.3.4 selects on a change below 10 kg per sample for 20
+//! samples; counting across the gaps where the estimator is disabled, or
+//! letting the mass creep by 9 kg a sample, selected a gentle launch 173 kg
+//! low) and P has fallen to `rls.select_max_p`, so that a mass is selected
+//! only after enough excitation. No selection is a valid outcome: the KF
+//! keeps the unloaded matrices, which is better than a wrong mass.
 //! After 2 s stationary everything returns to the unloaded mass. When noise
 //! spikes wrap or saturate the I9Q23 arithmetic (Fig. 6.23) and Θ leaves its
 //! plausible range, the estimator re-initialises and counts a recovery.
@@ -88,8 +94,12 @@ pub struct RlsConstants<A: Arith> {
     pub unloaded_mass_kg: A::Num<MQ>,
     /// Selection: change below this (kg per sample) ...
     pub select_delta_kg: A::Num<MQ>,
-    /// ... for this many consecutive samples.
+    /// ... for this many consecutive enabled samples, all within this of
+    /// the first of them ...
     pub select_samples: u16,
+    /// ... and P at most this: enough excitation since initialisation that
+    /// Θ is known, not merely steady (per unit, like P).
+    pub select_max_p: A::Num<RQ>,
     /// Stationary: |ωm| below this (rpm) ...
     pub stationary_rpm: A::Num<KQ>,
     /// ... for this many samples (2 s / 5 ms) resets to unloaded.
@@ -124,8 +134,11 @@ pub struct Rls<A: Arith> {
     pub enabled: bool,
     /// Initialised on this drive (cleared by the stationary reset).
     pub initialised: bool,
-    /// Consecutive samples with a change below the selection limit.
+    /// Consecutive enabled samples within the selection limit of
+    /// `run_start_kg`.
     pub steady_samples: u16,
+    /// The mass at the first sample of the current steady run, kg.
+    pub run_start_kg: A::Num<MQ>,
     /// Consecutive stationary samples.
     pub stationary_samples: u16,
     /// Re-initialisations after Θ left its range.
@@ -153,6 +166,7 @@ impl<A: Arith> Rls<A> {
             enabled: false,
             initialised: false,
             steady_samples: 0,
+            run_start_kg: c.unloaded_mass_kg,
             stationary_samples: 0,
             recoveries: 0,
             last_rpm: A::zero(),
@@ -220,7 +234,10 @@ impl<A: Arith> Rls<A> {
             && !ar.lt(f_abs, self.c.torque_threshold)
             && !ar.lt(y_abs, self.c.accel_threshold);
         if !ar.branch(enable) {
+            // steadiness is counted over consecutive enabled samples only:
+            // a run interrupted by a pause (a stop, a coast) starts again
             self.enabled = false;
+            self.steady_samples = 0;
             return;
         }
         if ar.branch(!self.initialised) {
@@ -286,16 +303,22 @@ impl<A: Arith> Rls<A> {
         let theta = ar.convert::<RQ, MQ>(self.theta);
         let total = ar.div(c.unloaded_equivalent_kg, theta);
         let mass = ar.sub(total, c.axle_equivalent_kg);
-        let change = ar.sub(mass, self.mass_kg);
-        let change = ar.abs(change);
         self.mass_kg = mass;
         ar.charge(Op::Store);
-        if ar.lt(change, c.select_delta_kg) {
+        // a steady run: every mass of it within the limit of its first, so a
+        // slow drift (under the limit per sample) is not mistaken for one
+        let change = ar.sub(mass, self.run_start_kg);
+        let change = ar.abs(change);
+        let within = ar.lt(change, c.select_delta_kg);
+        if ar.branch(self.steady_samples > 0 && within) {
             self.steady_samples = self.steady_samples.saturating_add(1);
         } else {
-            self.steady_samples = 0;
+            self.run_start_kg = mass;
+            self.steady_samples = 1;
         }
-        if ar.branch(!self.selected && self.steady_samples >= c.select_samples) {
+        // and only once P has fallen far enough: steady is not known
+        let excited = !ar.lt(c.select_max_p, self.p);
+        if ar.branch(!self.selected && excited && self.steady_samples >= c.select_samples) {
             self.selected = true;
             self.selected_kg = mass;
             return RlsOutcome::Selected;
