@@ -28,6 +28,11 @@ pub const MANIFEST: &str = "golden/manifest.toml";
 pub struct Entry {
     pub recording: String,
     pub pipelines: Vec<String>,
+    /// Why this recording's traces may wrap (`allow_wraps = "reason"`):
+    /// without it, `bless` and `add --accept` refuse a trace with a wrap
+    /// event, which a range analysis says cannot happen (`docs/ranges.md`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub allow_wraps: Option<String>,
 }
 
 /// The manifest file.
@@ -51,6 +56,25 @@ impl Case {
     /// `NAME/PIPELINE`, as reports name it.
     pub fn id(&self) -> String {
         format!("{}/{}", self.recording, self.pipeline)
+    }
+}
+
+impl Corpus {
+    /// Refuses a trace with `wraps` wrap events unless `recording`'s entry
+    /// allows them, with a reason.
+    pub fn wraps_allowed(&self, recording: &str, case: &str, wraps: u64) -> Result<(), String> {
+        let reason = self
+            .manifest
+            .entries
+            .iter()
+            .find(|e| e.recording == recording)
+            .and_then(|e| e.allow_wraps.as_deref());
+        match (wraps, reason) {
+            (0, _) | (_, Some(_)) => Ok(()),
+            (n, None) => Err(format!(
+                "{case}: {n} wrap events; a golden trace must not bless a wrap (see docs/ranges.md) unless {MANIFEST} gives its entry `allow_wraps = \"reason\"`"
+            )),
+        }
     }
 }
 
@@ -95,6 +119,16 @@ impl Corpus {
                         e.recording,
                         PipelineKind::ALL.map(PipelineKind::name).join(", ")
                     ),
+                ));
+            }
+            if e.allow_wraps
+                .as_deref()
+                .is_some_and(|r| r.trim().is_empty())
+            {
+                return Err(ConfigError::invalid(
+                    &file,
+                    format!("entry[{i}].allow_wraps"),
+                    "an allowance needs its reason: `allow_wraps = \"why\"`".to_string(),
                 ));
             }
             for p in &e.pipelines {

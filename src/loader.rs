@@ -21,6 +21,9 @@ use crate::firmware::stiction::StictionConstants;
 use crate::q::QFormat;
 use crate::twin::Float;
 
+/// The saturation of the RLS speed step (`firmware::rls`), rpm per sample.
+pub const RLS_MAX_STEP_RPM: f64 = 2400.0;
+
 /// The Hall sensor's edge pitch, 15° (24 edges per motor revolution,
 /// `docs/recording-format.md`), in motor rpm·s: 1/24 rev × 60 s/min.
 /// Over a window without an edge the motor turned less than this.
@@ -450,6 +453,7 @@ pub fn rls_constants<A: FromCalibration>(cal: &Calibration) -> Result<RlsConstan
         select_samples: u16::try_from(r.select_samples)
             .map_err(|_| entry_error("rls.select_samples", "must be below 65536"))?,
         select_max_p: A::scalar(&r.select_max_p, "rls.select_max_p")?,
+        max_step_rpm: A::fixed(RLS_MAX_STEP_RPM, "loader::RLS_MAX_STEP_RPM")?,
         stationary_rpm: A::fixed(STANDSTILL_RPM, "loader::STANDSTILL_RPM")?,
         reset_samples: u16::try_from(r.reset_stationary_iterations)
             .map_err(|_| entry_error("rls.reset_stationary_iterations", "must be below 65536"))?,

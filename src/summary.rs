@@ -81,6 +81,11 @@ pub struct StateRange {
     pub min: i32,
     pub max: i32,
     pub last: i32,
+    /// max |raw| / the format's largest raw value (2³¹), for IQ fields: how
+    /// much of its format the field used (`docs/ranges.md`); None for
+    /// counts and flags. θm, dv and the measured position wrap by design
+    /// (position-difference form, `firmware::kf`), so theirs reaches 1.
+    pub headroom: Option<f64>,
 }
 
 /// Cycles per frame.
@@ -200,11 +205,18 @@ impl Summary {
             .enumerate()
             .map(|(j, f)| {
                 let col: Vec<i32> = t.column(j).collect();
+                let min = col.iter().copied().min().unwrap_or(0);
+                let max = col.iter().copied().max().unwrap_or(0);
+                let format = f.format_name();
+                let largest = (min as i64).abs().max((max as i64).abs());
                 StateRange {
                     field: f.name.to_string(),
-                    format: f.format_name(),
-                    min: col.iter().copied().min().unwrap_or(0),
-                    max: col.iter().copied().max().unwrap_or(0),
+                    headroom: format
+                        .starts_with('I')
+                        .then(|| largest as f64 / 2f64.powi(31)),
+                    format,
+                    min,
+                    max,
                     last: col.last().copied().unwrap_or(0),
                 }
             })
@@ -454,12 +466,16 @@ impl fmt::Display for Summary {
             "\ncycles per frame: mean {:.1}, max {} at frame {}, {} frames over the {}-cycle budget",
             c.mean, c.max, c.worst_frame, c.over_budget, c.budget
         )?;
-        writeln!(f, "\nstates (raw): min max last")?;
+        writeln!(
+            f,
+            "\nstates (raw): min max last, headroom (max |raw| / format max)"
+        )?;
         for s in &self.states {
+            let headroom = s.headroom.map_or_else(String::new, |h| format!("{h:.3}"));
             writeln!(
                 f,
-                "  {:<24} {:<7} {:>12} {:>12} {:>12}",
-                s.field, s.format, s.min, s.max, s.last
+                "  {:<24} {:<7} {:>12} {:>12} {:>12} {:>6}",
+                s.field, s.format, s.min, s.max, s.last, headroom
             )?;
         }
         writeln!(

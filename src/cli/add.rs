@@ -118,6 +118,7 @@ pub fn run(args: Args) -> CmdResult {
     corpus.manifest.entries.push(Entry {
         recording: name.clone(),
         pipelines: pipelines.iter().map(|p| p.name().to_string()).collect(),
+        allow_wraps: None,
     });
     corpus
         .save()
@@ -131,6 +132,12 @@ pub fn run(args: Args) -> CmdResult {
         println!("{}", s.summary);
     }
     if args.accept {
+        for (s, p) in sessions.iter().zip(&pipelines) {
+            let id = format!("{name}/{p}");
+            corpus
+                .wraps_allowed(&name, &id, s.fixed.cpu.events().wraps())
+                .map_err(BadInput)?;
+        }
         for (s, p) in sessions.iter().zip(&pipelines) {
             let case = crate::corpus::Case {
                 recording: name.clone(),

@@ -116,6 +116,7 @@ pub fn run(args: Args) -> CmdResult {
                 .join(", ")
         ))
     };
+    let mut wrapping = Vec::new();
     if blessable.is_empty() {
         println!("\nnothing to bless");
     } else if !args.accept {
@@ -133,6 +134,13 @@ pub fn run(args: Args) -> CmdResult {
                 .pop()
                 .expect("one case, one run")
                 .map_err(BadInput)?;
+            if let Err(m) =
+                corpus.wraps_allowed(&case.recording, &r.case, run.fixed.cpu.events().wraps())
+            {
+                println!("refused {m}");
+                wrapping.push(m);
+                continue;
+            }
             let file = corpus.trace_path(case);
             let header_only = same_values(&file, &run.header.trace_hash);
             trace_file::write(&file, &run.header, &run.fixed.trace.values)?;
@@ -147,9 +155,15 @@ pub fn run(args: Args) -> CmdResult {
         }
         println!("\nsummaries are insta snapshots: `cargo insta test --review` (or INSTA_UPDATE=always cargo test --test corpus) to review them");
     }
-    if refused.is_empty() {
-        Ok(Outcome::Success)
-    } else {
+    if !refused.is_empty() {
         Err(refusal())
+    } else if !wrapping.is_empty() {
+        Err(BadInput(format!(
+            "{} traces wrap and were not written: {}",
+            wrapping.len(),
+            wrapping.join("; ")
+        )))
+    } else {
+        Ok(Outcome::Success)
     }
 }

@@ -73,6 +73,11 @@ impl EventTally {
         self.by_block[block.index()][event.index()]
     }
 
+    /// Wrap events (a result that left its format and wrapped around).
+    pub fn wraps(&self) -> u64 {
+        self.by_op.iter().map(|e| e[Event::Wrap.index()]).sum()
+    }
+
     /// All events of all kinds.
     pub fn total(&self) -> u64 {
         self.by_op.iter().flatten().sum()

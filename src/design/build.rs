@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
-use nalgebra::{Complex, DMatrix};
+use nalgebra::{Complex, DMatrix, DVector};
 use serde::Serialize;
 
 use crate::design::calibration::{
@@ -292,6 +292,56 @@ pub const ENTRY_NAMES: &[&str] = &[
     "rls.prefilter.a2",
 ];
 
+/// F_load is stored in 0.1 Nm at the motor, not in the 0.01 Nm of the
+/// design (§6.2.3, 6.35): I14Q18 holds ±8192 units, ±82 Nm in 0.01 Nm, and
+/// the estimated load force reaches several times the 50 Nm peak torque in a
+/// wheel-slip launch or a locked-wheel stop (`docs/ranges.md`), where it
+/// wrapped; in 0.1 Nm it holds ±819 Nm. The change is a similarity
+/// x_stored = T x_design with T = diag(1, …, 1/10): A → T A T⁻¹, B → T B,
+/// K → T K, C → C T⁻¹ and the Jacobians alike, so Q, R and the designed
+/// (and the thesis') K are unchanged in design units and the filter's
+/// outputs are the same numbers.
+pub const F_LOAD_STORAGE_PER_DESIGN_UNIT: f64 = 0.1;
+
+/// The storage transform T of [`F_LOAD_STORAGE_PER_DESIGN_UNIT`].
+struct Storage {
+    t: DVector<f64>,
+}
+
+impl Storage {
+    fn new(kind: ModelKind) -> Storage {
+        let names = model::state_names(kind);
+        let t = names
+            .iter()
+            .map(|n| {
+                if n.starts_with("f_load") {
+                    F_LOAD_STORAGE_PER_DESIGN_UNIT
+                } else {
+                    1.0
+                }
+            })
+            .collect::<Vec<_>>();
+        Storage {
+            t: DVector::from_vec(t),
+        }
+    }
+
+    /// T M T⁻¹ (A_d, the A_d Jacobians).
+    fn square(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
+        self.columns(&self.rows(m))
+    }
+
+    /// T M (B_d, K and their Jacobians).
+    fn rows(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
+        DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] * self.t[i])
+    }
+
+    /// M T⁻¹ (C).
+    fn columns(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
+        DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] / self.t[j])
+    }
+}
+
 /// RLS constants that are drivebench's choices (the thesis gives no value).
 pub mod rls_choices {
     /// Initial covariance P₀, per unit (the estimator runs per unit, see
@@ -411,12 +461,13 @@ impl Design {
             moving_per_kg_fw: self
                 .scalar("stiction.moving_per_kg_fw", cr0_moving * G * fw_per_n)?,
         };
+        let t = Storage::new(o.kind);
         let mode = |name: &str, m: &ModeModel| -> Result<cal::ModeMatrices, EntryError> {
             Ok(cal::ModeMatrices {
-                a_d_1ms: self.matrix(&format!("kf.{name}.a_d_1ms"), &m.d1.a)?,
-                b_d_1ms: self.matrix(&format!("kf.{name}.b_d_1ms"), &m.d1.b)?,
-                a_d_5ms: self.matrix(&format!("kf.{name}.a_d_5ms"), &m.d5.a)?,
-                b_d_5ms: self.matrix(&format!("kf.{name}.b_d_5ms"), &m.d5.b)?,
+                a_d_1ms: self.matrix(&format!("kf.{name}.a_d_1ms"), &t.square(&m.d1.a))?,
+                b_d_1ms: self.matrix(&format!("kf.{name}.b_d_1ms"), &t.rows(&m.d1.b))?,
+                a_d_5ms: self.matrix(&format!("kf.{name}.a_d_5ms"), &t.square(&m.d5.a))?,
+                b_d_5ms: self.matrix(&format!("kf.{name}.b_d_5ms"), &t.rows(&m.d5.b))?,
             })
         };
         let steps = (TS_5MS / TS_1MS).round() as u32;
@@ -425,14 +476,14 @@ impl Design {
             states: model::state_names(o.kind),
             inputs: model::input_names(),
             outputs: model::output_names(o.kind),
-            c: self.matrix("kf.c", &self.models.contact.continuous.c)?,
+            c: self.matrix("kf.c", &t.columns(&self.models.contact.continuous.c))?,
             contact: mode("contact", &self.models.contact)?,
             backlash: mode("backlash", &self.models.backlash)?,
             gain: cal::Gain {
                 rate: o.gain_rate,
                 correction_steps: steps,
-                k: self.matrix("kf.gain.k", &g.k)?,
-                k_per_step: self.matrix("kf.gain.k_per_step", &(&g.k / steps as f64))?,
+                k: self.matrix("kf.gain.k", &t.rows(&g.k))?,
+                k_per_step: self.matrix("kf.gain.k_per_step", &t.rows(&(&g.k / steps as f64)))?,
                 q_diag: o.q.matrix.diagonal().iter().copied().collect(),
                 r_diag: o.r.matrix.diagonal().iter().copied().collect(),
                 error_dynamics_spectral_radius: g.spectral_radius,
@@ -447,10 +498,11 @@ impl Design {
             inv_model_mass_no_load: self
                 .scalar("mass_correction.inv_model_mass_no_load", 1.0 / p.mv)?,
             jacobian_load_kg: self.scalar("mass_correction.jacobian_load_kg", j.load)?,
-            j_a_d_contact: self.matrix("mass_correction.j_a_d_contact", &j.a_contact)?,
-            j_a_d_backlash: self.matrix("mass_correction.j_a_d_backlash", &j.a_backlash)?,
-            j_b_d: self.matrix("mass_correction.j_b_d", &j.b)?,
-            j_k: self.matrix("mass_correction.j_k", &j.k)?,
+            j_a_d_contact: self.matrix("mass_correction.j_a_d_contact", &t.square(&j.a_contact))?,
+            j_a_d_backlash: self
+                .matrix("mass_correction.j_a_d_backlash", &t.square(&j.a_backlash))?,
+            j_b_d: self.matrix("mass_correction.j_b_d", &t.rows(&j.b))?,
+            j_k: self.matrix("mass_correction.j_k", &t.rows(&j.k))?,
             worst_relative_error: self
                 .jacobian_accuracy
                 .iter()

@@ -106,7 +106,7 @@ pub const KF6: Layout = Layout {
         "pending_theta_bl",
         "pending_f_load",
     ],
-    units: &["rpm·s", "rpm", "rpm·s", "rpm", "rpm·s", "0.01 Nm"],
+    units: &["rpm·s", "rpm", "rpm·s", "rpm", "rpm·s", "0.1 Nm"],
     ..KF5
 };
 /// kf4's layout (6.70).
@@ -118,7 +118,7 @@ pub const KF4: Layout = Layout {
         "pending_theta_diff",
         "pending_f_load",
     ],
-    units: &["rpm", "rpm", "rpm·s", "0.01 Nm"],
+    units: &["rpm", "rpm", "rpm·s", "0.1 Nm"],
     wrapping_positions: false,
     omega_m: 0,
     v_v: 1,

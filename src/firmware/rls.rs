@@ -69,6 +69,11 @@ pub struct RlsConstants<A: Arith> {
     pub pu_per_fw_torque: A::Num<FQ>,
     /// π/30: rpm to rad/s (6.29).
     pub rad_s_per_rpm: A::Num<FQ>,
+    /// The largest Hall speed step per sample the I9Q23 Δω holds, rpm
+    /// (I14Q18): 2400 rpm is 251 rad/s, inside ±256, and 160 times the step
+    /// of the peak acceleration (about 15 rpm per 5 ms); a larger step is
+    /// not a measurement and is saturated, not wrapped (`docs/ranges.md`).
+    pub max_step_rpm: A::Num<KQ>,
     /// Filtered speed step (rad/s per sample) to per-unit acceleration:
     /// samples per second / α_b.
     pub pu_accel_per_step: A::Num<FQ>,
@@ -213,6 +218,8 @@ impl<A: Arith> Rls<A> {
         // which would bias the acceleration low and the mass high.
         let step = ar.sub(hall_rpm, self.last_rpm);
         self.last_rpm = hall_rpm;
+        let floor = ar.neg(c.max_step_rpm);
+        let step = ar.sat(step, c.max_step_rpm, floor);
         let step = ar.mpy_iqx::<KQ, FQ, RQ>(step, c.rad_s_per_rpm);
         let f = self.torque_filter.step(ar, &c.prefilter, f);
         let step = self.accel_filter.step(ar, &c.prefilter, step);
