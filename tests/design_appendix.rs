@@ -43,7 +43,7 @@ fn appendix_a1_to_a3_reproduced_within_0_1_percent() {
     for kind in [ModelKind::Kf5, ModelKind::Kf4] {
         let ap = appendix(kind).unwrap();
         for method in [Method::THESIS, Method::Expm] {
-            let m = models(&v, kind, 0.0, method);
+            let m = models(&v, kind, 0.0, method, true).unwrap();
             for (name, mine, th) in [
                 ("A_d-co", &m.contact.d1.a, &ap.a_d_contact),
                 ("A_d-bl", &m.backlash.d1.a, &ap.a_d_backlash),
@@ -64,7 +64,7 @@ fn appendix_a1_to_a3_reproduced_within_0_1_percent() {
 fn table_5_2_vehicle_has_the_structure_of_a1() {
     let v = DesignVehicle::thesis();
     let ap = appendix(ModelKind::Kf5).unwrap();
-    let m = models(&v, ModelKind::Kf5, 0.0, Method::THESIS);
+    let m = models(&v, ModelKind::Kf5, 0.0, Method::THESIS, true).unwrap();
     for (name, mine, th) in [
         ("A_d-co", &m.contact.d1.a, &ap.a_d_contact),
         ("A_d-bl", &m.backlash.d1.a, &ap.a_d_backlash),
@@ -106,6 +106,7 @@ fn preset_options(kind: ModelKind, name: &str, rate: GainRate) -> DesignOptions 
         },
         jacobian_load_kg: 250.0,
         format_overrides: Default::default(),
+        expm_fallback: true,
     }
 }
 
@@ -182,7 +183,7 @@ fn jacobian_accuracy_over_the_load_range() {
     assert!(by("k") < 0.05);
     // the secant is exact at the two design points: at +250 kg the corrected
     // A_d equals the designed one
-    let m250 = models(&v, ModelKind::Kf5, 250.0, Method::THESIS);
+    let m250 = models(&v, ModelKind::Kf5, 250.0, Method::THESIS, true).unwrap();
     let no_load = drivebench::design::jacobian::MassPoint {
         a_contact: d.models.contact.d1.a.clone(),
         a_backlash: d.models.backlash.d1.a.clone(),

@@ -273,3 +273,42 @@ fn failed_design_leaves_the_old_file() {
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "old");
 }
+
+#[test]
+fn diverging_taylor_series_falls_back_to_the_exponential_or_fails() {
+    // the 5th-order series diverges for the backlash model of thesis.toml at
+    // 5 ms (A_d[4][4] −9.157, the exponential 0.0087)
+    let d = tmp_dir("expm");
+    let out = d.join("kf5.toml");
+    let args = ["data/vehicles/thesis.toml", "--model", "kf5"];
+    let o = design(&args, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("warning: backlash 5ms"), "{stdout}");
+    let cal = Calibration::load(&out).unwrap();
+    assert_eq!(cal.meta.expm_fallback, vec!["backlash 5ms".to_string()]);
+    let a = &cal.kf.backlash.a_d_5ms;
+    assert!((a.value[4][4] - 0.0087).abs() < 1e-3, "{:?}", a.value[4]);
+    let strict_out = d.join("strict.toml");
+    let mut strict = args.to_vec();
+    strict.push("--no-expm-fallback");
+    let o = design(&strict, &strict_out);
+    assert_bad_input(&o, &strict_out, &["backlash-mode 5ms", "exponential"]);
+}
+
+#[test]
+fn strict_refuses_an_entry_that_loses_more_than_one_percent() {
+    let d = tmp_dir("strict");
+    let out = d.join("kf5.toml");
+    let o = design(
+        &[
+            "data/vehicles/thesis-appendix.toml",
+            "--model",
+            "kf5",
+            "--strict",
+        ],
+        &out,
+    );
+    assert_bad_input(&o, &out, &["quantisation warnings with --strict"]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("warning: kf.gain.k[4][0]"));
+}

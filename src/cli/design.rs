@@ -71,6 +71,14 @@ pub struct Args {
     /// (the 5- and 6-state contact models have one).
     #[arg(long)]
     strict_detectability: bool,
+    /// A Taylor series further than the tolerance from the exact matrix
+    /// exponential is an error (exit 2) instead of replaced by it.
+    #[arg(long)]
+    no_expm_fallback: bool,
+    /// A quantisation warning (an entry losing more than 1 %, or a non-zero
+    /// value rounding to 0) is an error (exit 2); nothing is written.
+    #[arg(long)]
+    strict: bool,
     /// Q format of an entry, overriding the default: ENTRY=FORMAT, e.g.
     /// `--format mass_correction.j_k=I20Q12`. Repeatable.
     #[arg(long = "format", value_name = "ENTRY=FORMAT")]
@@ -214,6 +222,7 @@ pub fn options(
         r,
         jacobian_load_kg: 250.0,
         format_overrides: parse_formats(formats)?,
+        expm_fallback: true,
     })
 }
 
@@ -256,6 +265,14 @@ pub fn summary(d: &Design, cal: &crate::design::calibration::Calibration) -> Str
             m.vs_expm_5ms.0,
             m.vs_expm_5ms.1
         );
+        for rate in &m.expm_fallback {
+            let _ = writeln!(
+                s,
+                "  warning: {name} {rate}: the {} series is more than {:e} (relative) from the exact exponential; the exponential is written (meta.expm_fallback; --no-expm-fallback makes this an error)",
+                o.method.name(),
+                build::TRUNCATION_TOLERANCE
+            );
+        }
     }
     let g = &d.gain;
     let _ = writeln!(s, "  gain K (contact, a-posteriori form of 6.37):");
@@ -367,6 +384,59 @@ pub fn summary(d: &Design, cal: &crate::design::calibration::Calibration) -> Str
     s
 }
 
+/// An entry element losing more than this share of its value to
+/// quantisation is warned about (an error with `--strict`).
+pub const QUANTISATION_WARN_RELATIVE: f64 = 0.01;
+
+/// The per-entry quantisation lines and the warnings.
+struct Warnings {
+    text: String,
+    count: usize,
+}
+
+/// Per calibration entry its worst element's quantisation error, then one
+/// warning per element that loses more than 1 % or rounds to 0 while its
+/// real value does not.
+fn quantisation_warnings(cal: &crate::design::calibration::Calibration) -> Warnings {
+    let report = cal.quantisation_report();
+    let entry_of = |e: &str| e.split('[').next().unwrap_or(e).to_string();
+    let mut worst: Vec<(String, f64, f64, String)> = Vec::new();
+    for e in &report {
+        let name = entry_of(&e.entry);
+        match worst.iter_mut().find(|w| w.0 == name) {
+            Some(w) if e.rel_error > w.1 => *w = (name, e.rel_error, e.lsb, e.format.clone()),
+            Some(_) => {}
+            None => worst.push((name, e.rel_error, e.lsb, e.format.clone())),
+        }
+    }
+    worst.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut s = String::from(
+        "  quantisation per entry (worst element: relative error, LSB):
+",
+    );
+    for (name, rel, lsb, format) in &worst {
+        let _ = writeln!(s, "    {name:<40} {format:<7} {rel:>10.3e} {lsb:>6.3}");
+    }
+    let mut count = 0;
+    for e in &report {
+        let zeroed = e.value != 0.0 && e.represented == 0.0;
+        if zeroed || e.rel_error > QUANTISATION_WARN_RELATIVE {
+            count += 1;
+            let why = if zeroed {
+                "rounds to 0".to_string()
+            } else {
+                format!("loses {:.1} %", 100.0 * e.rel_error)
+            };
+            let _ = writeln!(
+                s,
+                "  warning: {} = {:e} {why} in {} (represented {:e})",
+                e.entry, e.value, e.format, e.represented
+            );
+        }
+    }
+    Warnings { text: s, count }
+}
+
 pub fn run(args: Args) -> CmdResult {
     let kind = kind_of(args.model);
     let vehicle = DesignVehicle::load(&args.vehicle)?;
@@ -383,7 +453,7 @@ pub fn run(args: Args) -> CmdResult {
     } else {
         Detectability::AllowMarginal
     };
-    let opts = options(
+    let mut opts = options(
         kind,
         args.q.as_deref(),
         args.r.as_deref(),
@@ -392,6 +462,7 @@ pub fn run(args: Args) -> CmdResult {
         detectability,
         &args.formats,
     )?;
+    opts.expm_fallback = !args.no_expm_fallback;
     let design = build::design(&vehicle, &opts)?;
     let cal = design.calibration().map_err(|e| {
         BadInput(format!(
@@ -399,7 +470,9 @@ pub fn run(args: Args) -> CmdResult {
             args.vehicle.display()
         ))
     })?;
-    let text = summary(&design, &cal);
+    let mut text = summary(&design, &cal);
+    let warnings = quantisation_warnings(&cal);
+    text.push_str(&warnings.text);
     if args.json {
         let mut json = design.to_json();
         if let Some(obj) = json.as_object_mut() {
@@ -416,6 +489,14 @@ pub fn run(args: Args) -> CmdResult {
         eprint!("{text}");
     } else {
         print!("{text}");
+    }
+    if args.strict && warnings.count > 0 {
+        return Err(BadInput(format!(
+            "{}: {} quantisation warnings with --strict; {} not written (choose other formats with --format ENTRY=FORMAT)",
+            args.vehicle.display(),
+            warnings.count,
+            args.output.display()
+        )));
     }
     cal.save(&args.output)?;
     let msg = format!("  wrote {}", args.output.display());

@@ -43,7 +43,23 @@ pub struct DesignOptions {
     pub jacobian_load_kg: f64,
     /// Q format per entry name (`kf.gain.k`), overriding the defaults.
     pub format_overrides: BTreeMap<String, QFormat>,
+    /// A truncated series further than [`TRUNCATION_TOLERANCE`] from the
+    /// exact exponential: replaced by it (recorded in `meta.expm_fallback`)
+    /// when true, an error when false.
+    pub expm_fallback: bool,
 }
+
+/// The largest truncation error accepted of a Taylor discretisation:
+/// max |A_d,taylor − A_d,exact| (and B_d alike) over max(1, max |exact|).
+/// The 5th-order series of (6.7) converges only while ‖A Tₛ‖ is small; for
+/// the backlash model of `data/vehicles/thesis.toml` at 5 ms it gives
+/// A_d[4][4] = −9.157 where e^{A Tₛ} has 0.0087, an unstable matrix.
+pub const TRUNCATION_TOLERANCE: f64 = 1e-3;
+
+/// A discrete A_d with a spectral radius above this is refused: no
+/// calibration carries an unstable model (the drivetrain is passive; a
+/// marginal mode, the free position, has radius 1).
+pub const MAX_SPECTRAL_RADIUS: f64 = 1.0 + 1e-9;
 
 /// Why a design failed; messages name the model, mode, rate and matrix.
 #[derive(Debug, thiserror::Error)]
@@ -57,6 +73,21 @@ pub enum DesignError {
         r: String,
         #[source]
         source: DareError,
+    },
+    #[error("{kind} {mode}-mode {rate} discretisation: {method} is {error:.3e} from the exact matrix exponential (tolerance {TRUNCATION_TOLERANCE:e}); rerun without --no-expm-fallback to use the exponential")]
+    Truncation {
+        kind: ModelKind,
+        mode: Mode,
+        rate: &'static str,
+        method: &'static str,
+        error: f64,
+    },
+    #[error("{kind} {mode}-mode A_d at {rate} has spectral radius {radius:.6} > 1: an unstable model is not written")]
+    Unstable {
+        kind: ModelKind,
+        mode: Mode,
+        rate: &'static str,
+        radius: f64,
     },
     #[error("{0}")]
     Noise(String),
@@ -75,6 +106,8 @@ pub struct ModeModel {
     /// and 5 ms.
     pub vs_expm_1ms: (f64, f64),
     pub vs_expm_5ms: (f64, f64),
+    /// The rates (`1ms`, `5ms`) where the exponential replaced the series.
+    pub expm_fallback: Vec<&'static str>,
 }
 
 /// Both modes of one model at one mass.
@@ -85,28 +118,86 @@ pub struct Models {
     pub backlash: ModeModel,
 }
 
-/// Builds the contact and backlash models of `kind` at `load_kg`.
-pub fn models(v: &DesignVehicle, kind: ModelKind, load_kg: f64, method: Method) -> Models {
+/// Builds the contact and backlash models of `kind` at `load_kg`, each
+/// discretisation checked against the exact exponential
+/// ([`TRUNCATION_TOLERANCE`]) and for stability ([`MAX_SPECTRAL_RADIUS`]).
+pub fn models(
+    v: &DesignVehicle,
+    kind: ModelKind,
+    load_kg: f64,
+    method: Method,
+    expm_fallback: bool,
+) -> Result<Models, DesignError> {
     let params = v.params(load_kg);
-    let one = |mode: Mode| {
+    let one = |mode: Mode| -> Result<ModeModel, DesignError> {
         let si = model::continuous(kind, mode, &params);
         let fw = units::rescale(kind, &params, &si);
-        let d1 = discretise::discretise(&fw.a, &fw.b, TS_1MS, method);
-        let d5 = discretise::discretise(&fw.a, &fw.b, TS_5MS, method);
-        let e1 = discretise::expm(&fw.a, &fw.b, TS_1MS);
-        let e5 = discretise::expm(&fw.a, &fw.b, TS_5MS);
-        ModeModel {
-            vs_expm_1ms: discretise::max_difference(&d1, &e1),
-            vs_expm_5ms: discretise::max_difference(&d5, &e5),
+        let mut fallback = Vec::new();
+        let mut rate =
+            |ts: f64, name: &'static str| -> Result<(Discrete, (f64, f64)), DesignError> {
+                let exact = discretise::expm(&fw.a, &fw.b, ts);
+                let d = discretise::discretise(&fw.a, &fw.b, ts, method);
+                let diff = discretise::max_difference(&d, &exact);
+                let scale = exact.a.abs().max().max(exact.b.abs().max()).max(1.0);
+                let error = diff.0.max(diff.1) / scale;
+                let d = if error <= TRUNCATION_TOLERANCE {
+                    d
+                } else if expm_fallback {
+                    fallback.push(name);
+                    exact
+                } else {
+                    return Err(DesignError::Truncation {
+                        kind,
+                        mode,
+                        rate: name,
+                        method: method.name(),
+                        error,
+                    });
+                };
+                let radius = spectral_radius(&d.a);
+                if radius > MAX_SPECTRAL_RADIUS {
+                    return Err(DesignError::Unstable {
+                        kind,
+                        mode,
+                        rate: name,
+                        radius,
+                    });
+                }
+                Ok((d, diff))
+            };
+        let (d1, vs_expm_1ms) = rate(TS_1MS, "1ms")?;
+        let (d5, vs_expm_5ms) = rate(TS_5MS, "5ms")?;
+        Ok(ModeModel {
+            vs_expm_1ms,
+            vs_expm_5ms,
             continuous: fw,
             d1,
             d5,
-        }
+            expm_fallback: fallback,
+        })
     };
-    Models {
+    Ok(Models {
         params,
-        contact: one(Mode::Contact),
-        backlash: one(Mode::Backlash),
+        contact: one(Mode::Contact)?,
+        backlash: one(Mode::Backlash)?,
+    })
+}
+
+/// The largest eigenvalue modulus of `a`.
+fn spectral_radius(a: &DMatrix<f64>) -> f64 {
+    a.complex_eigenvalues()
+        .iter()
+        .map(|e| e.norm())
+        .fold(0.0, f64::max)
+}
+
+impl Models {
+    /// Where the exponential replaced the series: `contact 5ms`, ….
+    pub fn expm_fallback(&self) -> Vec<String> {
+        [("contact", &self.contact), ("backlash", &self.backlash)]
+            .iter()
+            .flat_map(|(mode, m)| m.expm_fallback.iter().map(move |r| format!("{mode} {r}")))
+            .collect()
     }
 }
 
@@ -175,11 +266,12 @@ pub fn design(vehicle: &DesignVehicle, options: &DesignOptions) -> Result<Design
             options.kind
         )));
     }
-    let models0 = models(vehicle, options.kind, 0.0, options.method);
+    let fallback = options.expm_fallback;
+    let models0 = models(vehicle, options.kind, 0.0, options.method, fallback)?;
     let gain = gain_at(&models0, options)?;
     let no_load = mass_point(&models0, &gain.k);
     let load = options.jacobian_load_kg;
-    let models_l = models(vehicle, options.kind, load, options.method);
+    let models_l = models(vehicle, options.kind, load, options.method, fallback)?;
     let gain_l = gain_at(&models_l, options)?;
     let jacobians = jacobian::secant(
         &no_load,
@@ -191,7 +283,7 @@ pub fn design(vehicle: &DesignVehicle, options: &DesignOptions) -> Result<Design
         .map(|i| i as f64 * ACCURACY_MAX_LOAD_KG / ACCURACY_STEPS as f64)
         .collect();
     let jacobian_accuracy = jacobian::accuracy(&jacobians, &no_load, &loads, |l| {
-        let m = models(vehicle, options.kind, l, options.method);
+        let m = models(vehicle, options.kind, l, options.method, fallback)?;
         let g = gain_at(&m, options)?;
         Ok::<_, DesignError>(mass_point(&m, &g.k))
     })?;
@@ -415,6 +507,7 @@ impl Design {
                 .iter()
                 .map(|(k, f)| (k.clone(), f.to_string()))
                 .collect(),
+            expm_fallback: self.models.expm_fallback(),
         };
         let units = cal::Units {
             rpm_per_rad_s: self.scalar("units.rpm_per_rad_s", units::RPM_PER_RAD_S)?,

@@ -373,6 +373,11 @@ pub struct Meta {
     /// Omitted when empty, so files stay loadable by the first schema.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub format_overrides: std::collections::BTreeMap<String, String>,
+    /// The models (`backlash 5ms`) whose truncated series was further than
+    /// `design::build::TRUNCATION_TOLERANCE` from the exact exponential and
+    /// was replaced by it. Omitted when empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub expm_fallback: Vec<String>,
 }
 
 /// Conversions between SI and firmware units (6.29–6.36).
