@@ -94,7 +94,7 @@ pub fn from_recording(
     })?;
     let frames = inputs.frames.len();
     // frame k's snapshot is the estimate for t0 + (k + 1) ms
-    let frame_time = |k: usize| inputs.t0_ns + (k as i64 + 1) * 1_000_000;
+    let frame_time = |k: usize| crate::replay::frame_time_ns(inputs.t0_ns, k);
     let truth = rec.channel(schema::TRUTH).map(|_| {
         let col = |field: &str| rec.series(schema::TRUTH, field).ok();
         let sample = |s: &Option<recording::Series>, k: usize, scale: f64| {

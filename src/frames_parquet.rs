@@ -1,5 +1,6 @@
 //! A replay's frames as Parquet (through polars), for Python and polars
-//! users: one row per 1 ms frame, a `frame` and a `time_s` column, then one
+//! users: one row per 1 ms frame, a `frame` and a `time_s` column (the time
+//! the frame's state is for, (frame + 1) ms: `replay::frame_time_s`), then one
 //! Int32 column per state with its raw integers. Each column's Q format and
 //! unit are in the file's key-value metadata (`drivebench.fields`, JSON), so
 //! `raw / 2**q` gives the value.
@@ -29,7 +30,9 @@ pub fn dataframe(header: &TraceHeader, values: &[i32]) -> PolarsResult<DataFrame
     ));
     columns.push(Column::new(
         "time_s".into(),
-        (0..frames).map(|k| k as f64 * 1e-3).collect::<Vec<f64>>(),
+        (0..frames)
+            .map(|k| crate::replay::frame_time_s(k, 1e-3))
+            .collect::<Vec<f64>>(),
     ));
     for (j, f) in header.fields.iter().enumerate() {
         let col: Vec<i32> = values.iter().skip(j).step_by(width).copied().collect();

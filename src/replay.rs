@@ -8,6 +8,13 @@
 //! hold the torque demand in force at their start (zero-order hold of the
 //! 1 ms channel), and its 5 ms task, when it runs, sees the newest Hall sample
 //! at or before the frame's start.
+//!
+//! # Frame time
+//!
+//! Frame `k`'s state is the estimate at the *end* of its 1 ms step: the
+//! prediction for `t0 + (k + 1) ms`. That is the frame's time everywhere
+//! ([`frame_time_s`]): the truth the summary compares it with, `time_s` of
+//! the Parquet export, the time of a golden drift and of a mass selection.
 
 use crate::cpu::{Budget, CostTable, Cpu, Plain, Scheduler};
 use crate::design::calibration::Calibration;
@@ -16,6 +23,20 @@ use crate::firmware::pipeline::{FrameInputs, PipelineKind};
 use crate::loader::{self, FromCalibration, LoadError};
 use crate::q::{Iq, QFormat};
 use crate::twin::Float;
+
+/// The estimator period: one frame, 1 ms.
+pub const FRAME_PERIOD_NS: i64 = 1_000_000;
+
+/// The time frame `k`'s state is for, s from the recording's start: the
+/// end of its step, (k + 1) ms (see the module documentation).
+pub fn frame_time_s(k: usize, period_s: f64) -> f64 {
+    (k as f64 + 1.0) * period_s
+}
+
+/// The same in ns from `t0_ns`, for sampling a recording's channels.
+pub fn frame_time_ns(t0_ns: i64, k: usize) -> i64 {
+    t0_ns + (k as i64 + 1) * FRAME_PERIOD_NS
+}
 
 /// 0.01 Nm per Nm: the firmware's torque unit (6.35).
 const FW_TORQUE_PER_NM: f64 = 100.0;

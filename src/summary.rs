@@ -357,7 +357,7 @@ fn mass_selection(t: &Trace<i32>, truth: Option<&Truth>) -> MassSelection {
     let last = |name: &str| t.field(name).and_then(|j| t.column(j).last()).unwrap_or(0) as u64;
     MassSelection {
         selected_kg: first.and_then(|k| selected.as_ref().map(|s| s[k])),
-        selected_at_s: first.map(|k| k as f64 * 1e-3),
+        selected_at_s: first.map(|k| crate::replay::frame_time_s(k, 1e-3)),
         after_moving_off_s: first
             .zip(moving_off)
             .map(|(k, m)| (k as f64 - m as f64) * 1e-3),

@@ -175,7 +175,7 @@ pub fn compare(
                 format: nf.format.clone(),
                 unit: nf.unit.clone(),
                 first_frame: k as u64,
-                first_time_s: k as f64 * frame_period_s,
+                first_time_s: crate::replay::frame_time_s(k, frame_period_s),
                 golden_at_first: a,
                 now_at_first: b,
                 max_lsb: 0,
@@ -303,7 +303,8 @@ mod tests {
             ),
             ("v_v", 7, 3, 2)
         );
-        assert!((f.first_time_s - 0.007).abs() < 1e-12);
+        // frame 7 holds the estimate for 8 ms (`replay::frame_time_s`)
+        assert!((f.first_time_s - 0.008).abs() < 1e-12);
         assert!((f.max_units - 3.0 / 262144.0).abs() < 1e-15);
         // identical traces are clean
         let same = compare(&g, &g.header, &golden, &Tolerances::default(), 0.001);
