@@ -307,6 +307,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 }
                 self.pending_steps -= 1;
             }
+            if ar.branch(self.at_standstill()) {
+                self.hold_standstill(ar);
+            }
             match self.c.layout.theta_bl {
                 Some(i) => self.theta_bl = self.x[i],
                 None => {
@@ -382,7 +385,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     ///   the sensor's 100 ms zero-speed timeout. ωm and vv are zero, in
     ///   either mode and whatever the torque (a vehicle held on its brakes:
     ///   no model input says so), held at zero by every 1 ms step until the
-    ///   next edge, and the measured position restarts from θm. Creeping
+    ///   next edge (between 5 ms corrections 20 Nm would otherwise wind the
+    ///   prediction up by 15 rpm), and the measured position restarts from
+    ///   θm. Creeping
     ///   below one edge per window (3–6 rpm) is then a speed between zero
     ///   and the last edge's, never an open-loop drift.
     pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool) {
