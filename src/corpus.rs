@@ -238,6 +238,31 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_wrapping_trace_needs_an_allowance_with_a_reason() {
+        let entry = |allow: Option<&str>| Entry {
+            recording: "r".into(),
+            pipelines: vec!["kf4".into()],
+            allow_wraps: allow.map(str::to_string),
+        };
+        let corpus = |e: Entry| Corpus {
+            root: PathBuf::from("."),
+            manifest: Manifest {
+                entries: vec![e],
+                ..Manifest::default()
+            },
+        };
+        let strict = corpus(entry(None));
+        assert_eq!(strict.wraps_allowed("r", "r/kf4", 0), Ok(()));
+        let err = strict.wraps_allowed("r", "r/kf4", 3).unwrap_err();
+        assert!(
+            err.contains("r/kf4: 3 wrap events") && err.contains("allow_wraps"),
+            "{err}"
+        );
+        let allowed = corpus(entry(Some("a field log of the old firmware")));
+        assert_eq!(allowed.wraps_allowed("r", "r/kf4", 3), Ok(()));
+    }
+
+    #[test]
     fn shards_partition_exactly() {
         let items: Vec<usize> = (0..23).collect();
         for n in 1..=6 {
