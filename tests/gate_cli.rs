@@ -120,7 +120,8 @@ fn one_lsb_in_a_calibration_fails_the_gate_and_names_the_first_tick_and_state() 
     );
     let frame: u64 = cols[1].parse().unwrap();
     let time: f64 = cols[2].parse().unwrap();
-    assert!((time - frame as f64 * 1e-3).abs() < 1e-9, "{first}");
+    // frame k holds the estimate for (k + 1) ms (`replay::frame_time_s`)
+    assert!((time - (frame + 1) as f64 * 1e-3).abs() < 1e-9, "{first}");
     assert!(t.contains("likely cause: the calibration changed"), "{t}");
 }
 
