@@ -59,25 +59,6 @@ impl Case {
     }
 }
 
-impl Corpus {
-    /// Refuses a trace with `wraps` wrap events unless `recording`'s entry
-    /// allows them, with a reason.
-    pub fn wraps_allowed(&self, recording: &str, case: &str, wraps: u64) -> Result<(), String> {
-        let reason = self
-            .manifest
-            .entries
-            .iter()
-            .find(|e| e.recording == recording)
-            .and_then(|e| e.allow_wraps.as_deref());
-        match (wraps, reason) {
-            (0, _) | (_, Some(_)) => Ok(()),
-            (n, None) => Err(format!(
-                "{case}: {n} wrap events; a golden trace must not bless a wrap (see docs/ranges.md) unless {MANIFEST} gives its entry `allow_wraps = \"reason\"`"
-            )),
-        }
-    }
-}
-
 /// The default calibration of a pipeline.
 pub fn default_calibration(kind: PipelineKind) -> &'static str {
     match kind {
@@ -95,6 +76,23 @@ pub struct Corpus {
 }
 
 impl Corpus {
+    /// Refuses a trace with `wraps` wrap events unless `recording`'s entry
+    /// allows them, with a reason.
+    pub fn wraps_allowed(&self, recording: &str, case: &str, wraps: u64) -> Result<(), String> {
+        let reason = self
+            .manifest
+            .entries
+            .iter()
+            .find(|e| e.recording == recording)
+            .and_then(|e| e.allow_wraps.as_deref());
+        match (wraps, reason) {
+            (0, _) | (_, Some(_)) => Ok(()),
+            (n, None) => Err(format!(
+                "{case}: {n} wrap events; a golden trace must not bless a wrap (see docs/ranges.md) unless {MANIFEST} gives its entry `allow_wraps = \"reason\"`"
+            )),
+        }
+    }
+
     /// Reads `root/golden/manifest.toml`; a pipeline name that does not
     /// exist, an entry with no pipeline or a recording listed twice is an
     /// error naming it.
