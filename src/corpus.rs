@@ -28,6 +28,11 @@ pub const MANIFEST: &str = "golden/manifest.toml";
 pub struct Entry {
     pub recording: String,
     pub pipelines: Vec<String>,
+    /// Why this recording's traces may wrap (`allow_wraps = "reason"`):
+    /// without it, `bless` and `add --accept` refuse a trace with a wrap
+    /// event, which a range analysis says cannot happen (`docs/ranges.md`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub allow_wraps: Option<String>,
 }
 
 /// The manifest file.
@@ -71,6 +76,23 @@ pub struct Corpus {
 }
 
 impl Corpus {
+    /// Refuses a trace with `wraps` wrap events unless `recording`'s entry
+    /// allows them, with a reason.
+    pub fn wraps_allowed(&self, recording: &str, case: &str, wraps: u64) -> Result<(), String> {
+        let reason = self
+            .manifest
+            .entries
+            .iter()
+            .find(|e| e.recording == recording)
+            .and_then(|e| e.allow_wraps.as_deref());
+        match (wraps, reason) {
+            (0, _) | (_, Some(_)) => Ok(()),
+            (n, None) => Err(format!(
+                "{case}: {n} wrap events; a golden trace must not bless a wrap (see docs/ranges.md) unless {MANIFEST} gives its entry `allow_wraps = \"reason\"`"
+            )),
+        }
+    }
+
     /// Reads `root/golden/manifest.toml`; a pipeline name that does not
     /// exist, an entry with no pipeline or a recording listed twice is an
     /// error naming it.
@@ -95,6 +117,16 @@ impl Corpus {
                         e.recording,
                         PipelineKind::ALL.map(PipelineKind::name).join(", ")
                     ),
+                ));
+            }
+            if e.allow_wraps
+                .as_deref()
+                .is_some_and(|r| r.trim().is_empty())
+            {
+                return Err(ConfigError::invalid(
+                    &file,
+                    format!("entry[{i}].allow_wraps"),
+                    "an allowance needs its reason: `allow_wraps = \"why\"`".to_string(),
                 ));
             }
             for p in &e.pipelines {
@@ -202,6 +234,31 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_wrapping_trace_needs_an_allowance_with_a_reason() {
+        let entry = |allow: Option<&str>| Entry {
+            recording: "r".into(),
+            pipelines: vec!["kf4".into()],
+            allow_wraps: allow.map(str::to_string),
+        };
+        let corpus = |e: Entry| Corpus {
+            root: PathBuf::from("."),
+            manifest: Manifest {
+                entries: vec![e],
+                ..Manifest::default()
+            },
+        };
+        let strict = corpus(entry(None));
+        assert_eq!(strict.wraps_allowed("r", "r/kf4", 0), Ok(()));
+        let err = strict.wraps_allowed("r", "r/kf4", 3).unwrap_err();
+        assert!(
+            err.contains("r/kf4: 3 wrap events") && err.contains("allow_wraps"),
+            "{err}"
+        );
+        let allowed = corpus(entry(Some("a field log of the old firmware")));
+        assert_eq!(allowed.wraps_allowed("r", "r/kf4", 3), Ok(()));
+    }
 
     #[test]
     fn shards_partition_exactly() {

@@ -21,6 +21,14 @@ use crate::firmware::stiction::StictionConstants;
 use crate::q::QFormat;
 use crate::twin::Float;
 
+/// The saturation of the RLS speed step (`firmware::rls`), rpm per sample.
+pub const RLS_MAX_STEP_RPM: f64 = 2400.0;
+
+/// The Hall sensor's edge pitch, 15° (24 edges per motor revolution,
+/// `docs/recording-format.md`), in motor rpm·s: 1/24 rev × 60 s/min.
+/// Over a window without an edge the motor turned less than this.
+pub const HALL_EDGE_PITCH_RPM_S: f64 = 60.0 / 24.0;
+
 /// A vehicle speed below this counts as standstill for F_stic (6.18), and a
 /// Hall speed below it as stationary for the RLS reset, motor rpm. The Hall
 /// speed is exactly 0 when no edge arrives in a 5 ms window, so 1 rpm is
@@ -344,6 +352,7 @@ pub fn kf_constants<A: FromCalibration, const N: usize, const T: usize, const M:
             "kf.gain.correction_steps",
         )?,
         steps_per_second: steps,
+        edge_pitch: A::fixed(HALL_EDGE_PITCH_RPM_S, "loader::HALL_EDGE_PITCH_RPM_S")?,
         stiction: StictionConstants {
             stationary_per_kg: A::scalar(
                 &cal.stiction.stationary_per_kg_fw,
@@ -443,6 +452,8 @@ pub fn rls_constants<A: FromCalibration>(cal: &Calibration) -> Result<RlsConstan
         select_delta_kg: A::scalar(&r.select_delta_kg, "rls.select_delta_kg")?,
         select_samples: u16::try_from(r.select_samples)
             .map_err(|_| entry_error("rls.select_samples", "must be below 65536"))?,
+        select_max_p: A::scalar(&r.select_max_p, "rls.select_max_p")?,
+        max_step_rpm: A::fixed(RLS_MAX_STEP_RPM, "loader::RLS_MAX_STEP_RPM")?,
         stationary_rpm: A::fixed(STANDSTILL_RPM, "loader::STANDSTILL_RPM")?,
         reset_samples: u16::try_from(r.reset_stationary_iterations)
             .map_err(|_| entry_error("rls.reset_stationary_iterations", "must be below 65536"))?,

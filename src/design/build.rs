@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
-use nalgebra::{Complex, DMatrix};
+use nalgebra::{Complex, DMatrix, DVector};
 use serde::Serialize;
 
 use crate::design::calibration::{
@@ -43,7 +43,23 @@ pub struct DesignOptions {
     pub jacobian_load_kg: f64,
     /// Q format per entry name (`kf.gain.k`), overriding the defaults.
     pub format_overrides: BTreeMap<String, QFormat>,
+    /// A truncated series further than [`TRUNCATION_TOLERANCE`] from the
+    /// exact exponential: replaced by it (recorded in `meta.expm_fallback`)
+    /// when true, an error when false.
+    pub expm_fallback: bool,
 }
+
+/// The largest truncation error accepted of a Taylor discretisation:
+/// max |A_d,taylor − A_d,exact| (and B_d alike) over max(1, max |exact|).
+/// The 5th-order series of (6.7) converges only while ‖A Tₛ‖ is small; for
+/// the backlash model of `data/vehicles/thesis.toml` at 5 ms it gives
+/// A_d[4][4] = −9.157 where e^{A Tₛ} has 0.0087, an unstable matrix.
+pub const TRUNCATION_TOLERANCE: f64 = 1e-3;
+
+/// A discrete A_d with a spectral radius above this is refused: no
+/// calibration carries an unstable model (the drivetrain is passive; a
+/// marginal mode, the free position, has radius 1).
+pub const MAX_SPECTRAL_RADIUS: f64 = 1.0 + 1e-9;
 
 /// Why a design failed; messages name the model, mode, rate and matrix.
 #[derive(Debug, thiserror::Error)]
@@ -57,6 +73,21 @@ pub enum DesignError {
         r: String,
         #[source]
         source: DareError,
+    },
+    #[error("{kind} {mode}-mode {rate} discretisation: {method} is {error:.3e} from the exact matrix exponential (tolerance {TRUNCATION_TOLERANCE:e}); rerun without --no-expm-fallback to use the exponential")]
+    Truncation {
+        kind: ModelKind,
+        mode: Mode,
+        rate: &'static str,
+        method: &'static str,
+        error: f64,
+    },
+    #[error("{kind} {mode}-mode A_d at {rate} has spectral radius {radius:.6} > 1: an unstable model is not written")]
+    Unstable {
+        kind: ModelKind,
+        mode: Mode,
+        rate: &'static str,
+        radius: f64,
     },
     #[error("{0}")]
     Noise(String),
@@ -75,6 +106,8 @@ pub struct ModeModel {
     /// and 5 ms.
     pub vs_expm_1ms: (f64, f64),
     pub vs_expm_5ms: (f64, f64),
+    /// The rates (`1ms`, `5ms`) where the exponential replaced the series.
+    pub expm_fallback: Vec<&'static str>,
 }
 
 /// Both modes of one model at one mass.
@@ -85,28 +118,86 @@ pub struct Models {
     pub backlash: ModeModel,
 }
 
-/// Builds the contact and backlash models of `kind` at `load_kg`.
-pub fn models(v: &DesignVehicle, kind: ModelKind, load_kg: f64, method: Method) -> Models {
+/// Builds the contact and backlash models of `kind` at `load_kg`, each
+/// discretisation checked against the exact exponential
+/// ([`TRUNCATION_TOLERANCE`]) and for stability ([`MAX_SPECTRAL_RADIUS`]).
+pub fn models(
+    v: &DesignVehicle,
+    kind: ModelKind,
+    load_kg: f64,
+    method: Method,
+    expm_fallback: bool,
+) -> Result<Models, DesignError> {
     let params = v.params(load_kg);
-    let one = |mode: Mode| {
+    let one = |mode: Mode| -> Result<ModeModel, DesignError> {
         let si = model::continuous(kind, mode, &params);
         let fw = units::rescale(kind, &params, &si);
-        let d1 = discretise::discretise(&fw.a, &fw.b, TS_1MS, method);
-        let d5 = discretise::discretise(&fw.a, &fw.b, TS_5MS, method);
-        let e1 = discretise::expm(&fw.a, &fw.b, TS_1MS);
-        let e5 = discretise::expm(&fw.a, &fw.b, TS_5MS);
-        ModeModel {
-            vs_expm_1ms: discretise::max_difference(&d1, &e1),
-            vs_expm_5ms: discretise::max_difference(&d5, &e5),
+        let mut fallback = Vec::new();
+        let mut rate =
+            |ts: f64, name: &'static str| -> Result<(Discrete, (f64, f64)), DesignError> {
+                let exact = discretise::expm(&fw.a, &fw.b, ts);
+                let d = discretise::discretise(&fw.a, &fw.b, ts, method);
+                let diff = discretise::max_difference(&d, &exact);
+                let scale = exact.a.abs().max().max(exact.b.abs().max()).max(1.0);
+                let error = diff.0.max(diff.1) / scale;
+                let d = if error <= TRUNCATION_TOLERANCE {
+                    d
+                } else if expm_fallback {
+                    fallback.push(name);
+                    exact
+                } else {
+                    return Err(DesignError::Truncation {
+                        kind,
+                        mode,
+                        rate: name,
+                        method: method.name(),
+                        error,
+                    });
+                };
+                let radius = spectral_radius(&d.a);
+                if radius > MAX_SPECTRAL_RADIUS {
+                    return Err(DesignError::Unstable {
+                        kind,
+                        mode,
+                        rate: name,
+                        radius,
+                    });
+                }
+                Ok((d, diff))
+            };
+        let (d1, vs_expm_1ms) = rate(TS_1MS, "1ms")?;
+        let (d5, vs_expm_5ms) = rate(TS_5MS, "5ms")?;
+        Ok(ModeModel {
+            vs_expm_1ms,
+            vs_expm_5ms,
             continuous: fw,
             d1,
             d5,
-        }
+            expm_fallback: fallback,
+        })
     };
-    Models {
+    Ok(Models {
         params,
-        contact: one(Mode::Contact),
-        backlash: one(Mode::Backlash),
+        contact: one(Mode::Contact)?,
+        backlash: one(Mode::Backlash)?,
+    })
+}
+
+/// The largest eigenvalue modulus of `a`.
+fn spectral_radius(a: &DMatrix<f64>) -> f64 {
+    a.complex_eigenvalues()
+        .iter()
+        .map(|e| e.norm())
+        .fold(0.0, f64::max)
+}
+
+impl Models {
+    /// Where the exponential replaced the series: `contact 5ms`, ….
+    pub fn expm_fallback(&self) -> Vec<String> {
+        [("contact", &self.contact), ("backlash", &self.backlash)]
+            .iter()
+            .flat_map(|(mode, m)| m.expm_fallback.iter().map(move |r| format!("{mode} {r}")))
+            .collect()
     }
 }
 
@@ -175,11 +266,12 @@ pub fn design(vehicle: &DesignVehicle, options: &DesignOptions) -> Result<Design
             options.kind
         )));
     }
-    let models0 = models(vehicle, options.kind, 0.0, options.method);
+    let fallback = options.expm_fallback;
+    let models0 = models(vehicle, options.kind, 0.0, options.method, fallback)?;
     let gain = gain_at(&models0, options)?;
     let no_load = mass_point(&models0, &gain.k);
     let load = options.jacobian_load_kg;
-    let models_l = models(vehicle, options.kind, load, options.method);
+    let models_l = models(vehicle, options.kind, load, options.method, fallback)?;
     let gain_l = gain_at(&models_l, options)?;
     let jacobians = jacobian::secant(
         &no_load,
@@ -191,7 +283,7 @@ pub fn design(vehicle: &DesignVehicle, options: &DesignOptions) -> Result<Design
         .map(|i| i as f64 * ACCURACY_MAX_LOAD_KG / ACCURACY_STEPS as f64)
         .collect();
     let jacobian_accuracy = jacobian::accuracy(&jacobians, &no_load, &loads, |l| {
-        let m = models(vehicle, options.kind, l, options.method);
+        let m = models(vehicle, options.kind, l, options.method, fallback)?;
         let g = gain_at(&m, options)?;
         Ok::<_, DesignError>(mass_point(&m, &g.k))
     })?;
@@ -284,12 +376,63 @@ pub const ENTRY_NAMES: &[&str] = &[
     "rls.enable_min_torque_nm",
     "rls.enable_min_accel_rad_s2",
     "rls.select_delta_kg",
+    "rls.select_max_p",
     "rls.prefilter.b0",
     "rls.prefilter.b1",
     "rls.prefilter.b2",
     "rls.prefilter.a1",
     "rls.prefilter.a2",
 ];
+
+/// F_load is stored in 0.1 Nm at the motor, not in the 0.01 Nm of the
+/// design (§6.2.3, 6.35): I14Q18 holds ±8192 units, ±82 Nm in 0.01 Nm, and
+/// the estimated load force reaches several times the 50 Nm peak torque in a
+/// wheel-slip launch or a locked-wheel stop (`docs/ranges.md`), where it
+/// wrapped; in 0.1 Nm it holds ±819 Nm. The change is a similarity
+/// x_stored = T x_design with T = diag(1, …, 1/10): A → T A T⁻¹, B → T B,
+/// K → T K, C → C T⁻¹ and the Jacobians alike, so Q, R and the designed
+/// (and the thesis') K are unchanged in design units and the filter's
+/// outputs are the same numbers.
+pub const F_LOAD_STORAGE_PER_DESIGN_UNIT: f64 = 0.1;
+
+/// The storage transform T of [`F_LOAD_STORAGE_PER_DESIGN_UNIT`].
+struct Storage {
+    t: DVector<f64>,
+}
+
+impl Storage {
+    fn new(kind: ModelKind) -> Storage {
+        let names = model::state_names(kind);
+        let t = names
+            .iter()
+            .map(|n| {
+                if n.starts_with("f_load") {
+                    F_LOAD_STORAGE_PER_DESIGN_UNIT
+                } else {
+                    1.0
+                }
+            })
+            .collect::<Vec<_>>();
+        Storage {
+            t: DVector::from_vec(t),
+        }
+    }
+
+    /// T M T⁻¹ (A_d, the A_d Jacobians).
+    fn square(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
+        self.columns(&self.rows(m))
+    }
+
+    /// T M (B_d, K and their Jacobians).
+    fn rows(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
+        DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] * self.t[i])
+    }
+
+    /// M T⁻¹ (C).
+    fn columns(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
+        DMatrix::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] / self.t[j])
+    }
+}
 
 /// RLS constants that are drivebench's choices (the thesis gives no value).
 pub mod rls_choices {
@@ -303,6 +446,9 @@ pub mod rls_choices {
     pub const ENABLE_MIN_TORQUE_NM: f64 = 5.0;
     /// Enable threshold on |filtered acceleration|, rad/s² (~190 rpm/s).
     pub const ENABLE_MIN_ACCEL_RAD_S2: f64 = 20.0;
+    /// No mass is selected before P has fallen to this fraction of P₀: a
+    /// Θ that is steady only because nothing excites it is not known.
+    pub const SELECT_MAX_P_FRACTION: f64 = 0.01;
 }
 
 /// 2nd-order Butterworth low-pass by the bilinear transform with
@@ -361,6 +507,7 @@ impl Design {
                 .iter()
                 .map(|(k, f)| (k.clone(), f.to_string()))
                 .collect(),
+            expm_fallback: self.models.expm_fallback(),
         };
         let units = cal::Units {
             rpm_per_rad_s: self.scalar("units.rpm_per_rad_s", units::RPM_PER_RAD_S)?,
@@ -407,12 +554,13 @@ impl Design {
             moving_per_kg_fw: self
                 .scalar("stiction.moving_per_kg_fw", cr0_moving * G * fw_per_n)?,
         };
+        let t = Storage::new(o.kind);
         let mode = |name: &str, m: &ModeModel| -> Result<cal::ModeMatrices, EntryError> {
             Ok(cal::ModeMatrices {
-                a_d_1ms: self.matrix(&format!("kf.{name}.a_d_1ms"), &m.d1.a)?,
-                b_d_1ms: self.matrix(&format!("kf.{name}.b_d_1ms"), &m.d1.b)?,
-                a_d_5ms: self.matrix(&format!("kf.{name}.a_d_5ms"), &m.d5.a)?,
-                b_d_5ms: self.matrix(&format!("kf.{name}.b_d_5ms"), &m.d5.b)?,
+                a_d_1ms: self.matrix(&format!("kf.{name}.a_d_1ms"), &t.square(&m.d1.a))?,
+                b_d_1ms: self.matrix(&format!("kf.{name}.b_d_1ms"), &t.rows(&m.d1.b))?,
+                a_d_5ms: self.matrix(&format!("kf.{name}.a_d_5ms"), &t.square(&m.d5.a))?,
+                b_d_5ms: self.matrix(&format!("kf.{name}.b_d_5ms"), &t.rows(&m.d5.b))?,
             })
         };
         let steps = (TS_5MS / TS_1MS).round() as u32;
@@ -421,14 +569,14 @@ impl Design {
             states: model::state_names(o.kind),
             inputs: model::input_names(),
             outputs: model::output_names(o.kind),
-            c: self.matrix("kf.c", &self.models.contact.continuous.c)?,
+            c: self.matrix("kf.c", &t.columns(&self.models.contact.continuous.c))?,
             contact: mode("contact", &self.models.contact)?,
             backlash: mode("backlash", &self.models.backlash)?,
             gain: cal::Gain {
                 rate: o.gain_rate,
                 correction_steps: steps,
-                k: self.matrix("kf.gain.k", &g.k)?,
-                k_per_step: self.matrix("kf.gain.k_per_step", &(&g.k / steps as f64))?,
+                k: self.matrix("kf.gain.k", &t.rows(&g.k))?,
+                k_per_step: self.matrix("kf.gain.k_per_step", &t.rows(&(&g.k / steps as f64)))?,
                 q_diag: o.q.matrix.diagonal().iter().copied().collect(),
                 r_diag: o.r.matrix.diagonal().iter().copied().collect(),
                 error_dynamics_spectral_radius: g.spectral_radius,
@@ -443,10 +591,11 @@ impl Design {
             inv_model_mass_no_load: self
                 .scalar("mass_correction.inv_model_mass_no_load", 1.0 / p.mv)?,
             jacobian_load_kg: self.scalar("mass_correction.jacobian_load_kg", j.load)?,
-            j_a_d_contact: self.matrix("mass_correction.j_a_d_contact", &j.a_contact)?,
-            j_a_d_backlash: self.matrix("mass_correction.j_a_d_backlash", &j.a_backlash)?,
-            j_b_d: self.matrix("mass_correction.j_b_d", &j.b)?,
-            j_k: self.matrix("mass_correction.j_k", &j.k)?,
+            j_a_d_contact: self.matrix("mass_correction.j_a_d_contact", &t.square(&j.a_contact))?,
+            j_a_d_backlash: self
+                .matrix("mass_correction.j_a_d_backlash", &t.square(&j.a_backlash))?,
+            j_b_d: self.matrix("mass_correction.j_b_d", &t.rows(&j.b))?,
+            j_k: self.matrix("mass_correction.j_k", &t.rows(&j.k))?,
             worst_relative_error: self
                 .jacobian_accuracy
                 .iter()
@@ -478,6 +627,10 @@ impl Design {
             )?,
             select_delta_kg: self.scalar("rls.select_delta_kg", 10.0)?,
             select_samples: 20,
+            select_max_p: self.scalar(
+                "rls.select_max_p",
+                rls_choices::P_INITIAL * rls_choices::SELECT_MAX_P_FRACTION,
+            )?,
             reset_stationary_s: 2.0,
             reset_stationary_iterations: (2.0 / TS_5MS).round() as u32,
             prefilter: Biquad {

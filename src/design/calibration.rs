@@ -373,6 +373,11 @@ pub struct Meta {
     /// Omitted when empty, so files stay loadable by the first schema.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub format_overrides: std::collections::BTreeMap<String, String>,
+    /// The models (`backlash 5ms`) whose truncated series was further than
+    /// `design::build::TRUNCATION_TOLERANCE` from the exact exponential and
+    /// was replaced by it. Omitted when empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub expm_fallback: Vec<String>,
 }
 
 /// Conversions between SI and firmware units (6.29–6.36).
@@ -557,8 +562,11 @@ pub struct Rls {
     pub enable_min_accel_rad_s2: QScalar,
     /// A mass is selected when it changes by less than this per iteration…
     pub select_delta_kg: QScalar,
-    /// … for this many consecutive iterations.
+    /// … for this many consecutive enabled iterations …
     pub select_samples: u32,
+    /// … and only once P is at most this (per unit, like P₀): the minimum
+    /// excitation before a selection (drivebench's choice, 1 % of P₀).
+    pub select_max_p: QScalar,
     /// Reset to unloaded after this long stationary, s.
     pub reset_stationary_s: f64,
     /// The same in RLS iterations.
@@ -762,6 +770,7 @@ impl Calibration {
             ("enable_min_torque_nm", &r.enable_min_torque_nm),
             ("enable_min_accel_rad_s2", &r.enable_min_accel_rad_s2),
             ("select_delta_kg", &r.select_delta_kg),
+            ("select_max_p", &r.select_max_p),
             ("prefilter.b0", &r.prefilter.b0),
             ("prefilter.b1", &r.prefilter.b1),
             ("prefilter.b2", &r.prefilter.b2),

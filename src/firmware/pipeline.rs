@@ -136,6 +136,10 @@ const KF_TAIL: &[Field] = &[
     ),
     Field::q("hall_rpm", 18, "rpm", "latest Hall speed sample"),
     Field::flag("hall_fresh", "a Hall edge arrived in the sample's window"),
+    Field::count(
+        "stale_windows",
+        "consecutive Hall windows without an edge (20: standstill)",
+    ),
 ];
 
 const RLS_FIELDS: &[Field] = &[
@@ -209,7 +213,13 @@ const RLS_FIELDS: &[Field] = &[
     ),
     Field::count(
         "rls_steady_samples",
-        "consecutive samples changing less than the selection limit",
+        "consecutive enabled samples within the selection limit of the run's first",
+    ),
+    Field::q(
+        "rls_run_start_mass",
+        16,
+        "kg",
+        "mass at the first sample of the current steady run",
     ),
     Field::count("rls_stationary_samples", "consecutive stationary samples"),
     Field::count(
@@ -303,6 +313,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         put(q(self.torque_demand));
         put(q(self.inputs.hall_rpm));
         put(A::export_count(self.inputs.hall_fresh as u32));
+        put(A::export_count(kf.stale_windows as u32));
         if let Some((rls, mc)) = &self.mass {
             let r = A::export::<23>;
             put(r(rls.theta));
@@ -315,6 +326,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
             put(A::export_count(rls.selected as u32));
             put(A::export_count(rls.enabled as u32));
             put(A::export_count(rls.steady_samples as u32));
+            put(A::export::<16>(rls.run_start_kg));
             put(A::export_count(rls.stationary_samples as u32));
             put(A::export_count(rls.recoveries));
             put(A::export::<28>(mc.delta));
