@@ -656,27 +656,55 @@ impl Seen {
     }
 }
 
-/// The file's declarations from its summary, checked before any message:
-/// the caller validates them (known topics, schemas) and then reads the
-/// messages with [`read_messages`].
-pub fn declarations(bytes: &[u8]) -> Result<Declarations, String> {
-    let (start, offsets_start, end) = footer(bytes)?;
-    Ok(read_summary(bytes, start, offsets_start, end)?.decl)
+/// An MCAP file whose footer and summary have been read and CRC-checked
+/// (once): its declarations can be validated before any message is read
+/// with [`McapFile::read_messages`].
+pub struct McapFile<'a> {
+    bytes: &'a [u8],
+    summary: Summary,
+    summary_start: u64,
+}
+
+impl<'a> McapFile<'a> {
+    /// Reads the footer and the summary.
+    pub fn open(bytes: &'a [u8]) -> Result<Self, String> {
+        let (summary_start, offsets_start, footer_at) = footer(bytes)?;
+        let summary = read_summary(bytes, summary_start, offsets_start, footer_at)?;
+        Ok(McapFile {
+            bytes,
+            summary,
+            summary_start,
+        })
+    }
+
+    /// The schemas and channels the summary declares.
+    pub fn declarations(&self) -> &Declarations {
+        &self.summary.decl
+    }
 }
 
 /// The metadata records of the file, in file order (name, key → value).
 pub type MetadataRecords = Vec<(String, BTreeMap<String, String>)>;
 
-/// Verifies the whole file and hands every message to `on_message` in
-/// file order. Returns the metadata records. Nothing reaches the callback
-/// before the data-section CRC has been verified; a chunk's messages
-/// reach it only after that chunk's CRC has been.
-pub fn read_messages<E>(
+impl McapFile<'_> {
+    /// Verifies the whole file and hands every message to `on_message` in
+    /// file order. Returns the metadata records. Nothing reaches the
+    /// callback before the data-section CRC has been verified; a chunk's
+    /// messages reach it only after that chunk's CRC has been.
+    pub fn read_messages<E>(
+        &self,
+        on_message: impl FnMut(Message) -> Result<(), E>,
+    ) -> Result<MetadataRecords, ReadError<E>> {
+        read_messages(self.bytes, self.summary_start, &self.summary, on_message)
+    }
+}
+
+fn read_messages<E>(
     bytes: &[u8],
+    summary_start: u64,
+    summary: &Summary,
     mut on_message: impl FnMut(Message) -> Result<(), E>,
 ) -> Result<MetadataRecords, ReadError<E>> {
-    let (summary_start, offsets_start, footer_at) = footer(bytes)?;
-    let summary = read_summary(bytes, summary_start, offsets_start, footer_at)?;
     let data = &bytes[..summary_start as usize];
     // The data section ends with DataEnd, whose CRC covers everything
     // before it.
@@ -817,7 +845,7 @@ pub fn read_messages<E>(
     if let Some(o) = owed.take() {
         check_indexes_complete(&o)?;
     }
-    cross_check(&summary, &seen)?;
+    cross_check(summary, &seen)?;
     Ok(metadata)
 }
 

@@ -543,47 +543,48 @@ pub const MAX_TIME_NS: i64 = 1 << 62;
 /// the same time as the others.
 pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, RecordingError> {
     let container = |e: String| RecordingError::new(path, e);
-    let decl = mcap_reader::declarations(bytes).map_err(container)?;
-    let (mut channels, by_id) = known_channels(&decl, path)?;
+    let file = mcap_reader::McapFile::open(bytes).map_err(container)?;
+    let (mut channels, by_id) = known_channels(file.declarations(), path)?;
     let mut row = Vec::new();
-    let metadata_records = mcap_reader::read_messages(bytes, |msg| {
-        let &k = by_id.get(&msg.channel_id).ok_or_else(|| {
-            RecordingError::new(
-                path,
-                format!(
-                    "message on channel id {} not in the summary",
-                    msg.channel_id
-                ),
-            )
-        })?;
-        let c = &mut channels[k];
-        let t = i64::try_from(msg.log_time)
-            .ok()
-            .filter(|&t| t <= MAX_TIME_NS)
-            .ok_or_else(|| {
-                RecordingError::at(
+    let metadata_records = file
+        .read_messages(|msg| {
+            let &k = by_id.get(&msg.channel_id).ok_or_else(|| {
+                RecordingError::new(
                     path,
-                    &c.topic,
-                    None,
                     format!(
-                        "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
-                        msg.log_time
+                        "message on channel id {} not in the summary",
+                        msg.channel_id
                     ),
                 )
             })?;
-        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
-        message::decode_row(&c.fields, msg.data, &mut row).map_err(err)?;
-        if let Some(&last) = c.times_ns.last() {
-            spacing(last, t, c.period_ns).map_err(err)?;
-        }
-        c.times_ns.push(t);
-        c.values.extend_from_slice(&row);
-        Ok(())
-    })
-    .map_err(|e| match e {
-        mcap_reader::ReadError::Container(m) => container(m),
-        mcap_reader::ReadError::Caller(e) => e,
-    })?;
+            let c = &mut channels[k];
+            let t = i64::try_from(msg.log_time)
+                .ok()
+                .filter(|&t| t <= MAX_TIME_NS)
+                .ok_or_else(|| {
+                    RecordingError::at(
+                        path,
+                        &c.topic,
+                        None,
+                        format!(
+                            "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
+                            msg.log_time
+                        ),
+                    )
+                })?;
+            let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
+            message::decode_row(&c.fields, msg.data, &mut row).map_err(err)?;
+            if let Some(&last) = c.times_ns.last() {
+                spacing(last, t, c.period_ns).map_err(err)?;
+            }
+            c.times_ns.push(t);
+            c.values.extend_from_slice(&row);
+            Ok(())
+        })
+        .map_err(|e| match e {
+            mcap_reader::ReadError::Container(m) => container(m),
+            mcap_reader::ReadError::Caller(e) => e,
+        })?;
     same_span(&channels, path)?;
     let mut metadata = BTreeMap::new();
     for (name, map) in metadata_records {
