@@ -1,18 +1,34 @@
-//! Build script: the firmware code version a golden trace records
-//! (`made_from.code_version`, golden header schema 3), so `check` can tell a
-//! drift the estimator code caused from one a calibration or a recording
-//! caused.
+//! Build script: two source versions.
 //!
-//! The version is FNV-1a 64 over every file under `src/firmware`, `src/q`
-//! and `src/cpu`, in sorted path order, each as its `/`-separated path
-//! relative to the crate root, a NUL, its bytes (CRLF read as LF, so a
-//! Windows checkout agrees) and a NUL: the same sources give the same
-//! version on every machine and checkout directory.
+//! - `DRIVEBENCH_CODE_VERSION`, the firmware code version a golden trace
+//!   records (`made_from.code_version`, golden header schema 3), so `check`
+//!   can tell a drift the estimator code caused from one a calibration or a
+//!   recording caused: the sources under `src/firmware`, `src/q`, `src/cpu`.
+//! - `DRIVEBENCH_SYNTH_VERSION`, what a synthesised recording's bytes depend
+//!   on besides its scenario and vehicle: the plant, driver, sensors, synth
+//!   loop, scenario parser, MCAP writer and the locked dependency versions
+//!   (`libm`, `zstd`). It keys the cache of corpus entries synthesised at
+//!   check time (`corpus::synthesised`).
+//!
+//! A version is FNV-1a 64 over its files in sorted path order, each as its
+//! `/`-separated path relative to the crate root, a NUL, its bytes (CRLF read
+//! as LF, so a Windows checkout agrees) and a NUL: the same sources give the
+//! same version on every machine and checkout directory.
 
 use std::path::{Path, PathBuf};
 
-/// The directories whose sources make the firmware code version.
+/// The sources that make the firmware code version.
 const CODE_DIRS: [&str; 3] = ["src/firmware", "src/q", "src/cpu"];
+/// The sources that make the synthesis version.
+const SYNTH_SOURCES: [&str; 7] = [
+    "src/plant",
+    "src/synth.rs",
+    "src/scenario.rs",
+    "src/vehicle.rs",
+    "src/recording",
+    "data/vehicles",
+    "Cargo.lock",
+];
 
 fn files(dir: &Path, out: &mut Vec<PathBuf>) {
     let entries = std::fs::read_dir(dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
@@ -26,17 +42,22 @@ fn files(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-fn main() {
-    let root = PathBuf::from(std::env::var_os("CARGO_MANIFEST_DIR").expect("cargo sets it"));
+/// FNV-1a 64 over the files under `paths` (files or directories).
+fn version(root: &Path, paths: &[&str]) -> u64 {
     let mut all = Vec::new();
-    for dir in CODE_DIRS {
-        println!("cargo:rerun-if-changed={dir}");
-        files(&root.join(dir), &mut all);
+    for p in paths {
+        println!("cargo:rerun-if-changed={p}");
+        let path = root.join(p);
+        if path.is_dir() {
+            files(&path, &mut all);
+        } else {
+            all.push(path);
+        }
     }
     let mut named: Vec<(String, PathBuf)> = all
         .into_iter()
         .map(|p| {
-            let rel = p.strip_prefix(&root).expect("under the root");
+            let rel = p.strip_prefix(root).expect("under the root");
             let name: Vec<String> = rel
                 .components()
                 .map(|c| c.as_os_str().to_string_lossy().into_owned())
@@ -66,6 +87,14 @@ fn main() {
         eat(&bytes);
         eat(&[0]);
     }
-    println!("cargo:rustc-env=DRIVEBENCH_CODE_VERSION={h:016x}");
+    h
+}
+
+fn main() {
+    let root = PathBuf::from(std::env::var_os("CARGO_MANIFEST_DIR").expect("cargo sets it"));
+    let code = version(&root, &CODE_DIRS);
+    println!("cargo:rustc-env=DRIVEBENCH_CODE_VERSION={code:016x}");
+    let synth = version(&root, &SYNTH_SOURCES);
+    println!("cargo:rustc-env=DRIVEBENCH_SYNTH_VERSION={synth:016x}");
     println!("cargo:rerun-if-changed=build.rs");
 }

@@ -224,8 +224,8 @@ fn replay_group<R: Send>(
     summaries: bool,
     f: impl Fn(&Case, Result<(GateRun, Option<Summary>), String>) -> R + Sync,
 ) -> Vec<R> {
-    let file = corpus.recording_path(recording);
     let text = |e: &dyn std::error::Error| crate::report::error_chain(e);
+    let file = corpus.recording_path(recording).map_err(|e| text(&e));
     let cal_of = |case: &Case| {
         let cal_file = corpus.calibration_path(case.pipeline);
         cals.get(&cal_file).map(|cal| (cal_file, cal))
@@ -234,7 +234,10 @@ fn replay_group<R: Send>(
         .iter()
         .find_map(|c| cal_of(c).ok())
         .map(|(_, cal)| cal);
-    let drive = first.map(|cal| session::load_drive(&file, cal).map_err(|e| text(&e)));
+    let drive = first.map(|cal| {
+        let file = file.as_ref().map_err(Clone::clone)?;
+        session::load_drive(file, cal).map_err(|e| text(&e))
+    });
     parallel_map(cases, jobs, |case| {
         let run = cal_of(case).and_then(|(cal_file, cal)| {
             let d = drive
@@ -246,17 +249,18 @@ fn replay_group<R: Send>(
             // calibration's unit conversions scale: a case whose conversions
             // differ from the shared reading's reads the recording again
             let own;
+            let file = file.as_ref().expect("a drive was read from it");
             let d = if !summaries
                 || first.map(session::conversions) == Some(session::conversions(cal))
             {
                 d
             } else {
-                own = session::load_drive(&file, cal).map_err(|e| text(&e))?;
+                own = session::load_drive(file, cal).map_err(|e| text(&e))?;
                 &own
             };
             let of = session::ReplayOf {
                 drive: d,
-                recording: &file,
+                recording: file,
                 pipeline: case.pipeline,
                 cal,
                 calibration: &cal_file,
@@ -484,7 +488,11 @@ fn check_cases(
                 Ok((run, summary)) => {
                     let (verdict, causes) = judge(
                         &corpus.trace_path(case),
-                        &corpus.recording_path(&case.recording),
+                        // (resolved for the run just made; the stored path
+                        // only names it should its scenario vanish since)
+                        &corpus
+                            .recording_path(&case.recording)
+                            .unwrap_or_else(|_| corpus.stored_recording_path(&case.recording)),
                         &run,
                         gate,
                     );

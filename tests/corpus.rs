@@ -118,7 +118,7 @@ fn summaries_are_those_of_a_replay_of_their_own(shared: &Shared) -> Result<(), F
         plain.seconds = w.report.seconds;
         assert_eq!(w.report, plain, "{}", case.id());
         let own = session::run(
-            &corpus.recording_path(&case.recording),
+            &corpus.recording_path(&case.recording).expect("recording"),
             case.pipeline,
             &corpus.calibration_path(case.pipeline),
             &gate.costs,

@@ -77,7 +77,9 @@ fn same_content(corpus: &Corpus, hash: &str) -> Option<String> {
         .entries
         .iter()
         .find(|e| {
-            std::fs::read(corpus.recording_path(&e.recording))
+            // (a recording synthesised at check time is not read: adding
+            // a copy of one is not worth a synthesis per add)
+            std::fs::read(corpus.stored_recording_path(&e.recording))
                 .is_ok_and(|b| session::recording_hash(&b) == hash)
         })
         .map(|e| e.recording.clone())
@@ -157,7 +159,7 @@ fn add(args: Args, source: Option<PathBuf>, ctx: &Ctx) -> CmdResult {
         return Err(BadInput(format!(
             "{}: the same recording (content hash {hash}) is already in the corpus as `{existing}` ({}); nothing was added",
             args.recording.display(),
-            corpus.recording_path(&existing).display()
+            corpus.stored_recording_path(&existing).display()
         )));
     }
     let mut drive: Option<(crate::drive::Conversions, crate::drive::Drive)> = None;
@@ -190,7 +192,7 @@ fn add(args: Args, source: Option<PathBuf>, ctx: &Ctx) -> CmdResult {
         runs.push((r.summary, r.fixed.cpu.events().wraps(), encoded));
     }
     let (_, drive) = drive.expect("at least one pipeline");
-    let target = corpus.recording_path(&name);
+    let target = corpus.stored_recording_path(&name);
     if same_file(&args.recording, &target) {
         ctx.note(format_args!(
             "{} is already in recordings/",
@@ -223,6 +225,7 @@ fn add(args: Args, source: Option<PathBuf>, ctx: &Ctx) -> CmdResult {
     ctx.write(&sidecar, text.as_bytes())?;
     corpus.manifest.entries.push(Entry {
         recording: name.clone(),
+        scenario: None,
         pipelines: pipelines.iter().map(|p| p.name().to_string()).collect(),
         allow_wraps: None,
     });

@@ -145,7 +145,8 @@ fn calibrate(args: &Args, costs: &CostTable, terms: &BuildTerms, ctx: &Ctx) -> C
         .iter()
         .filter(|e| e.pipelines.iter().any(|p| p == PipelineKind::Kf5Rls.name()))
         .map(|e| corpus.recording_path(&e.recording))
-        .collect();
+        .collect::<Result<_, _>>()
+        .map_err(|e| BadInput(crate::report::error_chain(&e)))?;
     if recordings.is_empty() {
         return Err(BadInput(format!(
             "{}: no recording with a kf5-rls case to price",

@@ -130,7 +130,7 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
             .iter()
             .filter(|e| e.pipelines.iter().any(|p| p == pipeline.name()))
             .map(|e| corpus.recording_path(&e.recording))
-            .collect();
+            .collect::<Result<_, _>>()?;
         if recs.is_empty() {
             return Err(BadInput(format!(
                 "{}: no entry lists pipeline {pipeline}: nothing to profile; choose another --pipeline or add it to an entry",

@@ -69,7 +69,7 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         args.name,
         manifest.display()
     ));
-    let recording = corpus.recording_path(&args.name);
+    let recording = corpus.stored_recording_path(&args.name);
     let files: [PathBuf; 3] = [
         recording.clone(),
         recording.with_extension("origin.toml"),

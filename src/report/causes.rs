@@ -181,7 +181,7 @@ pub fn summary(reports: &[CaseReport], errors: bool) -> String {
         if let Some(rec) = changed {
             let _ = writeln!(
                 out,
-                "  {} not checked ({}): restore recordings/{rec}.mcap, or if the new one is meant: drivebench bless {rec} --accept --recording-changed\n",
+                "  {} not checked ({}): restore recordings/{rec}.mcap (or the scenario an entry synthesised at check time is made from), or if the new one is meant: drivebench bless {rec} --accept --recording-changed\n",
                 plural(g.cases.len(), "case"),
                 pipelines.join(", "),
             );

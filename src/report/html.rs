@@ -459,8 +459,8 @@ pub fn check_report(
                 let text = |e: &dyn std::error::Error| crate::report::error_chain(e);
                 let cal = Calibration::load(&corpus.calibration_path(case.pipeline))
                     .map_err(|e| fail(text(&e)))?;
-                let drive = session::load_drive(&corpus.recording_path(rec), &cal)
-                    .map_err(|e| fail(text(&e)))?;
+                let file = corpus.recording_path(rec).map_err(|e| fail(text(&e)))?;
+                let drive = session::load_drive(&file, &cal).map_err(|e| fail(text(&e)))?;
                 truth = Some(drive.truth);
             }
             let golden = trace_file::read(&corpus.trace_path(case)).ok();

@@ -472,3 +472,65 @@ fn add_refuses_a_duplicate_and_remove_undoes_add() {
     assert_eq!(o.status.code(), Some(2));
     assert!(c.root.join("golden/manifest.toml").exists());
 }
+
+/// An entry synthesised from a scenario at check time: no MCAP stored; the
+/// recording made once into the cache, blessed, gated; a changed scenario
+/// is a changed recording, not a silent pass.
+#[test]
+fn an_entry_synthesised_from_its_scenario_is_gated_without_a_stored_recording() {
+    let c = cli::small_corpus_of("gate-synth", &[], &["kf5"], false);
+    let root = c.path();
+    fs::create_dir_all(root.join("scenarios")).unwrap();
+    let scenario = fs::read_to_string(repo().join("recordings/locked_25pct.toml"))
+        .unwrap()
+        .replace("duration_s = ", "duration_s = 0.5 # ");
+    fs::write(root.join("scenarios/short_lock.toml"), &scenario).unwrap();
+    fs::write(
+        root.join("golden/manifest.toml"),
+        "[[entry]]\nrecording = \"short_lock\"\nscenario = \"scenarios/short_lock.toml\"\npipelines = [\"kf5\"]\n",
+    )
+    .unwrap();
+    let o = drivebench(root, &["check"]);
+    assert!(
+        o.status.code() == Some(2) && text(&o).contains("no golden trace yet"),
+        "{}",
+        text(&o)
+    );
+    let o = drivebench(root, &["bless", "short_lock", "--accept"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(root.join("golden/short_lock/kf5.dbtrace").is_file());
+    assert!(!root.join("recordings/short_lock.mcap").exists());
+    let cached: Vec<_> = fs::read_dir(root.join("target/drivebench-synth"))
+        .unwrap()
+        .map(|e| e.unwrap().path().join("short_lock.mcap"))
+        .collect();
+    assert!(cached.len() == 1 && cached[0].is_file(), "{cached:?}");
+    // synthesised again from an empty cache: the same bytes, still a pass
+    fs::remove_dir_all(root.join("target")).unwrap();
+    let o = drivebench(root, &["check"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    // another seed is another recording: the gate says so
+    fs::write(
+        root.join("scenarios/short_lock.toml"),
+        scenario.replacen("seed = ", "seed = 9 # ", 1),
+    )
+    .unwrap();
+    let o = drivebench(root, &["check"]);
+    assert!(
+        o.status.code() == Some(2) && text(&o).contains("recording short_lock changed"),
+        "{}",
+        text(&o)
+    );
+    // a stored recording of the same name beside the scenario is ambiguous
+    fs::copy(
+        repo().join("recordings/locked_25pct.mcap"),
+        root.join("recordings/short_lock.mcap"),
+    )
+    .unwrap();
+    let o = drivebench(root, &["check"]);
+    assert!(
+        o.status.code() == Some(2) && text(&o).contains("exists too"),
+        "{}",
+        text(&o)
+    );
+}

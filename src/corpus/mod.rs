@@ -9,7 +9,14 @@
 //! [[entry]]
 //! recording = "speed-1000rpm-0kg"      # recordings/speed-1000rpm-0kg.mcap
 //! pipelines = ["kf5", "kf5-rls", "kf4", "kf6"]
+//!
+//! [[entry]]
+//! recording = "ece15_urban"            # no stored MCAP: synthesised from
+//! scenario = "scenarios/ece15_urban.toml"  # this at check time
+//! pipelines = ["kf5", "kf5-rls", "kf4", "kf6"]
 //! ```
+
+pub mod synthesised;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -27,6 +34,10 @@ pub const MANIFEST: &str = "golden/manifest.toml";
 #[serde(deny_unknown_fields)]
 pub struct Entry {
     pub recording: String,
+    /// A scenario file (relative to the root) the recording is synthesised
+    /// from at check time instead of being stored ([`synthesised`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scenario: Option<String>,
     pub pipelines: Vec<String>,
     /// Why this recording's traces may wrap (`allow_wraps = "reason"`):
     /// without it, `bless` and `add --accept` refuse a trace with a wrap
@@ -130,6 +141,29 @@ impl Corpus {
                     "an allowance needs its reason: `allow_wraps = \"why\"`".to_string(),
                 ));
             }
+            if let Some(sc) = &e.scenario {
+                let stored = root
+                    .join("recordings")
+                    .join(format!("{}.mcap", e.recording));
+                if !root.join(sc).is_file() {
+                    return Err(ConfigError::invalid(
+                        &file,
+                        format!("entry[{i}].scenario"),
+                        format!("`{sc}`: no such scenario file under {}", root.display()),
+                    ));
+                }
+                if stored.exists() {
+                    return Err(ConfigError::invalid(
+                        &file,
+                        format!("entry[{i}].scenario"),
+                        format!(
+                            "`{}` is synthesised from `{sc}` but {} exists too: which one is gated? Remove one",
+                            e.recording,
+                            stored.display()
+                        ),
+                    ));
+                }
+            }
             for p in &e.pipelines {
                 PipelineKind::parse(p)
                     .map_err(|m| ConfigError::invalid(&file, format!("entry[{i}].pipelines"), m))?;
@@ -172,9 +206,26 @@ impl Corpus {
         Ok(cases)
     }
 
-    /// The recording file of a case.
-    pub fn recording_path(&self, name: &str) -> PathBuf {
+    /// The stored recording file of entry `name`: `recordings/NAME.mcap`
+    /// (which an entry synthesised from a scenario does not have).
+    pub fn stored_recording_path(&self, name: &str) -> PathBuf {
         self.root.join("recordings").join(format!("{name}.mcap"))
+    }
+
+    /// The recording file of entry `name`: the stored one, or for an entry
+    /// with a `scenario`, the one synthesised from it (made now unless
+    /// cached, [`synthesised::recording`]).
+    pub fn recording_path(&self, name: &str) -> Result<PathBuf, ConfigError> {
+        let scenario = self
+            .manifest
+            .entries
+            .iter()
+            .find(|e| e.recording == name)
+            .and_then(|e| e.scenario.as_deref());
+        match scenario {
+            None => Ok(self.stored_recording_path(name)),
+            Some(sc) => synthesised::recording(&self.root, name, &self.root.join(sc)),
+        }
     }
 
     /// The calibration a pipeline uses here.
@@ -240,6 +291,7 @@ mod tests {
     fn a_wrapping_trace_needs_an_allowance_with_a_reason() {
         let entry = |allow: Option<&str>| Entry {
             recording: "r".into(),
+            scenario: None,
             pipelines: vec!["kf4".into()],
             allow_wraps: allow.map(str::to_string),
         };

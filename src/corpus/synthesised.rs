@@ -1,0 +1,57 @@
+//! Corpus entries synthesised at check time: an entry that names a
+//! `scenario` instead of a stored recording (`scenarios/NAME.toml`) is
+//! gated on the recording `drivebench synth` makes from it, which is never
+//! committed. Long ordinary drives cost a few hundred bytes of scenario
+//! instead of about 85 KB of MCAP per simulated second.
+//!
+//! The recording is made once and kept in a cache,
+//! `ROOT/target/drivebench-synth/KEY/NAME.mcap` (named as the entry, which
+//! is what a trace header records), where KEY is FNV-1a 64 of
+//! everything its bytes depend on: the synthesis version (the plant, driver,
+//! sensor, synth, scenario-parser and MCAP-writer sources and the locked
+//! dependency versions, `DRIVEBENCH_SYNTH_VERSION` from `build.rs`) and the
+//! parsed scenario with its vehicle and profile. Synthesis is deterministic
+//! (the plant uses the pure-Rust `libm`), so a cached file is the file a
+//! fresh synthesis would write; a change to any input is a new KEY, and the
+//! golden's recording hash then says whether the bytes moved ("the
+//! recording changed", as for a stored one).
+
+use std::path::{Path, PathBuf};
+
+use crate::config::ConfigError;
+use crate::golden::trace_file::fnv1a;
+use crate::scenario::Scenario;
+
+/// What a synthesised recording's bytes depend on besides its scenario.
+pub const SYNTH_VERSION: &str = env!("DRIVEBENCH_SYNTH_VERSION");
+
+/// The cache directory under a corpus root.
+pub const CACHE_DIR: &str = "target/drivebench-synth";
+
+/// The cache key of a parsed scenario: FNV-1a 64 of the synthesis version
+/// and the scenario's full parsed form (file, text, vehicle, profile).
+pub fn key(sc: &Scenario) -> String {
+    let text = format!("{SYNTH_VERSION}\0{sc:?}");
+    format!("{:016x}", fnv1a(text.bytes()))
+}
+
+/// The recording of entry `name` made from `scenario` (a path under
+/// `root`), synthesised now unless the cache holds it. Errors name the
+/// scenario file (a scenario that does not parse or run) or the cache file
+/// (one that cannot be written).
+pub fn recording(root: &Path, name: &str, scenario: &Path) -> Result<PathBuf, ConfigError> {
+    let sc = Scenario::load(scenario)?;
+    let dir = root.join(CACHE_DIR).join(key(&sc));
+    let file = dir.join(format!("{name}.mcap"));
+    if file.is_file() {
+        return Ok(file);
+    }
+    let (_, bytes) = crate::synth::synthesise_mcap(&sc, sc.file.seed, None, |_| {}, scenario)
+        .map_err(|e| ConfigError::invalid(scenario, "synthesis", e.to_string()))?;
+    let bytes = bytes.map_err(|e| ConfigError::invalid(scenario, "synthesis", e.to_string()))?;
+    let io = |e: std::io::Error| ConfigError::invalid(&file, "cache", format!("cannot write: {e}"));
+    std::fs::create_dir_all(&dir).map_err(io)?;
+    // concurrent checks may both write it: the same bytes, each atomically
+    crate::atomic_file::write_atomic(&file, &bytes).map_err(io)?;
+    Ok(file)
+}
