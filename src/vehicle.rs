@@ -62,6 +62,9 @@ pub struct Body {
     pub drag_coefficient: f64,
     pub frontal_area_m2: f64,
     pub air_density_kg_m3: f64,
+    /// Which form of eq. 4.16 the drag takes (required: the thesis prints
+    /// it without the ½ of the standard form, `docs/plant.md`).
+    pub drag_formula: DragFormula,
     pub unsprung_front_kg: f64,
     pub unsprung_rear_kg: f64,
     pub components: Vec<MassComponent>,
@@ -87,14 +90,65 @@ pub struct Position {
     pub h_m: f64,
 }
 
-/// Rolling resistance coefficients (§5.2.6, eqs. 4.22–4.24).
+/// The form of the aerodynamic drag, eq. 4.16.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DragFormula {
+    /// The standard form ½·C_d·A·ρ·v² (what the thesis' reference [79]
+    /// uses).
+    Half,
+    /// Eq. 4.16 as printed: C_d·A·ρ·v², no ½.
+    AsPrinted,
+}
+
+impl DragFormula {
+    /// The factor in front of C_d·A·ρ·v².
+    pub fn factor(self) -> f64 {
+        match self {
+            DragFormula::Half => 0.5,
+            DragFormula::AsPrinted => 1.0,
+        }
+    }
+}
+
+/// Rolling resistance coefficients (§5.2.6, eqs. 4.22–4.24). The
+/// speed-squared coefficient comes in exactly one of two readings
+/// (`docs/plant.md`, "Road load: which reading of §5.2.6"): per unit
+/// weight, as eq. 4.24 multiplies it by Fz (`cr2_s2_per_m2`), or as an
+/// absolute force coefficient, F = C_r2·v² (`cr2_n_s2_per_m2`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Rolling {
     pub cr0: f64,
     pub cr0_moving_scaler: f64,
     pub cr1_s_per_m: f64,
-    pub cr2_s2_per_m2: f64,
+    /// C_r2 per unit weight, s²/m² (eq. 4.24 as printed: ·Fz).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cr2_s2_per_m2: Option<f64>,
+    /// C_r2 as a force coefficient, N·s²/m² (not multiplied by Fz).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cr2_n_s2_per_m2: Option<f64>,
+}
+
+/// The speed-squared rolling coefficient in its reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cr2 {
+    /// s²/m², multiplied by the axle load (eq. 4.24 as printed).
+    PerWeight(f64),
+    /// N·s²/m², a force coefficient independent of the load.
+    Force(f64),
+}
+
+impl Rolling {
+    /// C_r2 in the reading the file gives; `None` when the file gives
+    /// neither key or both ([`Vehicle::validate`] refuses that).
+    pub fn cr2(&self) -> Option<Cr2> {
+        match (self.cr2_s2_per_m2, self.cr2_n_s2_per_m2) {
+            (Some(c), None) => Some(Cr2::PerWeight(c)),
+            (None, Some(c)) => Some(Cr2::Force(c)),
+            _ => None,
+        }
+    }
 }
 
 /// Suspension and tyre vertical stiffness and damping (§5.2.8).
@@ -255,7 +309,6 @@ impl Vehicle {
             ("rolling.cr0", self.rolling.cr0),
             ("rolling.cr0_moving_scaler", self.rolling.cr0_moving_scaler),
             ("rolling.cr1_s_per_m", self.rolling.cr1_s_per_m),
-            ("rolling.cr2_s2_per_m2", self.rolling.cr2_s2_per_m2),
             (
                 "suspension.c_front_n_per_mps",
                 self.suspension.c_front_n_per_mps,
@@ -267,6 +320,21 @@ impl Vehicle {
         ] {
             require_non_negative(file, key, v)?;
         }
+        let cr2_key = match self.rolling.cr2() {
+            Some(Cr2::PerWeight(c)) => ("rolling.cr2_s2_per_m2", c),
+            Some(Cr2::Force(c)) => ("rolling.cr2_n_s2_per_m2", c),
+            None => {
+                return Err(ConfigError::invalid(
+                    file,
+                    "rolling.cr2_s2_per_m2",
+                    "give exactly one of `cr2_s2_per_m2` (per unit weight, s²/m², \
+                     multiplied by Fz as eq. 4.24 prints it) and `cr2_n_s2_per_m2` \
+                     (a force coefficient, N·s²/m²): the thesis' C_r2 is ambiguous \
+                     (docs/plant.md)",
+                ))
+            }
+        };
+        require_non_negative(file, cr2_key.0, cr2_key.1)?;
         for (i, c) in self.body.components.iter().enumerate() {
             require_positive(file, &format!("body.components[{i}].mass_kg"), c.mass_kg)?;
         }
@@ -325,6 +393,36 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("backlash_deg_at_motor"), "{err}");
+    }
+
+    #[test]
+    fn ambiguous_road_load_is_refused() {
+        // both readings of C_r2 at once, or neither
+        let both = THESIS_VEHICLE_TOML.replace(
+            "cr2_n_s2_per_m2 = 0.0042",
+            "cr2_n_s2_per_m2 = 0.0042\ncr2_s2_per_m2 = 0.0042",
+        );
+        let neither = THESIS_VEHICLE_TOML.replace("cr2_n_s2_per_m2 = 0.0042", "");
+        for bad in [both, neither] {
+            let err = Vehicle::from_toml_str(&bad, Path::new("v.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("v.toml") && err.contains("exactly one of"),
+                "{err}"
+            );
+        }
+        // the drag formula must be stated
+        let bad = THESIS_VEHICLE_TOML.replace("drag_formula = \"half\"", "");
+        let err = Vehicle::from_toml_str(&bad, Path::new("v.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("drag_formula"), "{err}");
+        let bad = THESIS_VEHICLE_TOML.replace("drag_formula = \"half\"", "drag_formula = \"full\"");
+        assert!(Vehicle::from_toml_str(&bad, Path::new("v.toml")).is_err());
+        let v = Vehicle::thesis();
+        assert_eq!(v.rolling.cr2(), Some(Cr2::Force(0.0042)));
+        assert_eq!(v.body.drag_formula, DragFormula::Half);
     }
 
     #[test]

@@ -169,7 +169,8 @@ fn lossless() -> Vehicle {
     d.wheel_rot_damping_nm_per_rad_s = 0.0;
     v.rolling.cr0 = 0.0;
     v.rolling.cr1_s_per_m = 0.0;
-    v.rolling.cr2_s2_per_m2 = 0.0;
+    v.rolling.cr2_s2_per_m2 = None;
+    v.rolling.cr2_n_s2_per_m2 = Some(0.0);
     v.body.drag_coefficient = 0.0;
     v
 }
@@ -294,25 +295,15 @@ fn steady_speed_balances_the_5_3_2_losses() {
         }
     }
     let t_mean = sum_t / k as f64;
-    // the losses of §4.3/§5.3.2 referred to the motor, from the vehicle file
-    let dt = &v.drivetrain;
-    let (nn, r) = (dt.gear_ratio, dt.tyre_radius_m);
+    // the losses of §4.3/§5.3.2 referred to the motor, as the plant states
+    // them (Params::steady_losses), against the torque the PI settled at
     let w = last.motor_speed_rad_s;
-    let vv = w / nn * r;
-    let fz = v.total_mass_kg(0.0) * drivebench::vehicle::G;
-    let motor = dt.motor_friction_nm_per_rad_s * w + dt.motor_stiction_nm;
-    let axle = dt.shaft_wheel_friction_nm_per_rad_s * vv / r
-        + dt.shaft_wheel_stiction_nm
-        + dt.front_axle_friction_nm_per_rad_s * vv / r;
-    let ro = &v.rolling;
-    let rolling =
-        (ro.cr0 * ro.cr0_moving_scaler + ro.cr1_s_per_m * vv + ro.cr2_s2_per_m2 * vv * vv) * fz * r;
-    let drag =
-        v.body.drag_coefficient * v.body.frontal_area_m2 * v.body.air_density_kg_m3 * vv * vv * r;
-    let expect = motor + (axle + rolling + drag) / nn;
+    let p = plant.params();
+    let l = p.steady_losses(w / p.n * p.r);
+    let expect = l.total() * p.r / p.n;
     eprintln!(
-        "1500 rpm: torque {t_mean:.4} Nm, losses {expect:.4} Nm (motor {motor:.3}, axle {:.3}, rolling {:.3}, drag {:.3}) at {:.1} rpm",
-        axle / nn, rolling / nn, drag / nn, w * RAD_S_TO_RPM
+        "1500 rpm: torque {t_mean:.4} Nm, losses {expect:.4} Nm ({l:?}) at {:.1} rpm",
+        w * RAD_S_TO_RPM
     );
     assert!((w * RAD_S_TO_RPM - 1500.0).abs() < 5.0);
     assert!(
@@ -562,12 +553,11 @@ fn traction_is_limited_by_mu_times_the_rear_load() {
                 // the sliding friction of eq. 4.52 at the present slip, less
                 // rolling resistance (4.24) and drag (4.16)
                 let vv = t.vehicle_speed_mps;
-                let ro = &v.rolling;
-                let roll = (ro.cr0 * ro.cr0_moving_scaler
-                    + ro.cr1_s_per_m * vv
-                    + ro.cr2_s2_per_m2 * vv * vv)
-                    * (t.fz_front_n + t.fz_rear_n);
-                let drag = 2.0 * 1.2 * vv * vv;
+                let pp = p.params();
+                let roll = -pp.rolling.moving_total(vv, t.fz_front_n, t.fz_rear_n);
+                let drag = -drivebench::plant::resistance::drag_force(
+                    pp.drag.0, pp.drag.1, pp.drag.2, pp.drag.3, vv,
+                );
                 impulse += (curve.mu_sliding(t.tyre_slip) * t.fz_rear_n - roll - drag) * 125e-6;
                 n += 1.0;
             }

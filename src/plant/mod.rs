@@ -28,7 +28,7 @@ use std::f64::consts::PI;
 
 use serde::{Deserialize, Serialize};
 
-use crate::vehicle::{Surface, Vehicle, G};
+use crate::vehicle::{Cr2, Surface, Vehicle, G};
 use motor::StickState;
 use resistance::{Ramp, Rolling};
 use suspension::{HalfCar, MassLayout, SuspensionRates};
@@ -106,7 +106,8 @@ pub struct Params {
     pub jw: f64,
     pub t_peak: f64,
     pub p_peak: f64,
-    pub drag: (f64, f64, f64),
+    /// (k, C_d, A, ρ) of eq. 4.16, k = ½ or 1 ([`crate::vehicle::DragFormula`]).
+    pub drag: (f64, f64, f64, f64),
     pub rolling: Rolling,
     pub mass: MassLayout,
     pub rates: SuspensionRates,
@@ -135,7 +136,7 @@ pub struct Precomputed {
     /// three-mass wheel gripping), without and with the pitch coupling.
     pub inv_m: [f64; 3],
     pub inv_m_pitch: [f64; 3],
-    /// −C_d·A·ρ, as eq. 4.16's product starts (the drag is this ·v·|v|).
+    /// −k·C_d·A·ρ, as eq. 4.16's product starts (the drag is this ·v·|v|).
     pub drag_k: f64,
     /// m_s·h/J_pivot, and that over (M − (m_s h)²/J) for the couplings.
     pub c_inv_jp: f64,
@@ -162,7 +163,7 @@ impl Precomputed {
             m_body,
             inv_m: ms.map(|m| 1.0 / m),
             inv_m_pitch: ms.map(|m| 1.0 / (m - c * c / jp)),
-            drag_k: -p.drag.0 * p.drag.1 * p.drag.2,
+            drag_k: -p.drag.0 * p.drag.1 * p.drag.2 * p.drag.3,
             c_inv_jp: c / jp,
             pitch_to_accel: ms.map(|m| c / jp / (m - c * c / jp)),
         }
@@ -197,6 +198,7 @@ impl Params {
             t_peak: d.peak_motor_torque_nm,
             p_peak: d.peak_motor_power_w,
             drag: (
+                v.body.drag_formula.factor(),
                 v.body.drag_coefficient,
                 v.body.frontal_area_m2,
                 v.body.air_density_kg_m3,
@@ -205,7 +207,14 @@ impl Params {
                 cr0: v.rolling.cr0,
                 scaler: v.rolling.cr0_moving_scaler,
                 cr1: v.rolling.cr1_s_per_m,
-                cr2: v.rolling.cr2_s2_per_m2,
+                cr2: match v.rolling.cr2() {
+                    Some(Cr2::PerWeight(c)) => c,
+                    _ => 0.0,
+                },
+                cr2_force: match v.rolling.cr2() {
+                    Some(Cr2::Force(c)) => c,
+                    _ => 0.0,
+                },
             },
             mass: MassLayout::new(v, load_kg),
             rates: SuspensionRates::new(v),
@@ -231,6 +240,97 @@ impl Params {
         };
         p.k = Precomputed::new(&p);
         p
+    }
+}
+
+/// The steady-state losses of the moving vehicle on a level road at one
+/// speed, each as a force at the tyre contact, N (torques referred through
+/// n/r), with the plant's own terms: eqs. 4.5/4.6 (motor friction and
+/// stiction), the axle friction and stiction, 4.24 (rolling), 4.16 (drag).
+/// The §5.3.2 loss split (Figs. 5.22, 5.23) groups them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SteadyLosses {
+    /// C_r0·C_r0-scaler·Fz: the tyre stiction while moving (4.24).
+    pub tyre_stiction: f64,
+    /// T_stic-s/r: the rear axle stiction (4.6 on the axle).
+    pub axle_stiction: f64,
+    /// T_stic-m·n/r: the motor stiction (4.6).
+    pub motor_stiction: f64,
+    /// C_r1·|v|·Fz.
+    pub rolling_linear: f64,
+    /// b_m·ω_m, b_s·ω_s and the front axle b_f·ω_f.
+    pub viscous: f64,
+    /// The C_r2 term (per weight or force reading).
+    pub rolling_square: f64,
+    /// Eq. 4.16.
+    pub drag: f64,
+}
+
+impl SteadyLosses {
+    pub fn total(&self) -> f64 {
+        self.constant() + self.rolling_linear + self.viscous + self.speed_squared()
+    }
+
+    /// The speed-independent (Coulomb) part: tyre, axle and motor
+    /// stiction. §5.3.2's "C_r0" share, the two-mass model's F_stic
+    /// input (the axle losses move to the vehicle side there).
+    pub fn constant(&self) -> f64 {
+        self.tyre_stiction + self.axle_stiction + self.motor_stiction
+    }
+
+    /// The speed-squared part: C_r2 and drag. §5.3.2's "speed square
+    /// losses" that b_v linearises.
+    pub fn speed_squared(&self) -> f64 {
+        self.rolling_square + self.drag
+    }
+}
+
+impl Params {
+    /// The steady losses at vehicle speed `v` > 0 on a level road, with the
+    /// static axle loads (their sum m·g is all the per-weight terms need).
+    pub fn steady_losses(&self, v: f64) -> SteadyLosses {
+        let (n, r) = (self.n, self.r);
+        let (fzf, fzr) = self.mass.fz_static;
+        let w = v / r;
+        let per_axle = |c: f64| c * (fzf + fzr);
+        let ro = &self.rolling;
+        SteadyLosses {
+            tyre_stiction: per_axle(ro.cr0 * ro.scaler),
+            axle_stiction: motor::moving_stiction(self.tstic_s, v) / r,
+            motor_stiction: motor::moving_stiction(self.tstic_m, v) * n / r,
+            rolling_linear: per_axle(ro.cr1 * v),
+            viscous: (self.bm * w * n * n + self.bs * w + self.bf * w) / r,
+            rolling_square: per_axle(ro.cr2 * v * v) + ro.cr2_force * v * v,
+            drag: -resistance::drag_force(self.drag.0, self.drag.1, self.drag.2, self.drag.3, v),
+        }
+    }
+
+    /// The force the motor's envelope (Table 5.1, Fig. 5.9) puts at the
+    /// tyres at vehicle speed `v`, N.
+    pub fn envelope_force(&self, v: f64) -> f64 {
+        motor::peak_torque(v / self.r * self.n, self.t_peak, self.p_peak) * self.n / self.r
+    }
+
+    /// The steady-state top speed on a level road at the motor envelope,
+    /// m/s: where [`Params::envelope_force`] equals
+    /// [`SteadyLosses::total`] (bisection; the surplus falls with speed
+    /// above the envelope's corner).
+    pub fn top_speed(&self) -> f64 {
+        let surplus = |v: f64| self.envelope_force(v) - self.steady_losses(v).total();
+        let (mut lo, mut hi) = (1e-3, 1.0);
+        while surplus(hi) > 0.0 && hi < 1e3 {
+            lo = hi;
+            hi *= 2.0;
+        }
+        for _ in 0..100 {
+            let mid = 0.5 * (lo + hi);
+            if surplus(mid) > 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
     }
 }
 
@@ -782,7 +882,7 @@ impl Plant {
         };
         let moving = !m.body.stuck || m.slipping;
         let f_roll = if moving {
-            p.rolling.moving(v, fz.0) + p.rolling.moving(v, fz.1)
+            p.rolling.moving_total(v, fz.0, fz.1)
         } else {
             0.0
         };

@@ -2,11 +2,13 @@
 //! front and rear axle heights on a ramp (4.17–4.21), rolling resistance with
 //! stationary and moving stiction (4.22–4.24).
 
-/// Eq. 4.16: F_drag = C_d·A·ρ·(v + v_wind)²·sgn(v + v_wind), returned as a
-/// force opposing the relative air speed (wind speed 0, indoor tests).
+/// Eq. 4.16: F_drag = k·C_d·A·ρ·(v + v_wind)²·sgn(v + v_wind), returned as
+/// a force opposing the relative air speed (wind speed 0, indoor tests).
+/// `factor` k is ½ in the standard form, 1 as the thesis prints 4.16
+/// ([`crate::vehicle::DragFormula`]).
 #[inline]
-pub fn drag_force(cd: f64, area: f64, rho: f64, v: f64) -> f64 {
-    -cd * area * rho * v * v.abs()
+pub fn drag_force(factor: f64, cd: f64, area: f64, rho: f64, v: f64) -> f64 {
+    -factor * cd * area * rho * v * v.abs()
 }
 
 /// A fixed-angle ramp starting `start_m` along the track (Fig. 4.33).
@@ -55,22 +57,33 @@ pub fn gradient_force(fz_total: f64, z_front: f64, z_rear: f64, wheelbase: f64) 
     -fz_total * (z_front - z_rear) / wheelbase
 }
 
-/// Rolling-resistance coefficients of §5.2.6.
+/// Rolling-resistance coefficients of §5.2.6. `cr2` is per unit weight
+/// (eq. 4.24 as printed), `cr2_force` a force coefficient, N·s²/m²
+/// (F = C_r2·v², independent of the load); a vehicle file sets one of
+/// them, the other is 0.
 #[derive(Debug, Clone, Copy)]
 pub struct Rolling {
     pub cr0: f64,
     pub scaler: f64,
     pub cr1: f64,
     pub cr2: f64,
+    pub cr2_force: f64,
 }
 
 impl Rolling {
     /// Eq. 4.24, moving: −(C_r0·C_r0-scaler + C_r1|v| + C_r2 v²)·Fz·sgn(v),
-    /// per axle.
+    /// per axle (the per-weight terms only; see [`Rolling::moving_total`]).
     #[inline]
     pub fn moving(&self, v: f64, fz: f64) -> f64 {
         let c = self.cr0 * self.scaler + self.cr1 * v.abs() + self.cr2 * v * v;
         -c * fz * v.signum()
+    }
+
+    /// The moving rolling resistance of both axles: eq. 4.24 per axle plus
+    /// the load-independent −C_r2·v²·sgn(v) of the force reading of C_r2.
+    #[inline]
+    pub fn moving_total(&self, v: f64, fz_front: f64, fz_rear: f64) -> f64 {
+        self.moving(v, fz_front) + self.moving(v, fz_rear) - self.cr2_force * v * v.abs()
     }
 
     /// The stationary threshold of eqs. 4.22/4.23: while |F_wheel| stays
@@ -88,8 +101,9 @@ mod tests {
 
     #[test]
     fn drag_opposes_motion_and_is_quadratic() {
-        assert!((drag_force(1.0, 2.0, 1.2, 3.0) + 21.6).abs() < 1e-12);
-        assert!((drag_force(1.0, 2.0, 1.2, -3.0) - 21.6).abs() < 1e-12);
+        assert!((drag_force(1.0, 1.0, 2.0, 1.2, 3.0) + 21.6).abs() < 1e-12);
+        assert!((drag_force(1.0, 1.0, 2.0, 1.2, -3.0) - 21.6).abs() < 1e-12);
+        assert!((drag_force(0.5, 1.0, 2.0, 1.2, 3.0) + 10.8).abs() < 1e-12);
     }
 
     #[test]
@@ -117,9 +131,19 @@ mod tests {
             scaler: 0.7,
             cr1: 0.0015,
             cr2: 0.0042,
+            cr2_force: 0.0,
         };
         let fz = 4733.0;
         assert!(r.moving(1e-3, fz).abs() < r.stationary_limit(fz));
         assert!(r.moving(-2.0, fz) > 0.0);
+        // the force reading does not scale with the load
+        let f = Rolling {
+            cr2: 0.0,
+            cr2_force: 0.0042,
+            ..r
+        };
+        let extra = |fz: f64| f.moving_total(3.0, fz, fz) - 2.0 * f.moving(3.0, fz);
+        assert!((extra(1000.0) + 0.0042 * 9.0).abs() < 1e-12);
+        assert_eq!(extra(1000.0), extra(5000.0));
     }
 }
