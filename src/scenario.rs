@@ -15,6 +15,9 @@
 //! [gradient]               # optional: a fixed ramp (§4.3.3)
 //! start_m = 5.0
 //! angle_deg = 5.0
+//! # or segments, each until the next one's start (the road height stays
+//! # continuous): [[gradient]] start_m = 5.0 angle_deg = 5.0,
+//! # [[gradient]] start_m = 20.0 angle_deg = -3.0, ...
 //! [model]                  # optional, see plant::ModelOptions
 //! three_mass = false
 //! [driver]
@@ -31,7 +34,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{self, require_non_negative, require_positive, ConfigError};
 use crate::plant::driver::{Driver, Profile, SpeedDriver, SpeedPi, TorqueDriver};
-use crate::plant::resistance::Ramp;
+use crate::plant::resistance::Road;
 use crate::plant::sensors::SensorNoise;
 use crate::plant::ModelOptions;
 use crate::vehicle::{Surface, Vehicle, THESIS_VEHICLE_TOML};
@@ -58,7 +61,7 @@ pub struct ScenarioFile {
     #[serde(default)]
     pub noise: SensorNoise,
     #[serde(default)]
-    pub gradient: Option<Gradient>,
+    pub gradient: Option<GradientSpec>,
     #[serde(default)]
     pub model: ModelOptions,
     pub driver: DriverSpec,
@@ -71,14 +74,61 @@ fn yes() -> bool {
     true
 }
 
-/// A fixed-angle ramp (§4.3.3, Fig. 4.33).
+/// A fixed-angle ramp (§4.3.3, Fig. 4.33), or one segment of a road
+/// profile: this angle from `start_m` to the next segment's start.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Gradient {
-    /// Distance travelled when the front axle reaches the ramp, m.
+    /// Distance travelled when the front axle reaches the ramp (segment), m.
     pub start_m: f64,
-    /// Ramp angle, degrees (positive uphill).
+    /// Ramp angle, degrees (positive uphill, 0 level).
     pub angle_deg: f64,
+}
+
+/// The `gradient` key: one table (`[gradient]`, the single ramp) or an
+/// array of segments (`[[gradient]]`), starts strictly increasing.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum GradientSpec {
+    Ramp(Gradient),
+    Segments(Vec<Gradient>),
+}
+
+impl GradientSpec {
+    /// The segments with the key each is reported under.
+    pub fn segments(&self) -> Vec<(String, Gradient)> {
+        match self {
+            GradientSpec::Ramp(g) => vec![("gradient".into(), *g)],
+            GradientSpec::Segments(v) => v
+                .iter()
+                .enumerate()
+                .map(|(i, g)| (format!("gradient[{i}]"), *g))
+                .collect(),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for GradientSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        match toml::Value::deserialize(d)? {
+            v @ toml::Value::Table(_) => Gradient::deserialize(v)
+                .map(GradientSpec::Ramp)
+                .map_err(|e| D::Error::custom(format!("gradient: {}", e.message()))),
+            toml::Value::Array(a) => a
+                .into_iter()
+                .enumerate()
+                .map(|(i, v)| {
+                    Gradient::deserialize(v)
+                        .map_err(|e| D::Error::custom(format!("gradient[{i}]: {}", e.message())))
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map(GradientSpec::Segments),
+            _ => Err(D::Error::custom(
+                "gradient: must be a table ([gradient]) or an array of tables ([[gradient]])",
+            )),
+        }
+    }
 }
 
 /// The driver of a scenario.
@@ -245,12 +295,17 @@ impl Scenario {
         })
     }
 
-    /// The gradient as a plant ramp.
-    pub fn ramp(&self) -> Option<Ramp> {
-        self.file.gradient.map(|g| Ramp {
-            start_m: g.start_m,
-            angle_rad: g.angle_deg.to_radians(),
-        })
+    /// The gradient as the plant's road (`None`: level).
+    pub fn road(&self) -> Option<Road> {
+        let segs: Vec<(f64, f64)> = self
+            .file
+            .gradient
+            .as_ref()?
+            .segments()
+            .iter()
+            .map(|(_, g)| (g.start_m, g.angle_deg.to_radians()))
+            .collect();
+        Road::new(&segs)
     }
 
     /// Sensor noise in effect.
@@ -314,14 +369,35 @@ fn validate(f: &ScenarioFile, path: &Path) -> Result<(), ConfigError> {
             "must be finite",
         ));
     }
-    if let Some(g) = &f.gradient {
-        require_non_negative(path, "gradient.start_m", g.start_m)?;
-        if !(g.angle_deg.is_finite() && g.angle_deg.abs() < 45.0) {
+    if let Some(spec) = &f.gradient {
+        let segs = spec.segments();
+        if segs.is_empty() {
             return Err(ConfigError::invalid(
                 path,
-                "gradient.angle_deg",
-                "must be finite, |angle| < 45 degrees",
+                "gradient",
+                "needs at least one segment",
             ));
+        }
+        for (i, (key, g)) in segs.iter().enumerate() {
+            require_non_negative(path, &format!("{key}.start_m"), g.start_m)?;
+            if i > 0 && g.start_m <= segs[i - 1].1.start_m {
+                return Err(ConfigError::invalid(
+                    path,
+                    format!("{key}.start_m"),
+                    format!(
+                        "segments must start in increasing order: {} m after {} m",
+                        g.start_m,
+                        segs[i - 1].1.start_m
+                    ),
+                ));
+            }
+            if !(g.angle_deg.is_finite() && g.angle_deg.abs() < 45.0) {
+                return Err(ConfigError::invalid(
+                    path,
+                    format!("{key}.angle_deg"),
+                    "must be finite, |angle| < 45 degrees",
+                ));
+            }
         }
     }
     let m = &f.model;
@@ -509,6 +585,64 @@ profile = [[0.0, 10.0]]
                 .unwrap_err()
                 .to_string();
             assert!(e.contains("s.toml") && e.contains("unknown field"), "{e}");
+        }
+    }
+
+    #[test]
+    fn gradient_as_one_table_or_segments() {
+        let one = OK.replace("[driver]", "[gradient]\nstart_m = 5.0\nangle_deg = 5.0\n[driver]");
+        let s = Scenario::from_toml_str(&one, Path::new("s.toml")).expect("valid");
+        let road = s.road().expect("a road");
+        assert_eq!(road.segments().collect::<Vec<_>>(), vec![(5.0, 5f64.to_radians())]);
+        // the same ramp as a one-element array: the same road
+        let arr = OK.replace(
+            "[driver]",
+            "[[gradient]]\nstart_m = 5.0\nangle_deg = 5.0\n[driver]",
+        );
+        let a = Scenario::from_toml_str(&arr, Path::new("s.toml")).expect("valid");
+        assert_eq!(a.road(), s.road());
+        let up_down = OK.replace(
+            "[driver]",
+            "[[gradient]]\nstart_m = 5.0\nangle_deg = 4.0\n\
+             [[gradient]]\nstart_m = 15.0\nangle_deg = 0.0\n\
+             [[gradient]]\nstart_m = 25.0\nangle_deg = -4.0\n[driver]",
+        );
+        let u = Scenario::from_toml_str(&up_down, Path::new("s.toml")).expect("valid");
+        let road = u.road().unwrap();
+        assert_eq!(road.segments().count(), 3);
+        assert!((road.height(35.0)).abs() < 1e-12, "back down to 0");
+        assert!(Scenario::from_toml_str(OK, Path::new("s.toml"))
+            .unwrap()
+            .road()
+            .is_none());
+    }
+
+    #[test]
+    fn bad_gradient_segments_name_file_and_key() {
+        let cases = [
+            (
+                "[[gradient]]\nstart_m = 5.0\nangle_deg = 4.0\n[[gradient]]\nstart_m = 5.0\nangle_deg = 0.0\n",
+                "gradient[1].start_m",
+            ),
+            (
+                "[[gradient]]\nstart_m = 5.0\nangle_deg = 4.0\n[[gradient]]\nstart_m = 9.0\nangle_deg = 50.0\n",
+                "gradient[1].angle_deg",
+            ),
+            ("[gradient]\nstart_m = -1.0\nangle_deg = 4.0\n", "gradient.start_m"),
+            (
+                "[[gradient]]\nstart_m = 5.0\nangle_deg = 4.0\n[[gradient]]\nstart_m = 9.0\nangle = 1.0\n",
+                "gradient[1]",
+            ),
+            ("[gradient]\nstart_m = 5.0\nangle = 4.0\n", "gradient"),
+            ("gradient = 3.0\n", "gradient"),
+            ("gradient = []\n", "gradient"),
+        ];
+        for (g, key) in cases {
+            let text = OK.replace("[driver]", &format!("{g}[driver]"));
+            let e = Scenario::from_toml_str(&text, Path::new("s.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("s.toml") && e.contains(key), "{key}: {e}");
         }
     }
 

@@ -96,7 +96,7 @@ fn synthesise_in_blocks(
     mut block: impl FnMut(&[&Channel]),
 ) -> Result<Recording, SynthError> {
     let f = &sc.file;
-    let mut plant = Plant::new(&sc.vehicle, f.load_kg, f.surface, sc.ramp(), f.model);
+    let mut plant = Plant::new(&sc.vehicle, f.load_kg, f.surface, sc.road(), f.model);
     if f.initial_speed_mps != 0.0 {
         plant.set_initial_speed(f.initial_speed_mps);
     }

@@ -481,7 +481,7 @@ fn gradient_pulls_the_vehicle_back_by_m_g_sin_theta() {
         tyre_slip: false,
         ..ModelOptions::default()
     };
-    let mut plant = Plant::new(&v, 0.0, Surface::Dry, Some(ramp), opts);
+    let mut plant = Plant::new(&v, 0.0, Surface::Dry, Some(ramp.into()), opts);
     let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 0.0)]), 1e9, None, false);
     run_torque(&mut plant, &mut d, 1.0, |_, _| {});
     let t = plant.truth();
@@ -508,7 +508,7 @@ fn gradient_pulls_the_vehicle_back_by_m_g_sin_theta() {
     );
     // holding torque: m g sin θ · r / n plus a little keeps it still
     let hold = f_grad * 0.21 / 12.28;
-    let mut plant = Plant::new(&v, 0.0, Surface::Dry, Some(ramp), opts);
+    let mut plant = Plant::new(&v, 0.0, Surface::Dry, Some(ramp.into()), opts);
     let mut d = TorqueDriver::new(Profile::new(vec![(0.0, hold)]), 1e9, None, false);
     run_torque(&mut plant, &mut d, 1.0, |_, _| {});
     let t = plant.truth();

@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::vehicle::{Cr2, Surface, Vehicle, G};
 use motor::StickState;
-use resistance::{Ramp, Rolling};
+use resistance::{Road, Rolling};
 use suspension::{HalfCar, MassLayout, SuspensionRates};
 use tyre::TyreCurve;
 
@@ -443,7 +443,7 @@ pub struct Truth {
 pub struct Plant {
     p: Params,
     opts: ModelOptions,
-    ramp: Option<Ramp>,
+    road: Option<Road>,
     x: [f64; NS],
     modes: Modes,
     t_ns: i64,
@@ -457,8 +457,6 @@ pub struct Plant {
     deriv_torque: Option<f64>,
     /// The modes `last_deriv` was evaluated with.
     deriv_modes: Modes,
-    /// sin of the ramp angle (computed once).
-    ramp_sin: f64,
     /// The sub-step, s, and the current-loop decay over it.
     h: f64,
     current_loop_decay: f64,
@@ -468,13 +466,13 @@ pub struct Plant {
 }
 
 impl Plant {
-    /// A plant at rest on a level road (or at the foot of `ramp`), backlash
+    /// A plant at rest on a level road (or at the start of `road`), backlash
     /// in the middle of the gap, brakes off.
     pub fn new(
         v: &Vehicle,
         load_kg: f64,
         surface: Surface,
-        ramp: Option<Ramp>,
+        road: Option<Road>,
         opts: ModelOptions,
     ) -> Plant {
         let p = Params::new(v, load_kg, surface, opts.three_mass);
@@ -493,7 +491,7 @@ impl Plant {
         let mut plant = Plant {
             p,
             opts,
-            ramp,
+            road,
             x: [0.0; NS],
             modes: Modes {
                 motor: StickState { stuck: true },
@@ -516,7 +514,6 @@ impl Plant {
                 slip_sign: 0.0,
                 brakes: false,
             },
-            ramp_sin: ramp.map_or(0.0, |r| r.sin_angle()),
             h: step_ns as f64 * 1e-9 / substeps as f64,
             current_loop_decay: 0.0,
             limit: 0.0,
@@ -533,10 +530,10 @@ impl Plant {
     /// Starts the half car in equilibrium on the road under it (a vehicle
     /// placed on a ramp rather than driven onto it).
     fn settle_on_road(&mut self) {
-        let Some(rp) = self.ramp else { return };
+        let Some(rd) = &self.road else { return };
         let (zf, zr) = (
-            rp.road_height(self.x[X]),
-            rp.road_height(self.x[X] - self.p.wheelbase),
+            rd.height(self.x[X]),
+            rd.height(self.x[X] - self.p.wheelbase),
         );
         if zf == 0.0 && zr == 0.0 {
             return;
@@ -789,11 +786,8 @@ impl Plant {
     /// Road heights under the front and rear axles, m.
     #[inline(always)]
     fn road(&self, x: f64) -> (f64, f64) {
-        match &self.ramp {
-            Some(rp) => (
-                rp.road_height_with(self.ramp_sin, x),
-                rp.road_height_with(self.ramp_sin, x - self.p.wheelbase),
-            ),
+        match &self.road {
+            Some(rd) => (rd.height(x), rd.height(x - self.p.wheelbase)),
             None => (0.0, 0.0),
         }
     }
@@ -875,7 +869,7 @@ impl Plant {
         let v = s[V];
         // eq. 4.16 (resistance::drag_force with −C_d·A·ρ computed once)
         let f_drag = k.drag_k * v * v.abs();
-        let f_grad = if self.ramp.is_some() {
+        let f_grad = if self.road.is_some() {
             resistance::gradient_force(fz_tot, road.0, road.1, p.wheelbase)
         } else {
             0.0
@@ -1024,7 +1018,7 @@ impl Plant {
             rear_wheel_angle_rad: s[wheel - 1],
             accel_mps2: self.last_aux.accel,
             tilt_rad: s[ZV + 2]
-                + if self.ramp.is_some() {
+                + if self.road.is_some() {
                     resistance::vehicle_angle(
                         self.last_aux.road.0,
                         self.last_aux.road.1,
@@ -1070,7 +1064,7 @@ impl Plant {
             pitch_rad: s[ZV + 2],
             pitch_rate_rad_s: s[ZV + 3],
             mass_kg: p.mass.total,
-            gradient_rad: if self.ramp.is_some() {
+            gradient_rad: if self.road.is_some() {
                 resistance::vehicle_angle(a.road.0, a.road.1, p.wheelbase)
             } else {
                 0.0

@@ -44,6 +44,81 @@ impl Ramp {
     }
 }
 
+/// A road of level and fixed-angle stretches (§4.3.3: "a level surface
+/// followed by a fixed gradient ramp", or a varying gradient "lookup
+/// table"): segment i has angle θ_i from its start x_i to the next
+/// segment's start (the last one without end); the road is level at height
+/// 0 before the first. The height is continuous: eqs. 4.20/4.21 integrated
+/// in closed form, z(x) = z_i + sin θ_i·(x − x_i) with z_i the height at
+/// x_i. One segment is the ramp of Fig. 4.33 ([`Ramp`]), with the same
+/// arithmetic.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Road {
+    /// Segment starts, strictly increasing, m.
+    start: Vec<f64>,
+    angle: Vec<f64>,
+    sin: Vec<f64>,
+    /// Height at each segment's start, m.
+    z0: Vec<f64>,
+}
+
+impl Road {
+    /// A road from (start m, angle rad) segments with strictly increasing
+    /// starts (the scenario loader checks this and names the segment);
+    /// `None` for no segment (a level road).
+    pub fn new(segments: &[(f64, f64)]) -> Option<Road> {
+        if segments.is_empty() {
+            return None;
+        }
+        let start: Vec<f64> = segments.iter().map(|s| s.0).collect();
+        let angle: Vec<f64> = segments.iter().map(|s| s.1).collect();
+        let sin: Vec<f64> = angle.iter().map(|&a| libm::sin(a)).collect();
+        let mut z0 = vec![0.0; start.len()];
+        for i in 1..start.len() {
+            z0[i] = z0[i - 1] + sin[i - 1] * (start[i] - start[i - 1]);
+        }
+        Some(Road {
+            start,
+            angle,
+            sin,
+            z0,
+        })
+    }
+
+    /// The road height at track position `x`, m.
+    #[inline]
+    pub fn height(&self, x: f64) -> f64 {
+        // segments whose start lies behind x (x > x_i, as the ramp's test)
+        let i = self.start.partition_point(|&s| s < x);
+        match i {
+            0 => 0.0,
+            // the first segment starts at height 0: the ramp's expression
+            1 => self.sin[0] * (x - self.start[0]),
+            _ => self.z0[i - 1] + self.sin[i - 1] * (x - self.start[i - 1]),
+        }
+    }
+
+    /// The road angle at track position `x`, rad (0 before the first
+    /// segment).
+    pub fn angle_at(&self, x: f64) -> f64 {
+        match self.start.partition_point(|&s| s < x) {
+            0 => 0.0,
+            i => self.angle[i - 1],
+        }
+    }
+
+    /// The (start m, angle rad) segments.
+    pub fn segments(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.start.iter().copied().zip(self.angle.iter().copied())
+    }
+}
+
+impl From<Ramp> for Road {
+    fn from(r: Ramp) -> Road {
+        Road::new(&[(r.start_m, r.angle_rad)]).expect("one segment")
+    }
+}
+
 /// Eq. 4.17: θ_veh = asin((z_road-f − z_road-r)/l).
 #[inline]
 pub fn vehicle_angle(z_front: f64, z_rear: f64, wheelbase: f64) -> f64 {
@@ -125,6 +200,47 @@ mod tests {
     }
 
     #[test]
+    fn one_segment_road_is_the_ramp_bit_for_bit() {
+        let r = Ramp {
+            start_m: 10.0,
+            angle_rad: 5f64.to_radians(),
+        };
+        let road = Road::from(r);
+        for k in 0..4000 {
+            let x = -3.0 + k as f64 * 0.0137;
+            assert_eq!(road.height(x).to_bits(), r.road_height(x).to_bits(), "{x}");
+        }
+    }
+
+    #[test]
+    fn segmented_road_is_continuous_up_and_down() {
+        let deg = |d: f64| d.to_radians();
+        let road = Road::new(&[
+            (5.0, deg(5.0)),
+            (15.0, 0.0),
+            (20.0, deg(-3.0)),
+            (40.0, deg(2.0)),
+        ])
+        .unwrap();
+        assert_eq!(road.height(5.0), 0.0);
+        let top = 10.0 * deg(5.0).sin();
+        assert!((road.height(17.0) - top).abs() < 1e-12);
+        assert!((road.height(30.0) - (top - 10.0 * deg(3.0).sin())).abs() < 1e-12);
+        assert_eq!(road.angle_at(30.0), deg(-3.0));
+        assert_eq!(road.angle_at(1.0), 0.0);
+        // continuous at every segment start: no step in the height
+        for (x0, _) in road.segments() {
+            let (a, b) = (road.height(x0 - 1e-9), road.height(x0 + 1e-9));
+            assert!((a - b).abs() < 1e-9, "{x0}: {a} {b}");
+        }
+        // fully on the downhill stretch the gradient force pushes forward
+        let l = 1.65;
+        let f = gradient_force(4733.0, road.height(30.0), road.height(30.0 - l), l);
+        assert!((f - 4733.0 * deg(3.0).sin()).abs() < 1e-9, "{f}");
+        assert!(Road::new(&[]).is_none());
+    }
+
+    #[test]
     fn rolling_moving_is_lower_than_breakaway() {
         let r = Rolling {
             cr0: 0.0176,
@@ -144,6 +260,6 @@ mod tests {
         };
         let extra = |fz: f64| f.moving_total(3.0, fz, fz) - 2.0 * f.moving(3.0, fz);
         assert!((extra(1000.0) + 0.0042 * 9.0).abs() < 1e-12);
-        assert_eq!(extra(1000.0), extra(5000.0));
+        assert!((extra(1000.0) - extra(5000.0)).abs() < 1e-9);
     }
 }

@@ -66,7 +66,10 @@ impl Seeds {
                 large: vec![],
             },
             "scenario" => {
+                // the corpus' scenarios and the ordinary drives (segmented
+                // `[[gradient]]` roads)
                 let mut small = files("recordings", "toml")?;
+                small.extend(files("scenarios", "toml")?);
                 // a scenario that names its vehicle file
                 let with_vehicle = [
                     &b"vehicle = \"../data/vehicles/thesis-appendix.toml\"\n"[..],

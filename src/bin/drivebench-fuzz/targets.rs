@@ -103,7 +103,7 @@ pub fn run(target: &str, bytes: &[u8]) -> Result<(), String> {
         "scenario" => {
             let s = Scenario::from_toml_str(text(bytes)?, &anchor("fuzz-scenario.toml"))
                 .map_err(|e| e.to_string())?;
-            let _ = (s.driver(), s.ramp(), s.noise(), s.mode_code());
+            let _ = (s.driver(), s.road(), s.noise(), s.mode_code());
             Ok(())
         }
         "vehicle" => Vehicle::from_toml_str(text(bytes)?, Path::new("fuzz-vehicle.toml"))
