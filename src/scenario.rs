@@ -590,10 +590,16 @@ profile = [[0.0, 10.0]]
 
     #[test]
     fn gradient_as_one_table_or_segments() {
-        let one = OK.replace("[driver]", "[gradient]\nstart_m = 5.0\nangle_deg = 5.0\n[driver]");
+        let one = OK.replace(
+            "[driver]",
+            "[gradient]\nstart_m = 5.0\nangle_deg = 5.0\n[driver]",
+        );
         let s = Scenario::from_toml_str(&one, Path::new("s.toml")).expect("valid");
         let road = s.road().expect("a road");
-        assert_eq!(road.segments().collect::<Vec<_>>(), vec![(5.0, 5f64.to_radians())]);
+        assert_eq!(
+            road.segments().collect::<Vec<_>>(),
+            vec![(5.0, 5f64.to_radians())]
+        );
         // the same ramp as a one-element array: the same road
         let arr = OK.replace(
             "[driver]",

@@ -89,7 +89,7 @@ fn top_speed_at_the_envelope_is_above_5000_rpm_with_every_load() {
         let (f, l) = (p.envelope_force(top), p.steady_losses(top).total());
         assert!((f - l).abs() < 1e-6 * f, "{f} vs {l}");
     }
-    // with the literal reading it stays near 3700 rpm (THESIS_GAP D2)
+    // with the literal reading it stays near 3700 rpm
     let mut literal = v.clone();
     literal.rolling.cr2_n_s2_per_m2 = None;
     literal.rolling.cr2_s2_per_m2 = Some(0.0042);

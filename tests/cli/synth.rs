@@ -126,6 +126,16 @@ fn bad_scenarios_exit_2_naming_the_key() {
         &[],
         &["bad.toml", "duration_s"],
     );
+    rejected(
+        "gradient-order",
+        &SCENARIO.replace(
+            "seed = 5",
+            "seed = 5\n[[gradient]]\nstart_m = 10.0\nangle_deg = 3.0\n\
+             [[gradient]]\nstart_m = 4.0\nangle_deg = 0.0",
+        ),
+        &[],
+        &["bad.toml", "gradient[1].start_m", "increasing"],
+    );
 }
 
 #[test]
@@ -151,6 +161,17 @@ fn impossible_vehicles_exit_2_naming_the_key() {
             &["v.toml", "drivetrain.backlash_deg_at_motor"],
         );
     }
+    // the road load must say which reading of C_r2 it means (docs/plant.md)
+    let both = thesis.replace(
+        "cr2_n_s2_per_m2 = 0.0042",
+        "cr2_n_s2_per_m2 = 0.0042\ncr2_s2_per_m2 = 0.0042",
+    );
+    rejected(
+        "cr2-both",
+        &with_vehicle,
+        &[("v.toml", &both)],
+        &["v.toml", "rolling.cr2_s2_per_m2", "exactly one"],
+    );
     let neg_mass = thesis.replace("mass_kg = 186.0", "mass_kg = -186.0");
     rejected(
         "neg-mass",
