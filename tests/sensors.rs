@@ -99,12 +99,19 @@ fn wheel_speeds_show_one_gap_spike_per_revolution() {
             low += 1;
         }
     }
-    // revolutions of the front wheel over that window, each with one gap
+    // revolutions of the front wheel over that window, each with one gap.
+    // The gap interval is the latest one from the edge that closes it to
+    // the next edge, one magnet interval T_e, so the 10 ms samples see it
+    // revs·T_e/10 ms times: once per revolution at T_e = 10 ms (1.5 m/s),
+    // less often faster (at ≈ 2000 rpm T_e ≈ 8 ms)
     let revs = (dist[399] - dist[250]) / (TAU * 0.21);
+    let v_mean = (dist[399] - dist[250]) / 1.49;
+    let t_edge = TAU * 0.21 / (48.0 + 0.4) / v_mean;
+    let expected = revs * (t_edge / 0.010);
     assert!(near > 100, "{near}");
     assert!(
-        (low as f64 - revs).abs() <= 1.5,
-        "{low} low samples for {revs:.1} revolutions"
+        (low as f64 - expected).abs() <= 1.5,
+        "{low} low samples for {revs:.1} revolutions (expected {expected:.1})"
     );
 }
 
