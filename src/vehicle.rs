@@ -397,29 +397,22 @@ mod tests {
 
     #[test]
     fn ambiguous_road_load_is_refused() {
-        // both readings of C_r2 at once, or neither
-        let both = THESIS_VEHICLE_TOML.replace(
-            "cr2_n_s2_per_m2 = 0.0042",
-            "cr2_n_s2_per_m2 = 0.0042\ncr2_s2_per_m2 = 0.0042",
-        );
-        let neither = THESIS_VEHICLE_TOML.replace("cr2_n_s2_per_m2 = 0.0042", "");
-        for bad in [both, neither] {
-            let err = Vehicle::from_toml_str(&bad, Path::new("v.toml"))
+        // the error for the thesis vehicle with `from` replaced by `to`
+        let err = |from: &str, to: &str| {
+            Vehicle::from_toml_str(&THESIS_VEHICLE_TOML.replace(from, to), Path::new("v.toml"))
                 .unwrap_err()
-                .to_string();
-            assert!(
-                err.contains("v.toml") && err.contains("exactly one of"),
-                "{err}"
-            );
+                .to_string()
+        };
+        // both readings of C_r2 at once, or neither
+        let cr2 = "cr2_n_s2_per_m2 = 0.0042";
+        for to in [format!("{cr2}\ncr2_s2_per_m2 = 0.0042"), String::new()] {
+            let e = err(cr2, &to);
+            assert!(e.contains("v.toml") && e.contains("exactly one of"), "{e}");
         }
-        // the drag formula must be stated
-        let bad = THESIS_VEHICLE_TOML.replace("drag_formula = \"half\"", "");
-        let err = Vehicle::from_toml_str(&bad, Path::new("v.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("drag_formula"), "{err}");
-        let bad = THESIS_VEHICLE_TOML.replace("drag_formula = \"half\"", "drag_formula = \"full\"");
-        assert!(Vehicle::from_toml_str(&bad, Path::new("v.toml")).is_err());
+        // the drag formula must be stated, and be one of the two
+        let drag = "drag_formula = \"half\"";
+        assert!(err(drag, "").contains("drag_formula"));
+        assert!(err(drag, "drag_formula = \"full\"").contains("full"));
         let v = Vehicle::thesis();
         assert_eq!(v.rolling.cr2(), Some(Cr2::Force(0.0042)));
         assert_eq!(v.body.drag_formula, DragFormula::Half);

@@ -5,7 +5,6 @@
 
 use std::f64::consts::PI;
 
-use drivebench::plant::driver::{Measured, Profile, TorqueDriver};
 use drivebench::plant::{ModelOptions, Params, Plant, RAD_S_TO_RPM};
 use drivebench::vehicle::{DragFormula, Surface, Vehicle};
 
@@ -101,28 +100,22 @@ fn top_speed_at_the_envelope_is_above_5000_rpm_with_every_load() {
 
 #[test]
 fn full_plant_at_peak_torque_passes_5000_rpm() {
-    // the whole plant (suspension, slip) with the torque demand at the
-    // envelope: 50 Nm requested, limited to P_pk/ω above the corner
+    // the whole plant (suspension, tyre slip) with 50 Nm demanded, which the
+    // plant limits to its envelope (P_pk/ω above the corner); the vehicle
+    // speed, not the motor's (the tyres may spin at the start), must pass
+    // the 5000 rpm equivalent
     let v = Vehicle::thesis();
     let mut plant = Plant::new(&v, 0.0, Surface::Dry, None, ModelOptions::default());
-    let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 50.0)]), 500.0, None, false);
+    let (n, r) = (plant.params().n, plant.params().r);
     let mut t_5000 = None;
-    let n = (20e9 / plant.step_ns() as f64) as i64;
-    for _ in 0..n {
-        let m = Measured {
-            t_ns: plant.time_ns(),
-            motor_speed_rpm: plant.motor_speed() * RAD_S_TO_RPM,
-            new_speed_sample: true,
-            quadrature_counts: 0,
-            torque_limit_nm: plant.torque_limit(),
-        };
-        let c = drivebench::plant::driver::Driver::command(&mut d, &m);
-        plant.step(c.torque_nm, c.brakes);
-        if plant.motor_speed() * RAD_S_TO_RPM >= 5000.0 {
+    let steps = (20e9 / plant.step_ns() as f64) as i64;
+    for _ in 0..steps {
+        plant.step(50.0, false);
+        if plant.truth().vehicle_speed_mps / r * n * RAD_S_TO_RPM >= 5000.0 {
             t_5000 = Some(plant.time_ns() as f64 * 1e-9);
             break;
         }
     }
-    eprintln!("5000 rpm after {t_5000:?} s at the envelope");
+    eprintln!("vehicle at the 5000 rpm equivalent after {t_5000:?} s at the envelope");
     assert!(t_5000.is_some(), "not at 5000 rpm after 20 s");
 }
