@@ -152,6 +152,9 @@ pub enum DriverSpec {
         /// Remove the torque from this time on (coast-down).
         #[serde(default)]
         release_at_s: Option<f64>,
+        /// Hold the brakes at a stop (`SpeedDriver::braking_at_stops`).
+        #[serde(default)]
+        brake_at_stop: bool,
     },
     /// Torque mode: rate-limited pedal torque, optional speed limit.
     Torque {
@@ -327,13 +330,17 @@ impl Scenario {
                 ki,
                 gain_scale_nm_per_rpm,
                 release_at_s,
+                brake_at_stop,
                 ..
-            } => Box::new(SpeedDriver::new(
-                p,
-                *ramp_rpm_per_s,
-                SpeedPi::new(*kp, *ki, *gain_scale_nm_per_rpm),
-                *release_at_s,
-            )),
+            } => Box::new(
+                SpeedDriver::new(
+                    p,
+                    *ramp_rpm_per_s,
+                    SpeedPi::new(*kp, *ki, *gain_scale_nm_per_rpm),
+                    *release_at_s,
+                )
+                .braking_at_stops(*brake_at_stop),
+            ),
             DriverSpec::Torque {
                 rate_nm_per_s,
                 speed_limit_rpm,

@@ -144,6 +144,12 @@ impl SpeedPi {
     pub fn output(&self) -> f64 {
         self.output
     }
+
+    /// Integral and output back to zero.
+    pub fn reset(&mut self) {
+        self.integral = 0.0;
+        self.output = 0.0;
+    }
 }
 
 /// Torque update period, s (125 µs, §1.4.2).
@@ -158,9 +164,16 @@ pub struct SpeedDriver {
     pub ramp_rpm_per_s: f64,
     pub pi: SpeedPi,
     pub release_at_s: Option<f64>,
+    /// Hold the brakes at a stop ([`SpeedDriver::braking_at_stops`]).
+    pub brake_at_stop: bool,
+    braking: bool,
     demand: f64,
     last_t: Option<i64>,
 }
+
+/// Below this measured motor speed (rpm, about 0.1 m/s) with a zero demand,
+/// a driver that brakes at stops puts the brakes on.
+pub const STOP_BRAKE_BELOW_RPM: f64 = 60.0;
 
 impl SpeedDriver {
     pub fn new(
@@ -174,9 +187,23 @@ impl SpeedDriver {
             ramp_rpm_per_s,
             pi,
             release_at_s,
+            brake_at_stop: false,
+            braking: false,
             demand: 0.0,
             last_t: None,
         }
+    }
+
+    /// A driver who holds the brake pedal at a stop, as drivers do: once
+    /// the demand has ramped to zero and the measured motor speed is below
+    /// [`STOP_BRAKE_BELOW_RPM`], the brakes go on and the PI is reset (its
+    /// integral would otherwise keep the torque of the deceleration and push
+    /// the stopped vehicle backwards, slowly enough that the Hall sees
+    /// little of it); a demand above zero releases them. Without it the PI
+    /// alone holds the vehicle, which is what the thesis' speed runs do.
+    pub fn braking_at_stops(mut self, on: bool) -> Self {
+        self.brake_at_stop = on;
+        self
     }
 }
 
@@ -191,6 +218,22 @@ impl Driver for SpeedDriver {
             return Command {
                 torque_nm: 0.0,
                 brakes: false,
+                speed_demand_rpm: self.demand,
+                pedal: target,
+            };
+        }
+        if self.brake_at_stop {
+            if target > 0.0 || self.demand > 0.0 {
+                self.braking = false;
+            } else if m.motor_speed_rpm.abs() < STOP_BRAKE_BELOW_RPM && !self.braking {
+                self.braking = true;
+                self.pi.reset();
+            }
+        }
+        if self.braking {
+            return Command {
+                torque_nm: 0.0,
+                brakes: true,
                 speed_demand_rpm: self.demand,
                 pedal: target,
             };
@@ -276,6 +319,34 @@ pub fn rpm(rad_s: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_driver_braking_at_stops_brakes_only_when_stopped_with_no_demand() {
+        let profile = Profile::new(vec![(0.0, 0.0), (1.0, 0.0), (1.0, 500.0)]);
+        let pi = SpeedPi::new(117.0, 16.0, DEFAULT_GAIN_SCALE_NM_PER_RPM);
+        let mut d = SpeedDriver::new(profile, 1000.0, pi, None).braking_at_stops(true);
+        let at = |t_s: f64, rpm: f64| Measured {
+            t_ns: (t_s * 1e9) as i64,
+            motor_speed_rpm: rpm,
+            new_speed_sample: true,
+            quadrature_counts: 0,
+            torque_limit_nm: 50.0,
+        };
+        // rolling at 100 rpm with no demand: still no brakes, the PI acts
+        let c = d.command(&at(0.0, 100.0));
+        assert!(!c.brakes && c.torque_nm < 0.0, "{c:?}");
+        // below 60 rpm: brakes on, torque off, the integral gone
+        let c = d.command(&at(0.005, 30.0));
+        assert!(c.brakes && c.torque_nm == 0.0, "{c:?}");
+        assert!(d.command(&at(0.5, 0.0)).brakes);
+        // a demand releases them, and the PI starts from zero
+        let c = d.command(&at(1.005, 0.0));
+        assert!(!c.brakes && c.torque_nm > 0.0, "{c:?}");
+        // without the option the same drive never brakes
+        let profile = Profile::new(vec![(0.0, 0.0)]);
+        let mut plain = SpeedDriver::new(profile, 1000.0, pi, None);
+        assert!(!plain.command(&at(0.5, 0.0)).brakes);
+    }
 
     #[test]
     fn profile_interpolates_and_steps() {
