@@ -42,6 +42,7 @@ pub mod replay;
 pub mod report;
 pub mod scenario;
 pub mod session;
+pub mod stream;
 pub mod summary;
 pub mod synth;
 pub mod thesis_cost;

@@ -8,13 +8,31 @@ use serde::Serialize;
 /// Σ | |estimate| − |truth| | / Σ |truth|, in 0..1 for a usable estimate.
 /// `None` when the truth is zero throughout.
 pub fn iae_pu(estimate: &[f64], truth: &[f64]) -> Option<f64> {
-    let (num, den) = estimate
-        .iter()
-        .zip(truth)
-        .fold((0.0, 0.0), |(n, d), (e, t)| {
-            (n + (e.abs() - t.abs()).abs(), d + t.abs())
-        });
-    (den > 0.0).then(|| num / den)
+    let mut s = IaeSum::default();
+    for (&e, &t) in estimate.iter().zip(truth) {
+        s.push(e, t);
+    }
+    s.value()
+}
+
+/// The two sums of [`iae_pu`], sample by sample (in sample order, so the
+/// result is the same bits as over the whole series).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct IaeSum {
+    num: f64,
+    den: f64,
+}
+
+impl IaeSum {
+    #[inline]
+    pub fn push(&mut self, estimate: f64, truth: f64) {
+        self.num += (estimate.abs() - truth.abs()).abs();
+        self.den += truth.abs();
+    }
+
+    pub fn value(&self) -> Option<f64> {
+        (self.den > 0.0).then(|| self.num / self.den)
+    }
 }
 
 /// The variance of a signal's noise: the signal through a first-order
@@ -63,26 +81,51 @@ pub struct ErrorStats {
 impl ErrorStats {
     /// Statistics of `a − b` over the samples where `mask` holds.
     pub fn of(a: &[f64], b: &[f64], mask: impl Fn(usize) -> bool) -> Option<ErrorStats> {
-        let mut s = ErrorStats {
+        let mut s = ErrorSum::default();
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            if mask(i) {
+                s.push(i, x - y);
+            }
+        }
+        s.stats()
+    }
+}
+
+/// [`ErrorStats`] built sample by sample, in sample order (the same bits
+/// as [`ErrorStats::of`] over the whole series).
+#[derive(Debug, Clone, Copy)]
+pub struct ErrorSum(ErrorStats);
+
+impl Default for ErrorSum {
+    fn default() -> Self {
+        ErrorSum(ErrorStats {
             max_abs: 0.0,
             max_at: 0,
             mean_abs: 0.0,
             rms: 0.0,
             samples: 0,
-        };
-        for (i, (x, y)) in a.iter().zip(b).enumerate() {
-            if !mask(i) {
-                continue;
-            }
-            let d = (x - y).abs();
-            if d > s.max_abs || s.samples == 0 {
-                s.max_abs = d;
-                s.max_at = i;
-            }
-            s.mean_abs += d;
-            s.rms += d * d;
-            s.samples += 1;
+        })
+    }
+}
+
+impl ErrorSum {
+    /// Sample `i`, whose difference is `d`.
+    #[inline]
+    pub fn push(&mut self, i: usize, d: f64) {
+        let s = &mut self.0;
+        let d = d.abs();
+        if d > s.max_abs || s.samples == 0 {
+            s.max_abs = d;
+            s.max_at = i;
         }
+        s.mean_abs += d;
+        s.rms += d * d;
+        s.samples += 1;
+    }
+
+    /// The statistics, or `None` without samples.
+    pub fn stats(&self) -> Option<ErrorStats> {
+        let mut s = self.0;
         (s.samples > 0).then(|| {
             s.mean_abs /= s.samples as f64;
             s.rms = (s.rms / s.samples as f64).sqrt();

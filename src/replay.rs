@@ -226,24 +226,34 @@ pub struct FixedRun {
     pub cpu: Cpu,
 }
 
+/// Where a replay's frames go, one row at a time, as soon as each frame is
+/// done: a replay keeps nothing of the drive itself.
+pub trait FrameSink<V> {
+    /// The trace's fields, once, before the first row.
+    fn fields(&mut self, _fields: &[Field]) {}
+    /// The next frame's row.
+    fn row(&mut self, row: &[V]);
+}
+
+/// Runs `kind` over `inputs` into `sink`; gives back the trace's fields.
 fn run<A: FromCalibration>(
     ar: &mut A,
     cal: &Calibration,
     kind: PipelineKind,
-    inputs: &DriveInputs,
+    inputs: &[RawFrameInputs],
     scheduler: &Scheduler,
-    capture: bool,
     to_num: impl Fn(i32) -> A::Num<18>,
-) -> Result<Trace<A::Value>, LoadError> {
+    sink: &mut impl FrameSink<A::Value>,
+) -> Result<Vec<Field>, LoadError> {
     match kind {
         PipelineKind::Kf5 | PipelineKind::Kf5Rls => {
-            run_filter::<A, 5, 6, 2>(ar, cal, kind, inputs, scheduler, capture, to_num)
+            run_filter::<A, 5, 6, 2>(ar, cal, kind, inputs, scheduler, to_num, sink)
         }
         PipelineKind::Kf6 => {
-            run_filter::<A, 6, 7, 2>(ar, cal, kind, inputs, scheduler, capture, to_num)
+            run_filter::<A, 6, 7, 2>(ar, cal, kind, inputs, scheduler, to_num, sink)
         }
         PipelineKind::Kf4 => {
-            run_filter::<A, 4, 6, 1>(ar, cal, kind, inputs, scheduler, capture, to_num)
+            run_filter::<A, 4, 6, 1>(ar, cal, kind, inputs, scheduler, to_num, sink)
         }
     }
 }
@@ -252,39 +262,115 @@ fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize
     ar: &mut A,
     cal: &Calibration,
     kind: PipelineKind,
-    inputs: &DriveInputs,
+    inputs: &[RawFrameInputs],
     scheduler: &Scheduler,
-    capture: bool,
     to_num: impl Fn(i32) -> A::Num<18>,
-) -> Result<Trace<A::Value>, LoadError> {
+    sink: &mut impl FrameSink<A::Value>,
+) -> Result<Vec<Field>, LoadError> {
     let mut pipeline = loader::pipeline::<A, N, T, M>(ar, cal, kind)?;
     let fields = pipeline.fields();
-    let width = fields.len();
-    // the trace grows frame by frame into room reserved for it: no zeroing
-    // of the whole drive's trace before the run
-    let mut values = Vec::with_capacity(if capture {
-        width * inputs.frames.len()
-    } else {
-        0
-    });
-    let mut row = vec![A::Value::default(); width];
-    for (k, frame) in inputs.frames.iter().enumerate() {
+    sink.fields(&fields);
+    let mut row = vec![A::Value::default(); fields.len()];
+    for (k, frame) in inputs.iter().enumerate() {
         pipeline.inputs = FrameInputs {
             torque: frame.torque.map(&to_num),
             hall_rpm: to_num(frame.hall_rpm),
             hall_fresh: frame.hall_fresh,
         };
         scheduler.step(ar, k as u64, &mut pipeline);
-        if capture {
-            pipeline.snapshot(&mut row);
-            values.extend_from_slice(&row);
+        pipeline.snapshot(&mut row);
+        sink.row(&row);
+    }
+    Ok(fields)
+}
+
+/// [`run`] into a whole trace (`capture`) or its last row only.
+fn run_trace<A: FromCalibration>(
+    ar: &mut A,
+    cal: &Calibration,
+    kind: PipelineKind,
+    inputs: &DriveInputs,
+    scheduler: &Scheduler,
+    capture: bool,
+    to_num: impl Fn(i32) -> A::Num<18>,
+) -> Result<Trace<A::Value>, LoadError> {
+    let mut sink = TraceSink {
+        values: Vec::new(),
+        frames: inputs.frames.len(),
+        capture,
+    };
+    let fields = run(ar, cal, kind, &inputs.frames, scheduler, to_num, &mut sink)?;
+    Ok(Trace {
+        fields,
+        values: sink.values,
+    })
+}
+
+/// A whole trace, or its last row only.
+struct TraceSink<V> {
+    values: Vec<V>,
+    frames: usize,
+    capture: bool,
+}
+
+impl<V: Copy> FrameSink<V> for TraceSink<V> {
+    fn fields(&mut self, fields: &[Field]) {
+        // the trace grows frame by frame into room reserved for it: no
+        // zeroing of the whole drive's trace before the run
+        if self.capture {
+            self.values.reserve_exact(fields.len() * self.frames);
         }
     }
-    if !capture {
-        pipeline.snapshot(&mut row);
-        values = row;
+
+    #[inline]
+    fn row(&mut self, row: &[V]) {
+        if !self.capture {
+            self.values.clear();
+        }
+        self.values.extend_from_slice(row);
     }
-    Ok(Trace { fields, values })
+}
+
+/// The emulated CPU of a replay, with its ledger made ready for `frames`
+/// frames (`history`: keeping every frame's cycles, for plots and profiles).
+pub fn replay_cpu(costs: &CostTable, frames: usize, history: bool) -> Cpu {
+    let mut cpu = Cpu::new(costs);
+    if history {
+        cpu.ledger_mut().reserve_frames(frames);
+    } else {
+        cpu.ledger_mut().forget_history();
+    }
+    cpu
+}
+
+/// Replays `frames` on the emulated CPU `cpu`, frame by frame into `sink`;
+/// gives back the trace's fields.
+pub fn stream_fixed(
+    cpu: &mut Cpu,
+    cal: &Calibration,
+    kind: PipelineKind,
+    frames: &[RawFrameInputs],
+    budget: Budget,
+    sink: &mut impl FrameSink<i32>,
+) -> Result<Vec<Field>, LoadError> {
+    let scheduler = Scheduler::new(budget);
+    run(cpu, cal, kind, frames, &scheduler, Iq::<18>::from_raw, sink)
+}
+
+/// Replays `frames` on the f64 twin, frame by frame into `sink`.
+pub fn stream_twin(
+    cal: &Calibration,
+    kind: PipelineKind,
+    frames: &[RawFrameInputs],
+    sink: &mut impl FrameSink<f64>,
+) -> Result<Vec<Field>, LoadError> {
+    let scheduler = Scheduler::new(Budget::THESIS);
+    run(&mut Float, cal, kind, frames, &scheduler, twin_input, sink)
+}
+
+/// A raw I14Q18 input as the twin sees it.
+fn twin_input(raw: i32) -> f64 {
+    raw as f64 / (1u64 << 18) as f64
 }
 
 /// Replays on the emulated CPU.
@@ -295,10 +381,9 @@ pub fn run_fixed(
     costs: &CostTable,
     budget: Budget,
 ) -> Result<FixedRun, LoadError> {
-    let mut cpu = Cpu::new(costs);
-    cpu.ledger_mut().reserve_frames(inputs.frames.len());
+    let mut cpu = replay_cpu(costs, inputs.frames.len(), true);
     let scheduler = Scheduler::new(budget);
-    let trace = run(
+    let trace = run_trace(
         &mut cpu,
         cal,
         kind,
@@ -337,7 +422,7 @@ fn plain(
     capture: bool,
 ) -> Result<Trace<i32>, LoadError> {
     let scheduler = Scheduler::new(Budget::THESIS);
-    run(
+    run_trace(
         &mut Plain,
         cal,
         kind,
@@ -354,7 +439,6 @@ pub fn run_twin(
     kind: PipelineKind,
     inputs: &DriveInputs,
 ) -> Result<Trace<f64>, LoadError> {
-    let to_f64 = |raw: i32| raw as f64 / (1u64 << 18) as f64;
     let scheduler = Scheduler::new(Budget::THESIS);
-    run(&mut Float, cal, kind, inputs, &scheduler, true, to_f64)
+    run_trace(&mut Float, cal, kind, inputs, &scheduler, true, twin_input)
 }

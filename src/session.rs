@@ -4,14 +4,16 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::cpu::{Budget, CostTable};
+use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::{Calibration, CalibrationError};
 use crate::drive::{self, Conversions, Drive, DriveError};
+use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::provenance::MadeFrom;
 use crate::golden::trace_file::{fnv1a, trace_hash, FieldHeader, TraceHeader, TRACE_SCHEMA};
 use crate::loader::LoadError;
 use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
+use crate::stream::StreamOf;
 use crate::summary::Summary;
 
 /// Why a session could not run.
@@ -111,6 +113,29 @@ pub fn run(
     })
 }
 
+/// Replays `recording` as [`run`] does, streamed: the summary and the
+/// header, with no trace kept (what `replay` needs without `-o`/`--html`).
+pub fn summarise(
+    recording: &Path,
+    pipeline: PipelineKind,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+) -> Result<StreamedReplay, SessionError> {
+    let cal = Calibration::load(calibration)?;
+    let drive = load_drive(recording, &cal)?;
+    ReplayOf {
+        drive: &drive,
+        recording,
+        pipeline,
+        cal: &cal,
+        calibration,
+        costs,
+        budget,
+    }
+    .streamed(false, |_, _| {})
+}
+
 /// What [`ReplayOf::full`] gives: a [`Session`] without the drive and the
 /// calibration it was given.
 #[derive(Debug, Clone)]
@@ -143,7 +168,7 @@ impl ReplayOf<'_> {
         let fixed = self.fixed()?;
         let hash = trace_hash(&fixed.trace.values);
         Ok(GateRun {
-            header: self.header(&fixed, hash),
+            header: self.header_of(&fixed, hash),
             fixed,
         })
     }
@@ -180,10 +205,44 @@ impl ReplayOf<'_> {
         });
         summary.trace_hash = hash.clone();
         Ok(Replayed {
-            header: self.header(&fixed, hash),
+            header: self.header_of(&fixed, hash),
             fixed,
             twin,
             summary,
+        })
+    }
+
+    /// The replay streamed ([`crate::stream`]): the summary and the header
+    /// without keeping a trace; `each_block` sees the fixed-point rows a
+    /// block at a time (`history`: keep every frame's cycles).
+    pub fn streamed(
+        &self,
+        history: bool,
+        each_block: impl FnMut(&[Field], &[i32]),
+    ) -> Result<StreamedReplay, SessionError> {
+        let drive = self.drive;
+        let s = StreamOf {
+            frames: &drive.inputs.frames,
+            pipeline: self.pipeline,
+            cal: self.cal,
+            costs: self.costs,
+            budget: self.budget,
+            truth: drive.truth.as_ref(),
+            measured: Some(&drive.measured),
+            history,
+        }
+        .run(&recording_name(self.recording), each_block)
+        .map_err(|e| self.load_error(e))?;
+        let header = self.header(
+            &s.fields,
+            s.summary.frames,
+            s.cpu.events().total(),
+            s.summary.trace_hash.clone(),
+        );
+        Ok(StreamedReplay {
+            cpu: s.cpu,
+            header,
+            summary: s.summary,
         })
     }
 
@@ -205,22 +264,48 @@ impl ReplayOf<'_> {
         }
     }
 
-    /// The trace header of a run whose values hash to `trace_hash`, with
-    /// what it was made from.
-    fn header(&self, fixed: &FixedRun, trace_hash: String) -> TraceHeader {
+    /// The trace header of a run whose values hash to `trace_hash`.
+    fn header_of(&self, fixed: &FixedRun, trace_hash: String) -> TraceHeader {
+        let t = &fixed.trace;
+        self.header(
+            &t.fields,
+            t.frames(),
+            fixed.cpu.events().total(),
+            trace_hash,
+        )
+    }
+
+    /// The trace header of `frames` frames of `fields` whose values hash to
+    /// `trace_hash`, with `events` events, and what it was made from.
+    fn header(
+        &self,
+        fields: &[Field],
+        frames: usize,
+        events: u64,
+        trace_hash: String,
+    ) -> TraceHeader {
         TraceHeader {
             schema: TRACE_SCHEMA,
             recording: recording_name(self.recording),
             recording_hash: self.drive.recording_hash.clone(),
             pipeline: self.pipeline.name().to_string(),
-            frames: fixed.trace.frames() as u64,
-            fields: fixed.trace.fields.iter().map(FieldHeader::of).collect(),
+            frames: frames as u64,
+            fields: fields.iter().map(FieldHeader::of).collect(),
             trace_hash,
             calibration_hash: calibration_hash(self.cal),
-            events: fixed.cpu.events().total(),
+            events,
             made_from: Some(MadeFrom::of(self.cal, self.calibration, self.costs)),
         }
     }
+}
+
+/// What [`ReplayOf::streamed`] gives: the CPU that ran the replay (ledger
+/// and events), the trace header and the summary.
+#[derive(Debug)]
+pub struct StreamedReplay {
+    pub cpu: Cpu,
+    pub header: TraceHeader,
+    pub summary: Summary,
 }
 
 /// The conversions a calibration gives a drive's truth: two calibrations

@@ -7,8 +7,9 @@ use std::fmt;
 
 use serde::Serialize;
 
+use crate::cpu::Cpu;
 use crate::firmware::frame::{Field, Format};
-use crate::metrics::{iae_pu, nvr, ErrorStats};
+use crate::metrics::{nvr, ErrorStats, ErrorSum, IaeSum};
 use crate::replay::{FixedRun, Trace};
 
 /// Ground truth a synthesised recording carries, per 1 ms frame (sampled at
@@ -145,83 +146,6 @@ fn scale(f: &Field) -> f64 {
     }
 }
 
-fn column_f64(t: &Trace<i32>, name: &str) -> Option<Vec<f64>> {
-    let j = t.field(name)?;
-    let s = scale(&t.fields[j]);
-    let width = t.fields.len();
-    Some(
-        t.values
-            .chunks_exact(width)
-            .map(|row| row[j] as f64 * s)
-            .collect(),
-    )
-}
-
-/// The twin differences and the state ranges, in one pass over the rows
-/// (the traces are row-major; a pass per field would stride through the
-/// whole trace once per field). Each field's sums run in frame order, as a
-/// pass per field would run them: the same bits.
-fn per_field(t: &Trace<i32>, twin: &Trace<f64>) -> (Vec<TwinDifference>, Vec<StateRange>) {
-    let width = t.fields.len();
-    let frames = t.frames();
-    let q: Vec<usize> = (0..width)
-        .filter(|&j| matches!(t.fields[j].format, Format::Q(_)))
-        .collect();
-    let scales: Vec<f64> = q.iter().map(|&j| scale(&t.fields[j])).collect();
-    let mut worst = vec![0.0f64; q.len()];
-    let mut sq = vec![0.0f64; q.len()];
-    let mut min = vec![i32::MAX; width];
-    let mut max = vec![i32::MIN; width];
-    let twin_rows = twin.values.chunks_exact(twin.fields.len().max(1));
-    for (row, trow) in t.values.chunks_exact(width.max(1)).zip(twin_rows) {
-        for ((m, x), &v) in min.iter_mut().zip(max.iter_mut()).zip(row) {
-            *m = (*m).min(v);
-            *x = (*x).max(v);
-        }
-        for (i, &j) in q.iter().enumerate() {
-            let d = wrapped(row[j] as f64 * scales[i] - trow[j], &t.fields[j]).abs();
-            worst[i] = worst[i].max(d);
-            sq[i] += d * d;
-        }
-    }
-    let twin = q
-        .iter()
-        .enumerate()
-        .map(|(i, &j)| TwinDifference {
-            field: t.fields[j].name.to_string(),
-            unit: t.fields[j].unit.to_string(),
-            worst: worst[i],
-            rms: (sq[i] / frames.max(1) as f64).sqrt(),
-        })
-        .collect();
-    let last = t.values.len().checked_sub(width).map(|at| &t.values[at..]);
-    let states = t
-        .fields
-        .iter()
-        .enumerate()
-        .map(|(j, f)| {
-            let (min, max) = if frames == 0 {
-                (0, 0)
-            } else {
-                (min[j], max[j])
-            };
-            let format = f.format_name();
-            let largest = (min as i64).abs().max((max as i64).abs());
-            StateRange {
-                field: f.name.to_string(),
-                headroom: format
-                    .starts_with('I')
-                    .then(|| largest as f64 / 2f64.powi(31)),
-                format,
-                min,
-                max,
-                last: last.map_or(0, |r| r[j]),
-            }
-        })
-        .collect();
-    (twin, states)
-}
-
 /// The difference a − b of a wrapping IQ field: into the format's range.
 #[inline]
 fn wrapped(d: f64, f: &Field) -> f64 {
@@ -240,9 +164,362 @@ fn wrapped(d: f64, f: &Field) -> f64 {
     }
 }
 
+/// A summary built frame by frame, as the replay produces the frames: the
+/// fixed-point row and the twin's row of each frame in order, then the CPU
+/// that ran them ([`SummaryBuilder::finish`]). Nothing per frame is kept
+/// but what the metrics need after the last frame (the 5 ms decimated
+/// estimates of the noise-variance ratios, and the relative errors whose
+/// median is taken). Every sum runs in frame order, as a pass over whole
+/// columns would: the same bits as over whole traces ([`Summary::new`]).
+#[derive(Debug)]
+pub struct SummaryBuilder<'a> {
+    fields: Vec<Field>,
+    frames: usize,
+    /// The Q fields (twin differences) and their scales.
+    q: Vec<(usize, f64)>,
+    worst: Vec<f64>,
+    sq: Vec<f64>,
+    min: Vec<i32>,
+    max: Vec<i32>,
+    last: Vec<i32>,
+    checkpoint_fields: Vec<String>,
+    checkpoint_idx: Vec<usize>,
+    checkpoints: Vec<(usize, Vec<i32>)>,
+    accuracy: Option<AccuracySums<'a>>,
+    mass: Option<MassSums>,
+    truth: Option<&'a Truth>,
+}
+
+/// The running sums of [`Accuracy`].
+#[derive(Debug)]
+struct AccuracySums<'a> {
+    truth: &'a Truth,
+    measured: Option<&'a Measured>,
+    /// Frames with truth (the metrics run over these).
+    n: usize,
+    v_v: Option<(usize, f64)>,
+    omega_m: Option<(usize, f64)>,
+    iae_vehicle: IaeSum,
+    iae_motor: IaeSum,
+    vehicle_error: ErrorSum,
+    motor_error: ErrorSum,
+    on_gradient: ErrorSum,
+    /// |error| / |speed| where the vehicle moves above 200 rpm, %.
+    pct: Vec<f64>,
+    /// The estimates at each 5 ms sample.
+    v_v_5ms: Vec<f64>,
+    omega_m_5ms: Vec<f64>,
+}
+
+/// The mass selection so far: the `mass_selected` flag, `selected_mass`
+/// (index and scale), and the first frame the flag was set, with the
+/// selected mass then.
+#[derive(Debug)]
+struct MassSums {
+    flag: usize,
+    selected: Option<(usize, f64)>,
+    first: Option<(usize, Option<f64>)>,
+}
+
+/// Index and scale of a field.
+fn scaled(fields: &[Field], name: &str) -> Option<(usize, f64)> {
+    let j = fields.iter().position(|f| f.name == name)?;
+    Some((j, scale(&fields[j])))
+}
+
+impl<'a> SummaryBuilder<'a> {
+    /// A summary of a replay with these fields, against `truth` and
+    /// `measured` when there are some.
+    pub fn new(
+        fields: &[Field],
+        truth: Option<&'a Truth>,
+        measured: Option<&'a Measured>,
+    ) -> SummaryBuilder<'a> {
+        let width = fields.len();
+        let field = |n: &str| fields.iter().position(|f| f.name == n);
+        let q: Vec<(usize, f64)> = (0..width)
+            .filter(|&j| matches!(fields[j].format, Format::Q(_)))
+            .map(|j| (j, scale(&fields[j])))
+            .collect();
+        let checkpoint_fields: Vec<String> = CHECKPOINT_FIELDS
+            .iter()
+            .filter(|n| field(n).is_some())
+            .map(|n| n.to_string())
+            .collect();
+        let checkpoint_idx = checkpoint_fields.iter().filter_map(|n| field(n)).collect();
+        let accuracy = truth.map(|truth| AccuracySums {
+            truth,
+            measured,
+            n: truth.vehicle_rpm.len().min(truth.motor_rpm.len()),
+            v_v: scaled(fields, "v_v"),
+            omega_m: scaled(fields, "omega_m"),
+            iae_vehicle: IaeSum::default(),
+            iae_motor: IaeSum::default(),
+            vehicle_error: ErrorSum::default(),
+            motor_error: ErrorSum::default(),
+            on_gradient: ErrorSum::default(),
+            pct: Vec::new(),
+            v_v_5ms: Vec::new(),
+            omega_m_5ms: Vec::new(),
+        });
+        let mass = field("mass_selected").map(|flag| MassSums {
+            flag,
+            selected: scaled(fields, "selected_mass"),
+            first: None,
+        });
+        SummaryBuilder {
+            fields: fields.to_vec(),
+            frames: 0,
+            worst: vec![0.0; q.len()],
+            sq: vec![0.0; q.len()],
+            q,
+            min: vec![i32::MAX; width],
+            max: vec![i32::MIN; width],
+            last: vec![0; width],
+            checkpoint_fields,
+            checkpoint_idx,
+            checkpoints: Vec::new(),
+            accuracy,
+            mass,
+            truth,
+        }
+    }
+
+    /// The next frame: its fixed-point row and the twin's.
+    #[inline]
+    pub fn push(&mut self, row: &[i32], twin: &[f64]) {
+        let k = self.frames;
+        self.frames += 1;
+        for ((m, x), &v) in self.min.iter_mut().zip(self.max.iter_mut()).zip(row) {
+            *m = (*m).min(v);
+            *x = (*x).max(v);
+        }
+        for (i, &(j, s)) in self.q.iter().enumerate() {
+            let d = wrapped(row[j] as f64 * s - twin[j], &self.fields[j]).abs();
+            self.worst[i] = self.worst[i].max(d);
+            self.sq[i] += d * d;
+        }
+        self.last.copy_from_slice(row);
+        if k % CHECKPOINT_EVERY == 0 {
+            self.checkpoint(k);
+        }
+        if let Some(a) = &mut self.accuracy {
+            a.push(k, row);
+        }
+        if let Some(m) = &mut self.mass {
+            if m.first.is_none() && row[m.flag] != 0 {
+                m.first = Some((k, m.selected.map(|(j, s)| row[j] as f64 * s)));
+            }
+        }
+    }
+
+    fn checkpoint(&mut self, k: usize) {
+        let values = self.checkpoint_idx.iter().map(|&j| self.last[j]).collect();
+        self.checkpoints.push((k, values));
+    }
+
+    /// The summary, with the events and cycles of the CPU that ran the
+    /// frames.
+    pub fn finish(
+        mut self,
+        recording: &str,
+        pipeline: &str,
+        cpu: &Cpu,
+        trace_hash: String,
+    ) -> Summary {
+        let frames = self.frames;
+        // the last frame is a checkpoint too, unless it already is one
+        if let Some(k) = frames.checked_sub(1).filter(|k| k % CHECKPOINT_EVERY != 0) {
+            self.checkpoint(k);
+        }
+        let twin = self
+            .q
+            .iter()
+            .enumerate()
+            .map(|(i, &(j, _))| TwinDifference {
+                field: self.fields[j].name.to_string(),
+                unit: self.fields[j].unit.to_string(),
+                worst: self.worst[i],
+                rms: (self.sq[i] / frames.max(1) as f64).sqrt(),
+            })
+            .collect();
+        let states = self
+            .fields
+            .iter()
+            .enumerate()
+            .map(|(j, f)| {
+                let (min, max, last) = if frames == 0 {
+                    (0, 0, 0)
+                } else {
+                    (self.min[j], self.max[j], self.last[j])
+                };
+                let format = f.format_name();
+                let largest = (min as i64).abs().max((max as i64).abs());
+                StateRange {
+                    field: f.name.to_string(),
+                    headroom: format
+                        .starts_with('I')
+                        .then(|| largest as f64 / 2f64.powi(31)),
+                    format,
+                    min,
+                    max,
+                    last,
+                }
+            })
+            .collect();
+        let last = |name: &str| {
+            self.fields
+                .iter()
+                .position(|f| f.name == name)
+                .filter(|_| frames > 0)
+                .map_or(0, |j| self.last[j]) as u64
+        };
+        let truth = self.truth;
+        let mass = self.mass.as_ref().map(|m| {
+            let moving_off = truth.and_then(|tr| tr.motor_rpm.iter().position(|w| w.abs() > 10.0));
+            let first = m.first.map(|(k, _)| k);
+            MassSelection {
+                selected_kg: m.first.and_then(|(_, kg)| kg),
+                selected_at_s: first.map(|k| crate::replay::frame_time_s(k, 1e-3)),
+                after_moving_off_s: first
+                    .zip(moving_off)
+                    .map(|(k, m)| (k as f64 - m as f64) * 1e-3),
+                true_mass_kg: truth.and_then(|tr| tr.mass_kg.first().copied()),
+                corrections: last("corrections"),
+                recoveries: last("rls_recoveries"),
+            }
+        });
+        let (events, events_total, cycles) = events_and_cycles(cpu);
+        Summary {
+            recording: recording.to_string(),
+            pipeline: pipeline.to_string(),
+            frames,
+            trace_hash,
+            accuracy: self.accuracy.map(AccuracySums::finish),
+            mass,
+            twin,
+            events_total,
+            events,
+            cycles,
+            states,
+            checkpoint_fields: self.checkpoint_fields,
+            checkpoints: self.checkpoints,
+        }
+    }
+}
+
+impl AccuracySums<'_> {
+    #[inline]
+    fn push(&mut self, k: usize, row: &[i32]) {
+        if k >= self.n {
+            return;
+        }
+        let (tv, tm) = (self.truth.vehicle_rpm[k], self.truth.motor_rpm[k]);
+        if let Some((j, s)) = self.v_v {
+            let v = row[j] as f64 * s;
+            self.iae_vehicle.push(v, tv);
+            self.vehicle_error.push(k, v - tv);
+            if self
+                .truth
+                .gradient_rad
+                .get(k)
+                .is_some_and(|g| g.abs() > 1e-4)
+            {
+                self.on_gradient.push(k, v - tv);
+            }
+            if tv.abs() > 200.0 {
+                self.pct.push(100.0 * (v - tv).abs() / tv.abs());
+            }
+            if k % 5 == 0 {
+                self.v_v_5ms.push(v);
+            }
+        }
+        if let Some((j, s)) = self.omega_m {
+            let w = row[j] as f64 * s;
+            self.iae_motor.push(w, tm);
+            self.motor_error.push(k, w - tm);
+            if k % 5 == 0 {
+                self.omega_m_5ms.push(w);
+            }
+        }
+    }
+
+    fn finish(mut self) -> Accuracy {
+        let (has_v, has_w) = (self.v_v.is_some(), self.omega_m.is_some());
+        let iae_vehicle_pu = self.iae_vehicle.value().filter(|_| has_v);
+        let iae_motor_pu = self.iae_motor.value().filter(|_| has_w);
+        // the estimate at each 5 ms sample against the measurement it filtered
+        let ratio = |e: &[f64], m: &[f64]| {
+            let k = e.len().min(m.len());
+            nvr(&e[..k], &m[..k], 0.005, 5.0)
+        };
+        let nvr_motor = self
+            .measured
+            .filter(|_| has_w)
+            .and_then(|m| ratio(&self.omega_m_5ms, &m.motor_rpm));
+        let nvr_vehicle = self
+            .measured
+            .and_then(|m| m.vehicle_rpm.as_ref())
+            .filter(|_| has_v)
+            .and_then(|m| ratio(&self.v_v_5ms, m));
+        let j = match (iae_motor_pu, iae_vehicle_pu, nvr_motor, nvr_vehicle) {
+            (Some(a), Some(b), Some(c), Some(d)) => Some((a + b + c + d) / 4.0),
+            _ => None,
+        };
+        self.pct.sort_by(f64::total_cmp);
+        Accuracy {
+            iae_motor_pu,
+            iae_vehicle_pu,
+            nvr_motor,
+            nvr_vehicle,
+            j,
+            vehicle_error_rpm: self.vehicle_error.stats(),
+            vehicle_error_median_pct: self.pct.get(self.pct.len() / 2).copied(),
+            vehicle_error_on_gradient_rpm: self.on_gradient.stats(),
+            motor_error_rpm: self.motor_error.stats(),
+        }
+    }
+}
+
+/// The event lines (by block, operation and event, with the first frame),
+/// the event total and the cycle statistics of a run.
+fn events_and_cycles(cpu: &Cpu) -> (Vec<EventLine>, u64, Cycles) {
+    let ledger = cpu.ledger();
+    let fs = ledger.frames();
+    let mut events: Vec<EventLine> = Vec::new();
+    for r in cpu.events().log() {
+        let (block, op, event) = (
+            ledger.block_name(r.block).to_string(),
+            r.op.key().to_string(),
+            r.event.name().to_string(),
+        );
+        match events
+            .iter_mut()
+            .find(|e| e.block == block && e.op == op && e.event == event)
+        {
+            Some(e) => e.count += 1,
+            None => events.push(EventLine {
+                block,
+                op,
+                event,
+                count: 1,
+                first_frame: r.frame,
+            }),
+        }
+    }
+    let cycles = Cycles {
+        mean: fs.total_cycles as f64 / fs.frames.max(1) as f64,
+        max: fs.worst.map_or(0, |w| w.cycles),
+        worst_frame: fs.worst.map_or(0, |w| w.index),
+        over_budget: fs.over_budget,
+        budget: fs.worst.map_or(0, |w| w.budget),
+    };
+    (events, cpu.events().total(), cycles)
+}
+
 impl Summary {
     /// Summarises a fixed-point run, its twin and, when there is one, the
-    /// ground truth.
+    /// ground truth: a [`SummaryBuilder`] over the whole traces.
     pub fn new(
         recording: &str,
         pipeline: &str,
@@ -253,158 +530,13 @@ impl Summary {
         trace_hash: String,
     ) -> Summary {
         let t = &run.trace;
-        let frames = t.frames();
-        let accuracy = truth.map(|truth| accuracy(t, truth, measured));
-        let mass = t.field("mass_selected").map(|_| mass_selection(t, truth));
-        let (twin, states) = per_field(t, twin);
-        let checkpoint_fields: Vec<String> = CHECKPOINT_FIELDS
-            .iter()
-            .filter(|n| t.field(n).is_some())
-            .map(|n| n.to_string())
-            .collect();
-        let idx: Vec<usize> = checkpoint_fields
-            .iter()
-            .filter_map(|n| t.field(n))
-            .collect();
-        let width = t.fields.len();
-        let checkpoints = (0..frames)
-            .step_by(CHECKPOINT_EVERY)
-            // the last frame too, unless it already is a checkpoint
-            .chain(frames.checked_sub(1).filter(|k| k % CHECKPOINT_EVERY != 0))
-            .map(|k| (k, idx.iter().map(|&j| t.values[k * width + j]).collect()))
-            .collect();
-        let ledger = run.cpu.ledger();
-        let fs = ledger.frames();
-        let mut events: Vec<EventLine> = Vec::new();
-        for r in run.cpu.events().log() {
-            let (block, op, event) = (
-                ledger.block_name(r.block).to_string(),
-                r.op.key().to_string(),
-                r.event.name().to_string(),
-            );
-            match events
-                .iter_mut()
-                .find(|e| e.block == block && e.op == op && e.event == event)
-            {
-                Some(e) => e.count += 1,
-                None => events.push(EventLine {
-                    block,
-                    op,
-                    event,
-                    count: 1,
-                    first_frame: r.frame,
-                }),
-            }
+        let mut b = SummaryBuilder::new(&t.fields, truth, measured);
+        let rows = t.values.chunks_exact(t.fields.len().max(1));
+        let twin_rows = twin.values.chunks_exact(twin.fields.len().max(1));
+        for (row, trow) in rows.zip(twin_rows) {
+            b.push(row, trow);
         }
-        Summary {
-            recording: recording.to_string(),
-            pipeline: pipeline.to_string(),
-            frames,
-            trace_hash,
-            accuracy,
-            mass,
-            twin,
-            events_total: run.cpu.events().total(),
-            events,
-            cycles: Cycles {
-                mean: fs.total_cycles as f64 / fs.frames.max(1) as f64,
-                max: fs.worst.map_or(0, |w| w.cycles),
-                worst_frame: fs.worst.map_or(0, |w| w.index),
-                over_budget: fs.over_budget,
-                budget: fs.worst.map_or(0, |w| w.budget),
-            },
-            states,
-            checkpoint_fields,
-            checkpoints,
-        }
-    }
-}
-
-fn accuracy(t: &Trace<i32>, truth: &Truth, measured: Option<&Measured>) -> Accuracy {
-    let n = t
-        .frames()
-        .min(truth.vehicle_rpm.len())
-        .min(truth.motor_rpm.len());
-    let vv = column_f64(t, "v_v").map(|mut v| {
-        v.truncate(n);
-        v
-    });
-    let wm = column_f64(t, "omega_m").map(|mut v| {
-        v.truncate(n);
-        v
-    });
-    let tv = &truth.vehicle_rpm[..n];
-    let tm = &truth.motor_rpm[..n];
-    let iae_vehicle_pu = vv.as_ref().and_then(|v| iae_pu(v, tv));
-    let iae_motor_pu = wm.as_ref().and_then(|v| iae_pu(v, tm));
-    // the estimate at each 5 ms sample against the measurement it filtered
-    let decimate = |v: &Vec<f64>| v.iter().step_by(5).copied().collect::<Vec<f64>>();
-    let nvr_motor = measured.zip(wm.as_ref()).and_then(|(m, w)| {
-        let e = decimate(w);
-        let k = e.len().min(m.motor_rpm.len());
-        nvr(&e[..k], &m.motor_rpm[..k], 0.005, 5.0)
-    });
-    let nvr_vehicle = measured
-        .and_then(|m| m.vehicle_rpm.as_ref())
-        .zip(vv.as_ref())
-        .and_then(|(m, v)| {
-            let e = decimate(v);
-            let k = e.len().min(m.len());
-            nvr(&e[..k], &m[..k], 0.005, 5.0)
-        });
-    let j = match (iae_motor_pu, iae_vehicle_pu, nvr_motor, nvr_vehicle) {
-        (Some(a), Some(b), Some(c), Some(d)) => Some((a + b + c + d) / 4.0),
-        _ => None,
-    };
-    let vehicle_error_rpm = vv.as_ref().and_then(|v| ErrorStats::of(v, tv, |_| true));
-    let motor_error_rpm = wm.as_ref().and_then(|v| ErrorStats::of(v, tm, |_| true));
-    let on_gradient = |k: usize| truth.gradient_rad.get(k).is_some_and(|g| g.abs() > 1e-4);
-    let vehicle_error_on_gradient_rpm = vv
-        .as_ref()
-        .filter(|_| (0..n).any(on_gradient))
-        .and_then(|v| ErrorStats::of(v, tv, on_gradient));
-    let vehicle_error_median_pct = vv.as_ref().and_then(|v| {
-        let mut pct: Vec<f64> = v
-            .iter()
-            .zip(tv)
-            .filter(|(_, t)| t.abs() > 200.0)
-            .map(|(e, t)| 100.0 * (e - t).abs() / t.abs())
-            .collect();
-        pct.sort_by(f64::total_cmp);
-        pct.get(pct.len() / 2).copied()
-    });
-    Accuracy {
-        iae_motor_pu,
-        iae_vehicle_pu,
-        nvr_motor,
-        nvr_vehicle,
-        j,
-        vehicle_error_rpm,
-        vehicle_error_median_pct,
-        vehicle_error_on_gradient_rpm,
-        motor_error_rpm,
-    }
-}
-
-fn mass_selection(t: &Trace<i32>, truth: Option<&Truth>) -> MassSelection {
-    let flag = t.field("mass_selected").expect("caller checked");
-    let first = t.column(flag).position(|v| v != 0);
-    let selected = column_f64(t, "selected_mass");
-    let moving_off = truth.and_then(|tr| tr.motor_rpm.iter().position(|w| w.abs() > 10.0));
-    let last = |name: &str| {
-        t.field(name)
-            .and_then(|j| t.column(j).next_back())
-            .unwrap_or(0) as u64
-    };
-    MassSelection {
-        selected_kg: first.and_then(|k| selected.as_ref().map(|s| s[k])),
-        selected_at_s: first.map(|k| crate::replay::frame_time_s(k, 1e-3)),
-        after_moving_off_s: first
-            .zip(moving_off)
-            .map(|(k, m)| (k as f64 - m as f64) * 1e-3),
-        true_mass_kg: truth.and_then(|tr| tr.mass_kg.first().copied()),
-        corrections: last("corrections"),
-        recoveries: last("rls_recoveries"),
+        b.finish(recording, pipeline, &run.cpu, trace_hash)
     }
 }
 

@@ -184,28 +184,29 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         Some(c) => c,
         None => default_calibration_for(ctx, pipeline, Some(&args.recording))?,
     };
-    let s = session::run(
-        &args.recording,
-        pipeline,
-        &calibration,
-        &CostTable::shipped(),
-        Budget::THESIS,
-    )?;
-    if let Some(out) = &args.output {
-        write_frames(out, &s, &args.recording, &calibration, ctx)?;
-    }
-    if let Some(dir) = &args.html {
-        let page = crate::report::html::replay_page(&s, Budget::THESIS.cycles_per_frame, dir)?;
-        ctx.wrote(&page);
-    }
+    let (costs, budget) = (CostTable::shipped(), Budget::THESIS);
+    let summary = if args.output.is_none() && args.html.is_none() {
+        // nothing needs the frames afterwards: streamed, in constant memory
+        session::summarise(&args.recording, pipeline, &calibration, &costs, budget)?.summary
+    } else {
+        let s = session::run(&args.recording, pipeline, &calibration, &costs, budget)?;
+        if let Some(out) = &args.output {
+            write_frames(out, &s, &args.recording, &calibration, ctx)?;
+        }
+        if let Some(dir) = &args.html {
+            let page = crate::report::html::replay_page(&s, budget.cycles_per_frame, dir)?;
+            ctx.wrote(&page);
+        }
+        s.summary
+    };
     if args.json {
         super::print_json(&ReplayJson {
             schema_version: REPLAY_JSON_SCHEMA,
             tool: format!("drivebench {}", env!("CARGO_PKG_VERSION")),
             calibration: calibration.display().to_string(),
-            summary: &s.summary,
+            summary: &summary,
         })?;
     }
-    ctx.human(args.json).print(&s.summary);
+    ctx.human(args.json).print(&summary);
     Ok(Outcome::Success)
 }
