@@ -300,7 +300,7 @@ impl<'a> SummaryBuilder<'a> {
             self.sq[i] += d * d;
         }
         self.last.copy_from_slice(row);
-        if k % CHECKPOINT_EVERY == 0 {
+        if k.is_multiple_of(CHECKPOINT_EVERY) {
             self.checkpoint(k);
         }
         if let Some(a) = &mut self.accuracy {
@@ -430,7 +430,7 @@ impl AccuracySums<'_> {
             if tv.abs() > 200.0 {
                 self.pct.push(100.0 * (v - tv).abs() / tv.abs());
             }
-            if k % 5 == 0 {
+            if k.is_multiple_of(5) {
                 self.v_v_5ms.push(v);
             }
         }
@@ -438,7 +438,7 @@ impl AccuracySums<'_> {
             let w = row[j] as f64 * s;
             self.iae_motor.push(w, tm);
             self.motor_error.push(k, w - tm);
-            if k % 5 == 0 {
+            if k.is_multiple_of(5) {
                 self.omega_m_5ms.push(w);
             }
         }
