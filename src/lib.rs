@@ -25,6 +25,7 @@ pub mod cost_fit;
 pub mod cpu;
 pub mod design;
 pub mod drive;
+pub mod drive_stream;
 pub mod firmware;
 #[cfg(feature = "parquet")]
 pub mod frames_parquet;

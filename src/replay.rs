@@ -73,7 +73,8 @@ pub struct DriveInputs {
     pub frames: Vec<RawFrameInputs>,
 }
 
-fn quantise(channel: &'static str, t_ns: i64, x: f64) -> Result<i32, InputError> {
+/// An input sample of `channel` at `t_ns` as the firmware gets it: I14Q18.
+pub fn quantise_input(channel: &'static str, t_ns: i64, x: f64) -> Result<i32, InputError> {
     QFormat::new(18)
         .expect("Q18 is a format")
         .quantize(x)
@@ -128,12 +129,12 @@ impl DriveInputs {
         let torque_raw: Vec<i32> = torque_times
             .iter()
             .zip(torque_nm)
-            .map(|(&t, &x)| quantise(TORQUE, t, x * FW_TORQUE_PER_NM))
+            .map(|(&t, &x)| quantise_input(TORQUE, t, x * FW_TORQUE_PER_NM))
             .collect::<Result<_, _>>()?;
         let hall_raw: Vec<i32> = hall_times
             .iter()
             .zip(hall_rpm)
-            .map(|(&t, &x)| quantise(HALL, t, x))
+            .map(|(&t, &x)| quantise_input(HALL, t, x))
             .collect::<Result<_, _>>()?;
         let (mut ti, mut hi) = (0usize, 0usize);
         let mut frames = Vec::with_capacity(n);
@@ -240,7 +241,7 @@ fn run<A: FromCalibration>(
     ar: &mut A,
     cal: &Calibration,
     kind: PipelineKind,
-    inputs: &[RawFrameInputs],
+    inputs: impl IntoIterator<Item = RawFrameInputs>,
     scheduler: &Scheduler,
     to_num: impl Fn(i32) -> A::Num<18>,
     sink: &mut impl FrameSink<A::Value>,
@@ -262,7 +263,7 @@ fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize
     ar: &mut A,
     cal: &Calibration,
     kind: PipelineKind,
-    inputs: &[RawFrameInputs],
+    inputs: impl IntoIterator<Item = RawFrameInputs>,
     scheduler: &Scheduler,
     to_num: impl Fn(i32) -> A::Num<18>,
     sink: &mut impl FrameSink<A::Value>,
@@ -271,7 +272,7 @@ fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize
     let fields = pipeline.fields();
     sink.fields(&fields);
     let mut row = vec![A::Value::default(); fields.len()];
-    for (k, frame) in inputs.iter().enumerate() {
+    for (k, frame) in inputs.into_iter().enumerate() {
         pipeline.inputs = FrameInputs {
             torque: frame.torque.map(&to_num),
             hall_rpm: to_num(frame.hall_rpm),
@@ -299,7 +300,8 @@ fn run_trace<A: FromCalibration>(
         frames: inputs.frames.len(),
         capture,
     };
-    let fields = run(ar, cal, kind, &inputs.frames, scheduler, to_num, &mut sink)?;
+    let frames = inputs.frames.iter().copied();
+    let fields = run(ar, cal, kind, frames, scheduler, to_num, &mut sink)?;
     Ok(Trace {
         fields,
         values: sink.values,
@@ -349,7 +351,7 @@ pub fn stream_fixed(
     cpu: &mut Cpu,
     cal: &Calibration,
     kind: PipelineKind,
-    frames: &[RawFrameInputs],
+    frames: impl IntoIterator<Item = RawFrameInputs>,
     budget: Budget,
     sink: &mut impl FrameSink<i32>,
 ) -> Result<Vec<Field>, LoadError> {
@@ -361,7 +363,7 @@ pub fn stream_fixed(
 pub fn stream_twin(
     cal: &Calibration,
     kind: PipelineKind,
-    frames: &[RawFrameInputs],
+    frames: impl IntoIterator<Item = RawFrameInputs>,
     sink: &mut impl FrameSink<f64>,
 ) -> Result<Vec<Field>, LoadError> {
     let scheduler = Scheduler::new(Budget::THESIS);

@@ -7,14 +7,15 @@ use std::path::{Path, PathBuf};
 use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::{Calibration, CalibrationError};
 use crate::drive::{self, Conversions, Drive, DriveError};
+use crate::drive_stream::{self, Shape};
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::provenance::MadeFrom;
 use crate::golden::trace_file::{fnv1a, trace_hash, FieldHeader, TraceHeader, TRACE_SCHEMA};
 use crate::loader::LoadError;
 use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
-use crate::stream::StreamOf;
-use crate::summary::Summary;
+use crate::stream::{blocks_of, StreamOf};
+use crate::summary::{Measured, Summary};
 
 /// Why a session could not run.
 #[derive(Debug, thiserror::Error)]
@@ -113,27 +114,49 @@ pub fn run(
     })
 }
 
-/// Replays `recording` as [`run`] does, streamed: the summary and the
-/// header, with no trace kept (what `replay` needs without `-o`/`--html`).
+/// Replays `recording` as [`run`] does and gives its summary, streamed
+/// from end to end: the recording decoded chunk by chunk into blocks of
+/// frames ([`drive_stream`]), the frames through the fixed point and the
+/// twin into the summary ([`StreamOf`]), each stage on its own thread. The
+/// errors are [`run`]'s, in the same order. Memory holds the file and a few
+/// blocks, not the drive.
 pub fn summarise(
     recording: &Path,
     pipeline: PipelineKind,
     calibration: &Path,
     costs: &CostTable,
     budget: Budget,
-) -> Result<StreamedReplay, SessionError> {
+) -> Result<Summary, SessionError> {
     let cal = Calibration::load(calibration)?;
-    let drive = load_drive(recording, &cal)?;
-    ReplayOf {
-        drive: &drive,
-        recording,
+    let bytes = std::fs::read(recording).map_err(|source| DriveError::Read {
+        file: recording.display().to_string(),
+        source,
+    })?;
+    let shape = Shape::of(&bytes);
+    let conv = conversions(&cal);
+    let streamed = StreamOf {
         pipeline,
         cal: &cal,
-        calibration,
         costs,
         budget,
+        truth: shape.truth,
+        measured: Some(Measured {
+            motor_rpm: Vec::new(),
+            vehicle_rpm: shape.wheel.then(Vec::new),
+        }),
+        frames_hint: 0,
+        history: false,
     }
-    .streamed(false, |_, _| {})
+    .run(
+        &recording_name(recording),
+        |out| drive_stream::stream_frames(&bytes, recording, conv, out),
+        |_, _| {},
+    )?;
+    let s = streamed.map_err(|source| SessionError::Load {
+        file: calibration.to_path_buf(),
+        source,
+    })?;
+    Ok(s.summary)
 }
 
 /// What [`ReplayOf::full`] gives: a [`Session`] without the drive and the
@@ -222,16 +245,24 @@ impl ReplayOf<'_> {
     ) -> Result<StreamedReplay, SessionError> {
         let drive = self.drive;
         let s = StreamOf {
-            frames: &drive.inputs.frames,
             pipeline: self.pipeline,
             cal: self.cal,
             costs: self.costs,
             budget: self.budget,
-            truth: drive.truth.as_ref(),
-            measured: Some(&drive.measured),
+            truth: drive.truth.is_some(),
+            measured: Some(drive.measured.clone()),
+            frames_hint: drive.inputs.frames.len(),
             history,
         }
-        .run(&recording_name(self.recording), each_block)
+        .run(
+            &recording_name(self.recording),
+            |out| {
+                blocks_of(drive, out);
+                Ok::<(), std::convert::Infallible>(())
+            },
+            each_block,
+        )
+        .unwrap_or_else(|e| match e {})
         .map_err(|e| self.load_error(e))?;
         let header = self.header(
             &s.fields,

@@ -9,15 +9,17 @@
 //! replay that keeps the traces, on any number of cores.
 
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::sync::Arc;
 
 use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::Calibration;
+use crate::drive::Drive;
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::trace_file::Fnv1a;
 use crate::loader::LoadError;
 use crate::replay::{replay_cpu, stream_fixed, stream_twin, FrameSink, RawFrameInputs};
-use crate::summary::{Measured, Summary, SummaryBuilder, Truth};
+use crate::summary::{Measured, Summary, SummaryBuilder, TruthSample};
 
 /// Frames per block passed between the stages.
 pub const BLOCK_FRAMES: usize = 2048;
@@ -71,18 +73,35 @@ impl<V: Copy> FrameSink<V> for BlockSender<V> {
     }
 }
 
-/// One streamed replay to make: the frames, through `pipeline` with `cal`,
-/// priced by `costs` against `budget`; summarised against `truth` and
-/// `measured`.
-#[derive(Debug, Clone, Copy)]
+/// A block of a drive's frames, as a source hands them to the stages:
+/// the inputs, each frame's truth (when the drive has one) and the 5 ms
+/// measurements whose time falls in the block (motor, and vehicle when the
+/// drive has wheel speeds).
+#[derive(Debug, Clone, Default)]
+pub struct FrameBlock {
+    pub inputs: Vec<RawFrameInputs>,
+    pub truth: Option<Vec<TruthSample>>,
+    pub measured: Vec<(f64, Option<f64>)>,
+}
+
+/// Hands a source's blocks on, as they come; it returns whether the
+/// stages still want more (false once they stopped on an error).
+pub type BlockOut<'b> = dyn FnMut(FrameBlock) -> bool + 'b;
+
+/// One streamed replay to make: a drive's frames, through `pipeline` with
+/// `cal`, priced by `costs` against `budget`; summarised against the
+/// truth when `truth`, with the noise ratios when `measured` (the samples
+/// given here, with more in the blocks).
+#[derive(Debug, Clone)]
 pub struct StreamOf<'a> {
-    pub frames: &'a [RawFrameInputs],
     pub pipeline: PipelineKind,
     pub cal: &'a Calibration,
     pub costs: &'a CostTable,
     pub budget: Budget,
-    pub truth: Option<&'a Truth>,
-    pub measured: Option<&'a Measured>,
+    pub truth: bool,
+    pub measured: Option<Measured>,
+    /// Frames the drive is expected to have (room reserved), when known.
+    pub frames_hint: usize,
     /// Keep every frame's cycles in the ledger (for plots and profiles).
     pub history: bool,
 }
@@ -96,25 +115,49 @@ pub struct Streamed {
     pub summary: Summary,
 }
 
+/// Frames of a block, by value, for a stage that owns a share of it.
+fn frames_of(rx: Receiver<Arc<FrameBlock>>) -> impl Iterator<Item = RawFrameInputs> {
+    rx.into_iter()
+        .flat_map(|b| (0..b.inputs.len()).map(move |i| b.inputs[i]))
+}
+
 impl StreamOf<'_> {
-    /// Replays and summarises; `each_block` sees the fixed-point rows,
-    /// row-major, a block at a time in frame order (for writers).
-    pub fn run(
+    /// Replays the frames `source` produces (on its own thread, in blocks
+    /// of [`BLOCK_FRAMES`] frames but the last) and summarises them;
+    /// `each_block` sees the fixed-point rows, row-major, a block at a
+    /// time in frame order (for writers). The source's error, if any,
+    /// comes first (its frames then were cut short); then the pipeline's.
+    pub fn run<E: Send>(
         &self,
         recording: &str,
+        source: impl FnOnce(&mut BlockOut) -> Result<(), E> + Send,
         mut each_block: impl FnMut(&[Field], &[i32]),
-    ) -> Result<Streamed, LoadError> {
+    ) -> Result<Result<Streamed, LoadError>, E> {
         std::thread::scope(|s| {
+            let (btx_fixed, brx_fixed) = sync_channel::<Arc<FrameBlock>>(DEPTH);
+            let (btx_twin, brx_twin) = sync_channel::<Arc<FrameBlock>>(DEPTH);
+            let (btx_sum, brx_sum) = sync_channel::<Arc<FrameBlock>>(DEPTH);
+            let source = s.spawn(move || {
+                let mut out = |block: FrameBlock| {
+                    let b = Arc::new(block);
+                    let a = btx_fixed.send(b.clone()).is_ok();
+                    let t = btx_twin.send(b.clone()).is_ok();
+                    let c = btx_sum.send(b).is_ok();
+                    a && t && c
+                };
+                source(&mut out)
+            });
             let (ftx, frx) = sync_channel(DEPTH);
             let (ttx, trx) = sync_channel(DEPTH);
             let fixed = s.spawn(move || {
-                let mut cpu = replay_cpu(self.costs, self.frames.len(), self.history);
+                let mut cpu = replay_cpu(self.costs, self.frames_hint, self.history);
                 let mut sink = BlockSender::new(ftx);
+                let frames = frames_of(brx_fixed);
                 let r = stream_fixed(
                     &mut cpu,
                     self.cal,
                     self.pipeline,
-                    self.frames,
+                    frames,
                     self.budget,
                     &mut sink,
                 );
@@ -123,36 +166,41 @@ impl StreamOf<'_> {
             });
             let twin = s.spawn(move || {
                 let mut sink = BlockSender::new(ttx);
-                let r = stream_twin(self.cal, self.pipeline, self.frames, &mut sink);
+                let r = stream_twin(self.cal, self.pipeline, frames_of(brx_twin), &mut sink);
                 sink.flush();
                 r
             });
-            let consumed = self.consume(frx, trx, &mut each_block);
-            let cpu = fixed
-                .join()
-                .expect("the fixed-point replay does not panic")?;
-            twin.join().expect("the twin does not panic")?;
-            let (fields, builder, hash) =
-                consumed.expect("a replay that ran sends its fields first");
-            let hash = hash.hex();
-            let summary = builder.finish(recording, self.pipeline.name(), &cpu, hash);
-            Ok(Streamed {
-                cpu,
-                fields,
-                summary,
-            })
+            let consumed = self.consume(frx, trx, brx_sum, &mut each_block);
+            let source = source.join().expect("the source does not panic");
+            let fixed = fixed.join().expect("the fixed-point replay does not panic");
+            let twin = twin.join().expect("the twin does not panic");
+            source?;
+            Ok((|| {
+                let cpu = fixed?;
+                twin?;
+                let (fields, builder, hash) =
+                    consumed.expect("a replay that ran sends its fields first");
+                let summary = builder.finish(recording, self.pipeline.name(), &cpu, hash.hex());
+                Ok(Streamed {
+                    cpu,
+                    fields,
+                    summary,
+                })
+            })())
         })
     }
 
     /// The consuming stage: each fixed-point block with the twin's block
-    /// of the same frames into the summary and the hash. `None` when a
-    /// producer stopped before its fields (its error comes from its join).
+    /// and the source's block of the same frames into the summary and the
+    /// hash. `None` when a producer stopped before its fields (its error
+    /// comes from its join).
     fn consume(
         &self,
         frx: Receiver<Msg<i32>>,
         trx: Receiver<Msg<f64>>,
+        brx: Receiver<Arc<FrameBlock>>,
         each_block: &mut impl FnMut(&[Field], &[i32]),
-    ) -> Option<(Vec<Field>, SummaryBuilder<'_>, Fnv1a)> {
+    ) -> Option<(Vec<Field>, SummaryBuilder, Fnv1a)> {
         let Ok(Msg::Fields(fields)) = frx.recv() else {
             return None;
         };
@@ -161,20 +209,44 @@ impl StreamOf<'_> {
         };
         let width = fields.len().max(1);
         let twin_width = twin_fields.len().max(1);
-        let mut builder = SummaryBuilder::new(&fields, self.truth, self.measured);
+        let mut builder = SummaryBuilder::new(&fields, self.truth, self.measured.clone());
         let mut hash = Fnv1a::new();
         while let Ok(Msg::Rows(block)) = frx.recv() {
-            let Ok(Msg::Rows(twin)) = trx.recv() else {
+            let (Ok(Msg::Rows(twin)), Ok(frames)) = (trx.recv(), brx.recv()) else {
                 return None;
             };
-            let rows = block.chunks_exact(width);
-            for (row, trow) in rows.zip(twin.chunks_exact(twin_width)) {
-                builder.push(row, trow);
+            let rows = block.chunks_exact(width).zip(twin.chunks_exact(twin_width));
+            for (k, (row, trow)) in rows.enumerate() {
+                let truth = frames.truth.as_ref().and_then(|t| t.get(k));
+                builder.push(row, trow, truth);
+            }
+            for &(motor, vehicle) in &frames.measured {
+                builder.push_measured(motor, vehicle);
             }
             hash.write_i32s(&block);
             each_block(&fields, &block);
         }
         Some((fields, builder, hash))
+    }
+}
+
+/// The blocks of a drive already in memory.
+pub fn blocks_of(drive: &Drive, out: &mut BlockOut) {
+    let frames = &drive.inputs.frames;
+    for start in (0..frames.len()).step_by(BLOCK_FRAMES) {
+        let end = (start + BLOCK_FRAMES).min(frames.len());
+        let truth = drive
+            .truth
+            .as_ref()
+            .map(|t| (start..end).filter_map(|k| t.sample(k)).collect());
+        let block = FrameBlock {
+            inputs: frames[start..end].to_vec(),
+            truth,
+            measured: Vec::new(),
+        };
+        if !out(block) {
+            return;
+        }
     }
 }
 

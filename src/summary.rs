@@ -24,6 +24,27 @@ pub struct Truth {
     pub gradient_rad: Vec<f64>,
 }
 
+/// The truth of one frame (a [`Truth`] row).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TruthSample {
+    pub motor_rpm: f64,
+    pub vehicle_rpm: f64,
+    pub mass_kg: f64,
+    pub gradient_rad: f64,
+}
+
+impl Truth {
+    /// Frame `k`'s truth.
+    pub fn sample(&self, k: usize) -> Option<TruthSample> {
+        Some(TruthSample {
+            motor_rpm: *self.motor_rpm.get(k)?,
+            vehicle_rpm: *self.vehicle_rpm.get(k)?,
+            mass_kg: self.mass_kg.get(k).copied().unwrap_or(0.0),
+            gradient_rad: self.gradient_rad.get(k).copied().unwrap_or(0.0),
+        })
+    }
+}
+
 /// The measurements, per 5 ms sample, for the noise-variance ratios.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Measured {
@@ -172,7 +193,7 @@ fn wrapped(d: f64, f: &Field) -> f64 {
 /// median is taken). Every sum runs in frame order, as a pass over whole
 /// columns would: the same bits as over whole traces ([`Summary::new`]).
 #[derive(Debug)]
-pub struct SummaryBuilder<'a> {
+pub struct SummaryBuilder {
     fields: Vec<Field>,
     frames: usize,
     /// The Q fields (twin differences) and their scales.
@@ -185,18 +206,19 @@ pub struct SummaryBuilder<'a> {
     checkpoint_fields: Vec<String>,
     checkpoint_idx: Vec<usize>,
     checkpoints: Vec<(usize, Vec<i32>)>,
-    accuracy: Option<AccuracySums<'a>>,
+    accuracy: Option<AccuracySums>,
     mass: Option<MassSums>,
-    truth: Option<&'a Truth>,
+    /// The first frame whose true motor speed is above 10 rpm, and the
+    /// first frame's true mass.
+    moving_off: Option<usize>,
+    true_mass_kg: Option<f64>,
 }
 
 /// The running sums of [`Accuracy`].
 #[derive(Debug)]
-struct AccuracySums<'a> {
-    truth: &'a Truth,
-    measured: Option<&'a Measured>,
-    /// Frames with truth (the metrics run over these).
-    n: usize,
+struct AccuracySums {
+    /// The measurements pushed so far.
+    measured: Option<Measured>,
     v_v: Option<(usize, f64)>,
     omega_m: Option<(usize, f64)>,
     iae_vehicle: IaeSum,
@@ -227,14 +249,11 @@ fn scaled(fields: &[Field], name: &str) -> Option<(usize, f64)> {
     Some((j, scale(&fields[j])))
 }
 
-impl<'a> SummaryBuilder<'a> {
-    /// A summary of a replay with these fields, against `truth` and
-    /// `measured` when there are some.
-    pub fn new(
-        fields: &[Field],
-        truth: Option<&'a Truth>,
-        measured: Option<&'a Measured>,
-    ) -> SummaryBuilder<'a> {
+impl SummaryBuilder {
+    /// A summary of a replay with these fields; against ground truth when
+    /// `truth` (each frame's then comes with its row), with the noise ratios
+    /// when `measured` (its samples pushed as they come, or all given here).
+    pub fn new(fields: &[Field], truth: bool, measured: Option<Measured>) -> SummaryBuilder {
         let width = fields.len();
         let field = |n: &str| fields.iter().position(|f| f.name == n);
         let q: Vec<(usize, f64)> = (0..width)
@@ -247,10 +266,8 @@ impl<'a> SummaryBuilder<'a> {
             .map(|n| n.to_string())
             .collect();
         let checkpoint_idx = checkpoint_fields.iter().filter_map(|n| field(n)).collect();
-        let accuracy = truth.map(|truth| AccuracySums {
-            truth,
+        let accuracy = truth.then(|| AccuracySums {
             measured,
-            n: truth.vehicle_rpm.len().min(truth.motor_rpm.len()),
             v_v: scaled(fields, "v_v"),
             omega_m: scaled(fields, "omega_m"),
             iae_vehicle: IaeSum::default(),
@@ -281,13 +298,25 @@ impl<'a> SummaryBuilder<'a> {
             checkpoints: Vec::new(),
             accuracy,
             mass,
-            truth,
+            moving_off: None,
+            true_mass_kg: None,
         }
     }
 
-    /// The next frame: its fixed-point row and the twin's.
+    /// One 5 ms measurement, in order.
+    pub fn push_measured(&mut self, motor_rpm: f64, vehicle_rpm: Option<f64>) {
+        if let Some(m) = self.accuracy.as_mut().and_then(|a| a.measured.as_mut()) {
+            m.motor_rpm.push(motor_rpm);
+            if let (Some(v), Some(x)) = (m.vehicle_rpm.as_mut(), vehicle_rpm) {
+                v.push(x);
+            }
+        }
+    }
+
+    /// The next frame: its fixed-point row, the twin's and its truth (none
+    /// beyond the truth's end).
     #[inline]
-    pub fn push(&mut self, row: &[i32], twin: &[f64]) {
+    pub fn push(&mut self, row: &[i32], twin: &[f64], truth: Option<&TruthSample>) {
         let k = self.frames;
         self.frames += 1;
         for ((m, x), &v) in self.min.iter_mut().zip(self.max.iter_mut()).zip(row) {
@@ -303,8 +332,16 @@ impl<'a> SummaryBuilder<'a> {
         if k.is_multiple_of(CHECKPOINT_EVERY) {
             self.checkpoint(k);
         }
-        if let Some(a) = &mut self.accuracy {
-            a.push(k, row);
+        if let Some(t) = truth {
+            if k == 0 {
+                self.true_mass_kg = Some(t.mass_kg);
+            }
+            if self.moving_off.is_none() && t.motor_rpm.abs() > 10.0 {
+                self.moving_off = Some(k);
+            }
+            if let Some(a) = &mut self.accuracy {
+                a.push(k, row, t);
+            }
         }
         if let Some(m) = &mut self.mass {
             if m.first.is_none() && row[m.flag] != 0 {
@@ -374,9 +411,8 @@ impl<'a> SummaryBuilder<'a> {
                 .filter(|_| frames > 0)
                 .map_or(0, |j| self.last[j]) as u64
         };
-        let truth = self.truth;
+        let (moving_off, true_mass_kg) = (self.moving_off, self.true_mass_kg);
         let mass = self.mass.as_ref().map(|m| {
-            let moving_off = truth.and_then(|tr| tr.motor_rpm.iter().position(|w| w.abs() > 10.0));
             let first = m.first.map(|(k, _)| k);
             MassSelection {
                 selected_kg: m.first.and_then(|(_, kg)| kg),
@@ -384,7 +420,7 @@ impl<'a> SummaryBuilder<'a> {
                 after_moving_off_s: first
                     .zip(moving_off)
                     .map(|(k, m)| (k as f64 - m as f64) * 1e-3),
-                true_mass_kg: truth.and_then(|tr| tr.mass_kg.first().copied()),
+                true_mass_kg,
                 corrections: last("corrections"),
                 recoveries: last("rls_recoveries"),
             }
@@ -408,23 +444,15 @@ impl<'a> SummaryBuilder<'a> {
     }
 }
 
-impl AccuracySums<'_> {
+impl AccuracySums {
     #[inline]
-    fn push(&mut self, k: usize, row: &[i32]) {
-        if k >= self.n {
-            return;
-        }
-        let (tv, tm) = (self.truth.vehicle_rpm[k], self.truth.motor_rpm[k]);
+    fn push(&mut self, k: usize, row: &[i32], truth: &TruthSample) {
+        let (tv, tm) = (truth.vehicle_rpm, truth.motor_rpm);
         if let Some((j, s)) = self.v_v {
             let v = row[j] as f64 * s;
             self.iae_vehicle.push(v, tv);
             self.vehicle_error.push(k, v - tv);
-            if self
-                .truth
-                .gradient_rad
-                .get(k)
-                .is_some_and(|g| g.abs() > 1e-4)
-            {
+            if truth.gradient_rad.abs() > 1e-4 {
                 self.on_gradient.push(k, v - tv);
             }
             if tv.abs() > 200.0 {
@@ -455,10 +483,12 @@ impl AccuracySums<'_> {
         };
         let nvr_motor = self
             .measured
+            .as_ref()
             .filter(|_| has_w)
             .and_then(|m| ratio(&self.omega_m_5ms, &m.motor_rpm));
         let nvr_vehicle = self
             .measured
+            .as_ref()
             .and_then(|m| m.vehicle_rpm.as_ref())
             .filter(|_| has_v)
             .and_then(|m| ratio(&self.v_v_5ms, m));
@@ -530,11 +560,11 @@ impl Summary {
         trace_hash: String,
     ) -> Summary {
         let t = &run.trace;
-        let mut b = SummaryBuilder::new(&t.fields, truth, measured);
+        let mut b = SummaryBuilder::new(&t.fields, truth.is_some(), measured.cloned());
         let rows = t.values.chunks_exact(t.fields.len().max(1));
         let twin_rows = twin.values.chunks_exact(twin.fields.len().max(1));
-        for (row, trow) in rows.zip(twin_rows) {
-            b.push(row, trow);
+        for (k, (row, trow)) in rows.zip(twin_rows).enumerate() {
+            b.push(row, trow, truth.and_then(|t| t.sample(k)).as_ref());
         }
         b.finish(recording, pipeline, &run.cpu, trace_hash)
     }

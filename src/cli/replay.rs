@@ -187,7 +187,7 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let (costs, budget) = (CostTable::shipped(), Budget::THESIS);
     let summary = if args.output.is_none() && args.html.is_none() {
         // nothing needs the frames afterwards: streamed, in constant memory
-        session::summarise(&args.recording, pipeline, &calibration, &costs, budget)?.summary
+        session::summarise(&args.recording, pipeline, &calibration, &costs, budget)?
     } else {
         let s = session::run(&args.recording, pipeline, &calibration, &costs, budget)?;
         if let Some(out) = &args.output {

@@ -522,12 +522,57 @@ pub const MAX_TIME_NS: i64 = 1 << 62;
 /// spacing matches the declared rate with no gaps; and every channel spans
 /// the same time as the others.
 pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, RecordingError> {
+    let mut channels: Vec<Channel> = Vec::new();
+    let metadata = read_rows(bytes, path, |declared| {
+        channels = declared.to_vec();
+        |k: usize, t: i64, row: &[f64]| {
+            let c = &mut channels[k];
+            c.times_ns.push(t);
+            c.values.extend_from_slice(row);
+        }
+    })?;
+    Ok(Recording { channels, metadata })
+}
+
+/// The topics a recording's summary declares (nothing else is read).
+pub fn declared_topics(bytes: &[u8]) -> Result<Vec<String>, String> {
+    let file = mcap_reader::McapFile::open(bytes)?;
+    Ok(file
+        .declarations()
+        .channels
+        .values()
+        .map(|c| c.topic.clone())
+        .collect())
+}
+
+/// What one channel's messages spanned: for the spacing and span checks.
+#[derive(Debug, Clone, Copy, Default)]
+struct Span {
+    first: Option<i64>,
+    last: i64,
+}
+
+/// Parses and validates MCAP bytes as [`from_mcap_bytes`] does, handing
+/// each message's row to a consumer as it is decoded instead of keeping
+/// it: `start` sees the declared channels (empty, in channel-id order) and
+/// gives the consumer, which is called with the channel's index, the time
+/// and the row, in file order. Returns the metadata records. The errors are
+/// those of [`from_mcap_bytes`], found in the same order; an error may come
+/// after rows were consumed.
+pub fn read_rows<F: FnMut(usize, i64, &[f64])>(
+    bytes: &[u8],
+    path: &Path,
+    start: impl FnOnce(&[Channel]) -> F,
+) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordingError> {
     let container = |e: String| RecordingError::new(path, e);
     let file = mcap_reader::McapFile::open(bytes).map_err(container)?;
-    let (mut channels, by_id) = known_channels(file.declarations(), path)?;
-    let fields: Vec<Vec<Field>> = channels.iter().map(|c| c.fields.clone()).collect();
-    let decoders: Vec<message::RowDecoder> =
-        fields.iter().map(|f| message::RowDecoder::new(f)).collect();
+    let (channels, by_id) = known_channels(file.declarations(), path)?;
+    let decoders: Vec<message::RowDecoder> = channels
+        .iter()
+        .map(|c| message::RowDecoder::new(&c.fields))
+        .collect();
+    let mut spans = vec![Span::default(); channels.len()];
+    let mut consume = start(&channels);
     let mut row = Vec::new();
     let metadata_records = file
         .read_messages(|msg| {
@@ -540,7 +585,7 @@ pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, Recording
                     ),
                 )
             })?;
-            let c = &mut channels[k];
+            let c = &channels[k];
             let t = i64::try_from(msg.log_time)
                 .ok()
                 .filter(|&t| t <= MAX_TIME_NS)
@@ -557,18 +602,21 @@ pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, Recording
                 })?;
             let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
             decoders[k].decode(msg.data, &mut row).map_err(err)?;
-            if let Some(&last) = c.times_ns.last() {
-                spacing(last, t, c.period_ns).map_err(err)?;
+            let span = &mut spans[k];
+            if span.first.is_some() {
+                spacing(span.last, t, c.period_ns).map_err(err)?;
+            } else {
+                span.first = Some(t);
             }
-            c.times_ns.push(t);
-            c.values.extend_from_slice(&row);
+            span.last = t;
+            consume(k, t, &row);
             Ok(())
         })
         .map_err(|e| match e {
             mcap_reader::ReadError::Container(m) => container(m),
             mcap_reader::ReadError::Caller(e) => e,
         })?;
-    same_span(&channels, path)?;
+    same_span(&channels, &spans, path)?;
     let mut metadata = BTreeMap::new();
     for (name, map) in metadata_records {
         if metadata.insert(name.clone(), map).is_some() {
@@ -578,7 +626,7 @@ pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, Recording
             ));
         }
     }
-    Ok(Recording { channels, metadata })
+    Ok(metadata)
 }
 
 /// The declared channels, each checked against the drivebench topic it
@@ -704,52 +752,53 @@ fn spacing(last: i64, t: i64, period_ns: i64) -> Result<(), String> {
 /// end, the period being the slower of the two channels' (or the error says
 /// which starts late or ends early). A declared channel without messages is
 /// an error too.
-fn same_span(channels: &[Channel], path: &Path) -> Result<(), RecordingError> {
-    if let Some(c) = channels.iter().find(|c| c.is_empty()) {
+fn same_span(channels: &[Channel], spans: &[Span], path: &Path) -> Result<(), RecordingError> {
+    if let Some(k) = spans.iter().position(|s| s.first.is_none()) {
         return Err(RecordingError::at(
             path,
-            &c.topic,
+            &channels[k].topic,
             None,
             "channel is declared but has no messages",
         ));
     }
-    let first = |c: &Channel| c.times_ns[0];
-    let last = |c: &Channel| *c.times_ns.last().expect("not empty");
+    let first = |k: usize| spans[k].first.expect("not empty");
+    let last = |k: usize| spans[k].last;
+    let all = 0..channels.len();
     let (Some(early), Some(late)) = (
-        channels.iter().min_by_key(|c| first(c)),
-        channels.iter().max_by_key(|c| last(c)),
+        all.clone().min_by_key(|&k| first(k)),
+        all.clone().max_by_key(|&k| last(k)),
     ) else {
         return Ok(());
     };
     let secs = |ns: i128| ns as f64 * 1e-9;
-    let slack = |a: &Channel, b: &Channel| a.period_ns.max(b.period_ns);
-    for c in channels {
+    let slack = |a: usize, b: usize| channels[a].period_ns.max(channels[b].period_ns);
+    for (c, ch) in channels.iter().enumerate() {
         let starts = i128::from(first(c)) - i128::from(first(early));
         if starts > i128::from(slack(c, early)) {
             return Err(RecordingError::at(
                 path,
-                &c.topic,
+                &ch.topic,
                 Some(first(c)),
                 format!(
                     "starts late: {:.3} s after {} (allowed: one period, {:.3} ms)",
                     secs(starts),
-                    early.topic,
+                    channels[early].topic,
                     slack(c, early) as f64 * 1e-6
                 ),
             ));
         }
     }
-    for c in channels {
+    for (c, ch) in channels.iter().enumerate() {
         let ends = i128::from(last(late)) - i128::from(last(c));
         if ends > i128::from(slack(c, late)) {
             return Err(RecordingError::at(
                 path,
-                &c.topic,
+                &ch.topic,
                 Some(last(c)),
                 format!(
                     "ends early: {:.3} s before {} (allowed: one period, {:.3} ms)",
                     secs(ends),
-                    late.topic,
+                    channels[late].topic,
                     slack(c, late) as f64 * 1e-6
                 ),
             ));

@@ -1,0 +1,398 @@
+//! A recording's frames assembled while its messages are decoded: what
+//! [`crate::drive::from_recording`] makes of a whole recording (the inputs
+//! per frame, the truth at each frame's time, the 5 ms measurements), made
+//! from the rows as the strict reader hands them over
+//! ([`crate::recording::read_rows`]), in blocks, with only the samples not
+//! yet passed by the frames held. Memory does not grow with the drive.
+//!
+//! Frame `k` (start `t = t0 + k ms`) is complete once every channel it
+//! samples has a sample after the latest time it needs (`t + 7/8 ms` for
+//! the torque slots, the frame time `t + 1 ms` for the truth and the
+//! measurements) or has ended; the samples are the same ones the whole
+//! recording gives ("newest at or before"), so the blocks are the same
+//! frames. An input that does not fit I14Q18 is kept as the error a whole
+//! recording gives (the torque's first, else the Hall speed's) and the
+//! frames stop; the reader's errors, found later in the file, come first.
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+use crate::drive::{Conversions, DriveError};
+use crate::recording::{self, schema, Channel};
+use crate::replay::{quantise_input, InputError, RawFrameInputs, FRAME_PERIOD_NS};
+use crate::stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
+use crate::summary::TruthSample;
+
+const NS_PER_SLOT: i64 = 125_000;
+/// 0.01 Nm per Nm: the firmware's torque unit (6.35).
+const FW_TORQUE_PER_NM: f64 = 100.0;
+
+/// One channel's samples, asked for "the newest at or before `t`" at
+/// non-decreasing times: the newest passed sample and those still ahead.
+#[derive(Debug)]
+struct Held<T> {
+    current: Option<T>,
+    ahead: VecDeque<(i64, T)>,
+    ended: bool,
+}
+
+impl<T: Copy> Held<T> {
+    fn new() -> Self {
+        Held {
+            current: None,
+            ahead: VecDeque::new(),
+            ended: false,
+        }
+    }
+
+    /// No later sample can change the answer at `t`.
+    fn ready(&self, t: i64) -> bool {
+        self.ended || self.ahead.back().is_some_and(|&(s, _)| s > t)
+    }
+
+    fn at(&mut self, t: i64) -> Option<T> {
+        while let Some(&(s, v)) = self.ahead.front() {
+            if s > t {
+                break;
+            }
+            self.current = Some(v);
+            self.ahead.pop_front();
+        }
+        self.current
+    }
+}
+
+/// Where the assembler finds a field: the channel's index among the
+/// declared ones and the field's index in its row.
+type At = Option<(usize, usize)>;
+
+/// The frames of a recording, assembled row by row.
+struct Assembler<'o, 'b> {
+    conv: Conversions,
+    torque_at: At,
+    hall_at: At,
+    edges_at: At,
+    motor_at: At,
+    vehicle_at: At,
+    mass_at: At,
+    gradient_at: At,
+    wheel_at: At,
+    torque: Held<i32>,
+    /// raw speed, fresh, speed in rpm
+    hall: Held<(i32, bool, f64)>,
+    motor: Held<f64>,
+    vehicle: Held<f64>,
+    mass: Held<f64>,
+    gradient: Held<f64>,
+    wheel: Held<f64>,
+    has_truth: bool,
+    has_wheel: bool,
+    t0: Option<i64>,
+    last_torque: i64,
+    /// The next frame.
+    k: usize,
+    torque_error: Option<InputError>,
+    hall_error: Option<InputError>,
+    /// The stages stopped: decode on for the reader's errors only.
+    done: bool,
+    block: FrameBlock,
+    out: &'o mut BlockOut<'b>,
+}
+
+fn find(channels: &[Channel], topic: &str, field: &str) -> At {
+    let c = channels.iter().position(|c| c.topic == topic)?;
+    Some((c, channels[c].field_index(field)?))
+}
+
+impl Assembler<'_, '_> {
+    fn row(&mut self, c: usize, t: i64, row: &[f64]) {
+        let is = |at: At| at.filter(|&(ch, _)| ch == c).map(|(_, j)| j);
+        if let Some(j) = is(self.torque_at) {
+            let raw = quantise_input(schema::TORQUE_DEMAND, t, row[j] * FW_TORQUE_PER_NM);
+            let raw = self.keep(raw, true);
+            self.t0.get_or_insert(t);
+            self.last_torque = t;
+            self.torque.ahead.push_back((t, raw));
+        }
+        if let Some(j) = is(self.hall_at) {
+            let raw = quantise_input(schema::HALL, t, row[j]);
+            let raw = self.keep(raw, false);
+            let fresh = is(self.edges_at).is_some_and(|e| row[e] > 0.0);
+            self.hall.ahead.push_back((t, (raw, fresh, row[j])));
+        }
+        if let Some(j) = is(self.motor_at) {
+            self.motor.ahead.push_back((t, row[j]));
+        }
+        if let Some(j) = is(self.vehicle_at) {
+            self.vehicle.ahead.push_back((t, row[j]));
+        }
+        if let Some(j) = is(self.mass_at) {
+            self.mass.ahead.push_back((t, row[j]));
+        }
+        if let Some(j) = is(self.gradient_at) {
+            self.gradient.ahead.push_back((t, row[j]));
+        }
+        if let Some(j) = is(self.wheel_at) {
+            self.wheel.ahead.push_back((t, row[j]));
+        }
+        self.frames();
+    }
+
+    /// A quantised input, or 0 with its error kept (the first per channel).
+    fn keep(&mut self, raw: Result<i32, InputError>, torque: bool) -> i32 {
+        raw.unwrap_or_else(|e| {
+            let slot = if torque {
+                &mut self.torque_error
+            } else {
+                &mut self.hall_error
+            };
+            slot.get_or_insert(e);
+            0
+        })
+    }
+
+    /// Emits every frame that is complete.
+    fn frames(&mut self) {
+        let Some(t0) = self.t0 else { return };
+        while !self.done && self.torque_error.is_none() && self.hall_error.is_none() {
+            let t = t0 + self.k as i64 * FRAME_PERIOD_NS;
+            let frame_time = t + FRAME_PERIOD_NS;
+            let ready = (self.torque.ready(t + 7 * NS_PER_SLOT) || self.torque.ended)
+                && self.hall.ready(frame_time)
+                && self.motor.ready(frame_time)
+                && self.vehicle.ready(frame_time)
+                && self.mass.ready(frame_time)
+                && self.gradient.ready(frame_time)
+                && self.wheel.ready(frame_time);
+            if !ready || t > self.last_torque {
+                return;
+            }
+            self.frame(t, frame_time);
+        }
+    }
+
+    fn frame(&mut self, t: i64, frame_time: i64) {
+        let mut torque = [0i32; 8];
+        for (s, slot) in torque.iter_mut().enumerate() {
+            *slot = self.torque.at(t + s as i64 * NS_PER_SLOT).unwrap_or(0);
+        }
+        let (hall_rpm, hall_fresh) = self.hall.at(t).map_or((0, false), |(r, f, _)| (r, f));
+        self.block.inputs.push(RawFrameInputs {
+            torque,
+            hall_rpm,
+            hall_fresh,
+        });
+        let conv = self.conv.motor_rpm_per_vehicle_mps;
+        if self.has_truth {
+            let sample = TruthSample {
+                motor_rpm: self.motor.at(frame_time).unwrap_or(0.0),
+                vehicle_rpm: self.vehicle.at(frame_time).unwrap_or(0.0) * conv,
+                mass_kg: self.mass.at(frame_time).unwrap_or(0.0),
+                gradient_rad: self.gradient.at(frame_time).unwrap_or(0.0),
+            };
+            self.block.truth.get_or_insert_with(Vec::new).push(sample);
+        }
+        if self.k.is_multiple_of(5) {
+            let motor = self.hall.at(frame_time).map_or(0.0, |(_, _, rpm)| rpm);
+            let vehicle = self
+                .has_wheel
+                .then(|| self.wheel.at(frame_time).unwrap_or(0.0) * conv);
+            self.block.measured.push((motor, vehicle));
+        }
+        self.k += 1;
+        if self.block.inputs.len() == BLOCK_FRAMES {
+            self.flush();
+        }
+    }
+
+    fn flush(&mut self) {
+        if !self.block.inputs.is_empty() && !self.done {
+            let block = std::mem::take(&mut self.block);
+            self.done = !(self.out)(block);
+        }
+    }
+
+    fn finish(&mut self) {
+        for h in [
+            &mut self.motor,
+            &mut self.vehicle,
+            &mut self.mass,
+            &mut self.gradient,
+            &mut self.wheel,
+        ] {
+            h.ended = true;
+        }
+        self.torque.ended = true;
+        self.hall.ended = true;
+        self.frames();
+        self.flush();
+    }
+}
+
+/// What the stages need to know of a recording before its frames: whether
+/// it has truth and wheel speeds.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Shape {
+    pub truth: bool,
+    pub wheel: bool,
+}
+
+impl Shape {
+    /// The shape of the recording `bytes` declares (its summary only); the
+    /// default when it cannot be read (reading it then gives the error).
+    pub fn of(bytes: &[u8]) -> Shape {
+        let topics = recording::declared_topics(bytes).unwrap_or_default();
+        let has = |topic: &str| topics.iter().any(|t| t == topic);
+        Shape {
+            truth: has(schema::TRUTH),
+            wheel: has(schema::WHEEL_SPEED),
+        }
+    }
+}
+
+/// Reads `bytes` (the recording `file`) with the strict reader and hands
+/// its frames to `out` in blocks as they are assembled. The errors are those of
+/// reading the whole recording and then preparing its replay
+/// ([`crate::drive::load`]).
+pub fn stream_frames(
+    bytes: &[u8],
+    file: &Path,
+    conv: Conversions,
+    out: &mut BlockOut,
+) -> Result<(), DriveError> {
+    let name = file.display().to_string();
+    let mut assembler: Option<Assembler> = None;
+    let out_ref = &mut *out;
+    recording::read_rows(bytes, file, |channels| {
+        let has = |topic: &str| channels.iter().any(|c| c.topic == topic);
+        let (has_truth, has_wheel) = (has(schema::TRUTH), has(schema::WHEEL_SPEED));
+        let mut a = Assembler {
+            conv,
+            torque_at: find(channels, schema::TORQUE_DEMAND, "torque_nm"),
+            hall_at: find(channels, schema::HALL, "speed_rpm"),
+            edges_at: find(channels, schema::HALL, "edges"),
+            motor_at: find(channels, schema::TRUTH, "motor_speed_rpm"),
+            vehicle_at: find(channels, schema::TRUTH, "vehicle_speed_mps"),
+            mass_at: find(channels, schema::TRUTH_VEHICLE, "mass_kg"),
+            gradient_at: find(channels, schema::TRUTH_VEHICLE, "gradient_rad"),
+            wheel_at: find(channels, schema::WHEEL_SPEED, "front_left_mps"),
+            torque: Held::new(),
+            hall: Held::new(),
+            motor: Held::new(),
+            vehicle: Held::new(),
+            mass: Held::new(),
+            gradient: Held::new(),
+            wheel: Held::new(),
+            has_truth,
+            has_wheel,
+            t0: None,
+            last_torque: i64::MIN,
+            k: 0,
+            torque_error: None,
+            hall_error: None,
+            done: false,
+            block: FrameBlock::default(),
+            out: out_ref,
+        };
+        // an absent channel has ended before it began
+        for (at, h) in [
+            (a.motor_at, &mut a.motor),
+            (a.vehicle_at, &mut a.vehicle),
+            (a.mass_at, &mut a.mass),
+            (a.gradient_at, &mut a.gradient),
+            (a.wheel_at, &mut a.wheel),
+        ] {
+            h.ended = at.is_none();
+        }
+        let a = assembler.insert(a);
+        move |c: usize, t: i64, row: &[f64]| a.row(c, t, row)
+    })?;
+    let Some(mut a) = assembler else {
+        return Ok(());
+    };
+    let input = |source: InputError| DriveError::Input {
+        file: name.clone(),
+        source,
+    };
+    if let Some(e) = a.torque_error.take().or(a.hall_error.take()) {
+        return Err(input(e));
+    }
+    if a.t0.is_none() {
+        return Err(input(InputError::Empty {
+            channel: schema::TORQUE_DEMAND,
+        }));
+    }
+    a.finish();
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::drive;
+    use crate::recording::{read_mcap, to_mcap_bytes};
+
+    const CONV: Conversions = Conversions {
+        motor_rpm_per_vehicle_mps: 57.3,
+    };
+
+    /// Everything `stream_frames` hands out, joined.
+    fn streamed(bytes: &[u8], file: &Path) -> Result<FrameBlock, DriveError> {
+        let mut all = FrameBlock::default();
+        stream_frames(bytes, file, CONV, &mut |b: FrameBlock| {
+            all.inputs.extend(b.inputs);
+            if let Some(t) = b.truth {
+                all.truth.get_or_insert_with(Vec::new).extend(t);
+            }
+            all.measured.extend(b.measured);
+            true
+        })?;
+        Ok(all)
+    }
+
+    /// The frames, truth and measurements of a whole recording's drive,
+    /// from corpus recordings with and without truth.
+    #[test]
+    fn streamed_frames_are_the_drives() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        for name in ["gradient_5deg_10m", "coastdown", "csv_speed_wave"] {
+            let file = root.join(format!("recordings/{name}.mcap"));
+            let bytes = std::fs::read(&file).unwrap();
+            let d = drive::load(&file, CONV).unwrap();
+            let s = streamed(&bytes, &file).unwrap();
+            assert!(s.inputs == d.inputs.frames, "{name}");
+            let truth = d.truth.map(|t| {
+                (0..d.inputs.frames.len())
+                    .map(|k| t.sample(k).unwrap())
+                    .collect()
+            });
+            assert_eq!(s.truth, truth, "{name}");
+            let m = &d.measured;
+            let measured: Vec<(f64, Option<f64>)> = (0..m.motor_rpm.len())
+                .map(|i| (m.motor_rpm[i], m.vehicle_rpm.as_ref().map(|v| v[i])))
+                .collect();
+            assert_eq!(s.measured, measured, "{name}");
+        }
+    }
+
+    /// An input out of I14Q18 gives the error the whole recording gives:
+    /// the torque's first even when the Hall speed's comes earlier.
+    #[test]
+    fn an_input_out_of_range_is_the_same_error() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let file = root.join("recordings/coastdown.mcap");
+        let mut rec = read_mcap(&file).unwrap();
+        for (topic, at) in [(schema::HALL, 3), (schema::TORQUE_DEMAND, 700)] {
+            let c = rec.channels.iter_mut().find(|c| c.topic == topic).unwrap();
+            let n = c.fields.len();
+            c.values[at * n] = 1.0e9;
+        }
+        let bad = Path::new("bad.mcap");
+        let bytes = to_mcap_bytes(&rec, bad).unwrap();
+        let whole = crate::recording::from_mcap_bytes(&bytes, bad).unwrap();
+        let expected = drive::from_recording(whole, bad, String::new(), CONV).unwrap_err();
+        let got = streamed(&bytes, bad).unwrap_err();
+        assert_eq!(got.to_string(), expected.to_string());
+        assert!(got.to_string().contains("torque"), "{got}");
+    }
+}
