@@ -18,6 +18,7 @@ use std::collections::VecDeque;
 use std::path::Path;
 
 use crate::drive::{Conversions, DriveError};
+use crate::recording::mcap_reader::Release;
 use crate::recording::{self, schema, Channel};
 use crate::replay::{quantise_input, InputError, RawFrameInputs, FRAME_PERIOD_NS};
 use crate::stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
@@ -250,12 +251,14 @@ impl Shape {
     }
 }
 
-/// Reads `bytes` (the recording `file`) with the strict reader and hands
+/// Reads `bytes` (the recording `file`; `release` is told of the bytes
+/// passed) with the strict reader and hands
 /// its frames to `out` in blocks as they are assembled. The errors are those of
 /// reading the whole recording and then preparing its replay
 /// ([`crate::drive::load`]).
 pub fn stream_frames(
     bytes: &[u8],
+    release: &Release<'_>,
     file: &Path,
     conv: Conversions,
     out: &mut BlockOut,
@@ -263,7 +266,7 @@ pub fn stream_frames(
     let name = file.display().to_string();
     let mut assembler: Option<Assembler> = None;
     let out_ref = &mut *out;
-    recording::read_rows(bytes, file, |channels| {
+    recording::read_rows(bytes, release, file, |channels| {
         let has = |topic: &str| channels.iter().any(|c| c.topic == topic);
         let (has_truth, has_wheel) = (has(schema::TRUTH), has(schema::WHEEL_SPEED));
         let mut a = Assembler {
@@ -339,7 +342,7 @@ mod tests {
     /// Everything `stream_frames` hands out, joined.
     fn streamed(bytes: &[u8], file: &Path) -> Result<FrameBlock, DriveError> {
         let mut all = FrameBlock::default();
-        stream_frames(bytes, file, CONV, &mut |b: FrameBlock| {
+        stream_frames(bytes, &|_, _| {}, file, CONV, &mut |b: FrameBlock| {
             all.inputs.extend(b.inputs);
             if let Some(t) = b.truth {
                 all.truth.get_or_insert_with(Vec::new).extend(t);

@@ -13,6 +13,7 @@ use crate::firmware::pipeline::PipelineKind;
 use crate::golden::provenance::MadeFrom;
 use crate::golden::trace_file::{fnv1a, trace_hash, FieldHeader, TraceHeader, TRACE_SCHEMA};
 use crate::loader::LoadError;
+use crate::recording::mapped::Mapped;
 use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
 use crate::stream::{blocks_of, StreamOf};
 use crate::summary::{Measured, Summary};
@@ -118,8 +119,9 @@ pub fn run(
 /// from end to end: the recording decoded chunk by chunk into blocks of
 /// frames ([`drive_stream`]), the frames through the fixed point and the
 /// twin into the summary ([`StreamOf`]), each stage on its own thread. The
-/// errors are [`run`]'s, in the same order. Memory holds the file and a few
-/// blocks, not the drive.
+/// errors are [`run`]'s, in the same order. The file is mapped, its pages
+/// given back as the reader passes them ([`Mapped`]): memory holds a few
+/// chunks and blocks, not the drive.
 pub fn summarise(
     recording: &Path,
     pipeline: PipelineKind,
@@ -128,11 +130,12 @@ pub fn summarise(
     budget: Budget,
 ) -> Result<Summary, SessionError> {
     let cal = Calibration::load(calibration)?;
-    let bytes = std::fs::read(recording).map_err(|source| DriveError::Read {
+    let mapped = Mapped::open(recording).map_err(|source| DriveError::Read {
         file: recording.display().to_string(),
         source,
     })?;
-    let shape = Shape::of(&bytes);
+    let bytes = mapped.bytes();
+    let shape = Shape::of(bytes);
     let conv = conversions(&cal);
     let streamed = StreamOf {
         pipeline,
@@ -149,7 +152,10 @@ pub fn summarise(
     }
     .run(
         &recording_name(recording),
-        |out| drive_stream::stream_frames(&bytes, recording, conv, out),
+        |out| {
+            let release = |a, b| mapped.release(a, b);
+            drive_stream::stream_frames(bytes, &release, recording, conv, out)
+        },
         |_, _| {},
     )?;
     let s = streamed.map_err(|source| SessionError::Load {

@@ -228,9 +228,10 @@ struct AccuracySums {
     on_gradient: ErrorSum,
     /// |error| / |speed| where the vehicle moves above 200 rpm, %.
     pct: Vec<f64>,
-    /// The estimates at each 5 ms sample.
-    v_v_5ms: Vec<f64>,
-    omega_m_5ms: Vec<f64>,
+    /// The estimates at each 5 ms sample, raw (`raw as f64 * scale` is the
+    /// estimate again, bit for bit: half the memory of the f64s).
+    v_v_5ms: Vec<i32>,
+    omega_m_5ms: Vec<i32>,
 }
 
 /// The mass selection so far: the `mass_selected` flag, `selected_mass`
@@ -459,7 +460,7 @@ impl AccuracySums {
                 self.pct.push(100.0 * (v - tv).abs() / tv.abs());
             }
             if k.is_multiple_of(5) {
-                self.v_v_5ms.push(v);
+                self.v_v_5ms.push(row[j]);
             }
         }
         if let Some((j, s)) = self.omega_m {
@@ -467,7 +468,7 @@ impl AccuracySums {
             self.iae_motor.push(w, tm);
             self.motor_error.push(k, w - tm);
             if k.is_multiple_of(5) {
-                self.omega_m_5ms.push(w);
+                self.omega_m_5ms.push(row[j]);
             }
         }
     }
@@ -477,7 +478,9 @@ impl AccuracySums {
         let iae_vehicle_pu = self.iae_vehicle.value().filter(|_| has_v);
         let iae_motor_pu = self.iae_motor.value().filter(|_| has_w);
         // the estimate at each 5 ms sample against the measurement it filtered
-        let ratio = |e: &[f64], m: &[f64]| {
+        let ratio = |raw: &[i32], scale: Option<(usize, f64)>, m: &[f64]| {
+            let s = scale.map_or(1.0, |(_, s)| s);
+            let e: Vec<f64> = raw.iter().map(|&r| r as f64 * s).collect();
             let k = e.len().min(m.len());
             nvr(&e[..k], &m[..k], 0.005, 5.0)
         };
@@ -485,13 +488,13 @@ impl AccuracySums {
             .measured
             .as_ref()
             .filter(|_| has_w)
-            .and_then(|m| ratio(&self.omega_m_5ms, &m.motor_rpm));
+            .and_then(|m| ratio(&self.omega_m_5ms, self.omega_m, &m.motor_rpm));
         let nvr_vehicle = self
             .measured
             .as_ref()
             .and_then(|m| m.vehicle_rpm.as_ref())
             .filter(|_| has_v)
-            .and_then(|m| ratio(&self.v_v_5ms, m));
+            .and_then(|m| ratio(&self.v_v_5ms, self.v_v, m));
         let j = match (iae_motor_pu, iae_vehicle_pu, nvr_motor, nvr_vehicle) {
             (Some(a), Some(b), Some(c), Some(d)) => Some((a + b + c + d) / 4.0),
             _ => None,

@@ -663,7 +663,17 @@ pub struct McapFile<'a> {
     bytes: &'a [u8],
     summary: Summary,
     summary_start: u64,
+    release: Option<&'a Release<'a>>,
 }
+
+/// Told the byte ranges `start..end` the reader has passed and will not
+/// read again (so a mapped file's pages can be given back).
+pub type Release<'r> = dyn Fn(usize, usize) + Sync + 'r;
+
+/// Bytes per piece of the data-section CRC, released as it goes.
+const CRC_PIECE: usize = 16 << 20;
+/// Bytes of records passed between two releases.
+const RELEASE_EVERY: usize = 4 << 20;
 
 impl<'a> McapFile<'a> {
     /// Reads the footer and the summary.
@@ -674,7 +684,14 @@ impl<'a> McapFile<'a> {
             bytes,
             summary,
             summary_start,
+            release: None,
         })
+    }
+
+    /// Tells `release` of the bytes read past (see [`Release`]).
+    pub fn releasing(mut self, release: &'a Release<'a>) -> Self {
+        self.release = Some(release);
+        self
     }
 
     /// The schemas and channels the summary declares.
@@ -695,7 +712,14 @@ impl McapFile<'_> {
         &self,
         on_message: impl FnMut(Message) -> Result<(), E>,
     ) -> Result<MetadataRecords, ReadError<E>> {
-        read_messages(self.bytes, self.summary_start, &self.summary, on_message)
+        let release = self.release.unwrap_or(&|_, _| {});
+        read_messages(
+            self.bytes,
+            self.summary_start,
+            &self.summary,
+            release,
+            on_message,
+        )
     }
 }
 
@@ -703,6 +727,7 @@ fn read_messages<E>(
     bytes: &[u8],
     summary_start: u64,
     summary: &Summary,
+    release: &Release<'_>,
     mut on_message: impl FnMut(Message) -> Result<(), E>,
 ) -> Result<MetadataRecords, ReadError<E>> {
     let data = &bytes[..summary_start as usize];
@@ -733,7 +758,12 @@ fn read_messages<E>(
         )
         .into());
     }
-    let computed = crc32fast::hash(&data[..data_end_at]);
+    let mut crc = crc32fast::Hasher::new();
+    for (i, piece) in data[..data_end_at].chunks(CRC_PIECE).enumerate() {
+        crc.update(piece);
+        release(i * CRC_PIECE, i * CRC_PIECE + piece.len());
+    }
+    let computed = crc.finalize();
     if computed != stored {
         return Err(format!(
             "DataEnd at byte {data_end_at}: data section CRC mismatch (stored 0x{stored:08x}, computed 0x{computed:08x}): bytes 0..{data_end_at} are corrupt"
@@ -750,7 +780,14 @@ fn read_messages<E>(
     let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
     let mut first = true;
     let mut owed: Option<OwedIndexes> = None;
+    // the records passed are given back every RELEASE_EVERY bytes
+    let mut released_to = 0usize;
     while let Some(r) = recs.next_record()? {
+        let at = r.offset as usize;
+        if at - released_to >= RELEASE_EVERY {
+            release(released_to, at);
+            released_to = at;
+        }
         if first {
             if r.opcode != op::HEADER {
                 return Err(format!(

@@ -8,6 +8,7 @@
 //! The reader validates everything it reads and names file, channel and
 //! time in its errors; replay reads recordings through it.
 
+pub mod mapped;
 pub mod mcap_reader;
 mod mcap_writer;
 pub mod message;
@@ -523,7 +524,7 @@ pub const MAX_TIME_NS: i64 = 1 << 62;
 /// the same time as the others.
 pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, RecordingError> {
     let mut channels: Vec<Channel> = Vec::new();
-    let metadata = read_rows(bytes, path, |declared| {
+    let metadata = read_rows(bytes, &|_, _| {}, path, |declared| {
         channels = declared.to_vec();
         |k: usize, t: i64, row: &[f64]| {
             let c = &mut channels[k];
@@ -554,18 +555,22 @@ struct Span {
 
 /// Parses and validates MCAP bytes as [`from_mcap_bytes`] does, handing
 /// each message's row to a consumer as it is decoded instead of keeping
-/// it: `start` sees the declared channels (empty, in channel-id order) and
+/// it, and telling `release` of the bytes it has passed
+/// ([`mcap_reader::Release`]): `start` sees the declared channels (empty, in channel-id order) and
 /// gives the consumer, which is called with the channel's index, the time
 /// and the row, in file order. Returns the metadata records. The errors are
 /// those of [`from_mcap_bytes`], found in the same order; an error may come
 /// after rows were consumed.
 pub fn read_rows<F: FnMut(usize, i64, &[f64])>(
     bytes: &[u8],
+    release: &mcap_reader::Release<'_>,
     path: &Path,
     start: impl FnOnce(&[Channel]) -> F,
 ) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordingError> {
     let container = |e: String| RecordingError::new(path, e);
-    let file = mcap_reader::McapFile::open(bytes).map_err(container)?;
+    let file = mcap_reader::McapFile::open(bytes)
+        .map_err(container)?
+        .releasing(release);
     let (channels, by_id) = known_channels(file.declarations(), path)?;
     let decoders: Vec<message::RowDecoder> = channels
         .iter()

@@ -1,0 +1,120 @@
+//! A recording file's bytes without holding them: on Unix the file is
+//! mapped read-only, and the reader gives back the pages it has passed
+//! ([`Mapped::release`], `madvise(MADV_DONTNEED)`), so resident memory stays
+//! a few chunks whatever the file's size (the pages are the kernel's page
+//! cache, read again from there if they are touched again). Elsewhere the
+//! bytes are read into memory.
+//!
+//! The file must not be truncated while it is mapped (the mapping would
+//! fault); every byte read is still checked by its CRC before use.
+
+use std::path::Path;
+
+/// A file's bytes, mapped (a regular file on Unix) or read.
+pub struct Mapped {
+    /// The mapping's address and length.
+    map: Option<(*mut u8, usize)>,
+    /// The bytes, when not mapped.
+    owned: Vec<u8>,
+}
+
+// the mapping is read-only and owned: sharing it between threads is
+// sharing a `&[u8]`
+unsafe impl Send for Mapped {}
+unsafe impl Sync for Mapped {}
+
+impl Mapped {
+    /// Maps `path`; reads it when it is no regular file, is empty, or the
+    /// platform has no mapping (the errors are then those of reading it).
+    pub fn open(path: &Path) -> std::io::Result<Mapped> {
+        let read = || {
+            Ok(Mapped {
+                map: None,
+                owned: std::fs::read(path)?,
+            })
+        };
+        #[cfg(unix)]
+        {
+            use std::os::unix::io::AsRawFd;
+            let Ok(file) = std::fs::File::open(path) else {
+                return read();
+            };
+            let meta = file.metadata()?;
+            let Ok(len) = usize::try_from(meta.len()) else {
+                return read();
+            };
+            if !meta.is_file() || len == 0 {
+                return read();
+            }
+            // SAFETY: a fresh private read-only mapping of an open file;
+            // checked against MAP_FAILED, unmapped on drop
+            let ptr = unsafe {
+                libc::mmap(
+                    std::ptr::null_mut(),
+                    len,
+                    libc::PROT_READ,
+                    libc::MAP_PRIVATE,
+                    file.as_raw_fd(),
+                    0,
+                )
+            };
+            if ptr == libc::MAP_FAILED {
+                return read();
+            }
+            Ok(Mapped {
+                map: Some((ptr as *mut u8, len)),
+                owned: Vec::new(),
+            })
+        }
+        #[cfg(not(unix))]
+        read()
+    }
+
+    /// The file's bytes.
+    pub fn bytes(&self) -> &[u8] {
+        match self.map {
+            // SAFETY: the mapping is `len` readable bytes for our life
+            Some((ptr, len)) => unsafe { std::slice::from_raw_parts(ptr, len) },
+            None => &self.owned,
+        }
+    }
+
+    /// Gives back the resident pages wholly inside `start..end` (bytes the
+    /// reader has passed); reading them again later still works.
+    pub fn release(&self, start: usize, end: usize) {
+        #[cfg(unix)]
+        if let Some((ptr, len)) = self.map {
+            // SAFETY: sysconf has no preconditions
+            let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
+            let page = usize::try_from(page).unwrap_or(65536).max(1);
+            let from = start.div_ceil(page) * page;
+            let to = end.min(len) / page * page;
+            if to > from {
+                // SAFETY: a page-aligned range inside our own mapping;
+                // MADV_DONTNEED on a private read-only file mapping only
+                // drops the pages (they are read again from the file)
+                unsafe {
+                    libc::madvise(
+                        ptr.add(from) as *mut libc::c_void,
+                        to - from,
+                        libc::MADV_DONTNEED,
+                    );
+                }
+            }
+        }
+        #[cfg(not(unix))]
+        let _ = (start, end);
+    }
+}
+
+impl Drop for Mapped {
+    fn drop(&mut self) {
+        #[cfg(unix)]
+        if let Some((ptr, len)) = self.map {
+            // SAFETY: our own mapping, unmapped once
+            unsafe {
+                libc::munmap(ptr as *mut libc::c_void, len);
+            }
+        }
+    }
+}
