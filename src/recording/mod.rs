@@ -546,6 +546,77 @@ pub fn declared_topics(bytes: &[u8]) -> Result<Vec<String>, String> {
         .collect())
 }
 
+/// Messages per batch from the container reader to the decoder.
+const BATCH_MESSAGES: usize = 4096;
+
+/// Messages copied out of their chunks: the bytes, and per message its
+/// channel id, log time and end in the bytes.
+#[derive(Default)]
+struct Batch {
+    data: Vec<u8>,
+    messages: Vec<(u16, u64, usize)>,
+}
+
+/// [`mcap_reader::McapFile::read_messages`] with the container on its own
+/// thread (CRCs, decompression, the record checks) and the messages handed
+/// to `on_message` on this one, in batches, in file order. The first error
+/// in file order wins, as reading on one thread: the reader's error comes
+/// after every batch before it, and an error of `on_message` stops the
+/// reader.
+fn read_batched<E: Send>(
+    file: &mcap_reader::McapFile,
+    on_message: &mut dyn FnMut(mcap_reader::Message) -> Result<(), E>,
+) -> Result<mcap_reader::MetadataRecords, mcap_reader::ReadError<E>> {
+    /// The decoder stopped: the reader stops too.
+    struct Stopped;
+    std::thread::scope(|s| {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(4);
+        let reader = s.spawn(move || {
+            let mut batch = Batch::default();
+            let r = file.read_messages(|m| {
+                batch.data.extend_from_slice(m.data);
+                batch
+                    .messages
+                    .push((m.channel_id, m.log_time, batch.data.len()));
+                if batch.messages.len() == BATCH_MESSAGES {
+                    tx.send(std::mem::take(&mut batch)).map_err(|_| Stopped)?;
+                }
+                Ok(())
+            });
+            if !batch.messages.is_empty() {
+                let _ = tx.send(batch);
+            }
+            r
+        });
+        let mut failed = None;
+        'batches: for batch in rx {
+            let mut from = 0;
+            for &(channel_id, log_time, end) in &batch.messages {
+                let msg = mcap_reader::Message {
+                    channel_id,
+                    log_time,
+                    data: &batch.data[from..end],
+                };
+                from = end;
+                if let Err(e) = on_message(msg) {
+                    failed = Some(e);
+                    break 'batches;
+                }
+            }
+        }
+        let read = reader.join().expect("the container reader does not panic");
+        if let Some(e) = failed {
+            return Err(mcap_reader::ReadError::Caller(e));
+        }
+        read.map_err(|e| match e {
+            mcap_reader::ReadError::Container(m) => mcap_reader::ReadError::Container(m),
+            mcap_reader::ReadError::Caller(Stopped) => {
+                unreachable!("only the decoder stops the reader")
+            }
+        })
+    })
+}
+
 /// What one channel's messages spanned: for the spacing and span checks.
 #[derive(Debug, Clone, Copy, Default)]
 struct Span {
@@ -579,48 +650,47 @@ pub fn read_rows<F: FnMut(usize, i64, &[f64])>(
     let mut spans = vec![Span::default(); channels.len()];
     let mut consume = start(&channels);
     let mut row = Vec::new();
-    let metadata_records = file
-        .read_messages(|msg| {
-            let &k = by_id.get(&msg.channel_id).ok_or_else(|| {
-                RecordingError::new(
+    let mut on_message = |msg: mcap_reader::Message| -> Result<(), RecordingError> {
+        let &k = by_id.get(&msg.channel_id).ok_or_else(|| {
+            RecordingError::new(
+                path,
+                format!(
+                    "message on channel id {} not in the summary",
+                    msg.channel_id
+                ),
+            )
+        })?;
+        let c = &channels[k];
+        let t = i64::try_from(msg.log_time)
+            .ok()
+            .filter(|&t| t <= MAX_TIME_NS)
+            .ok_or_else(|| {
+                RecordingError::at(
                     path,
+                    &c.topic,
+                    None,
                     format!(
-                        "message on channel id {} not in the summary",
-                        msg.channel_id
+                        "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
+                        msg.log_time
                     ),
                 )
             })?;
-            let c = &channels[k];
-            let t = i64::try_from(msg.log_time)
-                .ok()
-                .filter(|&t| t <= MAX_TIME_NS)
-                .ok_or_else(|| {
-                    RecordingError::at(
-                        path,
-                        &c.topic,
-                        None,
-                        format!(
-                            "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
-                            msg.log_time
-                        ),
-                    )
-                })?;
-            let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
-            decoders[k].decode(msg.data, &mut row).map_err(err)?;
-            let span = &mut spans[k];
-            if span.first.is_some() {
-                spacing(span.last, t, c.period_ns).map_err(err)?;
-            } else {
-                span.first = Some(t);
-            }
-            span.last = t;
-            consume(k, t, &row);
-            Ok(())
-        })
-        .map_err(|e| match e {
-            mcap_reader::ReadError::Container(m) => container(m),
-            mcap_reader::ReadError::Caller(e) => e,
-        })?;
+        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
+        decoders[k].decode(msg.data, &mut row).map_err(err)?;
+        let span = &mut spans[k];
+        if span.first.is_some() {
+            spacing(span.last, t, c.period_ns).map_err(err)?;
+        } else {
+            span.first = Some(t);
+        }
+        span.last = t;
+        consume(k, t, &row);
+        Ok(())
+    };
+    let metadata_records = read_batched(&file, &mut on_message).map_err(|e| match e {
+        mcap_reader::ReadError::Container(m) => container(m),
+        mcap_reader::ReadError::Caller(e) => e,
+    })?;
     same_span(&channels, &spans, path)?;
     let mut metadata = BTreeMap::new();
     for (name, map) in metadata_records {
