@@ -12,6 +12,15 @@ use std::path::{Path, PathBuf};
 /// is removed and `file` is left as it was. Missing parent directories are
 /// created.
 pub fn write_atomic(file: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_atomic_with(file, |f| f.write_all(bytes))
+}
+
+/// [`write_atomic`] for a file written piece by piece: `write` writes it
+/// into the temporary file (an error there leaves `file` as it was).
+pub fn write_atomic_with(
+    file: &Path,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let dir = match file.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
@@ -24,7 +33,7 @@ pub fn write_atomic(file: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        write(&mut f)?;
         f.sync_all()?;
         drop(f);
         std::fs::rename(&tmp, file)

@@ -67,7 +67,7 @@ pub fn synthesise(
     driver: Option<Box<dyn Driver>>,
     progress: impl FnMut(f64),
 ) -> Result<Recording, SynthError> {
-    synthesise_in_blocks(sc, seed, driver, progress, |_| {})
+    synthesise_in_blocks(sc, seed, driver, progress, true, |_| {})
 }
 
 /// The channels of a synthetic recording, in order.
@@ -87,12 +87,16 @@ const BLOCK_NS: i64 = 250_000_000;
 
 /// [`synthesise`] that also hands the channels (in recording order) to
 /// `block` every [`BLOCK_NS`] of simulated time and at the end, each time
-/// holding every sample before the time reached and none after it.
+/// holding every sample before the time reached and none after it; unless
+/// `keep`, the channels are emptied after each block (they then hold the
+/// samples since the block before, and the recording returned only the
+/// last block's).
 fn synthesise_in_blocks(
     sc: &Scenario,
     seed: u64,
     driver: Option<Box<dyn Driver>>,
     mut progress: impl FnMut(f64),
+    keep: bool,
     mut block: impl FnMut(&[&Channel]),
 ) -> Result<Recording, SynthError> {
     let f = &sc.file;
@@ -168,6 +172,21 @@ fn synthesise_in_blocks(
     loop {
         if t % BLOCK_NS == 0 && t > 0 {
             block(&channels!());
+            if !keep {
+                for c in [
+                    &mut ch_torque,
+                    &mut ch_hall,
+                    &mut ch_quad,
+                    &mut ch_wheel,
+                    &mut ch_accel,
+                    &mut ch_driver,
+                    &mut ch_truth,
+                    &mut ch_truth_v,
+                ] {
+                    c.times_ns.clear();
+                    c.values.clear();
+                }
+            }
         }
         // --- samples at time t (state at t, sensors up to t)
         let new_speed = t % 5_000_000 == 0;
@@ -336,13 +355,51 @@ pub fn synthesise_mcap(
         let bytes = to_mcap_bytes(&rec, path);
         return Ok((rec, bytes));
     }
+    let mut bytes = Vec::new();
+    let (rec, encoded) = synthesise_into(sc, seed, driver, progress, path, true, &mut bytes)?;
+    Ok((rec, encoded.map(|()| bytes)))
+}
+
+/// [`synthesise_mcap`] in constant memory: the MCAP bytes written to `out`
+/// as they are made (the same bytes), the simulated channels dropped after
+/// each block. `path` labels the errors.
+pub fn synthesise_mcap_to(
+    sc: &Scenario,
+    seed: u64,
+    driver: Option<Box<dyn Driver>>,
+    progress: impl FnMut(f64),
+    path: &Path,
+    out: &mut (dyn std::io::Write + Send),
+) -> Result<Result<(), RecordingError>, SynthError> {
+    Ok(synthesise_into(sc, seed, driver, progress, path, false, out)?.1)
+}
+
+/// The simulation on this thread, the encoding on a second one writing to
+/// `out`; `keep`: as [`synthesise_in_blocks`].
+fn synthesise_into(
+    sc: &Scenario,
+    seed: u64,
+    driver: Option<Box<dyn Driver>>,
+    progress: impl FnMut(f64),
+    path: &Path,
+    keep: bool,
+    out: &mut (dyn std::io::Write + Send),
+) -> Result<(Recording, Result<(), RecordingError>), SynthError> {
     // the channels as the simulation creates them (topics and fields)
     let templates: Vec<Channel> = TOPICS
         .iter()
         .map(|t| Channel::from_spec(schema::spec(t).expect("drivebench channel")))
         .collect();
+    let write_error = |e: std::io::Error| RecordingError {
+        file: path.to_path_buf(),
+        channel: None,
+        time_ns: None,
+        message: format!("cannot write: {e}"),
+    };
     std::thread::scope(|scope| {
-        let (tx, rx) = std::sync::mpsc::channel::<Vec<(Vec<i64>, Vec<f64>)>>();
+        // bounded: the simulation waits for a slow disk rather than
+        // filling memory
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(Vec<i64>, Vec<f64>)>>(4);
         let encoder = scope.spawn(move || {
             let mut e = StreamEncoder::new(&templates, path)?;
             for b in rx {
@@ -351,11 +408,12 @@ pub fn synthesise_mcap(
                     .map(|(times_ns, values)| Rows { times_ns, values })
                     .collect();
                 e.rows(&rows)?;
+                out.write_all(&e.take_written()).map_err(write_error)?;
             }
-            Ok::<_, RecordingError>(e)
+            Ok::<_, RecordingError>((e, out))
         });
         let mut sent = [0usize; TOPICS.len()];
-        let rec = synthesise_in_blocks(sc, seed, driver, progress, |chs| {
+        let rec = synthesise_in_blocks(sc, seed, driver, progress, keep, |chs| {
             debug_assert!(chs.iter().zip(&TOPICS).all(|(c, t)| c.topic == *t));
             let b = chs
                 .iter()
@@ -363,7 +421,8 @@ pub fn synthesise_mcap(
                 .map(|(c, s)| {
                     let w = c.fields.len();
                     let rows = (c.times_ns[*s..].to_vec(), c.values[*s * w..].to_vec());
-                    *s = c.len();
+                    // (emptied after the block unless kept)
+                    *s = if keep { c.len() } else { 0 };
                     rows
                 })
                 .collect();
@@ -373,7 +432,11 @@ pub fn synthesise_mcap(
         drop(tx);
         let encoded = encoder.join().expect("the encoder thread does not panic");
         let rec = rec?;
-        let bytes = encoded.map(|e| e.finish(&rec.metadata));
-        Ok((rec, bytes))
+        let written = encoded.and_then(|(e, out)| {
+            out.write_all(&e.finish(&rec.metadata))
+                .and_then(|()| out.flush())
+                .map_err(write_error)
+        });
+        Ok((rec, written))
     })
 }

@@ -7,9 +7,9 @@ use std::time::Instant;
 use clap::Args as ClapArgs;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
-use crate::recording::{to_mcap_bytes, write_mcap, write_mcap_bytes};
+use crate::recording::{to_mcap_bytes, write_mcap};
 use crate::scenario::Scenario;
-use crate::synth::{synthesise, synthesise_mcap};
+use crate::synth::{synthesise, synthesise_mcap, synthesise_mcap_to};
 
 /// Synthesise recordings from scenario files.
 #[derive(Debug, ClapArgs)]
@@ -117,22 +117,36 @@ fn run_one(
     let sc = Scenario::load(scenario)?;
     let seed = seed.unwrap_or(sc.file.seed);
     let pb = bar(tty, &sc.name);
-    // the MCAP encoding runs alongside the simulation
-    let (_, bytes) = synthesise_mcap(
-        &sc,
-        seed,
-        None,
-        |f| {
+    // the MCAP encoding runs alongside the simulation, straight into the
+    // file (a temporary one, renamed when complete): the drive is never
+    // held in memory
+    let mut failed: Option<BadInput> = None;
+    let written = crate::atomic_file::write_atomic_with(output, |f| {
+        let mut file = std::io::BufWriter::with_capacity(1 << 20, f);
+        let progress = |f: f64| {
             if let Some(pb) = &pb {
                 pb.set_position((f * 1000.0) as u64);
             }
-        },
-        output,
-    )?;
+        };
+        let fail = |e: &mut BadInput| std::io::Error::other(e.0.clone());
+        match synthesise_mcap_to(&sc, seed, None, progress, output, &mut file) {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(e)) => Err(fail(failed.insert(e.into()))),
+            Err(e) => Err(fail(failed.insert(e.into()))),
+        }
+    });
     if let Some(pb) = pb {
         pb.finish_and_clear();
     }
-    write_mcap_bytes(&bytes?, output)?;
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    written.map_err(|e| crate::recording::RecordingError {
+        file: output.to_path_buf(),
+        channel: None,
+        time_ns: None,
+        message: format!("cannot write: {e}"),
+    })?;
     ctx.wrote(output);
     Ok(())
 }

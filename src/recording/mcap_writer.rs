@@ -98,7 +98,11 @@ pub enum ChunkCompression {
 /// [`McapWriter::add_channel`] first, then messages in log-time order, then
 /// metadata, then [`McapWriter::finish`].
 pub struct McapWriter {
+    /// The bytes not yet taken ([`McapWriter::take_written`]).
     out: Vec<u8>,
+    /// Bytes taken before `out`, and their CRC (of the data section).
+    taken: u64,
+    taken_crc: crc32fast::Hasher,
     compression: ChunkCompression,
     zstd: Option<zstd::bulk::Compressor<'static>>,
     packed: Vec<u8>,
@@ -131,6 +135,8 @@ impl McapWriter {
         });
         McapWriter {
             out,
+            taken: 0,
+            taken_crc: crc32fast::Hasher::new(),
             compression,
             zstd: None,
             packed: Vec::new(),
@@ -152,6 +158,20 @@ impl McapWriter {
     /// size saves growing the buffer step by step).
     pub fn reserve(&mut self, bytes: usize) {
         self.out.reserve(bytes);
+    }
+
+    /// The finished records written so far, taken out of the writer (a
+    /// file can be written as it is made); [`McapWriter::finish`] then
+    /// gives the rest. The bytes are the same, taken or not.
+    pub fn take_written(&mut self) -> Vec<u8> {
+        self.taken_crc.update(&self.out);
+        self.taken += self.out.len() as u64;
+        std::mem::take(&mut self.out)
+    }
+
+    /// The file offset the next byte written goes to.
+    fn at(&self) -> u64 {
+        self.taken + self.out.len() as u64
     }
 
     fn open_chunk(&mut self) -> &mut Vec<u8> {
@@ -295,7 +315,8 @@ impl McapWriter {
             }
         };
         let (start, end) = self.chunk_bounds.unwrap_or((0, 0));
-        let chunk_start_offset = self.out.len() as u64;
+        let chunk_start_offset = self.at();
+        let base = self.taken;
         let out = &mut self.out;
         record(out, op::CHUNK, |b| {
             put_u64(b, start);
@@ -306,14 +327,14 @@ impl McapWriter {
             put_u64(b, data.len() as u64);
             b.extend_from_slice(data);
         });
-        let data_end = out.len() as u64;
+        let data_end = base + out.len() as u64;
         let mut message_index_offsets = BTreeMap::new();
         for (k, entries) in self.chunk_entries.iter_mut().enumerate() {
             if entries.is_empty() {
                 continue;
             }
             let id = k as u16 + 1;
-            message_index_offsets.insert(id, out.len() as u64);
+            message_index_offsets.insert(id, base + out.len() as u64);
             record(out, op::MESSAGE_INDEX, |b| {
                 put_u16(b, id);
                 put_u32(b, (entries.len() * 16) as u32);
@@ -330,7 +351,7 @@ impl McapWriter {
             chunk_start_offset,
             chunk_length: data_end - chunk_start_offset,
             message_index_offsets,
-            message_index_length: out.len() as u64 - data_end,
+            message_index_length: base + out.len() as u64 - data_end,
             compression,
             compressed_size: data.len() as u64,
             uncompressed_size: chunk.len() as u64,
@@ -341,29 +362,33 @@ impl McapWriter {
     /// Writes a metadata record (after closing the open chunk).
     pub fn metadata(&mut self, name: &str, metadata: &BTreeMap<String, String>) {
         self.finish_chunk();
-        let offset = self.out.len() as u64;
+        let offset = self.at();
         record(&mut self.out, op::METADATA, |b| {
             put_str(b, name);
             put_str_map(b, metadata);
         });
-        let length = self.out.len() as u64 - offset;
+        let length = self.at() - offset;
         self.metadata_indexes
             .push((offset, length, name.to_string()));
     }
 
-    /// Closes the data section and writes the summary, footer and magic.
+    /// Closes the data section and writes the summary, footer and magic:
+    /// the bytes not taken yet.
     pub fn finish(mut self) -> Vec<u8> {
         self.finish_chunk();
-        let data_crc = crc32fast::hash(&self.out);
+        let mut crc = self.taken_crc.clone();
+        crc.update(&self.out);
+        let data_crc = crc.finalize();
+        let base = self.taken;
         let out = &mut self.out;
         record(out, op::DATA_END, |b| put_u32(b, data_crc));
-        let summary_start = out.len() as u64;
+        let summary_start = base + out.len() as u64;
         let mut offsets: Vec<(u8, u64, u64)> = Vec::new();
         let mut group = |out: &mut Vec<u8>, opcode: u8, start: u64| {
-            offsets.push((opcode, start, out.len() as u64 - start));
+            offsets.push((opcode, start, base + out.len() as u64 - start));
         };
         if !self.schemas.is_empty() {
-            let start = out.len() as u64;
+            let start = base + out.len() as u64;
             for s in &self.schemas {
                 record(out, op::SCHEMA, |b| {
                     put_u16(b, s.id);
@@ -376,7 +401,7 @@ impl McapWriter {
             group(out, op::SCHEMA, start);
         }
         if !self.channels.is_empty() {
-            let start = out.len() as u64;
+            let start = base + out.len() as u64;
             for c in &self.channels {
                 record(out, op::CHANNEL, |b| {
                     put_u16(b, c.id);
@@ -389,7 +414,7 @@ impl McapWriter {
             group(out, op::CHANNEL, start);
         }
         {
-            let start = out.len() as u64;
+            let start = base + out.len() as u64;
             let counts: BTreeMap<u16, u64> = self
                 .message_counts
                 .iter()
@@ -412,7 +437,7 @@ impl McapWriter {
             group(out, op::STATISTICS, start);
         }
         if !self.chunk_indexes.is_empty() {
-            let start = out.len() as u64;
+            let start = base + out.len() as u64;
             for c in &self.chunk_indexes {
                 record(out, op::CHUNK_INDEX, |b| {
                     put_u64(b, c.start);
@@ -429,7 +454,7 @@ impl McapWriter {
             group(out, op::CHUNK_INDEX, start);
         }
         if !self.metadata_indexes.is_empty() {
-            let start = out.len() as u64;
+            let start = base + out.len() as u64;
             for (offset, length, name) in &self.metadata_indexes {
                 record(out, op::METADATA_INDEX, |b| {
                     put_u64(b, *offset);
@@ -439,7 +464,7 @@ impl McapWriter {
             }
             group(out, op::METADATA_INDEX, start);
         }
-        let summary_offset_start = out.len() as u64;
+        let summary_offset_start = base + out.len() as u64;
         for &(opcode, start, length) in &offsets {
             record(out, op::SUMMARY_OFFSET, |b| {
                 b.push(opcode);
@@ -451,7 +476,7 @@ impl McapWriter {
         put_u64(out, 20);
         put_u64(out, summary_start);
         put_u64(out, summary_offset_start);
-        let summary_crc = crc32fast::hash(&out[summary_start as usize..]);
+        let summary_crc = crc32fast::hash(&out[(summary_start - base) as usize..]);
         put_u32(out, summary_crc);
         out.extend_from_slice(MAGIC);
         self.out

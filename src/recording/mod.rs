@@ -491,7 +491,14 @@ impl StreamEncoder {
         Ok(())
     }
 
-    /// Adds the metadata records and returns the MCAP bytes.
+    /// The bytes finished so far, taken out (to write a file as it is
+    /// made); [`StreamEncoder::finish`] then gives the rest.
+    pub fn take_written(&mut self) -> Vec<u8> {
+        self.w.take_written()
+    }
+
+    /// Adds the metadata records and returns the MCAP bytes (those not
+    /// taken).
     pub fn finish(mut self, metadata: &BTreeMap<String, BTreeMap<String, String>>) -> Vec<u8> {
         for (name, kv) in metadata {
             self.w.metadata(name, kv);
