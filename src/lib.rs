@@ -25,6 +25,7 @@ pub mod cost_fit;
 pub mod cpu;
 pub mod design;
 pub mod drive;
+pub mod drive_stream;
 pub mod firmware;
 #[cfg(feature = "parquet")]
 pub mod frames_parquet;
@@ -42,6 +43,7 @@ pub mod replay;
 pub mod report;
 pub mod scenario;
 pub mod session;
+pub mod stream;
 pub mod summary;
 pub mod synth;
 pub mod thesis_cost;

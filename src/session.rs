@@ -4,15 +4,19 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::cpu::{Budget, CostTable};
+use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::{Calibration, CalibrationError};
 use crate::drive::{self, Conversions, Drive, DriveError};
+use crate::drive_stream::{self, Shape};
+use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::provenance::MadeFrom;
 use crate::golden::trace_file::{fnv1a, trace_hash, FieldHeader, TraceHeader, TRACE_SCHEMA};
 use crate::loader::LoadError;
+use crate::recording::mapped::Mapped;
 use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
-use crate::summary::Summary;
+use crate::stream::{blocks_of, StreamOf};
+use crate::summary::{Measured, Summary};
 
 /// Why a session could not run.
 #[derive(Debug, thiserror::Error)]
@@ -111,6 +115,56 @@ pub fn run(
     })
 }
 
+/// Replays `recording` as [`run`] does and gives its summary, streamed
+/// from end to end: the recording decoded chunk by chunk into blocks of
+/// frames ([`drive_stream`]), the frames through the fixed point and the
+/// twin into the summary ([`StreamOf`]), each stage on its own thread. The
+/// errors are [`run`]'s, in the same order. The file is mapped, its pages
+/// given back as the reader passes them ([`Mapped`]): memory holds a few
+/// chunks and blocks, not the drive.
+pub fn summarise(
+    recording: &Path,
+    pipeline: PipelineKind,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+) -> Result<Summary, SessionError> {
+    let cal = Calibration::load(calibration)?;
+    let mapped = Mapped::open(recording).map_err(|source| DriveError::Read {
+        file: recording.display().to_string(),
+        source,
+    })?;
+    let bytes = mapped.bytes();
+    let shape = Shape::of(bytes);
+    let conv = conversions(&cal);
+    let streamed = StreamOf {
+        pipeline,
+        cal: &cal,
+        costs,
+        budget,
+        truth: shape.truth,
+        measured: Some(Measured {
+            motor_rpm: Vec::new(),
+            vehicle_rpm: shape.wheel.then(Vec::new),
+        }),
+        frames_hint: 0,
+        history: false,
+    }
+    .run(
+        &recording_name(recording),
+        |out| {
+            let release = |a, b| mapped.release(a, b);
+            drive_stream::stream_frames(bytes, &release, recording, conv, out)
+        },
+        |_, _| {},
+    )?;
+    let s = streamed.map_err(|source| SessionError::Load {
+        file: calibration.to_path_buf(),
+        source,
+    })?;
+    Ok(s.summary)
+}
+
 /// What [`ReplayOf::full`] gives: a [`Session`] without the drive and the
 /// calibration it was given.
 #[derive(Debug, Clone)]
@@ -143,7 +197,7 @@ impl ReplayOf<'_> {
         let fixed = self.fixed()?;
         let hash = trace_hash(&fixed.trace.values);
         Ok(GateRun {
-            header: self.header(&fixed, hash),
+            header: self.header_of(&fixed, hash),
             fixed,
         })
     }
@@ -180,10 +234,52 @@ impl ReplayOf<'_> {
         });
         summary.trace_hash = hash.clone();
         Ok(Replayed {
-            header: self.header(&fixed, hash),
+            header: self.header_of(&fixed, hash),
             fixed,
             twin,
             summary,
+        })
+    }
+
+    /// The replay streamed ([`crate::stream`]): the summary and the header
+    /// without keeping a trace; `each_block` sees the fixed-point rows a
+    /// block at a time (`history`: keep every frame's cycles).
+    pub fn streamed(
+        &self,
+        history: bool,
+        each_block: impl FnMut(&[Field], &[i32]),
+    ) -> Result<StreamedReplay, SessionError> {
+        let drive = self.drive;
+        let s = StreamOf {
+            pipeline: self.pipeline,
+            cal: self.cal,
+            costs: self.costs,
+            budget: self.budget,
+            truth: drive.truth.is_some(),
+            measured: Some(drive.measured.clone()),
+            frames_hint: drive.inputs.frames.len(),
+            history,
+        }
+        .run(
+            &recording_name(self.recording),
+            |out| {
+                blocks_of(drive, out);
+                Ok::<(), std::convert::Infallible>(())
+            },
+            each_block,
+        )
+        .unwrap_or_else(|e| match e {})
+        .map_err(|e| self.load_error(e))?;
+        let header = self.header(
+            &s.fields,
+            s.summary.frames,
+            s.cpu.events().total(),
+            s.summary.trace_hash.clone(),
+        );
+        Ok(StreamedReplay {
+            cpu: s.cpu,
+            header,
+            summary: s.summary,
         })
     }
 
@@ -205,22 +301,48 @@ impl ReplayOf<'_> {
         }
     }
 
-    /// The trace header of a run whose values hash to `trace_hash`, with
-    /// what it was made from.
-    fn header(&self, fixed: &FixedRun, trace_hash: String) -> TraceHeader {
+    /// The trace header of a run whose values hash to `trace_hash`.
+    fn header_of(&self, fixed: &FixedRun, trace_hash: String) -> TraceHeader {
+        let t = &fixed.trace;
+        self.header(
+            &t.fields,
+            t.frames(),
+            fixed.cpu.events().total(),
+            trace_hash,
+        )
+    }
+
+    /// The trace header of `frames` frames of `fields` whose values hash to
+    /// `trace_hash`, with `events` events, and what it was made from.
+    fn header(
+        &self,
+        fields: &[Field],
+        frames: usize,
+        events: u64,
+        trace_hash: String,
+    ) -> TraceHeader {
         TraceHeader {
             schema: TRACE_SCHEMA,
             recording: recording_name(self.recording),
             recording_hash: self.drive.recording_hash.clone(),
             pipeline: self.pipeline.name().to_string(),
-            frames: fixed.trace.frames() as u64,
-            fields: fixed.trace.fields.iter().map(FieldHeader::of).collect(),
+            frames: frames as u64,
+            fields: fields.iter().map(FieldHeader::of).collect(),
             trace_hash,
             calibration_hash: calibration_hash(self.cal),
-            events: fixed.cpu.events().total(),
+            events,
             made_from: Some(MadeFrom::of(self.cal, self.calibration, self.costs)),
         }
     }
+}
+
+/// What [`ReplayOf::streamed`] gives: the CPU that ran the replay (ledger
+/// and events), the trace header and the summary.
+#[derive(Debug)]
+pub struct StreamedReplay {
+    pub cpu: Cpu,
+    pub header: TraceHeader,
+    pub summary: Summary,
 }
 
 /// The conversions a calibration gives a drive's truth: two calibrations

@@ -8,6 +8,7 @@
 //! The reader validates everything it reads and names file, channel and
 //! time in its errors; replay reads recordings through it.
 
+pub mod mapped;
 pub mod mcap_reader;
 mod mcap_writer;
 pub mod message;
@@ -490,7 +491,14 @@ impl StreamEncoder {
         Ok(())
     }
 
-    /// Adds the metadata records and returns the MCAP bytes.
+    /// The bytes finished so far, taken out (to write a file as it is
+    /// made); [`StreamEncoder::finish`] then gives the rest.
+    pub fn take_written(&mut self) -> Vec<u8> {
+        self.w.take_written()
+    }
+
+    /// Adds the metadata records and returns the MCAP bytes (those not
+    /// taken).
     pub fn finish(mut self, metadata: &BTreeMap<String, BTreeMap<String, String>>) -> Vec<u8> {
         for (name, kv) in metadata {
             self.w.metadata(name, kv);
@@ -522,53 +530,175 @@ pub const MAX_TIME_NS: i64 = 1 << 62;
 /// spacing matches the declared rate with no gaps; and every channel spans
 /// the same time as the others.
 pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, RecordingError> {
+    let mut channels: Vec<Channel> = Vec::new();
+    let metadata = read_rows(bytes, &|_, _| {}, path, |declared| {
+        channels = declared.to_vec();
+        |k: usize, t: i64, row: &[f64]| {
+            let c = &mut channels[k];
+            c.times_ns.push(t);
+            c.values.extend_from_slice(row);
+        }
+    })?;
+    Ok(Recording { channels, metadata })
+}
+
+/// The topics a recording's summary declares (nothing else is read).
+pub fn declared_topics(bytes: &[u8]) -> Result<Vec<String>, String> {
+    let file = mcap_reader::McapFile::open(bytes)?;
+    Ok(file
+        .declarations()
+        .channels
+        .values()
+        .map(|c| c.topic.clone())
+        .collect())
+}
+
+/// Messages per batch from the container reader to the decoder.
+const BATCH_MESSAGES: usize = 4096;
+
+/// Messages copied out of their chunks: the bytes, and per message its
+/// channel id, log time and end in the bytes.
+#[derive(Default)]
+struct Batch {
+    data: Vec<u8>,
+    messages: Vec<(u16, u64, usize)>,
+}
+
+/// [`mcap_reader::McapFile::read_messages`] with the container on its own
+/// thread (CRCs, decompression, the record checks) and the messages handed
+/// to `on_message` on this one, in batches, in file order. The first error
+/// in file order wins, as reading on one thread: the reader's error comes
+/// after every batch before it, and an error of `on_message` stops the
+/// reader.
+fn read_batched<E: Send>(
+    file: &mcap_reader::McapFile,
+    on_message: &mut dyn FnMut(mcap_reader::Message) -> Result<(), E>,
+) -> Result<mcap_reader::MetadataRecords, mcap_reader::ReadError<E>> {
+    /// The decoder stopped: the reader stops too.
+    struct Stopped;
+    std::thread::scope(|s| {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(4);
+        let reader = s.spawn(move || {
+            let mut batch = Batch::default();
+            let r = file.read_messages(|m| {
+                batch.data.extend_from_slice(m.data);
+                batch
+                    .messages
+                    .push((m.channel_id, m.log_time, batch.data.len()));
+                if batch.messages.len() == BATCH_MESSAGES {
+                    tx.send(std::mem::take(&mut batch)).map_err(|_| Stopped)?;
+                }
+                Ok(())
+            });
+            if !batch.messages.is_empty() {
+                let _ = tx.send(batch);
+            }
+            r
+        });
+        let mut failed = None;
+        'batches: for batch in rx {
+            let mut from = 0;
+            for &(channel_id, log_time, end) in &batch.messages {
+                let msg = mcap_reader::Message {
+                    channel_id,
+                    log_time,
+                    data: &batch.data[from..end],
+                };
+                from = end;
+                if let Err(e) = on_message(msg) {
+                    failed = Some(e);
+                    break 'batches;
+                }
+            }
+        }
+        let read = reader.join().expect("the container reader does not panic");
+        if let Some(e) = failed {
+            return Err(mcap_reader::ReadError::Caller(e));
+        }
+        read.map_err(|e| match e {
+            mcap_reader::ReadError::Container(m) => mcap_reader::ReadError::Container(m),
+            mcap_reader::ReadError::Caller(Stopped) => {
+                unreachable!("only the decoder stops the reader")
+            }
+        })
+    })
+}
+
+/// What one channel's messages spanned: for the spacing and span checks.
+#[derive(Debug, Clone, Copy, Default)]
+struct Span {
+    first: Option<i64>,
+    last: i64,
+}
+
+/// Parses and validates MCAP bytes as [`from_mcap_bytes`] does, handing
+/// each message's row to a consumer as it is decoded instead of keeping
+/// it, and telling `release` of the bytes it has passed
+/// ([`mcap_reader::Release`]): `start` sees the declared channels (empty, in channel-id order) and
+/// gives the consumer, which is called with the channel's index, the time
+/// and the row, in file order. Returns the metadata records. The errors are
+/// those of [`from_mcap_bytes`], found in the same order; an error may come
+/// after rows were consumed.
+pub fn read_rows<F: FnMut(usize, i64, &[f64])>(
+    bytes: &[u8],
+    release: &mcap_reader::Release<'_>,
+    path: &Path,
+    start: impl FnOnce(&[Channel]) -> F,
+) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordingError> {
     let container = |e: String| RecordingError::new(path, e);
-    let file = mcap_reader::McapFile::open(bytes).map_err(container)?;
-    let (mut channels, by_id) = known_channels(file.declarations(), path)?;
-    let fields: Vec<Vec<Field>> = channels.iter().map(|c| c.fields.clone()).collect();
-    let decoders: Vec<message::RowDecoder> =
-        fields.iter().map(|f| message::RowDecoder::new(f)).collect();
+    let file = mcap_reader::McapFile::open(bytes)
+        .map_err(container)?
+        .releasing(release);
+    let (channels, by_id) = known_channels(file.declarations(), path)?;
+    let decoders: Vec<message::RowDecoder> = channels
+        .iter()
+        .map(|c| message::RowDecoder::new(&c.fields))
+        .collect();
+    let mut spans = vec![Span::default(); channels.len()];
+    let mut consume = start(&channels);
     let mut row = Vec::new();
-    let metadata_records = file
-        .read_messages(|msg| {
-            let &k = by_id.get(&msg.channel_id).ok_or_else(|| {
-                RecordingError::new(
+    let mut on_message = |msg: mcap_reader::Message| -> Result<(), RecordingError> {
+        let &k = by_id.get(&msg.channel_id).ok_or_else(|| {
+            RecordingError::new(
+                path,
+                format!(
+                    "message on channel id {} not in the summary",
+                    msg.channel_id
+                ),
+            )
+        })?;
+        let c = &channels[k];
+        let t = i64::try_from(msg.log_time)
+            .ok()
+            .filter(|&t| t <= MAX_TIME_NS)
+            .ok_or_else(|| {
+                RecordingError::at(
                     path,
+                    &c.topic,
+                    None,
                     format!(
-                        "message on channel id {} not in the summary",
-                        msg.channel_id
+                        "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
+                        msg.log_time
                     ),
                 )
             })?;
-            let c = &mut channels[k];
-            let t = i64::try_from(msg.log_time)
-                .ok()
-                .filter(|&t| t <= MAX_TIME_NS)
-                .ok_or_else(|| {
-                    RecordingError::at(
-                        path,
-                        &c.topic,
-                        None,
-                        format!(
-                            "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
-                            msg.log_time
-                        ),
-                    )
-                })?;
-            let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
-            decoders[k].decode(msg.data, &mut row).map_err(err)?;
-            if let Some(&last) = c.times_ns.last() {
-                spacing(last, t, c.period_ns).map_err(err)?;
-            }
-            c.times_ns.push(t);
-            c.values.extend_from_slice(&row);
-            Ok(())
-        })
-        .map_err(|e| match e {
-            mcap_reader::ReadError::Container(m) => container(m),
-            mcap_reader::ReadError::Caller(e) => e,
-        })?;
-    same_span(&channels, path)?;
+        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
+        decoders[k].decode(msg.data, &mut row).map_err(err)?;
+        let span = &mut spans[k];
+        if span.first.is_some() {
+            spacing(span.last, t, c.period_ns).map_err(err)?;
+        } else {
+            span.first = Some(t);
+        }
+        span.last = t;
+        consume(k, t, &row);
+        Ok(())
+    };
+    let metadata_records = read_batched(&file, &mut on_message).map_err(|e| match e {
+        mcap_reader::ReadError::Container(m) => container(m),
+        mcap_reader::ReadError::Caller(e) => e,
+    })?;
+    same_span(&channels, &spans, path)?;
     let mut metadata = BTreeMap::new();
     for (name, map) in metadata_records {
         if metadata.insert(name.clone(), map).is_some() {
@@ -578,7 +708,7 @@ pub fn from_mcap_bytes(bytes: &[u8], path: &Path) -> Result<Recording, Recording
             ));
         }
     }
-    Ok(Recording { channels, metadata })
+    Ok(metadata)
 }
 
 /// The declared channels, each checked against the drivebench topic it
@@ -704,52 +834,53 @@ fn spacing(last: i64, t: i64, period_ns: i64) -> Result<(), String> {
 /// end, the period being the slower of the two channels' (or the error says
 /// which starts late or ends early). A declared channel without messages is
 /// an error too.
-fn same_span(channels: &[Channel], path: &Path) -> Result<(), RecordingError> {
-    if let Some(c) = channels.iter().find(|c| c.is_empty()) {
+fn same_span(channels: &[Channel], spans: &[Span], path: &Path) -> Result<(), RecordingError> {
+    if let Some(k) = spans.iter().position(|s| s.first.is_none()) {
         return Err(RecordingError::at(
             path,
-            &c.topic,
+            &channels[k].topic,
             None,
             "channel is declared but has no messages",
         ));
     }
-    let first = |c: &Channel| c.times_ns[0];
-    let last = |c: &Channel| *c.times_ns.last().expect("not empty");
+    let first = |k: usize| spans[k].first.expect("not empty");
+    let last = |k: usize| spans[k].last;
+    let all = 0..channels.len();
     let (Some(early), Some(late)) = (
-        channels.iter().min_by_key(|c| first(c)),
-        channels.iter().max_by_key(|c| last(c)),
+        all.clone().min_by_key(|&k| first(k)),
+        all.clone().max_by_key(|&k| last(k)),
     ) else {
         return Ok(());
     };
     let secs = |ns: i128| ns as f64 * 1e-9;
-    let slack = |a: &Channel, b: &Channel| a.period_ns.max(b.period_ns);
-    for c in channels {
+    let slack = |a: usize, b: usize| channels[a].period_ns.max(channels[b].period_ns);
+    for (c, ch) in channels.iter().enumerate() {
         let starts = i128::from(first(c)) - i128::from(first(early));
         if starts > i128::from(slack(c, early)) {
             return Err(RecordingError::at(
                 path,
-                &c.topic,
+                &ch.topic,
                 Some(first(c)),
                 format!(
                     "starts late: {:.3} s after {} (allowed: one period, {:.3} ms)",
                     secs(starts),
-                    early.topic,
+                    channels[early].topic,
                     slack(c, early) as f64 * 1e-6
                 ),
             ));
         }
     }
-    for c in channels {
+    for (c, ch) in channels.iter().enumerate() {
         let ends = i128::from(last(late)) - i128::from(last(c));
         if ends > i128::from(slack(c, late)) {
             return Err(RecordingError::at(
                 path,
-                &c.topic,
+                &ch.topic,
                 Some(last(c)),
                 format!(
                     "ends early: {:.3} s before {} (allowed: one period, {:.3} ms)",
                     secs(ends),
-                    late.topic,
+                    channels[late].topic,
                     slack(c, late) as f64 * 1e-6
                 ),
             ));
