@@ -192,6 +192,9 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     pub mode_switches: u32,
     /// Consecutive 5 ms windows without a Hall edge (saturating).
     pub stale_windows: u8,
+    /// The torque demand of the last 1 ms step (0.01 Nm at the motor): the
+    /// standstill hold lets go when it exceeds what stiction holds.
+    pub torque: A::Num<Q>,
     blocks: Blocks,
 }
 
@@ -218,6 +221,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             stiction,
             mode_switches: 0,
             stale_windows: 0,
+            torque: A::zero(),
             blocks,
             c,
         }
@@ -270,6 +274,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// external θbl (kf4) and the mode. `torque` is the demand, 0.01 Nm.
     pub fn predict(&mut self, ar: &mut A, torque: A::Num<Q>) {
         let b = self.blocks;
+        self.torque = torque;
         let v_v = self.x[self.c.layout.v_v];
         // the force at the wheels is the motor's only through a closed gap
         let wheel_force = if ar.branch(self.mode == Mode::Contact) {
@@ -307,7 +312,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 }
                 self.pending_steps -= 1;
             }
-            if ar.branch(self.at_standstill()) {
+            let held = self.held(ar);
+            if ar.branch(held) {
                 self.hold_standstill(ar);
             }
             match self.c.layout.theta_bl {
@@ -398,7 +404,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             } else {
                 self.stale_windows.saturating_add(1)
             };
-            if ar.branch(self.at_standstill()) {
+            let held = self.held(ar);
+            if ar.branch(held) {
                 self.hold_standstill(ar);
                 if self.c.layout.wrapping_positions {
                     self.theta_measured = self.x[THETA_M];
@@ -456,6 +463,22 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// The zero-speed timeout has run out: no edge for 100 ms.
     pub fn at_standstill(&self) -> bool {
         self.stale_windows >= STANDSTILL_WINDOWS
+    }
+
+    /// At standstill and held there: the torque demand is within what the
+    /// tyres' stationary stiction holds (6.17, 6.18: at |v_v| = 0 F_stic
+    /// balances the force at the wheels up to F_stationary). Above it the
+    /// vehicle breaks away before the first Hall edge can say so (at 5 rpm
+    /// one edge takes 0.5 s), so the hold lets go at once and the filter
+    /// predicts the launch, corrected against the stale-window bound,
+    /// instead of holding ωm = vv = 0 until the first edge and then lagging
+    /// the launch.
+    fn held(&self, ar: &mut A) -> bool {
+        if !ar.branch(self.at_standstill()) {
+            return false;
+        }
+        let demand = ar.abs(self.torque);
+        !ar.lt(self.stiction.stationary, demand)
     }
 
     /// ωm = vv = 0 and no correction pending (see [`SwitchedKf::measure`]).

@@ -226,6 +226,10 @@ const RLS_FIELDS: &[Field] = &[
         "rls_recoveries",
         "re-initialisations after Θ left its range",
     ),
+    Field::flag(
+        "rls_slipped",
+        "the wheels spun in the present push (Θ above its range): no selection until it ends",
+    ),
     Field::q(
         "correction_delta",
         28,
@@ -329,6 +333,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
             put(A::export::<16>(rls.run_start_kg));
             put(A::export_count(rls.stationary_samples as u32));
             put(A::export_count(rls.recoveries));
+            put(A::export_count(rls.slipped as u32));
             put(A::export::<28>(mc.delta));
             put(A::export_count(mc.next_job as u32));
             put(A::export_count(mc.corrections));

@@ -18,7 +18,8 @@
 //! samples; counting across the gaps where the estimator is disabled, or
 //! letting the mass creep by 9 kg a sample, selected a gentle launch 173 kg
 //! low) and P has fallen to `rls.select_max_p`, so that a mass is selected
-//! only after enough excitation. No selection is a valid outcome: the KF
+//! only after enough excitation, and never in a push during which the wheels
+//! spun (Θ above its range, see [`Rls::estimate`]). No selection is a valid outcome: the KF
 //! keeps the unloaded matrices, which is better than a wrong mass.
 //! After 2 s stationary everything returns to the unloaded mass. When noise
 //! spikes wrap or saturate the I9Q23 arithmetic (Fig. 6.23) and Θ leaves its
@@ -148,6 +149,9 @@ pub struct Rls<A: Arith> {
     pub stationary_samples: u16,
     /// Re-initialisations after Θ left its range.
     pub recoveries: u32,
+    /// The wheels spun during the present push: Θ rose above its range
+    /// (see [`Rls::estimate`]); no selection until the push ends.
+    pub slipped: bool,
     last_rpm: A::Num<KQ>,
     blocks: [BlockId; 3],
 }
@@ -174,6 +178,7 @@ impl<A: Arith> Rls<A> {
             run_start_kg: c.unloaded_mass_kg,
             stationary_samples: 0,
             recoveries: 0,
+            slipped: false,
             last_rpm: A::zero(),
             blocks,
             c,
@@ -236,9 +241,14 @@ impl<A: Arith> Rls<A> {
         // deceleration while the motor drives) carries no information on J
         // and would only drive Θ out of range
         let same_sign = ar.lt(f, A::zero()) == ar.lt(y, A::zero());
+        let pushing = !ar.lt(f_abs, self.c.torque_threshold);
+        if !ar.branch(pushing) {
+            // the push that spun the wheels has ended
+            self.slipped = false;
+        }
         let enable = same_sign
+            && pushing
             && !ar.lt(speed, self.c.min_speed_rpm)
-            && !ar.lt(f_abs, self.c.torque_threshold)
             && !ar.lt(y_abs, self.c.accel_threshold);
         if !ar.branch(enable) {
             // steadiness is counted over consecutive enabled samples only:
@@ -271,7 +281,19 @@ impl<A: Arith> Rls<A> {
         ar.charge(Op::Store);
         ar.charge(Op::Store);
         ar.charge(Op::Store);
-        let out_of_range = ar.lt(self.theta, c.theta_min) || !ar.lt(self.theta, c.theta_max);
+        let too_light = !ar.lt(self.theta, c.theta_max);
+        if ar.branch(too_light) {
+            // Θ above its range: the motor accelerates as no plausible
+            // vehicle would under this torque, the driven wheels spin (§4.5)
+            // and the motor no longer sees the vehicle's inertia. What
+            // follows in the same push is no better: a tyre sliding at its
+            // friction limit passes μN, not the torque, and the vehicle
+            // then accelerates as a heavier one would (the dry full-torque
+            // launch selected +189 kg). No mass is selected until the push
+            // ends (the filtered net torque under the enable threshold).
+            self.slipped = true;
+        }
+        let out_of_range = ar.lt(self.theta, c.theta_min) || too_light;
         if ar.branch(out_of_range) {
             self.recoveries += 1;
             self.theta = A::one();
@@ -297,6 +319,7 @@ impl<A: Arith> Rls<A> {
             self.theta = A::one();
             self.p = c.p_initial;
             self.initialised = false;
+            self.slipped = false;
             return if was {
                 RlsOutcome::Reset
             } else {
@@ -325,7 +348,8 @@ impl<A: Arith> Rls<A> {
         }
         // and only once P has fallen far enough: steady is not known
         let excited = !ar.lt(c.select_max_p, self.p);
-        if ar.branch(!self.selected && excited && self.steady_samples >= c.select_samples) {
+        let ready = excited && !self.slipped && self.steady_samples >= c.select_samples;
+        if ar.branch(!self.selected && ready) {
             self.selected = true;
             self.selected_kg = mass;
             return RlsOutcome::Selected;

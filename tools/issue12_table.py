@@ -1,0 +1,97 @@
+#!/usr/bin/env python3
+"""Issue 12 measurement table: for every recording x pipeline, the max
+|v_v estimate - truth| (motor rpm, from the replay summary), the largest
+|v_v estimate| after >= 30 s parked (truth |v_v| < 0.05 rpm for 30 s), wrap
+events, and the kf5-rls mass selection against the true mass.
+
+usage: tools/issue12_table.py [--bin PATH] [--root DIR] [--jobs N] REC.mcap...
+Prints one row per recording and pipeline (TSV) and writes nothing else.
+"""
+import argparse, json, math, os, struct, subprocess, sys, tempfile
+from concurrent.futures import ThreadPoolExecutor
+import numpy as np, zstandard
+from mcap.reader import make_reader
+
+PIPES = ["kf5", "kf5-rls", "kf4", "kf6"]
+N, R = 12.28, 0.21
+MPS_TO_RPM = N / R * 30 / math.pi
+PARK_S = 30.0
+
+
+def truth_rpm(rec):
+    v = []
+    with open(rec, "rb") as f:
+        for _, _, m in make_reader(f).iter_messages(topics=["/truth/drivetrain"]):
+            v.append(json.loads(m.data)["vehicle_speed_mps"])
+    return np.array(v) * MPS_TO_RPM
+
+
+def trace_column(path, name):
+    f = open(path, "rb").read()
+    hl = struct.unpack_from("<I", f, 8)[0]
+    h = json.loads(f[12:12 + hl])
+    off = 12 + hl
+    d = zstandard.ZstdDecompressor()
+    for fld in h["fields"]:
+        n = struct.unpack_from("<I", f, off)[0]
+        off += 4
+        if fld["name"] == name:
+            raw = d.decompress(f[off:off + n], max_output_size=1 << 31)
+            col = np.frombuffer(raw, dtype="<i4").astype(np.int64)
+            return np.cumsum(col).astype(np.int32).astype(np.float64) / (1 << 18)
+        off += n
+    raise KeyError(name)
+
+
+def parked_mask(truth):
+    """Frames k whose truth (at k+1 ms) has been parked for >= 30 s."""
+    still = np.abs(truth) < 0.05
+    run = np.zeros(len(truth), dtype=np.int64)
+    c = 0
+    for i, s in enumerate(still):
+        c = c + 1 if s else 0
+        run[i] = c
+    return run[1:] >= int(PARK_S * 1000)
+
+
+def one(args, rec, pipe, truth, tmp):
+    name = os.path.basename(rec)[:-5]
+    out = os.path.join(tmp, f"{name}_{pipe}.dbtrace")
+    p = subprocess.run([args.bin, "--root", args.root, "-q", "replay", rec, "--pipeline", pipe,
+                        "--json", "-o", out], capture_output=True, text=True)
+    if p.returncode != 0:
+        return [name, pipe, "ERROR " + p.stderr.strip()[:80]]
+    s = json.loads(p.stdout)
+    acc = s.get("accuracy") or {}
+    err = (acc.get("vehicle_error_rpm") or {}).get("max_abs")
+    wraps = sum(e["count"] for e in s["events"] if e["event"] == "wrap")
+    vv = trace_column(out, "v_v")
+    os.remove(out)
+    mask = parked_mask(truth)[: len(vv)]
+    parked = "-" if not mask.any() else f"{np.abs(vv[: len(mask)][mask]).max():.1f}"
+    mass = ""
+    if pipe == "kf5-rls" and s.get("mass"):
+        m = s["mass"]
+        mass = "none" if m["selected_kg"] is None else f"{m['selected_kg'] - m['true_mass_kg']:+.0f}"
+        if m["selected_kg"] is not None and abs(m["selected_kg"] - m["true_mass_kg"]) <= 50:
+            pass
+    return [name, pipe, f"{err:.1f}" if err is not None else "-", parked, str(wraps), mass]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bin", default="./target/release/drivebench")
+    ap.add_argument("--root", default=".")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("recs", nargs="+")
+    args = ap.parse_args()
+    print("recording\tpipeline\tmax_err_rpm\tparked_max_rpm\twraps\tmass_err_kg")
+    with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as ex:
+        for rec in args.recs:
+            truth = truth_rpm(rec)
+            for row in ex.map(lambda p: one(args, rec, p, truth, tmp), PIPES):
+                print("\t".join(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
