@@ -90,7 +90,7 @@ pub fn from_recording(
     let hall = rec.hall_speed().map_err(channel)?;
     let edges = rec.series(schema::HALL, "edges").map_err(channel)?;
     let fresh: Vec<bool> = edges.values.iter().map(|&e| e > 0.0).collect();
-    let inputs = DriveInputs::with_freshness(
+    let mut inputs = DriveInputs::with_freshness(
         &torque.times_ns,
         &torque.values,
         &hall.times_ns,
@@ -101,6 +101,10 @@ pub fn from_recording(
         file: name.clone(),
         source,
     })?;
+    if let Ok(brakes) = rec.series(schema::DRIVER, "brakes") {
+        let on: Vec<bool> = brakes.values.iter().map(|&b| b != 0.0).collect();
+        inputs.set_brakes(&brakes.times_ns, &on);
+    }
     let frames = inputs.frames.len();
     // frame k's snapshot is the estimate for t0 + (k + 1) ms
     let frame_time = |k: usize| crate::replay::frame_time_ns(inputs.t0_ns, k);

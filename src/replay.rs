@@ -63,6 +63,9 @@ pub struct RawFrameInputs {
     pub hall_rpm: i32,
     /// A Hall edge arrived in the sample's window.
     pub hall_fresh: bool,
+    /// The brake switch (`/driver` `brakes`; off when the recording has no
+    /// `/driver` channel).
+    pub brakes: bool,
 }
 
 /// A recording's inputs, frame by frame.
@@ -150,9 +153,23 @@ impl DriveInputs {
                 torque,
                 hall_rpm: hall,
                 hall_fresh: fresh,
+                brakes: false,
             });
         }
         Ok(DriveInputs { t0_ns: t0, frames })
+    }
+}
+
+impl DriveInputs {
+    /// Sets each frame's brake switch from the switch samples (`on[i]`
+    /// from `times[i]`, ns, sorted), held between samples; off before the
+    /// first.
+    pub fn set_brakes(&mut self, times: &[i64], on: &[bool]) {
+        let mut i = 0usize;
+        for (k, frame) in self.frames.iter_mut().enumerate() {
+            let t = self.t0_ns + k as i64 * NS_PER_FRAME;
+            frame.brakes = hold(times, &mut i, t).is_some_and(|i| on[i]);
+        }
     }
 }
 
@@ -273,6 +290,7 @@ fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize
             torque: frame.torque.map(&to_num),
             hall_rpm: to_num(frame.hall_rpm),
             hall_fresh: frame.hall_fresh,
+            brakes: frame.brakes,
         };
         scheduler.step(ar, k as u64, &mut pipeline);
         if capture {

@@ -195,6 +195,11 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     /// The torque demand of the last 1 ms step (0.01 Nm at the motor): the
     /// standstill hold lets go when it exceeds what stiction holds.
     pub torque: A::Num<Q>,
+    /// The brake switch, an input set by the pipeline every 1 ms.
+    pub brakes: bool,
+    /// Stopped with the brakes on: vv is held at zero while the brakes stay
+    /// on, whatever the motor does (see [`SwitchedKf::measure`]).
+    pub braked: bool,
     blocks: Blocks,
 }
 
@@ -222,6 +227,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             mode_switches: 0,
             stale_windows: 0,
             torque: A::zero(),
+            brakes: false,
+            braked: false,
             blocks,
             c,
         }
@@ -312,9 +319,14 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 }
                 self.pending_steps -= 1;
             }
+            if !ar.branch(self.brakes) {
+                self.braked = false;
+            }
             let held = self.held(ar);
             if ar.branch(held) {
                 self.hold_standstill(ar);
+            } else if ar.branch(self.braked) {
+                self.hold_vehicle(ar);
             }
             match self.c.layout.theta_bl {
                 Some(i) => self.theta_bl = self.x[i],
@@ -404,6 +416,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             } else {
                 self.stale_windows.saturating_add(1)
             };
+            if ar.branch(self.brakes && self.at_standstill()) {
+                self.braked = true;
+            }
             let held = self.held(ar);
             if ar.branch(held) {
                 self.hold_standstill(ar);
@@ -477,8 +492,22 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         if !ar.branch(self.at_standstill()) {
             return false;
         }
+        if ar.branch(self.brakes) {
+            return true;
+        }
         let demand = ar.abs(self.torque);
         !ar.lt(self.stiction.stationary, demand)
+    }
+
+    /// vv = 0, and no vv correction pending: the brakes hold the wheels
+    /// while the motor may still wind the shaft and the gap (see
+    /// [`SwitchedKf::measure`]).
+    fn hold_vehicle(&mut self, ar: &mut A) {
+        let v = self.c.layout.v_v;
+        self.x[v] = A::zero();
+        self.pending[v] = A::zero();
+        ar.charge(Op::Store);
+        ar.charge(Op::Store);
     }
 
     /// ωm = vv = 0 and no correction pending (see [`SwitchedKf::measure`]).

@@ -70,6 +70,8 @@ pub struct FrameInputs<A: Arith> {
     pub hall_rpm: A::Num<Q>,
     /// A Hall edge arrived in the sample's 5 ms window.
     pub hall_fresh: bool,
+    /// The brake switch (a digital input of the controller).
+    pub brakes: bool,
 }
 
 impl<A: Arith> Default for FrameInputs<A> {
@@ -78,6 +80,7 @@ impl<A: Arith> Default for FrameInputs<A> {
             torque: [A::zero(); FAST_SLOTS_PER_FRAME as usize],
             hall_rpm: A::zero(),
             hall_fresh: false,
+            brakes: false,
         }
     }
 }
@@ -139,6 +142,11 @@ const KF_TAIL: &[Field] = &[
     Field::count(
         "stale_windows",
         "consecutive Hall windows without an edge (20: standstill)",
+    ),
+    Field::flag("brakes", "the brake switch"),
+    Field::flag(
+        "braked_standstill",
+        "stopped with the brakes on: the vehicle speed is held at zero",
     ),
 ];
 
@@ -318,6 +326,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         put(q(self.inputs.hall_rpm));
         put(A::export_count(self.inputs.hall_fresh as u32));
         put(A::export_count(kf.stale_windows as u32));
+        put(A::export_count(self.inputs.brakes as u32));
+        put(A::export_count(kf.braked as u32));
         if let Some((rls, mc)) = &self.mass {
             let r = A::export::<23>;
             put(r(rls.theta));
@@ -356,6 +366,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
         if let Some((_, correction)) = &mut self.mass {
             correction.step(ar, &mut self.kf);
         }
+        self.kf.brakes = self.inputs.brakes;
         self.kf.predict(ar, self.torque_demand);
     }
 
