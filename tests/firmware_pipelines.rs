@@ -265,8 +265,8 @@ fn kf4_tracks_the_gradient_that_kf5_carries_as_an_error() {
 }
 
 /// A vehicle that moves off at 300 rpm for 1 s, then stands 3 s on its
-/// brakes with 20 Nm still demanded: the Hall sensor sees no edge while it
-/// stands (a stale window of 0 rpm every 5 ms).
+/// brakes (the switch on) with 20 Nm still demanded: the Hall sensor sees
+/// no edge while it stands (a stale window of 0 rpm every 5 ms).
 fn stop_on_the_brakes() -> DriveInputs {
     let ms = 1_000_000i64;
     let torque_times: Vec<i64> = (0..4000).map(|k| k * ms).collect();
@@ -279,7 +279,12 @@ fn stop_on_the_brakes() -> DriveInputs {
         .map(|k| if moving(k) { 300.0 } else { 0.0 })
         .collect();
     let fresh: Vec<bool> = (0..800).map(moving).collect();
-    DriveInputs::with_freshness(&torque_times, &torque_nm, &hall_times, &hall_rpm, &fresh).unwrap()
+    let mut inputs =
+        DriveInputs::with_freshness(&torque_times, &torque_nm, &hall_times, &hall_rpm, &fresh)
+            .unwrap();
+    // the brake switch goes on as the vehicle stops
+    inputs.set_brakes(&[0, 1000 * ms], &[false, true]);
+    inputs
 }
 
 #[test]
@@ -300,5 +305,136 @@ fn a_standing_vehicle_reads_zero_in_every_pipeline() {
             assert!(worst < 5.0, "{kind} {name}: {worst} rpm while standing");
         }
         assert_eq!(run.cpu.events().wraps(), 0, "{kind}");
+    }
+}
+
+/// A scenario synthesised through the plant and replayed in full through
+/// `kind` on its shipped calibration (the recording in a temporary file).
+fn synthesised(name: &str, scenario: &str, kind: PipelineKind) -> drivebench::session::Session {
+    let dir = std::env::temp_dir().join(format!("drivebench-fw-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join(format!("{name}-{kind}.mcap"));
+    let sc = drivebench::scenario::Scenario::from_toml_str(scenario, &file).unwrap();
+    let (_, bytes) =
+        drivebench::synth::synthesise_mcap(&sc, sc.file.seed, None, |_| {}, &file).expect("the plant runs");
+    std::fs::write(&file, bytes.unwrap()).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let session = drivebench::session::run(
+        &file,
+        kind,
+        &root.join(drivebench::corpus::default_calibration(kind)),
+        &CostTable::shipped(),
+        Budget::THESIS,
+    )
+    .unwrap();
+    std::fs::remove_file(&file).unwrap();
+    session
+}
+
+/// The largest |v_v| (rpm) over the frames from `from_s` on, and the true
+/// vehicle speed's largest magnitude there.
+fn vehicle_speed_from(session: &drivebench::session::Session, from_s: f64) -> (f64, f64) {
+    let t = &session.fixed.trace;
+    let j = t.field("v_v").unwrap();
+    let from = (from_s * 1000.0) as usize;
+    let estimate = t
+        .column(j)
+        .skip(from)
+        .map(|v| (v as f64 / 262144.0).abs())
+        .fold(0.0, f64::max);
+    let truth = session.drive.truth.as_ref().unwrap().vehicle_rpm[from..]
+        .iter()
+        .map(|v| v.abs())
+        .fold(0.0, f64::max);
+    (estimate, truth)
+}
+
+/// The locked-wheel test of §5.2.2: brakes on, 25 Nm against them. The
+/// motor winds the shaft and crosses the gap, so Hall edges come while the
+/// vehicle stands; with the brake switch read, every pipeline's vehicle
+/// speed stays at zero (the switch ignored, kf5 read 103 rpm).
+#[test]
+fn a_vehicle_held_on_its_brakes_reads_zero_while_the_motor_winds_the_shaft() {
+    let scenario = r#"
+        duration_s = 2.0
+        seed = 1
+        [driver]
+        kind = "locked"
+        profile = [[0.0, 0.0], [0.1, 1.0], [0.6, 25.0], [1.0, 25.0], [1.0, 0.0]]
+    "#;
+    for kind in PipelineKind::ALL {
+        let s = synthesised("locked", scenario, kind);
+        let (estimate, truth) = vehicle_speed_from(&s, 0.0);
+        assert!(truth < 1.0, "the wheels are locked: {truth} rpm");
+        assert!(estimate < 5.0, "{kind}: {estimate} rpm on locked wheels");
+        assert_eq!(s.fixed.cpu.events().wraps(), 0, "{kind}");
+    }
+}
+
+/// A drive, a stop and 35 s parked: every pipeline reads within 5 rpm of
+/// zero from 30 s parked on, without a wrap.
+#[test]
+fn a_parked_vehicle_after_a_drive_reads_zero_in_every_pipeline() {
+    let scenario = r#"
+        duration_s = 50.0
+        seed = 2
+        [driver]
+        kind = "speed"
+        ramp_rpm_per_s = 1000.0
+        kp = 117.0
+        ki = 16.0
+        profile = [[0.0, 0.0], [1.0, 0.0], [3.0, 1500.0], [8.0, 1500.0], [11.0, 0.0]]
+    "#;
+    for kind in PipelineKind::ALL {
+        let s = synthesised("parked", scenario, kind);
+        let (estimate, truth) = vehicle_speed_from(&s, 45.0);
+        assert!(truth < 0.1, "parked: {truth} rpm");
+        assert!(estimate < 5.0, "{kind}: {estimate} rpm after 30 s parked");
+        assert_eq!(s.fixed.cpu.events().wraps(), 0, "{kind}");
+    }
+}
+
+/// A gentle speed-mode launch from rest (the 1000 rpm run of §6.2.7): the
+/// standstill hold lets go as the torque passes the stationary stiction,
+/// so kf5 follows the launch (holding vv = 0 until the first Hall edge it
+/// lagged by 39 rpm).
+#[test]
+fn a_gentle_launch_is_tracked_from_rest() {
+    let scenario = r#"
+        duration_s = 3.2
+        seed = 101
+        [driver]
+        kind = "speed"
+        ramp_rpm_per_s = 1000.0
+        kp = 117.0
+        ki = 16.0
+        profile = [[0.0, 0.0], [0.2, 0.0], [0.2, 1000.0], [1.7, 1000.0], [1.7, 0.0]]
+    "#;
+    let s = synthesised("launch", scenario, PipelineKind::Kf5);
+    let error = s.summary.accuracy.unwrap().vehicle_error_rpm.unwrap();
+    assert!(error.max_abs < 32.0, "kf5 launch: {} rpm", error.max_abs);
+}
+
+/// Full torque from rest on a dry road spins the rear wheels, and then the
+/// tyres slide at their friction limit: the vehicle accelerates as a
+/// heavier one would. No mass, or one within 50 kg of the truth, is
+/// selected (without the slip latch: +189 kg).
+#[test]
+fn a_slipping_launch_selects_no_wrong_mass() {
+    let scenario = r#"
+        duration_s = 2.5
+        seed = 126
+        surface = "dry"
+        [driver]
+        kind = "torque"
+        rate_nm_per_s = 500.0
+        speed_limit_rpm = 4500.0
+        profile = [[0.0, 50.0], [1.5, 50.0], [1.5, 0.0]]
+    "#;
+    let s = synthesised("slip", scenario, PipelineKind::Kf5Rls);
+    let m = s.summary.mass.unwrap();
+    if let Some(kg) = m.selected_kg {
+        let truth = m.true_mass_kg.unwrap();
+        assert!((kg - truth).abs() <= 50.0, "selected {kg} kg, true {truth} kg");
     }
 }
