@@ -315,8 +315,8 @@ fn synthesised(name: &str, scenario: &str, kind: PipelineKind) -> drivebench::se
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join(format!("{name}-{kind}.mcap"));
     let sc = drivebench::scenario::Scenario::from_toml_str(scenario, &file).unwrap();
-    let (_, bytes) =
-        drivebench::synth::synthesise_mcap(&sc, sc.file.seed, None, |_| {}, &file).expect("the plant runs");
+    let (_, bytes) = drivebench::synth::synthesise_mcap(&sc, sc.file.seed, None, |_| {}, &file)
+        .expect("the plant runs");
     std::fs::write(&file, bytes.unwrap()).unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let session = drivebench::session::run(
@@ -435,6 +435,9 @@ fn a_slipping_launch_selects_no_wrong_mass() {
     let m = s.summary.mass.unwrap();
     if let Some(kg) = m.selected_kg {
         let truth = m.true_mass_kg.unwrap();
-        assert!((kg - truth).abs() <= 50.0, "selected {kg} kg, true {truth} kg");
+        assert!(
+            (kg - truth).abs() <= 50.0,
+            "selected {kg} kg, true {truth} kg"
+        );
     }
 }
