@@ -331,22 +331,29 @@ fn synthesised(name: &str, scenario: &str, kind: PipelineKind) -> drivebench::se
     session
 }
 
-/// The largest |v_v| (rpm) over the frames from `from_s` on, and the true
-/// vehicle speed's largest magnitude there.
-fn vehicle_speed_from(session: &drivebench::session::Session, from_s: f64) -> (f64, f64) {
-    let t = &session.fixed.trace;
-    let j = t.field("v_v").unwrap();
+/// Every pipeline, replaying the synthesised `scenario`, reads a vehicle
+/// speed within 5 rpm of zero from `from_s` on, where the true vehicle
+/// stands (below `truth_rpm`), without a wrap.
+fn stands_in_every_pipeline(name: &str, scenario: &str, from_s: f64, truth_rpm: f64) {
     let from = (from_s * 1000.0) as usize;
-    let estimate = t
-        .column(j)
-        .skip(from)
-        .map(|v| (v as f64 / 262144.0).abs())
-        .fold(0.0, f64::max);
-    let truth = session.drive.truth.as_ref().unwrap().vehicle_rpm[from..]
-        .iter()
-        .map(|v| v.abs())
-        .fold(0.0, f64::max);
-    (estimate, truth)
+    for kind in PipelineKind::ALL {
+        let s = synthesised(name, scenario, kind);
+        let t = &s.fixed.trace;
+        let estimate = t
+            .column(t.field("v_v").unwrap())
+            .skip(from)
+            .map(|v| (v as f64 / 262144.0).abs())
+            .fold(0.0, f64::max);
+        let truth = s.drive.truth.as_ref().unwrap().vehicle_rpm[from..]
+            .iter()
+            .fold(0.0, |m: f64, v| m.max(v.abs()));
+        assert!(
+            truth < truth_rpm,
+            "{name}: the vehicle moves at {truth} rpm"
+        );
+        assert!(estimate < 5.0, "{name}, {kind}: {estimate} rpm standing");
+        assert_eq!(s.fixed.cpu.events().wraps(), 0, "{name}, {kind}");
+    }
 }
 
 /// The locked-wheel test of §5.2.2: brakes on, 25 Nm against them. The
@@ -362,13 +369,7 @@ fn a_vehicle_held_on_its_brakes_reads_zero_while_the_motor_winds_the_shaft() {
         kind = "locked"
         profile = [[0.0, 0.0], [0.1, 1.0], [0.6, 25.0], [1.0, 25.0], [1.0, 0.0]]
     "#;
-    for kind in PipelineKind::ALL {
-        let s = synthesised("locked", scenario, kind);
-        let (estimate, truth) = vehicle_speed_from(&s, 0.0);
-        assert!(truth < 1.0, "the wheels are locked: {truth} rpm");
-        assert!(estimate < 5.0, "{kind}: {estimate} rpm on locked wheels");
-        assert_eq!(s.fixed.cpu.events().wraps(), 0, "{kind}");
-    }
+    stands_in_every_pipeline("locked", scenario, 0.0, 1.0);
 }
 
 /// A drive, a stop and 35 s parked: every pipeline reads within 5 rpm of
@@ -385,13 +386,7 @@ fn a_parked_vehicle_after_a_drive_reads_zero_in_every_pipeline() {
         ki = 16.0
         profile = [[0.0, 0.0], [1.0, 0.0], [3.0, 1500.0], [8.0, 1500.0], [11.0, 0.0]]
     "#;
-    for kind in PipelineKind::ALL {
-        let s = synthesised("parked", scenario, kind);
-        let (estimate, truth) = vehicle_speed_from(&s, 45.0);
-        assert!(truth < 0.1, "parked: {truth} rpm");
-        assert!(estimate < 5.0, "{kind}: {estimate} rpm after 30 s parked");
-        assert_eq!(s.fixed.cpu.events().wraps(), 0, "{kind}");
-    }
+    stands_in_every_pipeline("parked", scenario, 45.0, 0.1);
 }
 
 /// A gentle speed-mode launch from rest (the 1000 rpm run of §6.2.7): the

@@ -18,8 +18,9 @@
 //!   K_d,co (y − C x) of (6.37) is computed, divided by five and spread over
 //!   the next five 1 ms steps (Figs. 6.4, 6.5). In backlash there is none
 //!   (6.38) and what is left of the last one is dropped. A window without a
-//!   Hall edge is a bound on the speed, and 100 ms of them a standstill
-//!   (see [`SwitchedKf::measure`]).
+//!   Hall edge is a bound on the speed, and 100 ms of them a standstill,
+//!   held while stiction or the brakes hold the vehicle (see
+//!   [`SwitchedKf::measure`]).
 //!
 //! ## Positions that wrap (kf5, kf6)
 //!
@@ -401,13 +402,27 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     ///   measured position integrates the bounded speed, not the bound;
     /// - **standstill**: [`STANDSTILL_WINDOWS`] stale windows in a row are
     ///   the sensor's 100 ms zero-speed timeout. ωm and vv are zero, in
-    ///   either mode and whatever the torque (a vehicle held on its brakes:
-    ///   no model input says so), held at zero by every 1 ms step until the
-    ///   next edge (between 5 ms corrections 20 Nm would otherwise wind the
+    ///   either mode, held at zero by every 1 ms step until the next edge
+    ///   (between 5 ms corrections 20 Nm would otherwise wind the
     ///   prediction up by 15 rpm), and the measured position restarts from
-    ///   θm. Creeping
-    ///   below one edge per window (3–6 rpm) is then a speed between zero
-    ///   and the last edge's, never an open-loop drift.
+    ///   θm, as long as the vehicle is held: the torque demand within the
+    ///   stationary stiction of (6.17, 6.18), or the brake switch on. A
+    ///   larger demand with the brakes off breaks the vehicle away before
+    ///   the first edge can say so (at 5 rpm one comes every 0.5 s): the
+    ///   hold lets go and the window is a stale one, a bound, so the filter
+    ///   predicts the launch instead of lagging it from the first edge on;
+    /// - **braked standstill**: stopped (the timeout ran out) with the brake
+    ///   switch on, the wheels are held: the brakes hold more than the
+    ///   motor's 50 Nm through the gearing can push (the locked-wheel tests
+    ///   of §5.2.2–5.2.3 hold 100 % torque). While the switch stays on, vv
+    ///   is zero, and the Hall edges that come are the motor winding the
+    ///   shaft and crossing the gap against the locked wheels: they correct
+    ///   ωm and θm, and the shaft twist θm − dv follows them as (6.19)
+    ///   describes a vehicle that does not move. Braking while moving is no
+    ///   standstill and holds nothing.
+    ///
+    /// Creeping below one edge per window (3–6 rpm) is then a speed between
+    /// zero and the last edge's, never an open-loop drift.
     pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool) {
         let b = self.blocks;
         ar.block(b.correct, |ar| {
@@ -480,9 +495,10 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         self.stale_windows >= STANDSTILL_WINDOWS
     }
 
-    /// At standstill and held there: the torque demand is within what the
-    /// tyres' stationary stiction holds (6.17, 6.18: at |v_v| = 0 F_stic
-    /// balances the force at the wheels up to F_stationary). Above it the
+    /// At standstill and held there: the brake switch is on, or the torque
+    /// demand is within what the tyres' stationary stiction holds (6.17,
+    /// 6.18: at |v_v| = 0 F_stic balances the force at the wheels up to
+    /// F_stationary). Above it, brakes off, the
     /// vehicle breaks away before the first Hall edge can say so (at 5 rpm
     /// one edge takes 0.5 s), so the hold lets go at once and the filter
     /// predicts the launch, corrected against the stale-window bound,
