@@ -6,6 +6,8 @@ events, and the kf5-rls mass selection against the true mass.
 
 usage: tools/issue12_table.py [--bin PATH] [--root DIR] [--jobs N] REC.mcap...
 Prints one row per recording and pipeline (TSV) and writes nothing else.
+Needs Python with mcap, numpy and zstandard; about a minute for the corpus.
+tools/issue12_diff.py BEFORE.tsv AFTER.tsv joins two of its outputs.
 """
 import argparse, json, math, os, struct, subprocess, sys, tempfile
 from concurrent.futures import ThreadPoolExecutor
@@ -73,8 +75,6 @@ def one(args, rec, pipe, truth, tmp):
     if pipe == "kf5-rls" and s.get("mass"):
         m = s["mass"]
         mass = "none" if m["selected_kg"] is None else f"{m['selected_kg'] - m['true_mass_kg']:+.0f}"
-        if m["selected_kg"] is not None and abs(m["selected_kg"] - m["true_mass_kg"]) <= 50:
-            pass
     return [name, pipe, f"{err:.1f}" if err is not None else "-", parked, str(wraps), mass]
 
 
