@@ -18,8 +18,9 @@
 //!   K_d,co (y − C x) of (6.37) is computed, divided by five and spread over
 //!   the next five 1 ms steps (Figs. 6.4, 6.5). In backlash there is none
 //!   (6.38) and what is left of the last one is dropped. A window without a
-//!   Hall edge is a bound on the speed, and 100 ms of them a standstill
-//!   (see [`SwitchedKf::measure`]).
+//!   Hall edge is a bound on the speed, and 100 ms of them a standstill,
+//!   held while stiction or the brakes hold the vehicle (see
+//!   [`SwitchedKf::measure`]).
 //!
 //! ## Positions that wrap (kf5, kf6)
 //!
@@ -192,6 +193,14 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     pub mode_switches: u32,
     /// Consecutive 5 ms windows without a Hall edge (saturating).
     pub stale_windows: u8,
+    /// The torque demand of the last 1 ms step (0.01 Nm at the motor): the
+    /// standstill hold lets go when it exceeds what stiction holds.
+    pub torque: A::Num<Q>,
+    /// The brake switch, an input set by the pipeline every 1 ms.
+    pub brakes: bool,
+    /// Stopped with the brakes on: vv is held at zero while the brakes stay
+    /// on, whatever the motor does (see [`SwitchedKf::measure`]).
+    pub braked: bool,
     blocks: Blocks,
 }
 
@@ -218,6 +227,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             stiction,
             mode_switches: 0,
             stale_windows: 0,
+            torque: A::zero(),
+            brakes: false,
+            braked: false,
             blocks,
             c,
         }
@@ -270,6 +282,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// external θbl (kf4) and the mode. `torque` is the demand, 0.01 Nm.
     pub fn predict(&mut self, ar: &mut A, torque: A::Num<Q>) {
         let b = self.blocks;
+        self.torque = torque;
         let v_v = self.x[self.c.layout.v_v];
         // the force at the wheels is the motor's only through a closed gap
         let wheel_force = if ar.branch(self.mode == Mode::Contact) {
@@ -307,8 +320,14 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 }
                 self.pending_steps -= 1;
             }
-            if ar.branch(self.at_standstill()) {
+            if !ar.branch(self.brakes) {
+                self.braked = false;
+            }
+            let held = self.held(ar);
+            if ar.branch(held) {
                 self.hold_standstill(ar);
+            } else if ar.branch(self.braked) {
+                self.hold_vehicle(ar);
             }
             match self.c.layout.theta_bl {
                 Some(i) => self.theta_bl = self.x[i],
@@ -383,13 +402,27 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     ///   measured position integrates the bounded speed, not the bound;
     /// - **standstill**: [`STANDSTILL_WINDOWS`] stale windows in a row are
     ///   the sensor's 100 ms zero-speed timeout. ωm and vv are zero, in
-    ///   either mode and whatever the torque (a vehicle held on its brakes:
-    ///   no model input says so), held at zero by every 1 ms step until the
-    ///   next edge (between 5 ms corrections 20 Nm would otherwise wind the
+    ///   either mode, held at zero by every 1 ms step until the next edge
+    ///   (between 5 ms corrections 20 Nm would otherwise wind the
     ///   prediction up by 15 rpm), and the measured position restarts from
-    ///   θm. Creeping
-    ///   below one edge per window (3–6 rpm) is then a speed between zero
-    ///   and the last edge's, never an open-loop drift.
+    ///   θm, as long as the vehicle is held: the torque demand within the
+    ///   stationary stiction of (6.17, 6.18), or the brake switch on. A
+    ///   larger demand with the brakes off breaks the vehicle away before
+    ///   the first edge can say so (at 5 rpm one comes every 0.5 s): the
+    ///   hold lets go and the window is a stale one, a bound, so the filter
+    ///   predicts the launch instead of lagging it from the first edge on;
+    /// - **braked standstill**: stopped (the timeout ran out) with the brake
+    ///   switch on, the wheels are held: the brakes hold more than the
+    ///   motor's 50 Nm through the gearing can push (the locked-wheel tests
+    ///   of §5.2.2–5.2.3 hold 100 % torque). While the switch stays on, vv
+    ///   is zero, and the Hall edges that come are the motor winding the
+    ///   shaft and crossing the gap against the locked wheels: they correct
+    ///   ωm and θm, and the shaft twist θm − dv follows them as (6.19)
+    ///   describes a vehicle that does not move. Braking while moving is no
+    ///   standstill and holds nothing.
+    ///
+    /// Creeping below one edge per window (3–6 rpm) is then a speed between
+    /// zero and the last edge's, never an open-loop drift.
     pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool) {
         let b = self.blocks;
         ar.block(b.correct, |ar| {
@@ -398,7 +431,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             } else {
                 self.stale_windows.saturating_add(1)
             };
-            if ar.branch(self.at_standstill()) {
+            if ar.branch(self.brakes && self.at_standstill()) {
+                self.braked = true;
+            }
+            let held = self.held(ar);
+            if ar.branch(held) {
                 self.hold_standstill(ar);
                 if self.c.layout.wrapping_positions {
                     self.theta_measured = self.x[THETA_M];
@@ -456,6 +493,37 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// The zero-speed timeout has run out: no edge for 100 ms.
     pub fn at_standstill(&self) -> bool {
         self.stale_windows >= STANDSTILL_WINDOWS
+    }
+
+    /// At standstill and held there: the brake switch is on, or the torque
+    /// demand is within what the tyres' stationary stiction holds (6.17,
+    /// 6.18: at |v_v| = 0 F_stic balances the force at the wheels up to
+    /// F_stationary). Above it, brakes off, the
+    /// vehicle breaks away before the first Hall edge can say so (at 5 rpm
+    /// one edge takes 0.5 s), so the hold lets go at once and the filter
+    /// predicts the launch, corrected against the stale-window bound,
+    /// instead of holding ωm = vv = 0 until the first edge and then lagging
+    /// the launch.
+    fn held(&self, ar: &mut A) -> bool {
+        if !ar.branch(self.at_standstill()) {
+            return false;
+        }
+        if ar.branch(self.brakes) {
+            return true;
+        }
+        let demand = ar.abs(self.torque);
+        !ar.lt(self.stiction.stationary, demand)
+    }
+
+    /// vv = 0, and no vv correction pending: the brakes hold the wheels
+    /// while the motor may still wind the shaft and the gap (see
+    /// [`SwitchedKf::measure`]).
+    fn hold_vehicle(&mut self, ar: &mut A) {
+        let v = self.c.layout.v_v;
+        self.x[v] = A::zero();
+        self.pending[v] = A::zero();
+        ar.charge(Op::Store);
+        ar.charge(Op::Store);
     }
 
     /// ωm = vv = 0 and no correction pending (see [`SwitchedKf::measure`]).
