@@ -78,6 +78,7 @@ struct Assembler<'o, 'b> {
     mass_at: At,
     gradient_at: At,
     wheel_at: At,
+    brakes_at: At,
     torque: Held<i32>,
     /// raw speed, fresh, speed in rpm
     hall: Held<(i32, bool, f64)>,
@@ -86,6 +87,8 @@ struct Assembler<'o, 'b> {
     mass: Held<f64>,
     gradient: Held<f64>,
     wheel: Held<f64>,
+    /// The brake switch, sampled at each frame's start like the Hall speed.
+    brakes: Held<bool>,
     has_truth: bool,
     has_wheel: bool,
     t0: Option<i64>,
@@ -136,6 +139,9 @@ impl Assembler<'_, '_> {
         if let Some(j) = is(self.wheel_at) {
             self.wheel.ahead.push_back((t, row[j]));
         }
+        if let Some(j) = is(self.brakes_at) {
+            self.brakes.ahead.push_back((t, row[j] != 0.0));
+        }
         self.frames();
     }
 
@@ -164,7 +170,8 @@ impl Assembler<'_, '_> {
                 && self.vehicle.ready(frame_time)
                 && self.mass.ready(frame_time)
                 && self.gradient.ready(frame_time)
-                && self.wheel.ready(frame_time);
+                && self.wheel.ready(frame_time)
+                && self.brakes.ready(t);
             if !ready || t > self.last_torque {
                 return;
             }
@@ -178,10 +185,12 @@ impl Assembler<'_, '_> {
             *slot = self.torque.at(t + s as i64 * NS_PER_SLOT).unwrap_or(0);
         }
         let (hall_rpm, hall_fresh) = self.hall.at(t).map_or((0, false), |(r, f, _)| (r, f));
+        let brakes = self.brakes.at(t).unwrap_or(false);
         self.block.inputs.push(RawFrameInputs {
             torque,
             hall_rpm,
             hall_fresh,
+            brakes,
         });
         let conv = self.conv.motor_rpm_per_vehicle_mps;
         if self.has_truth {
@@ -225,6 +234,7 @@ impl Assembler<'_, '_> {
         }
         self.torque.ended = true;
         self.hall.ended = true;
+        self.brakes.ended = true;
         self.frames();
         self.flush();
     }
@@ -279,6 +289,7 @@ pub fn stream_frames(
             mass_at: find(channels, schema::TRUTH_VEHICLE, "mass_kg"),
             gradient_at: find(channels, schema::TRUTH_VEHICLE, "gradient_rad"),
             wheel_at: find(channels, schema::WHEEL_SPEED, "front_left_mps"),
+            brakes_at: find(channels, schema::DRIVER, "brakes"),
             torque: Held::new(),
             hall: Held::new(),
             motor: Held::new(),
@@ -286,6 +297,7 @@ pub fn stream_frames(
             mass: Held::new(),
             gradient: Held::new(),
             wheel: Held::new(),
+            brakes: Held::new(),
             has_truth,
             has_wheel,
             t0: None,
@@ -307,6 +319,7 @@ pub fn stream_frames(
         ] {
             h.ended = at.is_none();
         }
+        a.brakes.ended = a.brakes_at.is_none();
         let a = assembler.insert(a);
         move |c: usize, t: i64, row: &[f64]| a.row(c, t, row)
     })?;
@@ -358,7 +371,12 @@ mod tests {
     #[test]
     fn streamed_frames_are_the_drives() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        for name in ["gradient_5deg_10m", "coastdown", "csv_speed_wave"] {
+        for name in [
+            "gradient_5deg_10m",
+            "coastdown",
+            "csv_speed_wave",
+            "locked_50pct",
+        ] {
             let file = root.join(format!("recordings/{name}.mcap"));
             let bytes = std::fs::read(&file).unwrap();
             let d = drive::load(&file, CONV).unwrap();
