@@ -55,7 +55,12 @@ fn calibrate_prices_the_corpus_step_by_step_within_the_thesis_budget() {
     let o = cli::run_at(root(), &["costs", "--calibrate", "--json"]);
     assert_eq!(o.status.code(), Some(0), "{}", cli::text(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(v["recordings"], 48);
+    let entries = drivebench::corpus::Corpus::open(root())
+        .unwrap()
+        .manifest
+        .entries
+        .len();
+    assert_eq!(v["recordings"], entries as u64);
     let gap = v["gap"].as_array().unwrap();
     assert_eq!(gap.len(), 6);
     let means = step_means(gap);
