@@ -167,7 +167,7 @@ impl Calibrations {
         for case in cases {
             let file = corpus.calibration_path(case.pipeline);
             if !all.iter().any(|(f, _)| *f == file) {
-                let cal = Calibration::load(&file).map_err(|e| crate::report::error_chain(&e));
+                let cal = Calibration::load(&file).map_err(|e| crate::error_text::error_chain(&e));
                 all.push((file, cal));
             }
         }
@@ -224,7 +224,7 @@ fn replay_group<R: Send>(
     summaries: bool,
     f: impl Fn(&Case, Result<(GateRun, Option<Summary>), String>) -> R + Sync,
 ) -> Vec<R> {
-    let text = |e: &dyn std::error::Error| crate::report::error_chain(e);
+    let text = |e: &dyn std::error::Error| crate::error_text::error_chain(e);
     let file = corpus.recording_path(recording).map_err(|e| text(&e));
     let cal_of = |case: &Case| {
         let cal_file = corpus.calibration_path(case.pipeline);

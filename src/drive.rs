@@ -44,7 +44,7 @@ pub struct Drive {
     /// in `inputs`, `truth` and `measured` (a replay holds no channel data
     /// twice).
     pub recording: Recording,
-    /// The content hash of the file's bytes (`session::recording_hash`).
+    /// The content hash of the file's bytes (`recording::content_hash`).
     pub recording_hash: String,
     pub inputs: DriveInputs,
     pub truth: Option<Truth>,
@@ -66,7 +66,7 @@ pub fn load(file: &Path, conv: Conversions) -> Result<Drive, DriveError> {
     // the content hash is byte-serial FNV, as slow as the decoding: on a
     // second core beside it
     let (rec, hash) = std::thread::scope(|s| {
-        let hash = s.spawn(|| crate::session::recording_hash(&bytes));
+        let hash = s.spawn(|| crate::recording::content_hash(&bytes));
         let rec = recording::from_mcap_bytes(&bytes, file);
         (rec, hash.join().expect("hashing does not panic"))
     });

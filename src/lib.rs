@@ -26,7 +26,9 @@ pub mod cpu;
 pub mod design;
 pub mod drive;
 pub mod drive_stream;
+pub mod error_text;
 pub mod firmware;
+pub mod fnv;
 #[cfg(feature = "parquet")]
 pub mod frames_parquet;
 pub mod golden;

@@ -127,20 +127,7 @@ pub fn details(reports: &[CaseReport]) -> String {
     out
 }
 
-/// An error and its causes on one line, as reports and the CLI print it.
-pub fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut msg = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        let text = s.to_string();
-        if !msg.contains(&text) {
-            msg.push_str(": ");
-            msg.push_str(&text);
-        }
-        source = s.source();
-    }
-    msg
-}
+pub use crate::error_text::error_chain;
 
 /// Passed, failed and errors.
 pub fn counts(reports: &[CaseReport]) -> (usize, usize, usize) {

@@ -71,11 +71,7 @@ pub fn calibration_hash(cal: &Calibration) -> String {
     format!("{:016x}", fnv1a(bytes))
 }
 
-/// The identity of a recording file: FNV-1a 64 of its bytes, hex. A golden
-/// trace records it, so `check` can tell a changed recording from drift.
-pub fn recording_hash(bytes: &[u8]) -> String {
-    format!("{:016x}", fnv1a(bytes.iter().copied()))
-}
+pub use crate::recording::content_hash as recording_hash;
 
 /// The name a recording goes by: its file stem.
 pub fn recording_name(file: &Path) -> String {

@@ -19,7 +19,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::config::ConfigError;
-use crate::golden::trace_file::fnv1a;
+use crate::fnv::fnv1a;
 use crate::scenario::Scenario;
 
 /// What a synthesised recording's bytes depend on besides its scenario.

@@ -889,6 +889,13 @@ fn same_span(channels: &[Channel], spans: &[Span], path: &Path) -> Result<(), Re
     Ok(())
 }
 
+/// The identity of a recording file: FNV-1a 64 of its bytes, hex. A golden
+/// trace records it (`recording_hash`), so `check` can tell a changed
+/// recording from drift.
+pub fn content_hash(bytes: &[u8]) -> String {
+    format!("{:016x}", crate::fnv::fnv1a(bytes.iter().copied()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
