@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use crate::config::ConfigError;
 use crate::corpus::{Case, Corpus};
-use crate::cpu::{Budget, CostTable};
+use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::Calibration;
 use crate::golden::compare::{compare, compare_same_values, Drift, Tolerances};
 use crate::golden::header_check::{self, Class};
@@ -19,6 +19,8 @@ use crate::golden::provenance::{self, Cause};
 use crate::golden::trace_file;
 use crate::session::{self, GateRun};
 use crate::summary::Summary;
+
+mod streamed;
 
 /// The frame budget verdict of a case, when the budget gate is on.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -284,8 +286,8 @@ fn replay_group<R: Send>(
     })
 }
 
-fn budget_verdict(run: &GateRun, gate: &Gate) -> BudgetVerdict {
-    let f = run.fixed.cpu.ledger().frames();
+fn budget_verdict(cpu: &Cpu, gate: &Gate) -> BudgetVerdict {
+    let f = cpu.ledger().frames();
     let mean = f.total_cycles as f64 / f.frames.max(1) as f64;
     BudgetVerdict {
         mean_cycles: mean,
@@ -380,7 +382,9 @@ fn judge(
         Golden::Read(g) => compare(g, &run.header, values, &gate.tolerances, 1e-3),
     };
     drift.header = messages(Class::Drift);
-    let budget = gate.budget_gate.then(|| budget_verdict(run, gate));
+    let budget = gate
+        .budget_gate
+        .then(|| budget_verdict(&run.fixed.cpu, gate));
     let over = budget.as_ref().is_some_and(|b| b.over);
     if drift.is_clean() && !over {
         let verdict = Verdict::Pass {
@@ -467,10 +471,24 @@ fn check_cases(
         // a case's time: its recording's read and replays, split evenly
         // among its cases (they share the decoding and the threads)
         let start = Instant::now();
-        let verdicts = replay_group(
+        // the gate alone: every case that passes is found streaming, in
+        // memory independent of the recording's length; the others are
+        // judged on the whole traces, for their reports
+        let passed = if summaries {
+            vec![None; group.len()]
+        } else {
+            streamed::passes(corpus, recording, &group, gate, &cals)
+        };
+        let rest: Vec<&Case> = group
+            .iter()
+            .zip(&passed)
+            .filter(|(_, p)| p.is_none())
+            .map(|(&c, _)| c)
+            .collect();
+        let judged = replay_group(
             corpus,
             recording,
-            &group,
+            &rest,
             gate,
             &cals,
             inner,
@@ -500,6 +518,14 @@ fn check_cases(
                 }
             },
         );
+        let mut judged = judged.into_iter();
+        let verdicts: Vec<_> = passed
+            .into_iter()
+            .map(|p| match p {
+                Some(pass) => (pass, Vec::new(), None),
+                None => judged.next().expect("judged in case order"),
+            })
+            .collect();
         let seconds = start.elapsed().as_secs_f64() / group.len().max(1) as f64;
         idx.iter()
             .zip(group)

@@ -77,6 +77,22 @@ pub fn recording_hash(bytes: &[u8]) -> String {
     format!("{:016x}", fnv1a(bytes.iter().copied()))
 }
 
+/// [`recording_hash`] of a file's bytes, read a chunk at a time (the
+/// page cache holds them, not the process).
+pub fn recording_hash_of_file(file: &Path) -> std::io::Result<String> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(file)?;
+    let mut h = crate::golden::trace_file::Fnv1a::new();
+    let mut chunk = vec![0u8; 1 << 20];
+    loop {
+        let n = f.read(&mut chunk)?;
+        if n == 0 {
+            return Ok(h.hex());
+        }
+        h.write_bytes(&chunk[..n]);
+    }
+}
+
 /// The name a recording goes by: its file stem.
 pub fn recording_name(file: &Path) -> String {
     file.file_stem()
@@ -321,10 +337,46 @@ impl ReplayOf<'_> {
         events: u64,
         trace_hash: String,
     ) -> TraceHeader {
+        HeaderOf {
+            recording: self.recording,
+            recording_hash: &self.drive.recording_hash,
+            pipeline: self.pipeline,
+            cal: self.cal,
+            calibration: self.calibration,
+            costs: self.costs,
+        }
+        .header(fields, frames, events, trace_hash)
+    }
+}
+
+/// What a trace header says of a replay besides its trace: the recording
+/// (its file and content hash), the pipeline, the calibration (parsed, and
+/// its file) and the cost table. For a replay that holds no [`Drive`]
+/// (`check` streamed).
+#[derive(Debug, Clone, Copy)]
+pub struct HeaderOf<'a> {
+    pub recording: &'a Path,
+    pub recording_hash: &'a str,
+    pub pipeline: PipelineKind,
+    pub cal: &'a Calibration,
+    pub calibration: &'a Path,
+    pub costs: &'a CostTable,
+}
+
+impl HeaderOf<'_> {
+    /// The trace header of `frames` frames of `fields` whose values hash to
+    /// `trace_hash`, with `events` events.
+    pub fn header(
+        &self,
+        fields: &[Field],
+        frames: usize,
+        events: u64,
+        trace_hash: String,
+    ) -> TraceHeader {
         TraceHeader {
             schema: TRACE_SCHEMA,
             recording: recording_name(self.recording),
-            recording_hash: self.drive.recording_hash.clone(),
+            recording_hash: self.recording_hash.to_string(),
             pipeline: self.pipeline.name().to_string(),
             frames: frames as u64,
             fields: fields.iter().map(FieldHeader::of).collect(),

@@ -24,7 +24,7 @@ use crate::summary::{Measured, Summary, SummaryBuilder, TruthSample};
 /// Frames per block passed between the stages.
 pub const BLOCK_FRAMES: usize = 2048;
 /// Blocks a stage may run ahead of the next.
-const DEPTH: usize = 4;
+pub const DEPTH: usize = 4;
 
 /// What flows from a producing stage: its fields, then its rows in blocks.
 enum Msg<V> {

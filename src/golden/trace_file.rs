@@ -170,6 +170,13 @@ impl Fnv1a {
         }
     }
 
+    /// Bytes, in order.
+    pub fn write_bytes(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u8(b);
+        }
+    }
+
     /// The hash as 16 hex digits, as goldens store it.
     pub fn hex(&self) -> String {
         format!("{:016x}", self.0)
@@ -398,6 +405,138 @@ fn same_values(
         }
     }
     Some(header)
+}
+
+/// A golden trace read a block of rows at a time, to compare with a replay
+/// as it runs: each column through its own streaming zstd decoder on its
+/// own handle of the file (a window of at most a few MiB each, whatever
+/// the trace's length), so that nothing grows with the drive. Opened only
+/// once the whole file's checksum holds and its layout is whole (the
+/// header, one column per field, nothing after them); anything irregular
+/// is `None`, for [`read`] to report exactly.
+pub struct GoldenBlocks {
+    header: TraceHeader,
+    columns:
+        Vec<zstd::stream::read::Decoder<'static, std::io::BufReader<std::io::Take<std::fs::File>>>>,
+    prev: Vec<i32>,
+    /// Frames not yet compared.
+    left: u64,
+    buf: Vec<u8>,
+}
+
+/// Bytes read at a time while the file's checksum is computed.
+const CHECKSUM_CHUNK: usize = 1 << 20;
+/// Each column's read buffer.
+const COLUMN_BUFFER: usize = 64 * 1024;
+
+impl GoldenBlocks {
+    /// Opens `file`; `None` when it is not a whole, valid trace file.
+    pub fn open(file: &Path) -> Option<GoldenBlocks> {
+        use std::io::{BufReader, Read, Seek, SeekFrom};
+        let open = || std::fs::File::open(file).ok();
+        let mut f = open()?;
+        let len = f.metadata().ok()?.len();
+        if len < (MAGIC.len() + 4 + 8) as u64 {
+            return None;
+        }
+        let body_len = len - 8;
+        // the checksum first, over the whole body, as [`decode`] does
+        let mut hash = Fnv1a::new();
+        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
+        let mut body = (&mut f).take(body_len);
+        let mut head = Vec::new();
+        loop {
+            let n = body.read(&mut chunk).ok()?;
+            if n == 0 {
+                break;
+            }
+            if head.len() < CHECKSUM_CHUNK {
+                head.extend_from_slice(&chunk[..n]);
+            }
+            hash.write_bytes(&chunk[..n]);
+        }
+        let mut tail = [0u8; 8];
+        f.read_exact(&mut tail).ok()?;
+        if hash.0 != u64::from_le_bytes(tail) || &head[..8] != MAGIC {
+            return None;
+        }
+        let u32_at = |f: &mut std::fs::File, at: u64| -> Option<u64> {
+            let mut b = [0u8; 4];
+            f.seek(SeekFrom::Start(at)).ok()?;
+            f.read_exact(&mut b).ok()?;
+            Some(u64::from(u32::from_le_bytes(b)))
+        };
+        let header_len = u32_at(&mut f, 8)?;
+        let mut json = vec![0u8; usize::try_from(header_len).ok()?];
+        if 12 + header_len > body_len {
+            return None;
+        }
+        f.read_exact(&mut json).ok()?;
+        let header: TraceHeader = serde_json::from_slice(&json).ok()?;
+        let mut at = 12 + header_len;
+        let mut columns = Vec::with_capacity(header.fields.len());
+        for _ in &header.fields {
+            let n = u32_at(&mut f, at).filter(|_| at + 4 <= body_len)?;
+            let start = at + 4;
+            at = start.checked_add(n).filter(|&end| end <= body_len)?;
+            let mut c = open()?;
+            c.seek(SeekFrom::Start(start)).ok()?;
+            let reader = BufReader::with_capacity(COLUMN_BUFFER, c.take(n));
+            columns.push(zstd::stream::read::Decoder::with_buffer(reader).ok()?);
+        }
+        if at != body_len || columns.is_empty() {
+            return None;
+        }
+        Some(GoldenBlocks {
+            prev: vec![0; columns.len()],
+            left: header.frames,
+            header,
+            columns,
+            buf: Vec::new(),
+        })
+    }
+
+    /// The file's header.
+    pub fn header(&self) -> &TraceHeader {
+        &self.header
+    }
+
+    /// Whether the golden's next rows are `rows` (row-major, as many fields
+    /// as the golden has); they are passed either way.
+    pub fn next_same(&mut self, rows: &[i32]) -> bool {
+        use std::io::Read;
+        let width = self.columns.len();
+        let n = rows.len() / width;
+        if rows.len() % width != 0 || n as u64 > self.left {
+            return false;
+        }
+        self.left -= n as u64;
+        self.buf.resize(n * 4, 0);
+        for (j, (d, p)) in self.columns.iter_mut().zip(&mut self.prev).enumerate() {
+            if d.read_exact(&mut self.buf).is_err() {
+                return false;
+            }
+            for (chunk, row) in self.buf.chunks_exact(4).zip(rows.chunks_exact(width)) {
+                *p = p.wrapping_add(i32::from_le_bytes(chunk.try_into().expect("4 bytes")));
+                if *p != row[j] {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Whether every frame the header claims was passed and the columns
+    /// hold nothing more.
+    pub fn at_end(&mut self) -> bool {
+        use std::io::Read;
+        let mut b = [0u8; 1];
+        self.left == 0
+            && self
+                .columns
+                .iter_mut()
+                .all(|d| matches!(d.read(&mut b), Ok(0)))
+    }
 }
 
 /// One column's bytes, at most one more than `frames` values' worth: the
