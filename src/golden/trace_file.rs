@@ -27,6 +27,12 @@ use crate::firmware::frame::{Field, Format};
 const MAGIC: &[u8; 8] = b"DBTRACE1";
 /// zstd level: small files, fast enough to write the corpus in a second.
 const ZSTD_LEVEL: i32 = 9;
+/// zstd window: 128 KiB, so that a reader streaming every column of a
+/// trace at once ([`GoldenBlocks`]) holds one small window per column
+/// (a default level-9 window is 4 MiB: 600 MiB for the 150 columns of a
+/// recording's four long traces). The values are delta-encoded sensor
+/// states: what lies further back than this rarely repeats.
+const ZSTD_WINDOW_LOG: u32 = 17;
 /// The header schema this drivebench writes: 2 added `schema` and
 /// `recording_hash`, 3 added `made_from` (`provenance`: calibration entries,
 /// code version, cost table hash).
@@ -198,6 +204,9 @@ pub fn encode(header: &TraceHeader, values: &[i32]) -> Vec<u8> {
     let json = serde_json::to_vec(header).expect("a header serialises");
     out.extend_from_slice(&(json.len() as u32).to_le_bytes());
     out.extend_from_slice(&json);
+    let mut zstd = zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("a zstd context");
+    zstd.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))
+        .expect("a valid window");
     for j in 0..header.fields.len() {
         let mut prev = 0i32;
         let mut raw = Vec::with_capacity(values.len() / width * 4);
@@ -205,7 +214,7 @@ pub fn encode(header: &TraceHeader, values: &[i32]) -> Vec<u8> {
             raw.extend_from_slice(&v.wrapping_sub(prev).to_le_bytes());
             prev = v;
         }
-        let packed = zstd::bulk::compress(&raw, ZSTD_LEVEL).expect("zstd compresses in memory");
+        let packed = zstd.compress(&raw).expect("zstd compresses in memory");
         out.extend_from_slice(&(packed.len() as u32).to_le_bytes());
         out.extend_from_slice(&packed);
     }
@@ -655,6 +664,31 @@ mod tests {
             decode_expecting(&bytes, Path::new("x"), Some(known)).unwrap(),
             decode(&bytes, Path::new("x")).unwrap()
         );
+    }
+
+    /// Every column of a long trace decodes within the window the writer
+    /// promises, so streaming all columns at once stays small.
+    #[test]
+    fn columns_are_written_with_a_small_window() {
+        use std::io::Read;
+        let frames = 200_000; // 800 KB per column: beyond the window
+        let values: Vec<i32> = (0..frames as i32)
+            .map(|k| k.wrapping_mul(-1_640_531_535) >> 11)
+            .collect();
+        let mut header = sample().0;
+        header.frames = frames as u64;
+        header.fields.truncate(1);
+        header.trace_hash = trace_hash(&values);
+        let bytes = encode(&header, &values);
+        let len = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
+        let at = 12 + len + 4;
+        let column = &bytes[at..bytes.len() - 8];
+        let mut d = zstd::stream::read::Decoder::new(column).unwrap();
+        d.window_log_max(ZSTD_WINDOW_LOG).unwrap();
+        let mut raw = Vec::new();
+        d.read_to_end(&mut raw).unwrap();
+        assert_eq!(raw.len(), frames * 4);
+        assert_eq!(decode(&bytes, Path::new("t")).unwrap().values, values);
     }
 
     #[test]
