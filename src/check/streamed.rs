@@ -15,7 +15,7 @@
 
 use std::cell::Cell;
 use std::path::PathBuf;
-use std::sync::mpsc::{sync_channel, Receiver};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::Arc;
 
 use super::{budget_verdict, Calibrations, Gate, Verdict};
@@ -44,7 +44,8 @@ struct Matched {
     cpu: Cpu,
     fields: Vec<Field>,
     frames: usize,
-    trace_hash: String,
+    /// Its trace hash's index among the cases streamed.
+    lane: usize,
     golden: GoldenBlocks,
     cal_file: PathBuf,
 }
@@ -87,26 +88,33 @@ pub(super) fn passes(
         return verdicts;
     };
     let bytes = mapped.bytes();
-    let (hash, matched) = std::thread::scope(|s| {
+    let (hash, matched, hashes) = std::thread::scope(|s| {
         let hash = s.spawn(|| session::recording_hash_of_file(&file));
         let mut senders = Vec::new();
+        let mut traces = Vec::new();
         let runs: Vec<_> = ready
             .into_iter()
             .zip(cases)
             .map(|(ready, case)| {
                 let ready = ready?;
+                let lane = traces.len();
                 let (tx, rx) = sync_channel::<Arc<FrameBlock>>(DEPTH);
+                let (trace_tx, trace_rx) = sync_channel::<Vec<i32>>(DEPTH);
                 senders.push(tx);
-                Some(s.spawn(move || replay_matching(case, ready, gate, rx)))
+                traces.push(trace_rx);
+                Some(s.spawn(move || replay_matching(case, ready, gate, rx, (lane, trace_tx))))
             })
             .collect();
+        let hashes = s.spawn(move || trace_hashes(traces));
         let release = |a, b| mapped.release(a, b);
         let decoded = drive_stream::stream_frames(bytes, &release, &file, conv, &mut |block| {
             let block = Arc::new(block);
             // on while any case still matches
-            senders
-                .iter()
-                .fold(false, |any, tx| tx.send(block.clone()).is_ok() || any)
+            let mut any = false;
+            for tx in &senders {
+                any |= tx.send(block.clone()).is_ok();
+            }
+            any
         });
         drop(senders);
         let matched: Vec<Option<Matched>> = runs
@@ -114,7 +122,8 @@ pub(super) fn passes(
             .map(|run| run?.join().expect("a streamed case does not panic"))
             .collect();
         let hash = hash.join().expect("hashing does not panic");
-        (hash.ok().filter(|_| decoded.is_ok()), matched)
+        let hashes = hashes.join().expect("hashing does not panic");
+        (hash.ok().filter(|_| decoded.is_ok()), matched, hashes)
     });
     let Some(recording_hash) = hash else {
         return verdicts;
@@ -132,7 +141,12 @@ pub(super) fn passes(
             calibration: &m.cal_file,
             costs: &gate.costs,
         }
-        .header(&m.fields, m.frames, m.cpu.events().total(), m.trace_hash);
+        .header(
+            &m.fields,
+            m.frames,
+            m.cpu.events().total(),
+            hashes[m.lane].hex(),
+        );
         let g = m.golden.header();
         let same = g.fields == header.fields
             && g.frames == header.frames
@@ -159,6 +173,7 @@ fn replay_matching(
     ready: Ready,
     gate: &Gate,
     rx: Receiver<Arc<FrameBlock>>,
+    (lane, trace): (usize, SyncSender<Vec<i32>>),
 ) -> Option<Matched> {
     let Ready {
         cal,
@@ -175,7 +190,7 @@ fn replay_matching(
         width: 0,
         block: Vec::new(),
         frames: 0,
-        hash: Fnv1a::new(),
+        trace,
         differs: &differs,
     };
     let mut cpu = replay_cpu(&gate.costs, 0, false);
@@ -188,7 +203,7 @@ fn replay_matching(
         cpu,
         fields,
         frames: sink.frames,
-        trace_hash: sink.hash.hex(),
+        lane,
         golden: sink.golden,
         cal_file,
     })
@@ -201,7 +216,8 @@ struct Compare<'c> {
     width: usize,
     block: Vec<i32>,
     frames: usize,
-    hash: Fnv1a,
+    /// To the trace hashes ([`trace_hashes`]).
+    trace: SyncSender<Vec<i32>>,
     differs: &'c Cell<bool>,
 }
 
@@ -210,8 +226,11 @@ impl Compare<'_> {
         if !self.differs.get() && !self.golden.next_same(&self.block) {
             self.differs.set(true);
         }
-        self.hash.write_i32s(&self.block);
-        self.block.clear();
+        let next = Vec::with_capacity(self.block.capacity());
+        let block = std::mem::replace(&mut self.block, next);
+        if !self.differs.get() {
+            let _ = self.trace.send(block);
+        }
     }
 }
 
@@ -232,5 +251,83 @@ impl FrameSink<i32> for Compare<'_> {
         if self.block.len() >= self.width * BLOCK_FRAMES {
             self.flush();
         }
+    }
+}
+
+/// The trace hash of each case streamed, its blocks as they come (one
+/// from each case still running, in turn), four cases hashed at once
+/// ([`Fnv1a::write_i32s_each`]). A case that stopped sends no more: its
+/// hash is then partial, and unused.
+fn trace_hashes(traces: Vec<Receiver<Vec<i32>>>) -> Vec<Fnv1a> {
+    let mut hashes = vec![Fnv1a::new(); traces.len()];
+    let mut running = vec![true; traces.len()];
+    loop {
+        let mut lanes = Vec::new();
+        let mut blocks = Vec::new();
+        for (i, rx) in traces.iter().enumerate() {
+            if !running[i] {
+                continue;
+            }
+            match rx.recv() {
+                Ok(b) => {
+                    lanes.push(i);
+                    blocks.push(b);
+                }
+                Err(_) => running[i] = false,
+            }
+        }
+        if lanes.is_empty() {
+            return hashes;
+        }
+        let mut each: Vec<Fnv1a> = lanes.iter().map(|&i| hashes[i]).collect();
+        let views: Vec<&[i32]> = blocks.iter().map(Vec::as_slice).collect();
+        Fnv1a::write_i32s_each(&mut each, &views);
+        for (&i, h) in lanes.iter().zip(each) {
+            hashes[i] = h;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    /// The streamed gate passes every case of a shipped recording with the
+    /// verdict the whole-trace path gives, and leaves a case whose golden
+    /// differs (another case's golden in its place) to that path.
+    #[test]
+    fn streamed_passes_are_the_whole_paths_and_a_difference_is_left() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let corpus = Corpus::open(root).unwrap();
+        let cases: Vec<Case> = corpus
+            .cases()
+            .into_iter()
+            .filter(|c| c.recording == "reversal_10nm_pos")
+            .collect();
+        assert!(cases.len() >= 2);
+        let gate = Gate::for_corpus(&corpus, true).unwrap();
+        let group: Vec<&Case> = cases.iter().collect();
+        let cals = Calibrations::load(&corpus, cases.iter());
+        let streamed = passes(&corpus, "reversal_10nm_pos", &group, &gate, &cals);
+        let whole = super::super::check(&corpus, &cases, &gate, 1);
+        for (s, w) in streamed.iter().zip(&whole) {
+            assert!(matches!(w.verdict, Verdict::Pass { .. }), "{w:?}");
+            assert_eq!(s.as_ref(), Some(&w.verdict), "{}", w.case);
+        }
+        // a golden that is not the replay's: nothing decided here
+        let c = &cases[0];
+        let ready = Ready {
+            cal: cals.get(&corpus.calibration_path(c.pipeline)).unwrap(),
+            cal_file: corpus.calibration_path(c.pipeline),
+            golden: GoldenBlocks::open(&corpus.trace_path(&cases[1])).unwrap(),
+        };
+        let drive =
+            session::load_drive(&corpus.recording_path(&c.recording).unwrap(), ready.cal).unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        crate::stream::blocks_of(&drive, &mut |b| tx.send(Arc::new(b)).is_ok());
+        drop(tx);
+        let (trace_tx, _trace_rx) = sync_channel(1 << 10);
+        assert!(replay_matching(c, ready, &gate, rx, (0, trace_tx)).is_none());
     }
 }

@@ -176,6 +176,39 @@ impl Fnv1a {
         }
     }
 
+    /// [`Fnv1a::write_i32s`] of each block into its own hash, four hashes
+    /// at a time: FNV is one multiply per byte on a chain, so one chain
+    /// leaves the multiplier idle most cycles; four interleaved fill it.
+    pub fn write_i32s_each(hashes: &mut [Fnv1a], blocks: &[&[i32]]) {
+        assert_eq!(hashes.len(), blocks.len(), "a hash per block");
+        const P: u64 = 0x0100_0000_01b3;
+        for (hs, bs) in hashes.chunks_mut(4).zip(blocks.chunks(4)) {
+            let common = if hs.len() == 4 {
+                let n = bs.iter().map(|b| b.len()).min().unwrap_or(0);
+                let mut h = [hs[0].0, hs[1].0, hs[2].0, hs[3].0];
+                let rows = bs[0][..n].iter().zip(&bs[1][..n]);
+                let rows = rows.zip(&bs[2][..n]).zip(&bs[3][..n]);
+                for (((&a, &b), &c), &d) in rows {
+                    let words = [a, b, c, d].map(i32::to_le_bytes);
+                    for i in 0..4 {
+                        for (h, w) in h.iter_mut().zip(&words) {
+                            *h = (*h ^ w[i] as u64).wrapping_mul(P);
+                        }
+                    }
+                }
+                for (f, h) in hs.iter_mut().zip(h) {
+                    f.0 = h;
+                }
+                n
+            } else {
+                0
+            };
+            for (h, b) in hs.iter_mut().zip(bs) {
+                h.write_i32s(&b[common..]);
+            }
+        }
+    }
+
     /// Bytes, in order.
     pub fn write_bytes(&mut self, bytes: &[u8]) {
         for &b in bytes {
@@ -516,7 +549,7 @@ impl GoldenBlocks {
         use std::io::Read;
         let width = self.columns.len();
         let n = rows.len() / width;
-        if rows.len() % width != 0 || n as u64 > self.left {
+        if !rows.len().is_multiple_of(width) || n as u64 > self.left {
             return false;
         }
         self.left -= n as u64;
@@ -689,6 +722,25 @@ mod tests {
         d.read_to_end(&mut raw).unwrap();
         assert_eq!(raw.len(), frames * 4);
         assert_eq!(decode(&bytes, Path::new("t")).unwrap().values, values);
+    }
+
+    #[test]
+    fn hashes_written_four_at_a_time_are_each_blocks_own() {
+        let blocks: Vec<Vec<i32>> = (0..6)
+            .map(|b| (0..100 + 37 * b).map(|i| i * 7919 - b * 31).collect())
+            .collect();
+        for n in 1..=blocks.len() {
+            let views: Vec<&[i32]> = blocks[..n].iter().map(|b| b.as_slice()).collect();
+            let mut each = vec![Fnv1a::new(); n];
+            Fnv1a::write_i32s_each(&mut each, &views);
+            Fnv1a::write_i32s_each(&mut each, &views);
+            for (h, b) in each.iter().zip(&views) {
+                let mut one = Fnv1a::new();
+                one.write_i32s(b);
+                one.write_i32s(b);
+                assert_eq!(h.hex(), one.hex(), "{n} blocks");
+            }
+        }
     }
 
     #[test]
