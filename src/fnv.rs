@@ -44,6 +44,51 @@ impl Fnv1a {
         }
     }
 
+    /// [`Fnv1a::write_i32s`] of each block into its own hash, four hashes
+    /// at a time: FNV is one multiply per byte on a chain, so one chain
+    /// leaves the multiplier idle most cycles; four interleaved fill it.
+    pub fn write_i32s_each(hashes: &mut [Fnv1a], blocks: &[&[i32]]) {
+        assert_eq!(hashes.len(), blocks.len(), "a hash per block");
+        const P: u64 = 0x0100_0000_01b3;
+        for (hs, bs) in hashes.chunks_mut(4).zip(blocks.chunks(4)) {
+            let common = if hs.len() == 4 {
+                let n = bs.iter().map(|b| b.len()).min().unwrap_or(0);
+                let mut h = [hs[0].0, hs[1].0, hs[2].0, hs[3].0];
+                let rows = bs[0][..n].iter().zip(&bs[1][..n]);
+                let rows = rows.zip(&bs[2][..n]).zip(&bs[3][..n]);
+                for (((&a, &b), &c), &d) in rows {
+                    let words = [a, b, c, d].map(i32::to_le_bytes);
+                    for i in 0..4 {
+                        for (h, w) in h.iter_mut().zip(&words) {
+                            *h = (*h ^ w[i] as u64).wrapping_mul(P);
+                        }
+                    }
+                }
+                for (f, h) in hs.iter_mut().zip(h) {
+                    f.0 = h;
+                }
+                n
+            } else {
+                0
+            };
+            for (h, b) in hs.iter_mut().zip(bs) {
+                h.write_i32s(&b[common..]);
+            }
+        }
+    }
+
+    /// Bytes, in order.
+    pub fn write_bytes(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u8(b);
+        }
+    }
+
+    /// The hash value.
+    pub fn value(&self) -> u64 {
+        self.0
+    }
+
     /// The hash as 16 hex digits, as goldens store it.
     pub fn hex(&self) -> String {
         format!("{:016x}", self.0)

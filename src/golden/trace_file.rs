@@ -27,6 +27,12 @@ use crate::firmware::frame::{Field, Format};
 const MAGIC: &[u8; 8] = b"DBTRACE1";
 /// zstd level: small files, fast enough to write the corpus in a second.
 const ZSTD_LEVEL: i32 = 9;
+/// zstd window: 128 KiB, so that a reader streaming every column of a
+/// trace at once ([`GoldenBlocks`]) holds one small window per column
+/// (a default level-9 window is 4 MiB: 600 MiB for the 150 columns of a
+/// recording's four long traces). The values are delta-encoded sensor
+/// states: what lies further back than this rarely repeats.
+const ZSTD_WINDOW_LOG: u32 = 17;
 /// The header schema this drivebench writes: 2 added `schema` and
 /// `recording_hash`, 3 added `made_from` (`provenance`: calibration entries,
 /// code version, cost table hash).
@@ -147,6 +153,9 @@ pub fn encode(header: &TraceHeader, values: &[i32]) -> Vec<u8> {
     let json = serde_json::to_vec(header).expect("a header serialises");
     out.extend_from_slice(&(json.len() as u32).to_le_bytes());
     out.extend_from_slice(&json);
+    let mut zstd = zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("a zstd context");
+    zstd.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))
+        .expect("a valid window");
     for j in 0..header.fields.len() {
         let mut prev = 0i32;
         let mut raw = Vec::with_capacity(values.len() / width * 4);
@@ -154,7 +163,7 @@ pub fn encode(header: &TraceHeader, values: &[i32]) -> Vec<u8> {
             raw.extend_from_slice(&v.wrapping_sub(prev).to_le_bytes());
             prev = v;
         }
-        let packed = zstd::bulk::compress(&raw, ZSTD_LEVEL).expect("zstd compresses in memory");
+        let packed = zstd.compress(&raw).expect("zstd compresses in memory");
         out.extend_from_slice(&(packed.len() as u32).to_le_bytes());
         out.extend_from_slice(&packed);
     }
@@ -356,6 +365,138 @@ fn same_values(
     Some(header)
 }
 
+/// A golden trace read a block of rows at a time, to compare with a replay
+/// as it runs: each column through its own streaming zstd decoder on its
+/// own handle of the file (a window of at most a few MiB each, whatever
+/// the trace's length), so that nothing grows with the drive. Opened only
+/// once the whole file's checksum holds and its layout is whole (the
+/// header, one column per field, nothing after them); anything irregular
+/// is `None`, for [`read`] to report exactly.
+pub struct GoldenBlocks {
+    header: TraceHeader,
+    columns:
+        Vec<zstd::stream::read::Decoder<'static, std::io::BufReader<std::io::Take<std::fs::File>>>>,
+    prev: Vec<i32>,
+    /// Frames not yet compared.
+    left: u64,
+    buf: Vec<u8>,
+}
+
+/// Bytes read at a time while the file's checksum is computed.
+const CHECKSUM_CHUNK: usize = 1 << 20;
+/// Each column's read buffer.
+const COLUMN_BUFFER: usize = 64 * 1024;
+
+impl GoldenBlocks {
+    /// Opens `file`; `None` when it is not a whole, valid trace file.
+    pub fn open(file: &Path) -> Option<GoldenBlocks> {
+        use std::io::{BufReader, Read, Seek, SeekFrom};
+        let open = || std::fs::File::open(file).ok();
+        let mut f = open()?;
+        let len = f.metadata().ok()?.len();
+        if len < (MAGIC.len() + 4 + 8) as u64 {
+            return None;
+        }
+        let body_len = len - 8;
+        // the checksum first, over the whole body, as [`decode`] does
+        let mut hash = Fnv1a::new();
+        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
+        let mut body = (&mut f).take(body_len);
+        let mut head = Vec::new();
+        loop {
+            let n = body.read(&mut chunk).ok()?;
+            if n == 0 {
+                break;
+            }
+            if head.len() < CHECKSUM_CHUNK {
+                head.extend_from_slice(&chunk[..n]);
+            }
+            hash.write_bytes(&chunk[..n]);
+        }
+        let mut tail = [0u8; 8];
+        f.read_exact(&mut tail).ok()?;
+        if hash.value() != u64::from_le_bytes(tail) || &head[..8] != MAGIC {
+            return None;
+        }
+        let u32_at = |f: &mut std::fs::File, at: u64| -> Option<u64> {
+            let mut b = [0u8; 4];
+            f.seek(SeekFrom::Start(at)).ok()?;
+            f.read_exact(&mut b).ok()?;
+            Some(u64::from(u32::from_le_bytes(b)))
+        };
+        let header_len = u32_at(&mut f, 8)?;
+        let mut json = vec![0u8; usize::try_from(header_len).ok()?];
+        if 12 + header_len > body_len {
+            return None;
+        }
+        f.read_exact(&mut json).ok()?;
+        let header: TraceHeader = serde_json::from_slice(&json).ok()?;
+        let mut at = 12 + header_len;
+        let mut columns = Vec::with_capacity(header.fields.len());
+        for _ in &header.fields {
+            let n = u32_at(&mut f, at).filter(|_| at + 4 <= body_len)?;
+            let start = at + 4;
+            at = start.checked_add(n).filter(|&end| end <= body_len)?;
+            let mut c = open()?;
+            c.seek(SeekFrom::Start(start)).ok()?;
+            let reader = BufReader::with_capacity(COLUMN_BUFFER, c.take(n));
+            columns.push(zstd::stream::read::Decoder::with_buffer(reader).ok()?);
+        }
+        if at != body_len || columns.is_empty() {
+            return None;
+        }
+        Some(GoldenBlocks {
+            prev: vec![0; columns.len()],
+            left: header.frames,
+            header,
+            columns,
+            buf: Vec::new(),
+        })
+    }
+
+    /// The file's header.
+    pub fn header(&self) -> &TraceHeader {
+        &self.header
+    }
+
+    /// Whether the golden's next rows are `rows` (row-major, as many fields
+    /// as the golden has); they are passed either way.
+    pub fn next_same(&mut self, rows: &[i32]) -> bool {
+        use std::io::Read;
+        let width = self.columns.len();
+        let n = rows.len() / width;
+        if !rows.len().is_multiple_of(width) || n as u64 > self.left {
+            return false;
+        }
+        self.left -= n as u64;
+        self.buf.resize(n * 4, 0);
+        for (j, (d, p)) in self.columns.iter_mut().zip(&mut self.prev).enumerate() {
+            if d.read_exact(&mut self.buf).is_err() {
+                return false;
+            }
+            for (chunk, row) in self.buf.chunks_exact(4).zip(rows.chunks_exact(width)) {
+                *p = p.wrapping_add(i32::from_le_bytes(chunk.try_into().expect("4 bytes")));
+                if *p != row[j] {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Whether every frame the header claims was passed and the columns
+    /// hold nothing more.
+    pub fn at_end(&mut self) -> bool {
+        use std::io::Read;
+        let mut b = [0u8; 1];
+        self.left == 0
+            && self
+                .columns
+                .iter_mut()
+                .all(|d| matches!(d.read(&mut b), Ok(0)))
+    }
+}
+
 /// One column's bytes, at most one more than `frames` values' worth: the
 /// buffer grows with what the stream really holds, never to a claimed size.
 /// One decompression context serves every column of a file.
@@ -472,6 +613,50 @@ mod tests {
             decode_expecting(&bytes, Path::new("x"), Some(known)).unwrap(),
             decode(&bytes, Path::new("x")).unwrap()
         );
+    }
+
+    /// Every column of a long trace decodes within the window the writer
+    /// promises, so streaming all columns at once stays small.
+    #[test]
+    fn columns_are_written_with_a_small_window() {
+        use std::io::Read;
+        let frames = 200_000; // 800 KB per column: beyond the window
+        let values: Vec<i32> = (0..frames as i32)
+            .map(|k| k.wrapping_mul(-1_640_531_535) >> 11)
+            .collect();
+        let mut header = sample().0;
+        header.frames = frames as u64;
+        header.fields.truncate(1);
+        header.trace_hash = trace_hash(&values);
+        let bytes = encode(&header, &values);
+        let len = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
+        let at = 12 + len + 4;
+        let column = &bytes[at..bytes.len() - 8];
+        let mut d = zstd::stream::read::Decoder::new(column).unwrap();
+        d.window_log_max(ZSTD_WINDOW_LOG).unwrap();
+        let mut raw = Vec::new();
+        d.read_to_end(&mut raw).unwrap();
+        assert_eq!(raw.len(), frames * 4);
+        assert_eq!(decode(&bytes, Path::new("t")).unwrap().values, values);
+    }
+
+    #[test]
+    fn hashes_written_four_at_a_time_are_each_blocks_own() {
+        let blocks: Vec<Vec<i32>> = (0..6)
+            .map(|b| (0..100 + 37 * b).map(|i| i * 7919 - b * 31).collect())
+            .collect();
+        for n in 1..=blocks.len() {
+            let views: Vec<&[i32]> = blocks[..n].iter().map(|b| b.as_slice()).collect();
+            let mut each = vec![Fnv1a::new(); n];
+            Fnv1a::write_i32s_each(&mut each, &views);
+            Fnv1a::write_i32s_each(&mut each, &views);
+            for (h, b) in each.iter().zip(&views) {
+                let mut one = Fnv1a::new();
+                one.write_i32s(b);
+                one.write_i32s(b);
+                assert_eq!(h.hex(), one.hex(), "{n} blocks");
+            }
+        }
     }
 
     #[test]
