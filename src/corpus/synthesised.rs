@@ -46,12 +46,23 @@ pub fn recording(root: &Path, name: &str, scenario: &Path) -> Result<PathBuf, Co
     if file.is_file() {
         return Ok(file);
     }
-    let (_, bytes) = crate::synth::synthesise_mcap(&sc, sc.file.seed, None, |_| {}, scenario)
-        .map_err(|e| ConfigError::invalid(scenario, "synthesis", e.to_string()))?;
-    let bytes = bytes.map_err(|e| ConfigError::invalid(scenario, "synthesis", e.to_string()))?;
-    let io = |e: std::io::Error| ConfigError::invalid(&file, "cache", format!("cannot write: {e}"));
-    std::fs::create_dir_all(&dir).map_err(io)?;
+    // streamed into the file as it is made (constant memory, as `synth`);
     // concurrent checks may both write it: the same bytes, each atomically
-    crate::atomic_file::write_atomic(&file, &bytes).map_err(io)?;
+    let mut failed: Option<String> = None;
+    let written = crate::atomic_file::write_atomic_with(&file, |f| {
+        let mut out = std::io::BufWriter::with_capacity(1 << 20, f);
+        let made =
+            crate::synth::synthesise_mcap_to(&sc, sc.file.seed, None, |_| {}, scenario, &mut out);
+        let message = match made {
+            Ok(Ok(())) => return std::io::Write::flush(&mut out),
+            Ok(Err(e)) => e.to_string(),
+            Err(e) => e.to_string(),
+        };
+        Err(std::io::Error::other(failed.insert(message).clone()))
+    });
+    if let Some(message) = failed {
+        return Err(ConfigError::invalid(scenario, "synthesis", message));
+    }
+    written.map_err(|e| ConfigError::invalid(&file, "cache", format!("cannot write: {e}")))?;
     Ok(file)
 }
