@@ -1,6 +1,6 @@
 //! Byte-level edits of an MCAP file for the integrity tests: find the
 //! top-level records, overwrite a field, and recompute the outer CRCs so an
-//! edit reaches the checks behind them. Shared by `tests/recording.rs` and
+//! edit reaches the checks behind them. Shared by `tests/library/recording.rs` and
 //! `tests/bad_input.rs` (`#[path]`-included).
 
 #![allow(dead_code)]

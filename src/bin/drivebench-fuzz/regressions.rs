@@ -1,6 +1,6 @@
 //! Regression inputs: each crash's minimal input, stored as
 //! `tests/fuzz_regressions/<target>/<hash>.bin` (the hash of its bytes),
-//! replayed by `tests/fuzz_regressions.rs`.
+//! replayed by `tests/library/fuzz_regressions.rs`.
 
 use std::path::PathBuf;
 

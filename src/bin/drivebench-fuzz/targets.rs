@@ -1,7 +1,7 @@
 //! The fuzz targets: each takes an input's bytes to the real library entry
 //! point a file of its kind goes through. `Err` is a rejected input (fine);
 //! a panic, an abort, more than the memory cap or the time limit is a
-//! crash. `tests/fuzz_regressions.rs` includes this module to replay the
+//! crash. `tests/library/fuzz_regressions.rs` includes this module to replay the
 //! regression inputs.
 
 use std::path::{Path, PathBuf};

@@ -5,7 +5,7 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
 
-#[path = "../src/bin/drivebench-fuzz/targets.rs"]
+#[path = "../../src/bin/drivebench-fuzz/targets.rs"]
 #[allow(dead_code)]
 mod targets;
 

@@ -9,8 +9,7 @@ use drivebench::recording::{from_mcap_bytes, to_mcap_bytes, write_mcap, Channel,
 use drivebench::scenario::Scenario;
 use drivebench::synth::{synthesise, synthesise_mcap};
 
-#[path = "support/cli.rs"]
-mod cli;
+use crate::cli;
 
 const SC: &str = r#"
 description = "short torque run"
@@ -315,9 +314,7 @@ fn unknown_schemas_and_bad_values_are_rejected() {
     }
 }
 
-#[path = "support/mcap_bytes.rs"]
-mod mcap_bytes;
-use mcap_bytes::{first, put_u64, refresh_crcs, top_records};
+use crate::mcap_bytes::{first, put_u64, refresh_crcs, top_records};
 
 // ---------------------------------------------------------------------------
 // Integrity: the strict reader (src/recording/mcap_reader.rs).
