@@ -5,7 +5,6 @@
 //! binary's tests in `tests/cli/`).
 
 #[path = "../support/cli.rs"]
-#[allow(dead_code)]
 mod cli;
 #[path = "../support/mcap_bytes.rs"]
 mod mcap_bytes;
