@@ -217,7 +217,12 @@ impl Assembler<'_, '_> {
 
     fn flush(&mut self) {
         if !self.block.inputs.is_empty() && !self.done {
-            let block = std::mem::take(&mut self.block);
+            let next = FrameBlock {
+                inputs: Vec::with_capacity(BLOCK_FRAMES),
+                truth: self.has_truth.then(|| Vec::with_capacity(BLOCK_FRAMES)),
+                measured: Vec::with_capacity(BLOCK_FRAMES / 5 + 1),
+            };
+            let block = std::mem::replace(&mut self.block, next);
             self.done = !(self.out)(block);
         }
     }

@@ -167,21 +167,21 @@ fn scale(f: &Field) -> f64 {
     }
 }
 
-/// The difference a − b of a wrapping IQ field: into the format's range.
-#[inline]
-fn wrapped(d: f64, f: &Field) -> f64 {
-    match f.format {
-        Format::Q(q) => {
-            let span = (1u64 << (32 - q)) as f64;
-            // within half a span the rounding is 0 (d / span is exact: the
-            // span is a power of two) and the formula gives d
-            if d.abs() < 0.5 * span {
-                d
-            } else {
-                d - span * (d / span).round()
-            }
-        }
-        Format::Count | Format::Flag => d,
+/// The span of a Q`q` field's 32-bit range, in its units.
+fn q_span(q: u32) -> f64 {
+    (1u64 << (32 - q)) as f64
+}
+
+/// The difference a − b of a wrapping IQ field of range `span`
+/// ([`q_span`]): into the format's range.
+#[inline(always)]
+fn wrapped_in(d: f64, span: f64) -> f64 {
+    // within half a span the rounding is 0 (d / span is exact: the span is
+    // a power of two) and the formula gives d
+    if d.abs() < 0.5 * span {
+        d
+    } else {
+        d - span * (d / span).round()
     }
 }
 
@@ -198,6 +198,8 @@ pub struct SummaryBuilder {
     frames: usize,
     /// The Q fields (twin differences) and their scales.
     q: Vec<(usize, f64)>,
+    /// The Q fields' spans ([`q_span`]), as `q`.
+    spans: Vec<f64>,
     worst: Vec<f64>,
     sq: Vec<f64>,
     min: Vec<i32>,
@@ -290,6 +292,13 @@ impl SummaryBuilder {
             frames: 0,
             worst: vec![0.0; q.len()],
             sq: vec![0.0; q.len()],
+            spans: q
+                .iter()
+                .map(|&(j, _)| match fields[j].format {
+                    Format::Q(q) => q_span(q),
+                    Format::Count | Format::Flag => unreachable!("Q fields only"),
+                })
+                .collect(),
             q,
             min: vec![i32::MAX; width],
             max: vec![i32::MIN; width],
@@ -324,10 +333,11 @@ impl SummaryBuilder {
             *m = (*m).min(v);
             *x = (*x).max(v);
         }
-        for (i, &(j, s)) in self.q.iter().enumerate() {
-            let d = wrapped(row[j] as f64 * s - twin[j], &self.fields[j]).abs();
-            self.worst[i] = self.worst[i].max(d);
-            self.sq[i] += d * d;
+        let sums = self.worst.iter_mut().zip(self.sq.iter_mut());
+        for ((&(j, s), &span), (worst, sq)) in self.q.iter().zip(&self.spans).zip(sums) {
+            let d = wrapped_in(row[j] as f64 * s - twin[j], span).abs();
+            *worst = worst.max(d);
+            *sq += d * d;
         }
         self.last.copy_from_slice(row);
         if k.is_multiple_of(CHECKPOINT_EVERY) {

@@ -158,12 +158,11 @@ impl<'a> Body<'a> {
         )
     }
 
+    #[inline]
     fn take(&mut self, n: u64, what: &str) -> Result<&'a [u8], String> {
         let left = (self.bytes.len() - self.pos) as u64;
         if n > left {
-            return Err(self.fault(&format!(
-                "{what} needs {n} bytes, the record has {left} left"
-            )));
+            return Err(self.short(n, left, what));
         }
         let n = n as usize;
         let s = &self.bytes[self.pos..self.pos + n];
@@ -171,17 +170,28 @@ impl<'a> Body<'a> {
         Ok(s)
     }
 
+    #[cold]
+    #[inline(never)]
+    fn short(&self, n: u64, left: u64, what: &str) -> String {
+        self.fault(&format!(
+            "{what} needs {n} bytes, the record has {left} left"
+        ))
+    }
+
     fn u8(&mut self, what: &str) -> Result<u8, String> {
         Ok(self.take(1, what)?[0])
     }
+    #[inline]
     fn u16(&mut self, what: &str) -> Result<u16, String> {
         let b = self.take(2, what)?;
         Ok(u16::from_le_bytes([b[0], b[1]]))
     }
+    #[inline]
     fn u32(&mut self, what: &str) -> Result<u32, String> {
         let b = self.take(4, what)?;
         Ok(u32::from_le_bytes(b.try_into().expect("4 bytes")))
     }
+    #[inline]
     fn u64(&mut self, what: &str) -> Result<u64, String> {
         let b = self.take(8, what)?;
         Ok(u64::from_le_bytes(b.try_into().expect("8 bytes")))
@@ -275,6 +285,7 @@ impl<'a> Records<'a> {
         self.base + self.pos as u64
     }
 
+    #[inline]
     fn next_record(&mut self) -> Result<Option<Record<'a>>, String> {
         let left = self.bytes.len() - self.pos;
         if left == 0 {
@@ -344,6 +355,7 @@ fn parse_channel(r: &Record) -> Result<ChannelRecord, String> {
     Ok(c)
 }
 
+#[inline]
 fn parse_message<'a>(r: &Record<'a>) -> Result<Message<'a>, String> {
     let mut b = Body::new(r.body, r.offset, r.opcode);
     let channel_id = b.u16("channel id")?;
@@ -615,7 +627,9 @@ struct Seen {
     channels: BTreeMap<u16, ChannelRecord>,
     chunks: Vec<ChunkIndex>,
     metadata: Vec<(u64, u64, String)>,
-    message_counts: BTreeMap<u16, u64>,
+    /// Messages by channel id so far; `None` for an id not defined yet
+    /// (indexed by id: no map lookup per message).
+    message_counts: Vec<Option<u64>>,
     bounds: Option<(u64, u64)>,
     attachments: u64,
 }
@@ -649,6 +663,11 @@ impl Seen {
             )),
             Some(_) => Ok(()),
             None => {
+                let id = usize::from(c.id);
+                if self.message_counts.len() <= id {
+                    self.message_counts.resize(id + 1, None);
+                }
+                self.message_counts[id] = Some(0);
                 self.channels.insert(c.id, c);
                 Ok(())
             }
@@ -891,14 +910,15 @@ fn channel_of(r: &Record) -> Result<u16, String> {
 }
 
 /// Counts a message against the declarations seen so far.
+#[inline]
 fn note_message(seen: &mut Seen, m: &Message, offset: u64) -> Result<(), String> {
-    if !seen.channels.contains_key(&m.channel_id) {
+    let Some(Some(count)) = seen.message_counts.get_mut(usize::from(m.channel_id)) else {
         return Err(format!(
             "Message at byte {offset}: channel id {} is not defined before it (corrupt)",
             m.channel_id
         ));
-    }
-    *seen.message_counts.entry(m.channel_id).or_default() += 1;
+    };
+    *count += 1;
     seen.bounds = Some(match seen.bounds {
         None => (m.log_time, m.log_time),
         Some((a, b)) => (a.min(m.log_time), b.max(m.log_time)),
@@ -999,7 +1019,8 @@ fn read_chunk<E>(
         )
         .into());
     }
-    let mut per_channel: BTreeMap<u16, Vec<(u64, u64)>> = BTreeMap::new();
+    // a chunk holds a few channels: found by a scan, not a map lookup
+    let mut per_channel: Vec<(u16, Vec<(u64, u64)>)> = Vec::new();
     let mut bounds: Option<(u64, u64)> = None;
     let mut inner = Records::new(records, 0, "chunk");
     while let Some(m) = inner
@@ -1014,10 +1035,14 @@ fn read_chunk<E>(
             op::MESSAGE => {
                 let msg = parse_message(&m).map_err(inside)?;
                 note_message(seen, &msg, at)?;
-                per_channel
-                    .entry(msg.channel_id)
-                    .or_default()
-                    .push((msg.log_time, m.offset));
+                let slot = match per_channel.iter().position(|(c, _)| *c == msg.channel_id) {
+                    Some(i) => i,
+                    None => {
+                        per_channel.push((msg.channel_id, Vec::new()));
+                        per_channel.len() - 1
+                    }
+                };
+                per_channel[slot].1.push((msg.log_time, m.offset));
                 bounds = Some(match bounds {
                     None => (msg.log_time, msg.log_time),
                     Some((a, z)) => (a.min(msg.log_time), z.max(msg.log_time)),
@@ -1052,7 +1077,7 @@ fn read_chunk<E>(
         compressed_size: len,
         uncompressed_size: size,
     };
-    Ok((index, per_channel))
+    Ok((index, per_channel.into_iter().collect()))
 }
 
 /// A message index must list exactly the messages its chunk holds on its
@@ -1142,8 +1167,8 @@ fn cross_check(s: &Summary, seen: &Seen) -> Result<(), String> {
         let counts: BTreeMap<u16, u64> = seen
             .message_counts
             .iter()
-            .filter(|(_, &n)| n > 0)
-            .map(|(&k, &n)| (k, n))
+            .enumerate()
+            .filter_map(|(k, n)| n.filter(|&n| n > 0).map(|n| (k as u16, n)))
             .collect();
         let (t0, t1) = seen.bounds.unwrap_or((0, 0));
         let expected = Statistics {

@@ -75,7 +75,7 @@ impl<'f> RowDecoder<'f> {
     fn fast(&self, data: &[u8], row: &mut [f64]) -> Option<()> {
         let mut at = 0usize;
         for ((f, key), out) in self.fields.iter().zip(&self.keys).zip(row.iter_mut()) {
-            if data.get(at..at + key.len())? != key.as_slice() {
+            if !has_at(data, at, key) {
                 return None;
             }
             at += key.len();
@@ -102,10 +102,29 @@ impl<'f> RowDecoder<'f> {
     }
 }
 
+/// `data[at..]` starts with `key`: compared a word at a time (keys are
+/// short; a `memcmp` call costs more than the comparison).
+#[inline(always)]
+fn has_at(data: &[u8], at: usize, key: &[u8]) -> bool {
+    let Some(d) = data.get(at..at + key.len()) else {
+        return false;
+    };
+    let mut words = d.chunks_exact(8).zip(key.chunks_exact(8));
+    let same = words.all(|(a, b)| {
+        u64::from_ne_bytes(a.try_into().expect("8 bytes"))
+            == u64::from_ne_bytes(b.try_into().expect("8 bytes"))
+    });
+    let tail = key.len() - key.len() % 8;
+    same && d[tail..].iter().zip(&key[tail..]).all(|(a, b)| a == b)
+}
+
 /// A number of the canonical form at the start of `b`: its value and its
 /// length, or None.
 #[inline]
 fn fast_number(b: &[u8], kind: FieldKind) -> Option<(f64, usize)> {
+    if let Some(n) = word_number(b) {
+        return n.value(b, kind);
+    }
     let mut i = 0usize;
     let negative = b.first() == Some(&b'-');
     if negative {
@@ -145,32 +164,122 @@ fn fast_number(b: &[u8], kind: FieldKind) -> Option<(f64, usize)> {
             return None;
         }
     }
-    // exponents, significands beyond 2^53 (not exact in an f64) and "-0"
-    // (serde_json's -0.0) are the generic decoder's
-    if matches!(b.get(i), Some(b'e' | b'E')) || m > 1 << 53 || (negative && m == 0) {
+    Parsed {
+        negative,
+        m,
+        decimals,
+        len: i,
+    }
+    .value(b, kind)
+}
+
+/// A number's text read: sign, significand, decimals and length.
+struct Parsed {
+    negative: bool,
+    m: u64,
+    decimals: usize,
+    len: usize,
+}
+
+/// The digits that begin `w` (8 bytes of text, the first in the low byte),
+/// up to 8, and their value: a word at a time (the non-digit bytes found by
+/// one add; the digits combined pairwise by three multiplies).
+#[inline(always)]
+fn word_digits(w: u64) -> (usize, u64) {
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    let x = w ^ (0x30 * ONES);
+    // a byte above 9 (not a digit) gets its high bit; a carry out of such a
+    // byte reaches only later bytes, so the first one is found right
+    let not_digit = (x.wrapping_add(0x76 * ONES) | x) & (0x80 * ONES);
+    let len = (not_digit.trailing_zeros() / 8) as usize;
+    if len == 0 {
+        return (0, 0);
+    }
+    // the digits moved to the top bytes, zeros before them
+    let y = x << (8 * (8 - len));
+    let y = (y.wrapping_mul(10 << 8 | 1) >> 8) & 0x00ff_00ff_00ff_00ff;
+    let y = (y.wrapping_mul(100 << 16 | 1) >> 16) & 0x0000_ffff_0000_ffff;
+    let y = y.wrapping_mul(10_000 << 32 | 1) >> 32;
+    (len, y)
+}
+
+/// The 8 bytes of `b` from `at`, if there are 8.
+#[inline(always)]
+fn word_at(b: &[u8], at: usize) -> Option<u64> {
+    let bytes = b.get(at..at + 8)?;
+    Some(u64::from_le_bytes(bytes.try_into().expect("8 bytes")))
+}
+
+/// [`fast_number`]'s reading of the common case a word at a time: at
+/// most 7 integer digits and 7 decimals, with 8 bytes of text to read
+/// after each run (a message ends in `}`); None sends it to the byte loop.
+#[inline(always)]
+fn word_number(b: &[u8]) -> Option<Parsed> {
+    let negative = b.first() == Some(&b'-');
+    let int_start = usize::from(negative);
+    let (int_digits, int) = word_digits(word_at(b, int_start)?);
+    if int_digits == 0 || int_digits == 8 || (int_digits > 1 && b[int_start] == b'0') {
         return None;
     }
-    let v = match kind {
-        FieldKind::Number { .. } if decimals > 0 => {
-            let x = m as f64 / POW10[decimals];
-            if negative {
-                -x
-            } else {
-                x
-            }
+    let mut i = int_start + int_digits;
+    let (mut m, mut decimals) = (int, 0);
+    if b[i] == b'.' {
+        let (n, frac) = word_digits(word_at(b, i + 1)?);
+        if n == 0 || n == 8 {
+            return None;
         }
-        // an integer text: serde_json's u64 / i64
-        FieldKind::Number { .. } => (if negative { -(m as i64) } else { m as i64 }) as f64,
-        FieldKind::Integer { min, max } if decimals == 0 => {
-            let v = if negative { -(m as i64) } else { m as i64 };
-            if v < min || v > max {
-                return None;
-            }
-            v as f64
+        m = int * POW10_U64[n] + frac;
+        decimals = n;
+        i += 1 + n;
+    }
+    Some(Parsed {
+        negative,
+        m,
+        decimals,
+        len: i,
+    })
+}
+
+const POW10_U64: [u64; 8] = [1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000];
+
+impl Parsed {
+    /// The value of the number read from `b`, or None for what the
+    /// generic decoder decides.
+    #[inline(always)]
+    fn value(self, b: &[u8], kind: FieldKind) -> Option<(f64, usize)> {
+        let Parsed {
+            negative,
+            m,
+            decimals,
+            len: i,
+        } = self;
+        // exponents, significands beyond 2^53 (not exact in an f64) and "-0"
+        // (serde_json's -0.0) are the generic decoder's
+        if matches!(b.get(i), Some(b'e' | b'E')) || m > 1 << 53 || (negative && m == 0) {
+            return None;
         }
-        _ => return None,
-    };
-    Some((v, i))
+        let v = match kind {
+            FieldKind::Number { .. } if decimals > 0 => {
+                let x = m as f64 / POW10[decimals];
+                if negative {
+                    -x
+                } else {
+                    x
+                }
+            }
+            // an integer text: serde_json's u64 / i64
+            FieldKind::Number { .. } => (if negative { -(m as i64) } else { m as i64 }) as f64,
+            FieldKind::Integer { min, max } if decimals == 0 => {
+                let v = if negative { -(m as i64) } else { m as i64 };
+                if v < min || v > max {
+                    return None;
+                }
+                v as f64
+            }
+            _ => return None,
+        };
+        Some((v, i))
+    }
 }
 
 /// The strict generic decoder: any valid JSON object, and the errors.
@@ -383,6 +492,10 @@ mod tests {
             r#"{"speed_rpm":0.000,"edges":2147483648,"brakes":false}"#,
             r#"{"speed_rpm":123456789012.345,"edges":1,"brakes":true}"#,
             r#"{"speed_rpm":7,"edges":1,"brakes":true}"#,
+            r#"{"speed_rpm":9999999.9999999,"edges":12345678,"brakes":true}"#,
+            r#"{"speed_rpm":-1234567.1234567,"edges":1234567,"brakes":true}"#,
+            r#"{"speed_rpm":12345678.1234567,"edges":0,"brakes":true}"#,
+            r#"{"speed_rpm":0.5,"edges":10000000,"brakes":false}"#,
         ] {
             assert!(dec.fast(msg.as_bytes(), &mut row).is_some(), "{msg}");
             let g = generic_row(msg).unwrap();
@@ -398,6 +511,10 @@ mod tests {
             r#"{"speed_rpm": 1,"edges":3,"brakes":true}"#,
             r#"{"speed_rpm":1e2,"edges":3,"brakes":true}"#,
             r#"{"speed_rpm":01,"edges":3,"brakes":true}"#,
+            r#"{"speed_rpm":-01.5,"edges":3,"brakes":true}"#,
+            r#"{"speed_rpm":00.5,"edges":3,"brakes":true}"#,
+            r#"{"speed_rpm":-.5,"edges":3,"brakes":true}"#,
+            r#"{"speed_rpm":1.5e1,"edges":3,"brakes":true}"#,
             r#"{"speed_rpm":1.,"edges":3,"brakes":true}"#,
             r#"{"speed_rpm":1.2345678901234567,"edges":3,"brakes":true}"#,
             r#"{"speed_rpm":-0,"edges":1,"brakes":true}"#,
@@ -421,12 +538,18 @@ mod tests {
             let kind = FieldKind::Number { decimals: d };
             super::super::push_fixed(&mut text, kind, d, v);
             let serde: f64 = serde_json::from_slice(&text).unwrap();
-            if let Some((fast, len)) = fast_number(&text, kind) {
-                proptest::prop_assert_eq!(len, text.len());
-                proptest::prop_assert_eq!(fast.to_bits(), serde.to_bits());
-            } else {
-                // only what the fast path leaves by design
-                proptest::prop_assert!(text.len() > 16 || text.starts_with(b"-0"), "{}", String::from_utf8_lossy(&text));
+            // alone (read byte by byte) and followed by the rest of a
+            // message (read a word at a time)
+            let mut followed = text.clone();
+            followed.extend_from_slice(b",\"edges\":1}");
+            for t in [&text, &followed] {
+                if let Some((fast, len)) = fast_number(t, kind) {
+                    proptest::prop_assert_eq!(len, text.len());
+                    proptest::prop_assert_eq!(fast.to_bits(), serde.to_bits());
+                } else {
+                    // only what the fast path leaves by design
+                    proptest::prop_assert!(text.len() > 16 || text.starts_with(b"-0"), "{}", String::from_utf8_lossy(&text));
+                }
             }
         }
     }

@@ -578,6 +578,9 @@ fn read_batched<E: Send>(
     struct Stopped;
     std::thread::scope(|s| {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(4);
+        // spent batches go back to the reader, to be filled again without
+        // growing new buffers (page faults, copies)
+        let (back, spent) = std::sync::mpsc::channel::<Batch>();
         let reader = s.spawn(move || {
             let mut batch = Batch::default();
             let r = file.read_messages(|m| {
@@ -586,7 +589,19 @@ fn read_batched<E: Send>(
                     .messages
                     .push((m.channel_id, m.log_time, batch.data.len()));
                 if batch.messages.len() == BATCH_MESSAGES {
-                    tx.send(std::mem::take(&mut batch)).map_err(|_| Stopped)?;
+                    let next = match spent.try_recv() {
+                        Ok(mut b) => {
+                            b.data.clear();
+                            b.messages.clear();
+                            b
+                        }
+                        Err(_) => Batch {
+                            data: Vec::with_capacity(batch.data.capacity()),
+                            messages: Vec::with_capacity(BATCH_MESSAGES),
+                        },
+                    };
+                    tx.send(std::mem::replace(&mut batch, next))
+                        .map_err(|_| Stopped)?;
                 }
                 Ok(())
             });
@@ -610,6 +625,7 @@ fn read_batched<E: Send>(
                     break 'batches;
                 }
             }
+            let _ = back.send(batch);
         }
         let read = reader.join().expect("the container reader does not panic");
         if let Some(e) = failed {
@@ -657,8 +673,14 @@ pub fn read_rows<F: FnMut(usize, i64, &[f64])>(
     let mut spans = vec![Span::default(); channels.len()];
     let mut consume = start(&channels);
     let mut row = Vec::new();
+    // channel id -> index, by array (no map lookup per message)
+    let mut index_of = vec![None; by_id.keys().last().map_or(0, |&id| usize::from(id) + 1)];
+    for (&id, &k) in &by_id {
+        index_of[usize::from(id)] = Some(k);
+    }
     let mut on_message = |msg: mcap_reader::Message| -> Result<(), RecordingError> {
-        let &k = by_id.get(&msg.channel_id).ok_or_else(|| {
+        let k = index_of.get(usize::from(msg.channel_id)).copied().flatten();
+        let k = k.ok_or_else(|| {
             RecordingError::new(
                 path,
                 format!(
