@@ -116,9 +116,36 @@ pub struct Streamed {
 }
 
 /// Frames of a block, by value, for a stage that owns a share of it.
-fn frames_of(rx: Receiver<Arc<FrameBlock>>) -> impl Iterator<Item = RawFrameInputs> {
-    rx.into_iter()
-        .flat_map(|b| (0..b.inputs.len()).map(move |i| b.inputs[i]))
+fn frames_of(rx: Receiver<Arc<FrameBlock>>) -> BlockFrames {
+    BlockFrames {
+        rx,
+        block: None,
+        next: 0,
+    }
+}
+
+/// The frames of the blocks a channel brings, in order: within a block
+/// an index and a copy, the channel only between blocks.
+struct BlockFrames {
+    rx: Receiver<Arc<FrameBlock>>,
+    block: Option<Arc<FrameBlock>>,
+    next: usize,
+}
+
+impl Iterator for BlockFrames {
+    type Item = RawFrameInputs;
+
+    #[inline]
+    fn next(&mut self) -> Option<RawFrameInputs> {
+        loop {
+            if let Some(f) = self.block.as_ref().and_then(|b| b.inputs.get(self.next)) {
+                self.next += 1;
+                return Some(*f);
+            }
+            self.block = Some(self.rx.recv().ok()?);
+            self.next = 0;
+        }
+    }
 }
 
 impl StreamOf<'_> {
