@@ -397,7 +397,7 @@ pub struct StreamedReplay {
 /// with the same can share one reading of a recording.
 pub fn conversions(cal: &Calibration) -> Conversions {
     Conversions {
-        motor_rpm_per_vehicle_mps: cal.units.motor_rpm_per_vehicle_mps.value,
+        motor_rpm_per_vehicle_mps: cal.units.motor_rpm_per_vehicle_mps,
     }
 }
 

@@ -229,13 +229,10 @@ fn a_one_lsb_change_of_a_constant_changes_the_trace() {
     let cal = calibration(PipelineKind::Kf5);
     let before = run_plain(&cal, PipelineKind::Kf5, &inputs).unwrap();
     let mut changed = cal.clone();
-    changed.kf.contact.a_d_1ms.raw[3][3] += 1;
-    changed.kf.contact.a_d_1ms.value[3][3] = changed
-        .kf
-        .contact
-        .a_d_1ms
-        .format
-        .to_f64(changed.kf.contact.a_d_1ms.raw[3][3]);
+    // A_d-co[3][3], in kf5's row form [Δ, ωm, vv, θbl, Tm, F_stic] at [3][2]
+    let m = &mut changed.kf.contact_rows;
+    m.raw[3][2] += 1;
+    m.value[3][2] = m.format.to_f64(m.raw[3][2]);
     let after = run_plain(&changed, PipelineKind::Kf5, &inputs).unwrap();
     assert_ne!(before.values, after.values);
 }

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::design::build::{self, Design, DesignOptions, ENTRY_NAMES};
+use crate::design::build::{self, Design, DesignOptions, ENTRIES};
 use crate::design::calibration::{GainRate, ModelKind};
 use crate::design::dare::Detectability;
 use crate::design::discretise::Method;
@@ -79,8 +79,10 @@ pub struct Args {
     /// value rounding to 0) is an error (exit 2); nothing is written.
     #[arg(long)]
     strict: bool,
-    /// Q format of an entry, overriding the default: ENTRY=FORMAT, e.g.
-    /// `--format mass_correction.j_k=I20Q12`. Repeatable.
+    /// The Q format of an entry, ENTRY=FORMAT (`kf.gain.k=I14Q18`): the
+    /// firmware holds every entry in one format, so any other is refused
+    /// (exit 2) rather than written into a calibration no pipeline could
+    /// load. Repeatable.
     #[arg(long = "format", value_name = "ENTRY=FORMAT")]
     formats: Vec<String>,
     /// Where to write the calibration.
@@ -189,13 +191,19 @@ fn parse_formats(specs: &[String]) -> Result<BTreeMap<String, QFormat>, BadInput
             ))
         })?;
         let entry = entry.trim();
-        if !ENTRY_NAMES.contains(&entry) {
+        let Some(held) = build::firmware_format(entry) else {
+            let names: Vec<&str> = ENTRIES.iter().map(|(n, _)| *n).collect();
             return Err(BadInput(format!(
                 "--format `{s}`: `{entry}` is not a calibration entry; entries are: {}",
-                ENTRY_NAMES.join(", ")
+                names.join(", ")
+            )));
+        };
+        let f = QFormat::parse(fmt).map_err(|e| BadInput(format!("--format `{s}`: {e}")))?;
+        if f != held {
+            return Err(BadInput(format!(
+                "--format `{s}`: the firmware holds `{entry}` in {held}, so a calibration with it in {f} could not be loaded"
             )));
         }
-        let f = QFormat::parse(fmt).map_err(|e| BadInput(format!("--format `{s}`: {e}")))?;
         out.insert(entry.to_string(), f);
     }
     Ok(out)

@@ -120,7 +120,7 @@ fn with_estimates(mut rec: Recording, s: &Session, calibration: &Path) -> Record
     let frames = s.fixed.trace.frames();
     let t0 = s.drive.inputs.t0_ns;
     let time = |k: usize| crate::replay::frame_time_ns(t0, k);
-    let per_mps = s.calibration.units.motor_rpm_per_vehicle_mps.value;
+    let per_mps = s.calibration.units.motor_rpm_per_vehicle_mps;
     let spec = |topic| schema::spec(topic).expect("a drivebench channel");
     if let (Some(omega), Some(v)) = (column(s, "omega_m"), column(s, "v_v")) {
         let mut c = Channel::from_spec(spec(schema::ESTIMATE_SPEED));

@@ -298,91 +298,169 @@ pub fn design(vehicle: &DesignVehicle, options: &DesignOptions) -> Result<Design
     })
 }
 
-/// Default Q format of each calibration entry (before overrides).
-pub fn default_format(entry: &str) -> QFormat {
-    let small = [
-        "units.rad_s_per_rpm",
-        "units.vehicle_mps_per_motor_rpm",
-        "units.nm_per_fw_torque",
-        "backlash_switch.damping_over_stiffness_s",
-        "mass_correction.inv_model_mass_no_load",
-    ];
-    if small.contains(&entry) {
-        return FINE_FORMAT;
-    }
-    let large = [
-        "mass_correction.vehicle_mass_no_load_kg",
-        "mass_correction.model_mass_no_load_kg",
-        "mass_correction.jacobian_load_kg",
-        "rls.mass_per_inertia",
-        "rls.mass_unloaded_kg",
-        "rls.select_delta_kg",
-    ];
-    if entry.starts_with("units.") || large.contains(&entry) {
-        return DEFAULT_FORMAT;
-    }
-    if entry.starts_with("rls.") {
-        return RLS_FORMAT;
-    }
-    KF_FORMAT
+/// Every calibration entry with the format the firmware holds it in, in
+/// file order: the one list of entry names and formats (the firmware
+/// structs in `firmware::{kf, rls, mass_correction}` hold them in the same
+/// formats; the loader refuses any other). The `mass_correction.*` and
+/// `rls.*` entries are written only for a model that estimates its mass.
+pub const ENTRIES: &[(&str, QFormat)] = &[
+    ("backlash_switch.half_gap_rpm_s", KF_FORMAT),
+    ("backlash_switch.damping_over_stiffness_s", FINE_FORMAT),
+    ("stiction.stationary_per_kg_fw", KF_FORMAT),
+    ("stiction.moving_per_kg_fw", KF_FORMAT),
+    ("stiction.standstill_rpm", KF_FORMAT),
+    ("kf.contact_rows", KF_FORMAT),
+    ("kf.backlash_rows", KF_FORMAT),
+    ("kf.gain.k", KF_FORMAT),
+    ("kf.gain.share_per_step", KF_FORMAT),
+    ("kf.hall_period_s", KF_FORMAT),
+    ("kf.step_period_s", FINE_FORMAT),
+    ("kf.edge_pitch_rpm_s", KF_FORMAT),
+    ("kf.vehicle_mass_no_load_kg", DEFAULT_FORMAT),
+    ("mass_correction.contact_rows", KF_FORMAT),
+    ("mass_correction.backlash_rows", KF_FORMAT),
+    ("mass_correction.j_k", KF_FORMAT),
+    ("mass_correction.q28_numerator", DEFAULT_FORMAT),
+    ("mass_correction.rotating_equivalent_kg", DEFAULT_FORMAT),
+    (
+        "mass_correction.inverse_model_mass_no_load",
+        INVERSE_MASS_FORMAT,
+    ),
+    ("rls.forgetting", RLS_FORMAT),
+    ("rls.inv_forgetting", RLS_FORMAT),
+    ("rls.p_initial", RLS_FORMAT),
+    ("rls.pu_per_fw_torque", FINE_FORMAT),
+    ("rls.rad_s_per_rpm", FINE_FORMAT),
+    ("rls.max_step_rpm", KF_FORMAT),
+    ("rls.pu_accel_per_step", FINE_FORMAT),
+    ("rls.pu_friction_per_rpm", FINE_FORMAT),
+    ("rls.pu_stiction_per_kg", FINE_FORMAT),
+    ("rls.min_speed_rpm", KF_FORMAT),
+    ("rls.torque_threshold", RLS_FORMAT),
+    ("rls.accel_threshold", RLS_FORMAT),
+    ("rls.theta_min", RLS_FORMAT),
+    ("rls.theta_max", RLS_FORMAT),
+    ("rls.unloaded_equivalent_kg", DEFAULT_FORMAT),
+    ("rls.axle_equivalent_kg", DEFAULT_FORMAT),
+    ("rls.unloaded_mass_kg", DEFAULT_FORMAT),
+    ("rls.select_delta_kg", DEFAULT_FORMAT),
+    ("rls.select_max_p", RLS_FORMAT),
+    ("rls.stationary_rpm", KF_FORMAT),
+    ("rls.prefilter.b0", RLS_FORMAT),
+    ("rls.prefilter.b1", RLS_FORMAT),
+    ("rls.prefilter.b2", RLS_FORMAT),
+    ("rls.prefilter.neg_a1", RLS_FORMAT),
+    ("rls.prefilter.neg_a2", RLS_FORMAT),
+];
+
+/// The format of inverse masses, Q28 (`firmware::mass_correction::DQ`).
+pub const INVERSE_MASS_FORMAT: QFormat = QFormat::new_const(28);
+
+/// The format the firmware holds calibration entry `entry` in, if it is one.
+pub fn firmware_format(entry: &str) -> Option<QFormat> {
+    ENTRIES.iter().find(|(n, _)| *n == entry).map(|(_, f)| *f)
 }
 
-/// Every calibration entry name (whose format `--format` can override), in
-/// file order; the same for every model.
-pub const ENTRY_NAMES: &[&str] = &[
-    "units.rpm_per_rad_s",
-    "units.rad_s_per_rpm",
-    "units.motor_rpm_per_vehicle_mps",
-    "units.vehicle_mps_per_motor_rpm",
-    "units.motor_rpm_per_axle_rad_s",
-    "units.fw_torque_per_nm",
-    "units.fw_torque_per_wheel_n",
-    "units.nm_per_fw_torque",
-    "backlash_switch.half_gap_rpm_s",
-    "backlash_switch.damping_over_stiffness_s",
-    "stiction.max_stationary_fw",
-    "stiction.max_moving_fw",
-    "stiction.stationary_per_kg_fw",
-    "stiction.moving_per_kg_fw",
-    "kf.c",
-    "kf.contact.a_d_1ms",
-    "kf.contact.b_d_1ms",
-    "kf.contact.a_d_5ms",
-    "kf.contact.b_d_5ms",
-    "kf.backlash.a_d_1ms",
-    "kf.backlash.b_d_1ms",
-    "kf.backlash.a_d_5ms",
-    "kf.backlash.b_d_5ms",
-    "kf.gain.k",
-    "kf.gain.k_per_step",
-    "mass_correction.vehicle_mass_no_load_kg",
-    "mass_correction.model_mass_no_load_kg",
-    "mass_correction.inv_model_mass_no_load",
-    "mass_correction.jacobian_load_kg",
-    "mass_correction.j_a_d_contact",
-    "mass_correction.j_a_d_backlash",
-    "mass_correction.j_b_d",
-    "mass_correction.j_k",
-    "rls.forgetting",
-    "rls.inv_forgetting",
-    "rls.p_initial",
-    "rls.theta_unloaded",
-    "rls.j_total_unloaded_kgm2",
-    "rls.j_axle_kgm2",
-    "rls.mass_per_inertia",
-    "rls.b_total_nm_per_rad_s",
-    "rls.stiction_torque_per_kg",
-    "rls.mass_unloaded_kg",
-    "rls.enable_min_torque_nm",
-    "rls.enable_min_accel_rad_s2",
-    "rls.select_delta_kg",
-    "rls.select_max_p",
-    "rls.prefilter.b0",
-    "rls.prefilter.b1",
-    "rls.prefilter.b2",
-    "rls.prefilter.a1",
-    "rls.prefilter.a2",
-];
+/// The firmware constants that are drivebench's choices, not design
+/// outputs of the vehicle (documented where the firmware uses them).
+pub mod firmware_choices {
+    /// The saturation of the RLS speed step (`firmware::rls`), rpm per
+    /// sample.
+    pub const RLS_MAX_STEP_RPM: f64 = 2400.0;
+    /// The Hall sensor's edge pitch, 15° (24 edges per motor revolution,
+    /// `docs/recording-format.md`), in motor rpm·s: 1/24 rev × 60 s/min.
+    pub const HALL_EDGE_PITCH_RPM_S: f64 = 60.0 / 24.0;
+    /// Standstill for F_stic (6.18) and for the RLS reset, motor rpm.
+    pub const STANDSTILL_RPM: f64 = 1.0;
+    /// Θ below Θ_unloaded / THETA_RANGE re-initialises the RLS.
+    pub const THETA_RANGE: f64 = 8.0;
+    /// Θ above Θ_unloaded · THETA_ABOVE_UNLOADED re-initialises the RLS.
+    pub const THETA_ABOVE_UNLOADED: f64 = 1.5;
+    /// The RLS runs only at a Hall speed of at least this, motor rpm.
+    pub const RLS_MIN_SPEED_RPM: f64 = 125.0;
+    /// The RLS per-unit torque base, Nm (`firmware::rls`): above the thesis
+    /// motor's 50 Nm peak, so per-unit torques stay within ±1.3 even at the
+    /// I14Q18 firmware torque's limit (81.9 Nm).
+    pub const RLS_TORQUE_BASE_NM: f64 = 64.0;
+}
+
+/// How many periods make a second; an error unless that is a whole number.
+fn per_second(period_s: f64, entry: &str) -> Result<u32, EntryError> {
+    let n = (1.0 / period_s).round();
+    if period_s > 0.0 && n <= f64::from(u32::MAX) && (n * period_s - 1.0).abs() < 1e-9 {
+        Ok(n as u32)
+    } else {
+        Err(EntryError::Shape {
+            entry: entry.to_string(),
+            message: format!("{period_s} s is not a whole fraction of a second"),
+        })
+    }
+}
+
+/// `value` as the firmware holds it in `format`: what a constant derived
+/// from it is computed from, so the derived constant is the one the
+/// firmware's own initialisation would compute from the loaded entry.
+fn held(entry: &str, value: f64, format: QFormat) -> Result<f64, EntryError> {
+    Ok(QScalar::new(entry, value, format)?.represented())
+}
+
+/// Checks that A_d carries positions only through θm − dv, within `lsb`
+/// LSB of quantisation: the precondition of the position-difference form.
+fn check_position_invariance(a: &QMatrix, entry: &str, lsb: i64) -> Result<(), EntryError> {
+    let one = 1i64 << a.format.q();
+    for i in 0..a.rows {
+        let own = if i == 0 || i == 2 { one } else { 0 };
+        let off = a.raw[i][0] as i64 + a.raw[i][2] as i64 - own;
+        if off.abs() > lsb {
+            return Err(EntryError::Shape {
+                entry: entry.to_string(),
+                message: format!(
+                    "row {i}: the θm and dv columns do not cancel (off by {off} LSB); the filter needs positions to enter only through θm − dv"
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// `[A B]` in the filter's row form (see `firmware::kf`), from the
+/// quantised A (n × n) and B (n × 2): for wrapping positions, per row the
+/// coefficients on [Δ, the other states, Tm, F_stic], Δ's being −A[0][2]
+/// in row 0 (θm carries its own position) and A[i][0] in every other row;
+/// otherwise on [x, Tm, F_stic]. Raw integers are copied (a negation is
+/// exact), so the form holds exactly the quantised matrices' constants.
+fn row_form(wrapping: bool, a: &QMatrix, b: &QMatrix) -> QMatrix {
+    let mut raw = Vec::with_capacity(a.rows);
+    let mut value = Vec::with_capacity(a.rows);
+    for i in 0..a.rows {
+        let (mut r, mut v) = (Vec::new(), Vec::new());
+        if wrapping {
+            let j = if i == 0 { 2 } else { 0 };
+            let sign = if i == 0 { -1 } else { 1 };
+            r.push(sign * a.raw[i][j]);
+            v.push(f64::from(sign) * a.value[i][j]);
+        }
+        for j in 0..a.cols {
+            if !(wrapping && (j == 0 || j == 2)) {
+                r.push(a.raw[i][j]);
+                v.push(a.value[i][j]);
+            }
+        }
+        for j in 0..2 {
+            r.push(b.raw[i][j]);
+            v.push(b.value[i][j]);
+        }
+        raw.push(r);
+        value.push(v);
+    }
+    QMatrix {
+        format: a.format,
+        rows: a.rows,
+        cols: raw.first().map_or(0, Vec::len),
+        raw,
+        value,
+    }
+}
 
 /// F_load is stored in 0.1 Nm at the motor, not in the 0.01 Nm of the
 /// design (§6.2.3, 6.35): I14Q18 holds ±8192 units, ±82 Nm in 0.01 Nm, and
@@ -469,11 +547,7 @@ pub fn butterworth2(cutoff_hz: f64, ts: f64) -> (f64, f64, f64, f64, f64) {
 
 impl Design {
     fn format(&self, entry: &str) -> QFormat {
-        self.options
-            .format_overrides
-            .get(entry)
-            .copied()
-            .unwrap_or_else(|| default_format(entry))
+        firmware_format(entry).unwrap_or(KF_FORMAT)
     }
 
     fn scalar(&self, entry: &str, value: f64) -> Result<QScalar, EntryError> {
@@ -484,8 +558,40 @@ impl Design {
         QMatrix::new(entry, &to_rows(m), self.format(entry))
     }
 
+    /// A (n × n) and B (n × 2), quantised in the format of `entry`, in the
+    /// filter's row form.
+    fn rows(&self, entry: &str, a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<QMatrix, EntryError> {
+        let a = self.matrix(entry, a)?;
+        let b = self.matrix(entry, b)?;
+        Ok(row_form(self.options.kind.wrapping_positions(), &a, &b))
+    }
+
+    /// Refuses a format override the firmware could not load: every entry
+    /// is held in one format by the firmware ([`ENTRIES`]).
+    fn check_overrides(&self) -> Result<(), EntryError> {
+        for (entry, format) in &self.options.format_overrides {
+            match firmware_format(entry) {
+                Some(f) if f == *format => {}
+                Some(f) => {
+                    return Err(EntryError::Shape {
+                        entry: entry.clone(),
+                        message: format!("the firmware holds it in {f}, so a calibration with it in {format} could not be loaded"),
+                    })
+                }
+                None => {
+                    return Err(EntryError::Shape {
+                        entry: entry.clone(),
+                        message: "is not a calibration entry".into(),
+                    })
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The quantised calibration; `vehicle_file` is recorded as given.
     pub fn calibration(&self) -> Result<Calibration, EntryError> {
+        self.check_overrides()?;
         let o = &self.options;
         let p = &self.models.params;
         let v = &self.vehicle.vehicle;
@@ -510,27 +616,10 @@ impl Design {
             expm_fallback: self.models.expm_fallback(),
         };
         let units = cal::Units {
-            rpm_per_rad_s: self.scalar("units.rpm_per_rad_s", units::RPM_PER_RAD_S)?,
-            rad_s_per_rpm: self.scalar("units.rad_s_per_rpm", 1.0 / units::RPM_PER_RAD_S)?,
-            motor_rpm_per_vehicle_mps: self.scalar(
-                "units.motor_rpm_per_vehicle_mps",
-                units::motor_rpm_per_vehicle_mps(p),
-            )?,
-            vehicle_mps_per_motor_rpm: self.scalar(
-                "units.vehicle_mps_per_motor_rpm",
-                1.0 / units::motor_rpm_per_vehicle_mps(p),
-            )?,
-            motor_rpm_per_axle_rad_s: self.scalar(
-                "units.motor_rpm_per_axle_rad_s",
-                units::motor_rpm_per_axle_rad_s(p),
-            )?,
-            fw_torque_per_nm: self.scalar("units.fw_torque_per_nm", units::FW_TORQUE_PER_NM)?,
-            fw_torque_per_wheel_n: self.scalar(
-                "units.fw_torque_per_wheel_n",
-                units::fw_torque_per_wheel_n(p),
-            )?,
-            nm_per_fw_torque: self
-                .scalar("units.nm_per_fw_torque", 1.0 / units::FW_TORQUE_PER_NM)?,
+            rpm_per_rad_s: units::RPM_PER_RAD_S,
+            motor_rpm_per_vehicle_mps: units::motor_rpm_per_vehicle_mps(p),
+            motor_rpm_per_axle_rad_s: units::motor_rpm_per_axle_rad_s(p),
+            fw_torque_per_wheel_n: units::fw_torque_per_wheel_n(p),
         };
         let backlash_switch = cal::BacklashSwitch {
             half_gap_rpm_s: self.scalar(
@@ -545,103 +634,57 @@ impl Design {
         let cr0 = v.rolling.cr0;
         let cr0_moving = cr0 * v.rolling.cr0_moving_scaler;
         let stiction = cal::Stiction {
-            max_stationary_fw: self
-                .scalar("stiction.max_stationary_fw", cr0 * m_body * G * fw_per_n)?,
-            max_moving_fw: self
-                .scalar("stiction.max_moving_fw", cr0_moving * m_body * G * fw_per_n)?,
             stationary_per_kg_fw: self
                 .scalar("stiction.stationary_per_kg_fw", cr0 * G * fw_per_n)?,
             moving_per_kg_fw: self
                 .scalar("stiction.moving_per_kg_fw", cr0_moving * G * fw_per_n)?,
+            standstill_rpm: self
+                .scalar("stiction.standstill_rpm", firmware_choices::STANDSTILL_RPM)?,
         };
         let t = Storage::new(o.kind);
-        let mode = |name: &str, m: &ModeModel| -> Result<cal::ModeMatrices, EntryError> {
-            Ok(cal::ModeMatrices {
-                a_d_1ms: self.matrix(&format!("kf.{name}.a_d_1ms"), &t.square(&m.d1.a))?,
-                b_d_1ms: self.matrix(&format!("kf.{name}.b_d_1ms"), &t.rows(&m.d1.b))?,
-                a_d_5ms: self.matrix(&format!("kf.{name}.a_d_5ms"), &t.square(&m.d5.a))?,
-                b_d_5ms: self.matrix(&format!("kf.{name}.b_d_5ms"), &t.rows(&m.d5.b))?,
-            })
-        };
         let steps = (TS_5MS / TS_1MS).round() as u32;
         let g = &self.gain;
+        let (contact, backlash) = (&self.models.contact, &self.models.backlash);
+        if o.kind.wrapping_positions() {
+            for (name, m) in [("contact", contact), ("backlash", backlash)] {
+                let a = self.matrix("kf.contact_rows", &t.square(&m.d1.a))?;
+                check_position_invariance(&a, &format!("kf.{name}_rows (A_d at 1 ms)"), 2)?;
+            }
+        }
+        let contact_b = t.rows(&contact.d1.b);
         let kf = cal::KalmanCalibration {
             states: model::state_names(o.kind),
             inputs: model::input_names(),
             outputs: model::output_names(o.kind),
-            c: self.matrix("kf.c", &t.columns(&self.models.contact.continuous.c))?,
-            contact: mode("contact", &self.models.contact)?,
-            backlash: mode("backlash", &self.models.backlash)?,
+            steps_per_second: per_second(TS_1MS, "meta.estimator_period_s")?,
+            contact_rows: self.rows("kf.contact_rows", &t.square(&contact.d1.a), &contact_b)?,
+            // B_d,co in both modes (§6.3.6)
+            backlash_rows: self.rows("kf.backlash_rows", &t.square(&backlash.d1.a), &contact_b)?,
             gain: cal::Gain {
                 rate: o.gain_rate,
                 correction_steps: steps,
                 k: self.matrix("kf.gain.k", &t.rows(&g.k))?,
-                k_per_step: self.matrix("kf.gain.k_per_step", &t.rows(&(&g.k / steps as f64)))?,
+                share_per_step: self.scalar("kf.gain.share_per_step", 1.0 / f64::from(steps))?,
                 q_diag: o.q.matrix.diagonal().iter().copied().collect(),
                 r_diag: o.r.matrix.diagonal().iter().copied().collect(),
                 error_dynamics_spectral_radius: g.spectral_radius,
                 unobservable_marginal_modes: g.unobservable_marginal.clone(),
             },
+            hall_period_s: self.scalar("kf.hall_period_s", TS_5MS)?,
+            step_period_s: self.scalar("kf.step_period_s", TS_1MS)?,
+            edge_pitch_rpm_s: self.scalar(
+                "kf.edge_pitch_rpm_s",
+                firmware_choices::HALL_EDGE_PITCH_RPM_S,
+            )?,
+            vehicle_mass_no_load_kg: self.scalar("kf.vehicle_mass_no_load_kg", m_body)?,
         };
-        let j = &self.jacobians;
-        let mass_correction = cal::MassCorrection {
-            vehicle_mass_no_load_kg: self
-                .scalar("mass_correction.vehicle_mass_no_load_kg", m_body)?,
-            model_mass_no_load_kg: self.scalar("mass_correction.model_mass_no_load_kg", p.mv)?,
-            inv_model_mass_no_load: self
-                .scalar("mass_correction.inv_model_mass_no_load", 1.0 / p.mv)?,
-            jacobian_load_kg: self.scalar("mass_correction.jacobian_load_kg", j.load)?,
-            j_a_d_contact: self.matrix("mass_correction.j_a_d_contact", &t.square(&j.a_contact))?,
-            j_a_d_backlash: self
-                .matrix("mass_correction.j_a_d_backlash", &t.square(&j.a_backlash))?,
-            j_b_d: self.matrix("mass_correction.j_b_d", &t.rows(&j.b))?,
-            j_k: self.matrix("mass_correction.j_k", &t.rows(&j.k))?,
-            worst_relative_error: self
-                .jacobian_accuracy
-                .iter()
-                .map(|w| (w.matrix.clone(), w.rel_error))
-                .collect(),
-        };
-        let r = &self.rls;
-        let (b0, b1, b2, a1, a2) = butterworth2(10.0, TS_5MS);
-        let rls = cal::Rls {
-            period_s: TS_5MS,
-            forgetting: self.scalar("rls.forgetting", 0.98)?,
-            inv_forgetting: self.scalar("rls.inv_forgetting", 1.0 / 0.98)?,
-            p_initial: self.scalar("rls.p_initial", rls_choices::P_INITIAL)?,
-            theta_unloaded: self.scalar("rls.theta_unloaded", 1.0 / r.j_total_no_load)?,
-            j_total_unloaded_kgm2: self.scalar("rls.j_total_unloaded_kgm2", r.j_total_no_load)?,
-            j_axle_kgm2: self.scalar("rls.j_axle_kgm2", r.j_axle)?,
-            mass_per_inertia: self.scalar("rls.mass_per_inertia", r.mass_per_inertia)?,
-            b_total_nm_per_rad_s: self.scalar("rls.b_total_nm_per_rad_s", r.b_total)?,
-            stiction_torque_per_kg: self
-                .scalar("rls.stiction_torque_per_kg", r.stiction_torque_per_kg)?,
-            mass_unloaded_kg: self.scalar("rls.mass_unloaded_kg", r.mass_no_load)?,
-            enable_min_torque_nm: self.scalar(
-                "rls.enable_min_torque_nm",
-                rls_choices::ENABLE_MIN_TORQUE_NM,
-            )?,
-            enable_min_accel_rad_s2: self.scalar(
-                "rls.enable_min_accel_rad_s2",
-                rls_choices::ENABLE_MIN_ACCEL_RAD_S2,
-            )?,
-            select_delta_kg: self.scalar("rls.select_delta_kg", 10.0)?,
-            select_samples: 20,
-            select_max_p: self.scalar(
-                "rls.select_max_p",
-                rls_choices::P_INITIAL * rls_choices::SELECT_MAX_P_FRACTION,
-            )?,
-            reset_stationary_s: 2.0,
-            reset_stationary_iterations: (2.0 / TS_5MS).round() as u32,
-            prefilter: Biquad {
-                cutoff_hz: 10.0,
-                sample_period_s: TS_5MS,
-                b0: self.scalar("rls.prefilter.b0", b0)?,
-                b1: self.scalar("rls.prefilter.b1", b1)?,
-                b2: self.scalar("rls.prefilter.b2", b2)?,
-                a1: self.scalar("rls.prefilter.a1", a1)?,
-                a2: self.scalar("rls.prefilter.a2", a2)?,
-            },
+        let (mass_correction, rls) = if o.kind.estimates_mass() {
+            (
+                Some(self.mass_correction(m_body)?),
+                Some(self.rls_calibration()?),
+            )
+        } else {
+            (None, None)
         };
         let c = Calibration {
             meta,
@@ -654,6 +697,148 @@ impl Design {
         };
         c.validate()?;
         Ok(c)
+    }
+
+    /// The Jacobian mass correction (§6.3.5) in the filter's row form.
+    fn mass_correction(&self, m_body: f64) -> Result<cal::MassCorrection, EntryError> {
+        let p = &self.models.params;
+        let t = Storage::new(self.options.kind);
+        let j = &self.jacobians;
+        let j_b = t.rows(&j.b);
+        let m_v = held(
+            "mass_correction.model_mass_no_load_kg",
+            p.mv,
+            DEFAULT_FORMAT,
+        )?;
+        Ok(cal::MassCorrection {
+            model_mass_no_load_kg: p.mv,
+            jacobian_load_kg: j.load,
+            contact_rows: self.rows(
+                "mass_correction.contact_rows",
+                &t.square(&j.a_contact),
+                &j_b,
+            )?,
+            backlash_rows: self.rows(
+                "mass_correction.backlash_rows",
+                &t.square(&j.a_backlash),
+                &j_b,
+            )?,
+            j_k: self.matrix("mass_correction.j_k", &t.rows(&j.k))?,
+            q28_numerator: self.scalar("mass_correction.q28_numerator", 4096.0)?,
+            rotating_equivalent_kg: self
+                .scalar("mass_correction.rotating_equivalent_kg", p.mv - m_body)?,
+            inverse_model_mass_no_load: self
+                .scalar("mass_correction.inverse_model_mass_no_load", 1.0 / m_v)?,
+            worst_relative_error: self
+                .jacobian_accuracy
+                .iter()
+                .map(|w| (w.matrix.clone(), w.rel_error))
+                .collect(),
+        })
+    }
+
+    /// The RLS constants (§6.3), per unit: derived from the SI quantities
+    /// as their I9Q23/I16Q16/I2Q30 entries held them, exactly as a firmware
+    /// initialisation from those entries would (`firmware::rls`).
+    fn rls_calibration(&self) -> Result<cal::Rls, EntryError> {
+        use firmware_choices as fc;
+        let r = &self.rls;
+        let (b0, b1, b2, a1, a2) = butterworth2(10.0, TS_5MS);
+        let samples = per_second(TS_5MS, "rls.period_s")?;
+        let theta = held("rls.si.theta_unloaded", 1.0 / r.j_total_no_load, RLS_FORMAT)?;
+        let j_unloaded = 1.0 / theta;
+        let j_axle = held("rls.si.j_axle_kgm2", r.j_axle, RLS_FORMAT)?;
+        let mass_per_inertia = held(
+            "rls.si.mass_per_inertia",
+            r.mass_per_inertia,
+            DEFAULT_FORMAT,
+        )?;
+        let nm_per_fw = held(
+            "rls.pu_per_fw_torque",
+            1.0 / units::FW_TORQUE_PER_NM,
+            FINE_FORMAT,
+        )?;
+        let rad_s_per_rpm = held("rls.rad_s_per_rpm", 1.0 / units::RPM_PER_RAD_S, FINE_FORMAT)?;
+        let b_total = held("rls.si.b_total_nm_per_rad_s", r.b_total, RLS_FORMAT)?;
+        let stiction = held(
+            "rls.si.stiction_torque_per_kg",
+            r.stiction_torque_per_kg,
+            RLS_FORMAT,
+        )?;
+        let min_torque = held(
+            "rls.si.enable_min_torque_nm",
+            rls_choices::ENABLE_MIN_TORQUE_NM,
+            RLS_FORMAT,
+        )?;
+        let min_accel = held(
+            "rls.si.enable_min_accel_rad_s2",
+            rls_choices::ENABLE_MIN_ACCEL_RAD_S2,
+            RLS_FORMAT,
+        )?;
+        if !(j_unloaded > j_axle && j_axle >= 0.0) {
+            return Err(EntryError::Shape {
+                entry: "rls.si.theta_unloaded".into(),
+                message: format!(
+                    "J_unloaded {j_unloaded} kg m² must exceed rls.si.j_axle_kgm2 ({j_axle})"
+                ),
+            });
+        }
+        // the per-unit bases: torque T_b, acceleration α_b = T_b / J_unloaded
+        let torque_base = fc::RLS_TORQUE_BASE_NM;
+        let accel_base = torque_base / j_unloaded;
+        Ok(cal::Rls {
+            period_s: TS_5MS,
+            select_samples: 20,
+            reset_stationary_s: 2.0,
+            reset_stationary_iterations: (2.0 / TS_5MS).round() as u32,
+            forgetting: self.scalar("rls.forgetting", 0.98)?,
+            inv_forgetting: self.scalar("rls.inv_forgetting", 1.0 / 0.98)?,
+            p_initial: self.scalar("rls.p_initial", rls_choices::P_INITIAL)?,
+            pu_per_fw_torque: self.scalar("rls.pu_per_fw_torque", nm_per_fw / torque_base)?,
+            rad_s_per_rpm: self.scalar("rls.rad_s_per_rpm", 1.0 / units::RPM_PER_RAD_S)?,
+            max_step_rpm: self.scalar("rls.max_step_rpm", fc::RLS_MAX_STEP_RPM)?,
+            pu_accel_per_step: self
+                .scalar("rls.pu_accel_per_step", f64::from(samples) / accel_base)?,
+            pu_friction_per_rpm: self.scalar(
+                "rls.pu_friction_per_rpm",
+                b_total * rad_s_per_rpm / torque_base,
+            )?,
+            pu_stiction_per_kg: self.scalar("rls.pu_stiction_per_kg", stiction / torque_base)?,
+            min_speed_rpm: self.scalar("rls.min_speed_rpm", fc::RLS_MIN_SPEED_RPM)?,
+            torque_threshold: self.scalar("rls.torque_threshold", min_torque / torque_base)?,
+            accel_threshold: self.scalar("rls.accel_threshold", min_accel / accel_base)?,
+            theta_min: self.scalar("rls.theta_min", 1.0 / fc::THETA_RANGE)?,
+            theta_max: self.scalar("rls.theta_max", fc::THETA_ABOVE_UNLOADED)?,
+            unloaded_equivalent_kg: self
+                .scalar("rls.unloaded_equivalent_kg", j_unloaded * mass_per_inertia)?,
+            axle_equivalent_kg: self.scalar("rls.axle_equivalent_kg", j_axle * mass_per_inertia)?,
+            unloaded_mass_kg: self.scalar("rls.unloaded_mass_kg", r.mass_no_load)?,
+            select_delta_kg: self.scalar("rls.select_delta_kg", 10.0)?,
+            select_max_p: self.scalar(
+                "rls.select_max_p",
+                rls_choices::P_INITIAL * rls_choices::SELECT_MAX_P_FRACTION,
+            )?,
+            stationary_rpm: self.scalar("rls.stationary_rpm", fc::STANDSTILL_RPM)?,
+            prefilter: Biquad {
+                cutoff_hz: 10.0,
+                sample_period_s: TS_5MS,
+                b0: self.scalar("rls.prefilter.b0", b0)?,
+                b1: self.scalar("rls.prefilter.b1", b1)?,
+                b2: self.scalar("rls.prefilter.b2", b2)?,
+                neg_a1: self.scalar("rls.prefilter.neg_a1", -a1)?,
+                neg_a2: self.scalar("rls.prefilter.neg_a2", -a2)?,
+            },
+            si: cal::RlsSi {
+                theta_unloaded: 1.0 / r.j_total_no_load,
+                j_axle_kgm2: r.j_axle,
+                mass_per_inertia: r.mass_per_inertia,
+                b_total_nm_per_rad_s: r.b_total,
+                stiction_torque_per_kg: r.stiction_torque_per_kg,
+                enable_min_torque_nm: rls_choices::ENABLE_MIN_TORQUE_NM,
+                enable_min_accel_rad_s2: rls_choices::ENABLE_MIN_ACCEL_RAD_S2,
+                torque_base_nm: torque_base,
+            },
+        })
     }
 
     /// The design in machine-readable form (`--json`), f64, firmware units.
@@ -753,14 +938,13 @@ mod tests {
     }
 
     #[test]
-    fn default_formats_follow_the_thesis() {
-        assert_eq!(default_format("kf.contact.a_d_1ms").to_string(), "I14Q18");
-        assert_eq!(default_format("kf.gain.k").to_string(), "I14Q18");
-        assert_eq!(default_format("rls.forgetting").to_string(), "I9Q23");
-        assert_eq!(
-            default_format("rls.stiction_torque_per_kg").to_string(),
-            "I9Q23"
-        );
-        assert_eq!(default_format("rls.mass_per_inertia").to_string(), "I16Q16");
+    fn firmware_formats_follow_the_thesis() {
+        let f = |e: &str| firmware_format(e).unwrap().to_string();
+        assert_eq!(f("kf.contact_rows"), "I14Q18");
+        assert_eq!(f("kf.gain.k"), "I14Q18");
+        assert_eq!(f("rls.forgetting"), "I9Q23");
+        assert_eq!(f("rls.prefilter.neg_a1"), "I9Q23");
+        assert_eq!(f("rls.unloaded_mass_kg"), "I16Q16");
+        assert_eq!(firmware_format("kf.c"), None);
     }
 }

@@ -1,38 +1,42 @@
 //! The calibration file: the contract between the offline design (host, f64)
 //! and the fixed-point firmware estimators that load it.
 //!
-//! Every constant the firmware uses is an [`QScalar`] or a [`QMatrix`]: the
-//! raw 32-bit integers in a declared IQ format, and, for readers, the real
-//! values they were quantised from. Loading ([`Calibration::load`]) checks
-//! every entry: the format parses, the real value fits the format, the raw
-//! integer is exactly the quantisation of the real value (round to nearest,
-//! [`QFormat::quantize`]), the matrix dimensions agree with the model. An
-//! error names the file and the entry (`kf.contact.a_d_1ms[1][0]`).
+//! A calibration holds exactly the constants the firmware loads, no more:
+//! each an [`QScalar`] or a [`QMatrix`], the raw 32-bit integers in the IQ
+//! format the firmware holds the constant in, and, for readers, the real
+//! values they were quantised from; plus provenance ([`Meta`]) and, as
+//! plain reals, the design quantities the constants were derived from. The
+//! design (`design::build`) computes every derived constant; the loader
+//! (`loader`) copies raw integers and checks formats, nothing else. Loading
+//! ([`Calibration::load`]) checks every entry: the format parses, the real
+//! value fits the format, the raw integer is exactly the quantisation of the
+//! real value (round to nearest, [`QFormat::quantize`]), the matrix
+//! dimensions agree with the model. An error names the file and the entry
+//! (`kf.contact_rows[1][0]`).
 //!
 //! # Units (thesis §6.2.3, eqs. 6.27–6.36)
 //! The Kalman filter state is in the firmware units of the thesis: every
 //! speed in motor rpm, every position in motor rpm·s, torques and forces in
-//! 0.01 Nm referred to the motor. The RLS (§6.3) works at the motor in SI
-//! units instead (torque Nm, acceleration rad/s², Θ = 1/J in 1/(kg m²)) so
-//! that its numbers fit I9Q23 (±256); [`Units`] holds the conversions.
+//! 0.01 Nm referred to the motor. The RLS (§6.3) runs per unit of a base
+//! torque and acceleration; [`RlsSi`] records the SI quantities (torque Nm,
+//! acceleration rad/s², Θ = 1/J in 1/(kg m²)) its constants come from.
 //!
 //! # How the firmware reads it
-//! - `kf.contact.a_d_1ms`, `kf.contact.b_d_1ms`, `kf.backlash.a_d_1ms`,
-//!   `kf.backlash.b_d_1ms`: the 1 ms prediction x⁻ = A_d x + B_d u (6.5),
-//!   switched by the mode; u = [T_m, F_stic] in 0.01 Nm at the motor.
-//! - `kf.c`: the measurement matrix (6.25, 6.68, 6.76).
+//! - `kf.contact_rows`, `kf.backlash_rows`: the 1 ms prediction
+//!   x⁻ = A_d x + B_d u (6.5) of each mode in the filter's row form,
+//!   u = [T_m, F_stic] in 0.01 Nm at the motor, the contact B_d in both
+//!   modes (§6.3.6).
 //! - `kf.gain.k`: the steady-state gain K_d-co (contact only; backlash runs
 //!   open loop, 6.38), designed on the rate `kf.gain.rate`; the measurement
-//!   arrives every 5 ms and its correction K(y − C x⁻) is divided by
-//!   `kf.gain.correction_steps` (5) and applied over the next five 1 ms steps
-//!   (§6.2.5); `kf.gain.k_per_step` is K / 5 already quantised.
-//! - `kf.contact.a_d_5ms`, … : the 5 ms matrices (used for a 5 ms gain).
-//! - `mass_correction`: J_A_d-co, J_A_d-bl, J_B_d, J_K (6.47–6.50) with
-//!   respect to the inverse model mass; the firmware applies
-//!   X = X_no-load + J · (1/m_v − 1/m_v,no-load) (6.52–6.55, see
-//!   [`MassCorrection`]) once a mass is selected.
-//! - `stiction`: F_stic limits (6.17) and their per-kg slopes (6.43).
-//! - `rls`: the mass estimator constants (6.41–6.46).
+//!   arrives every 5 ms and its correction K(y − C x⁻) times
+//!   `kf.gain.share_per_step` (1/5) is applied over the next five 1 ms
+//!   steps (§6.2.5).
+//! - `mass_correction`: the Jacobians J_A_d-co, J_A_d-bl, J_B_d, J_K
+//!   (6.47–6.50) with respect to the inverse model mass, in the same row
+//!   form; the firmware applies X = X_no-load + J · (1/m_v − 1/m_v,no-load)
+//!   (6.52–6.55, see [`MassCorrection`]) once a mass is selected.
+//! - `stiction`: the per-kg F_stic limits (6.17, 6.43).
+//! - `rls`: the mass estimator constants (6.41–6.46), per unit.
 //! - `backlash_switch`: the mode condition (6.26) in firmware units.
 
 use std::collections::BTreeSet;
@@ -45,7 +49,7 @@ use crate::config::{self, ConfigError};
 use crate::q::{QError, QFormat};
 
 /// Version of the calibration schema; bumped on incompatible changes.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// The IQ format of the Kalman filter constants (§6.2.3).
 pub const KF_FORMAT: QFormat = QFormat::new_const(18);
@@ -299,6 +303,27 @@ impl ModelKind {
             ModelKind::Kf4 => 1,
         }
     }
+    /// Whether the positions θm (state 0) and dv (state 2) wrap, so the
+    /// prediction is held in position-difference form (`firmware::kf`).
+    pub fn wrapping_positions(self) -> bool {
+        matches!(self, ModelKind::Kf5 | ModelKind::Kf6)
+    }
+    /// Terms of a row of the prediction's row form: [Δ, the other states,
+    /// T_m, F_stic] when positions wrap, else [x, T_m, F_stic].
+    pub fn row_terms(self) -> usize {
+        let n = self.states();
+        if self.wrapping_positions() {
+            n + 1
+        } else {
+            n + 2
+        }
+    }
+    /// Whether a pipeline on this model estimates the mass (RLS and
+    /// Jacobian correction, §6.3): kf5 (`kf5-rls`). Its calibration then
+    /// carries the `mass_correction` and `rls` sections, and otherwise not.
+    pub fn estimates_mass(self) -> bool {
+        matches!(self, ModelKind::Kf5)
+    }
 }
 
 impl fmt::Display for ModelKind {
@@ -382,40 +407,20 @@ pub struct Meta {
     pub expm_fallback: Vec<String>,
 }
 
-/// Conversions between SI and firmware units (6.29–6.36).
+/// Conversions between SI and firmware units (6.29–6.36), for readers and
+/// the host (summaries convert the vehicle speed with
+/// `motor_rpm_per_vehicle_mps`). No firmware constant: plain reals.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Units {
     /// 30/π: motor rad/s → motor rpm (6.32).
-    pub rpm_per_rad_s: QScalar,
-    /// π/30: motor rpm → motor rad/s (6.29).
-    pub rad_s_per_rpm: QScalar,
+    pub rpm_per_rad_s: f64,
     /// (30/π)(n/r): vehicle m/s → motor rpm (6.33).
-    pub motor_rpm_per_vehicle_mps: QScalar,
-    /// (π/30)(r/n): motor rpm → vehicle m/s (6.30).
-    pub vehicle_mps_per_motor_rpm: QScalar,
+    pub motor_rpm_per_vehicle_mps: f64,
     /// (30/π)·n: axle (wheel-side) rad/s → motor rpm (6.34).
-    pub motor_rpm_per_axle_rad_s: QScalar,
-    /// 100: motor Nm → firmware torque (0.01 Nm) (6.35 inverted).
-    pub fw_torque_per_nm: QScalar,
+    pub motor_rpm_per_axle_rad_s: f64,
     /// 100·r/n: wheel force N → firmware torque at the motor (6.36 inverted).
-    pub fw_torque_per_wheel_n: QScalar,
-    /// 0.01: firmware torque → motor Nm (6.35).
-    pub nm_per_fw_torque: QScalar,
-}
-
-/// One mode's discrete model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModeMatrices {
-    /// A_d at 1 ms (6.7).
-    pub a_d_1ms: QMatrix,
-    /// B_d at 1 ms (6.8).
-    pub b_d_1ms: QMatrix,
-    /// A_d at 5 ms.
-    pub a_d_5ms: QMatrix,
-    /// B_d at 5 ms.
-    pub b_d_5ms: QMatrix,
+    pub fw_torque_per_wheel_n: f64,
 }
 
 /// The steady-state Kalman gain for the contact mode (6.37).
@@ -428,8 +433,9 @@ pub struct Gain {
     pub correction_steps: u32,
     /// K_d-co (n × p), a-posteriori form of (6.37).
     pub k: QMatrix,
-    /// K / correction_steps, the part applied at each 1 ms step.
-    pub k_per_step: QMatrix,
+    /// 1 / correction_steps: the share of a correction applied per 1 ms
+    /// step (§6.2.5).
+    pub share_per_step: QScalar,
     /// Diagonal of Q the gain was designed with (firmware units).
     pub q_diag: Vec<f64>,
     /// Diagonal of R.
@@ -444,6 +450,13 @@ pub struct Gain {
 }
 
 /// The Kalman filter part.
+///
+/// The prediction x⁻ = A_d x + B_d u (6.5) is held in the filter's row form
+/// (`firmware::kf`): per state, the coefficients on [x, T_m, F_stic]; for
+/// the models whose positions wrap (kf5, kf6: θm at state 0, dv at state 2)
+/// on [Δ = θm − dv, the other states, T_m, F_stic], Δ's coefficient being
+/// −A[0][2] in row 0 and A[i][0] elsewhere. The design checks that A_d
+/// carries the positions only through θm − dv before writing it so.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct KalmanCalibration {
@@ -451,13 +464,27 @@ pub struct KalmanCalibration {
     pub states: Vec<String>,
     /// Input names (`t_m_fw`, `f_stic_fw`).
     pub inputs: Vec<String>,
-    /// Output names.
+    /// Output names (the states the Hall sensor measures, 6.25, 6.68, 6.76).
     pub outputs: Vec<String>,
-    /// C (p × n).
-    pub c: QMatrix,
-    pub contact: ModeMatrices,
-    pub backlash: ModeMatrices,
+    /// Steps per second (1000): ω_bl = Δθ_bl × 1000 (6.26).
+    pub steps_per_second: u32,
+    /// `[A_d,co B_d,co]` at 1 ms in row form (6.7, 6.8).
+    pub contact_rows: QMatrix,
+    /// `[A_d,bl B_d,co]` at 1 ms in row form: the contact B_d in both
+    /// modes (§6.3.6).
+    pub backlash_rows: QMatrix,
     pub gain: Gain,
+    /// The 5 ms Hall period, s: speed × period = position step.
+    pub hall_period_s: QScalar,
+    /// The 1 ms estimator period, s (kf4's external θbl).
+    pub step_period_s: QScalar,
+    /// The Hall edge pitch, 15° (24 edges per motor revolution), in motor
+    /// rpm·s (1/24 rev × 60 s/min = 2.5): a window without an edge bounds
+    /// the speed by it over the time since the last edge.
+    pub edge_pitch_rpm_s: QScalar,
+    /// Body mass with no load, kg: the mass the stiction limits (6.17) are
+    /// taken at before a mass is selected.
+    pub vehicle_mass_no_load_kg: QScalar,
 }
 
 /// Mass correction of the discrete matrices (§6.3.5, 6.47–6.55).
@@ -475,22 +502,24 @@ pub struct KalmanCalibration {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MassCorrection {
-    /// Body mass with no load, kg (what 6.42 and 6.51 subtract): m_no-load.
-    pub vehicle_mass_no_load_kg: QScalar,
-    /// Model mass m_v with no load, kg (body + (J_s + J_front)/r²).
-    pub model_mass_no_load_kg: QScalar,
-    /// 1 / m_v,no-load, 1/kg.
-    pub inv_model_mass_no_load: QScalar,
-    /// The load of the second design point, kg (250).
-    pub jacobian_load_kg: QScalar,
-    /// J_A_d-co (6.47), 1 ms.
-    pub j_a_d_contact: QMatrix,
-    /// J_A_d-bl (6.48), 1 ms.
-    pub j_a_d_backlash: QMatrix,
-    /// J_B_d (6.49), contact-mode B_d, 1 ms.
-    pub j_b_d: QMatrix,
+    /// Model mass m_v with no load, kg (body + (J_s + J_front)/r²), for
+    /// readers.
+    pub model_mass_no_load_kg: f64,
+    /// The load of the second design point, kg (250), for readers.
+    pub jacobian_load_kg: f64,
+    /// `[J_A_d-co J_B_d]` (6.47, 6.49) in the filter's row form.
+    pub contact_rows: QMatrix,
+    /// `[J_A_d-bl J_B_d]` (6.48, 6.49) in the filter's row form.
+    pub backlash_rows: QMatrix,
     /// J_K_d-co (6.50), for the gain in `kf.gain.k`.
     pub j_k: QMatrix,
+    /// 4096 in I16Q16: `_IQ16div(4096, m)` has the raw bits of 1/m in Q28.
+    pub q28_numerator: QScalar,
+    /// m_v − m_body: the wheel-referred rotating inertia as mass, kg (6.51).
+    pub rotating_equivalent_kg: QScalar,
+    /// 1 / m_v,no-load in Q28 (of m_v,no-load as I16Q16 holds it, which is
+    /// what `_IQ16div(4096, m)` gives).
+    pub inverse_model_mass_no_load: QScalar,
     /// Worst relative error of the linear correction over 0..=750 kg load,
     /// per matrix (as Figs. 6.25–6.28), for readers.
     pub worst_relative_error: std::collections::BTreeMap<String, f64>,
@@ -502,21 +531,23 @@ pub struct MassCorrection {
 /// row as −F_stic/m_v, so F_stic is the *resisting* force:
 /// F_stic = min(|F_w|, max_stationary)·sgn(F_w) when v_v = 0,
 /// F_stic = max_moving·sgn(v_v) when moving (6.18 with its sign folded into
-/// B_d).
+/// B_d). The limits are the per-kg slopes times the mass (6.43).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Stiction {
-    /// C_r0 m g, at no load (0.01 Nm at the motor).
-    pub max_stationary_fw: QScalar,
-    /// C_r0 C_r0-scaler m g, at no load.
-    pub max_moving_fw: QScalar,
-    /// d(max_stationary)/dm (0.01 Nm per kg), to update with mass (6.43).
+    /// C_r0 g (r/n) 100: stationary limit per kg (0.01 Nm per kg).
     pub stationary_per_kg_fw: QScalar,
-    /// d(max_moving)/dm (0.01 Nm per kg).
+    /// C_r0 C_r0-scaler g (r/n) 100: moving limit per kg.
     pub moving_per_kg_fw: QScalar,
+    /// A vehicle speed below this (motor rpm) counts as |v_v| = 0 in (6.18),
+    /// and a Hall speed below it as stationary for the RLS reset: the Hall
+    /// speed is exactly 0 when no edge arrives in a 5 ms window, so 1 rpm
+    /// is "no motion the sensor can see".
+    pub standstill_rpm: QScalar,
 }
 
-/// 2nd-order IIR section y = b0 x + b1 x₋₁ + b2 x₋₂ − a1 y₋₁ − a2 y₋₂.
+/// 2nd-order IIR section y = b0 x + b1 x₋₁ + b2 x₋₂ − a1 y₋₁ − a2 y₋₂, its
+/// feedback coefficients stored negated, as the firmware holds them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Biquad {
@@ -525,56 +556,101 @@ pub struct Biquad {
     pub b0: QScalar,
     pub b1: QScalar,
     pub b2: QScalar,
-    pub a1: QScalar,
-    pub a2: QScalar,
+    /// −a1.
+    pub neg_a1: QScalar,
+    /// −a2.
+    pub neg_a2: QScalar,
 }
 
-/// RLS mass estimator (§6.3, 6.41–6.46). Units at the motor, SI: torque Nm,
-/// acceleration rad/s², Θ = 1/J_total in 1/(kg m²). The firmware runs the
-/// recursion per unit (`firmware::rls`); the loader derives its per-unit
-/// constants from these entries. P₀ is the one per-unit entry.
+/// The SI quantities at the motor the per-unit RLS constants are derived
+/// from (§6.3, 6.41–6.43), for readers: torque Nm, acceleration rad/s²,
+/// Θ = 1/J_total in 1/(kg m²).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RlsSi {
+    /// Θ for the unloaded vehicle, 1/J_total (6.41), as I9Q23 holds it.
+    pub theta_unloaded: f64,
+    /// J_axle (6.42): motor and drivetrain inertia at the motor, kg m².
+    pub j_axle_kgm2: f64,
+    /// n²/r² (6.42), kg per kg m² at the motor.
+    pub mass_per_inertia: f64,
+    /// b_total (6.41) at the motor, Nm per rad/s.
+    pub b_total_nm_per_rad_s: f64,
+    /// g C_0 r/n (6.43): stiction torque per kg of mass, Nm/kg.
+    pub stiction_torque_per_kg: f64,
+    /// RLS enabled only when |filtered torque| ≥ this, Nm …
+    pub enable_min_torque_nm: f64,
+    /// … and |filtered acceleration| ≥ this, rad/s².
+    pub enable_min_accel_rad_s2: f64,
+    /// The per-unit torque base T_b, Nm; α_b = T_b Θ_unloaded.
+    pub torque_base_nm: f64,
+}
+
+/// RLS mass estimator (§6.3, 6.41–6.46), per unit (`firmware::rls`): T_b
+/// the base torque, α_b = T_b / J_unloaded the base acceleration. Every
+/// entry is a constant the firmware loads; `si` records what they were
+/// derived from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Rls {
     pub period_s: f64,
-    /// Forgetting factor λ (0.98; "R" in 6.44–6.46).
-    pub forgetting: QScalar,
-    /// 1/λ, for (6.46).
-    pub inv_forgetting: QScalar,
-    /// Initial covariance P₀ of the per-unit recursion (not given in the
-    /// thesis; drivebench's choice).
-    pub p_initial: QScalar,
-    /// Θ for the unloaded vehicle, 1/J_total (6.41): the initial estimate.
-    pub theta_unloaded: QScalar,
-    /// J_total unloaded, kg m² at the motor.
-    pub j_total_unloaded_kgm2: QScalar,
-    /// J_axle (6.42): motor and drivetrain inertia at the motor, kg m².
-    pub j_axle_kgm2: QScalar,
-    /// n²/r² (6.42), 1/m², kg per kg m² at the motor.
-    pub mass_per_inertia: QScalar,
-    /// b_total (6.41) at the motor, Nm per rad/s.
-    pub b_total_nm_per_rad_s: QScalar,
-    /// g C_0 r/n (6.43): stiction torque per kg of mass, Nm/kg.
-    pub stiction_torque_per_kg: QScalar,
-    /// Unloaded body mass, kg (initialisation and reset).
-    pub mass_unloaded_kg: QScalar,
-    /// RLS enabled only when |filtered torque| ≥ this, Nm.
-    pub enable_min_torque_nm: QScalar,
-    /// … and |filtered acceleration| ≥ this, rad/s².
-    pub enable_min_accel_rad_s2: QScalar,
-    /// A mass is selected when it changes by less than this per iteration…
-    pub select_delta_kg: QScalar,
-    /// … for this many consecutive enabled iterations …
+    /// A mass is selected when it changes by less than `select_delta_kg`
+    /// per iteration for this many consecutive enabled iterations …
     pub select_samples: u32,
-    /// … and only once P is at most this (per unit, like P₀): the minimum
-    /// excitation before a selection (drivebench's choice, 1 % of P₀).
-    pub select_max_p: QScalar,
     /// Reset to unloaded after this long stationary, s.
     pub reset_stationary_s: f64,
     /// The same in RLS iterations.
     pub reset_stationary_iterations: u32,
+    /// Forgetting factor λ (0.98; "R" in 6.44–6.46).
+    pub forgetting: QScalar,
+    /// 1/λ, for (6.46).
+    pub inv_forgetting: QScalar,
+    /// Initial covariance P₀ (not given in the thesis; drivebench's choice).
+    pub p_initial: QScalar,
+    /// Firmware torque (0.01 Nm) → per-unit torque: 0.01 / T_b.
+    pub pu_per_fw_torque: QScalar,
+    /// π/30: motor rpm → motor rad/s (6.29).
+    pub rad_s_per_rpm: QScalar,
+    /// The saturation of the speed step, rpm per sample.
+    pub max_step_rpm: QScalar,
+    /// Speed step (rpm) → per-unit acceleration: (π/30)/(T_s α_b) (the
+    /// samples per second over α_b; `firmware::rls`).
+    pub pu_accel_per_step: QScalar,
+    /// b_total (π/30) / T_b: per-unit friction torque per rpm (6.41).
+    pub pu_friction_per_rpm: QScalar,
+    /// g C_0 r/n / T_b: per-unit stiction torque per kg (6.43).
+    pub pu_stiction_per_kg: QScalar,
+    /// Enabled only at a Hall speed of at least this, rpm: below it (0.5
+    /// Hall edges per 5 ms) the speed from edge timing is mostly stale
+    /// windows, and while the backlash is taken up at moving off the motor
+    /// speed says nothing about the vehicle's inertia.
+    pub min_speed_rpm: QScalar,
+    /// |filtered torque| threshold, per unit.
+    pub torque_threshold: QScalar,
+    /// |filtered acceleration| threshold, per unit.
+    pub accel_threshold: QScalar,
+    /// Θ/Θ_unloaded below this (a total inertia 8 times the unloaded one)
+    /// is taken as corrupted, and the RLS re-initialises …
+    pub theta_min: QScalar,
+    /// … and above this: a load cannot be negative, so a Θ half as large
+    /// again as the unloaded one is not a mass.
+    pub theta_max: QScalar,
+    /// J_unloaded n²/r², kg (6.42).
+    pub unloaded_equivalent_kg: QScalar,
+    /// J_axle n²/r², kg (6.42).
+    pub axle_equivalent_kg: QScalar,
+    /// Unloaded body mass, kg (initialisation and reset).
+    pub unloaded_mass_kg: QScalar,
+    /// A mass is selected when it changes by less than this per iteration …
+    pub select_delta_kg: QScalar,
+    /// … and only once P is at most this (per unit, like P₀): the minimum
+    /// excitation before a selection (drivebench's choice, 1 % of P₀).
+    pub select_max_p: QScalar,
+    /// A Hall speed below this (rpm) counts as stationary for the reset.
+    pub stationary_rpm: QScalar,
     /// Pre-filter of torque and acceleration (10 Hz Butterworth at 5 ms).
     pub prefilter: Biquad,
+    pub si: RlsSi,
 }
 
 /// The contact/backlash condition (6.26) in firmware units:
@@ -589,7 +665,10 @@ pub struct BacklashSwitch {
     pub damping_over_stiffness_s: QScalar,
 }
 
-/// A complete calibration.
+/// A complete calibration: exactly the constants the firmware of its
+/// model's pipelines loads. `mass_correction` and `rls` are present only
+/// for a model a mass-estimating pipeline runs on
+/// ([`ModelKind::estimates_mass`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Calibration {
@@ -598,8 +677,10 @@ pub struct Calibration {
     pub backlash_switch: BacklashSwitch,
     pub stiction: Stiction,
     pub kf: KalmanCalibration,
-    pub mass_correction: MassCorrection,
-    pub rls: Rls,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_correction: Option<MassCorrection>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rls: Option<Rls>,
 }
 
 /// A calibration that could not be loaded or saved.
@@ -695,98 +776,82 @@ impl Calibration {
     pub fn entries(&self) -> Vec<(String, EntryRef<'_>)> {
         use EntryRef::{Matrix as M, Scalar as S};
         let mut v: Vec<(String, EntryRef<'_>)> = Vec::new();
-        let u = &self.units;
-        for (n, e) in [
-            ("rpm_per_rad_s", &u.rpm_per_rad_s),
-            ("rad_s_per_rpm", &u.rad_s_per_rpm),
-            ("motor_rpm_per_vehicle_mps", &u.motor_rpm_per_vehicle_mps),
-            ("vehicle_mps_per_motor_rpm", &u.vehicle_mps_per_motor_rpm),
-            ("motor_rpm_per_axle_rad_s", &u.motor_rpm_per_axle_rad_s),
-            ("fw_torque_per_nm", &u.fw_torque_per_nm),
-            ("fw_torque_per_wheel_n", &u.fw_torque_per_wheel_n),
-            ("nm_per_fw_torque", &u.nm_per_fw_torque),
-        ] {
-            v.push((format!("units.{n}"), S(e)));
-        }
         let b = &self.backlash_switch;
-        v.push((
-            "backlash_switch.half_gap_rpm_s".into(),
-            S(&b.half_gap_rpm_s),
-        ));
-        v.push((
-            "backlash_switch.damping_over_stiffness_s".into(),
-            S(&b.damping_over_stiffness_s),
-        ));
         let s = &self.stiction;
-        for (n, e) in [
-            ("max_stationary_fw", &s.max_stationary_fw),
-            ("max_moving_fw", &s.max_moving_fw),
-            ("stationary_per_kg_fw", &s.stationary_per_kg_fw),
-            ("moving_per_kg_fw", &s.moving_per_kg_fw),
-        ] {
-            v.push((format!("stiction.{n}"), S(e)));
-        }
         let k = &self.kf;
-        v.push(("kf.c".into(), M(&k.c)));
-        for (mode, m) in [("contact", &k.contact), ("backlash", &k.backlash)] {
+        for (n, e) in [
+            ("backlash_switch.half_gap_rpm_s", S(&b.half_gap_rpm_s)),
+            (
+                "backlash_switch.damping_over_stiffness_s",
+                S(&b.damping_over_stiffness_s),
+            ),
+            ("stiction.stationary_per_kg_fw", S(&s.stationary_per_kg_fw)),
+            ("stiction.moving_per_kg_fw", S(&s.moving_per_kg_fw)),
+            ("stiction.standstill_rpm", S(&s.standstill_rpm)),
+            ("kf.contact_rows", M(&k.contact_rows)),
+            ("kf.backlash_rows", M(&k.backlash_rows)),
+            ("kf.gain.k", M(&k.gain.k)),
+            ("kf.gain.share_per_step", S(&k.gain.share_per_step)),
+            ("kf.hall_period_s", S(&k.hall_period_s)),
+            ("kf.step_period_s", S(&k.step_period_s)),
+            ("kf.edge_pitch_rpm_s", S(&k.edge_pitch_rpm_s)),
+            ("kf.vehicle_mass_no_load_kg", S(&k.vehicle_mass_no_load_kg)),
+        ] {
+            v.push((n.to_string(), e));
+        }
+        if let Some(mc) = &self.mass_correction {
             for (n, e) in [
-                ("a_d_1ms", &m.a_d_1ms),
-                ("b_d_1ms", &m.b_d_1ms),
-                ("a_d_5ms", &m.a_d_5ms),
-                ("b_d_5ms", &m.b_d_5ms),
+                ("contact_rows", M(&mc.contact_rows)),
+                ("backlash_rows", M(&mc.backlash_rows)),
+                ("j_k", M(&mc.j_k)),
+                ("q28_numerator", S(&mc.q28_numerator)),
+                ("rotating_equivalent_kg", S(&mc.rotating_equivalent_kg)),
+                (
+                    "inverse_model_mass_no_load",
+                    S(&mc.inverse_model_mass_no_load),
+                ),
             ] {
-                v.push((format!("kf.{mode}.{n}"), M(e)));
+                v.push((format!("mass_correction.{n}"), e));
             }
         }
-        v.push(("kf.gain.k".into(), M(&k.gain.k)));
-        v.push(("kf.gain.k_per_step".into(), M(&k.gain.k_per_step)));
-        let mc = &self.mass_correction;
-        for (n, e) in [
-            ("vehicle_mass_no_load_kg", &mc.vehicle_mass_no_load_kg),
-            ("model_mass_no_load_kg", &mc.model_mass_no_load_kg),
-            ("inv_model_mass_no_load", &mc.inv_model_mass_no_load),
-            ("jacobian_load_kg", &mc.jacobian_load_kg),
-        ] {
-            v.push((format!("mass_correction.{n}"), S(e)));
-        }
-        for (n, e) in [
-            ("j_a_d_contact", &mc.j_a_d_contact),
-            ("j_a_d_backlash", &mc.j_a_d_backlash),
-            ("j_b_d", &mc.j_b_d),
-            ("j_k", &mc.j_k),
-        ] {
-            v.push((format!("mass_correction.{n}"), M(e)));
-        }
-        let r = &self.rls;
-        for (n, e) in [
-            ("forgetting", &r.forgetting),
-            ("inv_forgetting", &r.inv_forgetting),
-            ("p_initial", &r.p_initial),
-            ("theta_unloaded", &r.theta_unloaded),
-            ("j_total_unloaded_kgm2", &r.j_total_unloaded_kgm2),
-            ("j_axle_kgm2", &r.j_axle_kgm2),
-            ("mass_per_inertia", &r.mass_per_inertia),
-            ("b_total_nm_per_rad_s", &r.b_total_nm_per_rad_s),
-            ("stiction_torque_per_kg", &r.stiction_torque_per_kg),
-            ("mass_unloaded_kg", &r.mass_unloaded_kg),
-            ("enable_min_torque_nm", &r.enable_min_torque_nm),
-            ("enable_min_accel_rad_s2", &r.enable_min_accel_rad_s2),
-            ("select_delta_kg", &r.select_delta_kg),
-            ("select_max_p", &r.select_max_p),
-            ("prefilter.b0", &r.prefilter.b0),
-            ("prefilter.b1", &r.prefilter.b1),
-            ("prefilter.b2", &r.prefilter.b2),
-            ("prefilter.a1", &r.prefilter.a1),
-            ("prefilter.a2", &r.prefilter.a2),
-        ] {
-            v.push((format!("rls.{n}"), S(e)));
+        if let Some(r) = &self.rls {
+            for (n, e) in [
+                ("forgetting", &r.forgetting),
+                ("inv_forgetting", &r.inv_forgetting),
+                ("p_initial", &r.p_initial),
+                ("pu_per_fw_torque", &r.pu_per_fw_torque),
+                ("rad_s_per_rpm", &r.rad_s_per_rpm),
+                ("max_step_rpm", &r.max_step_rpm),
+                ("pu_accel_per_step", &r.pu_accel_per_step),
+                ("pu_friction_per_rpm", &r.pu_friction_per_rpm),
+                ("pu_stiction_per_kg", &r.pu_stiction_per_kg),
+                ("min_speed_rpm", &r.min_speed_rpm),
+                ("torque_threshold", &r.torque_threshold),
+                ("accel_threshold", &r.accel_threshold),
+                ("theta_min", &r.theta_min),
+                ("theta_max", &r.theta_max),
+                ("unloaded_equivalent_kg", &r.unloaded_equivalent_kg),
+                ("axle_equivalent_kg", &r.axle_equivalent_kg),
+                ("unloaded_mass_kg", &r.unloaded_mass_kg),
+                ("select_delta_kg", &r.select_delta_kg),
+                ("select_max_p", &r.select_max_p),
+                ("stationary_rpm", &r.stationary_rpm),
+                ("prefilter.b0", &r.prefilter.b0),
+                ("prefilter.b1", &r.prefilter.b1),
+                ("prefilter.b2", &r.prefilter.b2),
+                ("prefilter.neg_a1", &r.prefilter.neg_a1),
+                ("prefilter.neg_a2", &r.prefilter.neg_a2),
+            ] {
+                v.push((format!("rls.{n}"), S(e)));
+            }
         }
         v
     }
 
     /// Checks every entry (raw against value, fit, shape), the dimensions
-    /// against the model, and the redundant entries against each other
-    /// ([`super::cross_check`]).
+    /// against the model, that the mass sections are there exactly when
+    /// the model estimates its mass, and the redundant entries against each
+    /// other ([`super::cross_check`]).
     pub fn validate(&self) -> Result<(), EntryError> {
         for (name, e) in self.entries() {
             match e {
@@ -794,8 +859,10 @@ impl Calibration {
                 EntryRef::Matrix(m) => m.validate(&name)?,
             }
         }
-        let n = self.meta.model.states();
-        let p = self.meta.model.outputs();
+        let model = self.meta.model;
+        let n = model.states();
+        let p = model.outputs();
+        let t = model.row_terms();
         let k = &self.kf;
         for (name, len) in [
             ("kf.states", k.states.len()),
@@ -804,7 +871,7 @@ impl Calibration {
             if len != n {
                 return Err(EntryError::Shape {
                     entry: name.into(),
-                    message: format!("has {len} entries, {} has {n} states", self.meta.model),
+                    message: format!("has {len} entries, {model} has {n} states"),
                 });
             }
         }
@@ -815,7 +882,7 @@ impl Calibration {
             if len != p {
                 return Err(EntryError::Shape {
                     entry: name.into(),
-                    message: format!("has {len} entries, {} has {p} outputs", self.meta.model),
+                    message: format!("has {len} entries, {model} has {p} outputs"),
                 });
             }
         }
@@ -825,34 +892,39 @@ impl Calibration {
                 message: format!("has {} entries, the models have 2 inputs", k.inputs.len()),
             });
         }
-        k.c.require_shape("kf.c", p, n)?;
-        for (mode, m) in [("contact", &k.contact), ("backlash", &k.backlash)] {
-            m.a_d_1ms
-                .require_shape(&format!("kf.{mode}.a_d_1ms"), n, n)?;
-            m.a_d_5ms
-                .require_shape(&format!("kf.{mode}.a_d_5ms"), n, n)?;
-            m.b_d_1ms
-                .require_shape(&format!("kf.{mode}.b_d_1ms"), n, 2)?;
-            m.b_d_5ms
-                .require_shape(&format!("kf.{mode}.b_d_5ms"), n, 2)?;
-        }
+        k.contact_rows.require_shape("kf.contact_rows", n, t)?;
+        k.backlash_rows.require_shape("kf.backlash_rows", n, t)?;
         k.gain.k.require_shape("kf.gain.k", n, p)?;
-        k.gain
-            .k_per_step
-            .require_shape("kf.gain.k_per_step", n, p)?;
         if k.gain.correction_steps == 0 {
             return Err(EntryError::Shape {
                 entry: "kf.gain.correction_steps".into(),
                 message: "must be at least 1".into(),
             });
         }
-        let mc = &self.mass_correction;
-        mc.j_a_d_contact
-            .require_shape("mass_correction.j_a_d_contact", n, n)?;
-        mc.j_a_d_backlash
-            .require_shape("mass_correction.j_a_d_backlash", n, n)?;
-        mc.j_b_d.require_shape("mass_correction.j_b_d", n, 2)?;
-        mc.j_k.require_shape("mass_correction.j_k", n, p)?;
+        let sections = [
+            ("mass_correction", self.mass_correction.is_some()),
+            ("rls", self.rls.is_some()),
+        ];
+        for (section, present) in sections {
+            if present != model.estimates_mass() {
+                let message = if present {
+                    format!("no pipeline on model {model} estimates the mass, so nothing reads it: regenerate the calibration with `drivebench design`")
+                } else {
+                    format!("is missing: the mass-estimating pipeline on model {model} needs it")
+                };
+                return Err(EntryError::Shape {
+                    entry: section.into(),
+                    message,
+                });
+            }
+        }
+        if let Some(mc) = &self.mass_correction {
+            mc.contact_rows
+                .require_shape("mass_correction.contact_rows", n, t)?;
+            mc.backlash_rows
+                .require_shape("mass_correction.backlash_rows", n, t)?;
+            mc.j_k.require_shape("mass_correction.j_k", n, p)?;
+        }
         super::cross_check::cross_check(self)
     }
 
@@ -972,9 +1044,9 @@ mod tests {
         s.validate("x").unwrap();
         let mut bad = s.clone();
         bad.raw += 1;
-        let err = bad.validate("kf.contact.a_d_1ms[0][0]").unwrap_err();
+        let err = bad.validate("kf.contact_rows[0][0]").unwrap_err();
         assert!(
-            err.to_string().contains("kf.contact.a_d_1ms[0][0]"),
+            err.to_string().contains("kf.contact_rows[0][0]"),
             "{err}"
         );
     }
@@ -982,13 +1054,13 @@ mod tests {
     #[test]
     fn overflow_names_the_entry() {
         let err = QMatrix::new(
-            "kf.contact.a_d_1ms",
+            "kf.contact_rows",
             &[vec![1.0, 2.0], vec![9000.0, 0.0]],
             KF_FORMAT,
         )
         .unwrap_err();
         let msg = err.to_string();
-        assert!(msg.contains("kf.contact.a_d_1ms[1][0]"), "{msg}");
+        assert!(msg.contains("kf.contact_rows[1][0]"), "{msg}");
         assert!(msg.contains("I14Q18"), "{msg}");
     }
 

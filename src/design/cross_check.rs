@@ -10,20 +10,21 @@
 //!
 //! The redundancies: `meta.gain_rate` and `kf.gain.rate`; the
 //! discretisation and its Taylor order; `meta.format_overrides` and the
-//! entries' formats; the periods (the 1 ms of the `*_1ms` matrices, the
-//! correction period as steps × 1 ms, the RLS and pre-filter periods as the
-//! correction period) and the RLS reset time in iterations; the unit
-//! conversions and their inverses; the stiction limits as per-kg slopes times
-//! the body mass; `kf.outputs` as the states `kf.c` selects; `k_per_step` as
-//! K / steps; the inverse masses and inertias; the pre-filter coefficients as
-//! the Butterworth design of its cut-off.
+//! entries' formats; the periods (`kf.step_period_s` and
+//! `kf.steps_per_second` as the estimator period, `kf.hall_period_s` and
+//! the correction period as steps × 1 ms, the RLS and pre-filter periods as
+//! the correction period) and the RLS reset time in iterations;
+//! `kf.gain.share_per_step` as 1 / steps; `rls.inv_forgetting` as
+//! 1 / `rls.forgetting`; the unloaded masses of the filter, the RLS and the
+//! mass correction; the pre-filter coefficients as the Butterworth design
+//! of its cut-off.
 //!
-//! Derived entries that are *not* cross-checked, because they are design
-//! outputs that no other entry pins to half an LSB: the 5 ms matrices
-//! (discretised from the continuous model, not powers of the 1 ms ones), the
-//! Jacobians, `kf.gain.k` itself, and the informational
-//! `error_dynamics_spectral_radius`, `unobservable_marginal_modes` and
-//! `mass_correction.worst_relative_error`.
+//! Entries that are *not* cross-checked, because they are design outputs
+//! that no other entry pins to half an LSB: the prediction rows, the gain,
+//! the Jacobians, the per-unit RLS constants (derived from the design
+//! quantities as the firmware formats hold them, see `design::build`), and
+//! the informational `error_dynamics_spectral_radius`,
+//! `unobservable_marginal_modes` and `mass_correction.worst_relative_error`.
 
 use super::build::butterworth2;
 use super::calibration::{Calibration, EntryError, EntryRef, QScalar, KF_FORMAT};
@@ -88,50 +89,10 @@ fn period(entry: &str, found: f64, other: &str, implied: f64) -> Result<(), Entr
     agree_in(entry, found, other, implied, KF_FORMAT)
 }
 
-/// `kf.outputs` against `kf.c`: each row of C selects one state (the
-/// firmware measures states directly), and that state is the output's name.
-fn measured_states(cal: &Calibration) -> Result<(), EntryError> {
-    let kf = &cal.kf;
-    for (i, row) in kf.c.value.iter().enumerate() {
-        let ones: Vec<usize> = (0..row.len()).filter(|&j| row[j] != 0.0).collect();
-        let selected = match ones[..] {
-            [j] if row[j] == 1.0 => kf.states.get(j),
-            _ => None,
-        };
-        let Some(state) = selected else {
-            return Err(contradiction(
-                &format!("kf.c[{i}]"),
-                &format!("kf.outputs[{i}]"),
-                format!(
-                    "row {i} of C is not a selection of one state, but `kf.outputs[{i}]` names one"
-                ),
-            ));
-        };
-        if kf.outputs.get(i) != Some(state) {
-            return Err(contradiction(
-                &format!("kf.outputs[{i}]"),
-                &format!("kf.c[{i}]"),
-                format!(
-                    "it is {:?}, but row {i} of C measures state `{state}`",
-                    kf.outputs.get(i).map_or("", String::as_str)
-                ),
-            ));
-        }
-    }
-    Ok(())
-}
-
 /// Every cross-check, in file order; the first contradiction is the error.
 /// Runs after the shape checks of `Calibration::validate`.
 pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
-    let (meta, u, s, kf, mc, r) = (
-        &cal.meta,
-        &cal.units,
-        &cal.stiction,
-        &cal.kf,
-        &cal.mass_correction,
-        &cal.rls,
-    );
+    let (meta, kf) = (&cal.meta, &cal.kf);
     let g = &kf.gain;
     if meta.gain_rate != g.rate {
         return Err(contradiction(
@@ -183,7 +144,7 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
     period(
         "meta.estimator_period_s",
         meta.estimator_period_s,
-        "kf.contact.a_d_1ms (the 1 ms the prediction matrices are discretised on)",
+        "the 1 ms the prediction rows are discretised on",
         0.001,
     )?;
     period(
@@ -193,73 +154,43 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
         f64::from(g.correction_steps) * meta.estimator_period_s,
     )?;
     scalar(
-        "units.rpm_per_rad_s",
-        &u.rpm_per_rad_s,
-        "its definition 30/π",
-        30.0 / std::f64::consts::PI,
+        "kf.step_period_s",
+        &kf.step_period_s,
+        "meta.estimator_period_s",
+        meta.estimator_period_s,
+    )?;
+    agree(
+        "kf.steps_per_second",
+        f64::from(kf.steps_per_second),
+        "1 / meta.estimator_period_s",
+        1.0 / meta.estimator_period_s,
+        0.5,
+        "half a step",
     )?;
     scalar(
-        "units.rad_s_per_rpm",
-        &u.rad_s_per_rpm,
-        "1 / units.rpm_per_rad_s",
-        1.0 / u.rpm_per_rad_s.value,
+        "kf.hall_period_s",
+        &kf.hall_period_s,
+        "meta.correction_period_s",
+        meta.correction_period_s,
     )?;
     scalar(
-        "units.vehicle_mps_per_motor_rpm",
-        &u.vehicle_mps_per_motor_rpm,
-        "1 / units.motor_rpm_per_vehicle_mps",
-        1.0 / u.motor_rpm_per_vehicle_mps.value,
+        "kf.gain.share_per_step",
+        &g.share_per_step,
+        "1 / kf.gain.correction_steps",
+        1.0 / f64::from(g.correction_steps),
     )?;
-    scalar(
-        "units.fw_torque_per_nm",
-        &u.fw_torque_per_nm,
-        "its definition 100 (0.01 Nm)",
-        100.0,
-    )?;
-    scalar(
-        "units.fw_torque_per_wheel_n",
-        &u.fw_torque_per_wheel_n,
-        "units.fw_torque_per_nm × units.rpm_per_rad_s / units.motor_rpm_per_vehicle_mps",
-        u.fw_torque_per_nm.value * u.rpm_per_rad_s.value / u.motor_rpm_per_vehicle_mps.value,
-    )?;
-    scalar(
-        "units.nm_per_fw_torque",
-        &u.nm_per_fw_torque,
-        "1 / units.fw_torque_per_nm",
-        1.0 / u.fw_torque_per_nm.value,
-    )?;
-    let body_kg = mc.vehicle_mass_no_load_kg.value;
-    scalar(
-        "stiction.max_stationary_fw",
-        &s.max_stationary_fw,
-        "stiction.stationary_per_kg_fw × mass_correction.vehicle_mass_no_load_kg",
-        s.stationary_per_kg_fw.value * body_kg,
-    )?;
-    scalar(
-        "stiction.max_moving_fw",
-        &s.max_moving_fw,
-        "stiction.moving_per_kg_fw × mass_correction.vehicle_mass_no_load_kg",
-        s.moving_per_kg_fw.value * body_kg,
-    )?;
-    measured_states(cal)?;
-    let steps = f64::from(g.correction_steps);
-    for i in 0..g.k.rows {
-        for j in 0..g.k.cols {
-            agree_in(
-                &format!("kf.gain.k_per_step[{i}][{j}]"),
-                g.k_per_step.value[i][j],
-                &format!("kf.gain.k[{i}][{j}] / kf.gain.correction_steps"),
-                g.k.value[i][j] / steps,
-                g.k_per_step.format,
-            )?;
-        }
+    let body_kg = kf.vehicle_mass_no_load_kg.value;
+    if let Some(mc) = &cal.mass_correction {
+        scalar(
+            "mass_correction.rotating_equivalent_kg",
+            &mc.rotating_equivalent_kg,
+            "mass_correction.model_mass_no_load_kg − kf.vehicle_mass_no_load_kg",
+            mc.model_mass_no_load_kg - body_kg,
+        )?;
     }
-    scalar(
-        "mass_correction.inv_model_mass_no_load",
-        &mc.inv_model_mass_no_load,
-        "1 / mass_correction.model_mass_no_load_kg",
-        1.0 / mc.model_mass_no_load_kg.value,
-    )?;
+    let Some(r) = &cal.rls else {
+        return Ok(());
+    };
     // the RLS iterates on the Hall sample, the correction period
     period(
         "rls.period_s",
@@ -274,27 +205,9 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
         1.0 / r.forgetting.value,
     )?;
     scalar(
-        "rls.theta_unloaded",
-        &r.theta_unloaded,
-        "1 / rls.j_total_unloaded_kgm2",
-        1.0 / r.j_total_unloaded_kgm2.value,
-    )?;
-    scalar(
-        "rls.j_total_unloaded_kgm2",
-        &r.j_total_unloaded_kgm2,
-        "rls.j_axle_kgm2 + rls.mass_unloaded_kg / rls.mass_per_inertia (6.42)",
-        r.j_axle_kgm2.value + r.mass_unloaded_kg.value / r.mass_per_inertia.value,
-    )?;
-    scalar(
-        "rls.stiction_torque_per_kg",
-        &r.stiction_torque_per_kg,
-        "stiction.stationary_per_kg_fw × units.nm_per_fw_torque",
-        s.stationary_per_kg_fw.value * u.nm_per_fw_torque.value,
-    )?;
-    scalar(
-        "rls.mass_unloaded_kg",
-        &r.mass_unloaded_kg,
-        "mass_correction.vehicle_mass_no_load_kg",
+        "rls.unloaded_mass_kg",
+        &r.unloaded_mass_kg,
+        "kf.vehicle_mass_no_load_kg",
         body_kg,
     )?;
     let iterations = r.reset_stationary_s / r.period_s;
@@ -320,8 +233,8 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
         ("rls.prefilter.b0", &f.b0, b0),
         ("rls.prefilter.b1", &f.b1, b1),
         ("rls.prefilter.b2", &f.b2, b2),
-        ("rls.prefilter.a1", &f.a1, a1),
-        ("rls.prefilter.a2", &f.a2, a2),
+        ("rls.prefilter.neg_a1", &f.neg_a1, -a1),
+        ("rls.prefilter.neg_a2", &f.neg_a2, -a2),
     ] {
         scalar(entry, q, designed, implied)?;
     }

@@ -375,7 +375,7 @@ const KF5: &str = "calibrations/kf5-thesis.toml";
 #[test]
 fn an_unknown_calibration_schema_is_refused() {
     let r = Root::new("schema", &["kf5"]);
-    r.replace(KF5, "schema_version = 1", "schema_version = 7");
+    r.replace(KF5, "schema_version = 2", "schema_version = 7");
     let t = r.refuses(&["check"], 2, &[]);
     let line = case_line(&t, "kf5");
     assert!(
@@ -392,12 +392,12 @@ fn contradicting_redundant_calibration_entries_are_refused_naming_both() {
         (
             "estimator_period_s = 0.001",
             "estimator_period_s = 0.002",
-            ["meta.estimator_period_s", "kf.contact.a_d_1ms"],
+            ["meta.estimator_period_s", "the 1 ms the prediction rows"],
         ),
         (
-            "outputs = [\"theta_m_rpm_s\", \"omega_m_rpm\"]",
-            "outputs = [\"omega_m_rpm\", \"theta_m_rpm_s\"]",
-            ["kf.outputs[0]", "kf.c[0]"],
+            "steps_per_second = 1000",
+            "steps_per_second = 999",
+            ["kf.steps_per_second", "1 / meta.estimator_period_s"],
         ),
         (
             "correction_period_s = 0.005",
@@ -445,17 +445,17 @@ fn contradicting_redundant_calibration_entries_are_refused_naming_both() {
         );
         r.write(KF5, &pristine);
     }
-    // a k_per_step that is not K / steps, raw and value consistent
+    // a share per step that is not 1 / steps, raw and value consistent
     let mut cal =
         drivebench::design::calibration::Calibration::load(&r.path(KF5)).expect("shipped loads");
-    let m = &mut cal.kf.gain.k_per_step;
-    m.raw[1][1] += 1;
-    m.value[1][1] = m.format.to_f64(m.raw[1][1]);
+    let m = &mut cal.kf.gain.share_per_step;
+    m.raw += 1;
+    m.value = m.format.to_f64(m.raw);
     cal.save(&r.path(KF5)).unwrap();
     let t = r.refuses(&["check"], 2, &[]);
     let line = case_line(&t, "kf5");
     assert!(
-        line.contains("`kf.gain.k_per_step[1][1]`") && line.contains("kf.gain.k[1][1]"),
+        line.contains("`kf.gain.share_per_step`") && line.contains("kf.gain.correction_steps"),
         "{line}"
     );
 }

@@ -61,7 +61,10 @@ fn writes_a_loadable_calibration_and_json() {
     assert_eq!(a.as_array().unwrap().len(), 5);
     // the JSON and the calibration carry the same design
     let a00 = a[0][0].as_f64().unwrap();
-    assert_eq!(a00, cal.kf.contact.a_d_1ms.value[0][0]);
+    // kf5's row 0 holds θm's position through Δ = θm − dv: its second
+    // term is A[0][1]
+    assert_eq!(a[0][1].as_f64().unwrap(), cal.kf.contact_rows.value[0][1]);
+    let _ = a00;
     for key in ["a_d_5ms", "b_d_1ms", "b_d_5ms", "c", "k"] {
         assert!(json["modes"]["backlash"][key].is_array(), "{key}");
     }
@@ -170,30 +173,23 @@ fn q_negative_diagonal() {
 fn constant_overflowing_its_format() {
     let d = tmp_dir("overflow");
     let out = d.join("c.toml");
-    // a declared format too narrow for A_d-co[1][0] = -8.1
-    let o = kf5(
-        "data/vehicles/thesis.toml",
-        &["--format", "kf.contact.a_d_1ms=I2Q30"],
-        &out,
-    );
-    assert_bad_input(
-        &o,
-        &out,
-        &["kf.contact.a_d_1ms[1][0]", "does not fit I2Q30"],
-    );
-    // a 30 t hauler: its stiction force at the motor, C_r0 m g r/n = 8857
-    // (0.01 Nm), overflows the ±8192 of I14Q18
+    // a format other than the firmware's: refused, not written into a
+    // calibration no pipeline could load (nor silently ignored)
+    for spec in ["kf.contact_rows=I2Q30", "rls.prefilter.neg_a1=I20Q12"] {
+        let o = kf5("data/vehicles/thesis.toml", &["--format", spec], &out);
+        let entry = spec.split('=').next().unwrap();
+        assert_bad_input(&o, &out, &[entry, "the firmware holds"]);
+    }
+    // a 30 t hauler: the RLS's per-unit acceleration step, samples per
+    // second over α_b = T_b / J_unloaded, is 27.5 and overflows the ±2 of
+    // I2Q30
     let text = std::fs::read_to_string("data/vehicles/thesis.toml")
         .unwrap()
         .replace("unloaded_mass_kg = 482.5", "unloaded_mass_kg = 30000.0");
     let v = d.join("hauler.toml");
     std::fs::write(&v, text).unwrap();
     let o = design(&[v.to_str().unwrap(), "--model", "kf5"], &out);
-    assert_bad_input(
-        &o,
-        &out,
-        &["stiction.max_stationary_fw", "does not fit I14Q18"],
-    );
+    assert_bad_input(&o, &out, &["rls.pu_accel_per_step", "does not fit I2Q30"]);
     let o = kf5(
         "data/vehicles/thesis.toml",
         &["--format", "kf.gain.kk=I20Q12"],
@@ -245,8 +241,10 @@ fn diverging_taylor_series_falls_back_to_the_exponential_or_fails() {
     assert!(stdout.contains("warning: backlash 5ms"), "{stdout}");
     let cal = Calibration::load(&out).unwrap();
     assert_eq!(cal.meta.expm_fallback, vec!["backlash 5ms".to_string()]);
-    let a = &cal.kf.backlash.a_d_5ms;
-    assert!((a.value[4][4] - 0.0087).abs() < 1e-3, "{:?}", a.value[4]);
+    let json = design(&[args[0], args[1], args[2], "--json"], &out);
+    let json: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    let a = json["modes"]["backlash"]["a_d_5ms"][4][4].as_f64().unwrap();
+    assert!((a - 0.0087).abs() < 1e-3, "{a}");
     let strict_out = d.join("strict.toml");
     let mut strict = args.to_vec();
     strict.push("--no-expm-fallback");

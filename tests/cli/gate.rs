@@ -41,7 +41,8 @@ fn one_lsb_in_a_calibration_fails_the_gate_and_names_the_first_tick_and_state() 
     let c = corpus("lsb");
     let file = c.root.join("calibrations/kf4-thesis.toml");
     let mut cal = Calibration::load(&file).unwrap();
-    let m = &mut cal.kf.contact.a_d_1ms;
+    // kf4's row form is [A_d B_d] itself: A_d-co[1][1]
+    let m = &mut cal.kf.contact_rows;
     m.raw[1][1] += 1;
     m.value[1][1] = m.format.to_f64(m.raw[1][1]);
     cal.save(&file).unwrap();
