@@ -12,9 +12,9 @@
 use crate::cpu::{Arith, Cpu, Plain};
 use crate::design::calibration::{Calibration, ModelKind, QMatrix, QScalar};
 use crate::firmware::biquad::BiquadCoefficients;
-use crate::firmware::kf::{KfConstants, Layout, Rows, SwitchedKf, KF4, KF5, KF6, Q};
+use crate::firmware::kf::{KfConstants, Layout, Rows, SwitchedKf, Q};
 use crate::firmware::mass_correction::{Jacobians, MassCorrection};
-use crate::firmware::pipeline::{Pipeline, PipelineKind};
+use crate::firmware::pipeline::{Filter, Pipeline, PipelineKind};
 use crate::firmware::rls::{Rls, RlsConstants};
 use crate::firmware::stiction::StictionConstants;
 use crate::q::QFormat;
@@ -142,11 +142,13 @@ fn matrix<A: FromCalibration, const N: usize, const M: usize>(
 
 /// The calibration model and filter layout a pipeline needs.
 pub fn model_of(kind: PipelineKind) -> (ModelKind, Layout) {
-    match kind {
-        PipelineKind::Kf5 | PipelineKind::Kf5Rls => (ModelKind::Kf5, KF5),
-        PipelineKind::Kf6 => (ModelKind::Kf6, KF6),
-        PipelineKind::Kf4 => (ModelKind::Kf4, KF4),
-    }
+    let filter = kind.filter();
+    let model = match filter {
+        Filter::Kf5 => ModelKind::Kf5,
+        Filter::Kf6 => ModelKind::Kf6,
+        Filter::Kf4 => ModelKind::Kf4,
+    };
+    (model, filter.layout())
 }
 
 fn require_model(cal: &Calibration, pipeline: PipelineKind) -> Result<Layout, LoadError> {
@@ -300,7 +302,7 @@ pub fn pipeline<A: FromCalibration, const N: usize, const T: usize, const M: usi
 /// Whether pipeline `kind` runs the RLS mass estimate and the Jacobian mass
 /// correction (§6.3) after its filter.
 pub fn estimates_mass(kind: PipelineKind) -> bool {
-    matches!(kind, PipelineKind::Kf5Rls)
+    kind.estimates_mass()
 }
 
 fn constants_on<
@@ -336,9 +338,5 @@ fn constants_of<const N: usize, const T: usize, const M: usize>(
 /// twin's, as text: two calibrations load the same firmware exactly when
 /// their texts are equal (the test that every entry is read compares them).
 pub fn constants_text(cal: &Calibration, kind: PipelineKind) -> Result<String, LoadError> {
-    match kind {
-        PipelineKind::Kf5 | PipelineKind::Kf5Rls => constants_of::<5, 6, 2>(cal, kind),
-        PipelineKind::Kf6 => constants_of::<6, 7, 2>(cal, kind),
-        PipelineKind::Kf4 => constants_of::<4, 6, 1>(cal, kind),
-    }
+    crate::on_filter!(kind.filter(), constants_of(cal, kind))
 }

@@ -263,17 +263,10 @@ fn run<A: FromCalibration>(
     to_num: impl Fn(i32) -> A::Num<18>,
     sink: &mut impl FrameSink<A::Value>,
 ) -> Result<Vec<Field>, LoadError> {
-    match kind {
-        PipelineKind::Kf5 | PipelineKind::Kf5Rls => {
-            run_filter::<A, 5, 6, 2>(ar, cal, kind, inputs, scheduler, to_num, sink)
-        }
-        PipelineKind::Kf6 => {
-            run_filter::<A, 6, 7, 2>(ar, cal, kind, inputs, scheduler, to_num, sink)
-        }
-        PipelineKind::Kf4 => {
-            run_filter::<A, 4, 6, 1>(ar, cal, kind, inputs, scheduler, to_num, sink)
-        }
-    }
+    crate::on_filter!(
+        kind.filter(),
+        run_filter::<A>(ar, cal, kind, inputs, scheduler, to_num, sink)
+    )
 }
 
 fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize>(

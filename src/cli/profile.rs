@@ -23,9 +23,9 @@ pub struct Args {
     /// Profile every recording of the corpus manifest.
     #[arg(long, conflicts_with = "recording")]
     corpus: bool,
-    /// kf5, kf5-rls, kf4 or kf6.
-    #[arg(long, default_value = super::replay::DEFAULT_PIPELINE)]
-    pipeline: String,
+    /// The pipeline.
+    #[arg(long, value_enum, default_value_t = super::replay::DEFAULT_PIPELINE)]
+    pipeline: PipelineKind,
     /// Calibration (default: the corpus manifest's for the pipeline, else
     /// calibrations/<model>-thesis.toml, under the root).
     #[arg(long, value_name = "FILE")]
@@ -85,7 +85,7 @@ struct Verdict {
 }
 
 pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
-    let pipeline = PipelineKind::parse(&args.pipeline).map_err(BadInput)?;
+    let pipeline = args.pipeline;
     if !(args.clock_mhz.is_finite() && args.clock_mhz > 0.0) {
         return Err(BadInput(format!(
             "--clock-mhz must be above 0, got {}",

@@ -24,15 +24,15 @@ use super::{BadInput, CmdResult, Ctx, Outcome};
 pub const REPLAY_JSON_SCHEMA: u32 = 1;
 
 /// The pipeline every subcommand defaults to.
-pub const DEFAULT_PIPELINE: &str = "kf5-rls";
+pub const DEFAULT_PIPELINE: PipelineKind = PipelineKind::Kf5Rls;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The recording (MCAP).
     recording: PathBuf,
-    /// kf5, kf5-rls, kf4 or kf6.
-    #[arg(long, default_value = DEFAULT_PIPELINE)]
-    pipeline: String,
+    /// The pipeline.
+    #[arg(long, value_enum, default_value_t = DEFAULT_PIPELINE)]
+    pipeline: PipelineKind,
     /// Calibration file (default: the corpus manifest's for the pipeline,
     /// else calibrations/<model>-thesis.toml, under the root).
     #[arg(long, value_name = "FILE")]
@@ -179,7 +179,7 @@ pub fn default_calibration_for(
 }
 
 pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
-    let pipeline = PipelineKind::parse(&args.pipeline).map_err(BadInput)?;
+    let pipeline = args.pipeline;
     let calibration = match args.calibration {
         Some(c) => c,
         None => default_calibration_for(ctx, pipeline, Some(&args.recording))?,

@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{self, ConfigError};
-use crate::firmware::pipeline::PipelineKind;
+use crate::firmware::pipeline::{Filter, PipelineKind};
 
 /// The manifest's path under the repository root.
 pub const MANIFEST: &str = "golden/manifest.toml";
@@ -73,10 +73,10 @@ impl Case {
 
 /// The default calibration of a pipeline.
 pub fn default_calibration(kind: PipelineKind) -> &'static str {
-    match kind {
-        PipelineKind::Kf5 | PipelineKind::Kf5Rls => "calibrations/kf5-thesis.toml",
-        PipelineKind::Kf4 => "calibrations/kf4-thesis.toml",
-        PipelineKind::Kf6 => "calibrations/kf6-thesis.toml",
+    match kind.filter() {
+        Filter::Kf5 => "calibrations/kf5-thesis.toml",
+        Filter::Kf4 => "calibrations/kf4-thesis.toml",
+        Filter::Kf6 => "calibrations/kf6-thesis.toml",
     }
 }
 

@@ -1045,10 +1045,7 @@ mod tests {
         let mut bad = s.clone();
         bad.raw += 1;
         let err = bad.validate("kf.contact_rows[0][0]").unwrap_err();
-        assert!(
-            err.to_string().contains("kf.contact_rows[0][0]"),
-            "{err}"
-        );
+        assert!(err.to_string().contains("kf.contact_rows[0][0]"), "{err}");
     }
 
     #[test]

@@ -7,14 +7,79 @@
 //!   updates and a selected mass starts the Jacobian correction.
 
 use super::frame::Field;
-use super::kf::{Mode, SwitchedKf, Q};
+use super::kf::{Layout, Mode, SwitchedKf, KF4, KF5, KF6, Q};
 use super::mass_correction::MassCorrection;
 use super::rls::{Rls, RlsOutcome};
 use crate::cpu::scheduler::FAST_SLOTS_PER_FRAME;
 use crate::cpu::{Arith, BlockId, Firmware, Op};
 
-/// The pipelines a replay can run.
+/// The Kalman filters a pipeline runs (§6.2, §6.5), each with its layout;
+/// its sizes (states N, row terms T, measured outputs M) are
+/// [`Filter::sizes`], and [`on_filter!`](crate::on_filter) instantiates
+/// generic code at them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Filter {
+    /// 5 states θm, ωm, dv, vv, θbl (6.19–6.25).
+    Kf5,
+    /// 6 states: kf5 plus F_load (6.62–6.68).
+    Kf6,
+    /// 4 states ωm, vv, θdiff, F_load (6.69–6.76).
+    Kf4,
+}
+
+impl Filter {
+    pub const ALL: [Filter; 3] = [Filter::Kf5, Filter::Kf6, Filter::Kf4];
+
+    /// The model name its calibration is designed for (`kf5`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Filter::Kf5 => "kf5",
+            Filter::Kf6 => "kf6",
+            Filter::Kf4 => "kf4",
+        }
+    }
+
+    /// Where its state lives in the frame and how its positions wrap.
+    pub const fn layout(self) -> Layout {
+        match self {
+            Filter::Kf5 => KF5,
+            Filter::Kf6 => KF6,
+            Filter::Kf4 => KF4,
+        }
+    }
+
+    /// (N, T, M): states, terms of a prediction row, measured outputs.
+    pub const fn sizes(self) -> (usize, usize, usize) {
+        match self {
+            Filter::Kf5 => (5, 6, 2),
+            Filter::Kf6 => (6, 7, 2),
+            Filter::Kf4 => (4, 6, 1),
+        }
+    }
+}
+
+/// Calls `f::<…, N, T, M>(args)` at the sizes of the filter `filter`
+/// ([`Filter::sizes`]): the one place a filter's sizes become const
+/// generics. `on_filter!(kind.filter(), run_filter::<A>(ar, cal))`.
+#[macro_export]
+macro_rules! on_filter {
+    ($filter:expr, $f:ident :: < $($t:ty),* > ( $($arg:expr),* $(,)? )) => {
+        match $filter {
+            $crate::firmware::pipeline::Filter::Kf5 => $f::<$($t,)* 5, 6, 2>($($arg),*),
+            $crate::firmware::pipeline::Filter::Kf6 => $f::<$($t,)* 6, 7, 2>($($arg),*),
+            $crate::firmware::pipeline::Filter::Kf4 => $f::<$($t,)* 4, 6, 1>($($arg),*),
+        }
+    };
+    ($filter:expr, $f:ident ( $($arg:expr),* $(,)? )) => {
+        $crate::on_filter!($filter, $f::<>($($arg),*))
+    };
+}
+
+/// The pipelines a replay can run, declared once: each is a filter
+/// ([`PipelineKind::filter`]) with, or without, the mass estimation riding
+/// on it ([`PipelineKind::estimates_mass`]). The CLI's `--pipeline` values
+/// and their help are these names and doc comments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, clap::ValueEnum)]
 pub enum PipelineKind {
     /// 5-state switched steady-state KF, no-load matrices (§6.2).
     Kf5,
@@ -34,6 +99,29 @@ impl PipelineKind {
         PipelineKind::Kf6,
     ];
 
+    /// Its filter and whether the RLS mass estimate and the Jacobian mass
+    /// correction (§6.3) run after it: the declaration of a pipeline.
+    pub const fn blocks(self) -> (Filter, bool) {
+        match self {
+            PipelineKind::Kf5 => (Filter::Kf5, false),
+            PipelineKind::Kf5Rls => (Filter::Kf5, true),
+            PipelineKind::Kf4 => (Filter::Kf4, false),
+            PipelineKind::Kf6 => (Filter::Kf6, false),
+        }
+    }
+
+    /// The filter it runs.
+    pub const fn filter(self) -> Filter {
+        self.blocks().0
+    }
+
+    /// Whether the mass estimation (§6.3) rides on its filter.
+    pub const fn estimates_mass(self) -> bool {
+        self.blocks().1
+    }
+
+    /// Its name, `kf5-rls`: the CLI's value (clap's kebab case of the
+    /// variant; a test holds them equal).
     pub const fn name(self) -> &'static str {
         match self {
             PipelineKind::Kf5 => "kf5",
@@ -255,7 +343,8 @@ const RLS_FIELDS: &[Field] = &[
 /// files).
 pub fn all_field_names() -> Vec<&'static str> {
     let mut names: Vec<&'static str> = Vec::new();
-    for layout in [super::kf::KF5, super::kf::KF6, super::kf::KF4] {
+    for filter in Filter::ALL {
+        let layout = filter.layout();
         names.extend(layout.names);
         names.extend(layout.pending_names);
     }
@@ -379,6 +468,27 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
                 RlsOutcome::Reset => correction.begin(ar, &mut self.kf, rls.c.unloaded_mass_kg),
                 RlsOutcome::Nothing => {}
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The CLI values are the pipelines' names, and the sizes the layouts'.
+    #[test]
+    fn names_are_the_cli_values_and_sizes_the_layouts() {
+        use clap::ValueEnum;
+        for k in PipelineKind::ALL {
+            let v = k.to_possible_value().unwrap();
+            assert_eq!(v.get_name(), k.name());
+            assert_eq!(PipelineKind::parse(k.name()), Ok(k));
+        }
+        assert_eq!(PipelineKind::value_variants(), PipelineKind::ALL);
+        for f in Filter::ALL {
+            let (n, _, _) = f.sizes();
+            assert_eq!(f.layout().names.len(), n);
         }
     }
 }

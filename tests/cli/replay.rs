@@ -187,7 +187,9 @@ fn bad_recordings_and_pipelines_exit_2() {
         "kf7",
     ]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(text(&o).contains("unknown pipeline `kf7`"), "{}", text(&o));
+    // the pipelines are a value enum: the error lists them
+    let t = text(&o);
+    assert!(t.contains("'kf7'") && t.contains("kf5-rls"), "{t}");
     let o = drivebench(&[
         "replay",
         "recordings/locked_50pct.mcap",
