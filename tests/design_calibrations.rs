@@ -130,11 +130,17 @@ fn firmware_constants_in_firmware_units() {
     let j = 1.0 / rls.si.theta_unloaded;
     let m = (j - rls.si.j_axle_kgm2) * rls.si.mass_per_inertia;
     assert!((m - 482.5).abs() < 1e-6, "{m}");
-    // only the model a mass-estimating pipeline runs on carries the mass
-    // sections
-    for file in &SHIPPED[1..] {
+    // only the models a mass-estimating pipeline runs on (kf5-rls,
+    // kf4-rls) carry the mass sections
+    for file in SHIPPED {
         let c = Calibration::load(Path::new(file)).unwrap();
-        assert!(c.rls.is_none() && c.mass_correction.is_none(), "{file}");
+        let mass = c.meta.model.estimates_mass();
+        assert_eq!(mass, c.meta.model.name() != "kf6", "{file}");
+        assert_eq!(
+            c.rls.is_some() && c.mass_correction.is_some(),
+            mass,
+            "{file}"
+        );
     }
 }
 

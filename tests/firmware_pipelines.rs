@@ -174,15 +174,20 @@ fn rls_takes_hall_steps_without_saturating_and_follows_its_twin() {
 /// 3000 rpm now select after 1.8 and 2.0 s, the others within 1.3 s.)
 #[test]
 fn rls_finds_a_200_kg_load_within_50_kg_and_2_5_s() {
-    for rpm in [1000, 2000, 3000, 4000, 5000] {
-        let session = replay_recording(&format!("speed_{rpm}rpm_200kg"), PipelineKind::Kf5Rls);
-        let m = session.summary.mass.expect("kf5-rls has a mass selection");
-        let (selected, truth) = (m.selected_kg.unwrap(), m.true_mass_kg.unwrap());
-        let after = m.after_moving_off_s.unwrap();
-        assert!(
-            (selected - truth).abs() <= 50.0 && after <= 2.5,
-            "{rpm} rpm: selected {selected} kg (true {truth}) {after} s after moving off"
-        );
+    for (kind, speeds) in [
+        (PipelineKind::Kf5Rls, &[1000, 2000, 3000, 4000, 5000][..]),
+        (PipelineKind::Kf4Rls, &[2000, 4000][..]),
+    ] {
+        for rpm in speeds {
+            let session = replay_recording(&format!("speed_{rpm}rpm_200kg"), kind);
+            let m = session.summary.mass.expect("a mass selection");
+            let (selected, truth) = (m.selected_kg.unwrap(), m.true_mass_kg.unwrap());
+            let after = m.after_moving_off_s.unwrap();
+            assert!(
+                (selected - truth).abs() <= 50.0 && after <= 2.5,
+                "{kind} {rpm} rpm: selected {selected} kg (true {truth}) {after} s after moving off"
+            );
+        }
     }
 }
 

@@ -319,10 +319,11 @@ impl ModelKind {
         }
     }
     /// Whether a pipeline on this model estimates the mass (RLS and
-    /// Jacobian correction, §6.3): kf5 (`kf5-rls`). Its calibration then
-    /// carries the `mass_correction` and `rls` sections, and otherwise not.
+    /// Jacobian correction, §6.3): kf5 (`kf5-rls`) and kf4 (`kf4-rls`). Its
+    /// calibration then carries the `mass_correction` and `rls` sections,
+    /// and otherwise not.
     pub fn estimates_mass(self) -> bool {
-        matches!(self, ModelKind::Kf5)
+        matches!(self, ModelKind::Kf5 | ModelKind::Kf4)
     }
 }
 

@@ -89,14 +89,17 @@ pub enum PipelineKind {
     Kf4,
     /// 6-state KF with load force (§6.5.1).
     Kf6,
+    /// kf4 with the RLS mass estimator and Jacobian correction (§6.5.2, §6.3).
+    Kf4Rls,
 }
 
 impl PipelineKind {
-    pub const ALL: [PipelineKind; 4] = [
+    pub const ALL: [PipelineKind; 5] = [
         PipelineKind::Kf5,
         PipelineKind::Kf5Rls,
         PipelineKind::Kf4,
         PipelineKind::Kf6,
+        PipelineKind::Kf4Rls,
     ];
 
     /// Its filter and whether the RLS mass estimate and the Jacobian mass
@@ -107,6 +110,7 @@ impl PipelineKind {
             PipelineKind::Kf5Rls => (Filter::Kf5, true),
             PipelineKind::Kf4 => (Filter::Kf4, false),
             PipelineKind::Kf6 => (Filter::Kf6, false),
+            PipelineKind::Kf4Rls => (Filter::Kf4, true),
         }
     }
 
@@ -128,6 +132,7 @@ impl PipelineKind {
             PipelineKind::Kf5Rls => "kf5-rls",
             PipelineKind::Kf4 => "kf4",
             PipelineKind::Kf6 => "kf6",
+            PipelineKind::Kf4Rls => "kf4-rls",
         }
     }
 
