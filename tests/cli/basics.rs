@@ -142,10 +142,12 @@ fn every_subcommand_help_follows_the_one_convention() {
         // one default pipeline everywhere
         let help = stdout(&o);
         if help.contains("--pipeline <") {
-            let line = help
-                .lines()
-                .skip_while(|l| !l.contains("--pipeline <"))
-                .take(3)
+            // the option's text, down to the next option (its possible
+            // values are listed with their help in between)
+            let mut lines = help.lines().skip_while(|l| !l.contains("--pipeline <"));
+            let first = lines.next().unwrap_or_default();
+            let line = std::iter::once(first)
+                .chain(lines.take_while(|l| !l.trim_start().starts_with('-')))
                 .collect::<Vec<_>>()
                 .join(" ");
             if !line.contains("[default: kf5-rls]") {
