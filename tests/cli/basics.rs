@@ -147,7 +147,10 @@ fn every_subcommand_help_follows_the_one_convention() {
             let mut lines = help.lines().skip_while(|l| !l.contains("--pipeline <"));
             let first = lines.next().unwrap_or_default();
             let line = std::iter::once(first)
-                .chain(lines.take_while(|l| !l.trim_start().starts_with('-')))
+                .chain(lines.take_while(|l| {
+                    let t = l.trim_start();
+                    !(t.starts_with("--") || t.get(2..4) == Some(", "))
+                }))
                 .collect::<Vec<_>>()
                 .join(" ");
             if !line.contains("[default: kf5-rls]") {
