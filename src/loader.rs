@@ -14,7 +14,7 @@ use crate::design::calibration::{Calibration, ModelKind, QMatrix, QScalar};
 use crate::firmware::biquad::BiquadCoefficients;
 use crate::firmware::kf::{KfConstants, Layout, Rows, SwitchedKf, Q};
 use crate::firmware::mass_correction::{Jacobians, MassCorrection};
-use crate::firmware::pipeline::{Filter, Pipeline, PipelineKind};
+use crate::firmware::pipeline::{Pipeline, PipelineKind};
 use crate::firmware::rls::{Rls, RlsConstants};
 use crate::firmware::stiction::StictionConstants;
 use crate::q::QFormat;
@@ -143,12 +143,7 @@ fn matrix<A: FromCalibration, const N: usize, const M: usize>(
 /// The calibration model and filter layout a pipeline needs.
 pub fn model_of(kind: PipelineKind) -> (ModelKind, Layout) {
     let filter = kind.filter();
-    let model = match filter {
-        Filter::Kf5 => ModelKind::Kf5,
-        Filter::Kf6 => ModelKind::Kf6,
-        Filter::Kf4 => ModelKind::Kf4,
-    };
-    (model, filter.layout())
+    (filter, filter.layout())
 }
 
 fn require_model(cal: &Calibration, pipeline: PipelineKind) -> Result<Layout, LoadError> {

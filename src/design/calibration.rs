@@ -267,71 +267,10 @@ impl QMatrix {
     }
 }
 
-/// Which estimator model a calibration is for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ModelKind {
-    /// 5 states θm, ωm, dv, vv, θbl (6.19–6.25).
-    Kf5,
-    /// 6 states: kf5 plus F_load (6.62–6.68).
-    Kf6,
-    /// 4 states ωm, vv, θdiff, F_load (6.69–6.76).
-    Kf4,
-}
-
-impl ModelKind {
-    /// Lower-case name (`kf5`).
-    pub fn name(self) -> &'static str {
-        match self {
-            ModelKind::Kf5 => "kf5",
-            ModelKind::Kf6 => "kf6",
-            ModelKind::Kf4 => "kf4",
-        }
-    }
-    /// Number of states.
-    pub fn states(self) -> usize {
-        match self {
-            ModelKind::Kf5 => 5,
-            ModelKind::Kf6 => 6,
-            ModelKind::Kf4 => 4,
-        }
-    }
-    /// Number of measured outputs.
-    pub fn outputs(self) -> usize {
-        match self {
-            ModelKind::Kf5 | ModelKind::Kf6 => 2,
-            ModelKind::Kf4 => 1,
-        }
-    }
-    /// Whether the positions θm (state 0) and dv (state 2) wrap, so the
-    /// prediction is held in position-difference form (`firmware::kf`).
-    pub fn wrapping_positions(self) -> bool {
-        matches!(self, ModelKind::Kf5 | ModelKind::Kf6)
-    }
-    /// Terms of a row of the prediction's row form: [Δ, the other states,
-    /// T_m, F_stic] when positions wrap, else [x, T_m, F_stic].
-    pub fn row_terms(self) -> usize {
-        let n = self.states();
-        if self.wrapping_positions() {
-            n + 1
-        } else {
-            n + 2
-        }
-    }
-    /// Whether a pipeline on this model estimates the mass (RLS and
-    /// Jacobian correction, §6.3): kf5 (`kf5-rls`) and kf4 (`kf4-rls`). Its
-    /// calibration then carries the `mass_correction` and `rls` sections,
-    /// and otherwise not.
-    pub fn estimates_mass(self) -> bool {
-        matches!(self, ModelKind::Kf5 | ModelKind::Kf4)
-    }
-}
-
-impl fmt::Display for ModelKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
+/// Which estimator model a calibration is for: the filter a pipeline runs
+/// (`firmware::pipeline::Filter`, declared there once with its layout,
+/// sizes and whether a pipeline estimates the mass on it).
+pub use crate::firmware::pipeline::Filter as ModelKind;
 
 /// The sample period the steady-state gain was designed on (§6.2.5). The
 /// thesis is ambiguous here: its K_GA rows 1, 2, 4 are reproduced by a DARE

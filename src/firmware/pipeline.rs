@@ -17,7 +17,10 @@ use crate::cpu::{Arith, BlockId, Firmware, Op};
 /// its sizes (states N, row terms T, measured outputs M) are
 /// [`Filter::sizes`], and [`on_filter!`](crate::on_filter) instantiates
 /// generic code at them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Filter {
     /// 5 states θm, ωm, dv, vv, θbl (6.19–6.25).
     Kf5,
@@ -55,6 +58,43 @@ impl Filter {
             Filter::Kf6 => (6, 7, 2),
             Filter::Kf4 => (4, 6, 1),
         }
+    }
+
+    /// Number of states.
+    pub const fn states(self) -> usize {
+        self.sizes().0
+    }
+
+    /// Terms of a row of the prediction's row form: [Δ, the other states,
+    /// T_m, F_stic] when positions wrap, else [x, T_m, F_stic].
+    pub const fn row_terms(self) -> usize {
+        self.sizes().1
+    }
+
+    /// Number of measured outputs.
+    pub const fn outputs(self) -> usize {
+        self.sizes().2
+    }
+
+    /// Whether the positions θm (state 0) and dv (state 2) wrap, so the
+    /// prediction is held in position-difference form (`firmware::kf`).
+    pub const fn wrapping_positions(self) -> bool {
+        self.layout().wrapping_positions
+    }
+
+    /// Whether a pipeline runs the mass estimation (RLS and Jacobian
+    /// correction, §6.3) on this filter: its calibration then carries the
+    /// `mass_correction` and `rls` sections, and otherwise not.
+    pub fn estimates_mass(self) -> bool {
+        PipelineKind::ALL
+            .iter()
+            .any(|p| p.filter() == self && p.estimates_mass())
+    }
+}
+
+impl std::fmt::Display for Filter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -492,8 +532,9 @@ mod tests {
         }
         assert_eq!(PipelineKind::value_variants(), PipelineKind::ALL);
         for f in Filter::ALL {
-            let (n, _, _) = f.sizes();
+            let (n, t, _) = f.sizes();
             assert_eq!(f.layout().names.len(), n);
+            assert_eq!(t, if f.wrapping_positions() { n + 1 } else { n + 2 });
         }
     }
 }
