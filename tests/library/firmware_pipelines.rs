@@ -174,15 +174,20 @@ fn rls_takes_hall_steps_without_saturating_and_follows_its_twin() {
 /// 3000 rpm now select after 1.8 and 2.0 s, the others within 1.3 s.)
 #[test]
 fn rls_finds_a_200_kg_load_within_50_kg_and_2_5_s() {
-    for rpm in [1000, 2000, 3000, 4000, 5000] {
-        let session = replay_recording(&format!("speed_{rpm}rpm_200kg"), PipelineKind::Kf5Rls);
-        let m = session.summary.mass.expect("kf5-rls has a mass selection");
-        let (selected, truth) = (m.selected_kg.unwrap(), m.true_mass_kg.unwrap());
-        let after = m.after_moving_off_s.unwrap();
-        assert!(
-            (selected - truth).abs() <= 50.0 && after <= 2.5,
-            "{rpm} rpm: selected {selected} kg (true {truth}) {after} s after moving off"
-        );
+    for (kind, speeds) in [
+        (PipelineKind::Kf5Rls, &[1000, 2000, 3000, 4000, 5000][..]),
+        (PipelineKind::Kf4Rls, &[2000, 4000][..]),
+    ] {
+        for rpm in speeds {
+            let session = replay_recording(&format!("speed_{rpm}rpm_200kg"), kind);
+            let m = session.summary.mass.expect("a mass selection");
+            let (selected, truth) = (m.selected_kg.unwrap(), m.true_mass_kg.unwrap());
+            let after = m.after_moving_off_s.unwrap();
+            assert!(
+                (selected - truth).abs() <= 50.0 && after <= 2.5,
+                "{kind} {rpm} rpm: selected {selected} kg (true {truth}) {after} s after moving off"
+            );
+        }
     }
 }
 
@@ -229,13 +234,10 @@ fn a_one_lsb_change_of_a_constant_changes_the_trace() {
     let cal = calibration(PipelineKind::Kf5);
     let before = run_plain(&cal, PipelineKind::Kf5, &inputs).unwrap();
     let mut changed = cal.clone();
-    changed.kf.contact.a_d_1ms.raw[3][3] += 1;
-    changed.kf.contact.a_d_1ms.value[3][3] = changed
-        .kf
-        .contact
-        .a_d_1ms
-        .format
-        .to_f64(changed.kf.contact.a_d_1ms.raw[3][3]);
+    // A_d-co[3][3], in kf5's row form [Δ, ωm, vv, θbl, Tm, F_stic] at [3][2]
+    let m = &mut changed.kf.contact_rows;
+    m.raw[3][2] += 1;
+    m.value[3][2] = m.format.to_f64(m.raw[3][2]);
     let after = run_plain(&changed, PipelineKind::Kf5, &inputs).unwrap();
     assert_ne!(before.values, after.values);
 }
