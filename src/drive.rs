@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use crate::recording::{self, schema, Recording, RecordingError};
-use crate::replay::{DriveInputs, InputError};
+use crate::replay::{quantise_input, DriveInputs, InputError};
 use crate::summary::{Measured, Truth};
 
 /// A recording that cannot be replayed: the message names the file, and the
@@ -104,6 +104,19 @@ pub fn from_recording(
     if let Ok(brakes) = rec.series(schema::DRIVER, "brakes") {
         let on: Vec<bool> = brakes.values.iter().map(|&b| b != 0.0).collect();
         inputs.set_brakes(&brakes.times_ns, &on);
+    }
+    if let Ok(accel) = rec.series(schema::ACCELEROMETER, "accel_x_mps2") {
+        let raw = accel
+            .times_ns
+            .iter()
+            .zip(&accel.values)
+            .map(|(&t, &a)| quantise_input(schema::ACCELEROMETER, t, a))
+            .collect::<Result<Vec<i32>, _>>()
+            .map_err(|source| DriveError::Input {
+                file: name.clone(),
+                source,
+            })?;
+        inputs.set_accelerometer(&accel.times_ns, &raw);
     }
     let frames = inputs.frames.len();
     // frame k's snapshot is the estimate for t0 + (k + 1) ms

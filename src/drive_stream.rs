@@ -63,6 +63,14 @@ impl<T: Copy> Held<T> {
     }
 }
 
+/// The quantised inputs whose first error a drive keeps.
+#[derive(Debug, Clone, Copy)]
+enum Input {
+    Torque,
+    Hall,
+    Accel,
+}
+
 /// Where the assembler finds a field: the channel's index among the
 /// declared ones and the field's index in its row.
 type At = Option<(usize, usize)>;
@@ -79,6 +87,7 @@ struct Assembler<'o, 'b> {
     gradient_at: At,
     wheel_at: At,
     brakes_at: At,
+    accel_at: At,
     torque: Held<i32>,
     /// raw speed, fresh, speed in rpm
     hall: Held<(i32, bool, f64)>,
@@ -89,6 +98,8 @@ struct Assembler<'o, 'b> {
     wheel: Held<f64>,
     /// The brake switch, sampled at each frame's start like the Hall speed.
     brakes: Held<bool>,
+    /// The accelerometer, I14Q18 m/s², sampled at each frame's start.
+    accel: Held<i32>,
     has_truth: bool,
     has_wheel: bool,
     t0: Option<i64>,
@@ -97,6 +108,7 @@ struct Assembler<'o, 'b> {
     k: usize,
     torque_error: Option<InputError>,
     hall_error: Option<InputError>,
+    accel_error: Option<InputError>,
     /// The stages stopped: decode on for the reader's errors only.
     done: bool,
     block: FrameBlock,
@@ -113,14 +125,14 @@ impl Assembler<'_, '_> {
         let is = |at: At| at.filter(|&(ch, _)| ch == c).map(|(_, j)| j);
         if let Some(j) = is(self.torque_at) {
             let raw = quantise_input(schema::TORQUE_DEMAND, t, row[j] * FW_TORQUE_PER_NM);
-            let raw = self.keep(raw, true);
+            let raw = self.keep(raw, Input::Torque);
             self.t0.get_or_insert(t);
             self.last_torque = t;
             self.torque.ahead.push_back((t, raw));
         }
         if let Some(j) = is(self.hall_at) {
             let raw = quantise_input(schema::HALL, t, row[j]);
-            let raw = self.keep(raw, false);
+            let raw = self.keep(raw, Input::Hall);
             let fresh = is(self.edges_at).is_some_and(|e| row[e] > 0.0);
             self.hall.ahead.push_back((t, (raw, fresh, row[j])));
         }
@@ -142,16 +154,21 @@ impl Assembler<'_, '_> {
         if let Some(j) = is(self.brakes_at) {
             self.brakes.ahead.push_back((t, row[j] != 0.0));
         }
+        if let Some(j) = is(self.accel_at) {
+            let raw = quantise_input(schema::ACCELEROMETER, t, row[j]);
+            let raw = self.keep(raw, Input::Accel);
+            self.accel.ahead.push_back((t, raw));
+        }
         self.frames();
     }
 
     /// A quantised input, or 0 with its error kept (the first per channel).
-    fn keep(&mut self, raw: Result<i32, InputError>, torque: bool) -> i32 {
+    fn keep(&mut self, raw: Result<i32, InputError>, input: Input) -> i32 {
         raw.unwrap_or_else(|e| {
-            let slot = if torque {
-                &mut self.torque_error
-            } else {
-                &mut self.hall_error
+            let slot = match input {
+                Input::Torque => &mut self.torque_error,
+                Input::Hall => &mut self.hall_error,
+                Input::Accel => &mut self.accel_error,
             };
             slot.get_or_insert(e);
             0
@@ -161,7 +178,11 @@ impl Assembler<'_, '_> {
     /// Emits every frame that is complete.
     fn frames(&mut self) {
         let Some(t0) = self.t0 else { return };
-        while !self.done && self.torque_error.is_none() && self.hall_error.is_none() {
+        while !self.done
+            && self.torque_error.is_none()
+            && self.hall_error.is_none()
+            && self.accel_error.is_none()
+        {
             let t = t0 + self.k as i64 * FRAME_PERIOD_NS;
             let frame_time = t + FRAME_PERIOD_NS;
             let ready = (self.torque.ready(t + 7 * NS_PER_SLOT) || self.torque.ended)
@@ -171,7 +192,8 @@ impl Assembler<'_, '_> {
                 && self.mass.ready(frame_time)
                 && self.gradient.ready(frame_time)
                 && self.wheel.ready(frame_time)
-                && self.brakes.ready(t);
+                && self.brakes.ready(t)
+                && self.accel.ready(t);
             if !ready || t > self.last_torque {
                 return;
             }
@@ -186,11 +208,13 @@ impl Assembler<'_, '_> {
         }
         let (hall_rpm, hall_fresh) = self.hall.at(t).map_or((0, false), |(r, f, _)| (r, f));
         let brakes = self.brakes.at(t).unwrap_or(false);
+        let accel = self.accel.at(t);
         self.block.inputs.push(RawFrameInputs {
             torque,
             hall_rpm,
             hall_fresh,
             brakes,
+            accel,
         });
         let conv = self.conv.motor_rpm_per_vehicle_mps;
         if self.has_truth {
@@ -235,6 +259,7 @@ impl Assembler<'_, '_> {
         self.torque.ended = true;
         self.hall.ended = true;
         self.brakes.ended = true;
+        self.accel.ended = true;
         self.frames();
         self.flush();
     }
@@ -290,6 +315,7 @@ pub fn stream_frames(
             gradient_at: find(channels, schema::TRUTH_VEHICLE, "gradient_rad"),
             wheel_at: find(channels, schema::WHEEL_SPEED, "front_left_mps"),
             brakes_at: find(channels, schema::DRIVER, "brakes"),
+            accel_at: find(channels, schema::ACCELEROMETER, "accel_x_mps2"),
             torque: Held::new(),
             hall: Held::new(),
             motor: Held::new(),
@@ -298,6 +324,7 @@ pub fn stream_frames(
             gradient: Held::new(),
             wheel: Held::new(),
             brakes: Held::new(),
+            accel: Held::new(),
             has_truth,
             has_wheel,
             t0: None,
@@ -305,6 +332,7 @@ pub fn stream_frames(
             k: 0,
             torque_error: None,
             hall_error: None,
+            accel_error: None,
             done: false,
             block: FrameBlock::default(),
             out: out_ref,
@@ -320,6 +348,7 @@ pub fn stream_frames(
             h.ended = at.is_none();
         }
         a.brakes.ended = a.brakes_at.is_none();
+        a.accel.ended = a.accel_at.is_none();
         let a = assembler.insert(a);
         move |c: usize, t: i64, row: &[f64]| a.row(c, t, row)
     })?;
@@ -330,7 +359,12 @@ pub fn stream_frames(
         file: name.clone(),
         source,
     };
-    if let Some(e) = a.torque_error.take().or(a.hall_error.take()) {
+    if let Some(e) = a
+        .torque_error
+        .take()
+        .or(a.hall_error.take())
+        .or(a.accel_error.take())
+    {
         return Err(input(e));
     }
     if a.t0.is_none() {

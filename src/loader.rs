@@ -18,6 +18,7 @@ use crate::firmware::mass_correction::{Jacobians, MassCorrection, DQ};
 use crate::firmware::pipeline::{Pipeline, PipelineKind};
 use crate::firmware::rls::{Rls, RlsConstants};
 use crate::firmware::stiction::StictionConstants;
+use crate::firmware::traction::{Traction, TractionConstants};
 use crate::q::QFormat;
 use crate::twin::Float;
 
@@ -517,5 +518,40 @@ pub fn pipeline<A: FromCalibration, const N: usize, const T: usize, const M: usi
         }
         PipelineKind::Kf5 | PipelineKind::Kf4 | PipelineKind::Kf6 => None,
     };
-    Ok(Pipeline::new(ar, kf, mass))
+    let traction = Traction::new(ar, traction_constants::<A>(cal)?);
+    Ok(Pipeline::new(ar, kf, mass, traction))
+}
+
+/// The traction-loss detector's speed rise beyond the accelerometer's over
+/// 20 ms that means a slip, rpm (`crate::firmware::traction`): a wheel
+/// spinning on ice gains it in about 15 ms; the shaft oscillation after a
+/// 10 Nm reversal (about 150 rpm in 20 ms against the vehicle's) stays
+/// below it. Chosen on the corpus: 150 caught those oscillations, 350
+/// caught dry and wet slips 5–20 ms later, with 100–300 rpm more error.
+pub const SLIP_RISE_RPM: f64 = 250.0;
+/// The band around the accelerometer's vehicle speed that is traction
+/// regained, rpm.
+pub const GRIP_BAND_RPM: f64 = 60.0;
+/// The most one window teaches the accelerometer's bias, rpm (0.09 m/s²
+/// over 5 ms).
+pub const BIAS_STEP_LIMIT_RPM: f64 = 0.25;
+/// The longest slip believed: 3 s of windows.
+pub const MAX_SLIP_WINDOWS: u16 = 600;
+
+/// The traction-loss detector's constants (`crate::firmware::traction`).
+pub fn traction_constants<A: FromCalibration>(
+    cal: &Calibration,
+) -> Result<TractionConstants<A>, LoadError> {
+    let per_window = cal.units.motor_rpm_per_vehicle_mps.value * cal.meta.correction_period_s;
+    Ok(TractionConstants {
+        accel_step: A::fixed(
+            per_window,
+            "units.motor_rpm_per_vehicle_mps × meta.correction_period_s",
+        )?,
+        slip_rise: A::fixed(SLIP_RISE_RPM, "loader::SLIP_RISE_RPM")?,
+        grip_band: A::fixed(GRIP_BAND_RPM, "loader::GRIP_BAND_RPM")?,
+        bias_rate: A::fixed(1.0 / 256.0, "traction bias rate")?,
+        bias_step_limit: A::fixed(BIAS_STEP_LIMIT_RPM, "loader::BIAS_STEP_LIMIT_RPM")?,
+        max_slip_windows: MAX_SLIP_WINDOWS,
+    })
 }

@@ -66,6 +66,10 @@ pub struct RawFrameInputs {
     /// The brake switch (`/driver` `brakes`; off when the recording has no
     /// `/driver` channel).
     pub brakes: bool,
+    /// The newest accelerometer sample at the frame's start, m/s² in
+    /// I14Q18 (`/sensors/accelerometer` `accel_x_mps2`); `None` before the
+    /// first and when the recording has no accelerometer.
+    pub accel: Option<i32>,
 }
 
 /// A recording's inputs, frame by frame.
@@ -155,6 +159,7 @@ impl DriveInputs {
                 hall_rpm: hall,
                 hall_fresh: fresh,
                 brakes: false,
+                accel: None,
             });
         }
         Ok(DriveInputs { t0_ns: t0, frames })
@@ -162,6 +167,16 @@ impl DriveInputs {
 }
 
 impl DriveInputs {
+    /// Sets each frame's accelerometer sample from the samples (`raw[i]`,
+    /// I14Q18 m/s², from `times[i]`, ns, sorted), held between samples.
+    pub fn set_accelerometer(&mut self, times: &[i64], raw: &[i32]) {
+        let mut i = 0usize;
+        for (k, frame) in self.frames.iter_mut().enumerate() {
+            let t = self.t0_ns + k as i64 * NS_PER_FRAME;
+            frame.accel = hold(times, &mut i, t).map(|i| raw[i]);
+        }
+    }
+
     /// Sets each frame's brake switch from the switch samples (`on[i]`
     /// from `times[i]`, ns, sorted), held between samples; off before the
     /// first.
@@ -295,6 +310,7 @@ fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize
             hall_rpm: to_num(frame.hall_rpm),
             hall_fresh: frame.hall_fresh,
             brakes: frame.brakes,
+            accel: frame.accel.map(&to_num),
         };
         scheduler.step(ar, k as u64, &mut pipeline);
         pipeline.snapshot(&mut row);

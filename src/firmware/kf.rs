@@ -201,6 +201,11 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     /// Stopped with the brakes on: vv is held at zero while the brakes stay
     /// on, whatever the motor does (see [`SwitchedKf::measure`]).
     pub braked: bool,
+    /// Traction is lost (`super::traction`, §7.4.2), set by the pipeline
+    /// every 5 ms: the filter runs open loop, vv is `slip_speed`.
+    pub slipping: bool,
+    /// The vehicle speed the accelerometer carries through a slip.
+    pub slip_speed: A::Num<Q>,
     blocks: Blocks,
 }
 
@@ -230,6 +235,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             torque: A::zero(),
             brakes: false,
             braked: false,
+            slipping: false,
+            slip_speed: A::zero(),
             blocks,
             c,
         }
@@ -293,6 +300,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         self.f_stic = ar.block(b.stiction, |ar| self.stiction.input(ar, wheel_force, v_v));
         let theta_bl_before = self.theta_bl;
         let twist_before = self.x[self.c.layout.twist];
+        let displacement_before = if ar.branch(self.slipping) {
+            self.displacement(ar)
+        } else {
+            A::zero()
+        };
         let slip_before = ar.sub(self.x[self.c.layout.omega_m], v_v);
         ar.block(b.predict, |ar| {
             let z = self.terms(ar, torque);
@@ -328,6 +340,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 self.hold_standstill(ar);
             } else if ar.branch(self.braked) {
                 self.hold_vehicle(ar);
+            } else if ar.branch(self.slipping) {
+                self.follow_slip(ar, displacement_before, twist_before);
             }
             match self.c.layout.theta_bl {
                 Some(i) => self.theta_bl = self.x[i],
@@ -453,6 +467,14 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 let step = ar.mpy(speed, self.c.hall_period);
                 self.theta_measured = ar.wrapping_add(self.theta_measured, step);
             }
+            if ar.branch(self.slipping) {
+                // open loop (§7.4.2): the Hall speed is the wheels', not
+                // the vehicle's; it sets ωm and corrects nothing
+                self.x[self.c.layout.omega_m] = speed;
+                ar.charge(Op::Store);
+                self.pending_steps = 0;
+                return;
+            }
             let informative = fresh || speed != omega;
             if !ar.branch(self.mode == Mode::Contact && informative) {
                 self.pending_steps = 0;
@@ -522,6 +544,30 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         let v = self.c.layout.v_v;
         self.x[v] = A::zero();
         self.pending[v] = A::zero();
+        ar.charge(Op::Store);
+        ar.charge(Op::Store);
+    }
+
+    /// Traction is back (`super::traction`): vv restarts from `v`.
+    pub fn restart_vehicle_speed(&mut self, ar: &mut A, v: A::Num<Q>) {
+        self.x[self.c.layout.v_v] = v;
+        ar.charge(Op::Store);
+    }
+
+    /// Through a slip (§7.4.2): vv is the accelerometer's, and the shaft
+    /// keeps the twist it had, so the spinning motor does not wind the
+    /// model's shaft up (θm − dv, or kf4's θdiff, held at its value before
+    /// the step; the vehicle-side position moves with the motor's).
+    fn follow_slip(&mut self, ar: &mut A, displacement: A::Num<Q>, twist: A::Num<Q>) {
+        let l = self.c.layout;
+        self.x[l.v_v] = self.slip_speed;
+        self.pending[l.v_v] = A::zero();
+        if l.wrapping_positions {
+            self.x[D_V] = ar.wrapping_sub(self.x[THETA_M], displacement);
+        } else {
+            self.x[l.twist] = twist;
+        }
+        ar.charge(Op::Store);
         ar.charge(Op::Store);
         ar.charge(Op::Store);
     }

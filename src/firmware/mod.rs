@@ -12,3 +12,4 @@ pub mod mass_correction;
 pub mod pipeline;
 pub mod rls;
 pub mod stiction;
+pub mod traction;

@@ -3,13 +3,16 @@
 //! - 125 µs: the torque demand is latched;
 //! - 1 ms: mass-correction rows (when one is in progress), then the KF
 //!   prediction with the latched torque;
-//! - 5 ms: the Hall speed sample corrects the KF; with `kf5-rls`, the RLS
-//!   updates and a selected mass starts the Jacobian correction.
+//! - 5 ms: the traction-loss detector reads the Hall speed and the
+//!   accelerometer (§7.4.2); the Hall speed sample corrects the KF (or, in a
+//!   slip, only sets its motor speed); with `kf5-rls`, the RLS updates and a
+//!   selected mass starts the Jacobian correction.
 
 use super::frame::Field;
 use super::kf::{Mode, SwitchedKf, Q};
 use super::mass_correction::MassCorrection;
 use super::rls::{Rls, RlsOutcome};
+use super::traction::{Traction, TractionOutcome};
 use crate::cpu::scheduler::FAST_SLOTS_PER_FRAME;
 use crate::cpu::{Arith, BlockId, Firmware, Op};
 
@@ -72,6 +75,9 @@ pub struct FrameInputs<A: Arith> {
     pub hall_fresh: bool,
     /// The brake switch (a digital input of the controller).
     pub brakes: bool,
+    /// The latest accelerometer sample, m/s² (§5.1.5); `None` without an
+    /// accelerometer.
+    pub accel: Option<A::Num<Q>>,
 }
 
 impl<A: Arith> Default for FrameInputs<A> {
@@ -81,6 +87,7 @@ impl<A: Arith> Default for FrameInputs<A> {
             hall_rpm: A::zero(),
             hall_fresh: false,
             brakes: false,
+            accel: None,
         }
     }
 }
@@ -94,6 +101,7 @@ pub type MassEstimation<A, const N: usize, const T: usize, const M: usize> =
 pub struct Pipeline<A: Arith, const N: usize, const T: usize, const M: usize> {
     pub kf: SwitchedKf<A, N, T, M>,
     pub mass: Option<MassEstimation<A, N, T, M>>,
+    pub traction: Traction<A>,
     pub inputs: FrameInputs<A>,
     /// The torque demand latched by the 125 µs task.
     pub torque_demand: A::Num<Q>,
@@ -148,6 +156,34 @@ const KF_TAIL: &[Field] = &[
         "braked_standstill",
         "stopped with the brakes on: the vehicle speed is held at zero",
     ),
+];
+
+/// The traction-loss detector's fields (`super::traction`), after
+/// [`KF_TAIL`] and any mass estimation's.
+const TRACTION_FIELDS: &[Field] = &[
+    Field::q(
+        "accel",
+        18,
+        "m/s²",
+        "latest accelerometer sample (0 without an accelerometer)",
+    ),
+    Field::flag(
+        "slipping",
+        "traction lost: the filter runs open loop, vv from the accelerometer (§7.4.2)",
+    ),
+    Field::q(
+        "v_accel",
+        18,
+        "rpm",
+        "the vehicle speed the accelerometer carries through a slip",
+    ),
+    Field::q(
+        "accel_bias",
+        18,
+        "rpm",
+        "the accelerometer's learnt bias, per 5 ms window",
+    ),
+    Field::count("slip_windows", "5 ms windows of the present slip"),
 ];
 
 const RLS_FIELDS: &[Field] = &[
@@ -261,6 +297,7 @@ pub fn all_field_names() -> Vec<&'static str> {
     }
     names.extend(KF_TAIL.iter().map(|f| f.name));
     names.extend(RLS_FIELDS.iter().map(|f| f.name));
+    names.extend(TRACTION_FIELDS.iter().map(|f| f.name));
     names.sort_unstable();
     names.dedup();
     names
@@ -272,10 +309,12 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         ar: &mut A,
         kf: SwitchedKf<A, N, T, M>,
         mass: Option<MassEstimation<A, N, T, M>>,
+        traction: Traction<A>,
     ) -> Self {
         Pipeline {
             kf,
             mass,
+            traction,
             inputs: FrameInputs::default(),
             torque_demand: A::zero(),
             torque_block: ar.register_block("torque.latch"),
@@ -301,6 +340,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         if self.mass.is_some() {
             f.extend_from_slice(RLS_FIELDS);
         }
+        f.extend_from_slice(TRACTION_FIELDS);
         f
     }
 
@@ -348,6 +388,12 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
             put(A::export_count(mc.next_job as u32));
             put(A::export_count(mc.corrections));
         }
+        let t = &self.traction;
+        put(q(self.inputs.accel.unwrap_or(A::zero())));
+        put(A::export_count(t.slipping as u32));
+        put(q(t.v_accel));
+        put(q(t.bias));
+        put(A::export_count(t.slip_windows as u32));
     }
 }
 
@@ -372,6 +418,19 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
 
     fn slow(&mut self, ar: &mut A) {
         let hall = self.inputs.hall_rpm;
+        let v_v = self.kf.x[self.kf.c.layout.v_v];
+        // a held vehicle (brakes, or stiction at a standstill) has no slip
+        let held = self.kf.braked || self.kf.at_standstill();
+        let contact = self.kf.mode == Mode::Contact && !held;
+        let fresh = self.inputs.hall_fresh;
+        let outcome = self
+            .traction
+            .update(ar, hall, fresh, v_v, self.inputs.accel, contact);
+        if let TractionOutcome::Regained(v) = outcome {
+            self.kf.restart_vehicle_speed(ar, v);
+        }
+        self.kf.slipping = self.traction.slipping;
+        self.kf.slip_speed = self.traction.v_accel;
         self.kf.measure(ar, hall, self.inputs.hall_fresh);
         if let Some((rls, correction)) = &mut self.mass {
             match rls.update(ar, self.torque_demand, hall) {

@@ -1,0 +1,336 @@
+//! Traction loss: detected from the motor speed rising faster than the
+//! accelerometer says the vehicle does, and the vehicle speed carried by the
+//! accelerometer while it lasts (§7.4.2, §5.1.5).
+//!
+//! The filters have no tyre slip in their models (6.19, 6.62, 6.70). When
+//! the driven wheels spin or lock, the Hall speed is the wheels' and no
+//! longer the vehicle's, and every correction (6.37) drags the vehicle speed
+//! after it: on ice kf5 followed a spinning wheel to 4,400 rpm while the
+//! vehicle crept at 30. The thesis' answer (§7.4.2) is to detect the motor
+//! and vehicle speeds "moving apart, more than what is normally seen during
+//! transients" and to switch the estimator "to open loop as soon as traction
+//! is lost, so that the large change in motor speed does not wrongly correct
+//! the vehicle speed estimation"; during transients its vehicle speed "comes
+//! from the accelerometer" (§7.4.3, Figs. 7.15, 7.19), the x-axis
+//! accelerometer on the controller's own processor (§5.1.5).
+//!
+//! Every 5 ms, with the Hall sample:
+//!
+//! - **gripping**: the accelerometer's bias against the filter's vehicle
+//!   speed is learnt slowly (gravity on a gradient and the sensor's offset:
+//!   `b ← b + sat(a·Δt − Δvv − b)/256`, about 1.3 s, each window's
+//!   disagreement clipped to [`TractionConstants::bias_step_limit`]).
+//!   Traction is lost when,
+//!   over the last [`SLIP_WINDOWS`] windows in contact, the Hall speed rose
+//!   by more than [`TractionConstants::slip_rise`] beyond what the
+//!   accelerometer gives (`Σ (a·Δt − b)`), away from the vehicle speed: a
+//!   spinning wheel gains thousands of rpm per second, a gripping drivetrain
+//!   at most its shaft oscillation. In backlash the motor is free and is not
+//!   tested;
+//! - **slipping**: the vehicle speed is the filter's from before the
+//!   windows that detected it, carried on by the accelerometer,
+//!   `v_a ← v_a + a·Δt − b`; the filter runs open loop on the motor side
+//!   (see `SwitchedKf::measure`). Traction is back when for [`SLIP_WINDOWS`]
+//!   windows the Hall speed has not been ahead of `v_a` (in the direction
+//!   the slip went) by more than [`TractionConstants::grip_band`]: the
+//!   filter restarts from `v_a` and corrects from there. (Restarting from
+//!   the Hall speed when it is far behind `v_a` was tried: the drivetrain's
+//!   oscillation after a reversal then set vv to an oscillation's peak.) After
+//!   [`TractionConstants::max_slip_windows`] the slip is no longer believed
+//!   (an accelerometer integrated open loop drifts) and the filter restarts
+//!   from the Hall speed.
+//!
+//! Only windows with a Hall edge in each of the last [`FRESH_WINDOWS`] are
+//! tested: the first edge after a standstill jumps from zero to the edge
+//! timing's speed, which is no slip.
+//!
+//! Without an accelerometer (a field log that has none) nothing is detected
+//! and the filters behave as before.
+
+use super::kf::Q;
+use crate::cpu::{Arith, BlockId, Op};
+
+/// Windows the detector looks back over, and the windows in the grip band
+/// that end a slip: 4 × 5 ms.
+pub const SLIP_WINDOWS: usize = 4;
+
+/// Windows in a row with a Hall edge before a rise is tested: the speed of
+/// the first edge after a standstill is a jump from zero, no slip.
+pub const FRESH_WINDOWS: u8 = 2;
+
+/// The detector's constants, firmware units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TractionConstants<A: Arith> {
+    /// Motor rpm per 5 ms window per m/s² of vehicle acceleration (the
+    /// gearing and tyre radius × 5 ms): an accelerometer sample as a speed
+    /// step.
+    pub accel_step: A::Num<Q>,
+    /// Hall speed rise over [`SLIP_WINDOWS`] windows beyond the
+    /// accelerometer's that means traction is lost, rpm.
+    pub slip_rise: A::Num<Q>,
+    /// Hall speed within this of the accelerometer's vehicle speed is
+    /// traction regained, rpm.
+    pub grip_band: A::Num<Q>,
+    /// The bias learning rate per window, 1/256.
+    pub bias_rate: A::Num<Q>,
+    /// The most one window's disagreement teaches the bias, rpm per window
+    /// (a launch or a slip's first windows disagree by far more than any
+    /// offset or gradient: clipped, they move the bias by little).
+    pub bias_step_limit: A::Num<Q>,
+    /// The longest slip believed, windows.
+    pub max_slip_windows: u16,
+}
+
+/// The detector and the accelerometer's vehicle speed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Traction<A: Arith> {
+    pub c: TractionConstants<A>,
+    /// The last [`SLIP_WINDOWS`] + 1 Hall samples, oldest first.
+    hall: [A::Num<Q>; SLIP_WINDOWS + 1],
+    /// The filter's vehicle speed at those samples.
+    v_v: [A::Num<Q>; SLIP_WINDOWS + 1],
+    /// The accelerometer's speed steps of those windows.
+    steps: [A::Num<Q>; SLIP_WINDOWS + 1],
+    /// The accelerometer's bias, rpm per window.
+    pub bias: A::Num<Q>,
+    /// The vehicle speed the accelerometer carries through a slip, motor
+    /// rpm.
+    pub v_accel: A::Num<Q>,
+    pub slipping: bool,
+    /// Windows in the present slip (saturating).
+    pub slip_windows: u16,
+    /// Consecutive windows of the present slip within the grip band.
+    gripping: u8,
+    /// The slip's direction: the Hall speed ran ahead of the vehicle's
+    /// upwards (a spinning wheel driving forwards, or braking in reverse).
+    upwards: bool,
+    /// Consecutive windows with a Hall edge (saturating).
+    fresh_windows: u8,
+    block: BlockId,
+}
+
+/// What a window ended with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TractionOutcome<N> {
+    Nothing,
+    /// Traction is back: the filter restarts from this vehicle speed.
+    Regained(N),
+}
+
+impl<A: Arith> Traction<A> {
+    pub fn new(ar: &mut A, c: TractionConstants<A>) -> Self {
+        Traction {
+            c,
+            hall: [A::zero(); SLIP_WINDOWS + 1],
+            v_v: [A::zero(); SLIP_WINDOWS + 1],
+            steps: [A::zero(); SLIP_WINDOWS + 1],
+            bias: A::zero(),
+            v_accel: A::zero(),
+            slipping: false,
+            slip_windows: 0,
+            gripping: 0,
+            upwards: false,
+            fresh_windows: 0,
+            block: ar.register_block("traction"),
+        }
+    }
+
+    /// The 5 ms step: the Hall sample (`fresh`: an edge in its window), the
+    /// filter's vehicle speed before its correction, the accelerometer
+    /// sample (m/s², `None` without an accelerometer) and whether the
+    /// filter is in contact and not held at a standstill.
+    pub fn update(
+        &mut self,
+        ar: &mut A,
+        hall: A::Num<Q>,
+        fresh: bool,
+        v_v: A::Num<Q>,
+        accel: Option<A::Num<Q>>,
+        contact: bool,
+    ) -> TractionOutcome<A::Num<Q>> {
+        let Some(accel) = accel else {
+            return TractionOutcome::Nothing;
+        };
+        ar.block(self.block, |ar| {
+            self.fresh_windows = if ar.branch(fresh) {
+                self.fresh_windows.saturating_add(1)
+            } else {
+                0
+            };
+            let step = ar.mpy(accel, self.c.accel_step);
+            self.hall.rotate_left(1);
+            self.v_v.rotate_left(1);
+            self.steps.rotate_left(1);
+            self.hall[SLIP_WINDOWS] = hall;
+            self.v_v[SLIP_WINDOWS] = v_v;
+            self.steps[SLIP_WINDOWS] = step;
+            for _ in 0..3 {
+                ar.charge(Op::Store);
+            }
+            if ar.branch(self.slipping) {
+                self.carry(ar, hall, step)
+            } else {
+                let tested = contact && self.fresh_windows >= FRESH_WINDOWS;
+                self.watch(ar, step, tested);
+                TractionOutcome::Nothing
+            }
+        })
+    }
+
+    /// Gripping: learn the bias, and (`tested`) test the last windows for
+    /// a slip.
+    fn watch(&mut self, ar: &mut A, step: A::Num<Q>, tested: bool) {
+        let w = SLIP_WINDOWS;
+        let dv = ar.sub(self.v_v[w], self.v_v[w - 1]);
+        let seen = ar.sub(step, dv);
+        let off = ar.sub(seen, self.bias);
+        let limit = self.c.bias_step_limit;
+        let floor = ar.neg(limit);
+        let off = ar.sat(off, limit, floor);
+        let learn = ar.mpy(off, self.c.bias_rate);
+        self.bias = ar.add(self.bias, learn);
+        ar.charge(Op::Store);
+        if !ar.branch(tested) {
+            return;
+        }
+        let mut accel_rise = A::zero();
+        for &s in &self.steps[1..] {
+            let s = ar.sub(s, self.bias);
+            accel_rise = ar.add(accel_rise, s);
+        }
+        let motor_rise = ar.sub(self.hall[w], self.hall[0]);
+        let excess = ar.sub(motor_rise, accel_rise);
+        let apart = ar.sub(self.hall[w], self.v_v[w]);
+        let upwards = ar.lt(A::zero(), excess);
+        let away = upwards == ar.lt(A::zero(), apart);
+        let magnitude = ar.abs(excess);
+        let beyond = ar.lt(self.c.slip_rise, magnitude);
+        if ar.branch(away && beyond) {
+            self.slipping = true;
+            self.slip_windows = 0;
+            self.gripping = 0;
+            self.upwards = upwards;
+            self.v_accel = ar.add(self.v_v[0], accel_rise);
+            ar.charge(Op::Store);
+        }
+    }
+
+    /// Slipping: carry the vehicle speed on the accelerometer; end the
+    /// slip when the Hall speed is no longer ahead of it, or when it has
+    /// lasted too long to believe.
+    fn carry(
+        &mut self,
+        ar: &mut A,
+        hall: A::Num<Q>,
+        step: A::Num<Q>,
+    ) -> TractionOutcome<A::Num<Q>> {
+        let s = ar.sub(step, self.bias);
+        self.v_accel = ar.add(self.v_accel, s);
+        ar.charge(Op::Store);
+        self.slip_windows = self.slip_windows.saturating_add(1);
+        let ahead = ar.sub(hall, self.v_accel);
+        let ahead = if self.upwards { ahead } else { ar.neg(ahead) };
+        self.gripping = if ar.lt(ahead, self.c.grip_band) {
+            self.gripping + 1
+        } else {
+            0
+        };
+        let gripped = self.gripping as usize >= SLIP_WINDOWS;
+        let expired = self.slip_windows >= self.c.max_slip_windows;
+        if !ar.branch(gripped || expired) {
+            return TractionOutcome::Nothing;
+        }
+        self.slipping = false;
+        self.gripping = 0;
+        if ar.branch(expired) {
+            self.v_accel = hall;
+            ar.charge(Op::Store);
+        }
+        TractionOutcome::Regained(self.v_accel)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::{CostTable, Cpu};
+    use crate::q::I14Q18;
+
+    fn q(x: f64) -> I14Q18 {
+        I14Q18::from_f64(x).unwrap()
+    }
+
+    fn traction(cpu: &mut Cpu) -> Traction<Cpu> {
+        Traction::new(
+            cpu,
+            TractionConstants {
+                accel_step: q(558.4 * 0.005),
+                slip_rise: q(250.0),
+                grip_band: q(60.0),
+                bias_rate: q(1.0 / 256.0),
+                bias_step_limit: q(0.25),
+                max_slip_windows: 600,
+            },
+        )
+    }
+
+    /// Windows of a drive: the Hall speed and the filter's vehicle speed
+    /// (rpm) and the accelerometer (m/s²); returns the slip flag after
+    /// each.
+    fn drive(t: &mut Traction<Cpu>, cpu: &mut Cpu, windows: &[(f64, f64, f64)]) -> Vec<bool> {
+        windows
+            .iter()
+            .map(|&(hall, v_v, a)| {
+                t.update(cpu, q(hall), true, q(v_v), Some(q(a)), true);
+                t.slipping
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_wheel_that_spins_up_is_a_slip_and_the_accelerometer_carries_the_vehicle() {
+        let mut cpu = Cpu::new(&CostTable::shipped());
+        let mut t = traction(&mut cpu);
+        // gripping at 100 rpm, then the Hall gains 100 rpm per window while
+        // the accelerometer says 0.2 m/s² and the filter's vv is dragged
+        let mut w: Vec<(f64, f64, f64)> = (0..10).map(|_| (100.0, 100.0, 0.0)).collect();
+        w.extend((1..=6).map(|i| (100.0 + 100.0 * i as f64, 100.0 + 30.0 * i as f64, 0.2)));
+        let slips = drive(&mut t, &mut cpu, &w);
+        assert!(!slips[..12].iter().any(|&s| s), "{slips:?}");
+        assert!(slips[15], "{slips:?}");
+        // carried from vv before the windows that found it, not the dragged vv
+        let v = t.v_accel.to_f64();
+        assert!((100.0..115.0).contains(&v), "v_accel {v}");
+    }
+
+    #[test]
+    fn a_drivetrain_that_follows_its_accelerometer_is_no_slip() {
+        let mut cpu = Cpu::new(&CostTable::shipped());
+        let mut t = traction(&mut cpu);
+        // a 4.9 m/s² launch: 13.7 rpm per window, Hall, vv and accelerometer agree
+        let w: Vec<(f64, f64, f64)> = (0..200)
+            .map(|i| (13.7 * i as f64, 13.7 * i as f64, 4.9))
+            .collect();
+        assert!(!drive(&mut t, &mut cpu, &w).iter().any(|&s| s));
+    }
+
+    #[test]
+    fn traction_regained_ends_the_slip_and_no_accelerometer_finds_none() {
+        let mut cpu = Cpu::new(&CostTable::shipped());
+        let mut t = traction(&mut cpu);
+        let mut w: Vec<(f64, f64, f64)> = (0..10).map(|_| (100.0, 100.0, 0.0)).collect();
+        w.extend((1..=5).map(|i| (100.0 + 150.0 * i as f64, 100.0, 0.0)));
+        w.extend((0..6).map(|_| (110.0, 100.0, 0.0)));
+        let slips = drive(&mut t, &mut cpu, &w);
+        assert!(slips[14], "{slips:?}");
+        assert!(!slips[20], "{slips:?}");
+
+        let mut t = traction(&mut cpu);
+        for i in 0..20 {
+            let hall = q(100.0 + 300.0 * i as f64);
+            let r = t.update(&mut cpu, hall, true, q(100.0), None, true);
+            assert_eq!(r, TractionOutcome::Nothing);
+            assert!(!t.slipping);
+        }
+    }
+}
