@@ -296,37 +296,18 @@ pub fn pipeline<A: FromCalibration, const N: usize, const T: usize, const M: usi
     Ok(Pipeline::new(ar, kf, mass, traction))
 }
 
-/// The traction-loss detector's speed rise beyond the accelerometer's over
-/// 20 ms that means a slip, rpm (`crate::firmware::traction`): a wheel
-/// spinning on ice gains it in about 15 ms; the shaft oscillation after a
-/// 10 Nm reversal (about 150 rpm in 20 ms against the vehicle's) stays
-/// below it. Chosen on the corpus: 150 caught those oscillations, 350
-/// caught dry and wet slips 5–20 ms later, with 100–300 rpm more error.
-pub const SLIP_RISE_RPM: f64 = 250.0;
-/// The band around the accelerometer's vehicle speed that is traction
-/// regained, rpm.
-pub const GRIP_BAND_RPM: f64 = 60.0;
-/// The most one window teaches the accelerometer's bias, rpm (0.09 m/s²
-/// over 5 ms).
-pub const BIAS_STEP_LIMIT_RPM: f64 = 0.25;
-/// The longest slip believed: 3 s of windows.
-pub const MAX_SLIP_WINDOWS: u16 = 600;
-
 /// The traction-loss detector's constants (`crate::firmware::traction`).
 pub fn traction_constants<A: FromCalibration>(
     cal: &Calibration,
 ) -> Result<TractionConstants<A>, LoadError> {
-    let per_window = cal.units.motor_rpm_per_vehicle_mps.value * cal.meta.correction_period_s;
+    let t = &cal.traction;
     Ok(TractionConstants {
-        accel_step: A::fixed(
-            per_window,
-            "units.motor_rpm_per_vehicle_mps × meta.correction_period_s",
-        )?,
-        slip_rise: A::fixed(SLIP_RISE_RPM, "loader::SLIP_RISE_RPM")?,
-        grip_band: A::fixed(GRIP_BAND_RPM, "loader::GRIP_BAND_RPM")?,
-        bias_rate: A::fixed(1.0 / 256.0, "traction bias rate")?,
-        bias_step_limit: A::fixed(BIAS_STEP_LIMIT_RPM, "loader::BIAS_STEP_LIMIT_RPM")?,
-        max_slip_windows: MAX_SLIP_WINDOWS,
+        accel_step: A::scalar(&t.accel_step_rpm, "traction.accel_step_rpm")?,
+        slip_rise: A::scalar(&t.slip_rise_rpm, "traction.slip_rise_rpm")?,
+        grip_band: A::scalar(&t.grip_band_rpm, "traction.grip_band_rpm")?,
+        bias_rate: A::scalar(&t.bias_rate, "traction.bias_rate")?,
+        bias_step_limit: A::scalar(&t.bias_step_limit_rpm, "traction.bias_step_limit_rpm")?,
+        max_slip_windows: t.max_slip_windows,
     })
 }
 
@@ -347,6 +328,7 @@ fn constants_on<
 ) -> Result<String, LoadError> {
     let layout = require_model(cal, kind)?;
     let mut text = format!("{:?}", kf_constants::<A, N, T, M>(cal, layout)?);
+    text.push_str(&format!("\n{:?}", traction_constants::<A>(cal)?));
     if estimates_mass(kind) {
         text.push_str(&format!("\n{:?}", rls_constants::<A>(cal)?));
         text.push_str(&format!("\n{:?}", jacobians::<A, N, T, M>(cal)?));

@@ -317,6 +317,11 @@ pub const ENTRIES: &[(&str, QFormat)] = &[
     ("kf.step_period_s", FINE_FORMAT),
     ("kf.edge_pitch_rpm_s", KF_FORMAT),
     ("kf.vehicle_mass_no_load_kg", DEFAULT_FORMAT),
+    ("traction.accel_step_rpm", KF_FORMAT),
+    ("traction.slip_rise_rpm", KF_FORMAT),
+    ("traction.grip_band_rpm", KF_FORMAT),
+    ("traction.bias_rate", KF_FORMAT),
+    ("traction.bias_step_limit_rpm", KF_FORMAT),
     ("mass_correction.contact_rows", KF_FORMAT),
     ("mass_correction.backlash_rows", KF_FORMAT),
     ("mass_correction.j_k", KF_FORMAT),
@@ -382,6 +387,24 @@ pub mod firmware_choices {
     /// motor's 50 Nm peak, so per-unit torques stay within ±1.3 even at the
     /// I14Q18 firmware torque's limit (81.9 Nm).
     pub const RLS_TORQUE_BASE_NM: f64 = 64.0;
+    /// The traction-loss detector's Hall rise beyond the accelerometer's
+    /// over 20 ms that means a slip, rpm (`firmware::traction`): a wheel
+    /// spinning on ice gains it in about 15 ms; the shaft oscillation after
+    /// a 10 Nm reversal (about 150 rpm in 20 ms against the vehicle's) stays
+    /// below it. Chosen on the corpus: 150 took those oscillations for
+    /// slips, 350 found dry and wet slips 5–20 ms later, with 100–300 rpm
+    /// more error.
+    pub const SLIP_RISE_RPM: f64 = 250.0;
+    /// The band around the accelerometer's vehicle speed that is traction
+    /// regained, rpm.
+    pub const GRIP_BAND_RPM: f64 = 60.0;
+    /// The accelerometer bias' learning rate per 5 ms window (about 1.3 s).
+    pub const BIAS_RATE: f64 = 1.0 / 256.0;
+    /// The most one window teaches the accelerometer's bias, rpm (0.09
+    /// m/s² over 5 ms).
+    pub const BIAS_STEP_LIMIT_RPM: f64 = 0.25;
+    /// The longest slip believed: 3 s of 5 ms windows.
+    pub const MAX_SLIP_WINDOWS: u16 = 600;
 }
 
 /// How many periods make a second; an error unless that is a whole number.
@@ -678,6 +701,22 @@ impl Design {
             )?,
             vehicle_mass_no_load_kg: self.scalar("kf.vehicle_mass_no_load_kg", m_body)?,
         };
+        let traction = cal::Traction {
+            accel_step_rpm: self.scalar(
+                "traction.accel_step_rpm",
+                units::motor_rpm_per_vehicle_mps(p) * TS_5MS,
+            )?,
+            slip_rise_rpm: self
+                .scalar("traction.slip_rise_rpm", firmware_choices::SLIP_RISE_RPM)?,
+            grip_band_rpm: self
+                .scalar("traction.grip_band_rpm", firmware_choices::GRIP_BAND_RPM)?,
+            bias_rate: self.scalar("traction.bias_rate", firmware_choices::BIAS_RATE)?,
+            bias_step_limit_rpm: self.scalar(
+                "traction.bias_step_limit_rpm",
+                firmware_choices::BIAS_STEP_LIMIT_RPM,
+            )?,
+            max_slip_windows: firmware_choices::MAX_SLIP_WINDOWS,
+        };
         let (mass_correction, rls) = if o.kind.estimates_mass() {
             (
                 Some(self.mass_correction(m_body)?),
@@ -692,6 +731,7 @@ impl Design {
             backlash_switch,
             stiction,
             kf,
+            traction,
             mass_correction,
             rls,
         };

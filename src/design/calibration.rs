@@ -486,6 +486,28 @@ pub struct Stiction {
     pub standstill_rpm: QScalar,
 }
 
+/// The traction-loss detector (`firmware::traction`, §7.4.2): the
+/// accelerometer's speed step and the detector's thresholds, motor rpm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Traction {
+    /// Motor rpm per 5 ms window per m/s² of vehicle acceleration: the
+    /// gearing and tyre radius (`units.motor_rpm_per_vehicle_mps`) × 5 ms.
+    pub accel_step_rpm: QScalar,
+    /// The Hall rise over 4 windows beyond the accelerometer's that is a
+    /// slip.
+    pub slip_rise_rpm: QScalar,
+    /// The Hall speed within this of the accelerometer's vehicle speed is
+    /// traction regained.
+    pub grip_band_rpm: QScalar,
+    /// The accelerometer bias' learning rate per window.
+    pub bias_rate: QScalar,
+    /// The most one window's disagreement teaches the bias, rpm.
+    pub bias_step_limit_rpm: QScalar,
+    /// The longest slip believed, 5 ms windows.
+    pub max_slip_windows: u16,
+}
+
 /// 2nd-order IIR section y = b0 x + b1 x₋₁ + b2 x₋₂ − a1 y₋₁ − a2 y₋₂, its
 /// feedback coefficients stored negated, as the firmware holds them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -617,6 +639,7 @@ pub struct Calibration {
     pub backlash_switch: BacklashSwitch,
     pub stiction: Stiction,
     pub kf: KalmanCalibration,
+    pub traction: Traction,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mass_correction: Option<MassCorrection>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -736,6 +759,14 @@ impl Calibration {
             ("kf.step_period_s", S(&k.step_period_s)),
             ("kf.edge_pitch_rpm_s", S(&k.edge_pitch_rpm_s)),
             ("kf.vehicle_mass_no_load_kg", S(&k.vehicle_mass_no_load_kg)),
+            ("traction.accel_step_rpm", S(&self.traction.accel_step_rpm)),
+            ("traction.slip_rise_rpm", S(&self.traction.slip_rise_rpm)),
+            ("traction.grip_band_rpm", S(&self.traction.grip_band_rpm)),
+            ("traction.bias_rate", S(&self.traction.bias_rate)),
+            (
+                "traction.bias_step_limit_rpm",
+                S(&self.traction.bias_step_limit_rpm),
+            ),
         ] {
             v.push((n.to_string(), e));
         }
