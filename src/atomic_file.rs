@@ -16,7 +16,8 @@ pub fn write_atomic(file: &Path, bytes: &[u8]) -> std::io::Result<()> {
 }
 
 /// [`write_atomic`] for a file written piece by piece: `write` writes it
-/// into the temporary file (an error there leaves `file` as it was).
+/// into the temporary file, opened for reading too (an error there leaves
+/// `file` as it was).
 pub fn write_atomic_with(
     file: &Path,
     write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
@@ -32,7 +33,13 @@ pub fn write_atomic_with(
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        // readable too, for a writer that reads back what it wrote
+        let mut f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&tmp)?;
         write(&mut f)?;
         f.sync_all()?;
         drop(f);

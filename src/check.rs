@@ -21,6 +21,7 @@ use crate::session::{self, GateRun};
 use crate::summary::Summary;
 
 mod streamed;
+pub use streamed::{replay_writing, Written};
 
 /// The frame budget verdict of a case, when the budget gate is on.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -45,6 +45,7 @@ pub mod replay;
 pub mod report;
 pub mod scenario;
 pub mod session;
+pub mod spill;
 pub mod stream;
 pub mod summary;
 pub mod synth;

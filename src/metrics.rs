@@ -39,19 +39,38 @@ impl IaeSum {
 /// high-pass at `cutoff_hz` (which removes the slow drive profile, as the
 /// thesis extracts noise for R, Fig. 6.6), then its variance.
 pub fn noise_variance(signal: &[f64], sample_period_s: f64, cutoff_hz: f64) -> f64 {
-    if signal.len() < 2 {
-        return 0.0;
-    }
+    noise_variance_of(|| signal.iter().copied(), sample_period_s, cutoff_hz)
+}
+
+/// [`noise_variance`] of a signal `signal` gives afresh for each of its two
+/// passes (the mean of the high-passed signal, then the variance about
+/// it), so that a long series need not be held: the same operations in
+/// the same order, the same bits as over a slice.
+pub fn noise_variance_of<I: Iterator<Item = f64>>(
+    signal: impl Fn() -> I,
+    sample_period_s: f64,
+    cutoff_hz: f64,
+) -> f64 {
     let rc = 1.0 / (2.0 * std::f64::consts::PI * cutoff_hz);
     let alpha = rc / (rc + sample_period_s);
-    let mut y = 0.0;
-    let mut out = Vec::with_capacity(signal.len());
-    for w in signal.windows(2) {
-        y = alpha * (y + w[1] - w[0]);
-        out.push(y);
+    let high_passed = || {
+        let mut prev: Option<f64> = None;
+        let mut y = 0.0;
+        signal().filter_map(move |x| {
+            let out = prev.map(|p| {
+                y = alpha * (y + x - p);
+                y
+            });
+            prev = Some(x);
+            out
+        })
+    };
+    let n = high_passed().count();
+    if n == 0 {
+        return 0.0;
     }
-    let mean = out.iter().sum::<f64>() / out.len() as f64;
-    out.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / out.len() as f64
+    let mean = high_passed().sum::<f64>() / n as f64;
+    high_passed().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64
 }
 
 /// Noise-variance ratio (6.58, 6.59): the estimate's noise variance over the
@@ -63,8 +82,23 @@ pub fn nvr(
     sample_period_s: f64,
     cutoff_hz: f64,
 ) -> Option<f64> {
-    let m = noise_variance(measured, sample_period_s, cutoff_hz);
-    (m > 0.0).then(|| noise_variance(estimate, sample_period_s, cutoff_hz) / m)
+    nvr_of(
+        || estimate.iter().copied(),
+        || measured.iter().copied(),
+        sample_period_s,
+        cutoff_hz,
+    )
+}
+
+/// [`nvr`] of series given afresh for each pass ([`noise_variance_of`]).
+pub fn nvr_of<I: Iterator<Item = f64>, J: Iterator<Item = f64>>(
+    estimate: impl Fn() -> I,
+    measured: impl Fn() -> J,
+    sample_period_s: f64,
+    cutoff_hz: f64,
+) -> Option<f64> {
+    let m = noise_variance_of(measured, sample_period_s, cutoff_hz);
+    (m > 0.0).then(|| noise_variance_of(estimate, sample_period_s, cutoff_hz) / m)
 }
 
 /// Statistics of a difference signal.

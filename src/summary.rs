@@ -9,8 +9,9 @@ use serde::Serialize;
 
 use crate::cpu::Cpu;
 use crate::firmware::frame::{Field, Format};
-use crate::metrics::{nvr, ErrorStats, ErrorSum, IaeSum};
+use crate::metrics::{nvr_of, ErrorStats, ErrorSum, IaeSum};
 use crate::replay::{FixedRun, Trace};
+use crate::spill::{OrderStatistic, Spilled};
 
 /// Ground truth a synthesised recording carries, per 1 ms frame (sampled at
 /// the time the frame's estimate is for).
@@ -187,11 +188,13 @@ fn wrapped(d: f64, f: &Field) -> f64 {
 
 /// A summary built frame by frame, as the replay produces the frames: the
 /// fixed-point row and the twin's row of each frame in order, then the CPU
-/// that ran them ([`SummaryBuilder::finish`]). Nothing per frame is kept
-/// but what the metrics need after the last frame (the 5 ms decimated
-/// estimates of the noise-variance ratios, and the relative errors whose
-/// median is taken). Every sum runs in frame order, as a pass over whole
-/// columns would: the same bits as over whole traces ([`Summary::new`]).
+/// that ran them ([`SummaryBuilder::finish`]). Nothing per frame is held
+/// but a checkpoint every 1000 frames; what the metrics need after the
+/// last frame (the 5 ms decimated estimates and measurements of the
+/// noise-variance ratios, and the relative errors whose median is taken)
+/// is spilled to a temporary file past a buffer's worth and read back.
+/// Every sum runs in frame order, as a pass over whole columns would: the
+/// same bits as over whole traces ([`Summary::new`]).
 #[derive(Debug)]
 pub struct SummaryBuilder {
     fields: Vec<Field>,
@@ -214,11 +217,22 @@ pub struct SummaryBuilder {
     true_mass_kg: Option<f64>,
 }
 
-/// The running sums of [`Accuracy`].
+/// The measurements pushed so far, spilled as they come (f64 bits).
+#[derive(Debug)]
+struct MeasuredSeries {
+    motor_rpm: Spilled,
+    vehicle_rpm: Option<Spilled>,
+}
+
+/// The running sums of [`Accuracy`]. What the metrics need after the last
+/// frame (the series of the noise-variance ratios, the relative errors
+/// whose median is taken) is spilled ([`crate::spill`]): memory does not
+/// grow with the drive, and each figure is the same bits as over series
+/// held whole.
 #[derive(Debug)]
 struct AccuracySums {
     /// The measurements pushed so far.
-    measured: Option<Measured>,
+    measured: Option<MeasuredSeries>,
     v_v: Option<(usize, f64)>,
     omega_m: Option<(usize, f64)>,
     iae_vehicle: IaeSum,
@@ -226,12 +240,13 @@ struct AccuracySums {
     vehicle_error: ErrorSum,
     motor_error: ErrorSum,
     on_gradient: ErrorSum,
-    /// |error| / |speed| where the vehicle moves above 200 rpm, %.
-    pct: Vec<f64>,
+    /// |error| / |speed| where the vehicle moves above 200 rpm, %: its
+    /// median exactly, by radix select over the values spilled.
+    pct: OrderStatistic,
     /// The estimates at each 5 ms sample, raw (`raw as f64 * scale` is the
-    /// estimate again, bit for bit: half the memory of the f64s).
-    v_v_5ms: Vec<i32>,
-    omega_m_5ms: Vec<i32>,
+    /// estimate again, bit for bit).
+    v_v_5ms: Spilled,
+    omega_m_5ms: Spilled,
 }
 
 /// The mass selection so far: the `mass_selected` flag, `selected_mass`
@@ -268,7 +283,17 @@ impl SummaryBuilder {
             .collect();
         let checkpoint_idx = checkpoint_fields.iter().filter_map(|n| field(n)).collect();
         let accuracy = truth.then(|| AccuracySums {
-            measured,
+            measured: measured.map(|m| {
+                let spilled = |xs: &[f64]| {
+                    let mut s = Spilled::new();
+                    xs.iter().for_each(|x| s.push(x.to_bits()));
+                    s
+                };
+                MeasuredSeries {
+                    motor_rpm: spilled(&m.motor_rpm),
+                    vehicle_rpm: m.vehicle_rpm.as_deref().map(spilled),
+                }
+            }),
             v_v: scaled(fields, "v_v"),
             omega_m: scaled(fields, "omega_m"),
             iae_vehicle: IaeSum::default(),
@@ -276,9 +301,9 @@ impl SummaryBuilder {
             vehicle_error: ErrorSum::default(),
             motor_error: ErrorSum::default(),
             on_gradient: ErrorSum::default(),
-            pct: Vec::new(),
-            v_v_5ms: Vec::new(),
-            omega_m_5ms: Vec::new(),
+            pct: OrderStatistic::new(),
+            v_v_5ms: Spilled::new(),
+            omega_m_5ms: Spilled::new(),
         });
         let mass = field("mass_selected").map(|flag| MassSums {
             flag,
@@ -307,9 +332,9 @@ impl SummaryBuilder {
     /// One 5 ms measurement, in order.
     pub fn push_measured(&mut self, motor_rpm: f64, vehicle_rpm: Option<f64>) {
         if let Some(m) = self.accuracy.as_mut().and_then(|a| a.measured.as_mut()) {
-            m.motor_rpm.push(motor_rpm);
+            m.motor_rpm.push(motor_rpm.to_bits());
             if let (Some(v), Some(x)) = (m.vehicle_rpm.as_mut(), vehicle_rpm) {
-                v.push(x);
+                v.push(x.to_bits());
             }
         }
     }
@@ -460,7 +485,7 @@ impl AccuracySums {
                 self.pct.push(100.0 * (v - tv).abs() / tv.abs());
             }
             if k.is_multiple_of(5) {
-                self.v_v_5ms.push(row[j]);
+                self.v_v_5ms.push(u64::from(row[j] as u32));
             }
         }
         if let Some((j, s)) = self.omega_m {
@@ -468,21 +493,25 @@ impl AccuracySums {
             self.iae_motor.push(w, tm);
             self.motor_error.push(k, w - tm);
             if k.is_multiple_of(5) {
-                self.omega_m_5ms.push(row[j]);
+                self.omega_m_5ms.push(u64::from(row[j] as u32));
             }
         }
     }
 
-    fn finish(mut self) -> Accuracy {
+    fn finish(self) -> Accuracy {
         let (has_v, has_w) = (self.v_v.is_some(), self.omega_m.is_some());
         let iae_vehicle_pu = self.iae_vehicle.value().filter(|_| has_v);
         let iae_motor_pu = self.iae_motor.value().filter(|_| has_w);
         // the estimate at each 5 ms sample against the measurement it filtered
-        let ratio = |raw: &[i32], scale: Option<(usize, f64)>, m: &[f64]| {
+        let ratio = |raw: &Spilled, scale: Option<(usize, f64)>, m: &Spilled| {
             let s = scale.map_or(1.0, |(_, s)| s);
-            let e: Vec<f64> = raw.iter().map(|&r| r as f64 * s).collect();
-            let k = e.len().min(m.len());
-            nvr(&e[..k], &m[..k], 0.005, 5.0)
+            let k = raw.len().min(m.len());
+            nvr_of(
+                || raw.iter().take(k).map(|r| r as u32 as i32 as f64 * s),
+                || m.iter().take(k).map(f64::from_bits),
+                0.005,
+                5.0,
+            )
         };
         let nvr_motor = self
             .measured
@@ -499,7 +528,6 @@ impl AccuracySums {
             (Some(a), Some(b), Some(c), Some(d)) => Some((a + b + c + d) / 4.0),
             _ => None,
         };
-        self.pct.sort_by(f64::total_cmp);
         Accuracy {
             iae_motor_pu,
             iae_vehicle_pu,
@@ -507,7 +535,7 @@ impl AccuracySums {
             nvr_vehicle,
             j,
             vehicle_error_rpm: self.vehicle_error.stats(),
-            vehicle_error_median_pct: self.pct.get(self.pct.len() / 2).copied(),
+            vehicle_error_median_pct: self.pct.at_rank(self.pct.len() / 2),
             vehicle_error_on_gradient_rpm: self.on_gradient.stats(),
             motor_error_rpm: self.motor_error.stats(),
         }

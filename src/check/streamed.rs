@@ -14,7 +14,7 @@
 //! every value the same, and within budget.
 
 use std::cell::Cell;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::Arc;
 
@@ -22,10 +22,11 @@ use super::{budget_verdict, Calibrations, Gate, Verdict};
 use crate::corpus::{Case, Corpus};
 use crate::cpu::Cpu;
 use crate::design::calibration::Calibration;
+use crate::drive::{Conversions, DriveError};
 use crate::drive_stream;
 use crate::firmware::frame::Field;
 use crate::golden::header_check;
-use crate::golden::trace_file::{FieldHeader, Fnv1a, GoldenBlocks};
+use crate::golden::trace_file::{FieldHeader, Fnv1a, GoldenBlocks, TraceHeader, TraceWriter};
 use crate::recording::mapped::Mapped;
 use crate::replay::{replay_cpu, stream_fixed, FrameSink};
 use crate::session::{self, HeaderOf};
@@ -87,7 +88,6 @@ pub(super) fn passes(
     let Ok(mapped) = Mapped::open(&file) else {
         return verdicts;
     };
-    let bytes = mapped.bytes();
     let (hash, matched, hashes) = std::thread::scope(|s| {
         let hash = s.spawn(|| session::recording_hash_of_file(&file));
         let mut senders = Vec::new();
@@ -106,17 +106,7 @@ pub(super) fn passes(
             })
             .collect();
         let hashes = s.spawn(move || trace_hashes(traces));
-        let release = |a, b| mapped.release(a, b);
-        let decoded = drive_stream::stream_frames(bytes, &release, &file, conv, &mut |block| {
-            let block = Arc::new(block);
-            // on while any case still matches
-            let mut any = false;
-            for tx in &senders {
-                any |= tx.send(block.clone()).is_ok();
-            }
-            any
-        });
-        drop(senders);
+        let decoded = send_blocks(&mapped, &file, conv, senders);
         let matched: Vec<Option<Matched>> = runs
             .into_iter()
             .map(|run| run?.join().expect("a streamed case does not panic"))
@@ -163,6 +153,159 @@ pub(super) fn passes(
         }
     }
     verdicts
+}
+
+/// Decodes the recording `file` (`mapped`) once, each block of its frames
+/// to every case still taking them; on while any is.
+fn send_blocks(
+    mapped: &Mapped,
+    file: &Path,
+    conv: Conversions,
+    senders: Vec<SyncSender<Arc<FrameBlock>>>,
+) -> Result<(), DriveError> {
+    let release = |a, b| mapped.release(a, b);
+    drive_stream::stream_frames(mapped.bytes(), &release, file, conv, &mut |block| {
+        let block = Arc::new(block);
+        let mut any = false;
+        for tx in &senders {
+            any |= tx.send(block.clone()).is_ok();
+        }
+        any
+    })
+}
+
+/// A case's trace replayed for `bless`, spilled and ready to write
+/// ([`TraceWriter::finish`] with its header).
+#[derive(Debug)]
+pub struct Written {
+    pub header: TraceHeader,
+    pub wraps: u64,
+    pub writer: TraceWriter,
+}
+
+/// Replays the cases of `recording`, decoding it once and streaming each
+/// case's trace into a [`TraceWriter`] as it is made (nothing of the drive
+/// or the traces held); results in the order of `cases`, an error as its
+/// text. An error opening the recording is the whole group's.
+pub fn replay_writing(
+    corpus: &Corpus,
+    recording: &str,
+    cases: &[&Case],
+    gate: &Gate,
+) -> Result<Vec<Result<Written, String>>, String> {
+    let text = |e: &dyn std::error::Error| crate::error_text::error_chain(e);
+    let file = corpus.recording_path(recording).map_err(|e| text(&e))?;
+    let cals = Calibrations::load(corpus, cases.iter().copied());
+    let cal_of = |case: &Case| {
+        let cal_file = corpus.calibration_path(case.pipeline);
+        cals.get(&cal_file).map(|cal| (cal_file, cal))
+    };
+    let Some(conv) = cases
+        .iter()
+        .find_map(|c| cal_of(c).ok())
+        .map(|(_, cal)| session::conversions(cal))
+    else {
+        // no calibration loads: each case its own error
+        return Ok(cases
+            .iter()
+            .map(|c| cal_of(c).and_then(|_| Err(String::new())))
+            .collect());
+    };
+    let mapped = Mapped::open(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let dir = corpus.root.clone();
+    std::thread::scope(|s| {
+        let hash = s.spawn(|| session::recording_hash_of_file(&file));
+        let mut senders = Vec::new();
+        let runs: Vec<_> = cases
+            .iter()
+            .map(|case| {
+                let (cal_file, cal) = cal_of(case)?;
+                let (tx, rx) = sync_channel::<Arc<FrameBlock>>(DEPTH);
+                senders.push(tx);
+                let dir = &dir;
+                Ok::<_, String>(s.spawn(move || {
+                    let frames = rx
+                        .into_iter()
+                        .flat_map(|b| (0..b.inputs.len()).map(move |i| b.inputs[i]));
+                    let mut sink = Spill {
+                        dir,
+                        writer: None,
+                        hash: Fnv1a::new(),
+                        frames: 0,
+                    };
+                    let mut cpu = replay_cpu(&gate.costs, 0, false);
+                    let fields =
+                        stream_fixed(&mut cpu, cal, case.pipeline, frames, gate.budget, &mut sink)
+                            .map_err(|e| {
+                                text(&session::SessionError::Load {
+                                    file: cal_file.clone(),
+                                    source: e,
+                                })
+                            })?;
+                    let writer = match sink.writer {
+                        Some(w) => w.map_err(|e| format!("{}: {e}", dir.display()))?,
+                        None => TraceWriter::new(0, dir).map_err(|e| e.to_string())?,
+                    };
+                    Ok((cal_file, cal, fields, sink.hash, sink.frames, cpu, writer))
+                }))
+            })
+            .collect();
+        let decoded = send_blocks(&mapped, &file, conv, senders);
+        let runs: Vec<Result<_, String>> = runs
+            .into_iter()
+            .map(|r| r?.join().expect("a streamed case does not panic"))
+            .collect();
+        let hash = hash.join().expect("hashing does not panic");
+        decoded.map_err(|e| text(&session::SessionError::from(e)))?;
+        let recording_hash = hash.map_err(|e| format!("{}: {e}", file.display()))?;
+        Ok(runs
+            .into_iter()
+            .zip(cases)
+            .map(|(run, case)| {
+                let (cal_file, cal, fields, hash, frames, cpu, writer) = run?;
+                let header = HeaderOf {
+                    recording: &file,
+                    recording_hash: &recording_hash,
+                    pipeline: case.pipeline,
+                    cal,
+                    calibration: &cal_file,
+                    costs: &gate.costs,
+                }
+                .header(&fields, frames, cpu.events().total(), hash.hex());
+                Ok(Written {
+                    header,
+                    wraps: cpu.events().wraps(),
+                    writer,
+                })
+            })
+            .collect())
+    })
+}
+
+/// The fixed-point rows into the trace hash and a [`TraceWriter`] (made
+/// once the fields are known; its error kept for the end).
+struct Spill<'d> {
+    dir: &'d Path,
+    writer: Option<std::io::Result<TraceWriter>>,
+    hash: Fnv1a,
+    frames: usize,
+}
+
+impl FrameSink<i32> for Spill<'_> {
+    fn fields(&mut self, fields: &[Field]) {
+        self.writer = Some(TraceWriter::new(fields.len(), self.dir));
+    }
+
+    #[inline]
+    fn row(&mut self, row: &[i32]) {
+        self.frames += 1;
+        self.hash.write_i32s(row);
+        if let Some(Ok(w)) = &mut self.writer {
+            if let Err(e) = w.rows(row) {
+                self.writer = Some(Err(e));
+            }
+        }
+    }
 }
 
 /// Replays one case's blocks as they come, its trace hashed and compared

@@ -16,7 +16,7 @@ use crate::check::{self, CaseReport, Verdict};
 use crate::corpus::Corpus;
 use crate::design::calibration::Calibration;
 use crate::golden::provenance::MadeFrom;
-use crate::golden::trace_file::{self, TRACE_SCHEMA};
+use crate::golden::trace_file::{self, GoldenBlocks, TRACE_SCHEMA};
 use crate::report;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
@@ -80,10 +80,17 @@ fn upgraded_header(
     costs: &crate::cpu::CostTable,
 ) -> Result<Option<trace_file::StoredTrace>, BadInput> {
     let file = corpus.trace_path(case);
-    let mut golden = trace_file::read(&file)?;
     let cal_file = corpus.calibration_path(case.pipeline);
     let cal = Calibration::load(&cal_file)?;
     let made_from = Some(MadeFrom::of(&cal, &cal_file, costs));
+    // the header alone (the file's checksum verified, its values not held)
+    // tells whether there is anything to upgrade
+    if let Some(g) = GoldenBlocks::open(&file) {
+        if g.header().schema == TRACE_SCHEMA && g.header().made_from == made_from {
+            return Ok(None);
+        }
+    }
+    let mut golden = trace_file::read(&file)?;
     if golden.header.schema == TRACE_SCHEMA && golden.header.made_from == made_from {
         return Ok(None);
     }
@@ -92,9 +99,10 @@ fn upgraded_header(
     Ok(Some(golden))
 }
 
-/// Whether the golden at `file` holds exactly `trace_hash`'s values.
+/// Whether the golden at `file` holds exactly `trace_hash`'s values: its
+/// header says so and its checksum holds (its values are not held).
 fn same_values(file: &std::path::Path, trace_hash: &str) -> bool {
-    trace_file::read(file).is_ok_and(|g| g.header.trace_hash == trace_hash)
+    GoldenBlocks::open(file).is_some_and(|g| g.header().trace_hash == trace_hash)
 }
 
 /// `a, b, c` for at most [`REFUSED_LISTED`] names, then "and N more".
@@ -220,8 +228,9 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
             blessable.len()
         );
     } else {
-        // each recording decoded once for its blessable cases, each trace
-        // written as soon as it is replayed; nothing more after an error
+        // each recording decoded once for its blessable cases, streamed:
+        // each trace spilled as it is replayed and written once its header
+        // is known; nothing more after an error
         let blessed: Vec<&crate::corpus::Case> = blessable
             .iter()
             .map(|r| {
@@ -234,47 +243,38 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         let failed = std::sync::Mutex::new(None::<BadInput>);
         let wrapping_found = std::sync::Mutex::new(Vec::new());
         for group in blessed.chunk_by(|a, b| a.recording == b.recording) {
-            check::replay_each(
-                &corpus,
-                &group[0].recording,
-                group,
-                &gate,
-                1,
-                |case, run| {
-                    let mut failed = failed.lock().expect("one thread");
-                    if failed.is_some() {
-                        return;
+            let runs = check::replay_writing(&corpus, &group[0].recording, group, &gate)
+                .map_err(BadInput)?;
+            for (case, run) in group.iter().zip(runs) {
+                let mut failed = failed.lock().expect("one thread");
+                if failed.is_some() {
+                    break;
+                }
+                let result = (|| {
+                    let run = run.map_err(BadInput)?;
+                    let id = case.id();
+                    if let Err(m) = corpus.wraps_allowed(&case.recording, &id, run.wraps) {
+                        println!("refused {m}");
+                        wrapping_found.lock().expect("one thread").push(m);
+                        return Ok(());
                     }
-                    let result = (|| {
-                        let run = run.map_err(BadInput)?;
-                        let id = case.id();
-                        if let Err(m) = corpus.wraps_allowed(
-                            &case.recording,
-                            &id,
-                            run.fixed.cpu.events().wraps(),
-                        ) {
-                            println!("refused {m}");
-                            wrapping_found.lock().expect("one thread").push(m);
-                            return Ok(());
-                        }
-                        let file = corpus.trace_path(case);
-                        let header_only = same_values(&file, &run.header.trace_hash);
-                        trace_file::write(&file, &run.header, &run.fixed.trace.values)?;
-                        if header_only {
-                            ctx.note(format_args!(
-                                "wrote {} (its header only: every value unchanged)",
-                                file.display()
-                            ));
-                        } else {
-                            ctx.wrote(&file);
-                        }
-                        Ok(())
-                    })();
-                    if let Err(e) = result {
-                        *failed = Some(e);
+                    let file = corpus.trace_path(case);
+                    let header_only = same_values(&file, &run.header.trace_hash);
+                    run.writer.finish(&file, &run.header)?;
+                    if header_only {
+                        ctx.note(format_args!(
+                            "wrote {} (its header only: every value unchanged)",
+                            file.display()
+                        ));
+                    } else {
+                        ctx.wrote(&file);
                     }
-                },
-            );
+                    Ok(())
+                })();
+                if let Err(e) = result {
+                    *failed = Some(e);
+                }
+            }
         }
         if let Some(e) = failed.into_inner().expect("one thread") {
             return Err(e);

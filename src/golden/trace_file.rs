@@ -515,6 +515,179 @@ fn decompress_column(
     Ok(raw)
 }
 
+/// Frames per piece of a [`TraceWriter`]'s spill.
+const SPILL_FRAMES: usize = 8192;
+/// zstd level of the spill: fast, it is read back once.
+const SPILL_LEVEL: i32 = 1;
+
+/// A trace file written while the trace is made, byte for byte what
+/// [`encode`] writes of the whole trace, holding one column at a time
+/// (4 bytes a frame) instead of the whole trace (4 bytes a frame per
+/// field). The rows are delta-encoded per column as they come and
+/// spilled, a piece of [`SPILL_FRAMES`] frames per column at a time,
+/// fast-compressed, to an unnamed temporary file (removed as soon as it is
+/// opened: nothing is left behind, whatever happens);
+/// [`TraceWriter::finish`], once the header (frame count, trace hash,
+/// events) is known, rebuilds each column in turn from its pieces and
+/// compresses it as [`encode`] does. A whole column, not a stream: zstd's
+/// one-shot compression splits blocks where it sees fit across its whole
+/// input (the pre-splitter of 1.6), which streaming compression, fed a
+/// block at a time, does not reproduce.
+pub struct TraceWriter {
+    width: usize,
+    spill: std::fs::File,
+    /// Bytes spilled so far.
+    spilled: u64,
+    /// Each column's pieces: offset in the spill, length, frames.
+    pieces: Vec<Vec<(u64, u32, u32)>>,
+    rows: Vec<i32>,
+    prev: Vec<i32>,
+    frames: u64,
+    zstd: zstd::bulk::Compressor<'static>,
+    raw: Vec<u8>,
+}
+
+impl std::fmt::Debug for TraceWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TraceWriter")
+            .field("width", &self.width)
+            .field("frames", &self.frames)
+            .finish_non_exhaustive()
+    }
+}
+
+impl TraceWriter {
+    /// A writer of a trace of `width` fields; its spill goes to the
+    /// system's temporary directory, else to `dir`.
+    pub fn new(width: usize, dir: &Path) -> std::io::Result<TraceWriter> {
+        let mut zstd = zstd::bulk::Compressor::new(SPILL_LEVEL)?;
+        zstd.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))?;
+        Ok(TraceWriter {
+            width,
+            spill: crate::spill::unnamed_file(dir)?,
+            spilled: 0,
+            pieces: vec![Vec::new(); width],
+            rows: Vec::with_capacity(width * SPILL_FRAMES),
+            prev: vec![0; width],
+            frames: 0,
+            zstd,
+            raw: Vec::with_capacity(SPILL_FRAMES * 4),
+        })
+    }
+
+    /// The next rows, row-major.
+    pub fn rows(&mut self, rows: &[i32]) -> std::io::Result<()> {
+        let width = self.width.max(1);
+        let mut rest = rows;
+        while !rest.is_empty() {
+            let room = width * SPILL_FRAMES - self.rows.len();
+            let (now, later) = rest.split_at(room.min(rest.len()));
+            self.rows.extend_from_slice(now);
+            rest = later;
+            if self.rows.len() == width * SPILL_FRAMES {
+                self.spill_piece()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn spill_piece(&mut self) -> std::io::Result<()> {
+        use std::os::unix::fs::FileExt;
+        if self.width == 0 {
+            self.rows.clear();
+            return Ok(());
+        }
+        let n = self.rows.len() / self.width;
+        for j in 0..self.width {
+            self.raw.clear();
+            let prev = &mut self.prev[j];
+            for &v in self.rows.iter().skip(j).step_by(self.width) {
+                self.raw
+                    .extend_from_slice(&v.wrapping_sub(*prev).to_le_bytes());
+                *prev = v;
+            }
+            let packed = self.zstd.compress(&self.raw)?;
+            self.spill.write_all_at(&packed, self.spilled)?;
+            self.pieces[j].push((self.spilled, packed.len() as u32, n as u32));
+            self.spilled += packed.len() as u64;
+        }
+        self.frames += n as u64;
+        self.rows.clear();
+        Ok(())
+    }
+
+    /// Frames passed so far.
+    pub fn frames(&self) -> u64 {
+        self.frames + (self.rows.len() / self.width.max(1)) as u64
+    }
+
+    /// Writes the trace file at `file`, atomically, with `header` (whose
+    /// frames and fields must be the rows passed).
+    pub fn finish(mut self, file: &Path, header: &TraceHeader) -> Result<(), TraceFileError> {
+        let write_error = |source| TraceFileError::Write {
+            file: file.to_path_buf(),
+            source,
+        };
+        self.spill_piece().map_err(write_error)?;
+        if header.frames != self.frames || header.fields.len() != self.width {
+            return Err(write_error(std::io::Error::other(format!(
+                "the header claims {} frames of {} fields, {} frames of {} were written",
+                header.frames,
+                header.fields.len(),
+                self.frames,
+                self.width
+            ))));
+        }
+        write_atomic_with(file, |f| self.write_to(f, header)).map_err(write_error)
+    }
+
+    fn write_to(&self, f: &mut std::fs::File, header: &TraceHeader) -> std::io::Result<()> {
+        use std::io::{Read, Seek, SeekFrom, Write};
+        use std::os::unix::fs::FileExt;
+        let json = serde_json::to_vec(header).expect("a header serialises");
+        let mut out = std::io::BufWriter::with_capacity(1 << 16, &*f);
+        out.write_all(MAGIC)?;
+        out.write_all(&(json.len() as u32).to_le_bytes())?;
+        out.write_all(&json)?;
+        let mut at = (MAGIC.len() + 4 + json.len()) as u64;
+        // encode's compressor, one-shot over each whole column
+        let mut zstd = zstd::bulk::Compressor::new(ZSTD_LEVEL)?;
+        zstd.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))?;
+        let mut unpack = zstd::bulk::Decompressor::new()?;
+        let mut packed = Vec::new();
+        let mut raw = Vec::new();
+        for pieces in &self.pieces {
+            raw.clear();
+            raw.reserve_exact(self.frames as usize * 4);
+            for &(off, len, n) in pieces {
+                packed.resize(len as usize, 0);
+                self.spill.read_exact_at(&mut packed, off)?;
+                raw.extend_from_slice(&unpack.decompress(&packed, n as usize * 4)?);
+            }
+            let column = zstd.compress(&raw)?;
+            out.write_all(&(column.len() as u32).to_le_bytes())?;
+            out.write_all(&column)?;
+            at += 4 + column.len() as u64;
+        }
+        out.flush()?;
+        drop(out);
+        // the checksum over everything written, read back
+        let mut hash = Fnv1a::new();
+        f.seek(SeekFrom::Start(0))?;
+        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
+        let mut body = (&*f).take(at);
+        loop {
+            let n = body.read(&mut chunk)?;
+            if n == 0 {
+                break;
+            }
+            hash.write_bytes(&chunk[..n]);
+        }
+        f.seek(SeekFrom::Start(at))?;
+        f.write_all(&hash.value().to_le_bytes())
+    }
+}
+
 /// Reads and verifies a trace file.
 pub fn read(file: &Path) -> Result<StoredTrace, TraceFileError> {
     read_expecting(file, None)
@@ -529,7 +702,7 @@ pub fn read_expecting(file: &Path, known: Option<Known>) -> Result<StoredTrace, 
     decode_expecting(&bytes, file, known)
 }
 
-pub use crate::atomic_file::write_atomic;
+pub use crate::atomic_file::{write_atomic, write_atomic_with};
 
 /// Writes a trace file atomically.
 pub fn write(file: &Path, header: &TraceHeader, values: &[i32]) -> Result<(), TraceFileError> {
@@ -657,6 +830,51 @@ mod tests {
                 assert_eq!(h.hex(), one.hex(), "{n} blocks");
             }
         }
+    }
+
+    /// What [`TraceWriter`] writes, rows passed in uneven blocks, is
+    /// [`encode`]'s bytes: for the shipped goldens, and for lengths at and
+    /// around its pieces and zstd's blocks (128 KiB: 32768 frames).
+    #[test]
+    fn a_trace_written_streaming_is_encodes_bytes() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let dir = std::env::temp_dir().join(format!("trace_writer_{}", std::process::id()));
+        let out = dir.join("t.dbtrace");
+        let write = |header: &TraceHeader, values: &[i32], step: usize| {
+            let width = header.fields.len();
+            let mut w = TraceWriter::new(width, &dir).unwrap();
+            for rows in values.chunks(width * step) {
+                w.rows(rows).unwrap();
+            }
+            w.finish(&out, header).unwrap();
+            std::fs::read(&out).unwrap()
+        };
+        let goldens = [
+            "gradient_5deg_10m/kf5-rls",
+            "coastdown/kf4",
+            "csv_speed_wave/kf6",
+        ];
+        for g in goldens {
+            let file = root.join(format!("golden/{g}.dbtrace"));
+            let bytes = std::fs::read(&file).unwrap();
+            let t = decode(&bytes, &file).unwrap();
+            assert!(write(&t.header, &t.values, 2048) == bytes, "{g}");
+        }
+        let (mut header, _) = sample();
+        for frames in [0usize, 1, 8191, 8192, 32768, 32769, 65536, 70001] {
+            let values: Vec<i32> = (0..frames * 3)
+                .map(|k| ((k as i64 * 7919) % 100_003) as i32 * (k as i32 % 7))
+                .collect();
+            header.frames = frames as u64;
+            header.trace_hash = trace_hash(&values);
+            for step in [1000, 8192] {
+                assert!(
+                    write(&header, &values, step) == encode(&header, &values),
+                    "{frames} frames"
+                );
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
