@@ -273,10 +273,21 @@ pub fn stream_frames(
     conv: Conversions,
     out: &mut BlockOut,
 ) -> Result<(), DriveError> {
+    stream_frames_metadata(bytes, release, file, conv, out).map(|_| ())
+}
+
+/// [`stream_frames`], giving the recording's metadata records too.
+pub fn stream_frames_metadata(
+    bytes: &[u8],
+    release: &Release<'_>,
+    file: &Path,
+    conv: Conversions,
+    out: &mut BlockOut,
+) -> Result<Metadata, DriveError> {
     let name = file.display().to_string();
     let mut assembler: Option<Assembler> = None;
     let out_ref = &mut *out;
-    recording::read_rows(bytes, release, file, |channels| {
+    let metadata = recording::read_rows(bytes, release, file, |channels| {
         let has = |topic: &str| channels.iter().any(|c| c.topic == topic);
         let (has_truth, has_wheel) = (has(schema::TRUTH), has(schema::WHEEL_SPEED));
         let mut a = Assembler {
@@ -324,7 +335,7 @@ pub fn stream_frames(
         move |c: usize, t: i64, row: &[f64]| a.row(c, t, row)
     })?;
     let Some(mut a) = assembler else {
-        return Ok(());
+        return Ok(metadata);
     };
     let input = |source: InputError| DriveError::Input {
         file: name.clone(),
@@ -339,8 +350,11 @@ pub fn stream_frames(
         }));
     }
     a.finish();
-    Ok(())
+    Ok(metadata)
 }
+
+/// A recording's metadata records: name → key → value.
+pub type Metadata = std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>;
 
 #[cfg(test)]
 mod tests {

@@ -79,8 +79,8 @@ fn same_content(corpus: &Corpus, hash: &str) -> Option<String> {
         .find(|e| {
             // (a recording synthesised at check time is not read: adding
             // a copy of one is not worth a synthesis per add)
-            std::fs::read(corpus.stored_recording_path(&e.recording))
-                .is_ok_and(|b| session::recording_hash(&b) == hash)
+            session::recording_hash_of_file(&corpus.stored_recording_path(&e.recording))
+                .is_ok_and(|h| h == hash)
         })
         .map(|e| e.recording.clone())
 }
@@ -145,6 +145,9 @@ fn add(args: Args, source: Option<PathBuf>, ctx: &Ctx) -> CmdResult {
         return Err(BadInput(format!(
             "`{name}` is already in the corpus; choose another --name"
         )));
+    }
+    if let Some(streamed) = streamed(&args, &corpus, &pipelines, &name)? {
+        return finish(args, source, ctx, corpus, &pipelines, &name, streamed);
     }
     // validate through the real reader and replay before anything is written;
     // the recording is decoded once for every pipeline whose calibration
@@ -253,6 +256,283 @@ fn add(args: Args, source: Option<PathBuf>, ctx: &Ctx) -> CmdResult {
             let file = corpus.trace_path(&case);
             let encoded = encoded.as_ref().expect("encoded with --accept");
             ctx.write(&file, encoded)?;
+        }
+        ctx.note(format_args!("record its summary snapshot with `INSTA_UPDATE=always cargo test --test corpus {name}` (or `cargo insta test --review`); the corpus test runs every manifest entry"));
+    } else {
+        ctx.note(format_args!("review the summaries above, then write the golden traces with `drivebench bless {name} --accept`"));
+    }
+    Ok(Outcome::Success)
+}
+
+/// One pipeline's streamed replay: its summary, its wrap count, its trace
+/// header and (with `--accept`) its trace, spilled.
+struct Run {
+    summary: crate::summary::Summary,
+    wraps: u64,
+    header: trace_file::TraceHeader,
+    writer: Option<trace_file::TraceWriter>,
+}
+
+/// What the streamed path found: each pipeline's run, the recording's
+/// size, content hash and metadata.
+struct Streamed {
+    runs: Vec<Run>,
+    bytes: u64,
+    hash: String,
+    metadata: crate::drive_stream::Metadata,
+}
+
+/// The recording validated and replayed streamed, decoded once for every
+/// pipeline whose calibration converts its truth alike, each trace spilled
+/// as it is made: nothing of the drive held. `None` when anything is amiss
+/// (a duplicate, a calibration or a recording that does not load or
+/// replay): the whole-drive path then reports it exactly as before.
+fn streamed(
+    args: &Args,
+    corpus: &Corpus,
+    pipelines: &[PipelineKind],
+    name: &str,
+) -> Result<Option<Streamed>, BadInput> {
+    use std::sync::mpsc::sync_channel;
+    use std::sync::Arc;
+    let file = &args.recording;
+    let Ok(hash) = session::recording_hash_of_file(file) else {
+        return Ok(None);
+    };
+    if same_content(corpus, &hash).is_some() {
+        return Ok(None);
+    }
+    let mut cals = Vec::new();
+    for &p in pipelines {
+        let cal_file = corpus.calibration_path(p);
+        let Ok(cal) = crate::design::calibration::Calibration::load(&cal_file) else {
+            return Ok(None);
+        };
+        cals.push((cal_file, cal));
+    }
+    let Ok(mapped) = crate::recording::mapped::Mapped::open(file) else {
+        return Ok(None);
+    };
+    let shape = crate::drive_stream::Shape::of(mapped.bytes());
+    let costs = CostTable::shipped();
+    let dir = corpus.root.clone();
+    let mut runs: Vec<Option<Run>> = (0..pipelines.len()).map(|_| None).collect();
+    let mut metadata = None;
+    // the pipelines in groups of alike conversions, each group one decoding
+    let mut left: Vec<usize> = (0..pipelines.len()).collect();
+    while let Some(&first) = left.first() {
+        let conv = session::conversions(&cals[first].1);
+        let (group, rest): (Vec<usize>, Vec<usize>) = left
+            .iter()
+            .partition(|&&i| session::conversions(&cals[i].1) == conv);
+        left = rest;
+        let done = std::thread::scope(|s| {
+            let mut senders = Vec::new();
+            let handles: Vec<_> = group
+                .iter()
+                .map(|&i| {
+                    let (tx, rx) =
+                        sync_channel::<Arc<crate::stream::FrameBlock>>(crate::stream::DEPTH);
+                    senders.push(tx);
+                    let (cal_file, cal) = &cals[i];
+                    let (costs, dir, hash) = (&costs, &dir, &hash);
+                    let accept = args.accept;
+                    s.spawn(move || {
+                        let of = crate::stream::StreamOf {
+                            pipeline: pipelines[i],
+                            cal,
+                            costs,
+                            budget: Budget::THESIS,
+                            truth: shape.truth,
+                            measured: Some(crate::summary::Measured {
+                                motor_rpm: Vec::new(),
+                                vehicle_rpm: shape.wheel.then(Vec::new),
+                            }),
+                            frames_hint: 0,
+                            history: false,
+                        };
+                        let mut writer: Option<std::io::Result<trace_file::TraceWriter>> = None;
+                        let r = of.run(
+                            name,
+                            |out| {
+                                for b in rx {
+                                    if !out((*b).clone()) {
+                                        break;
+                                    }
+                                }
+                                Ok::<(), std::convert::Infallible>(())
+                            },
+                            |fields, block| {
+                                if !accept {
+                                    return;
+                                }
+                                let w = writer.get_or_insert_with(|| {
+                                    trace_file::TraceWriter::new(fields.len(), dir)
+                                });
+                                if let Ok(t) = w {
+                                    if let Err(e) = t.rows(block) {
+                                        *w = Err(e);
+                                    }
+                                }
+                            },
+                        );
+                        let s = r.unwrap_or_else(|e| match e {}).ok()?;
+                        let writer = match writer {
+                            Some(w) => Some(w.ok()?),
+                            None if accept => {
+                                Some(trace_file::TraceWriter::new(s.fields.len(), dir).ok()?)
+                            }
+                            None => None,
+                        };
+                        let mut header = session::HeaderOf {
+                            recording: file,
+                            recording_hash: hash,
+                            pipeline: pipelines[i],
+                            cal,
+                            calibration: cal_file,
+                            costs,
+                        }
+                        .header(
+                            &s.fields,
+                            s.summary.frames,
+                            s.cpu.events().total(),
+                            s.summary.trace_hash.clone(),
+                        );
+                        header.recording = name.to_string();
+                        Some(Run {
+                            summary: s.summary,
+                            wraps: s.cpu.events().wraps(),
+                            header,
+                            writer,
+                        })
+                    })
+                })
+                .collect();
+            let release = |a, b| mapped.release(a, b);
+            let decoded = crate::drive_stream::stream_frames_metadata(
+                mapped.bytes(),
+                &release,
+                file,
+                conv,
+                &mut |block| {
+                    let block = Arc::new(block);
+                    let mut any = false;
+                    for tx in &senders {
+                        any |= tx.send(block.clone()).is_ok();
+                    }
+                    any
+                },
+            );
+            drop(senders);
+            let mut all = true;
+            for (&i, h) in group.iter().zip(handles) {
+                runs[i] = h.join().expect("a streamed replay does not panic");
+                all &= runs[i].is_some();
+            }
+            match decoded {
+                Ok(m) if all => {
+                    metadata = Some(m);
+                    true
+                }
+                _ => false,
+            }
+        });
+        if !done {
+            return Ok(None);
+        }
+    }
+    let Ok(meta) = std::fs::metadata(file) else {
+        return Ok(None);
+    };
+    Ok(Some(Streamed {
+        runs: runs
+            .into_iter()
+            .map(|r| r.expect("every group ran"))
+            .collect(),
+        bytes: meta.len(),
+        hash,
+        metadata: metadata.expect("at least one group"),
+    }))
+}
+
+/// The rest of `add` once the streamed path has replayed it: the
+/// recording copied into the corpus, its sidecar and manifest entry, the
+/// summaries shown, the golden traces written with `--accept`; as the
+/// whole-drive path does it.
+fn finish(
+    args: Args,
+    source: Option<PathBuf>,
+    ctx: &Ctx,
+    mut corpus: Corpus,
+    pipelines: &[PipelineKind],
+    name: &str,
+    s: Streamed,
+) -> CmdResult {
+    let target = corpus.stored_recording_path(name);
+    if same_file(&args.recording, &target) {
+        ctx.note(format_args!(
+            "{} is already in recordings/",
+            target.display()
+        ));
+    } else {
+        crate::atomic_file::write_atomic_with(&target, |f| {
+            std::io::copy(&mut std::fs::File::open(&args.recording)?, f).map(|_| ())
+        })
+        .map_err(|e| BadInput(format!("{}: {e}", target.display())))?;
+        ctx.wrote(&target);
+    }
+    let kind = s
+        .metadata
+        .get(crate::recording::META_RUN)
+        .and_then(|m| m.get("kind"))
+        .cloned()
+        .unwrap_or_else(|| "field".into());
+    let kind = if source.is_some() {
+        format!("{kind} (imported)")
+    } else {
+        kind
+    };
+    let origin = Origin {
+        source: source_name(source.as_ref().unwrap_or(&args.recording), &corpus.root),
+        bytes: s.bytes,
+        fnv1a64: s.hash,
+        kind,
+        added_by: format!("drivebench {}", env!("CARGO_PKG_VERSION")),
+    };
+    let sidecar = target.with_extension("origin.toml");
+    let text = toml::to_string(&origin).map_err(|e| BadInput(e.to_string()))?;
+    ctx.write(&sidecar, text.as_bytes())?;
+    corpus.manifest.entries.push(Entry {
+        recording: name.to_string(),
+        scenario: None,
+        pipelines: pipelines.iter().map(|p| p.name().to_string()).collect(),
+        allow_wraps: None,
+    });
+    let manifest = corpus.root.join(crate::corpus::MANIFEST);
+    corpus
+        .save()
+        .map_err(|e| BadInput(format!("{}: {e}", manifest.display())))?;
+    ctx.wrote(&manifest);
+    ctx.note(format_args!(
+        "added {name} to the corpus (undo: drivebench remove {name})\n"
+    ));
+    for r in &s.runs {
+        println!("{}", r.summary);
+    }
+    if args.accept {
+        for (r, p) in s.runs.iter().zip(pipelines) {
+            let id = format!("{name}/{p}");
+            corpus.wraps_allowed(name, &id, r.wraps).map_err(BadInput)?;
+        }
+        for (r, p) in s.runs.into_iter().zip(pipelines) {
+            let case = crate::corpus::Case {
+                recording: name.to_string(),
+                pipeline: *p,
+            };
+            let file = corpus.trace_path(&case);
+            let writer = r.writer.expect("spilled with --accept");
+            writer.finish(&file, &r.header)?;
+            ctx.wrote(&file);
         }
         ctx.note(format_args!("record its summary snapshot with `INSTA_UPDATE=always cargo test --test corpus {name}` (or `cargo insta test --review`); the corpus test runs every manifest entry"));
     } else {
