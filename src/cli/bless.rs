@@ -105,6 +105,70 @@ fn same_values(file: &std::path::Path, trace_hash: &str) -> bool {
     GoldenBlocks::open(file).is_some_and(|g| g.header().trace_hash == trace_hash)
 }
 
+/// The check of `cases`, but that a case without a golden yet is not
+/// checked (there is nothing to compare with) but replayed streamed for
+/// the golden bless will write ([`check::replay_writing`], the recording
+/// decoded once for all its cases, nothing of the drive held): its report
+/// is check's error for a missing golden, and its run is kept, by case id.
+/// A case whose streamed replay fails is checked after all, so that its
+/// report is check's.
+fn check_or_replay(
+    corpus: &Corpus,
+    cases: &[crate::corpus::Case],
+    gate: &check::Gate,
+    jobs: usize,
+) -> (
+    Vec<CaseReport>,
+    std::collections::HashMap<String, check::Written>,
+) {
+    let missing: Vec<&crate::corpus::Case> = cases
+        .iter()
+        .filter(|c| !corpus.trace_path(c).exists())
+        .collect();
+    let mut replayed = std::collections::HashMap::new();
+    let mut by_recording = missing.clone();
+    by_recording.sort_by(|a, b| a.recording.cmp(&b.recording));
+    for group in by_recording.chunk_by(|a, b| a.recording == b.recording) {
+        let Ok(runs) = check::replay_writing(corpus, &group[0].recording, group, gate) else {
+            continue;
+        };
+        for (case, run) in group.iter().zip(runs) {
+            if let Ok(w) = run {
+                replayed.insert(case.id(), w);
+            }
+        }
+    }
+    let rest: Vec<crate::corpus::Case> = cases
+        .iter()
+        .filter(|c| !replayed.contains_key(&c.id()))
+        .cloned()
+        .collect();
+    let mut checked = check::check(corpus, &rest, gate, jobs).into_iter();
+    let reports = cases
+        .iter()
+        .map(|c| match replayed.get(&c.id()) {
+            Some(w) => CaseReport {
+                case: c.id(),
+                recording: c.recording.clone(),
+                pipeline: c.pipeline.name().to_string(),
+                verdict: Verdict::Error {
+                    message: format!(
+                        "{}: no golden trace yet: review the replay and run `drivebench bless {} --accept`",
+                        corpus.trace_path(c).display(),
+                        w.header.recording
+                    ),
+                    golden: true,
+                    recording_changed: false,
+                },
+                causes: Vec::new(),
+                seconds: 0.0,
+            },
+            None => checked.next().expect("a report of each case checked"),
+        })
+        .collect();
+    (reports, replayed)
+}
+
 /// `a, b, c` for at most [`REFUSED_LISTED`] names, then "and N more".
 fn at_most(names: &[&str]) -> String {
     let mut out = names
@@ -169,7 +233,7 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let corpus = Corpus::open(&ctx.root()?)?;
     let cases = super::select_cases(corpus.require_cases()?, &args.cases)?;
     let gate = crate::check::Gate::for_corpus(&corpus, false)?;
-    let reports = check::check(&corpus, &cases, &gate, args.jobs.max(1));
+    let (reports, mut replayed) = check_or_replay(&corpus, &cases, &gate, args.jobs.max(1));
     let case_of = |r: &CaseReport| {
         cases
             .iter()
@@ -243,8 +307,26 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         let failed = std::sync::Mutex::new(None::<BadInput>);
         let wrapping_found = std::sync::Mutex::new(Vec::new());
         for group in blessed.chunk_by(|a, b| a.recording == b.recording) {
-            let runs = check::replay_writing(&corpus, &group[0].recording, group, &gate)
-                .map_err(BadInput)?;
+            // the cases replayed already (no golden yet) are not again
+            let again: Vec<&crate::corpus::Case> = group
+                .iter()
+                .copied()
+                .filter(|c| !replayed.contains_key(&c.id()))
+                .collect();
+            let mut runs = if again.is_empty() {
+                Vec::new()
+            } else {
+                check::replay_writing(&corpus, &group[0].recording, &again, &gate)
+                    .map_err(BadInput)?
+            }
+            .into_iter();
+            let runs: Vec<Result<check::Written, String>> = group
+                .iter()
+                .map(|c| match replayed.remove(&c.id()) {
+                    Some(w) => Ok(w),
+                    None => runs.next().expect("a run of each case replayed again"),
+                })
+                .collect();
             for (case, run) in group.iter().zip(runs) {
                 let mut failed = failed.lock().expect("one thread");
                 if failed.is_some() {
