@@ -185,9 +185,15 @@ impl Human {
 
 /// Prints JSON on stdout.
 pub fn print_json(value: &impl serde::Serialize) -> Result<(), BadInput> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| BadInput(e.to_string()))?;
-    println!("{text}");
-    Ok(())
+    use std::io::Write;
+    // written as it is serialised, not built whole first (a long drive's
+    // summary has a checkpoint a second)
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    serde_json::to_writer_pretty(&mut out, value).map_err(|e| BadInput(e.to_string()))?;
+    writeln!(out)
+        .and_then(|()| out.flush())
+        .map_err(|e| BadInput(format!("stdout: {e}")))
 }
 
 /// Whether `name` matches the glob `pattern` (`*` any run of characters,
