@@ -184,9 +184,7 @@ impl<A: Arith> Traction<A> {
         let dv = ar.sub(self.v_v[w], self.v_v[w - 1]);
         let seen = ar.sub(step, dv);
         let off = ar.sub(seen, self.bias);
-        let limit = self.c.bias_step_limit;
-        let floor = ar.neg(limit);
-        let off = ar.sat(off, limit, floor);
+        let off = self.clipped(ar, off);
         let learn = ar.mpy(off, self.c.bias_rate);
         self.bias = ar.add(self.bias, learn);
         ar.charge(Op::Store);
@@ -212,6 +210,21 @@ impl<A: Arith> Traction<A> {
             self.upwards = upwards;
             self.v_accel = ar.add(self.v_v[0], accel_rise);
             ar.charge(Op::Store);
+        }
+    }
+
+    /// `x` within ±[`TractionConstants::bias_step_limit`]: a designed
+    /// limit, compared and branched on (not `_IQsat`, whose saturations the
+    /// emulation counts as range events).
+    fn clipped(&self, ar: &mut A, x: A::Num<Q>) -> A::Num<Q> {
+        let limit = self.c.bias_step_limit;
+        let floor = ar.neg(limit);
+        if ar.lt(limit, x) {
+            limit
+        } else if ar.lt(x, floor) {
+            floor
+        } else {
+            x
         }
     }
 
