@@ -2,7 +2,7 @@
 """Issue 12 measurement table: for every recording x pipeline, the max
 |v_v estimate - truth| (motor rpm, from the replay summary), the largest
 |v_v estimate| after >= 30 s parked (truth |v_v| < 0.05 rpm for 30 s), wrap
-events, and the kf5-rls mass selection against the true mass.
+events, and the mass selection (kf5-rls, kf4-rls) against the true mass.
 
 usage: tools/issue12_table.py [--bin PATH] [--root DIR] [--jobs N] REC.mcap...
 Prints one row per recording and pipeline (TSV) and writes nothing else.
@@ -14,7 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np, zstandard
 from mcap.reader import make_reader
 
-PIPES = ["kf5", "kf5-rls", "kf4", "kf6"]
+PIPES = ["kf5", "kf5-rls", "kf4", "kf6", "kf4-rls"]
 N, R = 12.28, 0.21
 MPS_TO_RPM = N / R * 30 / math.pi
 PARK_S = 30.0
@@ -72,7 +72,7 @@ def one(args, rec, pipe, truth, tmp):
     mask = parked_mask(truth)[: len(vv)]
     parked = "-" if not mask.any() else f"{np.abs(vv[: len(mask)][mask]).max():.1f}"
     mass = ""
-    if pipe == "kf5-rls" and s.get("mass"):
+    if pipe.endswith("-rls") and s.get("mass"):
         m = s["mass"]
         mass = "none" if m["selected_kg"] is None else f"{m['selected_kg'] - m['true_mass_kg']:+.0f}"
     return [name, pipe, f"{err:.1f}" if err is not None else "-", parked, str(wraps), mass]

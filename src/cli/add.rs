@@ -3,6 +3,7 @@
 //! sidecar describing its origin, adds it to the manifest, replays it and
 //! shows the summaries; writes its golden traces only with `--accept`.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
@@ -83,6 +84,67 @@ fn same_content(corpus: &Corpus, hash: &str) -> Option<String> {
                 .is_ok_and(|h| h == hash)
         })
         .map(|e| e.recording.clone())
+}
+
+impl Origin {
+    /// Where an added recording came from: `file` (an imported log when
+    /// `imported`), its size and hash, and the kind its run metadata gives
+    /// (`field` without one).
+    fn of(
+        metadata: &BTreeMap<String, BTreeMap<String, String>>,
+        file: &Path,
+        imported: bool,
+        root: &Path,
+        bytes: u64,
+        fnv1a64: String,
+    ) -> Origin {
+        let kind = metadata
+            .get(crate::recording::META_RUN)
+            .and_then(|m| m.get("kind"))
+            .cloned()
+            .unwrap_or_else(|| "field".into());
+        Origin {
+            source: source_name(file, root),
+            bytes,
+            fnv1a64,
+            kind: if imported {
+                format!("{kind} (imported)")
+            } else {
+                kind
+            },
+            added_by: format!("drivebench {}", env!("CARGO_PKG_VERSION")),
+        }
+    }
+}
+
+/// Writes the recording's origin sidecar beside `target` and its manifest
+/// entry, and says how to undo it.
+fn register(
+    ctx: &Ctx,
+    corpus: &mut Corpus,
+    target: &Path,
+    name: &str,
+    pipelines: &[PipelineKind],
+    origin: &Origin,
+) -> Result<(), BadInput> {
+    let sidecar = target.with_extension("origin.toml");
+    let text = toml::to_string(origin).map_err(|e| BadInput(e.to_string()))?;
+    ctx.write(&sidecar, text.as_bytes())?;
+    corpus.manifest.entries.push(Entry {
+        recording: name.to_string(),
+        scenario: None,
+        pipelines: pipelines.iter().map(|p| p.name().to_string()).collect(),
+        allow_wraps: None,
+    });
+    let manifest = corpus.root.join(crate::corpus::MANIFEST);
+    corpus
+        .save()
+        .map_err(|e| BadInput(format!("{}: {e}", manifest.display())))?;
+    ctx.wrote(&manifest);
+    ctx.note(format_args!(
+        "added {name} to the corpus (undo: drivebench remove {name})\n"
+    ));
+    Ok(())
 }
 
 pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
@@ -204,42 +266,15 @@ fn add(args: Args, source: Option<PathBuf>, ctx: &Ctx) -> CmdResult {
     } else {
         ctx.write(&target, &bytes)?;
     }
-    let kind = drive
-        .recording
-        .metadata
-        .get(crate::recording::META_RUN)
-        .and_then(|m| m.get("kind"))
-        .cloned()
-        .unwrap_or_else(|| "field".into());
-    let kind = if source.is_some() {
-        format!("{kind} (imported)")
-    } else {
-        kind
-    };
-    let origin = Origin {
-        source: source_name(source.as_ref().unwrap_or(&args.recording), &corpus.root),
-        bytes: bytes.len() as u64,
-        fnv1a64: hash,
-        kind,
-        added_by: format!("drivebench {}", env!("CARGO_PKG_VERSION")),
-    };
-    let sidecar = target.with_extension("origin.toml");
-    let text = toml::to_string(&origin).map_err(|e| BadInput(e.to_string()))?;
-    ctx.write(&sidecar, text.as_bytes())?;
-    corpus.manifest.entries.push(Entry {
-        recording: name.clone(),
-        scenario: None,
-        pipelines: pipelines.iter().map(|p| p.name().to_string()).collect(),
-        allow_wraps: None,
-    });
-    let manifest = corpus.root.join(crate::corpus::MANIFEST);
-    corpus
-        .save()
-        .map_err(|e| BadInput(format!("{}: {e}", manifest.display())))?;
-    ctx.wrote(&manifest);
-    ctx.note(format_args!(
-        "added {name} to the corpus (undo: drivebench remove {name})\n"
-    ));
+    let origin = Origin::of(
+        &drive.recording.metadata,
+        source.as_ref().unwrap_or(&args.recording),
+        source.is_some(),
+        &corpus.root,
+        bytes.len() as u64,
+        hash,
+    );
+    register(ctx, &mut corpus, &target, &name, &pipelines, &origin)?;
     for (summary, _, _) in &runs {
         println!("{summary}");
     }
@@ -481,41 +516,15 @@ fn finish(
         .map_err(|e| BadInput(format!("{}: {e}", target.display())))?;
         ctx.wrote(&target);
     }
-    let kind = s
-        .metadata
-        .get(crate::recording::META_RUN)
-        .and_then(|m| m.get("kind"))
-        .cloned()
-        .unwrap_or_else(|| "field".into());
-    let kind = if source.is_some() {
-        format!("{kind} (imported)")
-    } else {
-        kind
-    };
-    let origin = Origin {
-        source: source_name(source.as_ref().unwrap_or(&args.recording), &corpus.root),
-        bytes: s.bytes,
-        fnv1a64: s.hash,
-        kind,
-        added_by: format!("drivebench {}", env!("CARGO_PKG_VERSION")),
-    };
-    let sidecar = target.with_extension("origin.toml");
-    let text = toml::to_string(&origin).map_err(|e| BadInput(e.to_string()))?;
-    ctx.write(&sidecar, text.as_bytes())?;
-    corpus.manifest.entries.push(Entry {
-        recording: name.to_string(),
-        scenario: None,
-        pipelines: pipelines.iter().map(|p| p.name().to_string()).collect(),
-        allow_wraps: None,
-    });
-    let manifest = corpus.root.join(crate::corpus::MANIFEST);
-    corpus
-        .save()
-        .map_err(|e| BadInput(format!("{}: {e}", manifest.display())))?;
-    ctx.wrote(&manifest);
-    ctx.note(format_args!(
-        "added {name} to the corpus (undo: drivebench remove {name})\n"
-    ));
+    let origin = Origin::of(
+        &s.metadata,
+        source.as_ref().unwrap_or(&args.recording),
+        source.is_some(),
+        &corpus.root,
+        s.bytes,
+        s.hash.clone(),
+    );
+    register(ctx, &mut corpus, &target, name, pipelines, &origin)?;
     for r in &s.runs {
         println!("{}", r.summary);
     }
