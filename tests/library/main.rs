@@ -33,3 +33,5 @@ mod scenarios;
 mod scheduler;
 /// The simulated sensors (Hall, quadrature, wheel speed, accelerometer).
 mod sensors;
+/// The traction-loss detector (§7.4.2).
+mod traction;
