@@ -18,10 +18,10 @@
 //!
 //! - **gripping**: the accelerometer's bias against the filter's vehicle
 //!   speed is learnt slowly (gravity on a gradient and the sensor's offset:
-//!   `b ← b + sat(a·Δt − Δvv − b)/256`, about 1.3 s, each window's
+//!   `b ← b + clip(a·Δt − Δvv − b)/256`, about 1.3 s, each window's
 //!   disagreement clipped to [`TractionConstants::bias_step_limit`]).
-//!   Traction is lost when,
-//!   over the last [`SLIP_WINDOWS`] windows in contact, the Hall speed rose
+//!   Traction is lost when, over the last [`SLIP_WINDOWS`] windows in
+//!   contact (and not held at a standstill), the Hall speed rose
 //!   by more than [`TractionConstants::slip_rise`] beyond what the
 //!   accelerometer gives (`Σ (a·Δt − b)`), away from the vehicle speed: a
 //!   spinning wheel gains thousands of rpm per second, a gripping drivetrain
@@ -46,6 +46,13 @@
 //!
 //! Without an accelerometer (a field log that has none) nothing is detected
 //! and the filters behave as before.
+//!
+//! The thresholds (`design::build::firmware_choices`) were chosen on the
+//! corpus' slip and reversal recordings. Two kinds of slip stay beyond it.
+//! A slow slip, a reversed wheel spinning up at ~30 rpm per 20 ms that the
+//! filter follows, looks like accelerometer bias. A wet launch is found, but
+//! the accelerometer, which also reads body pitch, integrates 0.1–0.3 m/s²
+//! of error over the 2 s it lasts.
 
 use super::kf::Q;
 use crate::cpu::{Arith, BlockId, Op};
