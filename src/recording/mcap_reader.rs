@@ -689,10 +689,11 @@ pub struct McapFile<'a> {
 /// read again (so a mapped file's pages can be given back).
 pub type Release<'r> = dyn Fn(usize, usize) + Sync + 'r;
 
-/// Bytes per piece of the data-section CRC, released as it goes.
-const CRC_PIECE: usize = 16 << 20;
+/// Bytes per piece of the data-section CRC, released as it goes (a piece
+/// is resident while it is hashed: 16 MiB pieces were half the peak RSS).
+const CRC_PIECE: usize = 1 << 20;
 /// Bytes of records passed between two releases.
-const RELEASE_EVERY: usize = 4 << 20;
+const RELEASE_EVERY: usize = 1 << 20;
 
 impl<'a> McapFile<'a> {
     /// Reads the footer and the summary.
