@@ -33,6 +33,12 @@ const ZSTD_LEVEL: i32 = 9;
 /// recording's four long traces). The values are delta-encoded sensor
 /// states: what lies further back than this rarely repeats.
 const ZSTD_WINDOW_LOG: u32 = 17;
+/// Frames per zstd frame of a column: a column is its pieces' zstd frames
+/// one after the other (any zstd reader reads them as one stream), so a
+/// writer holds one piece of each column (256 KiB), not a whole column
+/// (4 bytes a frame: 58 MB per column of a 4 h drive). Measured on
+/// `mixed_10min/kf5-rls`: 1.6 % larger than one frame per column.
+const PIECE_FRAMES: usize = 65536;
 /// The header schema this drivebench writes: 2 added `schema` and
 /// `recording_hash`, 3 added `made_from` (`provenance`: calibration entries,
 /// code version, cost table hash).
@@ -153,23 +159,42 @@ pub fn encode(header: &TraceHeader, values: &[i32]) -> Vec<u8> {
     let json = serde_json::to_vec(header).expect("a header serialises");
     out.extend_from_slice(&(json.len() as u32).to_le_bytes());
     out.extend_from_slice(&json);
-    let mut zstd = zstd::bulk::Compressor::new(ZSTD_LEVEL).expect("a zstd context");
-    zstd.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))
-        .expect("a valid window");
+    let mut zstd = compressor().expect("a zstd context");
     for j in 0..header.fields.len() {
+        let column: Vec<i32> = values.iter().skip(j).step_by(width).copied().collect();
+        let mut packed = Vec::new();
         let mut prev = 0i32;
-        let mut raw = Vec::with_capacity(values.len() / width * 4);
-        for &v in values.iter().skip(j).step_by(width) {
-            raw.extend_from_slice(&v.wrapping_sub(prev).to_le_bytes());
-            prev = v;
+        for piece in column.chunks(PIECE_FRAMES) {
+            packed.extend_from_slice(&compress_piece(&mut zstd, piece, &mut prev));
         }
-        let packed = zstd.compress(&raw).expect("zstd compresses in memory");
         out.extend_from_slice(&(packed.len() as u32).to_le_bytes());
         out.extend_from_slice(&packed);
     }
     let h = fnv1a(out.iter().copied());
     out.extend_from_slice(&h.to_le_bytes());
     out
+}
+
+/// One piece of a column, delta-encoded from `prev` (the piece before's last
+/// value, 0 at the start of a column) and compressed as one zstd frame.
+fn compress_piece(
+    zstd: &mut zstd::bulk::Compressor<'static>,
+    piece: &[i32],
+    prev: &mut i32,
+) -> Vec<u8> {
+    let mut raw = Vec::with_capacity(piece.len() * 4);
+    for &v in piece {
+        raw.extend_from_slice(&v.wrapping_sub(*prev).to_le_bytes());
+        *prev = v;
+    }
+    zstd.compress(&raw).expect("zstd compresses in memory")
+}
+
+/// A compressor as the writers use it: [`ZSTD_LEVEL`], [`ZSTD_WINDOW_LOG`].
+fn compressor() -> std::io::Result<zstd::bulk::Compressor<'static>> {
+    let mut zstd = zstd::bulk::Compressor::new(ZSTD_LEVEL)?;
+    zstd.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))?;
+    Ok(zstd)
 }
 
 /// Decodes and verifies a trace file's bytes; `file` labels errors.
@@ -515,36 +540,27 @@ fn decompress_column(
     Ok(raw)
 }
 
-/// Frames per piece of a [`TraceWriter`]'s spill.
-const SPILL_FRAMES: usize = 8192;
-/// zstd level of the spill: fast, it is read back once.
-const SPILL_LEVEL: i32 = 1;
-
 /// A trace file written while the trace is made, byte for byte what
-/// [`encode`] writes of the whole trace, holding one column at a time
-/// (4 bytes a frame) instead of the whole trace (4 bytes a frame per
-/// field). The rows are delta-encoded per column as they come and
-/// spilled, a piece of [`SPILL_FRAMES`] frames per column at a time,
-/// fast-compressed, to an unnamed temporary file (removed as soon as it is
-/// opened: nothing is left behind, whatever happens);
-/// [`TraceWriter::finish`], once the header (frame count, trace hash,
-/// events) is known, rebuilds each column in turn from its pieces and
-/// compresses it as [`encode`] does. A whole column, not a stream: zstd's
-/// one-shot compression splits blocks where it sees fit across its whole
-/// input (the pre-splitter of 1.6), which streaming compression, fed a
-/// block at a time, does not reproduce.
+/// [`encode`] writes of the whole trace, holding one piece of each column
+/// ([`PIECE_FRAMES`] frames) instead of the whole trace. The rows are
+/// delta-encoded per column as they come; each column's piece is
+/// compressed, as [`encode`] compresses it, into an unnamed temporary file
+/// (removed as soon as it is opened: nothing is left behind, whatever
+/// happens); [`TraceWriter::finish`], once the header (frame count, trace
+/// hash, events) is known, copies each column's pieces in turn into the
+/// trace file.
 pub struct TraceWriter {
     width: usize,
     spill: std::fs::File,
     /// Bytes spilled so far.
     spilled: u64,
-    /// Each column's pieces: offset in the spill, length, frames.
-    pieces: Vec<Vec<(u64, u32, u32)>>,
+    /// Each column's pieces: offset in the spill and length.
+    pieces: Vec<Vec<(u64, u32)>>,
     rows: Vec<i32>,
     prev: Vec<i32>,
     frames: u64,
     zstd: zstd::bulk::Compressor<'static>,
-    raw: Vec<u8>,
+    column: Vec<i32>,
 }
 
 impl std::fmt::Debug for TraceWriter {
@@ -560,18 +576,16 @@ impl TraceWriter {
     /// A writer of a trace of `width` fields; its spill goes to the
     /// system's temporary directory, else to `dir`.
     pub fn new(width: usize, dir: &Path) -> std::io::Result<TraceWriter> {
-        let mut zstd = zstd::bulk::Compressor::new(SPILL_LEVEL)?;
-        zstd.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))?;
         Ok(TraceWriter {
             width,
             spill: crate::spill::unnamed_file(dir)?,
             spilled: 0,
             pieces: vec![Vec::new(); width],
-            rows: Vec::with_capacity(width * SPILL_FRAMES),
+            rows: Vec::with_capacity(width * PIECE_FRAMES),
             prev: vec![0; width],
             frames: 0,
-            zstd,
-            raw: Vec::with_capacity(SPILL_FRAMES * 4),
+            zstd: compressor()?,
+            column: Vec::with_capacity(PIECE_FRAMES),
         })
     }
 
@@ -580,35 +594,33 @@ impl TraceWriter {
         let width = self.width.max(1);
         let mut rest = rows;
         while !rest.is_empty() {
-            let room = width * SPILL_FRAMES - self.rows.len();
+            let room = width * PIECE_FRAMES - self.rows.len();
             let (now, later) = rest.split_at(room.min(rest.len()));
             self.rows.extend_from_slice(now);
             rest = later;
-            if self.rows.len() == width * SPILL_FRAMES {
+            if self.rows.len() == width * PIECE_FRAMES {
                 self.spill_piece()?;
             }
         }
         Ok(())
     }
 
+    /// The rows held, as one piece per column (none when no row is held:
+    /// [`encode`] makes no empty piece).
     fn spill_piece(&mut self) -> std::io::Result<()> {
         use std::os::unix::fs::FileExt;
-        if self.width == 0 {
+        if self.width == 0 || self.rows.is_empty() {
             self.rows.clear();
             return Ok(());
         }
         let n = self.rows.len() / self.width;
         for j in 0..self.width {
-            self.raw.clear();
-            let prev = &mut self.prev[j];
-            for &v in self.rows.iter().skip(j).step_by(self.width) {
-                self.raw
-                    .extend_from_slice(&v.wrapping_sub(*prev).to_le_bytes());
-                *prev = v;
-            }
-            let packed = self.zstd.compress(&self.raw)?;
+            self.column.clear();
+            self.column
+                .extend(self.rows.iter().skip(j).step_by(self.width).copied());
+            let packed = compress_piece(&mut self.zstd, &self.column, &mut self.prev[j]);
             self.spill.write_all_at(&packed, self.spilled)?;
-            self.pieces[j].push((self.spilled, packed.len() as u32, n as u32));
+            self.pieces[j].push((self.spilled, packed.len() as u32));
             self.spilled += packed.len() as u64;
         }
         self.frames += n as u64;
@@ -650,24 +662,19 @@ impl TraceWriter {
         out.write_all(&(json.len() as u32).to_le_bytes())?;
         out.write_all(&json)?;
         let mut at = (MAGIC.len() + 4 + json.len()) as u64;
-        // encode's compressor, one-shot over each whole column
-        let mut zstd = zstd::bulk::Compressor::new(ZSTD_LEVEL)?;
-        zstd.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))?;
-        let mut unpack = zstd::bulk::Decompressor::new()?;
         let mut packed = Vec::new();
-        let mut raw = Vec::new();
         for pieces in &self.pieces {
-            raw.clear();
-            raw.reserve_exact(self.frames as usize * 4);
-            for &(off, len, n) in pieces {
-                packed.resize(len as usize, 0);
+            let len: u64 = pieces.iter().map(|&(_, n)| n as u64).sum();
+            let len = u32::try_from(len).map_err(|_| {
+                std::io::Error::other(format!("a column of {len} bytes: over 4 GiB"))
+            })?;
+            out.write_all(&len.to_le_bytes())?;
+            for &(off, n) in pieces {
+                packed.resize(n as usize, 0);
                 self.spill.read_exact_at(&mut packed, off)?;
-                raw.extend_from_slice(&unpack.decompress(&packed, n as usize * 4)?);
+                out.write_all(&packed)?;
             }
-            let column = zstd.compress(&raw)?;
-            out.write_all(&(column.len() as u32).to_le_bytes())?;
-            out.write_all(&column)?;
-            at += 4 + column.len() as u64;
+            at += 4 + len as u64;
         }
         out.flush()?;
         drop(out);
@@ -834,7 +841,8 @@ mod tests {
 
     /// What [`TraceWriter`] writes, rows passed in uneven blocks, is
     /// [`encode`]'s bytes: for the shipped goldens, and for lengths at and
-    /// around its pieces and zstd's blocks (128 KiB: 32768 frames).
+    /// around zstd's blocks (128 KiB: 32768 frames) and its pieces
+    /// ([`PIECE_FRAMES`]).
     #[test]
     fn a_trace_written_streaming_is_encodes_bytes() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -861,7 +869,7 @@ mod tests {
             assert!(write(&t.header, &t.values, 2048) == bytes, "{g}");
         }
         let (mut header, _) = sample();
-        for frames in [0usize, 1, 8191, 8192, 32768, 32769, 65536, 70001] {
+        for frames in [0usize, 1, 32768, 32769, 65535, 65536, 65537, 131075] {
             let values: Vec<i32> = (0..frames * 3)
                 .map(|k| ((k as i64 * 7919) % 100_003) as i32 * (k as i32 % 7))
                 .collect();

@@ -330,6 +330,8 @@ fn synthesised(name: &str, scenario: &str, kind: PipelineKind) -> drivebench::se
     )
     .unwrap();
     std::fs::remove_file(&file).unwrap();
+    // the last test out removes the directory (the others' files keep it)
+    let _ = std::fs::remove_dir(&dir);
     session
 }
 
