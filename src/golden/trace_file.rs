@@ -35,10 +35,12 @@ const ZSTD_LEVEL: i32 = 9;
 const ZSTD_WINDOW_LOG: u32 = 17;
 /// Frames per zstd frame of a column: a column is its pieces' zstd frames
 /// one after the other (any zstd reader reads them as one stream), so a
-/// writer holds one piece of each column (256 KiB), not a whole column
-/// (4 bytes a frame: 58 MB per column of a 4 h drive). Measured on
-/// `mixed_10min/kf5-rls`: 1.6 % larger than one frame per column.
-const PIECE_FRAMES: usize = 65536;
+/// writer holds one piece of each column (64 KiB), not a whole column
+/// (4 bytes a frame: 58 MB per column of a 4 h drive). Measured against
+/// one frame per column: 1.6 % larger on `mixed_10min/kf5-rls`, 2.1 % on
+/// `eudc_extra_urban/kf4` (65536 frames: 1.6 % and 0.8 %, for 4 times the
+/// memory: `bless` of a 10 min drive peaked at 63 MB with them).
+const PIECE_FRAMES: usize = 16384;
 /// The header schema this drivebench writes: 2 added `schema` and
 /// `recording_hash`, 3 added `made_from` (`provenance`: calibration entries,
 /// code version, cost table hash).
@@ -869,7 +871,8 @@ mod tests {
             assert!(write(&t.header, &t.values, 2048) == bytes, "{g}");
         }
         let (mut header, _) = sample();
-        for frames in [0usize, 1, 32768, 32769, 65535, 65536, 65537, 131075] {
+        let p = PIECE_FRAMES;
+        for frames in [0usize, 1, 32768, 32769, p - 1, p, p + 1, 2 * p + 3] {
             let values: Vec<i32> = (0..frames * 3)
                 .map(|k| ((k as i64 * 7919) % 100_003) as i32 * (k as i32 % 7))
                 .collect();
