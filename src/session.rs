@@ -141,6 +141,20 @@ pub fn summarise(
     costs: &CostTable,
     budget: Budget,
 ) -> Result<Summary, SessionError> {
+    Ok(stream(recording, pipeline, calibration, costs, budget, false)?.summary)
+}
+
+/// [`summarise`], giving the CPU that ran the replay too (its ledger and
+/// events: what `profile` reports); `history`: the ledger keeps every
+/// frame's cycles (4 bytes a frame, for the percentiles).
+pub fn stream(
+    recording: &Path,
+    pipeline: PipelineKind,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+    history: bool,
+) -> Result<crate::stream::Streamed, SessionError> {
     let cal = Calibration::load(calibration)?;
     let mapped = Mapped::open(recording).map_err(|source| DriveError::Read {
         file: recording.display().to_string(),
@@ -160,7 +174,7 @@ pub fn summarise(
             vehicle_rpm: shape.wheel.then(Vec::new),
         }),
         frames_hint: 0,
-        history: false,
+        history,
     }
     .run(
         &recording_name(recording),
@@ -170,11 +184,10 @@ pub fn summarise(
         },
         |_, _| {},
     )?;
-    let s = streamed.map_err(|source| SessionError::Load {
+    streamed.map_err(|source| SessionError::Load {
         file: calibration.to_path_buf(),
         source,
-    })?;
-    Ok(s.summary)
+    })
 }
 
 /// What [`ReplayOf::full`] gives: a [`Session`] without the drive and the

@@ -153,8 +153,8 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     };
     let mut verdicts = Vec::new();
     for rec in &recordings {
-        let s = session::run(rec, pipeline, &calibration, &costs, budget)?;
-        let profile = Profile::of(&s.fixed.cpu, budget);
+        let s = session::stream(rec, pipeline, &calibration, &costs, budget, true)?;
+        let profile = Profile::of(&s.cpu, budget);
         verdicts.push(Verdict {
             recording: session::recording_name(rec),
             priced_as: priced_as.clone(),
