@@ -10,14 +10,15 @@
 //! ([`Float`]) takes the real values the entries were quantised from.
 
 use crate::cpu::{Arith, Cpu, Plain};
-use crate::design::calibration::{Calibration, ModelKind, QMatrix, QScalar};
+use crate::design::calibration::{Calibration, EntryTable, ModelKind, QMatrix, QScalar};
 use crate::firmware::biquad::BiquadCoefficients;
-use crate::firmware::kf::{KfConstants, Layout, Rows, SwitchedKf, Q};
-use crate::firmware::mass_correction::{Jacobians, MassCorrection};
+use crate::firmware::block::Constant;
+use crate::firmware::kf::{self, KfConstants, Layout, SwitchedKf, Q};
+use crate::firmware::mass_correction::{self, Jacobians, MassCorrection};
 use crate::firmware::pipeline::{Pipeline, PipelineKind};
-use crate::firmware::rls::{Rls, RlsConstants};
-use crate::firmware::stiction::StictionConstants;
-use crate::firmware::traction::{Traction, TractionConstants};
+use crate::firmware::rls::{self, Rls, RlsConstants};
+use crate::firmware::stiction::{self, StictionConstants};
+use crate::firmware::traction::{self, Traction, TractionConstants};
 use crate::q::QFormat;
 use crate::twin::Float;
 
@@ -44,33 +45,78 @@ fn entry_error(entry: &str, message: impl Into<String>) -> LoadError {
     }
 }
 
+/// A calibration's constants, looked up through the firmware blocks'
+/// declarations ([`Constant`]): the loader names no entry itself.
+pub struct Source<'a> {
+    model: ModelKind,
+    table: EntryTable,
+    _cal: std::marker::PhantomData<&'a Calibration>,
+}
+
+impl<'a> Source<'a> {
+    pub fn new(cal: &'a Calibration) -> Source<'a> {
+        Source {
+            model: cal.meta.model,
+            table: cal.table(),
+            _cal: std::marker::PhantomData,
+        }
+    }
+
+    fn missing(&self, c: &Constant) -> LoadError {
+        entry_error(
+            c.entry,
+            format!("is missing from the calibration for model {}: regenerate it with `drivebench design`", self.model),
+        )
+    }
+
+    fn scalar(&self, c: &Constant) -> Result<QScalar, LoadError> {
+        self.table.scalar(c.entry).ok_or_else(|| self.missing(c))
+    }
+
+    fn matrix(&self, c: &Constant) -> Result<QMatrix, LoadError> {
+        self.table.matrix(c.entry).ok_or_else(|| self.missing(c))
+    }
+
+    /// A count entry, as the firmware's integer type.
+    fn count<T: TryFrom<i64>>(&self, c: &Constant) -> Result<T, LoadError> {
+        let n = self.table.integer(c.entry).ok_or_else(|| self.missing(c))?;
+        T::try_from(n).map_err(|_| {
+            entry_error(
+                c.entry,
+                format!(
+                    "{n} does not fit the firmware's {}",
+                    std::any::type_name::<T>()
+                ),
+            )
+        })
+    }
+}
+
 /// How an arithmetic takes its constants from a calibration.
 pub trait FromCalibration: Arith + Sized {
     /// A constant in the firmware's format `Q` (the calibration's raw
     /// integer, or for the twin its real value).
     fn constant<const Q: u32>(raw: i32, value: f64) -> Self::Num<Q>;
 
-    /// A scalar entry; its declared format must be the firmware's.
-    fn scalar<const Q: u32>(s: &QScalar, entry: &str) -> Result<Self::Num<Q>, LoadError> {
-        require_format::<Q>(s.format, entry)?;
+    /// The scalar constant `c`; the firmware's format `Q` must be the one
+    /// it is declared in, and the calibration's.
+    fn scalar<const Q: u32>(src: &Source<'_>, c: &Constant) -> Result<Self::Num<Q>, LoadError> {
+        require_declared::<Q>(c)?;
+        let s = src.scalar(c)?;
+        require_format::<Q>(s.format, c.entry)?;
         Ok(Self::constant::<Q>(s.raw, s.value))
     }
+}
 
-    /// Entry (i, j) of a matrix.
-    fn element<const Q: u32>(
-        m: &QMatrix,
-        i: usize,
-        j: usize,
-        entry: &str,
-    ) -> Result<Self::Num<Q>, LoadError> {
-        let raw = *m
-            .raw
-            .get(i)
-            .and_then(|r| r.get(j))
-            .ok_or_else(|| entry_error(entry, format!("has no entry [{i}][{j}]")))?;
-        require_format::<Q>(m.format, entry)?;
-        Ok(Self::constant::<Q>(raw, m.value[i][j]))
+/// The firmware holds a constant in the format its block declares.
+fn require_declared<const Q: u32>(c: &Constant) -> Result<(), LoadError> {
+    if c.format.q() == Q {
+        return Ok(());
     }
+    Err(entry_error(
+        c.entry,
+        format!("is declared {} but the firmware holds it in Q{Q}", c.format),
+    ))
 }
 
 /// The firmware holds every constant in one format; a calibration that
@@ -104,38 +150,25 @@ impl FromCalibration for Float {
     }
 }
 
-fn require_shape(m: &QMatrix, name: &str, rows: usize, cols: usize) -> Result<(), LoadError> {
-    if m.rows != rows
-        || m.cols != cols
-        || m.raw.len() != rows
-        || m.raw.iter().any(|r| r.len() != cols)
-    {
+/// The R × C matrix constant `c` (a prediction in the filter's row form,
+/// see `firmware::kf`, or a gain).
+fn matrix<A: FromCalibration, const R: usize, const C: usize>(
+    src: &Source<'_>,
+    c: &Constant,
+) -> Result<[[A::Num<Q>; C]; R], LoadError> {
+    require_declared::<Q>(c)?;
+    let m = src.matrix(c)?;
+    if m.rows != R || m.cols != C || m.raw.len() != R || m.raw.iter().any(|r| r.len() != C) {
         return Err(entry_error(
-            name,
-            format!("is {}x{}, the filter needs {rows}x{cols}", m.rows, m.cols),
+            c.entry,
+            format!("is {}x{}, the filter needs {R}x{C}", m.rows, m.cols),
         ));
     }
-    Ok(())
-}
-
-/// A prediction in the filter's row form (see `firmware::kf`), as the
-/// calibration holds it.
-fn rows<A: FromCalibration, const N: usize, const T: usize>(
-    m: &QMatrix,
-    name: &str,
-) -> Result<Rows<A, N, T>, LoadError> {
-    matrix::<A, N, T>(m, name)
-}
-
-fn matrix<A: FromCalibration, const N: usize, const M: usize>(
-    k: &QMatrix,
-    name: &str,
-) -> Result<[[A::Num<Q>; M]; N], LoadError> {
-    require_shape(k, name, N, M)?;
-    let mut g = [[A::zero::<Q>(); M]; N];
+    require_format::<Q>(m.format, c.entry)?;
+    let mut g = [[A::zero::<Q>(); C]; R];
     for (i, row) in g.iter_mut().enumerate() {
         for (j, v) in row.iter_mut().enumerate() {
-            *v = A::element::<Q>(k, i, j, name)?;
+            *v = A::constant::<Q>(m.raw[i][j], m.value[i][j]);
         }
     }
     Ok(g)
@@ -159,115 +192,98 @@ fn require_model(cal: &Calibration, pipeline: PipelineKind) -> Result<Layout, Lo
     Ok(layout)
 }
 
-/// A filter's constants from a calibration.
+/// A filter's constants (`firmware::kf::BLOCK`, with its stiction input).
 pub fn kf_constants<A: FromCalibration, const N: usize, const T: usize, const M: usize>(
-    cal: &Calibration,
+    src: &Source<'_>,
     layout: Layout,
 ) -> Result<KfConstants<A, N, T, M>, LoadError> {
-    let kf = &cal.kf;
-    let s = &cal.stiction;
-    let b = &cal.backlash_switch;
     Ok(KfConstants {
         layout,
-        contact: rows::<A, N, T>(&kf.contact_rows, "kf.contact_rows")?,
-        backlash: rows::<A, N, T>(&kf.backlash_rows, "kf.backlash_rows")?,
-        gain: matrix::<A, N, M>(&kf.gain.k, "kf.gain.k")?,
-        half_backlash: A::scalar(&b.half_gap_rpm_s, "backlash_switch.half_gap_rpm_s")?,
-        damping_time: A::scalar(
-            &b.damping_over_stiffness_s,
-            "backlash_switch.damping_over_stiffness_s",
-        )?,
-        hall_period: A::scalar(&kf.hall_period_s, "kf.hall_period_s")?,
-        step_period: A::scalar(&kf.step_period_s, "kf.step_period_s")?,
-        one_fifth: A::scalar(&kf.gain.share_per_step, "kf.gain.share_per_step")?,
-        steps_per_second: i32::try_from(kf.steps_per_second)
-            .map_err(|_| entry_error("kf.steps_per_second", "must be below 2^31"))?,
-        edge_pitch: A::scalar(&kf.edge_pitch_rpm_s, "kf.edge_pitch_rpm_s")?,
+        contact: matrix::<A, N, T>(src, &kf::CONTACT_ROWS)?,
+        backlash: matrix::<A, N, T>(src, &kf::BACKLASH_ROWS)?,
+        gain: matrix::<A, N, M>(src, &kf::GAIN)?,
+        half_backlash: A::scalar(src, &kf::HALF_GAP)?,
+        damping_time: A::scalar(src, &kf::DAMPING_TIME)?,
+        hall_period: A::scalar(src, &kf::HALL_PERIOD)?,
+        step_period: A::scalar(src, &kf::STEP_PERIOD)?,
+        one_fifth: A::scalar(src, &kf::SHARE_PER_STEP)?,
+        steps_per_second: src.count(&kf::STEPS_PER_SECOND)?,
+        edge_pitch: A::scalar(src, &kf::EDGE_PITCH)?,
         stiction: StictionConstants {
-            stationary_per_kg: A::scalar(&s.stationary_per_kg_fw, "stiction.stationary_per_kg_fw")?,
-            moving_per_kg: A::scalar(&s.moving_per_kg_fw, "stiction.moving_per_kg_fw")?,
-            standstill_rpm: A::scalar(&s.standstill_rpm, "stiction.standstill_rpm")?,
+            stationary_per_kg: A::scalar(src, &stiction::STATIONARY_PER_KG)?,
+            moving_per_kg: A::scalar(src, &stiction::MOVING_PER_KG)?,
+            standstill_rpm: A::scalar(src, &stiction::STANDSTILL)?,
         },
-        unloaded_mass_kg: A::scalar(&kf.vehicle_mass_no_load_kg, "kf.vehicle_mass_no_load_kg")?,
+        unloaded_mass_kg: A::scalar(src, &kf::UNLOADED_MASS)?,
     })
 }
 
-fn missing(section: &str, model: ModelKind) -> LoadError {
-    entry_error(
-        section,
-        format!("is missing: a calibration for model {model} without the mass estimator's sections; regenerate it with `drivebench design`"),
-    )
-}
-
-/// The RLS constants of a calibration (§6.3, per unit, `firmware::rls`).
-pub fn rls_constants<A: FromCalibration>(cal: &Calibration) -> Result<RlsConstants<A>, LoadError> {
-    let r = cal
-        .rls
-        .as_ref()
-        .ok_or_else(|| missing("rls", cal.meta.model))?;
-    let f = &r.prefilter;
-    let count = |n: u32, entry: &str| {
-        u16::try_from(n).map_err(|_| entry_error(entry, "must be below 65536"))
-    };
+/// The RLS constants (`firmware::rls::BLOCK`, §6.3, per unit).
+pub fn rls_constants<A: FromCalibration>(src: &Source<'_>) -> Result<RlsConstants<A>, LoadError> {
+    let [b0, b1, b2, neg_a1, neg_a2] = &rls::PREFILTER;
     Ok(RlsConstants {
-        forgetting: A::scalar(&r.forgetting, "rls.forgetting")?,
-        inv_forgetting: A::scalar(&r.inv_forgetting, "rls.inv_forgetting")?,
-        p_initial: A::scalar(&r.p_initial, "rls.p_initial")?,
+        forgetting: A::scalar(src, &rls::FORGETTING)?,
+        inv_forgetting: A::scalar(src, &rls::INV_FORGETTING)?,
+        p_initial: A::scalar(src, &rls::P_INITIAL)?,
         prefilter: BiquadCoefficients {
             taps: [
-                A::scalar(&f.b0, "rls.prefilter.b0")?,
-                A::scalar(&f.b1, "rls.prefilter.b1")?,
-                A::scalar(&f.b2, "rls.prefilter.b2")?,
-                A::scalar(&f.neg_a1, "rls.prefilter.neg_a1")?,
-                A::scalar(&f.neg_a2, "rls.prefilter.neg_a2")?,
+                A::scalar(src, b0)?,
+                A::scalar(src, b1)?,
+                A::scalar(src, b2)?,
+                A::scalar(src, neg_a1)?,
+                A::scalar(src, neg_a2)?,
             ],
         },
-        pu_per_fw_torque: A::scalar(&r.pu_per_fw_torque, "rls.pu_per_fw_torque")?,
-        rad_s_per_rpm: A::scalar(&r.rad_s_per_rpm, "rls.rad_s_per_rpm")?,
-        pu_accel_per_step: A::scalar(&r.pu_accel_per_step, "rls.pu_accel_per_step")?,
-        pu_friction_per_rpm: A::scalar(&r.pu_friction_per_rpm, "rls.pu_friction_per_rpm")?,
-        pu_stiction_per_kg: A::scalar(&r.pu_stiction_per_kg, "rls.pu_stiction_per_kg")?,
-        min_speed_rpm: A::scalar(&r.min_speed_rpm, "rls.min_speed_rpm")?,
-        torque_threshold: A::scalar(&r.torque_threshold, "rls.torque_threshold")?,
-        accel_threshold: A::scalar(&r.accel_threshold, "rls.accel_threshold")?,
-        theta_min: A::scalar(&r.theta_min, "rls.theta_min")?,
-        theta_max: A::scalar(&r.theta_max, "rls.theta_max")?,
-        unloaded_equivalent_kg: A::scalar(&r.unloaded_equivalent_kg, "rls.unloaded_equivalent_kg")?,
-        axle_equivalent_kg: A::scalar(&r.axle_equivalent_kg, "rls.axle_equivalent_kg")?,
-        unloaded_mass_kg: A::scalar(&r.unloaded_mass_kg, "rls.unloaded_mass_kg")?,
-        select_delta_kg: A::scalar(&r.select_delta_kg, "rls.select_delta_kg")?,
-        select_samples: count(r.select_samples, "rls.select_samples")?,
-        select_max_p: A::scalar(&r.select_max_p, "rls.select_max_p")?,
-        max_step_rpm: A::scalar(&r.max_step_rpm, "rls.max_step_rpm")?,
-        stationary_rpm: A::scalar(&r.stationary_rpm, "rls.stationary_rpm")?,
-        reset_samples: count(
-            r.reset_stationary_iterations,
-            "rls.reset_stationary_iterations",
-        )?,
+        pu_per_fw_torque: A::scalar(src, &rls::PU_PER_FW_TORQUE)?,
+        rad_s_per_rpm: A::scalar(src, &rls::RAD_S_PER_RPM)?,
+        pu_accel_per_step: A::scalar(src, &rls::PU_ACCEL_PER_STEP)?,
+        pu_friction_per_rpm: A::scalar(src, &rls::PU_FRICTION_PER_RPM)?,
+        pu_stiction_per_kg: A::scalar(src, &rls::PU_STICTION_PER_KG)?,
+        min_speed_rpm: A::scalar(src, &rls::MIN_SPEED)?,
+        torque_threshold: A::scalar(src, &rls::TORQUE_THRESHOLD)?,
+        accel_threshold: A::scalar(src, &rls::ACCEL_THRESHOLD)?,
+        theta_min: A::scalar(src, &rls::THETA_MIN)?,
+        theta_max: A::scalar(src, &rls::THETA_MAX)?,
+        unloaded_equivalent_kg: A::scalar(src, &rls::UNLOADED_EQUIVALENT)?,
+        axle_equivalent_kg: A::scalar(src, &rls::AXLE_EQUIVALENT)?,
+        unloaded_mass_kg: A::scalar(src, &rls::UNLOADED_MASS)?,
+        select_delta_kg: A::scalar(src, &rls::SELECT_DELTA)?,
+        select_samples: src.count(&rls::SELECT_SAMPLES)?,
+        select_max_p: A::scalar(src, &rls::SELECT_MAX_P)?,
+        max_step_rpm: A::scalar(src, &rls::MAX_STEP)?,
+        stationary_rpm: A::scalar(src, &rls::STATIONARY)?,
+        reset_samples: src.count(&rls::RESET_SAMPLES)?,
     })
 }
 
-/// The Jacobians of a calibration in the filter's row form.
+/// The Jacobians of the mass correction (`firmware::mass_correction::BLOCK`)
+/// in the filter's row form.
 pub fn jacobians<A: FromCalibration, const N: usize, const T: usize, const M: usize>(
-    cal: &Calibration,
+    src: &Source<'_>,
 ) -> Result<Jacobians<A, N, T, M>, LoadError> {
-    let m = cal
-        .mass_correction
-        .as_ref()
-        .ok_or_else(|| missing("mass_correction", cal.meta.model))?;
+    use mass_correction as mc;
     Ok(Jacobians {
-        contact: rows::<A, N, T>(&m.contact_rows, "mass_correction.contact_rows")?,
-        backlash: rows::<A, N, T>(&m.backlash_rows, "mass_correction.backlash_rows")?,
-        gain: matrix::<A, N, M>(&m.j_k, "mass_correction.j_k")?,
-        q28_numerator: A::scalar(&m.q28_numerator, "mass_correction.q28_numerator")?,
-        rotating_equivalent_kg: A::scalar(
-            &m.rotating_equivalent_kg,
-            "mass_correction.rotating_equivalent_kg",
-        )?,
-        inverse_unloaded: A::scalar(
-            &m.inverse_model_mass_no_load,
-            "mass_correction.inverse_model_mass_no_load",
-        )?,
+        contact: matrix::<A, N, T>(src, &mc::CONTACT_ROWS)?,
+        backlash: matrix::<A, N, T>(src, &mc::BACKLASH_ROWS)?,
+        gain: matrix::<A, N, M>(src, &mc::GAIN)?,
+        q28_numerator: A::scalar(src, &mc::Q28_NUMERATOR)?,
+        rotating_equivalent_kg: A::scalar(src, &mc::ROTATING_EQUIVALENT)?,
+        inverse_unloaded: A::scalar(src, &mc::INVERSE_UNLOADED)?,
+    })
+}
+
+/// The traction-loss detector's constants (`firmware::traction::BLOCK`).
+pub fn traction_constants<A: FromCalibration>(
+    src: &Source<'_>,
+) -> Result<TractionConstants<A>, LoadError> {
+    use traction as t;
+    Ok(TractionConstants {
+        accel_step: A::scalar(src, &t::ACCEL_STEP)?,
+        slip_rise: A::scalar(src, &t::SLIP_RISE)?,
+        grip_band: A::scalar(src, &t::GRIP_BAND)?,
+        bias_rate: A::scalar(src, &t::BIAS_RATE)?,
+        bias_step_limit: A::scalar(src, &t::BIAS_STEP_LIMIT)?,
+        max_slip_windows: src.count(&t::MAX_SLIP_WINDOWS)?,
     })
 }
 
@@ -279,42 +295,22 @@ pub fn pipeline<A: FromCalibration, const N: usize, const T: usize, const M: usi
     kind: PipelineKind,
 ) -> Result<Pipeline<A, N, T, M>, LoadError> {
     let layout = require_model(cal, kind)?;
-    let kf = SwitchedKf::new(ar, kf_constants::<A, N, T, M>(cal, layout)?);
-    let mass = if estimates_mass(kind) {
-        let rls = Rls::new(ar, rls_constants::<A>(cal)?);
+    let src = Source::new(cal);
+    let kf = SwitchedKf::new(ar, kf_constants::<A, N, T, M>(&src, layout)?);
+    let mass = if kind.estimates_mass() {
+        let rls = Rls::new(ar, rls_constants::<A>(&src)?);
         let correction = MassCorrection::new(
             ar,
             &kf,
-            jacobians::<A, N, T, M>(cal)?,
+            jacobians::<A, N, T, M>(&src)?,
             DEFAULT_CORRECTION_ROWS_PER_STEP,
         );
         Some((rls, correction))
     } else {
         None
     };
-    let traction = Traction::new(ar, traction_constants::<A>(cal)?);
-    Ok(Pipeline::new(ar, kf, mass, traction))
-}
-
-/// The traction-loss detector's constants (`crate::firmware::traction`).
-pub fn traction_constants<A: FromCalibration>(
-    cal: &Calibration,
-) -> Result<TractionConstants<A>, LoadError> {
-    let t = &cal.traction;
-    Ok(TractionConstants {
-        accel_step: A::scalar(&t.accel_step_rpm, "traction.accel_step_rpm")?,
-        slip_rise: A::scalar(&t.slip_rise_rpm, "traction.slip_rise_rpm")?,
-        grip_band: A::scalar(&t.grip_band_rpm, "traction.grip_band_rpm")?,
-        bias_rate: A::scalar(&t.bias_rate, "traction.bias_rate")?,
-        bias_step_limit: A::scalar(&t.bias_step_limit_rpm, "traction.bias_step_limit_rpm")?,
-        max_slip_windows: t.max_slip_windows,
-    })
-}
-
-/// Whether pipeline `kind` runs the RLS mass estimate and the Jacobian mass
-/// correction (§6.3) after its filter.
-pub fn estimates_mass(kind: PipelineKind) -> bool {
-    kind.estimates_mass()
+    let traction = Traction::new(ar, traction_constants::<A>(&src)?);
+    Ok(Pipeline::new(ar, kind, kf, mass, traction))
 }
 
 fn constants_on<
@@ -327,11 +323,12 @@ fn constants_on<
     kind: PipelineKind,
 ) -> Result<String, LoadError> {
     let layout = require_model(cal, kind)?;
-    let mut text = format!("{:?}", kf_constants::<A, N, T, M>(cal, layout)?);
-    text.push_str(&format!("\n{:?}", traction_constants::<A>(cal)?));
-    if estimates_mass(kind) {
-        text.push_str(&format!("\n{:?}", rls_constants::<A>(cal)?));
-        text.push_str(&format!("\n{:?}", jacobians::<A, N, T, M>(cal)?));
+    let src = Source::new(cal);
+    let mut text = format!("{:?}", kf_constants::<A, N, T, M>(&src, layout)?);
+    text.push_str(&format!("\n{:?}", traction_constants::<A>(&src)?));
+    if kind.estimates_mass() {
+        text.push_str(&format!("\n{:?}", rls_constants::<A>(&src)?));
+        text.push_str(&format!("\n{:?}", jacobians::<A, N, T, M>(&src)?));
     }
     Ok(text)
 }

@@ -58,10 +58,10 @@ pub fn calibration_hash(cal: &Calibration) -> String {
     for (name, entry) in cal.entries() {
         bytes.extend_from_slice(name.as_bytes());
         match entry {
-            crate::design::calibration::EntryRef::Scalar(s) => {
+            crate::design::calibration::Entry::Scalar(s) => {
                 bytes.extend_from_slice(&s.raw.to_le_bytes())
             }
-            crate::design::calibration::EntryRef::Matrix(m) => {
+            crate::design::calibration::Entry::Matrix(m) => {
                 for v in m.raw.iter().flatten() {
                     bytes.extend_from_slice(&v.to_le_bytes());
                 }

@@ -46,6 +46,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{self, ConfigError};
+use crate::firmware::block::{self, Shape};
 use crate::q::{QError, QFormat};
 
 /// Version of the calibration schema; bumped on incompatible changes.
@@ -687,11 +688,60 @@ fn require_schema(text: &str, file: &Path) -> Result<(), ConfigError> {
     }
 }
 
-/// A quantised entry, by reference, for reports and checks.
-#[derive(Debug, Clone, Copy)]
-pub enum EntryRef<'a> {
-    Scalar(&'a QScalar),
-    Matrix(&'a QMatrix),
+/// A quantised entry, for reports and checks.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Entry {
+    Scalar(QScalar),
+    Matrix(QMatrix),
+}
+
+impl Entry {
+    /// The format it is declared in.
+    pub fn format(&self) -> QFormat {
+        match self {
+            Entry::Scalar(s) => s.format,
+            Entry::Matrix(m) => m.format,
+        }
+    }
+}
+
+/// A calibration's constants looked up by their dotted entry names
+/// (`kf.gain.k`), as the firmware blocks declare them
+/// (`firmware::block::Constant`): the calibration's TOML tree, so no list
+/// of names is kept beside the blocks' declarations.
+#[derive(Debug, Clone)]
+pub struct EntryTable {
+    tree: toml::Value,
+}
+
+impl EntryTable {
+    fn value(&self, entry: &str) -> Option<&toml::Value> {
+        entry.split('.').try_fold(&self.tree, |v, key| v.get(key))
+    }
+
+    /// Entry `entry` as a scalar (`None` if absent or not a scalar).
+    pub fn scalar(&self, entry: &str) -> Option<QScalar> {
+        self.value(entry)?.clone().try_into().ok()
+    }
+
+    /// Entry `entry` as a matrix.
+    pub fn matrix(&self, entry: &str) -> Option<QMatrix> {
+        self.value(entry)?.clone().try_into().ok()
+    }
+
+    /// Entry `entry` as a quantised entry of `shape`.
+    pub fn entry(&self, entry: &str, shape: Shape) -> Option<Entry> {
+        match shape {
+            Shape::Scalar => self.scalar(entry).map(Entry::Scalar),
+            Shape::Rows | Shape::Gain => self.matrix(entry).map(Entry::Matrix),
+            Shape::Count => None,
+        }
+    }
+
+    /// A whole-number entry (a count).
+    pub fn integer(&self, entry: &str) -> Option<i64> {
+        self.value(entry)?.as_integer()
+    }
 }
 
 impl Calibration {
@@ -735,88 +785,27 @@ impl Calibration {
         })
     }
 
-    /// Every quantised entry with its dotted name, in file order.
-    pub fn entries(&self) -> Vec<(String, EntryRef<'_>)> {
-        use EntryRef::{Matrix as M, Scalar as S};
-        let mut v: Vec<(String, EntryRef<'_>)> = Vec::new();
-        let b = &self.backlash_switch;
-        let s = &self.stiction;
-        let k = &self.kf;
-        for (n, e) in [
-            ("backlash_switch.half_gap_rpm_s", S(&b.half_gap_rpm_s)),
-            (
-                "backlash_switch.damping_over_stiffness_s",
-                S(&b.damping_over_stiffness_s),
-            ),
-            ("stiction.stationary_per_kg_fw", S(&s.stationary_per_kg_fw)),
-            ("stiction.moving_per_kg_fw", S(&s.moving_per_kg_fw)),
-            ("stiction.standstill_rpm", S(&s.standstill_rpm)),
-            ("kf.contact_rows", M(&k.contact_rows)),
-            ("kf.backlash_rows", M(&k.backlash_rows)),
-            ("kf.gain.k", M(&k.gain.k)),
-            ("kf.gain.share_per_step", S(&k.gain.share_per_step)),
-            ("kf.hall_period_s", S(&k.hall_period_s)),
-            ("kf.step_period_s", S(&k.step_period_s)),
-            ("kf.edge_pitch_rpm_s", S(&k.edge_pitch_rpm_s)),
-            ("kf.vehicle_mass_no_load_kg", S(&k.vehicle_mass_no_load_kg)),
-            ("traction.accel_step_rpm", S(&self.traction.accel_step_rpm)),
-            ("traction.slip_rise_rpm", S(&self.traction.slip_rise_rpm)),
-            ("traction.grip_band_rpm", S(&self.traction.grip_band_rpm)),
-            ("traction.bias_rate", S(&self.traction.bias_rate)),
-            (
-                "traction.bias_step_limit_rpm",
-                S(&self.traction.bias_step_limit_rpm),
-            ),
-        ] {
-            v.push((n.to_string(), e));
+    /// Its constants by entry name.
+    pub fn table(&self) -> EntryTable {
+        EntryTable {
+            // a calibration is plain data: it always has a TOML tree
+            tree: toml::Value::try_from(self)
+                .unwrap_or_else(|_| toml::Value::Table(toml::Table::new())),
         }
-        if let Some(mc) = &self.mass_correction {
-            for (n, e) in [
-                ("contact_rows", M(&mc.contact_rows)),
-                ("backlash_rows", M(&mc.backlash_rows)),
-                ("j_k", M(&mc.j_k)),
-                ("q28_numerator", S(&mc.q28_numerator)),
-                ("rotating_equivalent_kg", S(&mc.rotating_equivalent_kg)),
-                (
-                    "inverse_model_mass_no_load",
-                    S(&mc.inverse_model_mass_no_load),
-                ),
-            ] {
-                v.push((format!("mass_correction.{n}"), e));
-            }
-        }
-        if let Some(r) = &self.rls {
-            for (n, e) in [
-                ("forgetting", &r.forgetting),
-                ("inv_forgetting", &r.inv_forgetting),
-                ("p_initial", &r.p_initial),
-                ("pu_per_fw_torque", &r.pu_per_fw_torque),
-                ("rad_s_per_rpm", &r.rad_s_per_rpm),
-                ("max_step_rpm", &r.max_step_rpm),
-                ("pu_accel_per_step", &r.pu_accel_per_step),
-                ("pu_friction_per_rpm", &r.pu_friction_per_rpm),
-                ("pu_stiction_per_kg", &r.pu_stiction_per_kg),
-                ("min_speed_rpm", &r.min_speed_rpm),
-                ("torque_threshold", &r.torque_threshold),
-                ("accel_threshold", &r.accel_threshold),
-                ("theta_min", &r.theta_min),
-                ("theta_max", &r.theta_max),
-                ("unloaded_equivalent_kg", &r.unloaded_equivalent_kg),
-                ("axle_equivalent_kg", &r.axle_equivalent_kg),
-                ("unloaded_mass_kg", &r.unloaded_mass_kg),
-                ("select_delta_kg", &r.select_delta_kg),
-                ("select_max_p", &r.select_max_p),
-                ("stationary_rpm", &r.stationary_rpm),
-                ("prefilter.b0", &r.prefilter.b0),
-                ("prefilter.b1", &r.prefilter.b1),
-                ("prefilter.b2", &r.prefilter.b2),
-                ("prefilter.neg_a1", &r.prefilter.neg_a1),
-                ("prefilter.neg_a2", &r.prefilter.neg_a2),
-            ] {
-                v.push((format!("rls.{n}"), S(e)));
-            }
-        }
-        v
+    }
+
+    /// Every quantised entry with its dotted name, in file order: those the
+    /// blocks of its model's pipelines declare (`firmware::block::entries_of`)
+    /// that it holds.
+    pub fn entries(&self) -> Vec<(String, Entry)> {
+        let table = self.table();
+        block::entries_of(self.meta.model)
+            .into_iter()
+            .filter_map(|c| {
+                let e = table.entry(c.entry, c.shape)?;
+                Some((c.entry.to_string(), e))
+            })
+            .collect()
     }
 
     /// Checks every entry (raw against value, fit, shape), the dimensions
@@ -826,8 +815,8 @@ impl Calibration {
     pub fn validate(&self) -> Result<(), EntryError> {
         for (name, e) in self.entries() {
             match e {
-                EntryRef::Scalar(s) => s.validate(&name)?,
-                EntryRef::Matrix(m) => m.validate(&name)?,
+                Entry::Scalar(s) => s.validate(&name)?,
+                Entry::Matrix(m) => m.validate(&name)?,
             }
         }
         let model = self.meta.model;
@@ -904,13 +893,13 @@ impl Calibration {
         let mut out = Vec::new();
         for (name, e) in self.entries() {
             match e {
-                EntryRef::Scalar(s) => out.push(QuantisationError::of(
+                Entry::Scalar(s) => out.push(QuantisationError::of(
                     name,
                     s.format,
                     s.value,
                     s.represented(),
                 )),
-                EntryRef::Matrix(m) => {
+                Entry::Matrix(m) => {
                     for i in 0..m.rows {
                         for j in 0..m.cols {
                             out.push(QuantisationError::of(
@@ -968,16 +957,12 @@ pub use crate::atomic_file::write_atomic;
 /// Names of the entries present in `a` but not `b`, or whose raw integers
 /// differ: the comparison the shipped-calibration test makes.
 pub fn differing_entries(a: &Calibration, b: &Calibration) -> Vec<String> {
-    let eb: std::collections::BTreeMap<String, EntryRef<'_>> = b.entries().into_iter().collect();
+    let eb: std::collections::BTreeMap<String, Entry> = b.entries().into_iter().collect();
     let mut out = BTreeSet::new();
     for (name, ea) in a.entries() {
         let same = match (ea, eb.get(&name)) {
-            (EntryRef::Scalar(x), Some(EntryRef::Scalar(y))) => {
-                x.format == y.format && x.raw == y.raw
-            }
-            (EntryRef::Matrix(x), Some(EntryRef::Matrix(y))) => {
-                x.format == y.format && x.raw == y.raw
-            }
+            (Entry::Scalar(x), Some(Entry::Scalar(y))) => x.format == y.format && x.raw == y.raw,
+            (Entry::Matrix(x), Some(Entry::Matrix(y))) => x.format == y.format && x.raw == y.raw,
             _ => false,
         };
         if !same {

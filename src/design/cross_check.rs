@@ -27,7 +27,7 @@
 //! `unobservable_marginal_modes` and `mass_correction.worst_relative_error`.
 
 use super::build::butterworth2;
-use super::calibration::{Calibration, EntryError, EntryRef, QScalar, KF_FORMAT};
+use super::calibration::{Calibration, EntryError, QScalar, KF_FORMAT};
 use crate::q::QFormat;
 
 fn contradiction(entry: &str, other: &str, message: String) -> EntryError {
@@ -119,10 +119,7 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
             .entries()
             .into_iter()
             .find(|(name, _)| name == entry)
-            .map(|(_, e)| match e {
-                EntryRef::Scalar(s) => s.format,
-                EntryRef::Matrix(m) => m.format,
-            });
+            .map(|(_, e)| e.format());
         match declared {
             Some(f) if f.to_string() == *format => {}
             Some(f) => {

@@ -34,12 +34,125 @@
 //! jumps. The host builds the form and checks A_d's invariance when it loads
 //! a calibration (`crate::loader`). kf4 has no growing position at all.
 
+use super::block::{Block, Constant};
+use super::frame::Field;
 use super::linalg::{dot, mat_vec};
-use super::stiction::{Stiction, StictionConstants};
-use crate::cpu::{Arith, BlockId, Op};
+use super::stiction::{self, Stiction, StictionConstants};
+use crate::cpu::{Arith, BlockId, Op, Task};
+use crate::q::{Iq, QFormat};
 
 /// The Kalman filters' format, I14Q18.
 pub const Q: u32 = 18;
+
+/// I14Q18, I2Q30, I16Q16: the formats the filter holds its constants in.
+const KQ: QFormat = Iq::<Q>::FORMAT;
+const FINE: QFormat = Iq::<30>::FORMAT;
+const MASS: QFormat = Iq::<16>::FORMAT;
+
+/// α_bl / 2 at the motor, rpm·s ([`KfConstants::half_backlash`]).
+pub const HALF_GAP: Constant =
+    Constant::scalar("backlash_switch.half_gap_rpm_s", KQ, "(6.26) α_bl/2");
+/// c_g / k_g, s ([`KfConstants::damping_time`]).
+pub const DAMPING_TIME: Constant = Constant::scalar(
+    "backlash_switch.damping_over_stiffness_s",
+    FINE,
+    "(6.26) c_g/k_g",
+);
+/// `[A_d,co B_d,co]` at 1 ms in row form ([`KfConstants::contact`]).
+pub const CONTACT_ROWS: Constant = Constant::rows("kf.contact_rows", KQ, "(6.7), (6.8)");
+/// `[A_d,bl B_d,co]` at 1 ms in row form ([`KfConstants::backlash`]).
+pub const BACKLASH_ROWS: Constant = Constant::rows("kf.backlash_rows", KQ, "(6.7), (6.8), §6.3.6");
+/// K_d,co ([`KfConstants::gain`]).
+pub const GAIN: Constant = Constant::gain("kf.gain.k", KQ, "(6.37)");
+/// 1/5 ([`KfConstants::one_fifth`]).
+pub const SHARE_PER_STEP: Constant =
+    Constant::scalar("kf.gain.share_per_step", KQ, "§6.2.5, Figs. 6.4, 6.5");
+/// The 5 ms Hall period, s ([`KfConstants::hall_period`]).
+pub const HALL_PERIOD: Constant = Constant::scalar("kf.hall_period_s", KQ, "§6.2.5");
+/// The 1 ms step, s ([`KfConstants::step_period`]).
+pub const STEP_PERIOD: Constant = Constant::scalar("kf.step_period_s", FINE, "§6.5.2 (kf4's θbl)");
+/// The Hall edge pitch, rpm·s ([`KfConstants::edge_pitch`]).
+pub const EDGE_PITCH: Constant = Constant::scalar("kf.edge_pitch_rpm_s", KQ, "§5.1.4 Hall edges");
+/// The unloaded body mass, kg ([`KfConstants::unloaded_mass_kg`]).
+pub const UNLOADED_MASS: Constant =
+    Constant::scalar("kf.vehicle_mass_no_load_kg", MASS, "(6.17) at no load");
+/// Steps per second ([`KfConstants::steps_per_second`]).
+pub const STEPS_PER_SECOND: Constant = Constant::count("kf.steps_per_second", "(6.26) ω_bl");
+
+/// The ledger blocks of the filter.
+pub const LEDGER_PREDICT: &str = "kf.predict";
+pub const LEDGER_MODE: &str = "kf.mode";
+pub const LEDGER_CORRECT: &str = "kf.correct";
+
+/// The filter's frame fields after its states and pending corrections:
+/// its mode and positions, then (after the stiction's, [`stiction::FIELDS`])
+/// the inputs it ran on.
+pub const MODE_FIELDS: &[Field] = &[
+    Field::count(
+        "pending_steps",
+        "1 ms steps of the last correction still to apply",
+    ),
+    Field::flag("backlash", "mode: 0 contact, 1 backlash (6.26)"),
+    Field::count("mode_switches", "mode changes so far"),
+    Field::q(
+        "theta_measured",
+        Q,
+        "rpm·s",
+        "measured position, the integral of the Hall speed (kf5, kf6)",
+    ),
+    Field::q(
+        "theta_bl_used",
+        Q,
+        "rpm·s",
+        "θbl as (6.26) uses it: the state, or computed outside the filter (kf4)",
+    ),
+];
+
+/// The inputs the filter ran on this tick, and its standstill holds.
+pub const INPUT_FIELDS: &[Field] = &[
+    Field::q(
+        "torque_demand",
+        Q,
+        "0.01 Nm",
+        "torque demand latched by the 125 µs task",
+    ),
+    Field::q("hall_rpm", Q, "rpm", "latest Hall speed sample"),
+    Field::flag("hall_fresh", "a Hall edge arrived in the sample's window"),
+    Field::count(
+        "stale_windows",
+        "consecutive Hall windows without an edge (20: standstill)",
+    ),
+    Field::flag("brakes", "the brake switch"),
+    Field::flag(
+        "braked_standstill",
+        "stopped with the brakes on: the vehicle speed is held at zero",
+    ),
+];
+
+/// The switched steady-state KF (§6.2.3–6.2.5, §6.5): predicts every 1 ms,
+/// corrects from the 5 ms Hall sample. Its states and pending corrections
+/// lead the frame (named by its [`Layout`]), then these fields.
+pub const BLOCK: Block = Block {
+    name: "kf",
+    doc: "switched steady-state Kalman filter (§6.2.3–6.2.5, §6.5)",
+    rates: &[Task::Estimator, Task::Slow],
+    ledger: &[LEDGER_PREDICT, LEDGER_MODE, LEDGER_CORRECT],
+    constants: &[
+        HALF_GAP,
+        DAMPING_TIME,
+        CONTACT_ROWS,
+        BACKLASH_ROWS,
+        GAIN,
+        SHARE_PER_STEP,
+        HALL_PERIOD,
+        STEP_PERIOD,
+        EDGE_PITCH,
+        UNLOADED_MASS,
+        STEPS_PER_SECOND,
+    ],
+    fields: &[MODE_FIELDS, stiction::FIELDS, INPUT_FIELDS],
+    parts: &[&stiction::BLOCK],
+};
 
 /// Stale Hall windows in a row that make a standstill: 20 × 5 ms, the
 /// sensor's 100 ms zero-speed timeout (`docs/recording-format.md`).
@@ -215,10 +328,10 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     pub fn new(ar: &mut A, c: KfConstants<A, N, T, M>) -> Self {
         assert_eq!(c.layout.names.len(), N, "layout and state count agree");
         let blocks = Blocks {
-            stiction: ar.register_block("kf.stiction"),
-            predict: ar.register_block("kf.predict"),
-            mode: ar.register_block("kf.mode"),
-            correct: ar.register_block("kf.correct"),
+            stiction: ar.register_block(stiction::LEDGER),
+            predict: ar.register_block(LEDGER_PREDICT),
+            mode: ar.register_block(LEDGER_MODE),
+            correct: ar.register_block(LEDGER_CORRECT),
         };
         let stiction = Stiction::for_mass(ar, &c.stiction, c.unloaded_mass_kg);
         SwitchedKf {

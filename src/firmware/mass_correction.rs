@@ -13,8 +13,77 @@
 //! three matrices); `rows_per_step` of them per 1 ms step spreads the cost
 //! over several frames, as §7.3.4 suggests, or all at once.
 
+use super::block::{Block, Constant};
+use super::frame::Field;
 use super::kf::{Rows, SwitchedKf, Q};
-use crate::cpu::{Arith, BlockId, Op};
+use crate::cpu::{Arith, BlockId, Op, Task};
+use crate::q::{Iq, QFormat};
+
+const KQ: QFormat = Iq::<Q>::FORMAT;
+
+/// [`Jacobians::contact`].
+pub const CONTACT_ROWS: Constant =
+    Constant::rows("mass_correction.contact_rows", KQ, "(6.47), (6.49)");
+/// [`Jacobians::backlash`].
+pub const BACKLASH_ROWS: Constant =
+    Constant::rows("mass_correction.backlash_rows", KQ, "(6.48), (6.49)");
+/// [`Jacobians::gain`].
+pub const GAIN: Constant = Constant::gain("mass_correction.j_k", KQ, "(6.50)");
+/// [`Jacobians::q28_numerator`].
+pub const Q28_NUMERATOR: Constant = Constant::scalar(
+    "mass_correction.q28_numerator",
+    Iq::<16>::FORMAT,
+    "(6.51) _IQ16div(4096, m)",
+);
+/// [`Jacobians::rotating_equivalent_kg`].
+pub const ROTATING_EQUIVALENT: Constant = Constant::scalar(
+    "mass_correction.rotating_equivalent_kg",
+    Iq::<16>::FORMAT,
+    "(6.51) m_v − m_body",
+);
+/// [`Jacobians::inverse_unloaded`].
+pub const INVERSE_UNLOADED: Constant = Constant::scalar(
+    "mass_correction.inverse_model_mass_no_load",
+    Iq::<DQ>::FORMAT,
+    "(6.52)–(6.55) 1/m_v,no-load",
+);
+
+/// The ledger block of the correction.
+pub const LEDGER: &str = "kf.mass_correction";
+
+/// Its frame fields, after the RLS's.
+pub const FIELDS: &[Field] = &[
+    Field::q(
+        "correction_delta",
+        DQ,
+        "1/kg",
+        "δ = 1/m_v − 1/m_v,no-load of the Jacobian correction (6.52-6.55)",
+    ),
+    Field::count(
+        "correction_next_job",
+        "next row job of the correction (3 N = done)",
+    ),
+    Field::count("corrections", "Jacobian corrections started"),
+];
+
+/// The Jacobian mass correction (§6.3.5–6.3.6): begun every 5 ms a mass is
+/// selected, its row jobs applied before the 1 ms prediction.
+pub const BLOCK: Block = Block {
+    name: "mass_correction",
+    doc: "Jacobian mass correction of the filter's matrices (§6.3.5–6.3.6)",
+    rates: &[Task::Estimator, Task::Slow],
+    ledger: &[LEDGER],
+    constants: &[
+        CONTACT_ROWS,
+        BACKLASH_ROWS,
+        GAIN,
+        Q28_NUMERATOR,
+        ROTATING_EQUIVALENT,
+        INVERSE_UNLOADED,
+    ],
+    fields: &[FIELDS],
+    parts: &[],
+};
 
 /// The offline Jacobians, in the same row form as the filter's matrices.
 #[derive(Debug, Clone, PartialEq)]
@@ -70,8 +139,15 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
             next_job: Self::JOBS,
             rows_per_step: rows_per_step.clamp(1, Self::JOBS),
             corrections: 0,
-            block: ar.register_block("kf.mass_correction"),
+            block: ar.register_block(LEDGER),
         }
+    }
+
+    /// Writes its [`FIELDS`].
+    pub fn export(&self, put: &mut impl FnMut(A::Value)) {
+        put(A::export::<DQ>(self.delta));
+        put(A::export_count(self.next_job as u32));
+        put(A::export_count(self.corrections));
     }
 
     /// Starts correcting for `mass_kg` (6.51): computes δ and the stiction

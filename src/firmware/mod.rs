@@ -5,6 +5,7 @@
 //! as raw Q integers.
 
 pub mod biquad;
+pub mod block;
 pub mod frame;
 pub mod kf;
 pub mod linalg;

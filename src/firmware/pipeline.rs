@@ -8,13 +8,14 @@
 //!   slip, only sets its motor speed); with `kf5-rls`, the RLS updates and a
 //!   selected mass starts the Jacobian correction.
 
+use super::block::Block;
 use super::frame::Field;
-use super::kf::{Layout, Mode, SwitchedKf, KF4, KF5, KF6, Q};
-use super::mass_correction::MassCorrection;
-use super::rls::{Rls, RlsOutcome};
-use super::traction::{Traction, TractionOutcome};
+use super::kf::{self, Layout, Mode, SwitchedKf, KF4, KF5, KF6, Q};
+use super::mass_correction::{self, MassCorrection};
+use super::rls::{self, Rls, RlsOutcome};
+use super::traction::{self, Traction, TractionOutcome};
 use crate::cpu::scheduler::FAST_SLOTS_PER_FRAME;
-use crate::cpu::{Arith, BlockId, Firmware, Op};
+use crate::cpu::{Arith, BlockId, Firmware, Op, Task};
 
 /// The Kalman filters a pipeline runs (§6.2, §6.5), each with its layout;
 /// its sizes (states N, row terms T, measured outputs M) are
@@ -145,26 +146,54 @@ impl PipelineKind {
         PipelineKind::Kf4Rls,
     ];
 
-    /// Its filter and whether the RLS mass estimate and the Jacobian mass
-    /// correction (§6.3) run after it: the declaration of a pipeline.
-    pub const fn blocks(self) -> (Filter, bool) {
+    /// The declaration of a pipeline: its filter and its blocks, in frame
+    /// order (each block declares its constants, fields, rates and ledger
+    /// blocks, `super::block`).
+    pub const fn declaration(self) -> (Filter, &'static [&'static Block]) {
         match self {
-            PipelineKind::Kf5 => (Filter::Kf5, false),
-            PipelineKind::Kf5Rls => (Filter::Kf5, true),
-            PipelineKind::Kf4 => (Filter::Kf4, false),
-            PipelineKind::Kf6 => (Filter::Kf6, false),
-            PipelineKind::Kf4Rls => (Filter::Kf4, true),
+            PipelineKind::Kf5 => (Filter::Kf5, FILTER_BLOCKS),
+            PipelineKind::Kf5Rls => (Filter::Kf5, MASS_BLOCKS),
+            PipelineKind::Kf4 => (Filter::Kf4, FILTER_BLOCKS),
+            PipelineKind::Kf6 => (Filter::Kf6, FILTER_BLOCKS),
+            PipelineKind::Kf4Rls => (Filter::Kf4, MASS_BLOCKS),
         }
     }
 
     /// The filter it runs.
     pub const fn filter(self) -> Filter {
-        self.blocks().0
+        self.declaration().0
     }
 
-    /// Whether the mass estimation (§6.3) rides on its filter.
-    pub const fn estimates_mass(self) -> bool {
-        self.blocks().1
+    /// Its blocks, in frame order.
+    pub const fn blocks(self) -> &'static [&'static Block] {
+        self.declaration().1
+    }
+
+    /// Whether the mass estimation (§6.3: the RLS and the Jacobian
+    /// correction) rides on its filter.
+    pub fn estimates_mass(self) -> bool {
+        self.blocks().iter().any(|b| b.name == rls::BLOCK.name)
+    }
+
+    /// Its frame's fields, in snapshot (and trace column) order: the
+    /// filter's states and their pending corrections (named by its
+    /// [`Layout`]), then each block's fields in block order.
+    pub fn fields(self) -> Vec<Field> {
+        let l = self.filter().layout();
+        let mut f = Vec::new();
+        for (name, unit) in l.names.iter().zip(l.units) {
+            f.push(Field::q(name, Q, unit, "KF state"));
+        }
+        for (name, unit) in l.pending_names.iter().zip(l.units) {
+            f.push(Field::q(
+                name,
+                Q,
+                unit,
+                "per-step share of the last correction",
+            ));
+        }
+        f.extend(self.blocks().iter().flat_map(|b| b.frame_fields()).copied());
+        f
     }
 
     /// Its name, `kf5-rls`: the CLI's value (clap's kebab case of the
@@ -238,209 +267,55 @@ pub struct Pipeline<A: Arith, const N: usize, const T: usize, const M: usize> {
     pub inputs: FrameInputs<A>,
     /// The torque demand latched by the 125 µs task.
     pub torque_demand: A::Num<Q>,
+    kind: PipelineKind,
     torque_block: BlockId,
 }
 
-const KF_TAIL: &[Field] = &[
-    Field::count(
-        "pending_steps",
-        "1 ms steps of the last correction still to apply",
-    ),
-    Field::flag("backlash", "mode: 0 contact, 1 backlash (6.26)"),
-    Field::count("mode_switches", "mode changes so far"),
-    Field::q(
-        "theta_measured",
-        18,
-        "rpm·s",
-        "measured position, the integral of the Hall speed (kf5, kf6)",
-    ),
-    Field::q(
-        "theta_bl_used",
-        18,
-        "rpm·s",
-        "θbl as (6.26) uses it: the state, or computed outside the filter (kf4)",
-    ),
-    Field::q(
-        "f_stic",
-        18,
-        "0.01 Nm",
-        "stiction input F_stic, resisting (6.18)",
-    ),
-    Field::q(
-        "stiction_stationary",
-        18,
-        "0.01 Nm",
-        "stationary stiction level (6.17)",
-    ),
-    Field::q(
-        "torque_demand",
-        18,
-        "0.01 Nm",
-        "torque demand latched by the 125 µs task",
-    ),
-    Field::q("hall_rpm", 18, "rpm", "latest Hall speed sample"),
-    Field::flag("hall_fresh", "a Hall edge arrived in the sample's window"),
-    Field::count(
-        "stale_windows",
-        "consecutive Hall windows without an edge (20: standstill)",
-    ),
-    Field::flag("brakes", "the brake switch"),
-    Field::flag(
-        "braked_standstill",
-        "stopped with the brakes on: the vehicle speed is held at zero",
-    ),
-];
+/// The ledger block of the 125 µs torque latch.
+pub const LEDGER_TORQUE_LATCH: &str = "torque.latch";
 
-/// The traction-loss detector's fields (`super::traction`), after
-/// [`KF_TAIL`] and any mass estimation's.
-const TRACTION_FIELDS: &[Field] = &[
-    Field::q(
-        "accel",
-        18,
-        "m/s²",
-        "latest accelerometer sample (0 without an accelerometer)",
-    ),
-    Field::flag(
-        "slipping",
-        "traction lost: the filter runs open loop, vv from the accelerometer (§7.4.2)",
-    ),
-    Field::q(
-        "v_accel",
-        18,
-        "rpm",
-        "the vehicle speed the accelerometer carries through a slip",
-    ),
-    Field::q(
-        "accel_bias",
-        18,
-        "rpm",
-        "the accelerometer's learnt bias, per 5 ms window",
-    ),
-    Field::count("slip_windows", "5 ms windows of the present slip"),
-];
+/// The 125 µs task: latches the torque demand of its slot (shown in the
+/// KF's inputs, `super::kf::INPUT_FIELDS`).
+pub const TORQUE_LATCH: Block = Block {
+    name: "torque_latch",
+    doc: "torque demand latched every 125 µs (§1.4.2)",
+    rates: &[Task::Fast],
+    ledger: &[LEDGER_TORQUE_LATCH],
+    constants: &[],
+    fields: &[],
+    parts: &[],
+};
 
-const RLS_FIELDS: &[Field] = &[
-    Field::q(
-        "rls_theta",
-        23,
-        "p.u.",
-        "RLS parameter Θ = J_unloaded/J_total, per unit (6.41)",
-    ),
-    Field::q("rls_p", 23, "", "RLS covariance P (6.46)"),
-    Field::q("rls_gain", 23, "", "RLS gain K (6.44)"),
-    Field::q(
-        "rls_torque_x1",
-        23,
-        "p.u.",
-        "net torque (per unit of 64 Nm) pre-filter x[k-1]",
-    ),
-    Field::q(
-        "rls_torque_x2",
-        23,
-        "p.u.",
-        "net torque (per unit of 64 Nm) pre-filter x[k-2]",
-    ),
-    Field::q(
-        "rls_torque_y1",
-        23,
-        "p.u.",
-        "net torque (per unit of 64 Nm) pre-filter y[k-1]",
-    ),
-    Field::q(
-        "rls_torque_y2",
-        23,
-        "p.u.",
-        "net torque (per unit of 64 Nm) pre-filter y[k-2]",
-    ),
-    Field::q(
-        "rls_accel_x1",
-        23,
-        "rad/s/sample",
-        "speed-step (Δω) pre-filter x[k-1]",
-    ),
-    Field::q(
-        "rls_accel_x2",
-        23,
-        "rad/s/sample",
-        "speed-step (Δω) pre-filter x[k-2]",
-    ),
-    Field::q(
-        "rls_accel_y1",
-        23,
-        "rad/s/sample",
-        "speed-step (Δω) pre-filter y[k-1]",
-    ),
-    Field::q(
-        "rls_accel_y2",
-        23,
-        "rad/s/sample",
-        "speed-step (Δω) pre-filter y[k-2]",
-    ),
-    Field::q("rls_mass", 16, "kg", "mass from Θ (6.42)"),
-    Field::q(
-        "selected_mass",
-        16,
-        "kg",
-        "selected mass (unloaded until one is selected)",
-    ),
-    Field::flag("mass_selected", "a mass has been selected"),
-    Field::flag(
-        "rls_enabled",
-        "torque and acceleration above the enable thresholds",
-    ),
-    Field::count(
-        "rls_steady_samples",
-        "consecutive enabled samples within the selection limit of the run's first",
-    ),
-    Field::q(
-        "rls_run_start_mass",
-        16,
-        "kg",
-        "mass at the first sample of the current steady run",
-    ),
-    Field::count("rls_stationary_samples", "consecutive stationary samples"),
-    Field::count(
-        "rls_recoveries",
-        "re-initialisations after Θ left its range",
-    ),
-    Field::flag(
-        "rls_slipped",
-        "the wheels spun in the present push (Θ above its range): no selection until it ends",
-    ),
-    Field::q(
-        "correction_delta",
-        28,
-        "1/kg",
-        "δ = 1/m_v − 1/m_v,no-load of the Jacobian correction (6.52-6.55)",
-    ),
-    Field::count(
-        "correction_next_job",
-        "next row job of the correction (3 N = done)",
-    ),
-    Field::count("corrections", "Jacobian corrections started"),
+/// A filter alone: the blocks of `kf5`, `kf4`, `kf6`, in frame order.
+const FILTER_BLOCKS: &[&Block] = &[&TORQUE_LATCH, &kf::BLOCK, &traction::BLOCK];
+
+/// A filter with the mass estimation riding on it (`kf5-rls`, `kf4-rls`).
+const MASS_BLOCKS: &[&Block] = &[
+    &TORQUE_LATCH,
+    &kf::BLOCK,
+    &rls::BLOCK,
+    &mass_correction::BLOCK,
+    &traction::BLOCK,
 ];
 
 /// Every field name any pipeline's frame can have (for checking tolerance
 /// files).
 pub fn all_field_names() -> Vec<&'static str> {
-    let mut names: Vec<&'static str> = Vec::new();
-    for filter in Filter::ALL {
-        let layout = filter.layout();
-        names.extend(layout.names);
-        names.extend(layout.pending_names);
-    }
-    names.extend(KF_TAIL.iter().map(|f| f.name));
-    names.extend(RLS_FIELDS.iter().map(|f| f.name));
-    names.extend(TRACTION_FIELDS.iter().map(|f| f.name));
+    let mut names: Vec<&'static str> = PipelineKind::ALL
+        .iter()
+        .flat_map(|p| p.fields())
+        .map(|f| f.name)
+        .collect();
     names.sort_unstable();
     names.dedup();
     names
 }
 
 impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T, M> {
-    /// A filter alone, or with mass estimation.
+    /// A filter alone, or with mass estimation, as pipeline `kind`.
     pub fn new(
         ar: &mut A,
+        kind: PipelineKind,
         kf: SwitchedKf<A, N, T, M>,
         mass: Option<MassEstimation<A, N, T, M>>,
         traction: Traction<A>,
@@ -451,34 +326,19 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
             traction,
             inputs: FrameInputs::default(),
             torque_demand: A::zero(),
-            torque_block: ar.register_block("torque.latch"),
+            kind,
+            torque_block: ar.register_block(LEDGER_TORQUE_LATCH),
         }
     }
 
-    /// The frame's fields, in snapshot order.
+    /// The frame's fields, in snapshot order ([`PipelineKind::fields`]).
     pub fn fields(&self) -> Vec<Field> {
-        let l = self.kf.c.layout;
-        let mut f = Vec::new();
-        for i in 0..N {
-            f.push(Field::q(l.names[i], Q, l.units[i], "KF state"));
-        }
-        for i in 0..N {
-            f.push(Field::q(
-                l.pending_names[i],
-                Q,
-                l.units[i],
-                "per-step share of the last correction",
-            ));
-        }
-        f.extend_from_slice(KF_TAIL);
-        if self.mass.is_some() {
-            f.extend_from_slice(RLS_FIELDS);
-        }
-        f.extend_from_slice(TRACTION_FIELDS);
-        f
+        self.kind.fields()
     }
 
-    /// Writes the frame: one value per field of [`Pipeline::fields`].
+    /// Writes the frame: one value per field of [`Pipeline::fields`], each
+    /// block's as it declares them (the KF's here, as its frame mixes in
+    /// the pipeline's inputs).
     pub fn snapshot(&self, out: &mut [A::Value]) {
         let kf = &self.kf;
         let q = A::export::<Q>;
@@ -489,13 +349,16 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         };
         kf.x.iter().for_each(|&x| put(q(x)));
         kf.pending.iter().for_each(|&x| put(q(x)));
+        // kf::MODE_FIELDS
         put(A::export_count(kf.pending_steps as u32));
         put(A::export_count((kf.mode == Mode::Backlash) as u32));
         put(A::export_count(kf.mode_switches));
         put(q(kf.theta_measured));
         put(q(kf.theta_bl));
+        // stiction::FIELDS
         put(q(kf.f_stic));
         put(q(kf.stiction.stationary));
+        // kf::INPUT_FIELDS
         put(q(self.torque_demand));
         put(q(self.inputs.hall_rpm));
         put(A::export_count(self.inputs.hall_fresh as u32));
@@ -503,31 +366,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         put(A::export_count(self.inputs.brakes as u32));
         put(A::export_count(kf.braked as u32));
         if let Some((rls, mc)) = &self.mass {
-            let r = A::export::<23>;
-            put(r(rls.theta));
-            put(r(rls.p));
-            put(r(rls.gain));
-            rls.torque_filter.memory.iter().for_each(|&x| put(r(x)));
-            rls.accel_filter.memory.iter().for_each(|&x| put(r(x)));
-            put(A::export::<16>(rls.mass_kg));
-            put(A::export::<16>(rls.selected_kg));
-            put(A::export_count(rls.selected as u32));
-            put(A::export_count(rls.enabled as u32));
-            put(A::export_count(rls.steady_samples as u32));
-            put(A::export::<16>(rls.run_start_kg));
-            put(A::export_count(rls.stationary_samples as u32));
-            put(A::export_count(rls.recoveries));
-            put(A::export_count(rls.slipped as u32));
-            put(A::export::<28>(mc.delta));
-            put(A::export_count(mc.next_job as u32));
-            put(A::export_count(mc.corrections));
+            rls.export(&mut put);
+            mc.export(&mut put);
         }
-        let t = &self.traction;
-        put(q(self.inputs.accel.unwrap_or(A::zero())));
-        put(A::export_count(t.slipping as u32));
-        put(q(t.v_accel));
-        put(q(t.bias));
-        put(A::export_count(t.slip_windows as u32));
+        self.traction.export(self.inputs.accel, &mut put);
+        debug_assert_eq!(j, out.len(), "one value per field");
     }
 }
 

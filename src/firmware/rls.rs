@@ -41,8 +41,11 @@
 //! (`loader::rls_constants`).
 
 use super::biquad::{Biquad, BiquadCoefficients};
+use super::block::{Block, Constant};
+use super::frame::Field;
 use crate::cpu::Arith;
-use crate::cpu::{BlockId, Op};
+use crate::cpu::{BlockId, Op, Task};
+use crate::q::{Iq, QFormat};
 
 /// The RLS format, I9Q23 (range ±256).
 pub const RQ: u32 = 23;
@@ -53,6 +56,207 @@ pub const MQ: u32 = 16;
 
 /// A format for small constants (0.01, π/30), I2Q30.
 pub const FQ: u32 = 30;
+
+const R: QFormat = Iq::<RQ>::FORMAT;
+const K: QFormat = Iq::<KQ>::FORMAT;
+const M: QFormat = Iq::<MQ>::FORMAT;
+const F: QFormat = Iq::<FQ>::FORMAT;
+
+/// [`RlsConstants::forgetting`].
+pub const FORGETTING: Constant = Constant::scalar("rls.forgetting", R, "(6.44)–(6.46) λ");
+/// [`RlsConstants::inv_forgetting`].
+pub const INV_FORGETTING: Constant = Constant::scalar("rls.inv_forgetting", R, "(6.46) 1/λ");
+/// [`RlsConstants::p_initial`].
+pub const P_INITIAL: Constant = Constant::scalar("rls.p_initial", R, "(6.46) P₀");
+/// [`RlsConstants::pu_per_fw_torque`].
+pub const PU_PER_FW_TORQUE: Constant =
+    Constant::scalar("rls.pu_per_fw_torque", F, "(6.41) F per unit");
+/// [`RlsConstants::rad_s_per_rpm`].
+pub const RAD_S_PER_RPM: Constant = Constant::scalar("rls.rad_s_per_rpm", F, "(6.29) π/30");
+/// [`RlsConstants::max_step_rpm`].
+pub const MAX_STEP: Constant = Constant::scalar("rls.max_step_rpm", K, "§6.3.2 Δω range");
+/// [`RlsConstants::pu_accel_per_step`].
+pub const PU_ACCEL_PER_STEP: Constant =
+    Constant::scalar("rls.pu_accel_per_step", F, "(6.41) Y per unit");
+/// [`RlsConstants::pu_friction_per_rpm`].
+pub const PU_FRICTION_PER_RPM: Constant =
+    Constant::scalar("rls.pu_friction_per_rpm", F, "(6.41) b_total ωm");
+/// [`RlsConstants::pu_stiction_per_kg`].
+pub const PU_STICTION_PER_KG: Constant = Constant::scalar("rls.pu_stiction_per_kg", F, "(6.43)");
+/// [`RlsConstants::min_speed_rpm`].
+pub const MIN_SPEED: Constant = Constant::scalar("rls.min_speed_rpm", K, "§6.3.3 enable");
+/// [`RlsConstants::torque_threshold`].
+pub const TORQUE_THRESHOLD: Constant = Constant::scalar("rls.torque_threshold", R, "§6.3.3 enable");
+/// [`RlsConstants::accel_threshold`].
+pub const ACCEL_THRESHOLD: Constant = Constant::scalar("rls.accel_threshold", R, "§6.3.3 enable");
+/// [`RlsConstants::theta_min`].
+pub const THETA_MIN: Constant = Constant::scalar("rls.theta_min", R, "(6.41) Θ range");
+/// [`RlsConstants::theta_max`].
+pub const THETA_MAX: Constant = Constant::scalar("rls.theta_max", R, "(6.41) Θ range");
+/// [`RlsConstants::unloaded_equivalent_kg`].
+pub const UNLOADED_EQUIVALENT: Constant =
+    Constant::scalar("rls.unloaded_equivalent_kg", M, "(6.42) J_unloaded n²/r²");
+/// [`RlsConstants::axle_equivalent_kg`].
+pub const AXLE_EQUIVALENT: Constant =
+    Constant::scalar("rls.axle_equivalent_kg", M, "(6.42) J_axle n²/r²");
+/// [`RlsConstants::unloaded_mass_kg`].
+pub const UNLOADED_MASS: Constant =
+    Constant::scalar("rls.unloaded_mass_kg", M, "§6.3.4 initialisation, reset");
+/// [`RlsConstants::select_delta_kg`].
+pub const SELECT_DELTA: Constant = Constant::scalar("rls.select_delta_kg", M, "§6.3.4 selection");
+/// [`RlsConstants::select_samples`].
+pub const SELECT_SAMPLES: Constant = Constant::count("rls.select_samples", "§6.3.4 selection");
+/// [`RlsConstants::select_max_p`].
+pub const SELECT_MAX_P: Constant = Constant::scalar("rls.select_max_p", R, "§6.3.4 selection");
+/// [`RlsConstants::stationary_rpm`].
+pub const STATIONARY: Constant = Constant::scalar("rls.stationary_rpm", K, "§6.3.4 reset");
+/// [`RlsConstants::reset_samples`].
+pub const RESET_SAMPLES: Constant =
+    Constant::count("rls.reset_stationary_iterations", "§6.3.4 reset");
+/// The pre-filter's taps ([`RlsConstants::prefilter`], `super::biquad`):
+/// b0, b1, b2, −a1, −a2 of a 10 Hz Butterworth low-pass at 5 ms.
+pub const PREFILTER: [Constant; 5] = [
+    Constant::scalar("rls.prefilter.b0", R, "§6.3.2 pre-filter b0"),
+    Constant::scalar("rls.prefilter.b1", R, "§6.3.2 pre-filter b1"),
+    Constant::scalar("rls.prefilter.b2", R, "§6.3.2 pre-filter b2"),
+    Constant::scalar("rls.prefilter.neg_a1", R, "§6.3.2 pre-filter −a1"),
+    Constant::scalar("rls.prefilter.neg_a2", R, "§6.3.2 pre-filter −a2"),
+];
+
+/// The ledger blocks of the estimator.
+pub const LEDGER_PREFILTER: &str = "rls.prefilter";
+pub const LEDGER_UPDATE: &str = "rls.update";
+pub const LEDGER_MASS: &str = "rls.mass";
+
+/// Its frame fields, after the KF's.
+pub const FIELDS: &[Field] = &[
+    Field::q(
+        "rls_theta",
+        RQ,
+        "p.u.",
+        "RLS parameter Θ = J_unloaded/J_total, per unit (6.41)",
+    ),
+    Field::q("rls_p", RQ, "", "RLS covariance P (6.46)"),
+    Field::q("rls_gain", RQ, "", "RLS gain K (6.44)"),
+    Field::q(
+        "rls_torque_x1",
+        RQ,
+        "p.u.",
+        "net torque (per unit of 64 Nm) pre-filter x[k-1]",
+    ),
+    Field::q(
+        "rls_torque_x2",
+        RQ,
+        "p.u.",
+        "net torque (per unit of 64 Nm) pre-filter x[k-2]",
+    ),
+    Field::q(
+        "rls_torque_y1",
+        RQ,
+        "p.u.",
+        "net torque (per unit of 64 Nm) pre-filter y[k-1]",
+    ),
+    Field::q(
+        "rls_torque_y2",
+        RQ,
+        "p.u.",
+        "net torque (per unit of 64 Nm) pre-filter y[k-2]",
+    ),
+    Field::q(
+        "rls_accel_x1",
+        RQ,
+        "rad/s/sample",
+        "speed-step (Δω) pre-filter x[k-1]",
+    ),
+    Field::q(
+        "rls_accel_x2",
+        RQ,
+        "rad/s/sample",
+        "speed-step (Δω) pre-filter x[k-2]",
+    ),
+    Field::q(
+        "rls_accel_y1",
+        RQ,
+        "rad/s/sample",
+        "speed-step (Δω) pre-filter y[k-1]",
+    ),
+    Field::q(
+        "rls_accel_y2",
+        RQ,
+        "rad/s/sample",
+        "speed-step (Δω) pre-filter y[k-2]",
+    ),
+    Field::q("rls_mass", MQ, "kg", "mass from Θ (6.42)"),
+    Field::q(
+        "selected_mass",
+        MQ,
+        "kg",
+        "selected mass (unloaded until one is selected)",
+    ),
+    Field::flag("mass_selected", "a mass has been selected"),
+    Field::flag(
+        "rls_enabled",
+        "torque and acceleration above the enable thresholds",
+    ),
+    Field::count(
+        "rls_steady_samples",
+        "consecutive enabled samples within the selection limit of the run's first",
+    ),
+    Field::q(
+        "rls_run_start_mass",
+        MQ,
+        "kg",
+        "mass at the first sample of the current steady run",
+    ),
+    Field::count("rls_stationary_samples", "consecutive stationary samples"),
+    Field::count(
+        "rls_recoveries",
+        "re-initialisations after Θ left its range",
+    ),
+    Field::flag(
+        "rls_slipped",
+        "the wheels spun in the present push (Θ above its range): no selection until it ends",
+    ),
+];
+
+/// The RLS mass estimator (§6.3.2–6.3.4) with its pre-filters, every 5 ms.
+pub const BLOCK: Block = Block {
+    name: "rls",
+    doc: "RLS mass estimator with its 10 Hz pre-filters (§6.3.2–6.3.4)",
+    rates: &[Task::Slow],
+    ledger: &[LEDGER_PREFILTER, LEDGER_UPDATE, LEDGER_MASS],
+    constants: &[
+        FORGETTING,
+        INV_FORGETTING,
+        P_INITIAL,
+        PU_PER_FW_TORQUE,
+        RAD_S_PER_RPM,
+        MAX_STEP,
+        PU_ACCEL_PER_STEP,
+        PU_FRICTION_PER_RPM,
+        PU_STICTION_PER_KG,
+        MIN_SPEED,
+        TORQUE_THRESHOLD,
+        ACCEL_THRESHOLD,
+        THETA_MIN,
+        THETA_MAX,
+        UNLOADED_EQUIVALENT,
+        AXLE_EQUIVALENT,
+        UNLOADED_MASS,
+        SELECT_DELTA,
+        SELECT_SAMPLES,
+        SELECT_MAX_P,
+        STATIONARY,
+        RESET_SAMPLES,
+        PREFILTER[0],
+        PREFILTER[1],
+        PREFILTER[2],
+        PREFILTER[3],
+        PREFILTER[4],
+    ],
+    fields: &[FIELDS],
+    parts: &[],
+};
 
 /// RLS calibration in firmware units, per unit where noted (see the module
 /// documentation): T_b is the base torque, α_b = T_b / J_unloaded.
@@ -157,11 +361,30 @@ pub struct Rls<A: Arith> {
 }
 
 impl<A: Arith> Rls<A> {
+    /// Writes its [`FIELDS`].
+    pub fn export(&self, put: &mut impl FnMut(A::Value)) {
+        let r = A::export::<RQ>;
+        put(r(self.theta));
+        put(r(self.p));
+        put(r(self.gain));
+        self.torque_filter.memory.iter().for_each(|&x| put(r(x)));
+        self.accel_filter.memory.iter().for_each(|&x| put(r(x)));
+        put(A::export::<MQ>(self.mass_kg));
+        put(A::export::<MQ>(self.selected_kg));
+        put(A::export_count(self.selected as u32));
+        put(A::export_count(self.enabled as u32));
+        put(A::export_count(self.steady_samples as u32));
+        put(A::export::<MQ>(self.run_start_kg));
+        put(A::export_count(self.stationary_samples as u32));
+        put(A::export_count(self.recoveries));
+        put(A::export_count(self.slipped as u32));
+    }
+
     pub fn new(ar: &mut A, c: RlsConstants<A>) -> Rls<A> {
         let blocks = [
-            ar.register_block("rls.prefilter"),
-            ar.register_block("rls.update"),
-            ar.register_block("rls.mass"),
+            ar.register_block(LEDGER_PREFILTER),
+            ar.register_block(LEDGER_UPDATE),
+            ar.register_block(LEDGER_MASS),
         ];
         Rls {
             theta: A::one(),

@@ -7,11 +7,59 @@
 //! F_stic = min(|F_w|, F_stationary)·sgn(F_w) at standstill,
 //! F_stic = F_moving·sgn(v_v) when moving.
 
+use super::block::{Block, Constant};
+use super::frame::Field;
 use crate::cpu::Arith;
-use crate::cpu::Op;
+use crate::cpu::{Op, Task};
+use crate::q::{Iq, QFormat};
 
 /// The estimators' format, I14Q18.
 const Q: u32 = 18;
+const KQ: QFormat = Iq::<Q>::FORMAT;
+
+/// [`StictionConstants::stationary_per_kg`].
+pub const STATIONARY_PER_KG: Constant =
+    Constant::scalar("stiction.stationary_per_kg_fw", KQ, "(6.17) C_r0 g r/n");
+/// [`StictionConstants::moving_per_kg`].
+pub const MOVING_PER_KG: Constant = Constant::scalar(
+    "stiction.moving_per_kg_fw",
+    KQ,
+    "(6.17) C_r0 C_r0-scaler g r/n",
+);
+/// [`StictionConstants::standstill_rpm`].
+pub const STANDSTILL: Constant =
+    Constant::scalar("stiction.standstill_rpm", KQ, "(6.18) |v_v| = 0");
+
+/// The ledger block the stiction input is charged to (inside the KF's
+/// prediction).
+pub const LEDGER: &str = "kf.stiction";
+
+/// Its frame fields (shown inside the KF's, `super::kf::BLOCK`).
+pub const FIELDS: &[Field] = &[
+    Field::q(
+        "f_stic",
+        Q,
+        "0.01 Nm",
+        "stiction input F_stic, resisting (6.18)",
+    ),
+    Field::q(
+        "stiction_stationary",
+        Q,
+        "0.01 Nm",
+        "stationary stiction level (6.17)",
+    ),
+];
+
+/// The stiction input (6.17, 6.18), run by the KF every 1 ms.
+pub const BLOCK: Block = Block {
+    name: "stiction",
+    doc: "tyre-stiction input F_stic (§6.2.3, 6.17, 6.18)",
+    rates: &[Task::Estimator],
+    ledger: &[LEDGER],
+    constants: &[STATIONARY_PER_KG, MOVING_PER_KG, STANDSTILL],
+    fields: &[FIELDS],
+    parts: &[],
+};
 
 /// Calibration constants of the stiction input.
 #[derive(Debug, Clone, Copy, PartialEq)]

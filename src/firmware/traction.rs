@@ -54,8 +54,76 @@
 //! the accelerometer, which also reads body pitch, integrates 0.1–0.3 m/s²
 //! of error over the 2 s it lasts.
 
+use super::block::{Block, Constant};
+use super::frame::Field;
 use super::kf::Q;
-use crate::cpu::{Arith, BlockId, Op};
+use crate::cpu::{Arith, BlockId, Op, Task};
+use crate::q::{Iq, QFormat};
+
+const KQ: QFormat = Iq::<Q>::FORMAT;
+
+/// [`TractionConstants::accel_step`].
+pub const ACCEL_STEP: Constant =
+    Constant::scalar("traction.accel_step_rpm", KQ, "§5.1.5, (6.34) × 5 ms");
+/// [`TractionConstants::slip_rise`].
+pub const SLIP_RISE: Constant = Constant::scalar("traction.slip_rise_rpm", KQ, "§7.4.2");
+/// [`TractionConstants::grip_band`].
+pub const GRIP_BAND: Constant = Constant::scalar("traction.grip_band_rpm", KQ, "§7.4.2");
+/// [`TractionConstants::bias_rate`].
+pub const BIAS_RATE: Constant = Constant::scalar("traction.bias_rate", KQ, "§5.1.5");
+/// [`TractionConstants::bias_step_limit`].
+pub const BIAS_STEP_LIMIT: Constant =
+    Constant::scalar("traction.bias_step_limit_rpm", KQ, "§5.1.5");
+/// [`TractionConstants::max_slip_windows`].
+pub const MAX_SLIP_WINDOWS: Constant = Constant::count("traction.max_slip_windows", "§7.4.2");
+
+/// The ledger block of the detector.
+pub const LEDGER: &str = "traction";
+
+/// Its frame fields, after the KF's and any mass estimation's.
+pub const FIELDS: &[Field] = &[
+    Field::q(
+        "accel",
+        Q,
+        "m/s²",
+        "latest accelerometer sample (0 without an accelerometer)",
+    ),
+    Field::flag(
+        "slipping",
+        "traction lost: the filter runs open loop, vv from the accelerometer (§7.4.2)",
+    ),
+    Field::q(
+        "v_accel",
+        Q,
+        "rpm",
+        "the vehicle speed the accelerometer carries through a slip",
+    ),
+    Field::q(
+        "accel_bias",
+        Q,
+        "rpm",
+        "the accelerometer's learnt bias, per 5 ms window",
+    ),
+    Field::count("slip_windows", "5 ms windows of the present slip"),
+];
+
+/// The traction-loss detector (§7.4.2), every 5 ms before the correction.
+pub const BLOCK: Block = Block {
+    name: "traction",
+    doc: "traction-loss detector and accelerometer vehicle speed (§7.4.2, §5.1.5)",
+    rates: &[Task::Slow],
+    ledger: &[LEDGER],
+    constants: &[
+        ACCEL_STEP,
+        SLIP_RISE,
+        GRIP_BAND,
+        BIAS_RATE,
+        BIAS_STEP_LIMIT,
+        MAX_SLIP_WINDOWS,
+    ],
+    fields: &[FIELDS],
+    parts: &[],
+};
 
 /// Windows the detector looks back over, and the windows in the grip band
 /// that end a slip: 4 × 5 ms.
@@ -138,8 +206,17 @@ impl<A: Arith> Traction<A> {
             gripping: 0,
             upwards: false,
             fresh_windows: 0,
-            block: ar.register_block("traction"),
+            block: ar.register_block(LEDGER),
         }
+    }
+
+    /// Writes its [`FIELDS`], `accel` the latest accelerometer sample.
+    pub fn export(&self, accel: Option<A::Num<Q>>, put: &mut impl FnMut(A::Value)) {
+        put(A::export::<Q>(accel.unwrap_or(A::zero())));
+        put(A::export_count(self.slipping as u32));
+        put(A::export::<Q>(self.v_accel));
+        put(A::export::<Q>(self.bias));
+        put(A::export_count(self.slip_windows as u32));
     }
 
     /// The 5 ms step: the Hall sample (`fresh`: an edge in its window), the

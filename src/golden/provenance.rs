@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use super::trace_file::{fnv1a, TraceHeader};
 use crate::cpu::CostTable;
-use crate::design::calibration::{Calibration, EntryRef};
+use crate::design::calibration::{Calibration, Entry};
 
 /// The firmware code version of this build (see `build.rs`).
 pub const CODE_VERSION: &str = env!("DRIVEBENCH_CODE_VERSION");
@@ -69,8 +69,8 @@ pub fn raw_entries(cal: &Calibration) -> BTreeMap<String, RawEntry> {
         .into_iter()
         .map(|(name, e)| {
             let raw = match e {
-                EntryRef::Scalar(s) => RawEntry::Scalar(s.raw),
-                EntryRef::Matrix(m) => RawEntry::Matrix(m.raw.clone()),
+                Entry::Scalar(s) => RawEntry::Scalar(s.raw),
+                Entry::Matrix(m) => RawEntry::Matrix(m.raw.clone()),
             };
             (name, raw)
         })

@@ -38,10 +38,7 @@ fn entry_names_are_the_calibration_entries() {
     let declared: Vec<&str> = ENTRIES.iter().map(|(n, _)| *n).collect();
     assert_eq!(names, declared);
     for (name, e) in cal.entries() {
-        let format = match e {
-            drivebench::design::calibration::EntryRef::Scalar(s) => s.format,
-            drivebench::design::calibration::EntryRef::Matrix(m) => m.format,
-        };
+        let format = e.format();
         assert_eq!(
             Some(format),
             drivebench::design::build::firmware_format(&name)
