@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::design::build::{self, Design, DesignOptions, ENTRIES};
+use crate::design::build::{self, Design, DesignOptions};
 use crate::design::calibration::{GainRate, ModelKind};
 use crate::design::dare::Detectability;
 use crate::design::discretise::Method;
@@ -192,7 +192,7 @@ fn parse_formats(specs: &[String]) -> Result<BTreeMap<String, QFormat>, BadInput
         })?;
         let entry = entry.trim();
         let Some(held) = build::firmware_format(entry) else {
-            let names: Vec<&str> = ENTRIES.iter().map(|(n, _)| *n).collect();
+            let names: Vec<&str> = build::all_entries().iter().map(|c| c.entry).collect();
             return Err(BadInput(format!(
                 "--format `{s}`: `{entry}` is not a calibration entry; entries are: {}",
                 names.join(", ")

@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use crate::design::calibration::{
     self as cal, Biquad, Calibration, EntryError, GainRate, ModelKind, QMatrix, QScalar,
-    DEFAULT_FORMAT, FINE_FORMAT, KF_FORMAT, RLS_FORMAT,
+    DEFAULT_FORMAT, FINE_FORMAT, RLS_FORMAT,
 };
 use crate::design::dare::{self, DareError, Detectability, KalmanDesign};
 use crate::design::discretise::{self, Discrete, Method};
@@ -18,6 +18,8 @@ use crate::design::jacobian::{self, Jacobians, MassPoint, WorstError};
 use crate::design::model::{self, DesignVehicle, DrivelineParams, Mode, RlsModel, StateSpace};
 use crate::design::presets::{to_rows, NoiseMatrix};
 use crate::design::units;
+use crate::firmware::block::{self, Constant};
+use crate::firmware::{kf, mass_correction, rls, stiction, traction};
 use crate::q::QFormat;
 use crate::vehicle::G;
 
@@ -298,72 +300,35 @@ pub fn design(vehicle: &DesignVehicle, options: &DesignOptions) -> Result<Design
     })
 }
 
-/// Every calibration entry with the format the firmware holds it in, in
-/// file order: the one list of entry names and formats (the firmware
-/// structs in `firmware::{kf, rls, mass_correction}` hold them in the same
-/// formats; the loader refuses any other). The `mass_correction.*` and
-/// `rls.*` entries are written only for a model that estimates its mass.
-pub const ENTRIES: &[(&str, QFormat)] = &[
-    ("backlash_switch.half_gap_rpm_s", KF_FORMAT),
-    ("backlash_switch.damping_over_stiffness_s", FINE_FORMAT),
-    ("stiction.stationary_per_kg_fw", KF_FORMAT),
-    ("stiction.moving_per_kg_fw", KF_FORMAT),
-    ("stiction.standstill_rpm", KF_FORMAT),
-    ("kf.contact_rows", KF_FORMAT),
-    ("kf.backlash_rows", KF_FORMAT),
-    ("kf.gain.k", KF_FORMAT),
-    ("kf.gain.share_per_step", KF_FORMAT),
-    ("kf.hall_period_s", KF_FORMAT),
-    ("kf.step_period_s", FINE_FORMAT),
-    ("kf.edge_pitch_rpm_s", KF_FORMAT),
-    ("kf.vehicle_mass_no_load_kg", DEFAULT_FORMAT),
-    ("traction.accel_step_rpm", KF_FORMAT),
-    ("traction.slip_rise_rpm", KF_FORMAT),
-    ("traction.grip_band_rpm", KF_FORMAT),
-    ("traction.bias_rate", KF_FORMAT),
-    ("traction.bias_step_limit_rpm", KF_FORMAT),
-    ("mass_correction.contact_rows", KF_FORMAT),
-    ("mass_correction.backlash_rows", KF_FORMAT),
-    ("mass_correction.j_k", KF_FORMAT),
-    ("mass_correction.q28_numerator", DEFAULT_FORMAT),
-    ("mass_correction.rotating_equivalent_kg", DEFAULT_FORMAT),
-    (
-        "mass_correction.inverse_model_mass_no_load",
-        INVERSE_MASS_FORMAT,
-    ),
-    ("rls.forgetting", RLS_FORMAT),
-    ("rls.inv_forgetting", RLS_FORMAT),
-    ("rls.p_initial", RLS_FORMAT),
-    ("rls.pu_per_fw_torque", FINE_FORMAT),
-    ("rls.rad_s_per_rpm", FINE_FORMAT),
-    ("rls.max_step_rpm", KF_FORMAT),
-    ("rls.pu_accel_per_step", FINE_FORMAT),
-    ("rls.pu_friction_per_rpm", FINE_FORMAT),
-    ("rls.pu_stiction_per_kg", FINE_FORMAT),
-    ("rls.min_speed_rpm", KF_FORMAT),
-    ("rls.torque_threshold", RLS_FORMAT),
-    ("rls.accel_threshold", RLS_FORMAT),
-    ("rls.theta_min", RLS_FORMAT),
-    ("rls.theta_max", RLS_FORMAT),
-    ("rls.unloaded_equivalent_kg", DEFAULT_FORMAT),
-    ("rls.axle_equivalent_kg", DEFAULT_FORMAT),
-    ("rls.unloaded_mass_kg", DEFAULT_FORMAT),
-    ("rls.select_delta_kg", DEFAULT_FORMAT),
-    ("rls.select_max_p", RLS_FORMAT),
-    ("rls.stationary_rpm", KF_FORMAT),
-    ("rls.prefilter.b0", RLS_FORMAT),
-    ("rls.prefilter.b1", RLS_FORMAT),
-    ("rls.prefilter.b2", RLS_FORMAT),
-    ("rls.prefilter.neg_a1", RLS_FORMAT),
-    ("rls.prefilter.neg_a2", RLS_FORMAT),
-];
+/// The calibration entries of model `kind`, in file order: the quantised
+/// constants the blocks of its pipelines declare
+/// (`firmware::block::entries_of`), each with the one format the firmware
+/// holds it in (the loader refuses any other). The `mass_correction.*` and
+/// `rls.*` entries are there only for a model a pipeline estimates the mass
+/// on.
+pub fn entries(kind: ModelKind) -> Vec<&'static Constant> {
+    block::entries_of(kind)
+        .into_iter()
+        .filter(|c| c.is_quantised())
+        .collect()
+}
+
+/// Every quantised calibration entry of any model, in file order.
+pub fn all_entries() -> Vec<&'static Constant> {
+    block::all_entries()
+        .into_iter()
+        .filter(|c| c.is_quantised())
+        .collect()
+}
 
 /// The format of inverse masses, Q28 (`firmware::mass_correction::DQ`).
 pub const INVERSE_MASS_FORMAT: QFormat = QFormat::new_const(28);
 
 /// The format the firmware holds calibration entry `entry` in, if it is one.
 pub fn firmware_format(entry: &str) -> Option<QFormat> {
-    ENTRIES.iter().find(|(n, _)| *n == entry).map(|(_, f)| *f)
+    block::declaration(entry)
+        .filter(|c| c.is_quantised())
+        .map(|c| c.format)
 }
 
 /// The firmware constants that are drivebench's choices, not design
@@ -569,28 +534,30 @@ pub fn butterworth2(cutoff_hz: f64, ts: f64) -> (f64, f64, f64, f64, f64) {
 }
 
 impl Design {
-    fn format(&self, entry: &str) -> QFormat {
-        firmware_format(entry).unwrap_or(KF_FORMAT)
+    /// Constant `c` of a firmware block, quantised in its declared format.
+    fn scalar(&self, c: &Constant, value: f64) -> Result<QScalar, EntryError> {
+        QScalar::new(c.entry, value, c.format)
     }
 
-    fn scalar(&self, entry: &str, value: f64) -> Result<QScalar, EntryError> {
-        QScalar::new(entry, value, self.format(entry))
+    fn matrix(&self, c: &Constant, m: &DMatrix<f64>) -> Result<QMatrix, EntryError> {
+        QMatrix::new(c.entry, &to_rows(m), c.format)
     }
 
-    fn matrix(&self, entry: &str, m: &DMatrix<f64>) -> Result<QMatrix, EntryError> {
-        QMatrix::new(entry, &to_rows(m), self.format(entry))
-    }
-
-    /// A (n × n) and B (n × 2), quantised in the format of `entry`, in the
+    /// A (n × n) and B (n × 2), quantised in the format of `c`, in the
     /// filter's row form.
-    fn rows(&self, entry: &str, a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<QMatrix, EntryError> {
-        let a = self.matrix(entry, a)?;
-        let b = self.matrix(entry, b)?;
+    fn rows(
+        &self,
+        c: &Constant,
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+    ) -> Result<QMatrix, EntryError> {
+        let a = self.matrix(c, a)?;
+        let b = self.matrix(c, b)?;
         Ok(row_form(self.options.kind.wrapping_positions(), &a, &b))
     }
 
     /// Refuses a format override the firmware could not load: every entry
-    /// is held in one format by the firmware ([`ENTRIES`]).
+    /// is held in one format by the firmware ([`entries`]).
     fn check_overrides(&self) -> Result<(), EntryError> {
         for (entry, format) in &self.options.format_overrides {
             match firmware_format(entry) {
@@ -646,23 +613,19 @@ impl Design {
         };
         let backlash_switch = cal::BacklashSwitch {
             half_gap_rpm_s: self.scalar(
-                "backlash_switch.half_gap_rpm_s",
+                &kf::HALF_GAP,
                 self.vehicle.vehicle.backlash_rad_at_motor() / 2.0 * units::RPM_PER_RAD_S,
             )?,
-            damping_over_stiffness_s: self
-                .scalar("backlash_switch.damping_over_stiffness_s", p.cg / p.kg)?,
+            damping_over_stiffness_s: self.scalar(&kf::DAMPING_TIME, p.cg / p.kg)?,
         };
         let fw_per_n = units::fw_torque_per_wheel_n(p);
         let m_body = self.vehicle.body_mass_no_load_kg();
         let cr0 = v.rolling.cr0;
         let cr0_moving = cr0 * v.rolling.cr0_moving_scaler;
         let stiction = cal::Stiction {
-            stationary_per_kg_fw: self
-                .scalar("stiction.stationary_per_kg_fw", cr0 * G * fw_per_n)?,
-            moving_per_kg_fw: self
-                .scalar("stiction.moving_per_kg_fw", cr0_moving * G * fw_per_n)?,
-            standstill_rpm: self
-                .scalar("stiction.standstill_rpm", firmware_choices::STANDSTILL_RPM)?,
+            stationary_per_kg_fw: self.scalar(&stiction::STATIONARY_PER_KG, cr0 * G * fw_per_n)?,
+            moving_per_kg_fw: self.scalar(&stiction::MOVING_PER_KG, cr0_moving * G * fw_per_n)?,
+            standstill_rpm: self.scalar(&stiction::STANDSTILL, firmware_choices::STANDSTILL_RPM)?,
         };
         let t = Storage::new(o.kind);
         let steps = (TS_5MS / TS_1MS).round() as u32;
@@ -670,7 +633,7 @@ impl Design {
         let (contact, backlash) = (&self.models.contact, &self.models.backlash);
         if o.kind.wrapping_positions() {
             for (name, m) in [("contact", contact), ("backlash", backlash)] {
-                let a = self.matrix("kf.contact_rows", &t.square(&m.d1.a))?;
+                let a = self.matrix(&kf::CONTACT_ROWS, &t.square(&m.d1.a))?;
                 check_position_invariance(&a, &format!("kf.{name}_rows (A_d at 1 ms)"), 2)?;
             }
         }
@@ -680,39 +643,35 @@ impl Design {
             inputs: model::input_names(),
             outputs: model::output_names(o.kind),
             steps_per_second: per_second(TS_1MS, "meta.estimator_period_s")?,
-            contact_rows: self.rows("kf.contact_rows", &t.square(&contact.d1.a), &contact_b)?,
+            contact_rows: self.rows(&kf::CONTACT_ROWS, &t.square(&contact.d1.a), &contact_b)?,
             // B_d,co in both modes (§6.3.6)
-            backlash_rows: self.rows("kf.backlash_rows", &t.square(&backlash.d1.a), &contact_b)?,
+            backlash_rows: self.rows(&kf::BACKLASH_ROWS, &t.square(&backlash.d1.a), &contact_b)?,
             gain: cal::Gain {
                 rate: o.gain_rate,
                 correction_steps: steps,
-                k: self.matrix("kf.gain.k", &t.rows(&g.k))?,
-                share_per_step: self.scalar("kf.gain.share_per_step", 1.0 / f64::from(steps))?,
+                k: self.matrix(&kf::GAIN, &t.rows(&g.k))?,
+                share_per_step: self.scalar(&kf::SHARE_PER_STEP, 1.0 / f64::from(steps))?,
                 q_diag: o.q.matrix.diagonal().iter().copied().collect(),
                 r_diag: o.r.matrix.diagonal().iter().copied().collect(),
                 error_dynamics_spectral_radius: g.spectral_radius,
                 unobservable_marginal_modes: g.unobservable_marginal.clone(),
             },
-            hall_period_s: self.scalar("kf.hall_period_s", TS_5MS)?,
-            step_period_s: self.scalar("kf.step_period_s", TS_1MS)?,
-            edge_pitch_rpm_s: self.scalar(
-                "kf.edge_pitch_rpm_s",
-                firmware_choices::HALL_EDGE_PITCH_RPM_S,
-            )?,
-            vehicle_mass_no_load_kg: self.scalar("kf.vehicle_mass_no_load_kg", m_body)?,
+            hall_period_s: self.scalar(&kf::HALL_PERIOD, TS_5MS)?,
+            step_period_s: self.scalar(&kf::STEP_PERIOD, TS_1MS)?,
+            edge_pitch_rpm_s: self
+                .scalar(&kf::EDGE_PITCH, firmware_choices::HALL_EDGE_PITCH_RPM_S)?,
+            vehicle_mass_no_load_kg: self.scalar(&kf::UNLOADED_MASS, m_body)?,
         };
         let traction = cal::Traction {
             accel_step_rpm: self.scalar(
-                "traction.accel_step_rpm",
+                &traction::ACCEL_STEP,
                 units::motor_rpm_per_vehicle_mps(p) * TS_5MS,
             )?,
-            slip_rise_rpm: self
-                .scalar("traction.slip_rise_rpm", firmware_choices::SLIP_RISE_RPM)?,
-            grip_band_rpm: self
-                .scalar("traction.grip_band_rpm", firmware_choices::GRIP_BAND_RPM)?,
-            bias_rate: self.scalar("traction.bias_rate", firmware_choices::BIAS_RATE)?,
+            slip_rise_rpm: self.scalar(&traction::SLIP_RISE, firmware_choices::SLIP_RISE_RPM)?,
+            grip_band_rpm: self.scalar(&traction::GRIP_BAND, firmware_choices::GRIP_BAND_RPM)?,
+            bias_rate: self.scalar(&traction::BIAS_RATE, firmware_choices::BIAS_RATE)?,
             bias_step_limit_rpm: self.scalar(
-                "traction.bias_step_limit_rpm",
+                &traction::BIAS_STEP_LIMIT,
                 firmware_choices::BIAS_STEP_LIMIT_RPM,
             )?,
             max_slip_windows: firmware_choices::MAX_SLIP_WINDOWS,
@@ -754,21 +713,21 @@ impl Design {
             model_mass_no_load_kg: p.mv,
             jacobian_load_kg: j.load,
             contact_rows: self.rows(
-                "mass_correction.contact_rows",
+                &mass_correction::CONTACT_ROWS,
                 &t.square(&j.a_contact),
                 &j_b,
             )?,
             backlash_rows: self.rows(
-                "mass_correction.backlash_rows",
+                &mass_correction::BACKLASH_ROWS,
                 &t.square(&j.a_backlash),
                 &j_b,
             )?,
-            j_k: self.matrix("mass_correction.j_k", &t.rows(&j.k))?,
-            q28_numerator: self.scalar("mass_correction.q28_numerator", 4096.0)?,
+            j_k: self.matrix(&mass_correction::GAIN, &t.rows(&j.k))?,
+            q28_numerator: self.scalar(&mass_correction::Q28_NUMERATOR, 4096.0)?,
             rotating_equivalent_kg: self
-                .scalar("mass_correction.rotating_equivalent_kg", p.mv - m_body)?,
+                .scalar(&mass_correction::ROTATING_EQUIVALENT, p.mv - m_body)?,
             inverse_model_mass_no_load: self
-                .scalar("mass_correction.inverse_model_mass_no_load", 1.0 / m_v)?,
+                .scalar(&mass_correction::INVERSE_UNLOADED, 1.0 / m_v)?,
             worst_relative_error: self
                 .jacobian_accuracy
                 .iter()
@@ -794,11 +753,15 @@ impl Design {
             DEFAULT_FORMAT,
         )?;
         let nm_per_fw = held(
-            "rls.pu_per_fw_torque",
+            rls::PU_PER_FW_TORQUE.entry,
             1.0 / units::FW_TORQUE_PER_NM,
             FINE_FORMAT,
         )?;
-        let rad_s_per_rpm = held("rls.rad_s_per_rpm", 1.0 / units::RPM_PER_RAD_S, FINE_FORMAT)?;
+        let rad_s_per_rpm = held(
+            rls::RAD_S_PER_RPM.entry,
+            1.0 / units::RPM_PER_RAD_S,
+            rls::RAD_S_PER_RPM.format,
+        )?;
         let b_total = held("rls.si.b_total_nm_per_rad_s", r.b_total, RLS_FORMAT)?;
         let stiction = held(
             "rls.si.stiction_torque_per_kg",
@@ -831,42 +794,42 @@ impl Design {
             select_samples: 20,
             reset_stationary_s: 2.0,
             reset_stationary_iterations: (2.0 / TS_5MS).round() as u32,
-            forgetting: self.scalar("rls.forgetting", 0.98)?,
-            inv_forgetting: self.scalar("rls.inv_forgetting", 1.0 / 0.98)?,
-            p_initial: self.scalar("rls.p_initial", rls_choices::P_INITIAL)?,
-            pu_per_fw_torque: self.scalar("rls.pu_per_fw_torque", nm_per_fw / torque_base)?,
-            rad_s_per_rpm: self.scalar("rls.rad_s_per_rpm", 1.0 / units::RPM_PER_RAD_S)?,
-            max_step_rpm: self.scalar("rls.max_step_rpm", fc::RLS_MAX_STEP_RPM)?,
+            forgetting: self.scalar(&rls::FORGETTING, 0.98)?,
+            inv_forgetting: self.scalar(&rls::INV_FORGETTING, 1.0 / 0.98)?,
+            p_initial: self.scalar(&rls::P_INITIAL, rls_choices::P_INITIAL)?,
+            pu_per_fw_torque: self.scalar(&rls::PU_PER_FW_TORQUE, nm_per_fw / torque_base)?,
+            rad_s_per_rpm: self.scalar(&rls::RAD_S_PER_RPM, 1.0 / units::RPM_PER_RAD_S)?,
+            max_step_rpm: self.scalar(&rls::MAX_STEP, fc::RLS_MAX_STEP_RPM)?,
             pu_accel_per_step: self
-                .scalar("rls.pu_accel_per_step", f64::from(samples) / accel_base)?,
+                .scalar(&rls::PU_ACCEL_PER_STEP, f64::from(samples) / accel_base)?,
             pu_friction_per_rpm: self.scalar(
-                "rls.pu_friction_per_rpm",
+                &rls::PU_FRICTION_PER_RPM,
                 b_total * rad_s_per_rpm / torque_base,
             )?,
-            pu_stiction_per_kg: self.scalar("rls.pu_stiction_per_kg", stiction / torque_base)?,
-            min_speed_rpm: self.scalar("rls.min_speed_rpm", fc::RLS_MIN_SPEED_RPM)?,
-            torque_threshold: self.scalar("rls.torque_threshold", min_torque / torque_base)?,
-            accel_threshold: self.scalar("rls.accel_threshold", min_accel / accel_base)?,
-            theta_min: self.scalar("rls.theta_min", 1.0 / fc::THETA_RANGE)?,
-            theta_max: self.scalar("rls.theta_max", fc::THETA_ABOVE_UNLOADED)?,
+            pu_stiction_per_kg: self.scalar(&rls::PU_STICTION_PER_KG, stiction / torque_base)?,
+            min_speed_rpm: self.scalar(&rls::MIN_SPEED, fc::RLS_MIN_SPEED_RPM)?,
+            torque_threshold: self.scalar(&rls::TORQUE_THRESHOLD, min_torque / torque_base)?,
+            accel_threshold: self.scalar(&rls::ACCEL_THRESHOLD, min_accel / accel_base)?,
+            theta_min: self.scalar(&rls::THETA_MIN, 1.0 / fc::THETA_RANGE)?,
+            theta_max: self.scalar(&rls::THETA_MAX, fc::THETA_ABOVE_UNLOADED)?,
             unloaded_equivalent_kg: self
-                .scalar("rls.unloaded_equivalent_kg", j_unloaded * mass_per_inertia)?,
-            axle_equivalent_kg: self.scalar("rls.axle_equivalent_kg", j_axle * mass_per_inertia)?,
-            unloaded_mass_kg: self.scalar("rls.unloaded_mass_kg", r.mass_no_load)?,
-            select_delta_kg: self.scalar("rls.select_delta_kg", 10.0)?,
+                .scalar(&rls::UNLOADED_EQUIVALENT, j_unloaded * mass_per_inertia)?,
+            axle_equivalent_kg: self.scalar(&rls::AXLE_EQUIVALENT, j_axle * mass_per_inertia)?,
+            unloaded_mass_kg: self.scalar(&rls::UNLOADED_MASS, r.mass_no_load)?,
+            select_delta_kg: self.scalar(&rls::SELECT_DELTA, 10.0)?,
             select_max_p: self.scalar(
-                "rls.select_max_p",
+                &rls::SELECT_MAX_P,
                 rls_choices::P_INITIAL * rls_choices::SELECT_MAX_P_FRACTION,
             )?,
-            stationary_rpm: self.scalar("rls.stationary_rpm", fc::STANDSTILL_RPM)?,
+            stationary_rpm: self.scalar(&rls::STATIONARY, fc::STANDSTILL_RPM)?,
             prefilter: Biquad {
                 cutoff_hz: 10.0,
                 sample_period_s: TS_5MS,
-                b0: self.scalar("rls.prefilter.b0", b0)?,
-                b1: self.scalar("rls.prefilter.b1", b1)?,
-                b2: self.scalar("rls.prefilter.b2", b2)?,
-                neg_a1: self.scalar("rls.prefilter.neg_a1", -a1)?,
-                neg_a2: self.scalar("rls.prefilter.neg_a2", -a2)?,
+                b0: self.scalar(&rls::PREFILTER[0], b0)?,
+                b1: self.scalar(&rls::PREFILTER[1], b1)?,
+                b2: self.scalar(&rls::PREFILTER[2], b2)?,
+                neg_a1: self.scalar(&rls::PREFILTER[3], -a1)?,
+                neg_a2: self.scalar(&rls::PREFILTER[4], -a2)?,
             },
             si: cal::RlsSi {
                 theta_unloaded: 1.0 / r.j_total_no_load,

@@ -801,6 +801,7 @@ impl Calibration {
         let table = self.table();
         block::entries_of(self.meta.model)
             .into_iter()
+            .filter(|c| c.is_quantised())
             .filter_map(|c| {
                 let e = table.entry(c.entry, c.shape)?;
                 Some((c.entry.to_string(), e))
@@ -822,7 +823,6 @@ impl Calibration {
         let model = self.meta.model;
         let n = model.states();
         let p = model.outputs();
-        let t = model.row_terms();
         let k = &self.kf;
         for (name, len) in [
             ("kf.states", k.states.len()),
@@ -852,9 +852,12 @@ impl Calibration {
                 message: format!("has {} entries, the models have 2 inputs", k.inputs.len()),
             });
         }
-        k.contact_rows.require_shape("kf.contact_rows", n, t)?;
-        k.backlash_rows.require_shape("kf.backlash_rows", n, t)?;
-        k.gain.k.require_shape("kf.gain.k", n, p)?;
+        let table = self.table();
+        for c in block::entries_of(model) {
+            if let (Some((rows, cols)), Some(m)) = (c.shape.dims(model), table.matrix(c.entry)) {
+                m.require_shape(c.entry, rows, cols)?;
+            }
+        }
         if k.gain.correction_steps == 0 {
             return Err(EntryError::Shape {
                 entry: "kf.gain.correction_steps".into(),
@@ -877,13 +880,6 @@ impl Calibration {
                     message,
                 });
             }
-        }
-        if let Some(mc) = &self.mass_correction {
-            mc.contact_rows
-                .require_shape("mass_correction.contact_rows", n, t)?;
-            mc.backlash_rows
-                .require_shape("mass_correction.backlash_rows", n, t)?;
-            mc.j_k.require_shape("mass_correction.j_k", n, p)?;
         }
         super::cross_check::cross_check(self)
     }

@@ -28,6 +28,7 @@
 
 use super::build::butterworth2;
 use super::calibration::{Calibration, EntryError, QScalar, KF_FORMAT};
+use crate::firmware::{kf, mass_correction, rls};
 use crate::q::QFormat;
 
 fn contradiction(entry: &str, other: &str, message: String) -> EntryError {
@@ -151,13 +152,13 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
         f64::from(g.correction_steps) * meta.estimator_period_s,
     )?;
     scalar(
-        "kf.step_period_s",
+        kf::STEP_PERIOD.entry,
         &kf.step_period_s,
         "meta.estimator_period_s",
         meta.estimator_period_s,
     )?;
     agree(
-        "kf.steps_per_second",
+        kf::STEPS_PER_SECOND.entry,
         f64::from(kf.steps_per_second),
         "1 / meta.estimator_period_s",
         1.0 / meta.estimator_period_s,
@@ -165,13 +166,13 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
         "half a step",
     )?;
     scalar(
-        "kf.hall_period_s",
+        kf::HALL_PERIOD.entry,
         &kf.hall_period_s,
         "meta.correction_period_s",
         meta.correction_period_s,
     )?;
     scalar(
-        "kf.gain.share_per_step",
+        kf::SHARE_PER_STEP.entry,
         &g.share_per_step,
         "1 / kf.gain.correction_steps",
         1.0 / f64::from(g.correction_steps),
@@ -179,7 +180,7 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
     let body_kg = kf.vehicle_mass_no_load_kg.value;
     if let Some(mc) = &cal.mass_correction {
         scalar(
-            "mass_correction.rotating_equivalent_kg",
+            mass_correction::ROTATING_EQUIVALENT.entry,
             &mc.rotating_equivalent_kg,
             "mass_correction.model_mass_no_load_kg − kf.vehicle_mass_no_load_kg",
             mc.model_mass_no_load_kg - body_kg,
@@ -196,20 +197,20 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
         meta.correction_period_s,
     )?;
     scalar(
-        "rls.inv_forgetting",
+        rls::INV_FORGETTING.entry,
         &r.inv_forgetting,
         "1 / rls.forgetting",
         1.0 / r.forgetting.value,
     )?;
     scalar(
-        "rls.unloaded_mass_kg",
+        rls::UNLOADED_MASS.entry,
         &r.unloaded_mass_kg,
         "kf.vehicle_mass_no_load_kg",
         body_kg,
     )?;
     let iterations = r.reset_stationary_s / r.period_s;
     agree(
-        "rls.reset_stationary_iterations",
+        rls::RESET_SAMPLES.entry,
         f64::from(r.reset_stationary_iterations),
         "rls.reset_stationary_s / rls.period_s",
         iterations,
@@ -227,11 +228,11 @@ pub fn cross_check(cal: &Calibration) -> Result<(), EntryError> {
     let designed =
         "the Butterworth design of rls.prefilter.cutoff_hz at rls.prefilter.sample_period_s";
     for (entry, q, implied) in [
-        ("rls.prefilter.b0", &f.b0, b0),
-        ("rls.prefilter.b1", &f.b1, b1),
-        ("rls.prefilter.b2", &f.b2, b2),
-        ("rls.prefilter.neg_a1", &f.neg_a1, -a1),
-        ("rls.prefilter.neg_a2", &f.neg_a2, -a2),
+        (rls::PREFILTER[0].entry, &f.b0, b0),
+        (rls::PREFILTER[1].entry, &f.b1, b1),
+        (rls::PREFILTER[2].entry, &f.b2, b2),
+        (rls::PREFILTER[3].entry, &f.neg_a1, -a1),
+        (rls::PREFILTER[4].entry, &f.neg_a2, -a2),
     ] {
         scalar(entry, q, designed, implied)?;
     }

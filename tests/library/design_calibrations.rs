@@ -5,7 +5,6 @@
 use std::path::Path;
 
 use drivebench::cli::design::regenerate;
-use drivebench::design::build::ENTRIES;
 use drivebench::design::calibration::{differing_entries, Calibration};
 
 const SHIPPED: &[&str] = &[
@@ -35,7 +34,10 @@ fn shipped_calibrations_regenerate_entry_by_entry() {
 fn entry_names_are_the_calibration_entries() {
     let cal = Calibration::load(Path::new(SHIPPED[0])).unwrap();
     let names: Vec<String> = cal.entries().into_iter().map(|(n, _)| n).collect();
-    let declared: Vec<&str> = ENTRIES.iter().map(|(n, _)| *n).collect();
+    let declared: Vec<&str> = drivebench::design::build::entries(cal.meta.model)
+        .iter()
+        .map(|c| c.entry)
+        .collect();
     assert_eq!(names, declared);
     for (name, e) in cal.entries() {
         let format = e.format();
