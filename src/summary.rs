@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use crate::cpu::Cpu;
 use crate::firmware::frame::{Field, Format};
+use crate::firmware::{kf, mass_correction, rls};
 use crate::metrics::{nvr_of, ErrorStats, ErrorSum, IaeSum};
 use crate::replay::{FixedRun, Trace};
 use crate::spill::{OrderStatistic, Spilled};
@@ -152,12 +153,12 @@ pub struct Summary {
 }
 
 const CHECKPOINT_FIELDS: &[&str] = &[
-    "omega_m",
-    "v_v",
-    "backlash",
-    "f_load",
-    "rls_mass",
-    "selected_mass",
+    kf::OMEGA_M,
+    kf::V_V,
+    kf::BACKLASH_FLAG.name,
+    kf::F_LOAD,
+    rls::RLS_MASS.name,
+    rls::SELECTED_MASS.name,
 ];
 const CHECKPOINT_EVERY: usize = 1000;
 
@@ -296,8 +297,8 @@ impl SummaryBuilder {
                     vehicle_rpm: m.vehicle_rpm.as_deref().map(spilled),
                 }
             }),
-            v_v: scaled(fields, "v_v"),
-            omega_m: scaled(fields, "omega_m"),
+            v_v: scaled(fields, kf::V_V),
+            omega_m: scaled(fields, kf::OMEGA_M),
             iae_vehicle: IaeSum::default(),
             iae_motor: IaeSum::default(),
             vehicle_error: ErrorSum::default(),
@@ -307,9 +308,9 @@ impl SummaryBuilder {
             v_v_5ms: Spilled::new(),
             omega_m_5ms: Spilled::new(),
         });
-        let mass = field("mass_selected").map(|flag| MassSums {
+        let mass = field(rls::MASS_SELECTED.name).map(|flag| MassSums {
             flag,
-            selected: scaled(fields, "selected_mass"),
+            selected: scaled(fields, rls::SELECTED_MASS.name),
             first: None,
         });
         SummaryBuilder {
@@ -457,8 +458,8 @@ impl SummaryBuilder {
                     .zip(moving_off)
                     .map(|(k, m)| (k as f64 - m as f64) * 1e-3),
                 true_mass_kg,
-                corrections: last("corrections"),
-                recoveries: last("rls_recoveries"),
+                corrections: last(mass_correction::CORRECTIONS.name),
+                recoveries: last(rls::RECOVERIES.name),
             }
         });
         let (events, events_total, cycles) = events_and_cycles(cpu);

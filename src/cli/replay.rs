@@ -13,6 +13,7 @@ use crate::corpus::{default_calibration, Corpus};
 use crate::cpu::{Budget, CostTable};
 use crate::firmware::frame::Format;
 use crate::firmware::pipeline::PipelineKind;
+use crate::firmware::{kf, rls};
 use crate::golden::trace_file;
 use crate::recording::{read_mcap, schema, to_mcap_bytes, write_mcap_bytes, Channel, Recording};
 use crate::session::{self, Session};
@@ -122,7 +123,7 @@ fn with_estimates(mut rec: Recording, s: &Session, calibration: &Path) -> Record
     let time = |k: usize| crate::replay::frame_time_ns(t0, k);
     let per_mps = s.calibration.units.motor_rpm_per_vehicle_mps;
     let spec = |topic| schema::spec(topic).expect("a drivebench channel");
-    if let (Some(omega), Some(v)) = (column(s, "omega_m"), column(s, "v_v")) {
+    if let (Some(omega), Some(v)) = (column(s, kf::OMEGA_M), column(s, kf::V_V)) {
         let mut c = Channel::from_spec(spec(schema::ESTIMATE_SPEED));
         for k in 0..frames {
             c.push(time(k), &[omega[k], v[k] / per_mps]);
@@ -130,9 +131,9 @@ fn with_estimates(mut rec: Recording, s: &Session, calibration: &Path) -> Record
         rec.channels.push(c);
     }
     if let (Some(selected), Some(flag), Some(rls)) = (
-        column(s, "selected_mass"),
-        column(s, "mass_selected"),
-        column(s, "rls_mass"),
+        column(s, rls::SELECTED_MASS.name),
+        column(s, rls::MASS_SELECTED.name),
+        column(s, rls::RLS_MASS.name),
     ) {
         let mut c = Channel::from_spec(spec(schema::ESTIMATE_MASS));
         for k in (0..frames).step_by(10) {

@@ -135,6 +135,15 @@ impl Block {
         out
     }
 
+    /// Its ledger blocks and its parts', depth first.
+    pub fn all_ledger(&self) -> Vec<&'static str> {
+        let mut out: Vec<&'static str> = self.ledger.to_vec();
+        for p in self.parts {
+            out.extend(p.all_ledger());
+        }
+        out
+    }
+
     /// Its frame fields, in frame order.
     pub fn frame_fields(&self) -> impl Iterator<Item = &'static Field> {
         self.fields.iter().flat_map(|f| f.iter())

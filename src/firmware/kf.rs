@@ -92,7 +92,7 @@ pub const MODE_FIELDS: &[Field] = &[
         "pending_steps",
         "1 ms steps of the last correction still to apply",
     ),
-    Field::flag("backlash", "mode: 0 contact, 1 backlash (6.26)"),
+    BACKLASH_FLAG,
     Field::count("mode_switches", "mode changes so far"),
     Field::q(
         "theta_measured",
@@ -192,9 +192,18 @@ pub struct Layout {
     pub twist: usize,
 }
 
+/// The frame names of the states the host reads by name (summaries,
+/// reports, recordings).
+pub const OMEGA_M: &str = "omega_m";
+pub const V_V: &str = "v_v";
+pub const F_LOAD: &str = "f_load";
+
+/// The mode flag ([`MODE_FIELDS`]).
+pub const BACKLASH_FLAG: Field = Field::flag("backlash", "mode: 0 contact, 1 backlash (6.26)");
+
 /// kf5's layout (6.19).
 pub const KF5: Layout = Layout {
-    names: &["theta_m", "omega_m", "d_v", "v_v", "theta_bl"],
+    names: &["theta_m", OMEGA_M, "d_v", V_V, "theta_bl"],
     pending_names: &[
         "pending_theta_m",
         "pending_omega_m",
@@ -211,7 +220,7 @@ pub const KF5: Layout = Layout {
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
-    names: &["theta_m", "omega_m", "d_v", "v_v", "theta_bl", "f_load"],
+    names: &["theta_m", OMEGA_M, "d_v", V_V, "theta_bl", F_LOAD],
     pending_names: &[
         "pending_theta_m",
         "pending_omega_m",
@@ -225,7 +234,7 @@ pub const KF6: Layout = Layout {
 };
 /// kf4's layout (6.70).
 pub const KF4: Layout = Layout {
-    names: &["omega_m", "v_v", "theta_diff", "f_load"],
+    names: &[OMEGA_M, V_V, "theta_diff", F_LOAD],
     pending_names: &[
         "pending_omega_m",
         "pending_v_v",

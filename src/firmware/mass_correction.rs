@@ -51,6 +51,9 @@ pub const INVERSE_UNLOADED: Constant = Constant::scalar(
 /// The ledger block of the correction.
 pub const LEDGER: &str = "kf.mass_correction";
 
+/// Corrections started.
+pub const CORRECTIONS: Field = Field::count("corrections", "Jacobian corrections started");
+
 /// Its frame fields, after the RLS's.
 pub const FIELDS: &[Field] = &[
     Field::q(
@@ -63,7 +66,7 @@ pub const FIELDS: &[Field] = &[
         "correction_next_job",
         "next row job of the correction (3 N = done)",
     ),
-    Field::count("corrections", "Jacobian corrections started"),
+    CORRECTIONS,
 ];
 
 /// The Jacobian mass correction (§6.3.5–6.3.6): begun every 5 ms a mass is

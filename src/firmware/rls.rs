@@ -128,6 +128,23 @@ pub const LEDGER_PREFILTER: &str = "rls.prefilter";
 pub const LEDGER_UPDATE: &str = "rls.update";
 pub const LEDGER_MASS: &str = "rls.mass";
 
+/// The mass from Θ (6.42).
+pub const RLS_MASS: Field = Field::q("rls_mass", MQ, "kg", "mass from Θ (6.42)");
+/// The selected mass.
+pub const SELECTED_MASS: Field = Field::q(
+    "selected_mass",
+    MQ,
+    "kg",
+    "selected mass (unloaded until one is selected)",
+);
+/// Whether a mass is selected.
+pub const MASS_SELECTED: Field = Field::flag("mass_selected", "a mass has been selected");
+/// Re-initialisations.
+pub const RECOVERIES: Field = Field::count(
+    "rls_recoveries",
+    "re-initialisations after Θ left its range",
+);
+
 /// Its frame fields, after the KF's.
 pub const FIELDS: &[Field] = &[
     Field::q(
@@ -186,14 +203,9 @@ pub const FIELDS: &[Field] = &[
         "rad/s/sample",
         "speed-step (Δω) pre-filter y[k-2]",
     ),
-    Field::q("rls_mass", MQ, "kg", "mass from Θ (6.42)"),
-    Field::q(
-        "selected_mass",
-        MQ,
-        "kg",
-        "selected mass (unloaded until one is selected)",
-    ),
-    Field::flag("mass_selected", "a mass has been selected"),
+    RLS_MASS,
+    SELECTED_MASS,
+    MASS_SELECTED,
     Field::flag(
         "rls_enabled",
         "torque and acceleration above the enable thresholds",
@@ -209,10 +221,7 @@ pub const FIELDS: &[Field] = &[
         "mass at the first sample of the current steady run",
     ),
     Field::count("rls_stationary_samples", "consecutive stationary samples"),
-    Field::count(
-        "rls_recoveries",
-        "re-initialisations after Θ left its range",
-    ),
+    RECOVERIES,
     Field::flag(
         "rls_slipped",
         "the wheels spun in the present push (Θ above its range): no selection until it ends",

@@ -18,6 +18,7 @@ use super::plot::{self, Series};
 use crate::check::{self, CaseReport, Gate, Verdict};
 use crate::corpus::{Case, Corpus};
 use crate::design::calibration::Calibration;
+use crate::firmware::{kf, rls};
 use crate::golden::trace_file::{self, FieldHeader, StoredTrace};
 use crate::replay::{frame_time_s, FixedRun};
 use crate::session::{self, Session};
@@ -114,9 +115,9 @@ fn truth_plots(
     let width = t.fields.len();
     let headers: Vec<FieldHeader> = t.fields.iter().map(FieldHeader::of).collect();
     for (field, truth_of, what) in [
-        ("v_v", &truth.vehicle_rpm, "vehicle speed at the motor"),
-        ("omega_m", &truth.motor_rpm, "motor speed"),
-        ("selected_mass", &truth.mass_kg, "selected mass"),
+        (kf::V_V, &truth.vehicle_rpm, "vehicle speed at the motor"),
+        (kf::OMEGA_M, &truth.motor_rpm, "motor speed"),
+        (rls::SELECTED_MASS.name, &truth.mass_kg, "selected mass"),
     ] {
         let Some(j) = t.field(field) else { continue };
         let n = t.frames().min(truth_of.len());

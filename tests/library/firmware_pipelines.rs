@@ -28,6 +28,36 @@ fn replay_recording(name: &str, kind: PipelineKind) -> drivebench::session::Sess
     .unwrap()
 }
 
+fn ledger_names<const N: usize, const T: usize, const M: usize>(
+    cal: &Calibration,
+    kind: PipelineKind,
+) -> Vec<String> {
+    let mut cpu = drivebench::cpu::Cpu::new(&CostTable::shipped());
+    let p = drivebench::loader::pipeline::<_, N, T, M>(&mut cpu, cal, kind).unwrap();
+    assert_eq!(p.fields(), kind.fields());
+    let mut names: Vec<String> = cpu.ledger().blocks().map(|(_, n, _)| n.into()).collect();
+    names.sort();
+    names
+}
+
+/// A pipeline charges exactly the ledger blocks its blocks declare
+/// (`firmware::block`), and its frame is its declared fields.
+#[test]
+fn pipelines_charge_the_ledger_blocks_their_blocks_declare() {
+    for kind in PipelineKind::ALL {
+        let cal = calibration(kind);
+        let got = drivebench::on_filter!(kind.filter(), ledger_names(&cal, kind));
+        let mut declared: Vec<String> = kind
+            .blocks()
+            .iter()
+            .flat_map(|b| b.all_ledger())
+            .map(String::from)
+            .collect();
+        declared.sort();
+        assert_eq!(got, declared, "{kind}");
+    }
+}
+
 fn drive(seconds: f64, top_rpm: f64) -> DriveInputs {
     DriveInputs::one_mass_drive(seconds, top_rpm)
 }
