@@ -788,9 +788,9 @@ impl Calibration {
     /// Its constants by entry name.
     pub fn table(&self) -> EntryTable {
         EntryTable {
-            // a calibration is plain data: it always has a TOML tree
-            tree: toml::Value::try_from(self)
-                .unwrap_or_else(|_| toml::Value::Table(toml::Table::new())),
+            // plain data that `to_toml_string` writes (and `load` read) as
+            // TOML: it always has a tree, and an empty one would hide entries
+            tree: toml::Value::try_from(self).expect("a calibration is a TOML tree"),
         }
     }
 

@@ -36,9 +36,9 @@
 //! accelerations over α_b = T_b / J_unloaded. Then Θ = J_unloaded / J_total
 //! is 1 for the unloaded vehicle, F and Y stay within about ±1.3, and every
 //! product of (6.44)–(6.46) stays far inside the format. The recursion is
-//! the thesis' one: scaling F and Y only rescales P. The loader derives the
-//! per-unit constants from the calibration's SI entries
-//! (`loader::rls_constants`).
+//! the thesis' one: scaling F and Y only rescales P. The design derives the
+//! per-unit constants from the SI quantities (`design::build`); the
+//! loader copies them ([`BLOCK`] declares them).
 
 use super::biquad::{Biquad, BiquadCoefficients};
 use super::block::{Block, Constant};
