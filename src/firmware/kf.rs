@@ -286,6 +286,16 @@ pub struct KfConstants<A: Arith, const N: usize, const T: usize, const M: usize>
     pub unloaded_mass_kg: A::Num<16>,
 }
 
+/// The pipeline's inputs a filter's frame shows ([`INPUT_FIELDS`]).
+#[derive(Debug, Clone, Copy)]
+pub struct KfInputs<A: Arith> {
+    /// The torque demand latched by the 125 µs task.
+    pub torque_demand: A::Num<Q>,
+    pub hall_rpm: A::Num<Q>,
+    pub hall_fresh: bool,
+    pub brakes: bool,
+}
+
 /// The blocks a filter charges.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Blocks {
@@ -635,6 +645,27 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     }
 
     /// The zero-speed timeout has run out: no edge for 100 ms.
+    /// Writes its frame: its states, their pending corrections, then
+    /// [`MODE_FIELDS`], the stiction's ([`stiction::FIELDS`]) and
+    /// [`INPUT_FIELDS`], the inputs the pipeline gave it this tick.
+    pub fn export(&self, inputs: &KfInputs<A>, put: &mut impl FnMut(A::Value)) {
+        let q = A::export::<Q>;
+        self.x.iter().for_each(|&x| put(q(x)));
+        self.pending.iter().for_each(|&x| put(q(x)));
+        put(A::export_count(self.pending_steps as u32));
+        put(A::export_count((self.mode == Mode::Backlash) as u32));
+        put(A::export_count(self.mode_switches));
+        put(q(self.theta_measured));
+        put(q(self.theta_bl));
+        self.stiction.export(self.f_stic, put);
+        put(q(inputs.torque_demand));
+        put(q(inputs.hall_rpm));
+        put(A::export_count(inputs.hall_fresh as u32));
+        put(A::export_count(self.stale_windows as u32));
+        put(A::export_count(inputs.brakes as u32));
+        put(A::export_count(self.braked as u32));
+    }
+
     pub fn at_standstill(&self) -> bool {
         self.stale_windows >= STANDSTILL_WINDOWS
     }

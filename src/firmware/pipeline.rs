@@ -10,7 +10,7 @@
 
 use super::block::Block;
 use super::frame::Field;
-use super::kf::{self, Layout, Mode, SwitchedKf, KF4, KF5, KF6, Q};
+use super::kf::{self, KfInputs, Layout, Mode, SwitchedKf, KF4, KF5, KF6, Q};
 use super::mass_correction::{self, MassCorrection};
 use super::rls::{self, Rls, RlsOutcome};
 use super::traction::{self, Traction, TractionOutcome};
@@ -337,34 +337,20 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
     }
 
     /// Writes the frame: one value per field of [`Pipeline::fields`], each
-    /// block's as it declares them (the KF's here, as its frame mixes in
-    /// the pipeline's inputs).
+    /// block its own fields, in block order.
     pub fn snapshot(&self, out: &mut [A::Value]) {
-        let kf = &self.kf;
-        let q = A::export::<Q>;
         let mut j = 0;
         let mut put = |v: A::Value| {
             out[j] = v;
             j += 1;
         };
-        kf.x.iter().for_each(|&x| put(q(x)));
-        kf.pending.iter().for_each(|&x| put(q(x)));
-        // kf::MODE_FIELDS
-        put(A::export_count(kf.pending_steps as u32));
-        put(A::export_count((kf.mode == Mode::Backlash) as u32));
-        put(A::export_count(kf.mode_switches));
-        put(q(kf.theta_measured));
-        put(q(kf.theta_bl));
-        // stiction::FIELDS
-        put(q(kf.f_stic));
-        put(q(kf.stiction.stationary));
-        // kf::INPUT_FIELDS
-        put(q(self.torque_demand));
-        put(q(self.inputs.hall_rpm));
-        put(A::export_count(self.inputs.hall_fresh as u32));
-        put(A::export_count(kf.stale_windows as u32));
-        put(A::export_count(self.inputs.brakes as u32));
-        put(A::export_count(kf.braked as u32));
+        let inputs = KfInputs {
+            torque_demand: self.torque_demand,
+            hall_rpm: self.inputs.hall_rpm,
+            hall_fresh: self.inputs.hall_fresh,
+            brakes: self.inputs.brakes,
+        };
+        self.kf.export(&inputs, &mut put);
         if let Some((rls, mc)) = &self.mass {
             rls.export(&mut put);
             mc.export(&mut put);

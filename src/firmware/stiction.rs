@@ -95,6 +95,13 @@ impl<A: Arith> Stiction<A> {
         }
     }
 
+    /// Writes its [`FIELDS`]: `f_stic` the last input (6.18) and the
+    /// stationary level.
+    pub fn export(&self, f_stic: A::Num<Q>, put: &mut impl FnMut(A::Value)) {
+        put(A::export::<Q>(f_stic));
+        put(A::export::<Q>(self.stationary));
+    }
+
     /// F_stic (6.18), resisting: at standstill it balances the force at the
     /// wheels up to the stationary level; moving, it opposes the velocity at
     /// the moving level. `wheel_force` is the motor torque referred to the

@@ -30,21 +30,32 @@ fn shipped_calibrations_regenerate_entry_by_entry() {
     }
 }
 
+/// Every shipped calibration holds exactly the entries the blocks of its
+/// model's pipelines declare (`firmware::block`), each in its declared
+/// format, and every declared count.
 #[test]
 fn entry_names_are_the_calibration_entries() {
-    let cal = Calibration::load(Path::new(SHIPPED[0])).unwrap();
-    let names: Vec<String> = cal.entries().into_iter().map(|(n, _)| n).collect();
-    let declared: Vec<&str> = drivebench::design::build::entries(cal.meta.model)
-        .iter()
-        .map(|c| c.entry)
-        .collect();
-    assert_eq!(names, declared);
-    for (name, e) in cal.entries() {
-        let format = e.format();
-        assert_eq!(
-            Some(format),
-            drivebench::design::build::firmware_format(&name)
-        );
+    for file in SHIPPED {
+        let cal = Calibration::load(Path::new(file)).unwrap();
+        let names: Vec<String> = cal.entries().into_iter().map(|(n, _)| n).collect();
+        let declared: Vec<&str> = drivebench::design::build::entries(cal.meta.model)
+            .iter()
+            .map(|c| c.entry)
+            .collect();
+        assert_eq!(names, declared, "{file}");
+        for (name, e) in cal.entries() {
+            assert_eq!(
+                Some(e.format()),
+                drivebench::design::build::firmware_format(&name),
+                "{file}: {name}"
+            );
+        }
+        let table = cal.table();
+        for c in drivebench::firmware::block::entries_of(cal.meta.model) {
+            if !c.is_quantised() {
+                assert!(table.integer(c.entry).is_some(), "{file}: {}", c.entry);
+            }
+        }
     }
 }
 

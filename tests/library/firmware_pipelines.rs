@@ -35,7 +35,12 @@ fn ledger_names<const N: usize, const T: usize, const M: usize>(
     let mut cpu = drivebench::cpu::Cpu::new(&CostTable::shipped());
     let p = drivebench::loader::pipeline::<_, N, T, M>(&mut cpu, cal, kind).unwrap();
     assert_eq!(p.fields(), kind.fields());
-    let mut names: Vec<String> = cpu.ledger().blocks().map(|(_, n, _)| n.into()).collect();
+    let mut names: Vec<String> = cpu
+        .ledger()
+        .blocks()
+        .filter(|(id, _, _)| *id != drivebench::cpu::BlockId::UNATTRIBUTED)
+        .map(|(_, n, _)| n.into())
+        .collect();
     names.sort();
     names
 }
