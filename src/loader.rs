@@ -47,18 +47,16 @@ fn entry_error(entry: &str, message: impl Into<String>) -> LoadError {
 
 /// A calibration's constants, looked up through the firmware blocks'
 /// declarations ([`Constant`]): the loader names no entry itself.
-pub struct Source<'a> {
+pub struct Source {
     model: ModelKind,
     table: EntryTable,
-    _cal: std::marker::PhantomData<&'a Calibration>,
 }
 
-impl<'a> Source<'a> {
-    pub fn new(cal: &'a Calibration) -> Source<'a> {
+impl Source {
+    pub fn new(cal: &Calibration) -> Source {
         Source {
             model: cal.meta.model,
             table: cal.table(),
-            _cal: std::marker::PhantomData,
         }
     }
 
@@ -100,7 +98,7 @@ pub trait FromCalibration: Arith + Sized {
 
     /// The scalar constant `c`; the firmware's format `Q` must be the one
     /// it is declared in, and the calibration's.
-    fn scalar<const Q: u32>(src: &Source<'_>, c: &Constant) -> Result<Self::Num<Q>, LoadError> {
+    fn scalar<const Q: u32>(src: &Source, c: &Constant) -> Result<Self::Num<Q>, LoadError> {
         require_declared::<Q>(c)?;
         let s = src.scalar(c)?;
         require_format::<Q>(s.format, c.entry)?;
@@ -153,7 +151,7 @@ impl FromCalibration for Float {
 /// The R × C matrix constant `c` (a prediction in the filter's row form,
 /// see `firmware::kf`, or a gain).
 fn matrix<A: FromCalibration, const R: usize, const C: usize>(
-    src: &Source<'_>,
+    src: &Source,
     c: &Constant,
 ) -> Result<[[A::Num<Q>; C]; R], LoadError> {
     require_declared::<Q>(c)?;
@@ -194,7 +192,7 @@ fn require_model(cal: &Calibration, pipeline: PipelineKind) -> Result<Layout, Lo
 
 /// A filter's constants (`firmware::kf::BLOCK`, with its stiction input).
 pub fn kf_constants<A: FromCalibration, const N: usize, const T: usize, const M: usize>(
-    src: &Source<'_>,
+    src: &Source,
     layout: Layout,
 ) -> Result<KfConstants<A, N, T, M>, LoadError> {
     Ok(KfConstants {
@@ -219,7 +217,7 @@ pub fn kf_constants<A: FromCalibration, const N: usize, const T: usize, const M:
 }
 
 /// The RLS constants (`firmware::rls::BLOCK`, §6.3, per unit).
-pub fn rls_constants<A: FromCalibration>(src: &Source<'_>) -> Result<RlsConstants<A>, LoadError> {
+pub fn rls_constants<A: FromCalibration>(src: &Source) -> Result<RlsConstants<A>, LoadError> {
     let [b0, b1, b2, neg_a1, neg_a2] = &rls::PREFILTER;
     Ok(RlsConstants {
         forgetting: A::scalar(src, &rls::FORGETTING)?,
@@ -259,7 +257,7 @@ pub fn rls_constants<A: FromCalibration>(src: &Source<'_>) -> Result<RlsConstant
 /// The Jacobians of the mass correction (`firmware::mass_correction::BLOCK`)
 /// in the filter's row form.
 pub fn jacobians<A: FromCalibration, const N: usize, const T: usize, const M: usize>(
-    src: &Source<'_>,
+    src: &Source,
 ) -> Result<Jacobians<A, N, T, M>, LoadError> {
     use mass_correction as mc;
     Ok(Jacobians {
@@ -274,7 +272,7 @@ pub fn jacobians<A: FromCalibration, const N: usize, const T: usize, const M: us
 
 /// The traction-loss detector's constants (`firmware::traction::BLOCK`).
 pub fn traction_constants<A: FromCalibration>(
-    src: &Source<'_>,
+    src: &Source,
 ) -> Result<TractionConstants<A>, LoadError> {
     use traction as t;
     Ok(TractionConstants {
