@@ -34,12 +34,125 @@
 //! jumps. The host builds the form and checks A_d's invariance when it loads
 //! a calibration (`crate::loader`). kf4 has no growing position at all.
 
+use super::block::{Block, Constant};
+use super::frame::Field;
 use super::linalg::{dot, mat_vec};
-use super::stiction::{Stiction, StictionConstants};
-use crate::cpu::{Arith, BlockId, Op};
+use super::stiction::{self, Stiction, StictionConstants};
+use crate::cpu::{Arith, BlockId, Op, Task};
+use crate::q::{Iq, QFormat};
 
 /// The Kalman filters' format, I14Q18.
 pub const Q: u32 = 18;
+
+/// I14Q18, I2Q30, I16Q16: the formats the filter holds its constants in.
+const KQ: QFormat = Iq::<Q>::FORMAT;
+const FINE: QFormat = Iq::<30>::FORMAT;
+const MASS: QFormat = Iq::<16>::FORMAT;
+
+/// α_bl / 2 at the motor, rpm·s ([`KfConstants::half_backlash`]).
+pub const HALF_GAP: Constant =
+    Constant::scalar("backlash_switch.half_gap_rpm_s", KQ, "(6.26) α_bl/2");
+/// c_g / k_g, s ([`KfConstants::damping_time`]).
+pub const DAMPING_TIME: Constant = Constant::scalar(
+    "backlash_switch.damping_over_stiffness_s",
+    FINE,
+    "(6.26) c_g/k_g",
+);
+/// `[A_d,co B_d,co]` at 1 ms in row form ([`KfConstants::contact`]).
+pub const CONTACT_ROWS: Constant = Constant::rows("kf.contact_rows", KQ, "(6.7), (6.8)");
+/// `[A_d,bl B_d,co]` at 1 ms in row form ([`KfConstants::backlash`]).
+pub const BACKLASH_ROWS: Constant = Constant::rows("kf.backlash_rows", KQ, "(6.7), (6.8), §6.3.6");
+/// K_d,co ([`KfConstants::gain`]).
+pub const GAIN: Constant = Constant::gain("kf.gain.k", KQ, "(6.37)");
+/// 1/5 ([`KfConstants::one_fifth`]).
+pub const SHARE_PER_STEP: Constant =
+    Constant::scalar("kf.gain.share_per_step", KQ, "§6.2.5, Figs. 6.4, 6.5");
+/// The 5 ms Hall period, s ([`KfConstants::hall_period`]).
+pub const HALL_PERIOD: Constant = Constant::scalar("kf.hall_period_s", KQ, "§6.2.5");
+/// The 1 ms step, s ([`KfConstants::step_period`]).
+pub const STEP_PERIOD: Constant = Constant::scalar("kf.step_period_s", FINE, "§6.5.2 (kf4's θbl)");
+/// The Hall edge pitch, rpm·s ([`KfConstants::edge_pitch`]).
+pub const EDGE_PITCH: Constant = Constant::scalar("kf.edge_pitch_rpm_s", KQ, "§5.1.4 Hall edges");
+/// The unloaded body mass, kg ([`KfConstants::unloaded_mass_kg`]).
+pub const UNLOADED_MASS: Constant =
+    Constant::scalar("kf.vehicle_mass_no_load_kg", MASS, "(6.17) at no load");
+/// Steps per second ([`KfConstants::steps_per_second`]).
+pub const STEPS_PER_SECOND: Constant = Constant::count("kf.steps_per_second", "(6.26) ω_bl");
+
+/// The ledger blocks of the filter.
+pub const LEDGER_PREDICT: &str = "kf.predict";
+pub const LEDGER_MODE: &str = "kf.mode";
+pub const LEDGER_CORRECT: &str = "kf.correct";
+
+/// The filter's frame fields after its states and pending corrections:
+/// its mode and positions, then (after the stiction's, [`stiction::FIELDS`])
+/// the inputs it ran on.
+pub const MODE_FIELDS: &[Field] = &[
+    Field::count(
+        "pending_steps",
+        "1 ms steps of the last correction still to apply",
+    ),
+    BACKLASH_FLAG,
+    Field::count("mode_switches", "mode changes so far"),
+    Field::q(
+        "theta_measured",
+        Q,
+        "rpm·s",
+        "measured position, the integral of the Hall speed (kf5, kf6)",
+    ),
+    Field::q(
+        "theta_bl_used",
+        Q,
+        "rpm·s",
+        "θbl as (6.26) uses it: the state, or computed outside the filter (kf4)",
+    ),
+];
+
+/// The inputs the filter ran on this tick, and its standstill holds.
+pub const INPUT_FIELDS: &[Field] = &[
+    Field::q(
+        "torque_demand",
+        Q,
+        "0.01 Nm",
+        "torque demand latched by the 125 µs task",
+    ),
+    Field::q("hall_rpm", Q, "rpm", "latest Hall speed sample"),
+    Field::flag("hall_fresh", "a Hall edge arrived in the sample's window"),
+    Field::count(
+        "stale_windows",
+        "consecutive Hall windows without an edge (20: standstill)",
+    ),
+    Field::flag("brakes", "the brake switch"),
+    Field::flag(
+        "braked_standstill",
+        "stopped with the brakes on: the vehicle speed is held at zero",
+    ),
+];
+
+/// The switched steady-state KF (§6.2.3–6.2.5, §6.5): predicts every 1 ms,
+/// corrects from the 5 ms Hall sample. Its states and pending corrections
+/// lead the frame (named by its [`Layout`]), then these fields.
+pub const BLOCK: Block = Block {
+    name: "kf",
+    doc: "switched steady-state Kalman filter (§6.2.3–6.2.5, §6.5)",
+    rates: &[Task::Estimator, Task::Slow],
+    ledger: &[LEDGER_PREDICT, LEDGER_MODE, LEDGER_CORRECT],
+    constants: &[
+        HALF_GAP,
+        DAMPING_TIME,
+        CONTACT_ROWS,
+        BACKLASH_ROWS,
+        GAIN,
+        SHARE_PER_STEP,
+        HALL_PERIOD,
+        STEP_PERIOD,
+        EDGE_PITCH,
+        UNLOADED_MASS,
+        STEPS_PER_SECOND,
+    ],
+    fields: &[MODE_FIELDS, stiction::FIELDS, INPUT_FIELDS],
+    parts: &[&stiction::BLOCK],
+};
 
 /// Stale Hall windows in a row that make a standstill: 20 × 5 ms, the
 /// sensor's 100 ms zero-speed timeout (`docs/recording-format.md`).
@@ -79,9 +192,18 @@ pub struct Layout {
     pub twist: usize,
 }
 
+/// The frame names of the states the host reads by name (summaries,
+/// reports, recordings).
+pub const OMEGA_M: &str = "omega_m";
+pub const V_V: &str = "v_v";
+pub const F_LOAD: &str = "f_load";
+
+/// The mode flag ([`MODE_FIELDS`]).
+pub const BACKLASH_FLAG: Field = Field::flag("backlash", "mode: 0 contact, 1 backlash (6.26)");
+
 /// kf5's layout (6.19).
 pub const KF5: Layout = Layout {
-    names: &["theta_m", "omega_m", "d_v", "v_v", "theta_bl"],
+    names: &["theta_m", OMEGA_M, "d_v", V_V, "theta_bl"],
     pending_names: &[
         "pending_theta_m",
         "pending_omega_m",
@@ -98,7 +220,7 @@ pub const KF5: Layout = Layout {
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
-    names: &["theta_m", "omega_m", "d_v", "v_v", "theta_bl", "f_load"],
+    names: &["theta_m", OMEGA_M, "d_v", V_V, "theta_bl", F_LOAD],
     pending_names: &[
         "pending_theta_m",
         "pending_omega_m",
@@ -112,7 +234,7 @@ pub const KF6: Layout = Layout {
 };
 /// kf4's layout (6.70).
 pub const KF4: Layout = Layout {
-    names: &["omega_m", "v_v", "theta_diff", "f_load"],
+    names: &[OMEGA_M, V_V, "theta_diff", F_LOAD],
     pending_names: &[
         "pending_omega_m",
         "pending_v_v",
@@ -162,6 +284,16 @@ pub struct KfConstants<A: Arith, const N: usize, const T: usize, const M: usize>
     pub stiction: StictionConstants<A>,
     /// The unloaded vehicle mass, kg, I16Q16.
     pub unloaded_mass_kg: A::Num<16>,
+}
+
+/// The pipeline's inputs a filter's frame shows ([`INPUT_FIELDS`]).
+#[derive(Debug, Clone, Copy)]
+pub struct KfInputs<A: Arith> {
+    /// The torque demand latched by the 125 µs task.
+    pub torque_demand: A::Num<Q>,
+    pub hall_rpm: A::Num<Q>,
+    pub hall_fresh: bool,
+    pub brakes: bool,
 }
 
 /// The blocks a filter charges.
@@ -215,10 +347,10 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     pub fn new(ar: &mut A, c: KfConstants<A, N, T, M>) -> Self {
         assert_eq!(c.layout.names.len(), N, "layout and state count agree");
         let blocks = Blocks {
-            stiction: ar.register_block("kf.stiction"),
-            predict: ar.register_block("kf.predict"),
-            mode: ar.register_block("kf.mode"),
-            correct: ar.register_block("kf.correct"),
+            stiction: ar.register_block(stiction::LEDGER),
+            predict: ar.register_block(LEDGER_PREDICT),
+            mode: ar.register_block(LEDGER_MODE),
+            correct: ar.register_block(LEDGER_CORRECT),
         };
         let stiction = Stiction::for_mass(ar, &c.stiction, c.unloaded_mass_kg);
         SwitchedKf {
@@ -513,6 +645,27 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     }
 
     /// The zero-speed timeout has run out: no edge for 100 ms.
+    /// Writes its frame: its states, their pending corrections, then
+    /// [`MODE_FIELDS`], the stiction's ([`stiction::FIELDS`]) and
+    /// [`INPUT_FIELDS`], the inputs the pipeline gave it this tick.
+    pub fn export(&self, inputs: &KfInputs<A>, put: &mut impl FnMut(A::Value)) {
+        let q = A::export::<Q>;
+        self.x.iter().for_each(|&x| put(q(x)));
+        self.pending.iter().for_each(|&x| put(q(x)));
+        put(A::export_count(self.pending_steps as u32));
+        put(A::export_count((self.mode == Mode::Backlash) as u32));
+        put(A::export_count(self.mode_switches));
+        put(q(self.theta_measured));
+        put(q(self.theta_bl));
+        self.stiction.export(self.f_stic, put);
+        put(q(inputs.torque_demand));
+        put(q(inputs.hall_rpm));
+        put(A::export_count(inputs.hall_fresh as u32));
+        put(A::export_count(self.stale_windows as u32));
+        put(A::export_count(inputs.brakes as u32));
+        put(A::export_count(self.braked as u32));
+    }
+
     pub fn at_standstill(&self) -> bool {
         self.stale_windows >= STANDSTILL_WINDOWS
     }
