@@ -1,8 +1,16 @@
-//! FNV-1a 64, the hash of every identity drivebench stores: a recording's
-//! content hash, a trace's hash, a golden file's checksum, a calibration's
-//! hash, the build's code and synthesis versions (`build.rs` computes the
-//! same function). Byte-serial by definition; the stored values depend on
-//! it, so it is not swapped for a faster hash without re-blessing.
+//! The hashes of the identities drivebench stores.
+//!
+//! - FNV-1a 64: a recording's content hash, a calibration's hash, the
+//!   build's code and synthesis versions (`build.rs` computes the same
+//!   function), and the trace hash and file checksum of goldens written
+//!   before trace schema 4. Byte-serial by definition: one multiply per
+//!   byte on one chain, about 1 byte per 4 cycles.
+//! - XXH3-64 (seed 0, the `xxhash` reference's `XXH3_64bits`, which
+//!   Python's `xxhash.xxh3_64` computes too): the trace hash and the golden
+//!   file checksum from trace schema 4 on ([`Xxh3`]). A hash designed for
+//!   word- and lane-parallel input (eight 64-bit lanes per 64-byte stripe):
+//!   about 10x faster than FNV here, which made it the slowest part of
+//!   `replay --json` and `check` (12-16 % of their CPU).
 
 /// FNV-1a, 64 bit.
 pub fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
@@ -44,39 +52,6 @@ impl Fnv1a {
         }
     }
 
-    /// [`Fnv1a::write_i32s`] of each block into its own hash, four hashes
-    /// at a time: FNV is one multiply per byte on a chain, so one chain
-    /// leaves the multiplier idle most cycles; four interleaved fill it.
-    pub fn write_i32s_each(hashes: &mut [Fnv1a], blocks: &[&[i32]]) {
-        assert_eq!(hashes.len(), blocks.len(), "a hash per block");
-        const P: u64 = 0x0100_0000_01b3;
-        for (hs, bs) in hashes.chunks_mut(4).zip(blocks.chunks(4)) {
-            let common = if hs.len() == 4 {
-                let n = bs.iter().map(|b| b.len()).min().unwrap_or(0);
-                let mut h = [hs[0].0, hs[1].0, hs[2].0, hs[3].0];
-                let rows = bs[0][..n].iter().zip(&bs[1][..n]);
-                let rows = rows.zip(&bs[2][..n]).zip(&bs[3][..n]);
-                for (((&a, &b), &c), &d) in rows {
-                    let words = [a, b, c, d].map(i32::to_le_bytes);
-                    for i in 0..4 {
-                        for (h, w) in h.iter_mut().zip(&words) {
-                            *h = (*h ^ w[i] as u64).wrapping_mul(P);
-                        }
-                    }
-                }
-                for (f, h) in hs.iter_mut().zip(h) {
-                    f.0 = h;
-                }
-                n
-            } else {
-                0
-            };
-            for (h, b) in hs.iter_mut().zip(bs) {
-                h.write_i32s(&b[common..]);
-            }
-        }
-    }
-
     /// Bytes, in order.
     pub fn write_bytes(&mut self, bytes: &[u8]) {
         for &b in bytes {
@@ -92,5 +67,83 @@ impl Fnv1a {
     /// The hash as 16 hex digits, as goldens store it.
     pub fn hex(&self) -> String {
         format!("{:016x}", self.0)
+    }
+}
+
+/// XXH3-64 (seed 0) fed piece by piece: the same value as `xxh3_64` over
+/// the pieces one after the other. The trace hash and the golden file
+/// checksum of trace schema 4 (see the module doc).
+#[derive(Clone, Default)]
+pub struct Xxh3(Box<xxhash_rust::xxh3::Xxh3>);
+
+impl std::fmt::Debug for Xxh3 {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Xxh3({:016x})", self.value())
+    }
+}
+
+/// Values converted to bytes per piece of [`Xxh3::write_i32s`] (XXH3's
+/// stripe is 64 bytes; a small piece keeps a call for one row cheap).
+const XXH3_PIECE: usize = 64;
+
+impl Xxh3 {
+    pub fn new() -> Xxh3 {
+        Xxh3::default()
+    }
+
+    /// Bytes, in order.
+    pub fn write_bytes(&mut self, bytes: &[u8]) {
+        self.0.update(bytes);
+    }
+
+    /// Values as their little-endian bytes, in order (a trace's hash input).
+    pub fn write_i32s(&mut self, values: &[i32]) {
+        let mut buf = [0u8; XXH3_PIECE * 4];
+        for piece in values.chunks(XXH3_PIECE) {
+            for (b, v) in buf.chunks_exact_mut(4).zip(piece) {
+                b.copy_from_slice(&v.to_le_bytes());
+            }
+            self.0.update(&buf[..piece.len() * 4]);
+        }
+    }
+
+    /// The hash value.
+    pub fn value(&self) -> u64 {
+        self.0.digest()
+    }
+
+    /// The hash as 16 hex digits, as goldens store it.
+    pub fn hex(&self) -> String {
+        format!("{:016x}", self.value())
+    }
+}
+
+/// XXH3-64 (seed 0) of `bytes`.
+pub fn xxh3(bytes: &[u8]) -> u64 {
+    xxhash_rust::xxh3::xxh3_64(bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The reference's values (`xxhsum -H3`, Python's `xxhash.xxh3_64`), and
+    /// the streamed hash is the one-shot one however the input is cut.
+    #[test]
+    fn xxh3_is_the_reference_and_streams() {
+        assert_eq!(xxh3(b""), 0x2d06_8005_38d3_94c2);
+        assert_eq!(xxh3(b"a"), 0xe6c6_32b6_1e96_4e1f);
+        let values: Vec<i32> = (0..5000).map(|k| k * 7919 - 1_000_000).collect();
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        for cut in [0, 1, 15, 16, 63, 64, 65, 1024, 4999] {
+            let mut h = Xxh3::new();
+            h.write_i32s(&values[..cut]);
+            h.write_i32s(&values[cut..]);
+            assert_eq!(h.value(), xxh3(&bytes), "cut at {cut}");
+            let mut b = Xxh3::new();
+            b.write_bytes(&bytes[..cut]);
+            b.write_bytes(&bytes[cut..]);
+            assert_eq!(b.value(), xxh3(&bytes));
+        }
     }
 }

@@ -16,7 +16,7 @@ use crate::design::calibration::Calibration;
 use crate::drive::Drive;
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
-use crate::golden::trace_file::Fnv1a;
+use crate::golden::trace_file::Xxh3;
 use crate::loader::LoadError;
 use crate::replay::{replay_cpu, stream_fixed, stream_twin, FrameSink, RawFrameInputs};
 use crate::summary::{Measured, Summary, SummaryBuilder, TruthSample};
@@ -227,7 +227,7 @@ impl StreamOf<'_> {
         trx: Receiver<Msg<f64>>,
         brx: Receiver<Arc<FrameBlock>>,
         each_block: &mut impl FnMut(&[Field], &[i32]),
-    ) -> Option<(Vec<Field>, SummaryBuilder, Fnv1a)> {
+    ) -> Option<(Vec<Field>, SummaryBuilder, Xxh3)> {
         let Ok(Msg::Fields(fields)) = frx.recv() else {
             return None;
         };
@@ -237,7 +237,7 @@ impl StreamOf<'_> {
         let width = fields.len().max(1);
         let twin_width = twin_fields.len().max(1);
         let mut builder = SummaryBuilder::new(&fields, self.truth, self.measured.clone());
-        let mut hash = Fnv1a::new();
+        let mut hash = Xxh3::new();
         while let Ok(Msg::Rows(block)) = frx.recv() {
             let (Ok(Msg::Rows(twin)), Ok(frames)) = (trx.recv(), brx.recv()) else {
                 return None;

@@ -26,7 +26,7 @@ use crate::drive::{Conversions, DriveError};
 use crate::drive_stream;
 use crate::firmware::frame::Field;
 use crate::golden::header_check;
-use crate::golden::trace_file::{FieldHeader, Fnv1a, GoldenBlocks, TraceHeader, TraceWriter};
+use crate::golden::trace_file::{FieldHeader, GoldenBlocks, TraceHeader, TraceWriter, Xxh3};
 use crate::recording::mapped::Mapped;
 use crate::replay::{replay_cpu, stream_fixed, FrameSink};
 use crate::session::{self, HeaderOf};
@@ -230,7 +230,7 @@ pub fn replay_writing(
                     let mut sink = Spill {
                         dir,
                         writer: None,
-                        hash: Fnv1a::new(),
+                        hash: Xxh3::new(),
                         frames: 0,
                     };
                     let mut cpu = replay_cpu(&gate.costs, 0, false);
@@ -287,7 +287,7 @@ pub fn replay_writing(
 struct Spill<'d> {
     dir: &'d Path,
     writer: Option<std::io::Result<TraceWriter>>,
-    hash: Fnv1a,
+    hash: Xxh3,
     frames: usize,
 }
 
@@ -398,37 +398,22 @@ impl FrameSink<i32> for Compare<'_> {
 }
 
 /// The trace hash of each case streamed, its blocks as they come (one
-/// from each case still running, in turn), four cases hashed at once
-/// ([`Fnv1a::write_i32s_each`]). A case that stopped sends no more: its
-/// hash is then partial, and unused.
-fn trace_hashes(traces: Vec<Receiver<Vec<i32>>>) -> Vec<Fnv1a> {
-    let mut hashes = vec![Fnv1a::new(); traces.len()];
+/// from each case still running, in turn). A case that stopped sends no
+/// more: its hash is then partial, and unused.
+fn trace_hashes(traces: Vec<Receiver<Vec<i32>>>) -> Vec<Xxh3> {
+    let mut hashes = vec![Xxh3::new(); traces.len()];
     let mut running = vec![true; traces.len()];
-    loop {
-        let mut lanes = Vec::new();
-        let mut blocks = Vec::new();
-        for (i, rx) in traces.iter().enumerate() {
-            if !running[i] {
-                continue;
-            }
-            match rx.recv() {
-                Ok(b) => {
-                    lanes.push(i);
-                    blocks.push(b);
+    while running.iter().any(|&r| r) {
+        for ((rx, h), r) in traces.iter().zip(&mut hashes).zip(&mut running) {
+            if *r {
+                match rx.recv() {
+                    Ok(b) => h.write_i32s(&b),
+                    Err(_) => *r = false,
                 }
-                Err(_) => running[i] = false,
             }
-        }
-        if lanes.is_empty() {
-            return hashes;
-        }
-        let mut each: Vec<Fnv1a> = lanes.iter().map(|&i| hashes[i]).collect();
-        let views: Vec<&[i32]> = blocks.iter().map(Vec::as_slice).collect();
-        Fnv1a::write_i32s_each(&mut each, &views);
-        for (&i, h) in lanes.iter().zip(each) {
-            hashes[i] = h;
         }
     }
+    hashes
 }
 
 #[cfg(test)]

@@ -49,7 +49,7 @@ enum Plan {
     /// Passes: nothing to do.
     Keep,
     /// Passes, but its header predates what it was made from (schema 3)
-    /// or records another calibration, code version or cost table: the
+    /// or its hashes (schema 4), or records another calibration, code version or cost table: the
     /// header is rewritten, every value kept.
     Header,
     /// Write its golden (drift, or a missing, corrupt or stale golden).
@@ -96,6 +96,8 @@ fn upgraded_header(
     }
     golden.header.schema = TRACE_SCHEMA;
     golden.header.made_from = made_from;
+    // the schema's hash (XXH3 from schema 4, FNV before) of the same values
+    golden.header.trace_hash = trace_file::trace_hash(&golden.values);
     Ok(Some(golden))
 }
 

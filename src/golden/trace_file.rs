@@ -9,8 +9,13 @@
 //! "DBTRACE1"                     magic, 8 bytes
 //! u32 header length, header      JSON: TraceHeader
 //! per field: u32 length, bytes   zstd(delta-encoded i32 column)
-//! u64                            FNV-1a 64 of everything before it
+//! u64                            checksum of everything before it
 //! ```
+//!
+//! The checksum and the header's `trace_hash` are XXH3-64 from schema 4 on
+//! (`crate::fnv`: a hash designed for word-parallel input, the slowest
+//! part of a read before), FNV-1a 64 in files of schema 1–3, which still
+//! read and gate ([`HashKind::of_schema`]).
 //!
 //! The header's `schema` is [`TRACE_SCHEMA`]; files written before it had
 //! none (schema 1: no `schema`, no `recording_hash`) still decode, so that
@@ -35,8 +40,9 @@ const ZSTD_LEVEL: i32 = 9;
 const ZSTD_WINDOW_LOG: u32 = 17;
 /// The header schema this drivebench writes: 2 added `schema` and
 /// `recording_hash`, 3 added `made_from` (`provenance`: calibration entries,
-/// code version, cost table hash).
-pub const TRACE_SCHEMA: u32 = 3;
+/// code version, cost table hash), 4 made the trace hash and the file
+/// checksum XXH3-64 (they were FNV-1a 64).
+pub const TRACE_SCHEMA: u32 = 4;
 /// The oldest header schema `check` trusts: a schema-2 golden still gates
 /// (its drift cannot be attributed: "blessed before drift attribution").
 pub const OLDEST_TRUSTED_SCHEMA: u32 = 2;
@@ -65,7 +71,9 @@ pub struct TraceHeader {
     pub pipeline: String,
     pub frames: u64,
     pub fields: Vec<FieldHeader>,
-    /// FNV-1a 64 of the raw row-major values, hex: the trace's identity.
+    /// The hash of the raw row-major values (their little-endian bytes),
+    /// hex: the trace's identity. XXH3-64 from schema 4 on, FNV-1a 64
+    /// before ([`HashKind::of_schema`]).
     pub trace_hash: String,
     /// FNV-1a 64 of the calibration's raw integers, hex.
     pub calibration_hash: String,
@@ -136,13 +144,94 @@ pub enum TraceFileError {
     Corrupt { file: PathBuf, what: String },
 }
 
-pub use crate::fnv::{fnv1a, Fnv1a};
+pub use crate::fnv::{fnv1a, xxh3, Fnv1a, Xxh3};
 
-/// The identity of a row-major trace.
+/// The hash function a trace file of a schema uses for its trace hash and
+/// its checksum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HashKind {
+    /// FNV-1a 64: schemas 1–3.
+    Fnv1a,
+    /// XXH3-64: schema 4 on.
+    Xxh3,
+}
+
+impl HashKind {
+    pub fn of_schema(schema: u32) -> HashKind {
+        if schema >= 4 {
+            HashKind::Xxh3
+        } else {
+            HashKind::Fnv1a
+        }
+    }
+
+    /// A checksum fed piece by piece.
+    fn hasher(self) -> Hasher {
+        match self {
+            HashKind::Fnv1a => Hasher::Fnv1a(Fnv1a::new()),
+            HashKind::Xxh3 => Hasher::Xxh3(Xxh3::new()),
+        }
+    }
+
+    /// The checksum of a file's body.
+    pub fn checksum(self, body: &[u8]) -> u64 {
+        match self {
+            HashKind::Fnv1a => fnv1a(body.iter().copied()),
+            HashKind::Xxh3 => xxh3(body),
+        }
+    }
+
+    /// The trace hash of row-major values.
+    pub fn trace_hash(self, values: &[i32]) -> String {
+        match self {
+            HashKind::Fnv1a => {
+                let mut h = Fnv1a::new();
+                h.write_i32s(values);
+                h.hex()
+            }
+            HashKind::Xxh3 => {
+                let mut h = Xxh3::new();
+                h.write_i32s(values);
+                h.hex()
+            }
+        }
+    }
+}
+
+/// A checksum of either kind, fed piece by piece.
+enum Hasher {
+    Fnv1a(Fnv1a),
+    Xxh3(Xxh3),
+}
+
+impl Hasher {
+    fn write_bytes(&mut self, bytes: &[u8]) {
+        match self {
+            Hasher::Fnv1a(h) => h.write_bytes(bytes),
+            Hasher::Xxh3(h) => h.write_bytes(bytes),
+        }
+    }
+
+    fn value(&self) -> u64 {
+        match self {
+            Hasher::Fnv1a(h) => h.value(),
+            Hasher::Xxh3(h) => h.value(),
+        }
+    }
+}
+
+/// The identity of a row-major trace, as this drivebench writes it
+/// ([`TRACE_SCHEMA`]).
 pub fn trace_hash(values: &[i32]) -> String {
-    let mut h = Fnv1a::new();
-    h.write_i32s(values);
-    h.hex()
+    HashKind::of_schema(TRACE_SCHEMA).trace_hash(values)
+}
+
+/// The checksum kind a file's body and stored checksum agree on, if any:
+/// XXH3 tried first (what is written), FNV for files of schema 1–3.
+fn checksum_kind(body: &[u8], stored: u64) -> Option<HashKind> {
+    [HashKind::Xxh3, HashKind::Fnv1a]
+        .into_iter()
+        .find(|k| k.checksum(body) == stored)
 }
 
 /// Encodes a trace file.
@@ -167,7 +256,7 @@ pub fn encode(header: &TraceHeader, values: &[i32]) -> Vec<u8> {
         out.extend_from_slice(&(packed.len() as u32).to_le_bytes());
         out.extend_from_slice(&packed);
     }
-    let h = fnv1a(out.iter().copied());
+    let h = HashKind::of_schema(header.schema).checksum(&out);
     out.extend_from_slice(&h.to_le_bytes());
     out
 }
@@ -189,7 +278,7 @@ pub struct Known<'a> {
 /// [`decode`], with the same result, for a caller that holds the values it
 /// expects (the replay `check` compares the golden with): when the decoded
 /// values are those, their hash is `known.trace_hash` and is not computed
-/// again (the hash is byte-serial FNV, the slowest part of a read).
+/// again (a schema-4 golden's; an older golden's is FNV, computed).
 pub fn decode_expecting(
     bytes: &[u8],
     file: &Path,
@@ -206,9 +295,9 @@ pub fn decode_expecting(
     }
     let (body, tail) = bytes.split_at(bytes.len() - 8);
     let stored = u64::from_le_bytes(tail.try_into().expect("8 bytes"));
-    if fnv1a(body.iter().copied()) != stored {
+    let Some(checksum) = checksum_kind(body, stored) else {
         return Err(corrupt("checksum mismatch".into()));
-    }
+    };
     let mut at = 8usize;
     let mut take = |n: usize, what: &str| -> Result<&[u8], TraceFileError> {
         let s = body
@@ -220,6 +309,13 @@ pub fn decode_expecting(
     let len = u32::from_le_bytes(take(4, "header length")?.try_into().expect("4 bytes")) as usize;
     let header: TraceHeader = serde_json::from_slice(take(len, "header")?)
         .map_err(|e| corrupt(format!("header: {e}")))?;
+    let kind = HashKind::of_schema(header.schema);
+    if kind != checksum {
+        return Err(corrupt(format!(
+            "checksum mismatch: a {checksum:?} checksum in a schema-{} file",
+            header.schema
+        )));
+    }
     let width = header.fields.len();
     // bound the claim by what the columns could hold before allocating
     let claimed = u128::from(header.frames) * width as u128 * 4;
@@ -259,8 +355,10 @@ pub fn decode_expecting(
         }
     }
     let hash = match known {
-        Some(k) if k.values == values.as_slice() => k.trace_hash.to_string(),
-        _ => trace_hash(&values),
+        Some(k) if kind == HashKind::of_schema(TRACE_SCHEMA) && k.values == values.as_slice() => {
+            k.trace_hash.to_string()
+        }
+        _ => kind.trace_hash(&values),
     };
     if hash != header.trace_hash {
         return Err(corrupt(
@@ -308,9 +406,7 @@ fn same_values(
         return None;
     }
     let (body, tail) = bytes.split_at(bytes.len() - 8);
-    if fnv1a(body.iter().copied()) != u64::from_le_bytes(tail.try_into().ok()?) {
-        return None;
-    }
+    let checksum = checksum_kind(body, u64::from_le_bytes(tail.try_into().ok()?))?;
     let mut at = 8usize;
     let mut take = |n: usize| -> Option<&[u8]> {
         let s = body.get(at..at.checked_add(n)?)?;
@@ -320,7 +416,8 @@ fn same_values(
     let len = u32::from_le_bytes(take(4)?.try_into().ok()?) as usize;
     let header: TraceHeader = serde_json::from_slice(take(len)?).ok()?;
     let frames = usize::try_from(header.frames).ok()?;
-    if header.fields.len() != width
+    if HashKind::of_schema(header.schema) != checksum
+        || header.fields.len() != width
         || width == 0
         || frames.checked_mul(width)? != values.len()
         || header.trace_hash != trace_hash
@@ -371,7 +468,9 @@ fn same_values(
 /// the trace's length), so that nothing grows with the drive. Opened only
 /// once the whole file's checksum holds and its layout is whole (the
 /// header, one column per field, nothing after them); anything irregular
-/// is `None`, for [`read`] to report exactly.
+/// is `None`, for [`read`] to report exactly. Only the checksum this
+/// drivebench writes (XXH3) is tried: an older golden's header differs
+/// from a replay's anyway, and [`read`] reads it.
 pub struct GoldenBlocks {
     header: TraceHeader,
     columns:
@@ -399,7 +498,7 @@ impl GoldenBlocks {
         }
         let body_len = len - 8;
         // the checksum first, over the whole body, as [`decode`] does
-        let mut hash = Fnv1a::new();
+        let mut hash = Xxh3::new();
         let mut chunk = vec![0u8; CHECKSUM_CHUNK];
         let mut body = (&mut f).take(body_len);
         let mut head = Vec::new();
@@ -431,6 +530,9 @@ impl GoldenBlocks {
         }
         f.read_exact(&mut json).ok()?;
         let header: TraceHeader = serde_json::from_slice(&json).ok()?;
+        if HashKind::of_schema(header.schema) != HashKind::Xxh3 {
+            return None;
+        }
         let mut at = 12 + header_len;
         let mut columns = Vec::with_capacity(header.fields.len());
         for _ in &header.fields {
@@ -671,8 +773,8 @@ impl TraceWriter {
         }
         out.flush()?;
         drop(out);
-        // the checksum over everything written, read back
-        let mut hash = Fnv1a::new();
+        // the checksum over everything written, read back (encode's kind)
+        let mut hash = HashKind::of_schema(header.schema).hasher();
         f.seek(SeekFrom::Start(0))?;
         let mut chunk = vec![0u8; CHECKSUM_CHUNK];
         let mut body = (&*f).take(at);
@@ -813,25 +915,6 @@ mod tests {
         assert_eq!(decode(&bytes, Path::new("t")).unwrap().values, values);
     }
 
-    #[test]
-    fn hashes_written_four_at_a_time_are_each_blocks_own() {
-        let blocks: Vec<Vec<i32>> = (0..6)
-            .map(|b| (0..100 + 37 * b).map(|i| i * 7919 - b * 31).collect())
-            .collect();
-        for n in 1..=blocks.len() {
-            let views: Vec<&[i32]> = blocks[..n].iter().map(|b| b.as_slice()).collect();
-            let mut each = vec![Fnv1a::new(); n];
-            Fnv1a::write_i32s_each(&mut each, &views);
-            Fnv1a::write_i32s_each(&mut each, &views);
-            for (h, b) in each.iter().zip(&views) {
-                let mut one = Fnv1a::new();
-                one.write_i32s(b);
-                one.write_i32s(b);
-                assert_eq!(h.hex(), one.hex(), "{n} blocks");
-            }
-        }
-    }
-
     /// What [`TraceWriter`] writes, rows passed in uneven blocks, is
     /// [`encode`]'s bytes: for the shipped goldens, and for lengths at and
     /// around its pieces and zstd's blocks (128 KiB: 32768 frames).
@@ -927,10 +1010,21 @@ mod tests {
         );
     }
 
+    /// A schema-1 file (no schema, no recording hash, FNV-1a hashes) still
+    /// decodes; a schema-3 one too, with its FNV checksum; a checksum of
+    /// the other kind than the schema says is refused.
     #[test]
-    fn a_schema_1_header_still_decodes() {
-        let (h, v) = sample();
+    fn older_schemas_still_decode() {
+        let (mut h, v) = sample();
+        h.schema = 3;
+        h.trace_hash = HashKind::Fnv1a.trace_hash(&v);
         let bytes = encode(&h, &v);
+        assert_eq!(decode(&bytes, Path::new("t.dbtrace")).unwrap().header, h);
+        let body = &bytes[..bytes.len() - 8];
+        let mut other = body.to_vec();
+        other.extend_from_slice(&xxh3(body).to_le_bytes());
+        let e = decode(&other, Path::new("t.dbtrace")).unwrap_err();
+        assert!(e.to_string().contains("checksum mismatch"), "{e}");
         let json = serde_json::to_string(&h).unwrap();
         let old = json
             .replace("\"schema\":3,", "")

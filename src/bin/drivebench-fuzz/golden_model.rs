@@ -1,11 +1,11 @@
 //! The golden trace file (`.dbtrace`) as parts, for structure-aware
-//! mutation: magic, header length, JSON header, zstd columns, FNV-1a
-//! checksum. Mutations edit the JSON header (numbers to huge or negative
+//! mutation: magic, header length, JSON header, zstd columns, XXH3-64
+//! checksum (what schema 4 writes). Mutations edit the JSON header (numbers to huge or negative
 //! values, strings, dropped or repeated keys and fields) or a column's
 //! decompressed values, then fix the trailing checksum so that they reach
 //! past it.
 
-use drivebench::golden::trace_file::fnv1a;
+use drivebench::golden::trace_file::xxh3;
 use rand::Rng;
 use serde_json::Value;
 
@@ -62,9 +62,9 @@ impl Golden {
     }
 }
 
-/// `body` with its FNV-1a 64 appended.
+/// `body` with its XXH3-64 appended.
 pub fn with_checksum(mut body: Vec<u8>) -> Vec<u8> {
-    let h = fnv1a(body.iter().copied());
+    let h = xxh3(&body);
     body.extend_from_slice(&h.to_le_bytes());
     body
 }
