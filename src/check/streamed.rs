@@ -26,7 +26,9 @@ use crate::drive::{Conversions, DriveError};
 use crate::drive_stream;
 use crate::firmware::frame::Field;
 use crate::golden::header_check;
-use crate::golden::trace_file::{FieldHeader, GoldenBlocks, TraceHeader, TraceWriter, Xxh3};
+use crate::golden::trace_file::{
+    FieldHeader, Fnv1a, GoldenBlocks, HashKind, TraceHeader, TraceWriter, Xxh3,
+};
 use crate::recording::mapped::Mapped;
 use crate::replay::{replay_cpu, stream_fixed, FrameSink};
 use crate::session::{self, HeaderOf};
@@ -101,7 +103,8 @@ pub(super) fn passes(
                 let (tx, rx) = sync_channel::<Arc<FrameBlock>>(DEPTH);
                 let (trace_tx, trace_rx) = sync_channel::<Vec<i32>>(DEPTH);
                 senders.push(tx);
-                traces.push(trace_rx);
+                let kind = HashKind::of_schema(ready.golden.header().schema);
+                traces.push((trace_rx, kind));
                 Some(s.spawn(move || replay_matching(case, ready, gate, rx, (lane, trace_tx))))
             })
             .collect();
@@ -135,12 +138,12 @@ pub(super) fn passes(
             &m.fields,
             m.frames,
             m.cpu.events().total(),
-            hashes[m.lane].hex(),
+            hashes[m.lane].run.hex(),
         );
         let g = m.golden.header();
         let same = g.fields == header.fields
             && g.frames == header.frames
-            && g.trace_hash == header.trace_hash
+            && g.trace_hash == hashes[m.lane].golden_kind()
             && header_check::mismatches(g, &header).is_empty()
             && m.golden.at_end();
         let budget = gate.budget_gate.then(|| budget_verdict(&m.cpu, gate));
@@ -397,17 +400,44 @@ impl FrameSink<i32> for Compare<'_> {
     }
 }
 
-/// The trace hash of each case streamed, its blocks as they come (one
-/// from each case still running, in turn). A case that stopped sends no
-/// more: its hash is then partial, and unused.
-fn trace_hashes(traces: Vec<Receiver<Vec<i32>>>) -> Vec<Xxh3> {
-    let mut hashes = vec![Xxh3::new(); traces.len()];
+/// A streamed case's trace hash: the run's (what this drivebench writes),
+/// and the FNV-1a one too when its golden is of schema 1–3, to hold the
+/// golden's `trace_hash` against.
+#[derive(Debug, Clone)]
+struct LaneHash {
+    run: Xxh3,
+    old: Option<Fnv1a>,
+}
+
+impl LaneHash {
+    /// The trace hash of the kind the golden stores.
+    fn golden_kind(&self) -> String {
+        self.old.map_or_else(|| self.run.hex(), |h| h.hex())
+    }
+}
+
+/// The trace hash of each case streamed, of its golden's kind, its blocks
+/// as they come (one from each case still running, in turn). A case that
+/// stopped sends no more: its hash is then partial, and unused.
+fn trace_hashes(traces: Vec<(Receiver<Vec<i32>>, HashKind)>) -> Vec<LaneHash> {
+    let mut hashes: Vec<LaneHash> = traces
+        .iter()
+        .map(|&(_, kind)| LaneHash {
+            run: Xxh3::new(),
+            old: (kind == HashKind::Fnv1a).then(Fnv1a::new),
+        })
+        .collect();
     let mut running = vec![true; traces.len()];
     while running.iter().any(|&r| r) {
-        for ((rx, h), r) in traces.iter().zip(&mut hashes).zip(&mut running) {
+        for (((rx, _), h), r) in traces.iter().zip(&mut hashes).zip(&mut running) {
             if *r {
                 match rx.recv() {
-                    Ok(b) => h.write_i32s(&b),
+                    Ok(b) => {
+                        h.run.write_i32s(&b);
+                        if let Some(old) = &mut h.old {
+                            old.write_i32s(&b);
+                        }
+                    }
                     Err(_) => *r = false,
                 }
             }

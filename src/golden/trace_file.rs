@@ -468,9 +468,8 @@ fn same_values(
 /// the trace's length), so that nothing grows with the drive. Opened only
 /// once the whole file's checksum holds and its layout is whole (the
 /// header, one column per field, nothing after them); anything irregular
-/// is `None`, for [`read`] to report exactly. Only the checksum this
-/// drivebench writes (XXH3) is tried: an older golden's header differs
-/// from a replay's anyway, and [`read`] reads it.
+/// is `None`, for [`read`] to report exactly. The checksum is the kind
+/// its header's schema says ([`HashKind::of_schema`]).
 pub struct GoldenBlocks {
     header: TraceHeader,
     columns:
@@ -497,40 +496,37 @@ impl GoldenBlocks {
             return None;
         }
         let body_len = len - 8;
-        // the checksum first, over the whole body, as [`decode`] does
-        let mut hash = Xxh3::new();
-        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
-        let mut body = (&mut f).take(body_len);
-        let mut head = Vec::new();
-        loop {
-            let n = body.read(&mut chunk).ok()?;
-            if n == 0 {
-                break;
-            }
-            if head.len() < CHECKSUM_CHUNK {
-                head.extend_from_slice(&chunk[..n]);
-            }
-            hash.write_bytes(&chunk[..n]);
-        }
-        let mut tail = [0u8; 8];
-        f.read_exact(&mut tail).ok()?;
-        if hash.value() != u64::from_le_bytes(tail) || &head[..8] != MAGIC {
-            return None;
-        }
         let u32_at = |f: &mut std::fs::File, at: u64| -> Option<u64> {
             let mut b = [0u8; 4];
             f.seek(SeekFrom::Start(at)).ok()?;
             f.read_exact(&mut b).ok()?;
             Some(u64::from(u32::from_le_bytes(b)))
         };
+        let mut magic = [0u8; 8];
+        f.read_exact(&mut magic).ok()?;
         let header_len = u32_at(&mut f, 8)?;
-        let mut json = vec![0u8; usize::try_from(header_len).ok()?];
-        if 12 + header_len > body_len {
+        if &magic != MAGIC || 12 + header_len > body_len {
             return None;
         }
+        let mut json = vec![0u8; usize::try_from(header_len).ok()?];
         f.read_exact(&mut json).ok()?;
         let header: TraceHeader = serde_json::from_slice(&json).ok()?;
-        if HashKind::of_schema(header.schema) != HashKind::Xxh3 {
+        // the checksum over the whole body, of the schema's kind, before
+        // anything else is trusted (as [`decode`] does)
+        let mut hash = HashKind::of_schema(header.schema).hasher();
+        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
+        f.seek(SeekFrom::Start(0)).ok()?;
+        let mut body = (&mut f).take(body_len);
+        loop {
+            let n = body.read(&mut chunk).ok()?;
+            if n == 0 {
+                break;
+            }
+            hash.write_bytes(&chunk[..n]);
+        }
+        let mut tail = [0u8; 8];
+        f.read_exact(&mut tail).ok()?;
+        if hash.value() != u64::from_le_bytes(tail) {
             return None;
         }
         let mut at = 12 + header_len;
