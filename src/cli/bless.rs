@@ -16,7 +16,7 @@ use crate::check::{self, CaseReport, Verdict};
 use crate::corpus::Corpus;
 use crate::design::calibration::Calibration;
 use crate::golden::provenance::MadeFrom;
-use crate::golden::trace_file::{self, GoldenBlocks, TRACE_SCHEMA};
+use crate::golden::trace_file::{self, GoldenBlocks, TraceHeader, TRACE_SCHEMA};
 use crate::report;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
@@ -73,12 +73,13 @@ fn plan(r: &CaseReport, recording_changed: bool) -> Plan {
 }
 
 /// A passing golden's header brought up to date (schema, what it was made
-/// from), when it is not: its values are the golden's, untouched.
+/// from, its trace hash of the schema's kind), when it is not: its values
+/// are the golden's, untouched, and not held ([`trace_file::rehash`]).
 fn upgraded_header(
     corpus: &Corpus,
     case: &crate::corpus::Case,
     costs: &crate::cpu::CostTable,
-) -> Result<Option<trace_file::StoredTrace>, BadInput> {
+) -> Result<Option<TraceHeader>, BadInput> {
     let file = corpus.trace_path(case);
     let cal_file = corpus.calibration_path(case.pipeline);
     let cal = Calibration::load(&cal_file)?;
@@ -90,15 +91,21 @@ fn upgraded_header(
             return Ok(None);
         }
     }
-    let mut golden = trace_file::read(&file)?;
-    if golden.header.schema == TRACE_SCHEMA && golden.header.made_from == made_from {
+    let (mut header, trace_hash) = match trace_file::rehash(&file) {
+        Some(h) => h,
+        None => {
+            let golden = trace_file::read(&file)?;
+            let hash = trace_file::trace_hash(&golden.values);
+            (golden.header, hash)
+        }
+    };
+    if header.schema == TRACE_SCHEMA && header.made_from == made_from {
         return Ok(None);
     }
-    golden.header.schema = TRACE_SCHEMA;
-    golden.header.made_from = made_from;
-    // the schema's hash (XXH3 from schema 4, FNV before) of the same values
-    golden.header.trace_hash = trace_file::trace_hash(&golden.values);
-    Ok(Some(golden))
+    header.schema = TRACE_SCHEMA;
+    header.made_from = made_from;
+    header.trace_hash = trace_hash;
+    Ok(Some(header))
 }
 
 /// Whether the golden at `file` holds exactly `trace_hash`'s values: its
@@ -272,8 +279,8 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let mut wrapping = Vec::new();
     if !upgrades.is_empty() {
         if args.accept {
-            for (file, g) in &upgrades {
-                trace_file::write(file, &g.header, &g.values)?;
+            for (file, header) in &upgrades {
+                trace_file::rewrite_header(file, header)?;
                 println!(
                     "rewrote the header of {} (every value unchanged; schema {TRACE_SCHEMA}, what it was made from)",
                     file.display()

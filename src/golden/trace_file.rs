@@ -212,6 +212,13 @@ impl Hasher {
         }
     }
 
+    fn write_i32s(&mut self, values: &[i32]) {
+        match self {
+            Hasher::Fnv1a(h) => h.write_i32s(values),
+            Hasher::Xxh3(h) => h.write_i32s(values),
+        }
+    }
+
     fn value(&self) -> u64 {
         match self {
             Hasher::Fnv1a(h) => h.value(),
@@ -582,6 +589,30 @@ impl GoldenBlocks {
         true
     }
 
+    /// The golden's next `n` rows (row-major) into `rows`, or false when
+    /// its columns do not hold them.
+    pub fn next_rows(&mut self, n: usize, rows: &mut Vec<i32>) -> bool {
+        use std::io::Read;
+        let width = self.columns.len();
+        if n as u64 > self.left {
+            return false;
+        }
+        self.left -= n as u64;
+        rows.clear();
+        rows.resize(n * width, 0);
+        self.buf.resize(n * 4, 0);
+        for (j, (d, p)) in self.columns.iter_mut().zip(&mut self.prev).enumerate() {
+            if d.read_exact(&mut self.buf).is_err() {
+                return false;
+            }
+            for (chunk, row) in self.buf.chunks_exact(4).zip(rows.chunks_exact_mut(width)) {
+                *p = p.wrapping_add(i32::from_le_bytes(chunk.try_into().expect("4 bytes")));
+                row[j] = *p;
+            }
+        }
+        true
+    }
+
     /// Whether every frame the header claims was passed and the columns
     /// hold nothing more.
     pub fn at_end(&mut self) -> bool {
@@ -786,6 +817,85 @@ impl TraceWriter {
     }
 }
 
+/// The header of the valid trace file `file` and its values' trace hash
+/// as this drivebench writes it ([`trace_hash`]), streaming (its values
+/// are not held): the file's checksum, layout, column lengths and stored
+/// trace hash verified as [`decode`] does. `None` when any does not hold
+/// (then [`read`] gives the error).
+pub fn rehash(file: &Path) -> Option<(TraceHeader, String)> {
+    let mut g = GoldenBlocks::open(file)?;
+    let mut stored = HashKind::of_schema(g.header.schema).hasher();
+    let mut now = Xxh3::new();
+    let mut rows = Vec::new();
+    while g.left > 0 {
+        let n = g.left.min(BLOCK_FRAMES as u64) as usize;
+        if !g.next_rows(n, &mut rows) {
+            return None;
+        }
+        stored.write_i32s(&rows);
+        now.write_i32s(&rows);
+    }
+    let same = g.at_end() && format!("{:016x}", stored.value()) == g.header.trace_hash;
+    same.then(|| (g.header, now.hex()))
+}
+
+/// Rewrites the trace file `file` with `header` in place of its own (the
+/// same frames and fields: a header brought up to date), its columns
+/// copied byte for byte and the checksum of `header`'s schema's kind
+/// computed over what is written; atomically, streaming (a buffer held,
+/// not the trace).
+pub fn rewrite_header(file: &Path, header: &TraceHeader) -> Result<(), TraceFileError> {
+    use std::io::{Read, Seek, SeekFrom, Write};
+    let corrupt = |what: &str| TraceFileError::Corrupt {
+        file: file.to_path_buf(),
+        what: what.to_string(),
+    };
+    let read_error = |source| TraceFileError::Read {
+        file: file.to_path_buf(),
+        source,
+    };
+    let g = GoldenBlocks::open(file).ok_or_else(|| corrupt("not a whole trace file"))?;
+    if g.header.frames != header.frames || g.header.fields != header.fields {
+        return Err(corrupt("the new header is of another shape"));
+    }
+    let mut old = std::fs::File::open(file).map_err(read_error)?;
+    let len = old.metadata().map_err(read_error)?.len();
+    let mut b = [0u8; 4];
+    old.seek(SeekFrom::Start(8))
+        .and_then(|_| old.read_exact(&mut b))
+        .map_err(read_error)?;
+    let columns_at = 12 + u64::from(u32::from_le_bytes(b));
+    let columns_len = len - 8 - columns_at;
+    old.seek(SeekFrom::Start(columns_at)).map_err(read_error)?;
+    let json = serde_json::to_vec(header).expect("a header serialises");
+    let mut hash = HashKind::of_schema(header.schema).hasher();
+    write_atomic_with(file, |f| {
+        let mut out = std::io::BufWriter::with_capacity(1 << 16, f);
+        let mut put = |bytes: &[u8]| {
+            hash.write_bytes(bytes);
+            out.write_all(bytes)
+        };
+        put(MAGIC)?;
+        put(&(json.len() as u32).to_le_bytes())?;
+        put(&json)?;
+        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
+        let mut columns = (&mut old).take(columns_len);
+        loop {
+            let n = columns.read(&mut chunk)?;
+            if n == 0 {
+                break;
+            }
+            put(&chunk[..n])?;
+        }
+        out.write_all(&hash.value().to_le_bytes())?;
+        out.flush()
+    })
+    .map_err(|source| TraceFileError::Write {
+        file: file.to_path_buf(),
+        source,
+    })
+}
+
 /// Reads and verifies a trace file.
 pub fn read(file: &Path) -> Result<StoredTrace, TraceFileError> {
     read_expecting(file, None)
@@ -953,6 +1063,34 @@ mod tests {
                 );
             }
         }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A header rewritten streaming is the file [`encode`] writes with it,
+    /// from a schema-3 file (FNV) to schema 4 (XXH3), the hash recomputed
+    /// by [`rehash`]; a file whose values do not match its hash is refused.
+    #[test]
+    fn a_header_is_rewritten_streaming() {
+        let dir = std::env::temp_dir().join(format!("rewrite_header_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("t.dbtrace");
+        let frames = BLOCK_FRAMES + 5;
+        let values: Vec<i32> = (0..frames * 3).map(|k| (k as i32 * 7919) % 1000).collect();
+        let (mut old, _) = sample();
+        old.schema = 3;
+        old.frames = frames as u64;
+        old.trace_hash = HashKind::Fnv1a.trace_hash(&values);
+        write(&file, &old, &values).unwrap();
+        let (header, hash) = rehash(&file).unwrap();
+        assert_eq!((header, hash.clone()), (old.clone(), trace_hash(&values)));
+        let mut new = old.clone();
+        new.schema = TRACE_SCHEMA;
+        new.trace_hash = hash;
+        rewrite_header(&file, &new).unwrap();
+        assert!(std::fs::read(&file).unwrap() == encode(&new, &values));
+        old.trace_hash = "0".into();
+        write(&file, &old, &values).unwrap();
+        assert_eq!(rehash(&file), None);
         let _ = std::fs::remove_dir_all(&dir);
     }
 
