@@ -11,7 +11,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-use drivebench::golden::trace_file::{self, StoredTrace};
+use drivebench::golden::trace_file::{self, HashKind, StoredTrace};
 
 use crate::cli;
 use cli::{text, TempDir};
@@ -109,11 +109,13 @@ impl Root {
         t
     }
 
-    /// Rewrites a golden of [`RECORDING`] through `edit`.
+    /// Rewrites a golden of [`RECORDING`] through `edit`, its trace hash
+    /// of its (maybe edited) schema's kind.
     fn edit_golden(&self, pipeline: &str, edit: impl FnOnce(&mut StoredTrace)) -> PathBuf {
         let file = self.path(&format!("golden/{RECORDING}/{pipeline}.dbtrace"));
         let mut g = trace_file::read(&file).unwrap();
         edit(&mut g);
+        g.header.trace_hash = HashKind::of_schema(g.header.schema).trace_hash(&g.values);
         trace_file::write(&file, &g.header, &g.values).unwrap();
         file
     }

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::process::Output;
 
 use drivebench::design::calibration::Calibration;
-use drivebench::golden::trace_file;
+use drivebench::golden::trace_file::{self, HashKind, TRACE_SCHEMA};
 
 use crate::cli;
 use cli::{text, TempDir};
@@ -62,6 +62,7 @@ fn as_schema_2(root: &Root) {
             if file.extension().is_some_and(|e| e == "dbtrace") {
                 let mut g = trace_file::read(&file).unwrap();
                 (g.header.schema, g.header.made_from) = (2, None);
+                g.header.trace_hash = HashKind::Fnv1a.trace_hash(&g.values);
                 trace_file::write(&file, &g.header, &g.values).unwrap();
             }
         }
@@ -180,7 +181,7 @@ fn a_firmware_code_change_is_named_with_both_versions() {
         .position(|f| f.name == "v_v")
         .unwrap();
     g.values[500 * width + v_v] += 1;
-    g.header.trace_hash = trace_file::trace_hash(&g.values);
+    g.header.trace_hash = HashKind::of_schema(g.header.schema).trace_hash(&g.values);
     trace_file::write(&file, &g.header, &g.values).unwrap();
     let o = root.run(&["check"]);
     let t = text(&o);
@@ -225,7 +226,9 @@ fn bless_upgrades_a_passing_schema_2_header_and_keeps_every_value() {
     let o = root.run(&["bless"]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     assert!(
-        text(&o).contains("9 passing golden headers would be rewritten to schema 3"),
+        text(&o).contains(&format!(
+            "9 passing golden headers would be rewritten to schema {TRACE_SCHEMA}"
+        )),
         "{}",
         text(&o)
     );
@@ -243,12 +246,13 @@ fn bless_upgrades_a_passing_schema_2_header_and_keeps_every_value() {
     );
     let after = trace_file::read(&file).unwrap();
     assert_eq!(after.values, before.values);
-    assert_eq!(after.header.trace_hash, before.header.trace_hash);
-    assert_eq!(after.header.schema, 3);
+    // the same values' hash, of the new schema's kind (XXH3 since schema 4)
+    assert_eq!(after.header.trace_hash, trace_file::trace_hash(&before.values));
+    assert_eq!(after.header.schema, TRACE_SCHEMA);
     let made = after
         .header
         .made_from
-        .expect("schema 3 records what it was made from");
+        .expect("schema 3 on records what it was made from");
     assert_eq!(made.calibration_file, "kf5-thesis.toml");
     assert!(made.calibration.contains_key("kf.gain.k"));
     // nothing left to rewrite: the second bless is a no-op

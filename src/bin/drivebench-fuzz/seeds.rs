@@ -186,6 +186,8 @@ fn short_traces(root: &Path) -> std::io::Result<Vec<Vec<u8>>> {
         let values = t.values[..frames * width].to_vec();
         let mut header = t.header.clone();
         header.frames = frames as u64;
+        // this drivebench's schema, whatever the golden's (its hash kind)
+        header.schema = trace_file::TRACE_SCHEMA;
         header.trace_hash = trace_hash(&values);
         out.push(trace_file::encode(&header, &values));
     }
