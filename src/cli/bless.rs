@@ -16,7 +16,7 @@ use crate::check::{self, CaseReport, Verdict};
 use crate::corpus::Corpus;
 use crate::design::calibration::Calibration;
 use crate::golden::provenance::MadeFrom;
-use crate::golden::trace_file::{self, GoldenBlocks, TraceHeader, TRACE_SCHEMA};
+use crate::golden::trace_file::{self, GoldenBlocks, HashKind, TraceHeader, TRACE_SCHEMA};
 use crate::report;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
@@ -109,9 +109,18 @@ fn upgraded_header(
 }
 
 /// Whether the golden at `file` holds exactly `trace_hash`'s values: its
-/// header says so and its checksum holds (its values are not held).
+/// header says so and its checksum holds (its values are not held); a
+/// golden whose schema hashes with another kind (FNV before schema 4) is
+/// hashed again, streaming ([`trace_file::rehash`]).
 fn same_values(file: &std::path::Path, trace_hash: &str) -> bool {
-    GoldenBlocks::open(file).is_some_and(|g| g.header().trace_hash == trace_hash)
+    let now = HashKind::of_schema(TRACE_SCHEMA);
+    match GoldenBlocks::open(file) {
+        Some(g) if HashKind::of_schema(g.header().schema) == now => {
+            g.header().trace_hash == trace_hash
+        }
+        Some(_) => trace_file::rehash(file).is_some_and(|(_, h)| h == trace_hash),
+        None => false,
+    }
 }
 
 /// The check of `cases`, but that a case without a golden yet is not

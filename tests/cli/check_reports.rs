@@ -247,7 +247,10 @@ fn bless_upgrades_a_passing_schema_2_header_and_keeps_every_value() {
     let after = trace_file::read(&file).unwrap();
     assert_eq!(after.values, before.values);
     // the same values' hash, of the new schema's kind (XXH3 since schema 4)
-    assert_eq!(after.header.trace_hash, trace_file::trace_hash(&before.values));
+    assert_eq!(
+        after.header.trace_hash,
+        trace_file::trace_hash(&before.values)
+    );
     assert_eq!(after.header.schema, TRACE_SCHEMA);
     let made = after
         .header
