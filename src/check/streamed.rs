@@ -26,7 +26,9 @@ use crate::drive::{Conversions, DriveError};
 use crate::drive_stream;
 use crate::firmware::frame::Field;
 use crate::golden::header_check;
-use crate::golden::trace_file::{FieldHeader, Fnv1a, GoldenBlocks, TraceHeader, TraceWriter};
+use crate::golden::trace_file::{
+    FieldHeader, Fnv1a, GoldenBlocks, HashKind, TraceHeader, TraceWriter, Xxh3,
+};
 use crate::recording::mapped::Mapped;
 use crate::replay::{replay_cpu, stream_fixed, FrameSink};
 use crate::session::{self, HeaderOf};
@@ -101,7 +103,8 @@ pub(super) fn passes(
                 let (tx, rx) = sync_channel::<Arc<FrameBlock>>(DEPTH);
                 let (trace_tx, trace_rx) = sync_channel::<Vec<i32>>(DEPTH);
                 senders.push(tx);
-                traces.push(trace_rx);
+                let kind = HashKind::of_schema(ready.golden.header().schema);
+                traces.push((trace_rx, kind));
                 Some(s.spawn(move || replay_matching(case, ready, gate, rx, (lane, trace_tx))))
             })
             .collect();
@@ -135,12 +138,12 @@ pub(super) fn passes(
             &m.fields,
             m.frames,
             m.cpu.events().total(),
-            hashes[m.lane].hex(),
+            hashes[m.lane].run.hex(),
         );
         let g = m.golden.header();
         let same = g.fields == header.fields
             && g.frames == header.frames
-            && g.trace_hash == header.trace_hash
+            && g.trace_hash == hashes[m.lane].golden_kind()
             && header_check::mismatches(g, &header).is_empty()
             && m.golden.at_end();
         let budget = gate.budget_gate.then(|| budget_verdict(&m.cpu, gate));
@@ -230,7 +233,7 @@ pub fn replay_writing(
                     let mut sink = Spill {
                         dir,
                         writer: None,
-                        hash: Fnv1a::new(),
+                        hash: Xxh3::new(),
                         frames: 0,
                     };
                     let mut cpu = replay_cpu(&gate.costs, 0, false);
@@ -287,7 +290,7 @@ pub fn replay_writing(
 struct Spill<'d> {
     dir: &'d Path,
     writer: Option<std::io::Result<TraceWriter>>,
-    hash: Fnv1a,
+    hash: Xxh3,
     frames: usize,
 }
 
@@ -397,38 +400,50 @@ impl FrameSink<i32> for Compare<'_> {
     }
 }
 
-/// The trace hash of each case streamed, its blocks as they come (one
-/// from each case still running, in turn), four cases hashed at once
-/// ([`Fnv1a::write_i32s_each`]). A case that stopped sends no more: its
-/// hash is then partial, and unused.
-fn trace_hashes(traces: Vec<Receiver<Vec<i32>>>) -> Vec<Fnv1a> {
-    let mut hashes = vec![Fnv1a::new(); traces.len()];
+/// A streamed case's trace hash: the run's (what this drivebench writes),
+/// and the FNV-1a one too when its golden is of schema 1–3, to hold the
+/// golden's `trace_hash` against.
+#[derive(Debug, Clone)]
+struct LaneHash {
+    run: Xxh3,
+    old: Option<Fnv1a>,
+}
+
+impl LaneHash {
+    /// The trace hash of the kind the golden stores.
+    fn golden_kind(&self) -> String {
+        self.old.map_or_else(|| self.run.hex(), |h| h.hex())
+    }
+}
+
+/// The trace hash of each case streamed, of its golden's kind, its blocks
+/// as they come (one from each case still running, in turn). A case that
+/// stopped sends no more: its hash is then partial, and unused.
+fn trace_hashes(traces: Vec<(Receiver<Vec<i32>>, HashKind)>) -> Vec<LaneHash> {
+    let mut hashes: Vec<LaneHash> = traces
+        .iter()
+        .map(|&(_, kind)| LaneHash {
+            run: Xxh3::new(),
+            old: (kind == HashKind::Fnv1a).then(Fnv1a::new),
+        })
+        .collect();
     let mut running = vec![true; traces.len()];
-    loop {
-        let mut lanes = Vec::new();
-        let mut blocks = Vec::new();
-        for (i, rx) in traces.iter().enumerate() {
-            if !running[i] {
-                continue;
-            }
-            match rx.recv() {
-                Ok(b) => {
-                    lanes.push(i);
-                    blocks.push(b);
+    while running.iter().any(|&r| r) {
+        for (((rx, _), h), r) in traces.iter().zip(&mut hashes).zip(&mut running) {
+            if *r {
+                match rx.recv() {
+                    Ok(b) => {
+                        h.run.write_i32s(&b);
+                        if let Some(old) = &mut h.old {
+                            old.write_i32s(&b);
+                        }
+                    }
+                    Err(_) => *r = false,
                 }
-                Err(_) => running[i] = false,
             }
-        }
-        if lanes.is_empty() {
-            return hashes;
-        }
-        let mut each: Vec<Fnv1a> = lanes.iter().map(|&i| hashes[i]).collect();
-        let views: Vec<&[i32]> = blocks.iter().map(Vec::as_slice).collect();
-        Fnv1a::write_i32s_each(&mut each, &views);
-        for (&i, h) in lanes.iter().zip(each) {
-            hashes[i] = h;
         }
     }
+    hashes
 }
 
 #[cfg(test)]

@@ -16,7 +16,7 @@ use crate::check::{self, CaseReport, Verdict};
 use crate::corpus::Corpus;
 use crate::design::calibration::Calibration;
 use crate::golden::provenance::MadeFrom;
-use crate::golden::trace_file::{self, GoldenBlocks, TRACE_SCHEMA};
+use crate::golden::trace_file::{self, GoldenBlocks, HashKind, TraceHeader, TRACE_SCHEMA};
 use crate::report;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
@@ -49,7 +49,7 @@ enum Plan {
     /// Passes: nothing to do.
     Keep,
     /// Passes, but its header predates what it was made from (schema 3)
-    /// or records another calibration, code version or cost table: the
+    /// or its hashes (schema 4), or records another calibration, code version or cost table: the
     /// header is rewritten, every value kept.
     Header,
     /// Write its golden (drift, or a missing, corrupt or stale golden).
@@ -73,12 +73,13 @@ fn plan(r: &CaseReport, recording_changed: bool) -> Plan {
 }
 
 /// A passing golden's header brought up to date (schema, what it was made
-/// from), when it is not: its values are the golden's, untouched.
+/// from, its trace hash of the schema's kind), when it is not: its values
+/// are the golden's, untouched, and not held ([`trace_file::rehash`]).
 fn upgraded_header(
     corpus: &Corpus,
     case: &crate::corpus::Case,
     costs: &crate::cpu::CostTable,
-) -> Result<Option<trace_file::StoredTrace>, BadInput> {
+) -> Result<Option<TraceHeader>, BadInput> {
     let file = corpus.trace_path(case);
     let cal_file = corpus.calibration_path(case.pipeline);
     let cal = Calibration::load(&cal_file)?;
@@ -90,19 +91,36 @@ fn upgraded_header(
             return Ok(None);
         }
     }
-    let mut golden = trace_file::read(&file)?;
-    if golden.header.schema == TRACE_SCHEMA && golden.header.made_from == made_from {
+    let (mut header, trace_hash) = match trace_file::rehash(&file) {
+        Some(h) => h,
+        None => {
+            let golden = trace_file::read(&file)?;
+            let hash = trace_file::trace_hash(&golden.values);
+            (golden.header, hash)
+        }
+    };
+    if header.schema == TRACE_SCHEMA && header.made_from == made_from {
         return Ok(None);
     }
-    golden.header.schema = TRACE_SCHEMA;
-    golden.header.made_from = made_from;
-    Ok(Some(golden))
+    header.schema = TRACE_SCHEMA;
+    header.made_from = made_from;
+    header.trace_hash = trace_hash;
+    Ok(Some(header))
 }
 
 /// Whether the golden at `file` holds exactly `trace_hash`'s values: its
-/// header says so and its checksum holds (its values are not held).
+/// header says so and its checksum holds (its values are not held); a
+/// golden whose schema hashes with another kind (FNV before schema 4) is
+/// hashed again, streaming ([`trace_file::rehash`]).
 fn same_values(file: &std::path::Path, trace_hash: &str) -> bool {
-    GoldenBlocks::open(file).is_some_and(|g| g.header().trace_hash == trace_hash)
+    let now = HashKind::of_schema(TRACE_SCHEMA);
+    match GoldenBlocks::open(file) {
+        Some(g) if HashKind::of_schema(g.header().schema) == now => {
+            g.header().trace_hash == trace_hash
+        }
+        Some(_) => trace_file::rehash(file).is_some_and(|(_, h)| h == trace_hash),
+        None => false,
+    }
 }
 
 /// The check of `cases`, but that a case without a golden yet is not
@@ -270,8 +288,8 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let mut wrapping = Vec::new();
     if !upgrades.is_empty() {
         if args.accept {
-            for (file, g) in &upgrades {
-                trace_file::write(file, &g.header, &g.values)?;
+            for (file, header) in &upgrades {
+                trace_file::rewrite_header(file, header)?;
                 println!(
                     "rewrote the header of {} (every value unchanged; schema {TRACE_SCHEMA}, what it was made from)",
                     file.display()

@@ -9,8 +9,13 @@
 //! "DBTRACE1"                     magic, 8 bytes
 //! u32 header length, header      JSON: TraceHeader
 //! per field: u32 length, bytes   zstd(delta-encoded i32 column)
-//! u64                            FNV-1a 64 of everything before it
+//! u64                            checksum of everything before it
 //! ```
+//!
+//! The checksum and the header's `trace_hash` are XXH3-64 from schema 4 on
+//! (`crate::fnv`: a hash designed for word-parallel input, the slowest
+//! part of a read before), FNV-1a 64 in files of schema 1–3, which still
+//! read and gate ([`HashKind::of_schema`]).
 //!
 //! The header's `schema` is [`TRACE_SCHEMA`]; files written before it had
 //! none (schema 1: no `schema`, no `recording_hash`) still decode, so that
@@ -43,8 +48,9 @@ const ZSTD_WINDOW_LOG: u32 = 17;
 const PIECE_FRAMES: usize = 16384;
 /// The header schema this drivebench writes: 2 added `schema` and
 /// `recording_hash`, 3 added `made_from` (`provenance`: calibration entries,
-/// code version, cost table hash).
-pub const TRACE_SCHEMA: u32 = 3;
+/// code version, cost table hash), 4 made the trace hash and the file
+/// checksum XXH3-64 (they were FNV-1a 64).
+pub const TRACE_SCHEMA: u32 = 4;
 /// The oldest header schema `check` trusts: a schema-2 golden still gates
 /// (its drift cannot be attributed: "blessed before drift attribution").
 pub const OLDEST_TRUSTED_SCHEMA: u32 = 2;
@@ -73,7 +79,9 @@ pub struct TraceHeader {
     pub pipeline: String,
     pub frames: u64,
     pub fields: Vec<FieldHeader>,
-    /// FNV-1a 64 of the raw row-major values, hex: the trace's identity.
+    /// The hash of the raw row-major values (their little-endian bytes),
+    /// hex: the trace's identity. XXH3-64 from schema 4 on, FNV-1a 64
+    /// before ([`HashKind::of_schema`]).
     pub trace_hash: String,
     /// FNV-1a 64 of the calibration's raw integers, hex.
     pub calibration_hash: String,
@@ -144,13 +152,101 @@ pub enum TraceFileError {
     Corrupt { file: PathBuf, what: String },
 }
 
-pub use crate::fnv::{fnv1a, Fnv1a};
+pub use crate::fnv::{fnv1a, xxh3, Fnv1a, Xxh3};
 
-/// The identity of a row-major trace.
+/// The hash function a trace file of a schema uses for its trace hash and
+/// its checksum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HashKind {
+    /// FNV-1a 64: schemas 1–3.
+    Fnv1a,
+    /// XXH3-64: schema 4 on.
+    Xxh3,
+}
+
+impl HashKind {
+    pub fn of_schema(schema: u32) -> HashKind {
+        if schema >= 4 {
+            HashKind::Xxh3
+        } else {
+            HashKind::Fnv1a
+        }
+    }
+
+    /// A checksum fed piece by piece.
+    fn hasher(self) -> Hasher {
+        match self {
+            HashKind::Fnv1a => Hasher::Fnv1a(Fnv1a::new()),
+            HashKind::Xxh3 => Hasher::Xxh3(Xxh3::new()),
+        }
+    }
+
+    /// The checksum of a file's body.
+    pub fn checksum(self, body: &[u8]) -> u64 {
+        match self {
+            HashKind::Fnv1a => fnv1a(body.iter().copied()),
+            HashKind::Xxh3 => xxh3(body),
+        }
+    }
+
+    /// The trace hash of row-major values.
+    pub fn trace_hash(self, values: &[i32]) -> String {
+        match self {
+            HashKind::Fnv1a => {
+                let mut h = Fnv1a::new();
+                h.write_i32s(values);
+                h.hex()
+            }
+            HashKind::Xxh3 => {
+                let mut h = Xxh3::new();
+                h.write_i32s(values);
+                h.hex()
+            }
+        }
+    }
+}
+
+/// A checksum of either kind, fed piece by piece.
+enum Hasher {
+    Fnv1a(Fnv1a),
+    Xxh3(Xxh3),
+}
+
+impl Hasher {
+    fn write_bytes(&mut self, bytes: &[u8]) {
+        match self {
+            Hasher::Fnv1a(h) => h.write_bytes(bytes),
+            Hasher::Xxh3(h) => h.write_bytes(bytes),
+        }
+    }
+
+    fn write_i32s(&mut self, values: &[i32]) {
+        match self {
+            Hasher::Fnv1a(h) => h.write_i32s(values),
+            Hasher::Xxh3(h) => h.write_i32s(values),
+        }
+    }
+
+    fn value(&self) -> u64 {
+        match self {
+            Hasher::Fnv1a(h) => h.value(),
+            Hasher::Xxh3(h) => h.value(),
+        }
+    }
+}
+
+/// The identity of a row-major trace, as this drivebench writes it
+/// ([`TRACE_SCHEMA`]).
 pub fn trace_hash(values: &[i32]) -> String {
-    let mut h = Fnv1a::new();
-    h.write_i32s(values);
-    h.hex()
+    HashKind::of_schema(TRACE_SCHEMA).trace_hash(values)
+}
+
+/// The checksum kind a file's body and stored checksum agree on, if any:
+/// XXH3 tried first (what is written), FNV for files of schema 1–3.
+fn checksum_kind(body: &[u8], stored: u64) -> Option<HashKind> {
+    [HashKind::Xxh3, HashKind::Fnv1a]
+        .into_iter()
+        .find(|k| k.checksum(body) == stored)
 }
 
 /// Encodes a trace file.
@@ -172,7 +268,7 @@ pub fn encode(header: &TraceHeader, values: &[i32]) -> Vec<u8> {
         out.extend_from_slice(&(packed.len() as u32).to_le_bytes());
         out.extend_from_slice(&packed);
     }
-    let h = fnv1a(out.iter().copied());
+    let h = HashKind::of_schema(header.schema).checksum(&out);
     out.extend_from_slice(&h.to_le_bytes());
     out
 }
@@ -216,7 +312,7 @@ pub struct Known<'a> {
 /// [`decode`], with the same result, for a caller that holds the values it
 /// expects (the replay `check` compares the golden with): when the decoded
 /// values are those, their hash is `known.trace_hash` and is not computed
-/// again (the hash is byte-serial FNV, the slowest part of a read).
+/// again (a schema-4 golden's; an older golden's is FNV, computed).
 pub fn decode_expecting(
     bytes: &[u8],
     file: &Path,
@@ -233,9 +329,9 @@ pub fn decode_expecting(
     }
     let (body, tail) = bytes.split_at(bytes.len() - 8);
     let stored = u64::from_le_bytes(tail.try_into().expect("8 bytes"));
-    if fnv1a(body.iter().copied()) != stored {
+    let Some(checksum) = checksum_kind(body, stored) else {
         return Err(corrupt("checksum mismatch".into()));
-    }
+    };
     let mut at = 8usize;
     let mut take = |n: usize, what: &str| -> Result<&[u8], TraceFileError> {
         let s = body
@@ -247,6 +343,13 @@ pub fn decode_expecting(
     let len = u32::from_le_bytes(take(4, "header length")?.try_into().expect("4 bytes")) as usize;
     let header: TraceHeader = serde_json::from_slice(take(len, "header")?)
         .map_err(|e| corrupt(format!("header: {e}")))?;
+    let kind = HashKind::of_schema(header.schema);
+    if kind != checksum {
+        return Err(corrupt(format!(
+            "checksum mismatch: a {checksum:?} checksum in a schema-{} file",
+            header.schema
+        )));
+    }
     let width = header.fields.len();
     // bound the claim by what the columns could hold before allocating
     let claimed = u128::from(header.frames) * width as u128 * 4;
@@ -286,8 +389,10 @@ pub fn decode_expecting(
         }
     }
     let hash = match known {
-        Some(k) if k.values == values.as_slice() => k.trace_hash.to_string(),
-        _ => trace_hash(&values),
+        Some(k) if kind == HashKind::of_schema(TRACE_SCHEMA) && k.values == values.as_slice() => {
+            k.trace_hash.to_string()
+        }
+        _ => kind.trace_hash(&values),
     };
     if hash != header.trace_hash {
         return Err(corrupt(
@@ -335,9 +440,7 @@ fn same_values(
         return None;
     }
     let (body, tail) = bytes.split_at(bytes.len() - 8);
-    if fnv1a(body.iter().copied()) != u64::from_le_bytes(tail.try_into().ok()?) {
-        return None;
-    }
+    let checksum = checksum_kind(body, u64::from_le_bytes(tail.try_into().ok()?))?;
     let mut at = 8usize;
     let mut take = |n: usize| -> Option<&[u8]> {
         let s = body.get(at..at.checked_add(n)?)?;
@@ -347,7 +450,8 @@ fn same_values(
     let len = u32::from_le_bytes(take(4)?.try_into().ok()?) as usize;
     let header: TraceHeader = serde_json::from_slice(take(len)?).ok()?;
     let frames = usize::try_from(header.frames).ok()?;
-    if header.fields.len() != width
+    if HashKind::of_schema(header.schema) != checksum
+        || header.fields.len() != width
         || width == 0
         || frames.checked_mul(width)? != values.len()
         || header.trace_hash != trace_hash
@@ -398,7 +502,8 @@ fn same_values(
 /// the trace's length), so that nothing grows with the drive. Opened only
 /// once the whole file's checksum holds and its layout is whole (the
 /// header, one column per field, nothing after them); anything irregular
-/// is `None`, for [`read`] to report exactly.
+/// is `None`, for [`read`] to report exactly. The checksum is the kind
+/// its header's schema says ([`HashKind::of_schema`]).
 pub struct GoldenBlocks {
     header: TraceHeader,
     columns:
@@ -425,39 +530,39 @@ impl GoldenBlocks {
             return None;
         }
         let body_len = len - 8;
-        // the checksum first, over the whole body, as [`decode`] does
-        let mut hash = Fnv1a::new();
-        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
-        let mut body = (&mut f).take(body_len);
-        let mut head = Vec::new();
-        loop {
-            let n = body.read(&mut chunk).ok()?;
-            if n == 0 {
-                break;
-            }
-            if head.len() < CHECKSUM_CHUNK {
-                head.extend_from_slice(&chunk[..n]);
-            }
-            hash.write_bytes(&chunk[..n]);
-        }
-        let mut tail = [0u8; 8];
-        f.read_exact(&mut tail).ok()?;
-        if hash.value() != u64::from_le_bytes(tail) || &head[..8] != MAGIC {
-            return None;
-        }
         let u32_at = |f: &mut std::fs::File, at: u64| -> Option<u64> {
             let mut b = [0u8; 4];
             f.seek(SeekFrom::Start(at)).ok()?;
             f.read_exact(&mut b).ok()?;
             Some(u64::from(u32::from_le_bytes(b)))
         };
+        let mut magic = [0u8; 8];
+        f.read_exact(&mut magic).ok()?;
         let header_len = u32_at(&mut f, 8)?;
-        let mut json = vec![0u8; usize::try_from(header_len).ok()?];
-        if 12 + header_len > body_len {
+        if &magic != MAGIC || 12 + header_len > body_len {
             return None;
         }
+        let mut json = vec![0u8; usize::try_from(header_len).ok()?];
         f.read_exact(&mut json).ok()?;
         let header: TraceHeader = serde_json::from_slice(&json).ok()?;
+        // the checksum over the whole body, of the schema's kind, before
+        // anything else is trusted (as [`decode`] does)
+        let mut hash = HashKind::of_schema(header.schema).hasher();
+        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
+        f.seek(SeekFrom::Start(0)).ok()?;
+        let mut body = (&mut f).take(body_len);
+        loop {
+            let n = body.read(&mut chunk).ok()?;
+            if n == 0 {
+                break;
+            }
+            hash.write_bytes(&chunk[..n]);
+        }
+        let mut tail = [0u8; 8];
+        f.read_exact(&mut tail).ok()?;
+        if hash.value() != u64::from_le_bytes(tail) {
+            return None;
+        }
         let mut at = 12 + header_len;
         let mut columns = Vec::with_capacity(header.fields.len());
         for _ in &header.fields {
@@ -506,6 +611,30 @@ impl GoldenBlocks {
                 if *p != row[j] {
                     return false;
                 }
+            }
+        }
+        true
+    }
+
+    /// The golden's next `n` rows (row-major) into `rows`, or false when
+    /// its columns do not hold them.
+    pub fn next_rows(&mut self, n: usize, rows: &mut Vec<i32>) -> bool {
+        use std::io::Read;
+        let width = self.columns.len();
+        if n as u64 > self.left {
+            return false;
+        }
+        self.left -= n as u64;
+        rows.clear();
+        rows.resize(n * width, 0);
+        self.buf.resize(n * 4, 0);
+        for (j, (d, p)) in self.columns.iter_mut().zip(&mut self.prev).enumerate() {
+            if d.read_exact(&mut self.buf).is_err() {
+                return false;
+            }
+            for (chunk, row) in self.buf.chunks_exact(4).zip(rows.chunks_exact_mut(width)) {
+                *p = p.wrapping_add(i32::from_le_bytes(chunk.try_into().expect("4 bytes")));
+                row[j] = *p;
             }
         }
         true
@@ -680,8 +809,8 @@ impl TraceWriter {
         }
         out.flush()?;
         drop(out);
-        // the checksum over everything written, read back
-        let mut hash = Fnv1a::new();
+        // the checksum over everything written, read back (encode's kind)
+        let mut hash = HashKind::of_schema(header.schema).hasher();
         f.seek(SeekFrom::Start(0))?;
         let mut chunk = vec![0u8; CHECKSUM_CHUNK];
         let mut body = (&*f).take(at);
@@ -695,6 +824,85 @@ impl TraceWriter {
         f.seek(SeekFrom::Start(at))?;
         f.write_all(&hash.value().to_le_bytes())
     }
+}
+
+/// The header of the valid trace file `file` and its values' trace hash
+/// as this drivebench writes it ([`trace_hash`]), streaming (its values
+/// are not held): the file's checksum, layout, column lengths and stored
+/// trace hash verified as [`decode`] does. `None` when any does not hold
+/// (then [`read`] gives the error).
+pub fn rehash(file: &Path) -> Option<(TraceHeader, String)> {
+    let mut g = GoldenBlocks::open(file)?;
+    let mut stored = HashKind::of_schema(g.header.schema).hasher();
+    let mut now = Xxh3::new();
+    let mut rows = Vec::new();
+    while g.left > 0 {
+        let n = g.left.min(BLOCK_FRAMES as u64) as usize;
+        if !g.next_rows(n, &mut rows) {
+            return None;
+        }
+        stored.write_i32s(&rows);
+        now.write_i32s(&rows);
+    }
+    let same = g.at_end() && format!("{:016x}", stored.value()) == g.header.trace_hash;
+    same.then(|| (g.header, now.hex()))
+}
+
+/// Rewrites the trace file `file` with `header` in place of its own (the
+/// same frames and fields: a header brought up to date), its columns
+/// copied byte for byte and the checksum of `header`'s schema's kind
+/// computed over what is written; atomically, streaming (a buffer held,
+/// not the trace).
+pub fn rewrite_header(file: &Path, header: &TraceHeader) -> Result<(), TraceFileError> {
+    use std::io::{Read, Seek, SeekFrom, Write};
+    let corrupt = |what: &str| TraceFileError::Corrupt {
+        file: file.to_path_buf(),
+        what: what.to_string(),
+    };
+    let read_error = |source| TraceFileError::Read {
+        file: file.to_path_buf(),
+        source,
+    };
+    let g = GoldenBlocks::open(file).ok_or_else(|| corrupt("not a whole trace file"))?;
+    if g.header.frames != header.frames || g.header.fields != header.fields {
+        return Err(corrupt("the new header is of another shape"));
+    }
+    let mut old = std::fs::File::open(file).map_err(read_error)?;
+    let len = old.metadata().map_err(read_error)?.len();
+    let mut b = [0u8; 4];
+    old.seek(SeekFrom::Start(8))
+        .and_then(|_| old.read_exact(&mut b))
+        .map_err(read_error)?;
+    let columns_at = 12 + u64::from(u32::from_le_bytes(b));
+    let columns_len = len - 8 - columns_at;
+    old.seek(SeekFrom::Start(columns_at)).map_err(read_error)?;
+    let json = serde_json::to_vec(header).expect("a header serialises");
+    let mut hash = HashKind::of_schema(header.schema).hasher();
+    write_atomic_with(file, |f| {
+        let mut out = std::io::BufWriter::with_capacity(1 << 16, f);
+        let mut put = |bytes: &[u8]| {
+            hash.write_bytes(bytes);
+            out.write_all(bytes)
+        };
+        put(MAGIC)?;
+        put(&(json.len() as u32).to_le_bytes())?;
+        put(&json)?;
+        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
+        let mut columns = (&mut old).take(columns_len);
+        loop {
+            let n = columns.read(&mut chunk)?;
+            if n == 0 {
+                break;
+            }
+            put(&chunk[..n])?;
+        }
+        out.write_all(&hash.value().to_le_bytes())?;
+        out.flush()
+    })
+    .map_err(|source| TraceFileError::Write {
+        file: file.to_path_buf(),
+        source,
+    })
 }
 
 /// Reads and verifies a trace file.
@@ -822,25 +1030,6 @@ mod tests {
         assert_eq!(decode(&bytes, Path::new("t")).unwrap().values, values);
     }
 
-    #[test]
-    fn hashes_written_four_at_a_time_are_each_blocks_own() {
-        let blocks: Vec<Vec<i32>> = (0..6)
-            .map(|b| (0..100 + 37 * b).map(|i| i * 7919 - b * 31).collect())
-            .collect();
-        for n in 1..=blocks.len() {
-            let views: Vec<&[i32]> = blocks[..n].iter().map(|b| b.as_slice()).collect();
-            let mut each = vec![Fnv1a::new(); n];
-            Fnv1a::write_i32s_each(&mut each, &views);
-            Fnv1a::write_i32s_each(&mut each, &views);
-            for (h, b) in each.iter().zip(&views) {
-                let mut one = Fnv1a::new();
-                one.write_i32s(b);
-                one.write_i32s(b);
-                assert_eq!(h.hex(), one.hex(), "{n} blocks");
-            }
-        }
-    }
-
     /// What [`TraceWriter`] writes, rows passed in uneven blocks, is
     /// [`encode`]'s bytes: for the shipped goldens, and for lengths at and
     /// around zstd's blocks (128 KiB: 32768 frames) and its pieces
@@ -885,6 +1074,34 @@ mod tests {
                 );
             }
         }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A header rewritten streaming is the file [`encode`] writes with it,
+    /// from a schema-3 file (FNV) to schema 4 (XXH3), the hash recomputed
+    /// by [`rehash`]; a file whose values do not match its hash is refused.
+    #[test]
+    fn a_header_is_rewritten_streaming() {
+        let dir = std::env::temp_dir().join(format!("rewrite_header_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("t.dbtrace");
+        let frames = BLOCK_FRAMES + 5;
+        let values: Vec<i32> = (0..frames * 3).map(|k| (k as i32 * 7919) % 1000).collect();
+        let (mut old, _) = sample();
+        old.schema = 3;
+        old.frames = frames as u64;
+        old.trace_hash = HashKind::Fnv1a.trace_hash(&values);
+        write(&file, &old, &values).unwrap();
+        let (header, hash) = rehash(&file).unwrap();
+        assert_eq!((header, hash.clone()), (old.clone(), trace_hash(&values)));
+        let mut new = old.clone();
+        new.schema = TRACE_SCHEMA;
+        new.trace_hash = hash;
+        rewrite_header(&file, &new).unwrap();
+        assert!(std::fs::read(&file).unwrap() == encode(&new, &values));
+        old.trace_hash = "0".into();
+        write(&file, &old, &values).unwrap();
+        assert_eq!(rehash(&file), None);
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -938,10 +1155,21 @@ mod tests {
         );
     }
 
+    /// A schema-1 file (no schema, no recording hash, FNV-1a hashes) still
+    /// decodes; a schema-3 one too, with its FNV checksum; a checksum of
+    /// the other kind than the schema says is refused.
     #[test]
-    fn a_schema_1_header_still_decodes() {
-        let (h, v) = sample();
+    fn older_schemas_still_decode() {
+        let (mut h, v) = sample();
+        h.schema = 3;
+        h.trace_hash = HashKind::Fnv1a.trace_hash(&v);
         let bytes = encode(&h, &v);
+        assert_eq!(decode(&bytes, Path::new("t.dbtrace")).unwrap().header, h);
+        let body = &bytes[..bytes.len() - 8];
+        let mut other = body.to_vec();
+        other.extend_from_slice(&xxh3(body).to_le_bytes());
+        let e = decode(&other, Path::new("t.dbtrace")).unwrap_err();
+        assert!(e.to_string().contains("checksum mismatch"), "{e}");
         let json = serde_json::to_string(&h).unwrap();
         let old = json
             .replace("\"schema\":3,", "")
