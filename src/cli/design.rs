@@ -88,6 +88,10 @@ pub struct Args {
     /// Where to write the calibration.
     #[arg(short = 'o', long = "output", value_name = "FILE")]
     output: PathBuf,
+    /// Why this design was made (which vehicle file, and why that one),
+    /// recorded in the calibration as `meta.note`; `regenerate` keeps it.
+    #[arg(long, value_name = "TEXT")]
+    note: Option<String>,
     /// Print the design as JSON on stdout (summary on stderr).
     #[arg(long)]
     json: bool,
@@ -472,12 +476,13 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     )?;
     opts.expm_fallback = !args.no_expm_fallback;
     let design = build::design(&vehicle, &opts)?;
-    let cal = design.calibration().map_err(|e| {
+    let mut cal = design.calibration().map_err(|e| {
         BadInput(format!(
             "{}: {kind} calibration (the design's constants in their Q formats): {e}",
             args.vehicle.display()
         ))
     })?;
+    cal.meta.note = args.note.filter(|n| !n.trim().is_empty());
     let mut text = summary(&design, &cal);
     let warnings = quantisation_warnings(&cal);
     text.push_str(&warnings.text);
@@ -510,8 +515,8 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
 }
 
 /// Re-runs the design a calibration's metadata records (vehicle file, model,
-/// Q/R sources, gain rate, discretisation, format overrides): the check that
-/// a shipped calibration is what the code generates.
+/// Q/R sources, gain rate, discretisation, format overrides; the note is
+/// copied): the check that a shipped calibration is what the code generates.
 pub fn regenerate(
     meta: &crate::design::calibration::Meta,
 ) -> Result<crate::design::calibration::Calibration, BadInput> {
@@ -544,5 +549,7 @@ pub fn regenerate(
         &formats,
     )?;
     let design = build::design(&vehicle, &opts)?;
-    Ok(design.calibration()?)
+    let mut cal = design.calibration()?;
+    cal.meta.note = meta.note.clone();
+    Ok(cal)
 }

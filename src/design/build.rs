@@ -637,6 +637,7 @@ impl Design {
                 .map(|(k, f)| (k.clone(), f.to_string()))
                 .collect(),
             expm_fallback: self.models.expm_fallback(),
+            note: None,
         };
         let units = cal::Units {
             rpm_per_rad_s: units::RPM_PER_RAD_S,

@@ -345,6 +345,11 @@ pub struct Meta {
     /// was replaced by it. Omitted when empty.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub expm_fallback: Vec<String>,
+    /// Why the design was made as it was (`design --note`): e.g. which
+    /// vehicle file and why that one. Free text for readers; no constant
+    /// depends on it. Omitted when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
 }
 
 /// Conversions between SI and firmware units (6.29–6.36), for readers and

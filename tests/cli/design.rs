@@ -96,6 +96,19 @@ fn writes_a_loadable_calibration_and_json() {
     let cal = Calibration::load(&out5).unwrap();
     assert_eq!(cal.meta.gain_rate.name(), "5ms");
     assert_eq!(cal.meta.discretisation, "expm");
+    assert_eq!(cal.meta.note, None, "no --note, no note");
+    // --note is recorded as meta.note and survives `regenerate`
+    let noted = d.join("noted.toml");
+    let o = kf5(
+        "data/vehicles/thesis.toml",
+        &["--note", "why: Table 5.2 losses"],
+        &noted,
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let cal = Calibration::load(&noted).unwrap();
+    assert_eq!(cal.meta.note.as_deref(), Some("why: Table 5.2 losses"));
+    let again = drivebench::cli::design::regenerate(&cal.meta).unwrap();
+    assert_eq!(again.meta, cal.meta);
     let o = design(
         &["data/vehicles/thesis.toml", "--model", "kf6"],
         &d.join("kf6.toml"),
