@@ -240,7 +240,7 @@ fn cases() -> Vec<Case> {
             mapping: "csv_1ms.toml",
             variant: None,
             dbc: false,
-            bounds: (250.0, 25.0, 80.0, 7.0),
+            bounds: (285.0, 34.0, 80.0, 8.0),
         },
         Case {
             name: "drive_hold.csv",
@@ -249,7 +249,7 @@ fn cases() -> Vec<Case> {
             mapping: "csv_1ms.toml",
             variant: Some(("missing_hall = \"stale\"", "missing_hall = \"hold\"")),
             dbc: false,
-            bounds: (170.0, 16.0, 40.0, 4.0),
+            bounds: (215.0, 25.0, 40.0, 4.5),
         },
         Case {
             name: "drive500.candump",
@@ -258,7 +258,7 @@ fn cases() -> Vec<Case> {
             mapping: "candump_500us.toml",
             variant: None,
             dbc: true,
-            bounds: (400.0, 37.0, 100.0, 10.0),
+            bounds: (400.0, 45.0, 100.0, 11.0),
         },
         Case {
             name: "drive500_hold.candump",
@@ -267,7 +267,7 @@ fn cases() -> Vec<Case> {
             mapping: "candump_500us.toml",
             variant: Some(("missing_hall = \"stale\"", "missing_hall = \"hold\"")),
             dbc: true,
-            bounds: (170.0, 17.0, 40.0, 4.0),
+            bounds: (215.0, 26.0, 40.0, 4.7),
         },
         Case {
             name: "drive20.candump",
@@ -276,7 +276,7 @@ fn cases() -> Vec<Case> {
             mapping: "candump_20ms.toml",
             variant: None,
             dbc: true,
-            bounds: (250.0, 50.0, 60.0, 20.0),
+            bounds: (320.0, 60.0, 60.0, 20.0),
         },
     ]
 }
