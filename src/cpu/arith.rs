@@ -93,6 +93,19 @@ pub trait Arith {
     fn block<R>(&mut self, _id: BlockId, f: impl FnOnce(&mut Self) -> R) -> R {
         f(self)
     }
+    /// Runs `f(self, i)` for each `i` of `calls`, each as block `id`
+    /// ([`Arith::block`]).
+    #[inline(always)]
+    fn block_each(
+        &mut self,
+        id: BlockId,
+        calls: core::ops::Range<u8>,
+        mut f: impl FnMut(&mut Self, u8),
+    ) {
+        for i in calls {
+            self.block(id, |ar| f(ar, i));
+        }
+    }
     /// Runs one task's work (the CPU accounts its cycles to the task).
     #[inline(always)]
     fn task(&mut self, _task: Task, f: impl FnOnce(&mut Self)) {
@@ -124,6 +137,22 @@ pub trait Arith {
             }
         }
         acc.unwrap_or(Self::zero())
+    }
+
+    /// `M x` for an `R × C` matrix: [`Arith::dot`] of each row.
+    #[inline(always)]
+    fn mat_vec<const R: usize, const C: usize, const Q: u32>(
+        &mut self,
+        m: &[[Self::Num<Q>; C]; R],
+        x: &[Self::Num<Q>; C],
+    ) -> [Self::Num<Q>; R] {
+        // a plain loop, not `array::from_fn`, whose closure stayed a call per
+        // row (perf: the largest single symbol of the emulated kf5 replay)
+        let mut y = [Self::zero(); R];
+        for (yi, row) in y.iter_mut().zip(m) {
+            *yi = self.dot(row, x);
+        }
+        y
     }
 
     /// `a × r` where `r` is a reciprocal computed offline and the code
@@ -252,6 +281,15 @@ impl Arith for Cpu {
         Cpu::block(self, id, f)
     }
     #[inline(always)]
+    fn block_each(
+        &mut self,
+        id: BlockId,
+        calls: core::ops::Range<u8>,
+        f: impl FnMut(&mut Self, u8),
+    ) {
+        Cpu::block_each(self, id, calls, f)
+    }
+    #[inline(always)]
     fn task(&mut self, task: Task, f: impl FnOnce(&mut Self)) {
         Cpu::task(self, task, f)
     }
@@ -267,6 +305,17 @@ impl Arith for Cpu {
     fn end_frame(&mut self, budget: u32) {
         self.close_frame(budget);
     }
+    /// The same values, cycles and events as the default, the whole matrix
+    /// charged once.
+    #[inline(always)]
+    fn mat_vec<const R: usize, const C: usize, const Q: u32>(
+        &mut self,
+        m: &[[Iq<Q>; C]; R],
+        x: &[Iq<Q>; C],
+    ) -> [Iq<Q>; R] {
+        Cpu::mat_vec(self, m, x)
+    }
+
     #[inline(always)]
     fn mpy_reciprocal<const Q: u32>(&mut self, a: Iq<Q>, r: Iq<Q>) -> Iq<Q> {
         // the product, priced as the _IQdiv it stands for when undone

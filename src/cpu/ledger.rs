@@ -38,6 +38,12 @@ pub(crate) struct Entered {
     outer_nested: u32,
 }
 
+/// One task's cycles in the frame, alone in its 16 bytes (see
+/// `Ledger::frame_by_task`).
+#[derive(Debug, Clone, Copy)]
+#[repr(align(16))]
+struct TaskCycles(u32);
+
 /// Totals of one block over a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BlockStats {
@@ -102,7 +108,11 @@ pub struct Ledger {
     /// Cycles of the blocks completed inside the running block (or, outside
     /// any block, in the frame): its own cycles are the rest.
     nested: u32,
-    frame_by_task: [u32; Task::COUNT],
+    /// Cycles by task in the frame, each in a 16-byte slot of its own: the
+    /// frame's summary reads them one by one, so the read just after the
+    /// last task's add is forwarded from its store (read as one wide word
+    /// with its neighbours, it waited for the store to retire).
+    frame_by_task: [TaskCycles; Task::COUNT],
     /// Indexed by `BlockId & BLOCK_MASK`: fixed arrays keep bounds checks
     /// out of the charge path.
     frame_by_block: Box<[u32; MAX_BLOCKS]>,
@@ -122,7 +132,7 @@ impl Ledger {
             task: Task::Fast,
             frame_cycles: 0,
             nested: 0,
-            frame_by_task: [0; Task::COUNT],
+            frame_by_task: [TaskCycles(0); Task::COUNT],
             frame_by_block: Box::new([0; MAX_BLOCKS]),
             blocks: Box::new([BlockStats::default(); MAX_BLOCKS]),
             frames: FrameStats::default(),
@@ -178,20 +188,44 @@ impl Ledger {
     /// Leaves the block entered by the matching [`Ledger::enter`].
     #[inline(always)]
     pub(crate) fn leave(&mut self, entered: Entered) {
+        let (id, spent) = self.close_span(entered);
+        self.end_calls(id, 1, spent);
+    }
+
+    /// Leaves a block entered once for `calls` calls run back to back, the
+    /// dearest of which cost `dearest` ([`Ledger::exclusive_cycles`] between
+    /// calls): the same totals as entering and leaving it for each call.
+    #[inline(always)]
+    pub(crate) fn leave_calls(&mut self, entered: Entered, calls: u64, dearest: u32) {
+        let (id, _) = self.close_span(entered);
+        self.end_calls(id, calls, dearest);
+    }
+
+    /// Cycles of the running block since `entered`, exclusive of the blocks
+    /// nested in it.
+    #[inline(always)]
+    pub(crate) fn exclusive_cycles(&self, entered: &Entered) -> u32 {
+        self.frame_cycles - entered.start - self.nested
+    }
+
+    /// Attributes the running block's cycles since `entered` to it and
+    /// returns to the block outside: the block and its cycles.
+    #[inline(always)]
+    fn close_span(&mut self, entered: Entered) -> (BlockId, u32) {
         let id = self.current;
         let inclusive = self.frame_cycles - entered.start;
         let spent = inclusive - self.nested;
         self.frame_by_block[id.index() & BLOCK_MASK] += spent;
         self.current = entered.outer;
         self.nested = entered.outer_nested + inclusive;
-        self.end_call(id, spent);
+        (id, spent)
     }
 
     #[inline(always)]
-    fn end_call(&mut self, id: BlockId, spent: u32) {
+    fn end_calls(&mut self, id: BlockId, calls: u64, dearest: u32) {
         let s = &mut self.blocks[id.index() & BLOCK_MASK];
-        s.calls += 1;
-        s.max_call = s.max_call.max(spent);
+        s.calls += calls;
+        s.max_call = s.max_call.max(dearest);
     }
 
     /// Cycles charged so far in the frame now running.
@@ -202,7 +236,7 @@ impl Ledger {
 
     #[inline(always)]
     pub(crate) fn add_task_cycles(&mut self, task: Task, c: u32) {
-        self.frame_by_task[task.index()] += c;
+        self.frame_by_task[task.index()].0 += c;
     }
 
     /// Frames closed so far (the index of the frame now running).
@@ -217,7 +251,7 @@ impl Ledger {
         let summary = FrameSummary {
             index: self.frame_index,
             cycles: self.frame_cycles,
-            by_task: self.frame_by_task,
+            by_task: self.frame_by_task.map(|c| c.0),
             budget,
         };
         let n = self.names.len();
@@ -240,7 +274,7 @@ impl Ledger {
         }
         // the whole fixed-size array: inline stores, no call to memset
         *self.frame_by_block = [0; MAX_BLOCKS];
-        self.frame_by_task = [0; Task::COUNT];
+        self.frame_by_task = [TaskCycles(0); Task::COUNT];
         self.frame_cycles = 0;
         self.nested = 0;
         self.frame_index += 1;

@@ -93,6 +93,28 @@ impl Cpu {
         r
     }
 
+    /// Runs `f(cpu, i)` for each `i` of `calls`, back to back, each as inline
+    /// code of block `id`: the block's cycles, calls and dearest call are
+    /// those of one [`Cpu::block`] per call, with one entry into the ledger.
+    #[inline(always)]
+    pub fn block_each(
+        &mut self,
+        id: BlockId,
+        calls: core::ops::Range<u8>,
+        mut f: impl FnMut(&mut Cpu, u8),
+    ) {
+        let entered = self.ledger.enter(id);
+        let (mut before, mut dearest, mut n) = (0u32, 0u32, 0u64);
+        for i in calls {
+            f(self, i);
+            let now = self.ledger.exclusive_cycles(&entered);
+            dearest = dearest.max(now - before);
+            before = now;
+            n += 1;
+        }
+        self.ledger.leave_calls(entered, n, dearest);
+    }
+
     /// Runs `f` as a called function of block `id`: like [`Cpu::block`], plus
     /// the `LCR`/`LRETR` pair charged to it.
     #[inline(always)]
@@ -185,6 +207,39 @@ impl Cpu {
     /// the row (see [`Arith::dot`]).
     #[inline(always)]
     pub fn dot<const N: usize, const Q: u32>(&mut self, row: &[Iq<Q>; N], x: &[Iq<Q>; N]) -> Iq<Q> {
+        let (acc, terms) = self.dot_uncharged(row, x);
+        self.charge_rows::<N>(1, terms, (terms > 0) as u32);
+        acc
+    }
+
+    /// `M x` row by row as [`Cpu::dot`], the whole matrix charged once:
+    /// the same cycles as a charge per row, with one add to the ledger.
+    #[inline(always)]
+    pub fn mat_vec<const R: usize, const C: usize, const Q: u32>(
+        &mut self,
+        m: &[[Iq<Q>; C]; R],
+        x: &[Iq<Q>; C],
+    ) -> [Iq<Q>; R] {
+        let mut y = [Iq::<Q>::ZERO; R];
+        let (mut terms, mut rows_with_terms) = (0u32, 0u32);
+        for (yi, row) in y.iter_mut().zip(m) {
+            let (acc, t) = self.dot_uncharged(row, x);
+            *yi = acc;
+            terms += t;
+            rows_with_terms += (t > 0) as u32;
+        }
+        self.charge_rows::<C>(R as u32, terms, rows_with_terms);
+        y
+    }
+
+    /// A row's value and its number of terms (non-zero entries), every
+    /// event counted, nothing charged.
+    #[inline(always)]
+    fn dot_uncharged<const N: usize, const Q: u32>(
+        &mut self,
+        row: &[Iq<Q>; N],
+        x: &[Iq<Q>; N],
+    ) -> (Iq<Q>, u32) {
         let mut acc = Iq::<Q>::ZERO;
         let mut terms = 0u32;
         for (&a, &xj) in row.iter().zip(x) {
@@ -202,17 +257,25 @@ impl Cpu {
                 terms += 1;
             }
         }
+        (acc, terms)
+    }
+
+    /// Charges `rows` rows of `N` entries holding `terms` non-zero entries
+    /// in all, `rows_with_terms` of the rows with at least one: per row one
+    /// multiply per term and one add per term after the first, or, with
+    /// `pricing.dense_rows`, a generic C loop that multiplies every entry
+    /// with one back-edge each.
+    #[inline(always)]
+    fn charge_rows<const N: usize>(&mut self, rows: u32, terms: u32, rows_with_terms: u32) {
         if self.ledger.pricing.dense_rows {
-            // a generic C loop: every entry multiplied, one back-edge each
             let n = N as u32;
-            self.charge_n(Op::IqMpy, n);
-            self.charge_n(Op::Add, n.saturating_sub(1));
-            self.charge_n(Op::LoopIteration, n);
+            self.charge_n(Op::IqMpy, rows * n);
+            self.charge_n(Op::Add, rows * n.saturating_sub(1));
+            self.charge_n(Op::LoopIteration, rows * n);
         } else {
             self.charge_n(Op::IqMpy, terms);
-            self.charge_n(Op::Add, terms.saturating_sub(1));
+            self.charge_n(Op::Add, terms - rows_with_terms);
         }
-        acc
     }
 
     #[cold]

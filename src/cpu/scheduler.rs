@@ -37,6 +37,13 @@ pub const FRAMES_PER_SLOW_TASK: u64 = 5;
 pub trait Firmware<A: Arith> {
     /// The 125 µs task; `slot` is 0..8 within the frame.
     fn fast(&mut self, ar: &mut A, slot: u8);
+    /// The 125 µs task's `slots`, back to back: by default one
+    /// [`Firmware::fast`] each.
+    fn fast_slots(&mut self, ar: &mut A, slots: core::ops::Range<u8>) {
+        for slot in slots {
+            self.fast(ar, slot);
+        }
+    }
     /// The 1 ms task.
     fn estimator(&mut self, ar: &mut A);
     /// The 5 ms task.
@@ -154,11 +161,7 @@ impl Scheduler {
         }
         // slots 1..7 run back to back: one task span holds them all (the
         // task's cycles are the same, with a seventh of the bookkeeping)
-        ar.task(Task::Fast, |ar| {
-            for slot in 1..FAST_SLOTS_PER_FRAME {
-                firmware.fast(ar, slot);
-            }
-        });
+        ar.task(Task::Fast, |ar| firmware.fast_slots(ar, 1..FAST_SLOTS_PER_FRAME));
     }
 
     /// Runs frame `frame` on any arithmetic and closes it.

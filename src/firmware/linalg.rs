@@ -16,20 +16,14 @@ pub fn dot<A: Arith, const N: usize, const Q: u32>(
     ar.dot(row, x)
 }
 
-/// `M x` for an `R × C` matrix.
+/// `M x` for an `R × C` matrix ([`Arith::mat_vec`]): [`dot`] of each row.
 #[inline(always)]
 pub fn mat_vec<A: Arith, const R: usize, const C: usize, const Q: u32>(
     ar: &mut A,
     m: &[[A::Num<Q>; C]; R],
     x: &[A::Num<Q>; C],
 ) -> [A::Num<Q>; R] {
-    // a plain loop, not `array::from_fn`, whose closure stayed a call per
-    // row (perf: the largest single symbol of the emulated kf5 replay)
-    let mut y = [A::zero(); R];
-    for (yi, row) in y.iter_mut().zip(m) {
-        *yi = dot(ar, row, x);
-    }
-    y
+    ar.mat_vec(m, x)
 }
 
 #[cfg(test)]

@@ -455,6 +455,14 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         }
     }
 
+    /// The 125 µs task's work: the torque demand of `slot` latched.
+    #[inline(always)]
+    fn latch_torque(&mut self, ar: &mut A, slot: u8) {
+        ar.charge(Op::Load);
+        self.torque_demand = self.inputs.torque[slot as usize];
+        ar.charge(Op::Store);
+    }
+
     /// The frame's fields, in snapshot order.
     pub fn fields(&self) -> Vec<Field> {
         let l = self.kf.c.layout;
@@ -535,11 +543,12 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
     for Pipeline<A, N, T, M>
 {
     fn fast(&mut self, ar: &mut A, slot: u8) {
-        ar.block(self.torque_block, |ar| {
-            ar.charge(Op::Load);
-            self.torque_demand = self.inputs.torque[slot as usize];
-            ar.charge(Op::Store);
-        });
+        ar.block(self.torque_block, |ar| self.latch_torque(ar, slot));
+    }
+
+    fn fast_slots(&mut self, ar: &mut A, slots: core::ops::Range<u8>) {
+        let block = self.torque_block;
+        ar.block_each(block, slots, |ar, slot| self.latch_torque(ar, slot));
     }
 
     fn estimator(&mut self, ar: &mut A) {
