@@ -47,7 +47,9 @@ struct TaskCycles(u32);
 /// Totals of one block over a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BlockStats {
-    /// Cycles charged while this block was the innermost running block.
+    /// Cycles charged while this block was the innermost running block
+    /// (added when the block is left; outside any block, when the frame
+    /// closes).
     pub cycles: u64,
     /// Completed calls (entries into the block).
     pub calls: u64,
@@ -189,7 +191,7 @@ impl Ledger {
     #[inline(always)]
     pub(crate) fn leave(&mut self, entered: Entered) {
         let (id, spent) = self.close_span(entered);
-        self.end_calls(id, 1, spent);
+        self.end_calls(id, 1, spent, spent);
     }
 
     /// Leaves a block entered once for `calls` calls run back to back, the
@@ -197,8 +199,8 @@ impl Ledger {
     /// calls): the same totals as entering and leaving it for each call.
     #[inline(always)]
     pub(crate) fn leave_calls(&mut self, entered: Entered, calls: u64, dearest: u32) {
-        let (id, _) = self.close_span(entered);
-        self.end_calls(id, calls, dearest);
+        let (id, spent) = self.close_span(entered);
+        self.end_calls(id, calls, dearest, spent);
     }
 
     /// Cycles of the running block since `entered`, exclusive of the blocks
@@ -221,9 +223,12 @@ impl Ledger {
         (id, spent)
     }
 
+    /// Adds `calls` calls of block `id` costing `spent` in all to its run
+    /// totals, straight away: the frame's close then has no per-block pass.
     #[inline(always)]
-    fn end_calls(&mut self, id: BlockId, calls: u64, dearest: u32) {
+    fn end_calls(&mut self, id: BlockId, calls: u64, dearest: u32, spent: u32) {
         let s = &mut self.blocks[id.index() & BLOCK_MASK];
+        s.cycles += spent as u64;
         s.calls += calls;
         s.max_call = s.max_call.max(dearest);
     }
@@ -247,7 +252,9 @@ impl Ledger {
     pub(crate) fn close_frame(&mut self, budget: u32) -> FrameSummary {
         // frames close outside any block: what the blocks left is unattributed
         debug_assert_eq!(self.current, BlockId::UNATTRIBUTED);
-        self.frame_by_block[BlockId::UNATTRIBUTED.index()] += self.frame_cycles - self.nested;
+        let unattributed = self.frame_cycles - self.nested;
+        self.frame_by_block[BlockId::UNATTRIBUTED.index()] += unattributed;
+        self.blocks[BlockId::UNATTRIBUTED.index()].cycles += unattributed as u64;
         let summary = FrameSummary {
             index: self.frame_index,
             cycles: self.frame_cycles,
@@ -255,9 +262,6 @@ impl Ledger {
             budget,
         };
         let n = self.names.len();
-        for (stats, &c) in self.blocks[..n].iter_mut().zip(&self.frame_by_block[..n]) {
-            stats.cycles += c as u64;
-        }
         let f = &mut self.frames;
         f.frames += 1;
         f.total_cycles += summary.cycles as u64;

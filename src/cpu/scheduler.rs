@@ -161,7 +161,9 @@ impl Scheduler {
         }
         // slots 1..7 run back to back: one task span holds them all (the
         // task's cycles are the same, with a seventh of the bookkeeping)
-        ar.task(Task::Fast, |ar| firmware.fast_slots(ar, 1..FAST_SLOTS_PER_FRAME));
+        ar.task(Task::Fast, |ar| {
+            firmware.fast_slots(ar, 1..FAST_SLOTS_PER_FRAME)
+        });
     }
 
     /// Runs frame `frame` on any arithmetic and closes it.
