@@ -211,3 +211,76 @@ fn events_are_attributed_to_op_block_and_frame() {
         .all(|r| r.task == Task::Slow && r.block == fw.divide));
     assert_eq!(ev.total(), 2);
 }
+
+/// The ledger of `f` run on a fresh CPU in one closed frame: per block
+/// (cycles, calls, dearest call), the frame's summary and the event log.
+fn ledger_of(f: impl FnOnce(&mut Cpu, BlockId, BlockId)) -> (Vec<(u64, u64, u32)>, String) {
+    let mut cpu = Cpu::new(&CostTable::shipped());
+    let (outer, inner) = (cpu.register_block("outer"), cpu.register_block("inner"));
+    cpu.ledger_mut().forget_history();
+    f(&mut cpu, outer, inner);
+    drivebench::cpu::Arith::end_frame(&mut cpu, 2200);
+    let blocks = cpu
+        .ledger()
+        .blocks()
+        .map(|(_, _, s)| (s.cycles, s.calls, s.max_call))
+        .collect();
+    let frames = format!("{:?} {:?}", cpu.ledger().frames(), cpu.events().log());
+    (blocks, frames)
+}
+
+/// `Cpu::block_each` (one ledger entry for calls run back to back) gives
+/// the cycles, calls, dearest call and events of one `Cpu::block` per call,
+/// with calls of unequal cost and a block nested in some.
+#[test]
+fn block_each_is_one_block_per_call() {
+    let body = |cpu: &mut Cpu, inner: BlockId, i: u8| {
+        cpu.charge_n(Op::Load, 1 + i as u32 % 3);
+        if i % 2 == 1 {
+            cpu.block(inner, |cpu| {
+                // a wrap, counted in the inner block
+                let _ = cpu.add(I14Q18::MAX, I14Q18::from_raw(i as i32));
+            });
+        }
+        cpu.charge(Op::Store);
+    };
+    let each =
+        ledger_of(|cpu, outer, inner| cpu.block_each(outer, 1..8, |cpu, i| body(cpu, inner, i)));
+    let one_by_one = ledger_of(|cpu, outer, inner| {
+        for i in 1..8 {
+            cpu.block(outer, |cpu| body(cpu, inner, i));
+        }
+    });
+    assert_eq!(each, one_by_one);
+    assert_eq!(each.0[1].1, 7, "seven calls of the outer block");
+}
+
+/// `Cpu::mat_vec` (the matrix charged once) gives the values, cycles and
+/// events of one `Cpu::dot` per row, zero rows and wrapping rows included.
+#[test]
+fn mat_vec_is_one_dot_per_row() {
+    let q = I14Q18::from_raw;
+    let m = [
+        [q(262144), q(0), q(-3000)],
+        [q(0); 3],
+        [q(i32::MAX), q(i32::MAX), q(5)],
+        [q(1), q(0), q(0)],
+    ];
+    let x = [q(8_000_000), q(i32::MAX), q(-7)];
+    let mut rows = [q(0); 4];
+    let per_row = ledger_of(|cpu, outer, _| {
+        cpu.block(outer, |cpu| {
+            for (r, row) in rows.iter_mut().zip(&m) {
+                *r = cpu.dot(row, &x);
+            }
+        })
+    });
+    let mut y = [q(0); 4];
+    let once = ledger_of(|cpu, outer, _| cpu.block(outer, |cpu| y = cpu.mat_vec(&m, &x)));
+    assert_eq!(y, rows);
+    assert_eq!(once, per_row);
+    assert!(
+        once.1.contains("Wrap"),
+        "the wrapping row's events are logged"
+    );
+}
