@@ -17,16 +17,33 @@
 use std::collections::VecDeque;
 use std::path::Path;
 
+use crate::drive::TruthSample;
 use crate::drive::{Conversions, DriveError};
 use crate::recording::mcap_reader::Release;
 use crate::recording::{self, schema, Channel};
 use crate::replay::{quantise_input, InputError, RawFrameInputs, FRAME_PERIOD_NS};
-use crate::stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
-use crate::summary::TruthSample;
 
 const NS_PER_SLOT: i64 = 125_000;
 /// 0.01 Nm per Nm: the firmware's torque unit (6.35).
 const FW_TORQUE_PER_NM: f64 = 100.0;
+
+/// Frames per block passed between the stages.
+pub const BLOCK_FRAMES: usize = 2048;
+
+/// A block of a drive's frames, as a source hands them to the stages:
+/// the inputs, each frame's truth (when the drive has one) and the 5 ms
+/// measurements whose time falls in the block (motor, and vehicle when the
+/// drive has wheel speeds).
+#[derive(Debug, Clone, Default)]
+pub struct FrameBlock {
+    pub inputs: Vec<RawFrameInputs>,
+    pub truth: Option<Vec<TruthSample>>,
+    pub measured: Vec<(f64, Option<f64>)>,
+}
+
+/// Hands a source's blocks on, as they come; it returns whether the
+/// stages still want more (false once they stopped on an error).
+pub type BlockOut<'b> = dyn FnMut(FrameBlock) -> bool + 'b;
 
 /// One channel's samples, asked for "the newest at or before `t`" at
 /// non-decreasing times: the newest passed sample and those still ahead.

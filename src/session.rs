@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::{Calibration, CalibrationError};
-use crate::drive::{self, Conversions, Drive, DriveError};
+use crate::drive::{self, Conversions, Drive, DriveError, Measured};
 use crate::drive_stream::{self, Shape};
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
@@ -16,7 +16,7 @@ use crate::loader::LoadError;
 use crate::recording::mapped::Mapped;
 use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
 use crate::stream::{blocks_of, StreamOf};
-use crate::summary::{Measured, Summary};
+use crate::summary::Summary;
 
 /// Why a session could not run.
 #[derive(Debug, thiserror::Error)]

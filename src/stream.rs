@@ -13,16 +13,15 @@ use std::sync::Arc;
 
 use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::Calibration;
-use crate::drive::Drive;
+use crate::drive::{Drive, Measured};
+use crate::drive_stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::trace_file::Fnv1a;
 use crate::loader::LoadError;
 use crate::replay::{replay_cpu, stream_fixed, stream_twin, FrameSink, RawFrameInputs};
-use crate::summary::{Measured, Summary, SummaryBuilder, TruthSample};
+use crate::summary::{Summary, SummaryBuilder};
 
-/// Frames per block passed between the stages.
-pub const BLOCK_FRAMES: usize = 2048;
 /// Blocks a stage may run ahead of the next.
 pub const DEPTH: usize = 4;
 
@@ -72,21 +71,6 @@ impl<V: Copy> FrameSink<V> for BlockSender<V> {
         }
     }
 }
-
-/// A block of a drive's frames, as a source hands them to the stages:
-/// the inputs, each frame's truth (when the drive has one) and the 5 ms
-/// measurements whose time falls in the block (motor, and vehicle when the
-/// drive has wheel speeds).
-#[derive(Debug, Clone, Default)]
-pub struct FrameBlock {
-    pub inputs: Vec<RawFrameInputs>,
-    pub truth: Option<Vec<TruthSample>>,
-    pub measured: Vec<(f64, Option<f64>)>,
-}
-
-/// Hands a source's blocks on, as they come; it returns whether the
-/// stages still want more (false once they stopped on an error).
-pub type BlockOut<'b> = dyn FnMut(FrameBlock) -> bool + 'b;
 
 /// One streamed replay to make: a drive's frames, through `pipeline` with
 /// `cal`, priced by `costs` against `budget`; summarised against the

@@ -8,53 +8,11 @@ use std::fmt;
 use serde::Serialize;
 
 use crate::cpu::Cpu;
+use crate::drive::{Measured, Truth, TruthSample};
 use crate::firmware::frame::{Field, Format};
 use crate::metrics::{nvr_of, ErrorStats, ErrorSum, IaeSum};
 use crate::replay::{FixedRun, Trace};
 use crate::spill::{OrderStatistic, Spilled};
-
-/// Ground truth a synthesised recording carries, per 1 ms frame (sampled at
-/// the time the frame's estimate is for).
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Truth {
-    pub motor_rpm: Vec<f64>,
-    /// Vehicle speed referred to the motor, rpm.
-    pub vehicle_rpm: Vec<f64>,
-    pub mass_kg: Vec<f64>,
-    /// Road gradient under the vehicle, rad (0 on the flat).
-    pub gradient_rad: Vec<f64>,
-}
-
-/// The truth of one frame (a [`Truth`] row).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct TruthSample {
-    pub motor_rpm: f64,
-    pub vehicle_rpm: f64,
-    pub mass_kg: f64,
-    pub gradient_rad: f64,
-}
-
-impl Truth {
-    /// Frame `k`'s truth.
-    pub fn sample(&self, k: usize) -> Option<TruthSample> {
-        Some(TruthSample {
-            motor_rpm: *self.motor_rpm.get(k)?,
-            vehicle_rpm: *self.vehicle_rpm.get(k)?,
-            mass_kg: self.mass_kg.get(k).copied().unwrap_or(0.0),
-            gradient_rad: self.gradient_rad.get(k).copied().unwrap_or(0.0),
-        })
-    }
-}
-
-/// The measurements, per 5 ms sample, for the noise-variance ratios.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Measured {
-    /// Hall speed, rpm, one per 5 ms.
-    pub motor_rpm: Vec<f64>,
-    /// Vehicle speed from the undriven wheel, referred to the motor, rpm,
-    /// one per 5 ms (absent in field logs without wheel sensors).
-    pub vehicle_rpm: Option<Vec<f64>>,
-}
 
 /// Accuracy against ground truth (§6.2.7, §6.4.2).
 #[derive(Debug, Clone, PartialEq, Serialize)]

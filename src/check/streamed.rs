@@ -24,13 +24,14 @@ use crate::cpu::Cpu;
 use crate::design::calibration::Calibration;
 use crate::drive::{Conversions, DriveError};
 use crate::drive_stream;
+use crate::drive_stream::{FrameBlock, BLOCK_FRAMES};
 use crate::firmware::frame::Field;
 use crate::golden::header_check;
 use crate::golden::trace_file::{FieldHeader, Fnv1a, GoldenBlocks, TraceHeader, TraceWriter};
 use crate::recording::mapped::Mapped;
 use crate::replay::{replay_cpu, stream_fixed, FrameSink};
 use crate::session::{self, HeaderOf};
-use crate::stream::{FrameBlock, BLOCK_FRAMES, DEPTH};
+use crate::stream::DEPTH;
 
 /// A case ready to stream: its calibration (parsed, and its file) and its
 /// golden, opened.

@@ -367,7 +367,7 @@ fn streamed(
                 .iter()
                 .map(|&i| {
                     let (tx, rx) =
-                        sync_channel::<Arc<crate::stream::FrameBlock>>(crate::stream::DEPTH);
+                        sync_channel::<Arc<crate::drive_stream::FrameBlock>>(crate::stream::DEPTH);
                     senders.push(tx);
                     let (cal_file, cal) = &cals[i];
                     let (costs, dir, hash) = (&costs, &dir, &hash);
@@ -379,7 +379,7 @@ fn streamed(
                             costs,
                             budget: Budget::THESIS,
                             truth: shape.truth,
-                            measured: Some(crate::summary::Measured {
+                            measured: Some(crate::drive::Measured {
                                 motor_rpm: Vec::new(),
                                 vehicle_rpm: shape.wheel.then(Vec::new),
                             }),

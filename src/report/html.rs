@@ -18,10 +18,10 @@ use super::plot::{self, Series};
 use crate::check::{self, CaseReport, Gate, Verdict};
 use crate::corpus::{Case, Corpus};
 use crate::design::calibration::Calibration;
+use crate::drive::Truth;
 use crate::golden::trace_file::{self, FieldHeader, StoredTrace};
 use crate::replay::{frame_time_s, FixedRun};
 use crate::session::{self, Session};
-use crate::summary::Truth;
 
 /// Drifting states plotted per page (the table lists them all).
 pub const STATE_PLOTS: usize = 6;
