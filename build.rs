@@ -20,10 +20,8 @@ use std::path::{Path, PathBuf};
 /// The sources that make the firmware code version.
 const CODE_DIRS: [&str; 3] = ["src/firmware", "src/q", "src/cpu"];
 /// The sources that make the synthesis version.
-const SYNTH_SOURCES: [&str; 7] = [
-    "src/plant",
-    "src/synth.rs",
-    "src/scenario.rs",
+const SYNTH_SOURCES: [&str; 5] = [
+    "src/synth",
     "src/vehicle.rs",
     "src/recording",
     "data/vehicles",

@@ -14,8 +14,8 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use drivebench::cpu::{Budget, Build, BuildTerms, CostTable};
 use drivebench::design::calibration::Calibration;
 use drivebench::firmware::pipeline::PipelineKind;
-use drivebench::plant::{ModelOptions, Plant};
 use drivebench::replay::{run_fixed, DriveInputs};
+use drivebench::synth::plant::{ModelOptions, Plant};
 use drivebench::vehicle::{Surface, Vehicle};
 
 /// Modelled cycles: the routine reports them (`iter_custom`), criterion

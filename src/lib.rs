@@ -16,39 +16,23 @@
 //! on EV drivability (Newcastle University / Sevcon); doc comments cite its
 //! sections and equations.
 
-pub mod atomic_file;
+pub mod calibration;
 pub mod check;
 pub mod cli;
-pub mod config;
 pub mod corpus;
-pub mod cost_fit;
+pub mod costs;
 pub mod cpu;
 pub mod design;
-pub mod drive;
-pub mod drive_stream;
-pub mod error_text;
 pub mod firmware;
-pub mod fnv;
-#[cfg(feature = "parquet")]
-pub mod frames_parquet;
 pub mod golden;
 pub mod import;
-pub mod loader;
-pub mod metrics;
-pub mod model_error;
-pub mod num;
-pub mod plant;
-pub mod profile;
 pub mod q;
 pub mod recording;
 pub mod replay;
 pub mod report;
-pub mod scenario;
 pub mod session;
-pub mod spill;
-pub mod stream;
 pub mod summary;
 pub mod synth;
-pub mod thesis_cost;
 pub mod twin;
+pub mod util;
 pub mod vehicle;

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{self, require_non_negative, require_positive, ConfigError};
+use crate::util::config::{self, require_non_negative, require_positive, ConfigError};
 
 /// The default vehicle file, compiled in so the binary works from anywhere.
 pub const THESIS_VEHICLE_TOML: &str = include_str!("../data/vehicles/thesis.toml");

@@ -22,16 +22,16 @@ use super::{budget_verdict, Calibrations, Gate, Verdict};
 use crate::corpus::{Case, Corpus};
 use crate::cpu::Cpu;
 use crate::design::calibration::Calibration;
-use crate::drive::{Conversions, DriveError};
-use crate::drive_stream;
-use crate::drive_stream::{FrameBlock, BLOCK_FRAMES};
 use crate::firmware::frame::Field;
 use crate::golden::header_check;
 use crate::golden::trace_file::{FieldHeader, Fnv1a, GoldenBlocks, TraceHeader, TraceWriter};
 use crate::recording::mapped::Mapped;
+use crate::replay::drive::{Conversions, DriveError};
+use crate::replay::drive_stream;
+use crate::replay::drive_stream::{FrameBlock, BLOCK_FRAMES};
 use crate::replay::{replay_cpu, stream_fixed, FrameSink};
+use crate::session::stream::DEPTH;
 use crate::session::{self, HeaderOf};
-use crate::stream::DEPTH;
 
 /// A case ready to stream: its calibration (parsed, and its file) and its
 /// golden, opened.
@@ -194,7 +194,7 @@ pub fn replay_writing(
     cases: &[&Case],
     gate: &Gate,
 ) -> Result<Vec<Result<Written, String>>, String> {
-    let text = |e: &dyn std::error::Error| crate::error_text::error_chain(e);
+    let text = |e: &dyn std::error::Error| crate::util::error_text::error_chain(e);
     let file = corpus.recording_path(recording).map_err(|e| text(&e))?;
     let cals = Calibrations::load(corpus, cases.iter().copied());
     let cal_of = |case: &Case| {
@@ -469,7 +469,7 @@ mod tests {
         let drive =
             session::load_drive(&corpus.recording_path(&c.recording).unwrap(), ready.cal).unwrap();
         let (tx, rx) = std::sync::mpsc::channel();
-        crate::stream::blocks_of(&drive, &mut |b| tx.send(Arc::new(b)).is_ok());
+        crate::session::stream::blocks_of(&drive, &mut |b| tx.send(Arc::new(b)).is_ok());
         drop(tx);
         let (trace_tx, _trace_rx) = sync_channel(1 << 10);
         assert!(replay_matching(c, ready, &gate, rx, (0, trace_tx)).is_none());

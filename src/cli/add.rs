@@ -167,7 +167,7 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let tmp = std::env::temp_dir().join(format!("drivebench-add-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&tmp).map_err(|e| BadInput(format!("{}: {e}", tmp.display())))?;
     let file = tmp.join(&label);
-    let result = crate::atomic_file::write_atomic(&file, &bytes)
+    let result = crate::util::atomic_file::write_atomic(&file, &bytes)
         .map_err(|e| BadInput(format!("{}: {e}", file.display())))
         .and_then(|()| {
             let source = args.recording.clone();
@@ -227,7 +227,10 @@ fn add(args: Args, source: Option<PathBuf>, ctx: &Ctx) -> CmdResult {
             corpus.stored_recording_path(&existing).display()
         )));
     }
-    let mut drive: Option<(crate::drive::Conversions, crate::drive::Drive)> = None;
+    let mut drive: Option<(
+        crate::replay::drive::Conversions,
+        crate::replay::drive::Drive,
+    )> = None;
     let mut runs = Vec::new();
     for &p in &pipelines {
         let cal_file = corpus.calibration_path(p);
@@ -314,7 +317,7 @@ struct Streamed {
     runs: Vec<Run>,
     bytes: u64,
     hash: String,
-    metadata: crate::drive_stream::Metadata,
+    metadata: crate::replay::drive_stream::Metadata,
 }
 
 /// The recording validated and replayed streamed, decoded once for every
@@ -348,7 +351,7 @@ fn streamed(
     let Ok(mapped) = crate::recording::mapped::Mapped::open(file) else {
         return Ok(None);
     };
-    let shape = crate::drive_stream::Shape::of(mapped.bytes());
+    let shape = crate::replay::drive_stream::Shape::of(mapped.bytes());
     let costs = CostTable::shipped();
     let dir = corpus.root.clone();
     let mut runs: Vec<Option<Run>> = (0..pipelines.len()).map(|_| None).collect();
@@ -366,20 +369,21 @@ fn streamed(
             let handles: Vec<_> = group
                 .iter()
                 .map(|&i| {
-                    let (tx, rx) =
-                        sync_channel::<Arc<crate::drive_stream::FrameBlock>>(crate::stream::DEPTH);
+                    let (tx, rx) = sync_channel::<Arc<crate::replay::drive_stream::FrameBlock>>(
+                        crate::session::stream::DEPTH,
+                    );
                     senders.push(tx);
                     let (cal_file, cal) = &cals[i];
                     let (costs, dir, hash) = (&costs, &dir, &hash);
                     let accept = args.accept;
                     s.spawn(move || {
-                        let of = crate::stream::StreamOf {
+                        let of = crate::session::stream::StreamOf {
                             pipeline: pipelines[i],
                             cal,
                             costs,
                             budget: Budget::THESIS,
                             truth: shape.truth,
-                            measured: Some(crate::drive::Measured {
+                            measured: Some(crate::replay::drive::Measured {
                                 motor_rpm: Vec::new(),
                                 vehicle_rpm: shape.wheel.then(Vec::new),
                             }),
@@ -444,7 +448,7 @@ fn streamed(
                 })
                 .collect();
             let release = |a, b| mapped.release(a, b);
-            let decoded = crate::drive_stream::stream_frames_metadata(
+            let decoded = crate::replay::drive_stream::stream_frames_metadata(
                 mapped.bytes(),
                 &release,
                 file,
@@ -510,7 +514,7 @@ fn finish(
             target.display()
         ));
     } else {
-        crate::atomic_file::write_atomic_with(&target, |f| {
+        crate::util::atomic_file::write_atomic_with(&target, |f| {
             std::io::copy(&mut std::fs::File::open(&args.recording)?, f).map(|_| ())
         })
         .map_err(|e| BadInput(format!("{}: {e}", target.display())))?;

@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use crate::check::{self, exit_code, Gate};
 use crate::corpus::{self, Corpus};
+use crate::costs::model_error::PricedAs;
 use crate::cpu::{Build, BuildTerms};
-use crate::model_error::PricedAs;
 use crate::report;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};

@@ -1,15 +1,15 @@
 //! `drivebench costs [--costs FILE] [--calibrate]`: the C28x cost table and
 //! the build terms with each entry's source; with `--calibrate`, the cost
-//! model against the thesis' 22 µs (`crate::thesis_cost`); with `--fit`, the
+//! model against the thesis' 22 µs (`crate::costs::thesis`); with `--fit`, the
 //! build terms fitted to on-target measurements (`super::costs_fit`).
 
 use std::path::PathBuf;
 
 use crate::corpus::Corpus;
+use crate::costs::thesis::{self, Drives, THESIS_MEAN_CYCLES};
 use crate::cpu::{BuildTerms, CostTable};
 use crate::design::calibration::Calibration;
 use crate::firmware::pipeline::PipelineKind;
-use crate::thesis_cost::{self, Drives, THESIS_MEAN_CYCLES};
 
 use super::{costs_fit, BadInput, CmdResult, Ctx, Outcome};
 
@@ -157,10 +157,10 @@ fn calibrate(args: &Args, costs: &CostTable, terms: &BuildTerms, ctx: &Ctx) -> C
     let drives = Drives::load(&recordings, &cal, jobs)
         .map_err(|e| BadInput(crate::report::error_chain(&e)))?;
     let gap =
-        thesis_cost::gap(&drives, &cal, costs, terms, jobs).map_err(|e| BadInput(e.to_string()))?;
-    let readings = thesis_cost::readings(&drives, &cal, costs, terms, jobs)
-        .map_err(|e| BadInput(e.to_string()))?;
-    let savings = thesis_cost::savings(&drives, load, costs, jobs).map_err(BadInput)?;
+        thesis::gap(&drives, &cal, costs, terms, jobs).map_err(|e| BadInput(e.to_string()))?;
+    let readings =
+        thesis::readings(&drives, &cal, costs, terms, jobs).map_err(|e| BadInput(e.to_string()))?;
+    let savings = thesis::savings(&drives, load, costs, jobs).map_err(BadInput)?;
     if args.json {
         let out = serde_json::json!({
             "recordings": drives.len(),
@@ -255,7 +255,7 @@ fn calibrate(args: &Args, costs: &CostTable, terms: &BuildTerms, ctx: &Ctx) -> C
 }
 
 /// The build steps of `costs --calibrate`, one row each.
-fn steps_table(h: super::Human, steps: &[thesis_cost::GapStep]) {
+fn steps_table(h: super::Human, steps: &[thesis::GapStep]) {
     say!(
         h,
         "{:<58} {:>8} {:>8} {:>9}",

@@ -1,12 +1,12 @@
 //! `drivebench costs --fit MEASURED.toml [-o FITTED.toml]`: the build terms
-//! fitted to on-target measurements (`crate::cost_fit`), each with its
+//! fitted to on-target measurements (`crate::costs::fit`), each with its
 //! uncertainty, the residuals and the leave-one-out prediction error; and
 //! `costs --model-measurements FILE -o OUT`: the same measurements as the
 //! model prices them with known terms (an example with a known answer).
 
 use std::path::{Path, PathBuf};
 
-use crate::cost_fit::{self, measured, FitError, Measurements};
+use crate::costs::fit::{self, measured, FitError, Measurements};
 use crate::cpu::{BuildTerms, CostTable};
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
@@ -31,7 +31,7 @@ pub fn fit(
     ctx: &Ctx,
 ) -> CmdResult {
     let m = Measurements::load(file)?;
-    let fit = cost_fit::fit(&m, costs, prior, root).map_err(|e| match e {
+    let fit = fit::fit(&m, costs, prior, root).map_err(|e| match e {
         FitError::Input(s) | FitError::Underdetermined(s) => BadInput(s),
     })?;
     if let Some(out) = out {
@@ -136,7 +136,7 @@ pub fn model_measurements(
 ) -> CmdResult {
     let mut m = Measurements::load(file)?;
     let table = costs.priced(terms, m.build);
-    let priced = cost_fit::price_all(&m, &[table], root).map_err(BadInput)?;
+    let priced = fit::price_all(&m, &[table], root).map_err(BadInput)?;
     let values: Vec<(f64, f64)> = priced.iter().map(|p| (p[0].mean, p[0].max)).collect();
     // paths relative to where the file is written
     let target: PathBuf = out.map_or_else(|| file.to_path_buf(), Path::to_path_buf);

@@ -7,11 +7,11 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 use crate::corpus::Corpus;
+use crate::costs::model_error::PricedAs;
 use crate::cpu::{Budget, Build, BuildTerms, CostTable};
 use crate::firmware::pipeline::PipelineKind;
-use crate::model_error::PricedAs;
-use crate::profile::Profile;
 use crate::session;
+use crate::summary::profile::Profile;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
 

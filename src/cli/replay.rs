@@ -78,7 +78,7 @@ fn write_frames(
             write_mcap_bytes(&to_mcap_bytes(&rec, out)?, out)?;
         }
         #[cfg(feature = "parquet")]
-        Some("parquet") => crate::frames_parquet::write(out, header, values)?,
+        Some("parquet") => crate::session::frames_parquet::write(out, header, values)?,
         #[cfg(not(feature = "parquet"))]
         Some("parquet") => {
             return Err(BadInput(format!(

@@ -8,7 +8,7 @@ use clap::Args as ClapArgs;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
 use crate::recording::{to_mcap_bytes, write_mcap};
-use crate::scenario::Scenario;
+use crate::synth::scenario::Scenario;
 use crate::synth::{synthesise, synthesise_mcap, synthesise_mcap_to};
 
 /// Synthesise recordings from scenario files.
@@ -121,7 +121,7 @@ fn run_one(
     // file (a temporary one, renamed when complete): the drive is never
     // held in memory
     let mut failed: Option<BadInput> = None;
-    let written = crate::atomic_file::write_atomic_with(output, |f| {
+    let written = crate::util::atomic_file::write_atomic_with(output, |f| {
         let mut file = std::io::BufWriter::with_capacity(1 << 20, f);
         let progress = |f: f64| {
             if let Some(pb) = &pb {

@@ -23,8 +23,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{self, ConfigError};
 use crate::firmware::pipeline::{Filter, PipelineKind};
+use crate::util::config::{self, ConfigError};
 
 /// The manifest's path under the repository root.
 pub const MANIFEST: &str = "golden/manifest.toml";

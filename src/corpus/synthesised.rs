@@ -18,9 +18,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::config::ConfigError;
-use crate::fnv::fnv1a;
-use crate::scenario::Scenario;
+use crate::synth::scenario::Scenario;
+use crate::util::config::ConfigError;
+use crate::util::fnv::fnv1a;
 
 /// What a synthesised recording's bytes depend on besides its scenario.
 pub const SYNTH_VERSION: &str = env!("DRIVEBENCH_SYNTH_VERSION");
@@ -49,7 +49,7 @@ pub fn recording(root: &Path, name: &str, scenario: &Path) -> Result<PathBuf, Co
     // streamed into the file as it is made (constant memory, as `synth`);
     // concurrent checks may both write it: the same bytes, each atomically
     let mut failed: Option<String> = None;
-    let written = crate::atomic_file::write_atomic_with(&file, |f| {
+    let written = crate::util::atomic_file::write_atomic_with(&file, |f| {
         let mut out = std::io::BufWriter::with_capacity(1 << 20, f);
         let made =
             crate::synth::synthesise_mcap_to(&sc, sc.file.seed, None, |_| {}, scenario, &mut out);

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cost::{Basis, CostTable, Op};
 pub use super::pricing::Pricing;
-use crate::config::{self, ConfigError};
+use crate::util::config::{self, ConfigError};
 
 pub const SHIPPED_BUILDS_TOML: &str = include_str!("../../data/c28x_builds.toml");
 
@@ -295,7 +295,7 @@ impl Build {
     /// The thesis-faithful variant: the thesis C build with the algorithm as
     /// the thesis writes it where it differs from drivebench's optimised
     /// firmware (see [`Build::direct_positions`], [`Build::divides`] and
-    /// `crate::thesis_cost::READINGS`).
+    /// `crate::costs::thesis::READINGS`).
     pub const THESIS: Build = Build {
         direct_positions: true,
         divides: true,

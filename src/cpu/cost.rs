@@ -10,7 +10,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::pricing::Pricing;
-use crate::config::{self, ConfigError};
+use crate::util::config::{self, ConfigError};
 
 /// The shipped cost table, compiled in.
 pub const SHIPPED_COSTS_TOML: &str = include_str!("../../data/c28x_costs.toml");

@@ -45,8 +45,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{self, ConfigError};
 use crate::q::{QError, QFormat};
+use crate::util::config::{self, ConfigError};
 
 /// Version of the calibration schema; bumped on incompatible changes.
 pub const SCHEMA_VERSION: u32 = 2;
@@ -963,7 +963,7 @@ impl QuantisationError {
     }
 }
 
-pub use crate::atomic_file::write_atomic;
+pub use crate::util::atomic_file::write_atomic;
 
 /// Names of the entries present in `a` but not `b`, or whose raw integers
 /// differ: the comparison the shipped-calibration test makes.

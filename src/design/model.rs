@@ -22,8 +22,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{self, require_non_negative, require_positive, ConfigError};
 use crate::design::calibration::ModelKind;
+use crate::util::config::{self, require_non_negative, require_positive, ConfigError};
 use crate::vehicle::{Vehicle, G};
 
 /// Contact or backlash (the switch of 6.26).

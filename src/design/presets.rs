@@ -12,8 +12,8 @@ use std::path::Path;
 use nalgebra::DMatrix;
 use serde::Deserialize;
 
-use crate::config::{self, ConfigError};
 use crate::design::calibration::ModelKind;
+use crate::util::config::{self, ConfigError};
 
 /// `data/presets/noise.toml`.
 pub const NOISE_PRESETS_TOML: &str = include_str!("../../data/presets/noise.toml");

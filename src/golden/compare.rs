@@ -9,7 +9,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::trace_file::{FieldHeader, StoredTrace, TraceHeader};
-use crate::config::{self, ConfigError};
+use crate::util::config::{self, ConfigError};
 
 /// How far a field may move before it counts as drift.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

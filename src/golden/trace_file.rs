@@ -136,7 +136,7 @@ pub enum TraceFileError {
     Corrupt { file: PathBuf, what: String },
 }
 
-pub use crate::fnv::{fnv1a, Fnv1a};
+pub use crate::util::fnv::{fnv1a, Fnv1a};
 
 /// The identity of a row-major trace.
 pub fn trace_hash(values: &[i32]) -> String {
@@ -564,7 +564,7 @@ impl TraceWriter {
         zstd.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))?;
         Ok(TraceWriter {
             width,
-            spill: crate::spill::unnamed_file(dir)?,
+            spill: crate::util::spill::unnamed_file(dir)?,
             spilled: 0,
             pieces: vec![Vec::new(); width],
             rows: Vec::with_capacity(width * SPILL_FRAMES),
@@ -702,7 +702,7 @@ pub fn read_expecting(file: &Path, known: Option<Known>) -> Result<StoredTrace, 
     decode_expecting(&bytes, file, known)
 }
 
-pub use crate::atomic_file::{write_atomic, write_atomic_with};
+pub use crate::util::atomic_file::{write_atomic, write_atomic_with};
 
 /// Writes a trace file atomically.
 pub fn write(file: &Path, header: &TraceHeader, values: &[i32]) -> Result<(), TraceFileError> {

@@ -17,7 +17,7 @@ pub mod schema;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::num::round;
+use crate::util::num::round;
 use mcap_writer::{ChunkCompression, McapWriter};
 pub use schema::{ChannelSpec, CHANNELS};
 
@@ -338,7 +338,7 @@ pub fn write_mcap(rec: &Recording, path: &Path) -> Result<(), RecordingError> {
 /// Writes MCAP bytes (from [`to_mcap_bytes`]) to `path` as [`write_mcap`]
 /// does: complete or not at all.
 pub fn write_mcap_bytes(bytes: &[u8], path: &Path) -> Result<(), RecordingError> {
-    crate::atomic_file::write_atomic(path, bytes)
+    crate::util::atomic_file::write_atomic(path, bytes)
         .map_err(|e| RecordingError::new(path, format!("cannot write: {e}")))
 }
 
@@ -915,7 +915,7 @@ fn same_span(channels: &[Channel], spans: &[Span], path: &Path) -> Result<(), Re
 /// trace records it (`recording_hash`), so `check` can tell a changed
 /// recording from drift.
 pub fn content_hash(bytes: &[u8]) -> String {
-    format!("{:016x}", crate::fnv::fnv1a(bytes.iter().copied()))
+    format!("{:016x}", crate::util::fnv::fnv1a(bytes.iter().copied()))
 }
 
 #[cfg(test)]

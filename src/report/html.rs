@@ -18,8 +18,8 @@ use super::plot::{self, Series};
 use crate::check::{self, CaseReport, Gate, Verdict};
 use crate::corpus::{Case, Corpus};
 use crate::design::calibration::Calibration;
-use crate::drive::Truth;
 use crate::golden::trace_file::{self, FieldHeader, StoredTrace};
+use crate::replay::drive::Truth;
 use crate::replay::{frame_time_s, FixedRun};
 use crate::session::{self, Session};
 

@@ -19,8 +19,9 @@ fn first_block(text: &str, lang: &str) -> String {
 #[test]
 fn the_scenario_format_example_is_a_valid_scenario() {
     let example = first_block(&doc("scenario-format.md"), "toml");
-    let sc = drivebench::scenario::Scenario::from_toml_str(&example, Path::new("example.toml"))
-        .unwrap_or_else(|e| panic!("{e}"));
+    let sc =
+        drivebench::synth::scenario::Scenario::from_toml_str(&example, Path::new("example.toml"))
+            .unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(sc.file.duration_s, 8.0);
     assert_eq!(sc.file.load_kg, 200.0);
 }

@@ -82,7 +82,7 @@ fn calibrate_prices_the_corpus_step_by_step_within_the_thesis_budget() {
         "{faithful:?}"
     );
     // the figures `profile` states the model's error from are the corpus's
-    let validation = drivebench::model_error::thesis_22us();
+    let validation = drivebench::costs::model_error::thesis_22us();
     for (build, priced) in [
         ("firmware", means[0]),
         ("thesis-c", means[5]),

@@ -214,8 +214,8 @@ fn bumped(doc: &toml::Table, path: &[String], at: Option<(usize, usize)>) -> tom
 /// refuses it).
 #[test]
 fn every_calibration_entry_is_read() {
+    use drivebench::calibration::loader::{constants_text, model_of};
     use drivebench::firmware::pipeline::PipelineKind;
-    use drivebench::loader::{constants_text, model_of};
     let mut report = Vec::new();
     let mut unread_all = Vec::new();
     for file in SHIPPED {

@@ -316,7 +316,7 @@ fn synthesised(name: &str, scenario: &str, kind: PipelineKind) -> drivebench::se
     let dir = std::env::temp_dir().join(format!("drivebench-fw-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join(format!("{name}-{kind}.mcap"));
-    let sc = drivebench::scenario::Scenario::from_toml_str(scenario, &file).unwrap();
+    let sc = drivebench::synth::scenario::Scenario::from_toml_str(scenario, &file).unwrap();
     let (_, bytes) = drivebench::synth::synthesise_mcap(&sc, sc.file.seed, None, |_| {}, &file)
         .expect("the plant runs");
     std::fs::write(&file, bytes.unwrap()).unwrap();

@@ -1,7 +1,9 @@
 //! Tests that would catch a wrong vehicle model (issue 3, §1).
 
-use drivebench::plant::driver::{Driver, Measured, Profile, SpeedDriver, SpeedPi, TorqueDriver};
-use drivebench::plant::{BacklashModel, ModelOptions, Plant, RAD_S_TO_RPM};
+use drivebench::synth::plant::driver::{
+    Driver, Measured, Profile, SpeedDriver, SpeedPi, TorqueDriver,
+};
+use drivebench::synth::plant::{BacklashModel, ModelOptions, Plant, RAD_S_TO_RPM};
 use drivebench::vehicle::{Surface, Vehicle};
 
 fn two_mass() -> ModelOptions {
@@ -387,7 +389,7 @@ fn load_transfer_under_acceleration_with_any_load() {
         };
         let mut plant = Plant::new(&v, load, Surface::Dry, None, opts);
         let fz0 = plant.truth();
-        let layout = drivebench::plant::suspension::MassLayout::new(&v, load);
+        let layout = drivebench::synth::plant::suspension::MassLayout::new(&v, load);
         let l = v.body.wheelbase_m;
         let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 30.0)]), 500.0, None, false);
         let (mut sum_dfz, mut sum_expect, mut sum_total, mut n) = (0.0, 0.0, 0.0, 0.0);
@@ -469,7 +471,7 @@ fn suspension_energy_balances_the_torque_reaction_work() {
 
 #[test]
 fn gradient_pulls_the_vehicle_back_by_m_g_sin_theta() {
-    use drivebench::plant::resistance::Ramp;
+    use drivebench::synth::plant::resistance::Ramp;
     let v = Vehicle::thesis();
     let angle = 5f64.to_radians();
     // both axles already on the ramp
@@ -534,11 +536,11 @@ fn traction_is_limited_by_mu_times_the_rear_load() {
         let mut d = TorqueDriver::new(Profile::new(vec![(0.0, 50.0)]), 500.0, Some(4500.0), false);
         // (above 1528 rpm the 8 kW envelope cuts the torque and dry tyres
         // grip again, so look at the first 0.6 s)
-        let curve = drivebench::plant::tyre::TyreCurve::new(*v.tyres.for_surface(surface));
-        let layout = drivebench::plant::suspension::MassLayout::new(&v, 0.0);
+        let curve = drivebench::synth::plant::tyre::TyreCurve::new(*v.tyres.for_surface(surface));
+        let layout = drivebench::synth::plant::suspension::MassLayout::new(&v, 0.0);
         let m_body = layout.total + v.drivetrain.front_axle_inertia_kgm2 / 0.0441;
         // x momentum of vehicle and pitching body (4.4 with 4.50)
-        let momentum = |t: &drivebench::plant::Truth| {
+        let momentum = |t: &drivebench::synth::plant::Truth| {
             m_body * t.vehicle_speed_mps - layout.sprung * layout.h * t.pitch_rate_rad_s
         };
         let (mut slipped, mut sum_a, mut sum_fz, mut impulse, mut n) = (true, 0.0, 0.0, 0.0, 0.0);
@@ -555,7 +557,7 @@ fn traction_is_limited_by_mu_times_the_rear_load() {
                 let vv = t.vehicle_speed_mps;
                 let pp = p.params();
                 let roll = -pp.rolling.moving_total(vv, t.fz_front_n, t.fz_rear_n);
-                let drag = -drivebench::plant::resistance::drag_force(
+                let drag = -drivebench::synth::plant::resistance::drag_force(
                     pp.drag.0, pp.drag.1, pp.drag.2, pp.drag.3, vv,
                 );
                 impulse += (curve.mu_sliding(t.tyre_slip) * t.fz_rear_n - roll - drag) * 125e-6;

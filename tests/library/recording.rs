@@ -6,7 +6,7 @@ use std::path::Path;
 
 use drivebench::recording::schema::{self, HALL, TORQUE_DEMAND};
 use drivebench::recording::{from_mcap_bytes, to_mcap_bytes, write_mcap, Channel, Recording};
-use drivebench::scenario::Scenario;
+use drivebench::synth::scenario::Scenario;
 use drivebench::synth::{synthesise, synthesise_mcap};
 
 use crate::cli;

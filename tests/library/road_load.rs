@@ -5,7 +5,7 @@
 
 use std::f64::consts::PI;
 
-use drivebench::plant::{ModelOptions, Params, Plant, RAD_S_TO_RPM};
+use drivebench::synth::plant::{ModelOptions, Params, Plant, RAD_S_TO_RPM};
 use drivebench::vehicle::{DragFormula, Surface, Vehicle};
 
 /// §5.3.2: at 1500 rpm the "C_r0" (speed-independent stiction) losses are

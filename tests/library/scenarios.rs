@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use drivebench::scenario::Scenario;
+use drivebench::synth::scenario::Scenario;
 use drivebench::synth::synthesise;
 
 fn scenario_files() -> Vec<PathBuf> {

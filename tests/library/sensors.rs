@@ -5,9 +5,9 @@
 use std::f64::consts::TAU;
 use std::path::Path;
 
-use drivebench::plant::{ModelOptions, Plant};
 use drivebench::recording::Recording;
-use drivebench::scenario::Scenario;
+use drivebench::synth::plant::{ModelOptions, Plant};
+use drivebench::synth::scenario::Scenario;
 use drivebench::synth::synthesise;
 use drivebench::vehicle::{Surface, Vehicle};
 

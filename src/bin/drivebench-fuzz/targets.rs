@@ -7,11 +7,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use drivebench::calibration::loader::model_of;
 use drivebench::design::calibration::Calibration;
 use drivebench::firmware::pipeline::PipelineKind;
-use drivebench::loader::model_of;
 use drivebench::replay::{run_plain, DriveInputs};
-use drivebench::scenario::{profile_from_csv_str, Scenario};
+use drivebench::synth::scenario::{profile_from_csv_str, Scenario};
 use drivebench::vehicle::Vehicle;
 
 /// Every target, by name.
@@ -91,7 +91,7 @@ pub fn run(target: &str, bytes: &[u8]) -> Result<(), String> {
         "calibration" => {
             let cal = Calibration::from_toml_str(text(bytes)?, Path::new("fuzz.toml"))
                 .map_err(|e| e.to_string())?;
-            // the loader (src/loader.rs) builds every pipeline of its model
+            // the loader (src/calibration/loader.rs) builds every pipeline of its model
             // and runs a few ticks
             for kind in PipelineKind::ALL {
                 if model_of(kind).0 == cal.meta.model {

@@ -21,8 +21,8 @@ use serde::Serialize;
 use crate::check::parallel_map;
 use crate::cpu::{Budget, Build, BuildTerms, CostTable, Optimisation};
 use crate::design::calibration::Calibration;
-use crate::drive::Drive;
 use crate::firmware::pipeline::PipelineKind;
+use crate::replay::drive::Drive;
 use crate::replay::run_fixed;
 use crate::session;
 
@@ -96,7 +96,7 @@ impl Drives {
         pipeline: PipelineKind,
         costs: &CostTable,
         jobs: usize,
-    ) -> Result<Cycles, crate::loader::LoadError> {
+    ) -> Result<Cycles, crate::calibration::loader::LoadError> {
         let runs = parallel_map(&self.drives, jobs, |(_, d)| {
             run_fixed(cal, pipeline, &d.inputs, costs, Budget::THESIS).map(|r| {
                 let f = r.cpu.ledger().frames();
@@ -124,7 +124,7 @@ pub fn gap(
     costs: &CostTable,
     terms: &BuildTerms,
     jobs: usize,
-) -> Result<Vec<GapStep>, crate::loader::LoadError> {
+) -> Result<Vec<GapStep>, crate::calibration::loader::LoadError> {
     price_steps(&Build::steps(), drives, cal, costs, terms, jobs)
 }
 
@@ -136,7 +136,7 @@ pub fn readings(
     costs: &CostTable,
     terms: &BuildTerms,
     jobs: usize,
-) -> Result<Vec<GapStep>, crate::loader::LoadError> {
+) -> Result<Vec<GapStep>, crate::calibration::loader::LoadError> {
     price_steps(&Build::readings(), drives, cal, costs, terms, jobs)
 }
 
@@ -149,7 +149,7 @@ fn price_steps(
     costs: &CostTable,
     terms: &BuildTerms,
     jobs: usize,
-) -> Result<Vec<GapStep>, crate::loader::LoadError> {
+) -> Result<Vec<GapStep>, crate::calibration::loader::LoadError> {
     let mut steps: Vec<GapStep> = Vec::new();
     for &(name, build) in builds {
         let cycles = drives.price(cal, PipelineKind::Kf5Rls, &costs.priced(terms, build), jobs)?;
@@ -172,7 +172,7 @@ pub fn savings(
     costs: &CostTable,
     jobs: usize,
 ) -> Result<Vec<Saving>, String> {
-    let err = |e: crate::loader::LoadError| e.to_string();
+    let err = |e: crate::calibration::loader::LoadError| e.to_string();
     let mut out = Vec::new();
     for (opt, pipeline) in [
         (Optimisation::SparseRows, PipelineKind::Kf5Rls),

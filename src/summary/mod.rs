@@ -3,16 +3,19 @@
 //! metrics, mass selection, fixed point against the f64 twin, events,
 //! cycles, per-state ranges and decimated checkpoints.
 
+pub mod metrics;
+pub mod profile;
+
 use std::fmt;
 
 use serde::Serialize;
 
 use crate::cpu::Cpu;
-use crate::drive::{Measured, Truth, TruthSample};
 use crate::firmware::frame::{Field, Format};
-use crate::metrics::{nvr_of, ErrorStats, ErrorSum, IaeSum};
+use crate::replay::drive::{Measured, Truth, TruthSample};
 use crate::replay::{FixedRun, Trace};
-use crate::spill::{OrderStatistic, Spilled};
+use crate::summary::metrics::{nvr_of, ErrorStats, ErrorSum, IaeSum};
+use crate::util::spill::{OrderStatistic, Spilled};
 
 /// Accuracy against ground truth (§6.2.7, §6.4.2).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -186,7 +189,7 @@ struct MeasuredSeries {
 
 /// The running sums of [`Accuracy`]. What the metrics need after the last
 /// frame (the series of the noise-variance ratios, the relative errors
-/// whose median is taken) is spilled ([`crate::spill`]): memory does not
+/// whose median is taken) is spilled ([`crate::util::spill`]): memory does not
 /// grow with the drive, and each figure is the same bits as over series
 /// held whole.
 #[derive(Debug)]

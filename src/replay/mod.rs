@@ -16,11 +16,14 @@
 //! ([`frame_time_s`]): the truth the summary compares it with, `time_s` of
 //! the Parquet export, the time of a golden drift and of a mass selection.
 
+pub mod drive;
+pub mod drive_stream;
+
+use crate::calibration::loader::{self, FromCalibration, LoadError};
 use crate::cpu::{Budget, CostTable, Cpu, Plain, Scheduler};
 use crate::design::calibration::Calibration;
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::{FrameInputs, PipelineKind};
-use crate::loader::{self, FromCalibration, LoadError};
 use crate::q::{Iq, QFormat};
 use crate::twin::Float;
 

@@ -20,9 +20,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::config::{self, ConfigError};
 use crate::cpu::Build;
 use crate::firmware::pipeline::PipelineKind;
+use crate::util::config::{self, ConfigError};
 
 /// The `block` that means the whole 1 ms frame.
 pub const FRAME: &str = "frame";

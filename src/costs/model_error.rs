@@ -10,10 +10,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config;
 use crate::cpu::{Build, BuildTerms};
+use crate::util::config;
 
-pub const SHIPPED_VALIDATION_TOML: &str = include_str!("../data/c28x_validation.toml");
+pub const SHIPPED_VALIDATION_TOML: &str = include_str!("../../data/c28x_validation.toml");
 
 /// One on-target measurement and the model's prices for it.
 #[derive(Debug, Clone, PartialEq, Deserialize)]

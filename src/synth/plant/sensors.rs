@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::num::round;
+use crate::util::num::round;
 
 /// Noise levels; `SensorNoise::default()` is the shipped (realistic) set,
 /// [`SensorNoise::none`] turns everything off.

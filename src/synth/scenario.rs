@@ -32,11 +32,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{self, require_non_negative, require_positive, ConfigError};
-use crate::plant::driver::{Driver, Profile, SpeedDriver, SpeedPi, TorqueDriver};
-use crate::plant::resistance::Road;
-use crate::plant::sensors::SensorNoise;
-use crate::plant::ModelOptions;
+use crate::synth::plant::driver::{Driver, Profile, SpeedDriver, SpeedPi, TorqueDriver};
+use crate::synth::plant::resistance::Road;
+use crate::synth::plant::sensors::SensorNoise;
+use crate::synth::plant::ModelOptions;
+use crate::util::config::{self, require_non_negative, require_positive, ConfigError};
 use crate::vehicle::{Surface, Vehicle, THESIS_VEHICLE_TOML};
 
 /// A scenario file as written.
@@ -188,7 +188,7 @@ fn default_ki() -> f64 {
     1.0
 }
 fn default_gain_scale() -> f64 {
-    crate::plant::driver::DEFAULT_GAIN_SCALE_NM_PER_RPM
+    crate::synth::plant::driver::DEFAULT_GAIN_SCALE_NM_PER_RPM
 }
 fn default_rate() -> f64 {
     500.0

@@ -1,5 +1,5 @@
 //! A recording's frames assembled while its messages are decoded: what
-//! [`crate::drive::from_recording`] makes of a whole recording (the inputs
+//! [`crate::replay::drive::from_recording`] makes of a whole recording (the inputs
 //! per frame, the truth at each frame's time, the 5 ms measurements), made
 //! from the rows as the strict reader hands them over
 //! ([`crate::recording::read_rows`]), in blocks, with only the samples not
@@ -17,10 +17,10 @@
 use std::collections::VecDeque;
 use std::path::Path;
 
-use crate::drive::TruthSample;
-use crate::drive::{Conversions, DriveError};
 use crate::recording::mcap_reader::Release;
 use crate::recording::{self, schema, Channel};
+use crate::replay::drive::TruthSample;
+use crate::replay::drive::{Conversions, DriveError};
 use crate::replay::{quantise_input, InputError, RawFrameInputs, FRAME_PERIOD_NS};
 
 const NS_PER_SLOT: i64 = 125_000;
@@ -312,7 +312,7 @@ impl Shape {
 /// passed) with the strict reader and hands
 /// its frames to `out` in blocks as they are assembled. The errors are those of
 /// reading the whole recording and then preparing its replay
-/// ([`crate::drive::load`]).
+/// ([`crate::replay::drive::load`]).
 pub fn stream_frames(
     bytes: &[u8],
     release: &Release<'_>,
@@ -415,8 +415,8 @@ pub type Metadata = std::collections::BTreeMap<String, std::collections::BTreeMa
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::drive;
     use crate::recording::{read_mcap, to_mcap_bytes};
+    use crate::replay::drive;
 
     const CONV: Conversions = Conversions {
         motor_rpm_per_vehicle_mps: 57.3,

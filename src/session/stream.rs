@@ -11,14 +11,14 @@
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::Arc;
 
+use crate::calibration::loader::LoadError;
 use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::Calibration;
-use crate::drive::{Drive, Measured};
-use crate::drive_stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::trace_file::Fnv1a;
-use crate::loader::LoadError;
+use crate::replay::drive::{Drive, Measured};
+use crate::replay::drive_stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
 use crate::replay::{replay_cpu, stream_fixed, stream_twin, FrameSink, RawFrameInputs};
 use crate::summary::{Summary, SummaryBuilder};
 

@@ -9,7 +9,6 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::config::ConfigError;
 use crate::corpus::{Case, Corpus};
 use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::Calibration;
@@ -19,6 +18,7 @@ use crate::golden::provenance::{self, Cause};
 use crate::golden::trace_file;
 use crate::session::{self, GateRun};
 use crate::summary::Summary;
+use crate::util::config::ConfigError;
 
 mod streamed;
 pub use streamed::{replay_writing, Written};
@@ -170,7 +170,8 @@ impl Calibrations {
         for case in cases {
             let file = corpus.calibration_path(case.pipeline);
             if !all.iter().any(|(f, _)| *f == file) {
-                let cal = Calibration::load(&file).map_err(|e| crate::error_text::error_chain(&e));
+                let cal =
+                    Calibration::load(&file).map_err(|e| crate::util::error_text::error_chain(&e));
                 all.push((file, cal));
             }
         }
@@ -227,7 +228,7 @@ fn replay_group<R: Send>(
     summaries: bool,
     f: impl Fn(&Case, Result<(GateRun, Option<Summary>), String>) -> R + Sync,
 ) -> Vec<R> {
-    let text = |e: &dyn std::error::Error| crate::error_text::error_chain(e);
+    let text = |e: &dyn std::error::Error| crate::util::error_text::error_chain(e);
     let file = corpus.recording_path(recording).map_err(|e| text(&e));
     let cal_of = |case: &Case| {
         let cal_file = corpus.calibration_path(case.pipeline);

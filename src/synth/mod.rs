@@ -3,14 +3,13 @@
 //! `docs/recording-format.md`). Deterministic: the same scenario and seed
 //! give the same recording, and so the same MCAP bytes.
 
+pub mod plant;
+pub mod scenario;
+
 use std::collections::BTreeMap;
 use std::f64::consts::TAU;
 use std::path::Path;
 
-use crate::num::round;
-use crate::plant::driver::{Command, Driver, Measured};
-use crate::plant::sensors::{Accelerometer, EdgeEncoder, EdgeTimingSpeed, WheelSpeedSensor};
-use crate::plant::{Plant, Truth, RAD_S_TO_RPM};
 use crate::recording::schema::{
     self, ACCELEROMETER, DRIVER, HALL, QUADRATURE, TORQUE_DEMAND, TRUTH, TRUTH_VEHICLE, WHEEL_SPEED,
 };
@@ -18,7 +17,11 @@ use crate::recording::{
     to_mcap_bytes, Channel, Recording, RecordingError, Rows, StreamEncoder, META_RUN,
     META_SCENARIO, META_VEHICLE,
 };
-use crate::scenario::Scenario;
+use crate::synth::plant::driver::{Command, Driver, Measured};
+use crate::synth::plant::sensors::{Accelerometer, EdgeEncoder, EdgeTimingSpeed, WheelSpeedSensor};
+use crate::synth::plant::{Plant, Truth, RAD_S_TO_RPM};
+use crate::synth::scenario::Scenario;
+use crate::util::num::round;
 use crate::vehicle::G;
 
 /// Hall edges per motor revolution (§5.1.3).

@@ -127,7 +127,7 @@ pub fn details(reports: &[CaseReport]) -> String {
     out
 }
 
-pub use crate::error_text::error_chain;
+pub use crate::util::error_text::error_chain;
 
 /// Passed, failed and errors.
 pub fn counts(reports: &[CaseReport]) -> (usize, usize, usize) {

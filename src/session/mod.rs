@@ -2,20 +2,24 @@
 //! in; the fixed-point run, its twin and the summary out. `replay`, `check`,
 //! `bless`, `add` and `profile` all start here.
 
+#[cfg(feature = "parquet")]
+pub mod frames_parquet;
+pub mod stream;
+
 use std::path::{Path, PathBuf};
 
+use crate::calibration::loader::LoadError;
 use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::{Calibration, CalibrationError};
-use crate::drive::{self, Conversions, Drive, DriveError, Measured};
-use crate::drive_stream::{self, Shape};
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::provenance::MadeFrom;
 use crate::golden::trace_file::{fnv1a, trace_hash, FieldHeader, TraceHeader, TRACE_SCHEMA};
-use crate::loader::LoadError;
 use crate::recording::mapped::Mapped;
+use crate::replay::drive::{self, Conversions, Drive, DriveError, Measured};
+use crate::replay::drive_stream::{self, Shape};
 use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
-use crate::stream::{blocks_of, StreamOf};
+use crate::session::stream::{blocks_of, StreamOf};
 use crate::summary::Summary;
 
 /// Why a session could not run.
@@ -253,7 +257,7 @@ impl ReplayOf<'_> {
         })
     }
 
-    /// The replay streamed ([`crate::stream`]): the summary and the header
+    /// The replay streamed ([`crate::session::stream`]): the summary and the header
     /// without keeping a trace; `each_block` sees the fixed-point rows a
     /// block at a time (`history`: keep every frame's cycles).
     pub fn streamed(
