@@ -4,7 +4,9 @@
 //! ([`dare`]), the mass Jacobians ([`jacobian`]), the thesis' presets
 //! ([`presets`]), and the quantised [`calibration::Calibration`] the
 //! fixed-point firmware loads, assembled by [`build`], its redundant entries
-//! cross-checked by [`cross_check`].
+//! cross-checked by [`cross_check`]; a design as asked for (presets, files,
+//! format overrides) and re-run from a calibration's metadata
+//! ([`request`]), and what `design` prints about it ([`report`]).
 
 pub mod build;
 pub mod calibration;
@@ -14,4 +16,6 @@ pub mod discretise;
 pub mod jacobian;
 pub mod model;
 pub mod presets;
+pub mod report;
+pub mod request;
 pub mod units;

@@ -4,9 +4,9 @@
 
 use std::path::Path;
 
-use drivebench::cli::design::regenerate;
 use drivebench::design::build::ENTRIES;
 use drivebench::design::calibration::{differing_entries, Calibration};
+use drivebench::design::request::regenerate;
 
 const SHIPPED: &[&str] = &[
     "calibrations/kf5-thesis.toml",
@@ -18,7 +18,7 @@ const SHIPPED: &[&str] = &[
 fn shipped_calibrations_regenerate_entry_by_entry() {
     for file in SHIPPED {
         let shipped = Calibration::load(Path::new(file)).unwrap();
-        let fresh = regenerate(&shipped.meta).unwrap_or_else(|e| panic!("{file}: {}", e.0));
+        let fresh = regenerate(&shipped.meta).unwrap_or_else(|e| panic!("{file}: {e}"));
         let diff = differing_entries(&shipped, &fresh);
         assert!(
             diff.is_empty(),
