@@ -20,6 +20,7 @@ use crate::session::{self, GateRun};
 use crate::summary::Summary;
 use crate::util::config::ConfigError;
 
+pub mod bless;
 mod streamed;
 pub use streamed::{replay_writing, Written};
 

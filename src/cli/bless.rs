@@ -10,19 +10,12 @@
 //! summaries are insta snapshots: `INSTA_UPDATE=always cargo test --test
 //! corpus` rewrites them (review the diff), or `cargo insta review`.
 
-use std::fmt::Write as _;
-
-use crate::check::{self, CaseReport, Verdict};
+use crate::check::bless::{at_most, Blessed, Blessing, Plan};
+use crate::check::Gate;
 use crate::corpus::Corpus;
-use crate::design::calibration::Calibration;
-use crate::golden::provenance::MadeFrom;
-use crate::golden::trace_file::{self, GoldenBlocks, TRACE_SCHEMA};
-use crate::report;
+use crate::golden::trace_file::TRACE_SCHEMA;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
-
-/// Refused cases named in full; the rest are counted.
-const REFUSED_LISTED: usize = 8;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -43,329 +36,71 @@ pub struct Args {
     jobs: usize,
 }
 
-/// What bless would do with one case.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Plan {
-    /// Passes: nothing to do.
-    Keep,
-    /// Passes, but its header predates what it was made from (schema 3)
-    /// or records another calibration, code version or cost table: the
-    /// header is rewritten, every value kept.
-    Header,
-    /// Write its golden (drift, or a missing, corrupt or stale golden).
-    Write,
-    /// Cannot be blessed: the recording cannot be replayed, or changed
-    /// since bless without `--recording-changed`.
-    Refuse,
-}
-
-fn plan(r: &CaseReport, recording_changed: bool) -> Plan {
-    match &r.verdict {
-        Verdict::Pass { .. } => Plan::Keep,
-        Verdict::Fail { .. } => Plan::Write,
-        Verdict::Error { golden: true, .. } => Plan::Write,
-        Verdict::Error {
-            recording_changed: true,
-            ..
-        } if recording_changed => Plan::Write,
-        Verdict::Error { .. } => Plan::Refuse,
-    }
-}
-
-/// A passing golden's header brought up to date (schema, what it was made
-/// from), when it is not: its values are the golden's, untouched.
-fn upgraded_header(
-    corpus: &Corpus,
-    case: &crate::corpus::Case,
-    costs: &crate::cpu::CostTable,
-) -> Result<Option<trace_file::StoredTrace>, BadInput> {
-    let file = corpus.trace_path(case);
-    let cal_file = corpus.calibration_path(case.pipeline);
-    let cal = Calibration::load(&cal_file)?;
-    let made_from = Some(MadeFrom::of(&cal, &cal_file, costs));
-    // the header alone (the file's checksum verified, its values not held)
-    // tells whether there is anything to upgrade
-    if let Some(g) = GoldenBlocks::open(&file) {
-        if g.header().schema == TRACE_SCHEMA && g.header().made_from == made_from {
-            return Ok(None);
-        }
-    }
-    let mut golden = trace_file::read(&file)?;
-    if golden.header.schema == TRACE_SCHEMA && golden.header.made_from == made_from {
-        return Ok(None);
-    }
-    golden.header.schema = TRACE_SCHEMA;
-    golden.header.made_from = made_from;
-    Ok(Some(golden))
-}
-
-/// Whether the golden at `file` holds exactly `trace_hash`'s values: its
-/// header says so and its checksum holds (its values are not held).
-fn same_values(file: &std::path::Path, trace_hash: &str) -> bool {
-    GoldenBlocks::open(file).is_some_and(|g| g.header().trace_hash == trace_hash)
-}
-
-/// The check of `cases`, but that a case without a golden yet is not
-/// checked (there is nothing to compare with) but replayed streamed for
-/// the golden bless will write ([`check::replay_writing`], the recording
-/// decoded once for all its cases, nothing of the drive held): its report
-/// is check's error for a missing golden, and its run is kept, by case id.
-/// A case whose streamed replay fails is checked after all, so that its
-/// report is check's.
-fn check_or_replay(
-    corpus: &Corpus,
-    cases: &[crate::corpus::Case],
-    gate: &check::Gate,
-    jobs: usize,
-) -> (
-    Vec<CaseReport>,
-    std::collections::HashMap<String, check::Written>,
-) {
-    let missing: Vec<&crate::corpus::Case> = cases
-        .iter()
-        .filter(|c| !corpus.trace_path(c).exists())
-        .collect();
-    let mut replayed = std::collections::HashMap::new();
-    let mut by_recording = missing.clone();
-    by_recording.sort_by(|a, b| a.recording.cmp(&b.recording));
-    for group in by_recording.chunk_by(|a, b| a.recording == b.recording) {
-        let Ok(runs) = check::replay_writing(corpus, &group[0].recording, group, gate) else {
-            continue;
-        };
-        for (case, run) in group.iter().zip(runs) {
-            if let Ok(w) = run {
-                replayed.insert(case.id(), w);
-            }
-        }
-    }
-    let rest: Vec<crate::corpus::Case> = cases
-        .iter()
-        .filter(|c| !replayed.contains_key(&c.id()))
-        .cloned()
-        .collect();
-    let mut checked = check::check(corpus, &rest, gate, jobs).into_iter();
-    let reports = cases
-        .iter()
-        .map(|c| match replayed.get(&c.id()) {
-            Some(w) => CaseReport {
-                case: c.id(),
-                recording: c.recording.clone(),
-                pipeline: c.pipeline.name().to_string(),
-                verdict: Verdict::Error {
-                    message: format!(
-                        "{}: no golden trace yet: review the replay and run `drivebench bless {} --accept`",
-                        corpus.trace_path(c).display(),
-                        w.header.recording
-                    ),
-                    golden: true,
-                    recording_changed: false,
-                },
-                causes: Vec::new(),
-                seconds: 0.0,
-            },
-            None => checked.next().expect("a report of each case checked"),
-        })
-        .collect();
-    (reports, replayed)
-}
-
-/// `a, b, c` for at most [`REFUSED_LISTED`] names, then "and N more".
-fn at_most(names: &[&str]) -> String {
-    let mut out = names
-        .iter()
-        .take(REFUSED_LISTED)
-        .copied()
-        .collect::<Vec<_>>()
-        .join(", ");
-    if names.len() > REFUSED_LISTED {
-        let _ = write!(out, " and {} more", names.len() - REFUSED_LISTED);
-    }
-    out
-}
-
-/// What bless will do, case by case, and the drift behind each write. A
-/// missing or stale golden is what bless is for, so it is shown as a
-/// write, not as the ERROR that `check` prints with its hint to bless.
-fn plan_table(
-    reports: &[CaseReport],
-    plans: &[Plan],
-    corpus: &Corpus,
-    cases: &[crate::corpus::Case],
-) -> String {
-    let width = reports.iter().map(|r| r.case.len()).fold(4, usize::max);
-    let mut out = String::new();
-    for (r, p) in reports.iter().zip(plans) {
-        let what = match (p, &r.verdict) {
-            (Plan::Keep, _) => "keep    passes".to_string(),
-            (Plan::Header, _) => {
-                "header  passes; header rewritten with what it was made from".to_string()
-            }
-            (Plan::Write, Verdict::Fail { .. }) => "write   drift (below)".to_string(),
-            (Plan::Write, Verdict::Error { message, .. }) => {
-                let missing = cases
-                    .iter()
-                    .find(|c| c.id() == r.case)
-                    .is_some_and(|c| !corpus.trace_path(c).exists());
-                if missing {
-                    "write   no golden trace yet".to_string()
-                } else {
-                    format!("write   {message}")
-                }
-            }
-            (Plan::Refuse, Verdict::Error { message, .. }) => format!("REFUSE  {message}"),
-            (_, v) => format!("{v:?}"),
-        };
-        let _ = writeln!(out, "{:<width$}  {what}", r.case);
-    }
-    let drifting: Vec<CaseReport> = reports
-        .iter()
-        .filter(|r| matches!(r.verdict, Verdict::Fail { .. }))
-        .cloned()
-        .collect();
-    let details = report::table(&drifting);
-    if let Some(at) = details.find("\ndrift in ") {
-        out.push_str(&details[at..]);
-    }
-    out
-}
-
 pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let corpus = Corpus::open(&ctx.root()?)?;
     let cases = super::select_cases(corpus.require_cases()?, &args.cases)?;
-    let gate = crate::check::Gate::for_corpus(&corpus, false)?;
-    let (reports, mut replayed) = check_or_replay(&corpus, &cases, &gate, args.jobs.max(1));
-    let case_of = |r: &CaseReport| {
-        cases
-            .iter()
-            .find(|c| c.id() == r.case)
-            .expect("report of a case")
-    };
-    let mut upgrades = Vec::new();
-    let mut plans: Vec<Plan> = Vec::with_capacity(reports.len());
-    for r in &reports {
-        let mut p = plan(r, args.recording_changed);
-        if p == Plan::Keep {
-            if let Some(g) = upgraded_header(&corpus, case_of(r), &gate.costs)? {
-                upgrades.push((corpus.trace_path(case_of(r)), g));
-                p = Plan::Header;
-            }
-        }
-        plans.push(p);
-    }
+    let gate = Gate::for_corpus(&corpus, false)?;
+    let blessing = Blessing::plan(
+        &corpus,
+        cases,
+        &gate,
+        args.jobs.max(1),
+        args.recording_changed,
+    )
+    .map_err(BadInput)?;
     println!(
         "what bless {} do:\n",
         if args.accept { "will" } else { "would" }
     );
-    print!("{}", plan_table(&reports, &plans, &corpus, &cases));
-    let planned = |want: Plan| -> Vec<&CaseReport> {
-        reports
-            .iter()
-            .zip(&plans)
-            .filter(|(_, p)| **p == want)
-            .map(|(r, _)| r)
-            .collect()
-    };
-    let refused = planned(Plan::Refuse);
-    let blessable = planned(Plan::Write);
+    print!("{}", blessing.table(&corpus));
+    let refused: Vec<String> = blessing
+        .planned(Plan::Refuse)
+        .iter()
+        .map(|r| r.case.clone())
+        .collect();
+    let blessable = blessing.planned(Plan::Write).len();
+    let upgrades = blessing.upgrades.len();
     let mut wrapping = Vec::new();
-    if !upgrades.is_empty() {
+    if upgrades > 0 {
         if args.accept {
-            for (file, g) in &upgrades {
-                trace_file::write(file, &g.header, &g.values)?;
-                println!(
-                    "rewrote the header of {} (every value unchanged; schema {TRACE_SCHEMA}, what it was made from)",
-                    file.display()
-                );
-            }
+            blessing
+                .rewrite_headers(|file| {
+                    println!(
+                        "rewrote the header of {} (every value unchanged; schema {TRACE_SCHEMA}, what it was made from)",
+                        file.display()
+                    )
+                })
+                .map_err(BadInput)?;
         } else {
             println!(
-                "\n{} passing golden headers would be rewritten to schema {TRACE_SCHEMA} with what they were made from (calibration entries, code version, cost table); every value unchanged",
-                upgrades.len()
+                "\n{upgrades} passing golden headers would be rewritten to schema {TRACE_SCHEMA} with what they were made from (calibration entries, code version, cost table); every value unchanged"
             );
         }
     }
-    if blessable.is_empty() && upgrades.is_empty() {
+    if blessable == 0 && upgrades == 0 {
         println!("\nnothing to bless");
     } else if !args.accept {
         println!(
-            "\n{} golden traces would be written; review the drift above and rerun with --accept",
-            blessable.len()
+            "\n{blessable} golden traces would be written; review the drift above and rerun with --accept"
         );
     } else {
-        // each recording decoded once for its blessable cases, streamed:
-        // each trace spilled as it is replayed and written once its header
-        // is known; nothing more after an error
-        let blessed: Vec<&crate::corpus::Case> = blessable
-            .iter()
-            .map(|r| {
-                cases
-                    .iter()
-                    .find(|c| c.id() == r.case)
-                    .expect("report of a case")
+        wrapping = blessing
+            .write(&corpus, &gate, |b| match b {
+                Blessed::Refused(m) => println!("refused {m}"),
+                Blessed::Wrote {
+                    file,
+                    header_only: true,
+                } => ctx.note(format_args!(
+                    "wrote {} (its header only: every value unchanged)",
+                    file.display()
+                )),
+                Blessed::Wrote { file, .. } => ctx.wrote(file),
             })
-            .collect();
-        let failed = std::sync::Mutex::new(None::<BadInput>);
-        let wrapping_found = std::sync::Mutex::new(Vec::new());
-        for group in blessed.chunk_by(|a, b| a.recording == b.recording) {
-            // the cases replayed already (no golden yet) are not again
-            let again: Vec<&crate::corpus::Case> = group
-                .iter()
-                .copied()
-                .filter(|c| !replayed.contains_key(&c.id()))
-                .collect();
-            let mut runs = if again.is_empty() {
-                Vec::new()
-            } else {
-                check::replay_writing(&corpus, &group[0].recording, &again, &gate)
-                    .map_err(BadInput)?
-            }
-            .into_iter();
-            let runs: Vec<Result<check::Written, String>> = group
-                .iter()
-                .map(|c| match replayed.remove(&c.id()) {
-                    Some(w) => Ok(w),
-                    None => runs.next().expect("a run of each case replayed again"),
-                })
-                .collect();
-            for (case, run) in group.iter().zip(runs) {
-                let mut failed = failed.lock().expect("one thread");
-                if failed.is_some() {
-                    break;
-                }
-                let result = (|| {
-                    let run = run.map_err(BadInput)?;
-                    let id = case.id();
-                    if let Err(m) = corpus.wraps_allowed(&case.recording, &id, run.wraps) {
-                        println!("refused {m}");
-                        wrapping_found.lock().expect("one thread").push(m);
-                        return Ok(());
-                    }
-                    let file = corpus.trace_path(case);
-                    let header_only = same_values(&file, &run.header.trace_hash);
-                    run.writer.finish(&file, &run.header)?;
-                    if header_only {
-                        ctx.note(format_args!(
-                            "wrote {} (its header only: every value unchanged)",
-                            file.display()
-                        ));
-                    } else {
-                        ctx.wrote(&file);
-                    }
-                    Ok(())
-                })();
-                if let Err(e) = result {
-                    *failed = Some(e);
-                }
-            }
-        }
-        if let Some(e) = failed.into_inner().expect("one thread") {
-            return Err(e);
-        }
-        wrapping = wrapping_found.into_inner().expect("one thread");
+            .map_err(BadInput)?;
         ctx.note("\nsummaries are insta snapshots: INSTA_UPDATE=always cargo test --test corpus, then review the diff of golden/snapshots/ (or `cargo insta test --review` with cargo-insta)");
     }
     if !refused.is_empty() {
-        let names: Vec<&str> = refused.iter().map(|r| r.case.as_str()).collect();
+        let names: Vec<&str> = refused.iter().map(String::as_str).collect();
         Err(BadInput(format!(
             "{} case{} cannot be blessed and nothing was written for {}: {} (REFUSE above says why)",
             refused.len(),
@@ -381,19 +116,5 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         )))
     } else {
         Ok(Outcome::Success)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn at_most_eight_refused_cases_are_named() {
-        let names: Vec<String> = (0..11).map(|i| format!("c{i}")).collect();
-        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
-        assert_eq!(at_most(&refs[..2]), "c0, c1");
-        assert_eq!(at_most(&refs[..8]), "c0, c1, c2, c3, c4, c5, c6, c7");
-        assert_eq!(at_most(&refs), "c0, c1, c2, c3, c4, c5, c6, c7 and 3 more");
     }
 }
