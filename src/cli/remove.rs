@@ -26,7 +26,7 @@ fn removed(path: &Path, result: std::io::Result<()>) -> Result<bool, BadInput> {
 }
 
 pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
-    if !super::add::valid_name(&args.name) {
+    if !crate::corpus::add::valid_name(&args.name) {
         return Err(BadInput(format!(
             "`{}` is not a corpus name (letters, digits, _ and -): nothing removed",
             args.name

@@ -16,6 +16,7 @@
 //! pipelines = ["kf5", "kf5-rls", "kf4", "kf6"]
 //! ```
 
+pub mod add;
 pub mod synthesised;
 
 use std::collections::BTreeMap;
