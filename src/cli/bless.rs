@@ -12,7 +12,7 @@
 
 use crate::check::bless::{at_most, Blessed, Blessing, Plan};
 use crate::check::Gate;
-use crate::corpus::Corpus;
+use crate::corpus::{self, Corpus};
 use crate::golden::trace_file::TRACE_SCHEMA;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
@@ -38,7 +38,7 @@ pub struct Args {
 
 pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let corpus = Corpus::open(&ctx.root()?)?;
-    let cases = super::select_cases(corpus.require_cases()?, &args.cases)?;
+    let cases = corpus::select_cases(corpus.require_cases()?, &args.cases).map_err(BadInput)?;
     let gate = Gate::for_corpus(&corpus, false)?;
     let blessing = Blessing::plan(
         &corpus,

@@ -55,7 +55,7 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         return Err(BadInput("--jobs must be at least 1".into()));
     }
     let corpus = Corpus::open(&ctx.root()?)?;
-    let mut cases = super::select_cases(corpus.require_cases()?, &args.cases)?;
+    let mut cases = corpus::select_cases(corpus.require_cases()?, &args.cases).map_err(BadInput)?;
     if let Some(s) = &args.shard {
         let (k, n) = corpus::parse_shard(s).map_err(BadInput)?;
         let all = cases.len();

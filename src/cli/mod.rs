@@ -196,55 +196,6 @@ pub fn print_json(value: &impl serde::Serialize) -> Result<(), BadInput> {
         .map_err(|e| BadInput(format!("stdout: {e}")))
 }
 
-/// Whether `name` matches the glob `pattern` (`*` any run of characters,
-/// `?` one character).
-pub fn glob_match(pattern: &str, name: &str) -> bool {
-    fn go(p: &[char], n: &[char]) -> bool {
-        match (p.first(), n.first()) {
-            (None, None) => true,
-            (Some('*'), _) => go(&p[1..], n) || (!n.is_empty() && go(p, &n[1..])),
-            (Some('?'), Some(_)) => go(&p[1..], &n[1..]),
-            (Some(a), Some(b)) if a == b => go(&p[1..], &n[1..]),
-            _ => false,
-        }
-    }
-    let p: Vec<char> = pattern.chars().collect();
-    let n: Vec<char> = name.chars().collect();
-    go(&p, &n)
-}
-
-/// The cases `patterns` select, in manifest order; all when none. A pattern
-/// is a recording name (`NAME`: each of its pipelines) or a case
-/// (`NAME/PIPELINE`), either with `*` and `?` globs (`*/kf4`,
-/// `speed_*`). A pattern matching no case is an error naming it.
-pub fn select_cases(
-    cases: Vec<crate::corpus::Case>,
-    patterns: &[String],
-) -> Result<Vec<crate::corpus::Case>, BadInput> {
-    if patterns.is_empty() {
-        return Ok(cases);
-    }
-    let hit = |p: &str, c: &crate::corpus::Case| {
-        if p.contains('/') {
-            glob_match(p, &c.id())
-        } else {
-            glob_match(p, &c.recording)
-        }
-    };
-    for p in patterns {
-        if !cases.iter().any(|c| hit(p, c)) {
-            return Err(BadInput(format!(
-                "`{p}` selects no case of {}: give a recording name, NAME/PIPELINE or a glob such as `*/kf4` (add a recording with `drivebench add`)",
-                crate::corpus::MANIFEST
-            )));
-        }
-    }
-    Ok(cases
-        .into_iter()
-        .filter(|c| patterns.iter().any(|p| hit(p, c)))
-        .collect())
-}
-
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Show a value in an IQ format: raw integer, represented value, error.
@@ -307,50 +258,5 @@ pub fn main() -> ExitCode {
             eprintln!("drivebench: error: {msg}");
             ExitCode::from(2)
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::corpus::Case;
-    use crate::firmware::pipeline::PipelineKind;
-
-    #[test]
-    fn globs_match_runs_and_single_characters() {
-        assert!(glob_match("*/kf4", "coastdown/kf4"));
-        assert!(!glob_match("*/kf4", "coastdown/kf5"));
-        assert!(glob_match("speed_*", "speed_1000rpm_0kg"));
-        assert!(glob_match("kf?", "kf6"));
-        assert!(!glob_match("kf?", "kf5-rls"));
-        assert!(glob_match("coastdown", "coastdown"));
-        assert!(!glob_match("coast", "coastdown"));
-    }
-
-    #[test]
-    fn cases_are_selected_by_name_case_or_glob_and_a_miss_is_an_error() {
-        let case = |r: &str, p| Case {
-            recording: r.into(),
-            pipeline: p,
-        };
-        let all = vec![
-            case("a", PipelineKind::Kf5),
-            case("a", PipelineKind::Kf4),
-            case("b", PipelineKind::Kf4),
-        ];
-        let ids = |pats: &[&str]| -> Vec<String> {
-            let pats: Vec<String> = pats.iter().map(|s| s.to_string()).collect();
-            select_cases(all.clone(), &pats)
-                .unwrap()
-                .iter()
-                .map(Case::id)
-                .collect()
-        };
-        assert_eq!(ids(&[]), ["a/kf5", "a/kf4", "b/kf4"]);
-        assert_eq!(ids(&["a"]), ["a/kf5", "a/kf4"]);
-        assert_eq!(ids(&["*/kf4"]), ["a/kf4", "b/kf4"]);
-        assert_eq!(ids(&["b", "a/kf5"]), ["a/kf5", "b/kf4"]);
-        let e = select_cases(all.clone(), &["c*".to_string()]).unwrap_err();
-        assert!(e.0.contains("`c*` selects no case"), "{}", e.0);
     }
 }

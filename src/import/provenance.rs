@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 
 use super::{Inputs, Report};
+use crate::recording::content_hash as recording_hash;
 use crate::recording::Recording;
-use crate::session::recording_hash;
 
 /// The metadata record's name.
 pub const META_IMPORT: &str = "drivebench.import";

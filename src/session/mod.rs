@@ -2,6 +2,7 @@
 //! in; the fixed-point run, its twin and the summary out. `replay`, `check`,
 //! `bless`, `add` and `profile` all start here.
 
+pub mod estimates;
 #[cfg(feature = "parquet")]
 pub mod frames_parquet;
 pub mod stream;

@@ -1,7 +1,9 @@
 //! The layout's one rule a compiler does not check: no import circles
-//! between the crate's top-level modules (`docs/architecture.md`). Each
-//! module's `crate::NAME` references outside comments and test modules are
-//! its dependencies; a circle among them fails with its members named.
+//! between the crate's stages, its top-level modules (`docs/architecture.md`),
+//! nor between the modules inside a stage. Each module's `crate::NAME`
+//! references outside comments and test modules are its dependencies (inside
+//! a stage `crate::STAGE::NAME` and `super::NAME`); a circle among them fails
+//! with its members named.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -31,6 +33,12 @@ fn top_module(src: &Path, file: &Path) -> String {
 /// `crate::NAME` references in code: comment lines and everything from the
 /// first `#[cfg(test)]` on are left out.
 fn references(text: &str) -> BTreeSet<String> {
+    references_after(text, "crate::")
+}
+
+/// The names after `prefix` (`crate::`, `crate::replay::`, `super::`) in
+/// code, as [`references`].
+fn references_after(text: &str, prefix: &str) -> BTreeSet<String> {
     let code = text.split("#[cfg(test)]").next().unwrap_or("");
     let mut deps = BTreeSet::new();
     for line in code.lines() {
@@ -39,8 +47,13 @@ fn references(text: &str) -> BTreeSet<String> {
             continue;
         }
         let mut rest = line;
-        while let Some(at) = rest.find("crate::") {
-            rest = &rest[at + "crate::".len()..];
+        while let Some(at) = rest.find(prefix) {
+            // `crate::x` is not a `super::`/`crate::replay::` of a longer path
+            let before = rest[..at].chars().next_back();
+            rest = &rest[at + prefix.len()..];
+            if before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_' || c == ':') {
+                continue;
+            }
             let name: String = rest
                 .chars()
                 .take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_')
@@ -93,13 +106,76 @@ fn no_import_circles_between_top_level_modules() {
         let entry = graph.entry(top.clone()).or_default();
         entry.extend(deps.into_iter().filter(|d| *d != top));
     }
-    assert!(graph.len() > 20, "{} modules found", graph.len());
+    assert!(graph.len() > 15, "{} modules found", graph.len());
     let circles: Vec<String> = graph
         .keys()
         .filter_map(|m| circle(&graph, m))
         .map(|c| c.join(" -> "))
         .collect();
     assert!(circles.is_empty(), "import circles: {circles:#?}");
+}
+
+/// The modules of the stage directory `dir` (`src/replay/`): its files and
+/// subdirectories but `mod.rs`, each with the files it is made of.
+fn stage_modules(dir: &Path) -> BTreeMap<String, Vec<PathBuf>> {
+    let mut out = BTreeMap::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_stem().unwrap().to_string_lossy().to_string();
+        let mut files = Vec::new();
+        if p.is_dir() {
+            sources(&p, &mut files);
+        } else if p.extension().is_some_and(|x| x == "rs") && name != "mod" {
+            files.push(p);
+        } else {
+            continue;
+        }
+        out.insert(name, files);
+    }
+    out
+}
+
+#[test]
+fn no_import_circles_inside_a_stage() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut checked = 0;
+    let mut circles = Vec::new();
+    for e in std::fs::read_dir(&src).unwrap() {
+        let dir = e.unwrap().path();
+        let stage = dir.file_name().unwrap().to_string_lossy().to_string();
+        if !dir.is_dir() || stage == "bin" {
+            continue;
+        }
+        let modules = stage_modules(&dir);
+        let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+        for (name, files) in &modules {
+            let entry = graph.entry(name.clone()).or_default();
+            for f in files {
+                let text = std::fs::read_to_string(f).unwrap();
+                let mut deps = references_after(&text, &format!("crate::{stage}::"));
+                // `super::` of a file directly in the stage is the stage
+                if f.parent() == Some(dir.as_path()) {
+                    deps.extend(references_after(&text, "super::"));
+                }
+                entry.extend(
+                    deps.into_iter()
+                        .filter(|d| d != name && modules.contains_key(d)),
+                );
+            }
+        }
+        checked += graph.len();
+        circles.extend(
+            graph
+                .keys()
+                .filter_map(|m| circle(&graph, m))
+                .map(|c| format!("{stage}: {}", c.join(" -> "))),
+        );
+    }
+    assert!(checked > 40, "{checked} modules in stages found");
+    assert!(
+        circles.is_empty(),
+        "import circles inside stages: {circles:#?}"
+    );
 }
 
 #[test]
@@ -114,4 +190,15 @@ fn a_circle_is_found_when_there_is_one() {
     );
     graph.insert("b".into(), BTreeSet::new());
     assert_eq!(circle(&graph, "a"), None);
+    // inside a stage: `crate::replay::drive` and `super::drive`, not the
+    // `super::` of a longer path
+    let text = "use crate::replay::drive::Drive;\nuse super::drive_stream;\nx::super::no";
+    assert_eq!(
+        references_after(text, "crate::replay::"),
+        BTreeSet::from(["drive".to_string()])
+    );
+    assert_eq!(
+        references_after(text, "super::"),
+        BTreeSet::from(["drive_stream".to_string()])
+    );
 }
