@@ -46,7 +46,8 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         .unwrap_or_else(|| session::recording_name(&args.recording));
     let label = PathBuf::from(format!("{name}.mcap"));
     let (bytes, report) =
-        super::import::import_bytes(&args.recording, &mapping, args.dbc.as_deref(), &label)?;
+        crate::import::files::import_bytes(&args.recording, &mapping, args.dbc.as_deref(), &label)
+            .map_err(BadInput)?;
     ctx.note(format_args!(
         "imported {}:\n{report}",
         args.recording.display()

@@ -14,6 +14,7 @@
 pub mod candump;
 pub mod csv_source;
 pub mod dbc;
+pub mod files;
 pub mod mapping;
 pub mod provenance;
 pub mod resample;
