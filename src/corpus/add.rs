@@ -131,7 +131,7 @@ pub fn register(
 /// (the whole-drive path) or spilled with its header (the streamed one).
 enum Golden {
     Encoded(Vec<u8>),
-    Spilled(trace_file::TraceHeader, trace_file::TraceWriter),
+    Spilled(Box<(trace_file::TraceHeader, trace_file::TraceWriter)>),
 }
 
 /// A recording replayed through the pipelines it is added with, nothing
@@ -213,7 +213,8 @@ impl Addition {
                 Golden::Encoded(bytes) => {
                     write_atomic(&file, &bytes).map_err(|e| format!("{}: {e}", file.display()))?
                 }
-                Golden::Spilled(header, writer) => {
+                Golden::Spilled(spilled) => {
+                    let (header, writer) = *spilled;
                     writer.finish(&file, &header).map_err(|e| error_chain(&e))?
                 }
             }
@@ -471,7 +472,7 @@ fn streamed(
         let r = r.expect("every group ran");
         summaries.push(r.summary);
         wraps.push(r.wraps);
-        goldens.push(r.writer.map(|w| Golden::Spilled(r.header, w)));
+        goldens.push(r.writer.map(|w| Golden::Spilled(Box::new((r.header, w)))));
     }
     Some(Addition {
         summaries,
