@@ -146,7 +146,7 @@ impl Ctx {
 
     /// Writes `bytes` to `file` atomically and announces it.
     pub fn write(&self, file: &Path, bytes: &[u8]) -> Result<(), BadInput> {
-        crate::golden::trace_file::write_atomic(file, bytes)
+        crate::util::atomic_file::write_atomic(file, bytes)
             .map_err(|e| BadInput(format!("{}: {e}", file.display())))?;
         self.wrote(file);
         Ok(())

@@ -257,7 +257,7 @@ impl Corpus {
     pub fn save(&self) -> std::io::Result<()> {
         let text = toml::to_string(&self.manifest).map_err(std::io::Error::other)?;
         let header = "# The golden corpus: each entry replays recordings/RECORDING.mcap through\n# each pipeline and gates it against golden/RECORDING/PIPELINE.dbtrace.\n\n";
-        crate::golden::trace_file::write_atomic(
+        crate::util::atomic_file::write_atomic(
             &self.root.join(MANIFEST),
             format!("{header}{text}").as_bytes(),
         )

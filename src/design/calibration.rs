@@ -963,7 +963,7 @@ impl QuantisationError {
     }
 }
 
-pub use crate::util::atomic_file::write_atomic;
+use crate::util::atomic_file::write_atomic;
 
 /// Names of the entries present in `a` but not `b`, or whose raw integers
 /// differ: the comparison the shipped-calibration test makes.

@@ -23,6 +23,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::firmware::frame::{Field, Format};
+use crate::util::atomic_file::{write_atomic, write_atomic_with};
 
 const MAGIC: &[u8; 8] = b"DBTRACE1";
 /// zstd level: small files, fast enough to write the corpus in a second.
@@ -701,8 +702,6 @@ pub fn read_expecting(file: &Path, known: Option<Known>) -> Result<StoredTrace, 
     })?;
     decode_expecting(&bytes, file, known)
 }
-
-pub use crate::util::atomic_file::{write_atomic, write_atomic_with};
 
 /// Writes a trace file atomically.
 pub fn write(file: &Path, header: &TraceHeader, values: &[i32]) -> Result<(), TraceFileError> {

@@ -410,7 +410,7 @@ fn index(reports: &[CaseReport]) -> String {
 fn write_all(dir: &Path, pages: &[(String, String)]) -> Result<(), HtmlError> {
     for (name, text) in pages {
         let file = dir.join(name);
-        trace_file::write_atomic(&file, text.as_bytes())
+        crate::util::atomic_file::write_atomic(&file, text.as_bytes())
             .map_err(|source| HtmlError::Write { file, source })?;
     }
     Ok(())

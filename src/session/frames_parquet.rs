@@ -16,7 +16,8 @@ use polars_parquet::write::{
     row_group_iter, schema_to_metadata_key, FileWriter, KeyValue, Version, WriteOptions,
 };
 
-use crate::golden::trace_file::{write_atomic, FieldHeader, TraceHeader};
+use crate::golden::trace_file::{FieldHeader, TraceHeader};
+use crate::util::atomic_file::write_atomic;
 
 /// Frames that could not be written.
 #[derive(Debug, thiserror::Error)]
