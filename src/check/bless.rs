@@ -17,7 +17,6 @@ use crate::corpus::{Case, Corpus};
 use crate::design::calibration::Calibration;
 use crate::golden::provenance::MadeFrom;
 use crate::golden::trace_file::{self, GoldenBlocks, StoredTrace, TRACE_SCHEMA};
-use crate::report;
 use crate::util::error_text::error_chain;
 
 /// Refused cases named in full; the rest are counted.
@@ -160,9 +159,10 @@ pub fn at_most(names: &[&str]) -> String {
     out
 }
 
-/// What bless will do, case by case, and the drift behind each write. A
-/// missing or stale golden is what bless is for, so it is shown as a
-/// write, not as the ERROR that `check` prints with its hint to bless.
+/// What bless will do, case by case (the drift behind each write is the
+/// report's: [`Blessing::drifting`]). A missing or stale golden is what
+/// bless is for, so it is shown as a write, not as the ERROR that `check`
+/// prints with its hint to bless.
 pub fn plan_table(
     reports: &[CaseReport],
     plans: &[Plan],
@@ -193,15 +193,6 @@ pub fn plan_table(
             (_, v) => format!("{v:?}"),
         };
         let _ = writeln!(out, "{:<width$}  {what}", r.case);
-    }
-    let drifting: Vec<CaseReport> = reports
-        .iter()
-        .filter(|r| matches!(r.verdict, Verdict::Fail { .. }))
-        .cloned()
-        .collect();
-    let details = report::table(&drifting);
-    if let Some(at) = details.find("\ndrift in ") {
-        out.push_str(&details[at..]);
     }
     out
 }
@@ -268,9 +259,18 @@ impl Blessing {
         })
     }
 
-    /// What bless will do, case by case, and the drift behind each write.
+    /// What bless will do, case by case.
     pub fn table(&self, corpus: &Corpus) -> String {
         plan_table(&self.reports, &self.plans, corpus, &self.cases)
+    }
+
+    /// The reports of the cases that drift from their golden.
+    pub fn drifting(&self) -> Vec<CaseReport> {
+        self.reports
+            .iter()
+            .filter(|r| matches!(r.verdict, Verdict::Fail { .. }))
+            .cloned()
+            .collect()
     }
 
     /// The reports of the cases planned `want`.

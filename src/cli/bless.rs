@@ -53,6 +53,11 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         if args.accept { "will" } else { "would" }
     );
     print!("{}", blessing.table(&corpus));
+    // the drift behind each write, as check's report details it
+    let details = crate::report::table(&blessing.drifting());
+    if let Some(at) = details.find("\ndrift in ") {
+        print!("{}", &details[at..]);
+    }
     let refused: Vec<String> = blessing
         .planned(Plan::Refuse)
         .iter()
