@@ -5,9 +5,8 @@
 //! `recordings/NAME.toml` (a synthesised recording's source) is kept. An
 //! unknown name is refused and nothing is touched.
 
-use std::path::{Path, PathBuf};
-
-use crate::corpus::{Corpus, MANIFEST};
+use crate::corpus::remove::{remove, Removed};
+use crate::corpus::Corpus;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
 
@@ -15,14 +14,6 @@ use super::{BadInput, CmdResult, Ctx, Outcome};
 pub struct Args {
     /// The recording's name in the corpus manifest.
     name: String,
-}
-
-fn removed(path: &Path, result: std::io::Result<()>) -> Result<bool, BadInput> {
-    match result {
-        Ok(()) => Ok(true),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
-        Err(e) => Err(BadInput(format!("{}: cannot remove: {e}", path.display()))),
-    }
 }
 
 pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
@@ -33,60 +24,16 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         )));
     }
     let mut corpus = Corpus::open(&ctx.root()?)?;
-    let Some(at) = corpus
-        .manifest
-        .entries
-        .iter()
-        .position(|e| e.recording == args.name)
-    else {
-        let names: Vec<&str> = corpus
-            .manifest
-            .entries
-            .iter()
-            .map(|e| e.recording.as_str())
-            .collect();
-        return Err(BadInput(format!(
-            "`{}` is not in {}: nothing removed (it has {} entries{})",
+    remove(&mut corpus, &args.name, |r| match r {
+        Removed::Entry(manifest) => ctx.note(format_args!(
+            "removed the entry {} from {}",
             args.name,
-            corpus.root.join(MANIFEST).display(),
-            names.len(),
-            if names.is_empty() {
-                String::new()
-            } else {
-                format!(", e.g. {}", names[..names.len().min(3)].join(", "))
-            }
-        )));
-    };
-    // the manifest first: a failure after it leaves files the corpus no
-    // longer names, never an entry whose files are gone
-    corpus.manifest.entries.remove(at);
-    let manifest = corpus.root.join(MANIFEST);
-    corpus
-        .save()
-        .map_err(|e| BadInput(format!("{}: {e}", manifest.display())))?;
-    ctx.note(format_args!(
-        "removed the entry {} from {}",
-        args.name,
-        manifest.display()
-    ));
-    let recording = corpus.stored_recording_path(&args.name);
-    let files: [PathBuf; 3] = [
-        recording.clone(),
-        recording.with_extension("origin.toml"),
-        corpus
-            .root
-            .join("golden/snapshots")
-            .join(format!("{}.snap", args.name)),
-    ];
-    for f in &files {
-        if removed(f, std::fs::remove_file(f))? {
-            ctx.note(format_args!("deleted {}", f.display()));
-        }
-    }
-    let goldens = corpus.root.join("golden").join(&args.name);
-    if removed(&goldens, std::fs::remove_dir_all(&goldens))? {
-        ctx.note(format_args!("deleted {}/", goldens.display()));
-    }
+            manifest.display()
+        )),
+        Removed::File(f) => ctx.note(format_args!("deleted {}", f.display())),
+        Removed::Goldens(d) => ctx.note(format_args!("deleted {}/", d.display())),
+    })
+    .map_err(BadInput)?;
     println!("removed {}", args.name);
     Ok(Outcome::Success)
 }

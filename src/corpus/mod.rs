@@ -17,6 +17,7 @@
 //! ```
 
 pub mod add;
+pub mod remove;
 pub mod synthesised;
 
 use std::collections::BTreeMap;
