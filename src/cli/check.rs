@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use crate::check::{self, exit_code, Gate};
 use crate::corpus::{self, Corpus};
+use crate::costs::model_error::PricedAs;
 use crate::cpu::{Build, BuildTerms};
-use crate::model_error::PricedAs;
 use crate::report;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
@@ -55,7 +55,7 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         return Err(BadInput("--jobs must be at least 1".into()));
     }
     let corpus = Corpus::open(&ctx.root()?)?;
-    let mut cases = super::select_cases(corpus.require_cases()?, &args.cases)?;
+    let mut cases = corpus::select_cases(corpus.require_cases()?, &args.cases).map_err(BadInput)?;
     if let Some(s) = &args.shard {
         let (k, n) = corpus::parse_shard(s).map_err(BadInput)?;
         let all = cases.len();

@@ -18,7 +18,8 @@ use crate::design::jacobian::{self, Jacobians, MassPoint, WorstError};
 use crate::design::model::{self, DesignVehicle, DrivelineParams, Mode, RlsModel, StateSpace};
 use crate::design::presets::{to_rows, NoiseMatrix};
 use crate::design::units;
-use crate::firmware::block::{self, Constant};
+use crate::firmware::block::Constant;
+use crate::firmware::entries;
 use crate::firmware::{kf, mass_correction, rls, stiction, traction};
 use crate::q::QFormat;
 use crate::vehicle::G;
@@ -302,12 +303,12 @@ pub fn design(vehicle: &DesignVehicle, options: &DesignOptions) -> Result<Design
 
 /// The calibration entries of model `kind`, in file order: the quantised
 /// constants the blocks of its pipelines declare
-/// (`firmware::block::entries_of`), each with the one format the firmware
+/// (`firmware::entries::entries_of`), each with the one format the firmware
 /// holds it in (the loader refuses any other). The `mass_correction.*` and
 /// `rls.*` entries are there only for a model a pipeline estimates the mass
 /// on.
 pub fn entries(kind: ModelKind) -> Vec<&'static Constant> {
-    block::entries_of(kind)
+    entries::entries_of(kind)
         .into_iter()
         .filter(|c| c.is_quantised())
         .collect()
@@ -315,7 +316,7 @@ pub fn entries(kind: ModelKind) -> Vec<&'static Constant> {
 
 /// Every quantised calibration entry of any model, in file order.
 pub fn all_entries() -> Vec<&'static Constant> {
-    block::all_entries()
+    entries::all_entries()
         .into_iter()
         .filter(|c| c.is_quantised())
         .collect()
@@ -326,7 +327,7 @@ pub const INVERSE_MASS_FORMAT: QFormat = QFormat::new_const(28);
 
 /// The format the firmware holds calibration entry `entry` in, if it is one.
 pub fn firmware_format(entry: &str) -> Option<QFormat> {
-    block::declaration(entry)
+    entries::declaration(entry)
         .filter(|c| c.is_quantised())
         .map(|c| c.format)
 }

@@ -45,9 +45,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{self, ConfigError};
-use crate::firmware::block::{self, Shape};
+use crate::firmware::block::Shape;
+use crate::firmware::entries;
 use crate::q::{QError, QFormat};
+use crate::util::config::{self, ConfigError};
 
 /// Version of the calibration schema; bumped on incompatible changes.
 pub const SCHEMA_VERSION: u32 = 2;
@@ -800,11 +801,11 @@ impl Calibration {
     }
 
     /// Every quantised entry with its dotted name, in file order: those the
-    /// blocks of its model's pipelines declare (`firmware::block::entries_of`)
+    /// blocks of its model's pipelines declare (`firmware::entries::entries_of`)
     /// that it holds.
     pub fn entries(&self) -> Vec<(String, Entry)> {
         let table = self.table();
-        block::entries_of(self.meta.model)
+        entries::entries_of(self.meta.model)
             .into_iter()
             .filter(|c| c.is_quantised())
             .filter_map(|c| {
@@ -858,8 +859,10 @@ impl Calibration {
             });
         }
         let table = self.table();
-        for c in block::entries_of(model) {
-            if let (Some((rows, cols)), Some(m)) = (c.shape.dims(model), table.matrix(c.entry)) {
+        for c in entries::entries_of(model) {
+            if let (Some((rows, cols)), Some(m)) =
+                (c.shape.dims(model.sizes()), table.matrix(c.entry))
+            {
                 m.require_shape(c.entry, rows, cols)?;
             }
         }
@@ -953,7 +956,7 @@ impl QuantisationError {
     }
 }
 
-pub use crate::atomic_file::write_atomic;
+use crate::util::atomic_file::write_atomic;
 
 /// Names of the entries present in `a` but not `b`, or whose raw integers
 /// differ: the comparison the shipped-calibration test makes.

@@ -6,15 +6,14 @@
 //! Everything that lists those elsewhere is derived from the declarations:
 //! a pipeline is a list of blocks ([`PipelineKind::blocks`]); the
 //! calibration entries of a model are the constants of the blocks its
-//! pipelines run ([`entries_of`], `design::build::entries`); the loader
-//! looks each constant up through its declaration (`crate::loader`); a
+//! pipelines run (`entries::entries_of`, `design::build::entries`); the loader
+//! looks each constant up through its declaration (`crate::calibration::loader`); a
 //! pipeline's frame fields, and so the snapshot and trace column order, are
 //! the filter's states followed by its blocks' fields in block order.
 //!
 //! [`PipelineKind::blocks`]: super::pipeline::PipelineKind::blocks
 
 use super::frame::Field;
-use super::pipeline::{Filter, PipelineKind};
 use crate::cpu::Task;
 use crate::q::QFormat;
 
@@ -33,9 +32,9 @@ pub enum Shape {
 }
 
 impl Shape {
-    /// (rows, columns) for `filter`; `None` for a scalar or a count.
-    pub const fn dims(self, filter: Filter) -> Option<(usize, usize)> {
-        let (n, t, m) = filter.sizes();
+    /// (rows, columns) for a filter of `(n, t, m)` states, prediction
+    /// terms and outputs (`Filter::sizes`); `None` for a scalar or a count.
+    pub const fn dims(self, (n, t, m): (usize, usize, usize)) -> Option<(usize, usize)> {
         match self {
             Shape::Rows => Some((n, t)),
             Shape::Gain => Some((n, m)),
@@ -176,7 +175,7 @@ fn section_rank(c: &Constant) -> usize {
 
 /// Orders constants as the calibration holds them (by [`SECTIONS`], then
 /// in declaration order) and drops repeats.
-fn in_calibration_order<'a>(
+pub(crate) fn in_calibration_order<'a>(
     constants: impl IntoIterator<Item = &'a &'static Constant>,
 ) -> Vec<&'static Constant> {
     let mut out: Vec<&'static Constant> = Vec::new();
@@ -187,50 +186,4 @@ fn in_calibration_order<'a>(
     }
     out.sort_by_key(|c| section_rank(c));
     out
-}
-
-/// Every constant the pipelines on `filter` load: the calibration of model
-/// `filter`, in file order.
-pub fn entries_of(filter: Filter) -> Vec<&'static Constant> {
-    let all: Vec<&'static Constant> = PipelineKind::ALL
-        .iter()
-        .filter(|p| p.filter() == filter)
-        .flat_map(|p| p.blocks().iter().flat_map(|b| b.all_constants()))
-        .collect();
-    in_calibration_order(&all)
-}
-
-/// Every constant any pipeline loads, in file order.
-pub fn all_entries() -> Vec<&'static Constant> {
-    let all: Vec<&'static Constant> = Filter::ALL.iter().flat_map(|f| entries_of(*f)).collect();
-    in_calibration_order(&all)
-}
-
-/// The declaration of calibration entry `entry`, if a block loads it.
-pub fn declaration(entry: &str) -> Option<&'static Constant> {
-    all_entries().into_iter().find(|c| c.entry == entry)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Every section a block declares is one the calibration writes, and
-    /// no two blocks declare one entry differently.
-    #[test]
-    fn declarations_are_consistent() {
-        let mut seen: Vec<&Constant> = Vec::new();
-        for p in PipelineKind::ALL {
-            for b in p.blocks() {
-                for c in b.all_constants() {
-                    assert!(SECTIONS.contains(&c.section()), "{}", c.entry);
-                    assert!(!c.equation.is_empty(), "{}", c.entry);
-                    if let Some(o) = seen.iter().find(|o| o.entry == c.entry) {
-                        assert_eq!(*o, c, "{}", c.entry);
-                    }
-                    seen.push(c);
-                }
-            }
-        }
-    }
 }

@@ -32,7 +32,7 @@
 //! position rows add their own position with a wrapping add. Wrapped
 //! positions then give exactly what unwrapped ones would, and no output
 //! jumps. The host builds the form and checks A_d's invariance when it loads
-//! a calibration (`crate::loader`). kf4 has no growing position at all.
+//! a calibration (`crate::calibration::loader`). kf4 has no growing position at all.
 
 use super::block::{Block, Constant};
 use super::frame::Field;

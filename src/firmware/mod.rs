@@ -6,6 +6,7 @@
 
 pub mod biquad;
 pub mod block;
+pub mod entries;
 pub mod frame;
 pub mod kf;
 pub mod linalg;

@@ -28,6 +28,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::firmware::frame::{Field, Format};
+use crate::util::atomic_file::{write_atomic, write_atomic_with};
 
 const MAGIC: &[u8; 8] = b"DBTRACE1";
 /// zstd level: small files, fast enough to write the corpus in a second.
@@ -152,7 +153,7 @@ pub enum TraceFileError {
     Corrupt { file: PathBuf, what: String },
 }
 
-pub use crate::fnv::{fnv1a, xxh3, Fnv1a, Xxh3};
+pub use crate::util::fnv::{fnv1a, xxh3, Fnv1a, Xxh3};
 
 /// The hash function a trace file of a schema uses for its trace hash and
 /// its checksum.
@@ -709,7 +710,7 @@ impl TraceWriter {
     pub fn new(width: usize, dir: &Path) -> std::io::Result<TraceWriter> {
         Ok(TraceWriter {
             width,
-            spill: crate::spill::unnamed_file(dir)?,
+            spill: crate::util::spill::unnamed_file(dir)?,
             spilled: 0,
             pieces: vec![Vec::new(); width],
             rows: Vec::with_capacity(width * PIECE_FRAMES),
@@ -918,8 +919,6 @@ pub fn read_expecting(file: &Path, known: Option<Known>) -> Result<StoredTrace, 
     })?;
     decode_expecting(&bytes, file, known)
 }
-
-pub use crate::atomic_file::{write_atomic, write_atomic_with};
 
 /// Writes a trace file atomically.
 pub fn write(file: &Path, header: &TraceHeader, values: &[i32]) -> Result<(), TraceFileError> {

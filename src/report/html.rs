@@ -20,9 +20,9 @@ use crate::corpus::{Case, Corpus};
 use crate::design::calibration::Calibration;
 use crate::firmware::{kf, rls};
 use crate::golden::trace_file::{self, FieldHeader, StoredTrace};
+use crate::replay::drive::Truth;
 use crate::replay::{frame_time_s, FixedRun};
 use crate::session::{self, Session};
-use crate::summary::Truth;
 
 /// Drifting states plotted per page (the table lists them all).
 pub const STATE_PLOTS: usize = 6;
@@ -411,7 +411,7 @@ fn index(reports: &[CaseReport]) -> String {
 fn write_all(dir: &Path, pages: &[(String, String)]) -> Result<(), HtmlError> {
     for (name, text) in pages {
         let file = dir.join(name);
-        trace_file::write_atomic(&file, text.as_bytes())
+        crate::util::atomic_file::write_atomic(&file, text.as_bytes())
             .map_err(|source| HtmlError::Write { file, source })?;
     }
     Ok(())

@@ -107,7 +107,7 @@ fn writes_a_loadable_calibration_and_json() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let cal = Calibration::load(&noted).unwrap();
     assert_eq!(cal.meta.note.as_deref(), Some("why: Table 5.2 losses"));
-    let again = drivebench::cli::design::regenerate(&cal.meta).unwrap();
+    let again = drivebench::design::request::regenerate(&cal.meta).unwrap();
     assert_eq!(again.meta, cal.meta);
     let o = design(
         &["data/vehicles/thesis.toml", "--model", "kf6"],

@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use drivebench::cli::design::regenerate;
 use drivebench::design::calibration::{differing_entries, Calibration};
+use drivebench::design::request::regenerate;
 
 const SHIPPED: &[&str] = &[
     "calibrations/kf5-thesis.toml",
@@ -17,7 +17,7 @@ const SHIPPED: &[&str] = &[
 fn shipped_calibrations_regenerate_entry_by_entry() {
     for file in SHIPPED {
         let shipped = Calibration::load(Path::new(file)).unwrap();
-        let fresh = regenerate(&shipped.meta).unwrap_or_else(|e| panic!("{file}: {}", e.0));
+        let fresh = regenerate(&shipped.meta).unwrap_or_else(|e| panic!("{file}: {e}"));
         let diff = differing_entries(&shipped, &fresh);
         assert!(
             diff.is_empty(),
@@ -51,7 +51,7 @@ fn entry_names_are_the_calibration_entries() {
             );
         }
         let table = cal.table();
-        for c in drivebench::firmware::block::entries_of(cal.meta.model) {
+        for c in drivebench::firmware::entries::entries_of(cal.meta.model) {
             if !c.is_quantised() {
                 assert!(table.integer(c.entry).is_some(), "{file}: {}", c.entry);
             }
@@ -224,8 +224,8 @@ fn bumped(doc: &toml::Table, path: &[String], at: Option<(usize, usize)>) -> tom
 /// refuses it).
 #[test]
 fn every_calibration_entry_is_read() {
+    use drivebench::calibration::loader::{constants_text, model_of};
     use drivebench::firmware::pipeline::PipelineKind;
-    use drivebench::loader::{constants_text, model_of};
     let mut report = Vec::new();
     let mut unread_all = Vec::new();
     for file in SHIPPED {

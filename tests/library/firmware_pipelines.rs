@@ -33,7 +33,7 @@ fn ledger_names<const N: usize, const T: usize, const M: usize>(
     kind: PipelineKind,
 ) -> Vec<String> {
     let mut cpu = drivebench::cpu::Cpu::new(&CostTable::shipped());
-    let p = drivebench::loader::pipeline::<_, N, T, M>(&mut cpu, cal, kind).unwrap();
+    let p = drivebench::calibration::loader::pipeline::<_, N, T, M>(&mut cpu, cal, kind).unwrap();
     assert_eq!(p.fields(), kind.fields());
     let mut names: Vec<String> = cpu
         .ledger()
@@ -351,7 +351,7 @@ fn synthesised(name: &str, scenario: &str, kind: PipelineKind) -> drivebench::se
     let dir = std::env::temp_dir().join(format!("drivebench-fw-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join(format!("{name}-{kind}.mcap"));
-    let sc = drivebench::scenario::Scenario::from_toml_str(scenario, &file).unwrap();
+    let sc = drivebench::synth::scenario::Scenario::from_toml_str(scenario, &file).unwrap();
     let (_, bytes) = drivebench::synth::synthesise_mcap(&sc, sc.file.seed, None, |_| {}, &file)
         .expect("the plant runs");
     std::fs::write(&file, bytes.unwrap()).unwrap();

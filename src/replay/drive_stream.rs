@@ -1,5 +1,5 @@
 //! A recording's frames assembled while its messages are decoded: what
-//! [`crate::drive::from_recording`] makes of a whole recording (the inputs
+//! [`crate::replay::drive::from_recording`] makes of a whole recording (the inputs
 //! per frame, the truth at each frame's time, the 5 ms measurements), made
 //! from the rows as the strict reader hands them over
 //! ([`crate::recording::read_rows`]), in blocks, with only the samples not
@@ -17,16 +17,33 @@
 use std::collections::VecDeque;
 use std::path::Path;
 
-use crate::drive::{Conversions, DriveError};
 use crate::recording::mcap_reader::Release;
 use crate::recording::{self, schema, Channel};
+use crate::replay::drive::TruthSample;
+use crate::replay::drive::{Conversions, DriveError};
 use crate::replay::{quantise_input, InputError, RawFrameInputs, FRAME_PERIOD_NS};
-use crate::stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
-use crate::summary::TruthSample;
 
 const NS_PER_SLOT: i64 = 125_000;
 /// 0.01 Nm per Nm: the firmware's torque unit (6.35).
 const FW_TORQUE_PER_NM: f64 = 100.0;
+
+/// Frames per block passed between the stages.
+pub const BLOCK_FRAMES: usize = 2048;
+
+/// A block of a drive's frames, as a source hands them to the stages:
+/// the inputs, each frame's truth (when the drive has one) and the 5 ms
+/// measurements whose time falls in the block (motor, and vehicle when the
+/// drive has wheel speeds).
+#[derive(Debug, Clone, Default)]
+pub struct FrameBlock {
+    pub inputs: Vec<RawFrameInputs>,
+    pub truth: Option<Vec<TruthSample>>,
+    pub measured: Vec<(f64, Option<f64>)>,
+}
+
+/// Hands a source's blocks on, as they come; it returns whether the
+/// stages still want more (false once they stopped on an error).
+pub type BlockOut<'b> = dyn FnMut(FrameBlock) -> bool + 'b;
 
 /// One channel's samples, asked for "the newest at or before `t`" at
 /// non-decreasing times: the newest passed sample and those still ahead.
@@ -295,7 +312,7 @@ impl Shape {
 /// passed) with the strict reader and hands
 /// its frames to `out` in blocks as they are assembled. The errors are those of
 /// reading the whole recording and then preparing its replay
-/// ([`crate::drive::load`]).
+/// ([`crate::replay::drive::load`]).
 pub fn stream_frames(
     bytes: &[u8],
     release: &Release<'_>,
@@ -398,8 +415,8 @@ pub type Metadata = std::collections::BTreeMap<String, std::collections::BTreeMa
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::drive;
     use crate::recording::{read_mcap, to_mcap_bytes};
+    use crate::replay::drive;
 
     const CONV: Conversions = Conversions {
         motor_rpm_per_vehicle_mps: 57.3,
