@@ -348,7 +348,11 @@ fn a_standing_vehicle_reads_zero_in_every_pipeline() {
 /// A scenario synthesised through the plant and replayed in full through
 /// `kind` on its shipped calibration (the recording in a temporary file).
 fn synthesised(name: &str, scenario: &str, kind: PipelineKind) -> drivebench::session::Session {
-    let dir = std::env::temp_dir().join(format!("drivebench-fw-{}", std::process::id()));
+    // a directory of its own: the tests run in parallel
+    let dir = std::env::temp_dir().join(format!(
+        "drivebench-fw-{}-{name}-{kind}",
+        std::process::id()
+    ));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join(format!("{name}-{kind}.mcap"));
     let sc = drivebench::synth::scenario::Scenario::from_toml_str(scenario, &file).unwrap();
@@ -364,9 +368,7 @@ fn synthesised(name: &str, scenario: &str, kind: PipelineKind) -> drivebench::se
         Budget::THESIS,
     )
     .unwrap();
-    std::fs::remove_file(&file).unwrap();
-    // the last test out removes the directory (the others' files keep it)
-    let _ = std::fs::remove_dir(&dir);
+    std::fs::remove_dir_all(&dir).unwrap();
     session
 }
 
