@@ -14,7 +14,7 @@ use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::Calibration;
 use crate::golden::compare::{compare, compare_same_values, Drift, Tolerances};
 use crate::golden::header_check::{self, Class};
-use crate::golden::provenance::{self, Cause};
+use crate::golden::provenance::Cause;
 use crate::golden::trace_file;
 use crate::session::{self, GateRun};
 use crate::summary::Summary;
@@ -83,7 +83,7 @@ pub struct CaseReport {
     #[serde(flatten)]
     pub verdict: Verdict,
     /// What changed since bless, for a failing case or a changed recording
-    /// (`provenance::attribute`); empty for a pass or another error.
+    /// (`header_check::attribute`); empty for a pass or another error.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub causes: Vec<Cause>,
     /// Wall seconds of the case's replay and comparison (the cases of one
@@ -371,7 +371,7 @@ fn judge(
             golden: false,
             recording_changed: true,
         };
-        return (verdict, provenance::attribute(golden_header, &run.header));
+        return (verdict, header_check::attribute(golden_header, &run.header));
     }
     let stale = messages(Class::Golden);
     if !stale.is_empty() {
@@ -397,7 +397,7 @@ fn judge(
         };
         (verdict, Vec::new())
     } else {
-        let mut causes = provenance::attribute(golden_header, &run.header);
+        let mut causes = header_check::attribute(golden_header, &run.header);
         if drift.is_clean() {
             // over budget only: a cause is what changed since bless, if
             // anything did; an unknown one explains nothing here

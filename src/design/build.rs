@@ -3,11 +3,11 @@
 //! mass Jacobians → quantised [`Calibration`].
 
 use std::collections::BTreeMap;
-use std::f64::consts::PI;
 
 use nalgebra::{Complex, DMatrix, DVector};
 use serde::Serialize;
 
+use super::butterworth::butterworth2;
 use crate::design::calibration::{
     self as cal, Biquad, Calibration, EntryError, GainRate, ModelKind, QMatrix, QScalar,
     DEFAULT_FORMAT, FINE_FORMAT, RLS_FORMAT,
@@ -518,22 +518,6 @@ pub mod rls_choices {
     pub const SELECT_MAX_P_FRACTION: f64 = 0.01;
 }
 
-/// 2nd-order Butterworth low-pass by the bilinear transform with
-/// pre-warping: (b0, b1, b2, a1, a2).
-pub fn butterworth2(cutoff_hz: f64, ts: f64) -> (f64, f64, f64, f64, f64) {
-    let k = (PI * cutoff_hz * ts).tan();
-    let s2 = std::f64::consts::SQRT_2;
-    let norm = 1.0 / (1.0 + s2 * k + k * k);
-    let b0 = k * k * norm;
-    (
-        b0,
-        2.0 * b0,
-        b0,
-        2.0 * (k * k - 1.0) * norm,
-        (1.0 - s2 * k + k * k) * norm,
-    )
-}
-
 impl Design {
     /// Constant `c` of a firmware block, quantised in its declared format.
     fn scalar(&self, c: &Constant, value: f64) -> Result<QScalar, EntryError> {
@@ -924,6 +908,7 @@ impl Design {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
 
     /// |H(e^{jωT})| of the pre-filter: 1 at DC, 1/√2 at the 10 Hz cut-off,
     /// falling 40 dB/decade above.

@@ -4,13 +4,13 @@
 //! ([`dare`]), the mass Jacobians ([`jacobian`]), the thesis' presets
 //! ([`presets`]), and the quantised [`calibration::Calibration`] the
 //! fixed-point firmware loads, assembled by [`build`], its redundant entries
-//! cross-checked by [`cross_check`]; a design as asked for (presets, files,
+//! cross-checked by [`calibration::cross_check`]; a design as asked for (presets, files,
 //! format overrides) and re-run from a calibration's metadata
 //! ([`request`]), and what `design` prints about it ([`report`]).
 
 pub mod build;
+pub mod butterworth;
 pub mod calibration;
-pub mod cross_check;
 pub mod dare;
 pub mod discretise;
 pub mod jacobian;

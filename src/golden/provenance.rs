@@ -16,9 +16,9 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::trace_file::{fnv1a, TraceHeader};
 use crate::cpu::CostTable;
 use crate::design::calibration::{Calibration, Entry};
+use crate::util::fnv::fnv1a;
 
 /// The firmware code version of this build (see `build.rs`).
 pub const CODE_VERSION: &str = env!("DRIVEBENCH_CODE_VERSION");
@@ -269,52 +269,6 @@ pub fn entry_changes(
         }
     }
     out
-}
-
-/// The causes a golden header and a replay's header tell apart, in the
-/// order a reviewer asks: input, calibration, code, cost table. Empty only
-/// when the headers agree on everything recorded.
-pub fn attribute(golden: &TraceHeader, run: &TraceHeader) -> Vec<Cause> {
-    let mut causes = Vec::new();
-    if !golden.recording_hash.is_empty() && golden.recording_hash != run.recording_hash {
-        causes.push(Cause::Recording {
-            recording: run.recording.clone(),
-            old_hash: golden.recording_hash.clone(),
-            new_hash: run.recording_hash.clone(),
-        });
-    }
-    let (Some(g), Some(r)) = (&golden.made_from, &run.made_from) else {
-        causes.push(Cause::BlessedBeforeAttribution {
-            schema: golden.schema,
-            calibration_changed: golden.calibration_hash != run.calibration_hash,
-        });
-        return causes;
-    };
-    let changes = entry_changes(&g.calibration, &r.calibration);
-    let renamed = g.calibration_file != r.calibration_file;
-    if !changes.is_empty() || (renamed && golden.calibration_hash != run.calibration_hash) {
-        causes.push(Cause::Calibration {
-            file: r.calibration_file.clone(),
-            old_file: renamed.then(|| g.calibration_file.clone()),
-            changes,
-        });
-    }
-    if g.code_version != r.code_version {
-        causes.push(Cause::Code {
-            old_version: g.code_version.clone(),
-            new_version: r.code_version.clone(),
-        });
-    }
-    if g.cost_table_hash != r.cost_table_hash {
-        causes.push(Cause::CostTable {
-            old_hash: g.cost_table_hash.clone(),
-            new_hash: r.cost_table_hash.clone(),
-        });
-    }
-    if causes.is_empty() {
-        causes.push(Cause::Unknown);
-    }
-    causes
 }
 
 #[cfg(test)]

@@ -41,7 +41,7 @@ pub struct FirstDivergence {
 /// The cases that share one set of causes.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CauseGroup {
-    /// What changed since bless, in the order of [`crate::golden::provenance::attribute`].
+    /// What changed since bless, in the order of [`crate::golden::header_check::attribute`].
     pub causes: Vec<Cause>,
     /// The heading lines, one per cause.
     pub summary: Vec<String>,

@@ -135,28 +135,6 @@ fn stage_modules(dir: &Path) -> BTreeMap<String, Vec<PathBuf>> {
     out
 }
 
-/// The modules inside a stage that are on an import circle today, each
-/// circle older than the stage layout: the design's calibration schema,
-/// its cross-check and the design that fills it use each other (the block
-/// declarations of issue 13 are to untangle them), and a golden trace's
-/// header holds its provenance, which names the header's fields. A module
-/// on a new circle fails the test; one that leaves its circle may leave
-/// this list.
-const KNOWN_CIRCLES: &[(&str, &[&str])] = &[
-    (
-        "design",
-        &[
-            "build",
-            "calibration",
-            "cross_check",
-            "model",
-            "presets",
-            "units",
-        ],
-    ),
-    ("golden", &["provenance", "trace_file"]),
-];
-
 #[test]
 fn no_import_circles_inside_a_stage() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
@@ -186,15 +164,10 @@ fn no_import_circles_inside_a_stage() {
             }
         }
         checked += graph.len();
-        let known: &[&str] = KNOWN_CIRCLES
-            .iter()
-            .find(|(s, _)| *s == stage)
-            .map_or(&[], |(_, m)| m);
         circles.extend(
             graph
                 .keys()
                 .filter_map(|m| circle(&graph, m))
-                .filter(|c| c.iter().any(|m| !known.contains(&m.as_str())))
                 .map(|c| format!("{stage}: {}", c.join(" -> "))),
         );
     }

@@ -39,6 +39,8 @@
 //! - `rls`: the mass estimator constants (6.41–6.46), per unit.
 //! - `backlash_switch`: the mode condition (6.26) in firmware units.
 
+pub mod cross_check;
+
 use std::collections::BTreeSet;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -818,7 +820,7 @@ impl Calibration {
     /// Checks every entry (raw against value, fit, shape), the dimensions
     /// against the model, that the mass sections are there exactly when
     /// the model estimates its mass, and the redundant entries against each
-    /// other ([`super::cross_check`]).
+    /// other ([`cross_check`]).
     pub fn validate(&self) -> Result<(), EntryError> {
         for (name, e) in self.entries() {
             match e {
@@ -889,7 +891,7 @@ impl Calibration {
                 });
             }
         }
-        super::cross_check::cross_check(self)
+        cross_check::cross_check(self)
     }
 
     /// Per-entry quantisation error |represented − value|, largest first.

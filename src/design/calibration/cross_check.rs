@@ -26,8 +26,8 @@
 //! the informational `error_dynamics_spectral_radius`,
 //! `unobservable_marginal_modes` and `mass_correction.worst_relative_error`.
 
-use super::build::butterworth2;
-use super::calibration::{Calibration, EntryError, QScalar, KF_FORMAT};
+use super::{Calibration, EntryError, QScalar, KF_FORMAT};
+use crate::design::butterworth::butterworth2;
 use crate::firmware::{kf, mass_correction, rls};
 use crate::q::QFormat;
 
