@@ -34,11 +34,31 @@ fail() {
     exit 1
 }
 
-# one LSB on kf.gain.k[1][1]: raw 82066 -> 82067, value 82067 / 2^18
+# one LSB more on kf.gain.k[1][1], raw and value, whatever the shipped
+# calibration holds (read from it, so a redesign does not break this check)
 cal="$root/calibrations/kf5-thesis.toml"
-[ "$(grep -c '\[532, 82066\]' "$cal")" = 1 ] || fail "kf.gain.k[1][1] is not raw 82066 in $cal"
-[ "$(grep -c '0\.31305725398315154' "$cal")" = 1 ] || fail "kf.gain.k[1][1] value not found in $cal"
-sed -i -e 's/\[532, 82066\]/[532, 82067]/' -e 's/0\.31305725398315154/0.313060760498046875/' "$cal"
+read -r old_raw new_raw < <(python3 - "$cal" <<'PY'
+import sys, tomllib
+from fractions import Fraction
+path = sys.argv[1]
+text = open(path).read()
+k = tomllib.loads(text)["kf"]["gain"]["k"]
+assert k["format"] == "I14Q18", k["format"]
+raw = k["raw"][1][1]
+old_value = repr(k["value"][1][1])
+new_raw = raw + 1
+# the exact decimal of new_raw / 2^18: it ends after at most 18 digits
+new_value = Fraction(new_raw, 1 << 18)
+digits = format(new_value.numerator * 10**18 // new_value.denominator, "d").rjust(19, "0")
+new_value = (digits[:-18] + "." + digits[-18:]).rstrip("0")
+row = k["raw"][1]
+old_row = "[" + ", ".join(map(str, row)) + "]"
+new_row = "[" + ", ".join(map(str, row[:1] + [new_raw])) + "]"
+assert text.count(old_row) == 1 and text.count(old_value) == 1, "kf.gain.k[1][1] not unique"
+open(path, "w").write(text.replace(old_row, new_row).replace(old_value, new_value))
+print(raw, new_raw)
+PY
+) || fail "kf.gain.k[1][1] not found once in $cal"
 
 html="$work/html"
 set +e
@@ -73,7 +93,7 @@ svgs=$(grep -o '<svg' "$dom" | wc -l)
 drawn=$(grep -oE '<(polyline|path|rect|line) ' "$dom" | wc -l)
 [ "$svgs" -ge 3 ] || fail "$svgs <svg> elements in the DOM of $page"
 [ "$drawn" -ge 10 ] || fail "$drawn drawn elements in the DOM of $page"
-grep -qF 'calibration entry kf.gain.k[1][1] changed: raw 82066 -&gt; 82067 (kf5-thesis.toml)' "$dom" \
+grep -qF "calibration entry kf.gain.k[1][1] changed: raw $old_raw -&gt; $new_raw (kf5-thesis.toml)" "$dom" \
     || fail "the cause is not on $page"
 grep -qF 'href="index.html"' "$dom" || fail "no index link on $page"
 [ ! -s "$page.console" ] || fail "console messages on $page: $(cat "$page.console")"
