@@ -765,6 +765,16 @@ impl Calibration {
     pub fn from_toml_str(text: &str, file: &Path) -> Result<Calibration, CalibrationError> {
         require_schema(text, file)?;
         let cal: Calibration = config::parse_toml(text, file)?;
+        // the entries are read out of the calibration's TOML tree
+        // ([`Calibration::table`]): a number that parsed into a field but has
+        // no TOML form (a u64 beyond i64) is refused here
+        toml::Value::try_from(&cal).map_err(|e| {
+            ConfigError::invalid(
+                file,
+                "calibration",
+                format!("a value has no TOML form: {e}"),
+            )
+        })?;
         cal.validate().map_err(|source| CalibrationError::Entry {
             file: file.to_path_buf(),
             source,
