@@ -17,6 +17,7 @@ use crate::corpus::{Case, Corpus};
 use crate::design::calibration::Calibration;
 use crate::golden::provenance::MadeFrom;
 use crate::golden::trace_file::{self, GoldenBlocks, HashKind, TraceHeader, TRACE_SCHEMA};
+use crate::session;
 use crate::util::error_text::error_chain;
 
 /// Refused cases named in full; the rest are counted.
@@ -80,6 +81,16 @@ fn upgraded_header(
     };
     if header.schema == TRACE_SCHEMA && header.made_from == made_from {
         return Ok(None);
+    }
+    // it passed, so its recording is the one it was made from: its hash is
+    // restated in the kind of the schema written
+    let now = HashKind::of_recording_hash(TRACE_SCHEMA);
+    if !header.recording_hash.is_empty() && HashKind::of_recording_hash(header.schema) != now {
+        let recording = corpus
+            .recording_path(&case.recording)
+            .map_err(|e| error_chain(&e))?;
+        header.recording_hash = session::recording_hash_of_file(&recording)
+            .map_err(|e| format!("{}: {e}", recording.display()))?;
     }
     header.schema = TRACE_SCHEMA;
     header.made_from = made_from;

@@ -355,7 +355,12 @@ fn judge(
         Golden::Same(h) => h,
         Golden::Read(g) => &g.header,
     };
-    let mismatches = header_check::mismatches(golden_header, &run.header);
+    // the recording hash of the golden's kind (an older schema's is FNV)
+    let compared = session::comparable_header(golden_header, &run.header, |kind| {
+        let hashes = session::recording_hashes_of_file(recording_file, &[kind]).ok()?;
+        hashes.into_iter().next()
+    });
+    let mismatches = header_check::mismatches(golden_header, &compared);
     let messages = |class: Class| -> Vec<String> {
         mismatches
             .iter()
@@ -371,7 +376,7 @@ fn judge(
             golden: false,
             recording_changed: true,
         };
-        return (verdict, header_check::attribute(golden_header, &run.header));
+        return (verdict, header_check::attribute(golden_header, &compared));
     }
     let stale = messages(Class::Golden);
     if !stale.is_empty() {
@@ -397,7 +402,7 @@ fn judge(
         };
         (verdict, Vec::new())
     } else {
-        let mut causes = header_check::attribute(golden_header, &run.header);
+        let mut causes = header_check::attribute(golden_header, &compared);
         if drift.is_clean() {
             // over budget only: a cause is what changed since bless, if
             // anything did; an unknown one explains nothing here

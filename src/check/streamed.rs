@@ -91,8 +91,15 @@ pub(super) fn passes(
     let Ok(mapped) = Mapped::open(&file) else {
         return verdicts;
     };
+    // the recording hash of each kind the goldens record (FNV before schema 5)
+    let mut kinds: Vec<HashKind> = ready
+        .iter()
+        .flatten()
+        .map(|r| HashKind::of_recording_hash(r.golden.header().schema))
+        .collect();
+    kinds.dedup();
     let (hash, matched, hashes) = std::thread::scope(|s| {
-        let hash = s.spawn(|| session::recording_hash_of_file(&file));
+        let hash = s.spawn(|| session::recording_hashes_of_file(&file, &kinds));
         let mut senders = Vec::new();
         let mut traces = Vec::new();
         let runs: Vec<_> = ready
@@ -119,7 +126,7 @@ pub(super) fn passes(
         let hashes = hashes.join().expect("hashing does not panic");
         (hash.ok().filter(|_| decoded.is_ok()), matched, hashes)
     });
-    let Some(recording_hash) = hash else {
+    let Some(recording_hashes) = hash else {
         return verdicts;
     };
     for ((verdict, m), case) in verdicts.iter_mut().zip(matched).zip(cases) {
@@ -127,9 +134,14 @@ pub(super) fn passes(
         let Ok(cal) = cals.get(&m.cal_file) else {
             continue;
         };
+        // compared with the golden in the hash kind it records
+        let kind = HashKind::of_recording_hash(m.golden.header().schema);
+        let Some(at) = kinds.iter().position(|&k| k == kind) else {
+            continue;
+        };
         let header = HeaderOf {
             recording: &file,
-            recording_hash: &recording_hash,
+            recording_hash: &recording_hashes[at],
             pipeline: case.pipeline,
             cal,
             calibration: &m.cal_file,

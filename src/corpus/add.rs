@@ -28,7 +28,7 @@ pub struct Origin {
     /// belong in a committed file).
     source: String,
     bytes: u64,
-    fnv1a64: String,
+    xxh3_64: String,
     kind: String,
     added_by: String,
 }
@@ -78,7 +78,7 @@ impl Origin {
         imported: bool,
         root: &Path,
         bytes: u64,
-        fnv1a64: String,
+        xxh3_64: String,
     ) -> Origin {
         let kind = metadata
             .get(crate::recording::META_RUN)
@@ -88,7 +88,7 @@ impl Origin {
         Origin {
             source: source_name(file, root),
             bytes,
-            fnv1a64,
+            xxh3_64,
             kind: if imported {
                 format!("{kind} (imported)")
             } else {

@@ -50,8 +50,9 @@ const PIECE_FRAMES: usize = 16384;
 /// The header schema this drivebench writes: 2 added `schema` and
 /// `recording_hash`, 3 added `made_from` (`provenance`: calibration entries,
 /// code version, cost table hash), 4 made the trace hash and the file
-/// checksum XXH3-64 (they were FNV-1a 64).
-pub const TRACE_SCHEMA: u32 = 4;
+/// checksum XXH3-64 (they were FNV-1a 64), 5 the recording hash
+/// ([`HashKind::of_recording_hash`]).
+pub const TRACE_SCHEMA: u32 = 5;
 /// The oldest header schema `check` trusts: a schema-2 golden still gates
 /// (its drift cannot be attributed: "blessed before drift attribution").
 pub const OLDEST_TRUSTED_SCHEMA: u32 = 2;
@@ -72,9 +73,10 @@ pub struct TraceHeader {
     #[serde(default = "schema_1")]
     pub schema: u32,
     pub recording: String,
-    /// The content hash of the recording file the trace was replayed from:
-    /// FNV-1a 64 of its bytes, hex (`session::recording_hash`; the
-    /// `fnv1a64` of its `.origin.toml`). Empty in schema 1.
+    /// The content hash of the recording file the trace was replayed from,
+    /// hex (`session::recording_hash`; the hash of its `.origin.toml`):
+    /// XXH3-64 of its bytes from schema 5 on, FNV-1a 64 in schemas 2–4
+    /// ([`HashKind::of_recording_hash`]). Empty in schema 1.
     #[serde(default)]
     pub recording_hash: String,
     pub pipeline: String,
@@ -174,8 +176,19 @@ impl HashKind {
         }
     }
 
-    /// A checksum fed piece by piece.
-    fn hasher(self) -> Hasher {
+    /// The hash of the header's `recording_hash` in a file of `schema`:
+    /// XXH3-64 from schema 5 on, FNV-1a 64 before (byte-serial, it was 9 %
+    /// of a `check`'s CPU on a 1 h log).
+    pub fn of_recording_hash(schema: u32) -> HashKind {
+        if schema >= 5 {
+            HashKind::Xxh3
+        } else {
+            HashKind::Fnv1a
+        }
+    }
+
+    /// A hash of this kind fed piece by piece.
+    pub fn hasher(self) -> Hasher {
         match self {
             HashKind::Fnv1a => Hasher::Fnv1a(Fnv1a::new()),
             HashKind::Xxh3 => Hasher::Xxh3(Xxh3::new()),
@@ -207,14 +220,14 @@ impl HashKind {
     }
 }
 
-/// A checksum of either kind, fed piece by piece.
-enum Hasher {
+/// A hash of either kind, fed piece by piece.
+pub enum Hasher {
     Fnv1a(Fnv1a),
     Xxh3(Xxh3),
 }
 
 impl Hasher {
-    fn write_bytes(&mut self, bytes: &[u8]) {
+    pub fn write_bytes(&mut self, bytes: &[u8]) {
         match self {
             Hasher::Fnv1a(h) => h.write_bytes(bytes),
             Hasher::Xxh3(h) => h.write_bytes(bytes),
@@ -228,11 +241,16 @@ impl Hasher {
         }
     }
 
-    fn value(&self) -> u64 {
+    pub fn value(&self) -> u64 {
         match self {
             Hasher::Fnv1a(h) => h.value(),
             Hasher::Xxh3(h) => h.value(),
         }
+    }
+
+    /// The value as 16 hex digits, as goldens store it.
+    pub fn hex(&self) -> String {
+        format!("{:016x}", self.value())
     }
 }
 

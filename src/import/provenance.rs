@@ -4,7 +4,6 @@
 use std::collections::BTreeMap;
 
 use super::{Inputs, Report};
-use crate::recording::content_hash as recording_hash;
 use crate::recording::Recording;
 
 /// The metadata record's name.
@@ -19,6 +18,11 @@ fn base_name(p: &str) -> String {
         .unwrap_or_else(|| p.to_string())
 }
 
+/// FNV-1a 64 of some bytes, hex: the `*_fnv1a64` entries name their hash.
+fn fnv1a_hex(bytes: &[u8]) -> String {
+    format!("{:016x}", crate::util::fnv::fnv1a(bytes.iter().copied()))
+}
+
 /// Adds the `drivebench.import` record to an imported recording: tool
 /// version, the log's name, size and FNV-1a 64 hash, the mapping verbatim,
 /// the DBC's name and hash, and the import report (text and JSON).
@@ -30,12 +34,12 @@ pub fn attach(rec: &mut Recording, inp: &Inputs, report: &Report) {
     put("tool", format!("drivebench {}", env!("CARGO_PKG_VERSION")));
     put("source_file", base_name(inp.log_name));
     put("source_bytes", inp.log.len().to_string());
-    put("source_fnv1a64", recording_hash(inp.log));
+    put("source_fnv1a64", fnv1a_hex(inp.log));
     put("mapping_file", base_name(inp.mapping_name));
     put("mapping_toml", inp.mapping_text.to_string());
     if let Some((name, text)) = inp.dbc {
         put("dbc_file", base_name(name));
-        put("dbc_fnv1a64", recording_hash(text.as_bytes()));
+        put("dbc_fnv1a64", fnv1a_hex(text.as_bytes()));
     }
     put("report", report.to_string());
     put(

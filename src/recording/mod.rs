@@ -911,11 +911,11 @@ fn same_span(channels: &[Channel], spans: &[Span], path: &Path) -> Result<(), Re
     Ok(())
 }
 
-/// The identity of a recording file: FNV-1a 64 of its bytes, hex. A golden
-/// trace records it (`recording_hash`), so `check` can tell a changed
-/// recording from drift.
+/// The identity of a recording file: XXH3-64 of its bytes, hex. A golden
+/// trace records it (`recording_hash`; FNV-1a 64 in goldens of trace
+/// schema 2–4), so `check` can tell a changed recording from drift.
 pub fn content_hash(bytes: &[u8]) -> String {
-    format!("{:016x}", crate::util::fnv::fnv1a(bytes.iter().copied()))
+    format!("{:016x}", crate::util::fnv::xxh3(bytes))
 }
 
 #[cfg(test)]

@@ -15,7 +15,9 @@ use crate::design::calibration::{Calibration, CalibrationError};
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::provenance::MadeFrom;
-use crate::golden::trace_file::{fnv1a, trace_hash, FieldHeader, TraceHeader, TRACE_SCHEMA};
+use crate::golden::trace_file::{
+    fnv1a, trace_hash, FieldHeader, HashKind, TraceHeader, TRACE_SCHEMA,
+};
 use crate::recording::mapped::Mapped;
 use crate::replay::drive::{self, Conversions, Drive, DriveError, Measured};
 use crate::replay::drive_stream::{self, Shape};
@@ -81,16 +83,51 @@ pub use crate::recording::content_hash as recording_hash;
 /// [`recording_hash`] of a file's bytes, read a chunk at a time (the
 /// page cache holds them, not the process).
 pub fn recording_hash_of_file(file: &Path) -> std::io::Result<String> {
+    let now = HashKind::of_recording_hash(TRACE_SCHEMA);
+    let mut hashes = recording_hashes_of_file(file, &[now])?;
+    Ok(hashes.remove(0))
+}
+
+/// A file's recording hashes of each kind in `kinds` (a golden of an older
+/// schema records another kind: [`HashKind::of_recording_hash`]), in one
+/// pass over its bytes, read a chunk at a time.
+pub fn recording_hashes_of_file(file: &Path, kinds: &[HashKind]) -> std::io::Result<Vec<String>> {
     use std::io::Read;
     let mut f = std::fs::File::open(file)?;
-    let mut h = crate::golden::trace_file::Fnv1a::new();
+    let mut hashers: Vec<_> = kinds.iter().map(|k| k.hasher()).collect();
     let mut chunk = vec![0u8; 1 << 20];
     loop {
         let n = f.read(&mut chunk)?;
         if n == 0 {
-            return Ok(h.hex());
+            return Ok(hashers.iter().map(|h| h.hex()).collect());
         }
-        h.write_bytes(&chunk[..n]);
+        for h in &mut hashers {
+            h.write_bytes(&chunk[..n]);
+        }
+    }
+}
+
+/// The run's header as a golden of another schema records its recording
+/// hash ([`HashKind::of_recording_hash`]), for comparing the two: the
+/// run's own header when the kinds agree, else a copy with the hash of the
+/// golden's kind (`hash_of` computes it; `None` when the recording cannot
+/// be read, which leaves the run's hash, and so a difference).
+pub fn comparable_header<'h>(
+    golden: &TraceHeader,
+    run: &'h TraceHeader,
+    hash_of: impl FnOnce(HashKind) -> Option<String>,
+) -> std::borrow::Cow<'h, TraceHeader> {
+    let want = HashKind::of_recording_hash(golden.schema);
+    if want == HashKind::of_recording_hash(run.schema) {
+        return std::borrow::Cow::Borrowed(run);
+    }
+    match hash_of(want) {
+        Some(h) => {
+            let mut same_kind = run.clone();
+            same_kind.recording_hash = h;
+            std::borrow::Cow::Owned(same_kind)
+        }
+        None => std::borrow::Cow::Borrowed(run),
     }
 }
 

@@ -49,8 +49,15 @@ fn corpus(tag: &str, shipped_goldens: bool) -> Root {
     root
 }
 
+/// FNV-1a 64 of a file's bytes, hex: the recording hash of schemas 2-4.
+fn fnv_of_file(file: &std::path::Path) -> String {
+    let bytes = fs::read(file).unwrap();
+    format!("{:016x}", trace_file::fnv1a(bytes.iter().copied()))
+}
+
 /// Rewrites every golden of the corpus as a schema-2 golden (no record of
-/// what it was made from), as goldens blessed before drift attribution are.
+/// what it was made from, an FNV recording hash), as goldens blessed
+/// before drift attribution are.
 fn as_schema_2(root: &Root) {
     for dir in fs::read_dir(root.path("golden")).unwrap() {
         let dir = dir.unwrap().path();
@@ -63,6 +70,9 @@ fn as_schema_2(root: &Root) {
                 let mut g = trace_file::read(&file).unwrap();
                 (g.header.schema, g.header.made_from) = (2, None);
                 g.header.trace_hash = HashKind::Fnv1a.trace_hash(&g.values);
+                // schemas 2-4 record the recording's FNV-1a hash
+                let recording = root.path(&format!("recordings/{}.mcap", g.header.recording));
+                g.header.recording_hash = fnv_of_file(&recording);
                 trace_file::write(&file, &g.header, &g.values).unwrap();
             }
         }
@@ -252,6 +262,13 @@ fn bless_upgrades_a_passing_schema_2_header_and_keeps_every_value() {
         trace_file::trace_hash(&before.values)
     );
     assert_eq!(after.header.schema, TRACE_SCHEMA);
+    // the recording hash restated in XXH3 (schema 5), from the FNV one
+    let recording = fs::read(root.path("recordings/locked_25pct.mcap")).unwrap();
+    assert_ne!(before.header.recording_hash, after.header.recording_hash);
+    assert_eq!(
+        after.header.recording_hash,
+        drivebench::session::recording_hash(&recording)
+    );
     let made = after
         .header
         .made_from

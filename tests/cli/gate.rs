@@ -265,7 +265,7 @@ fn add_makes_a_recording_a_golden_test() {
     assert!(c.root.join("recordings/my_log.mcap").exists());
     let origin = fs::read_to_string(c.root.join("recordings/my_log.origin.toml")).unwrap();
     assert!(
-        origin.contains("field_log.mcap") && origin.contains("fnv1a64"),
+        origin.contains("field_log.mcap") && origin.contains("xxh3_64"),
         "{origin}"
     );
     assert!(
