@@ -48,8 +48,8 @@ struct Matched {
     cpu: Cpu,
     fields: Vec<Field>,
     frames: usize,
-    /// Its trace hash's index among the cases streamed.
-    lane: usize,
+    /// Its trace hash.
+    hash: LaneHash,
     golden: GoldenBlocks,
     cal_file: PathBuf,
 }
@@ -98,33 +98,26 @@ pub(super) fn passes(
         .map(|r| HashKind::of_recording_hash(r.golden.header().schema))
         .collect();
     kinds.dedup();
-    let (hash, matched, hashes) = std::thread::scope(|s| {
+    let (hash, matched) = std::thread::scope(|s| {
         let hash = s.spawn(|| session::recording_hashes_of_file(&file, &kinds));
         let mut senders = Vec::new();
-        let mut traces = Vec::new();
         let runs: Vec<_> = ready
             .into_iter()
             .zip(cases)
             .map(|(ready, case)| {
                 let ready = ready?;
-                let lane = traces.len();
                 let (tx, rx) = sync_channel::<Arc<FrameBlock>>(DEPTH);
-                let (trace_tx, trace_rx) = sync_channel::<Vec<i32>>(DEPTH);
                 senders.push(tx);
-                let kind = HashKind::of_schema(ready.golden.header().schema);
-                traces.push((trace_rx, kind));
-                Some(s.spawn(move || replay_matching(case, ready, gate, rx, (lane, trace_tx))))
+                Some(s.spawn(move || replay_matching(case, ready, gate, rx)))
             })
             .collect();
-        let hashes = s.spawn(move || trace_hashes(traces));
         let decoded = send_blocks(&mapped, &file, conv, senders);
         let matched: Vec<Option<Matched>> = runs
             .into_iter()
             .map(|run| run?.join().expect("a streamed case does not panic"))
             .collect();
         let hash = hash.join().expect("hashing does not panic");
-        let hashes = hashes.join().expect("hashing does not panic");
-        (hash.ok().filter(|_| decoded.is_ok()), matched, hashes)
+        (hash.ok().filter(|_| decoded.is_ok()), matched)
     });
     let Some(recording_hashes) = hash else {
         return verdicts;
@@ -151,12 +144,12 @@ pub(super) fn passes(
             &m.fields,
             m.frames,
             m.cpu.events().total(),
-            hashes[m.lane].run.hex(),
+            m.hash.run.hex(),
         );
         let g = m.golden.header();
         let same = g.fields == header.fields
             && g.frames == header.frames
-            && g.trace_hash == hashes[m.lane].golden_kind()
+            && g.trace_hash == m.hash.golden_kind()
             && header_check::mismatches(g, &header).is_empty()
             && m.golden.at_end();
         let budget = gate.budget_gate.then(|| budget_verdict(&m.cpu, gate));
@@ -332,7 +325,6 @@ fn replay_matching(
     ready: Ready,
     gate: &Gate,
     rx: Receiver<Arc<FrameBlock>>,
-    (lane, trace): (usize, SyncSender<Vec<i32>>),
 ) -> Option<Matched> {
     let Ready {
         cal,
@@ -344,12 +336,16 @@ fn replay_matching(
         .into_iter()
         .take_while(|_| !differs.get())
         .flat_map(|b| (0..b.inputs.len()).map(move |i| b.inputs[i]));
+    let hash = LaneHash {
+        run: Xxh3::new(),
+        old: (HashKind::of_schema(golden.header().schema) == HashKind::Fnv1a).then(Fnv1a::new),
+    };
     let mut sink = Compare {
         golden,
         width: 0,
         block: Vec::new(),
         frames: 0,
-        trace,
+        hash,
         differs: &differs,
     };
     let mut cpu = replay_cpu(&gate.costs, 0, false);
@@ -362,21 +358,21 @@ fn replay_matching(
         cpu,
         fields,
         frames: sink.frames,
-        lane,
+        hash: sink.hash,
         golden: sink.golden,
         cal_file,
     })
 }
 
-/// The fixed-point rows, a block at a time into the hash and against the
-/// golden.
+/// The fixed-point rows, a block at a time against the golden and into
+/// the trace hash (on the case's thread: XXH3 costs less than handing the
+/// block to another), the block then filled again.
 struct Compare<'c> {
     golden: GoldenBlocks,
     width: usize,
     block: Vec<i32>,
     frames: usize,
-    /// To the trace hashes ([`trace_hashes`]).
-    trace: SyncSender<Vec<i32>>,
+    hash: LaneHash,
     differs: &'c Cell<bool>,
 }
 
@@ -385,11 +381,10 @@ impl Compare<'_> {
         if !self.differs.get() && !self.golden.next_same(&self.block) {
             self.differs.set(true);
         }
-        let next = Vec::with_capacity(self.block.capacity());
-        let block = std::mem::replace(&mut self.block, next);
         if !self.differs.get() {
-            let _ = self.trace.send(block);
+            self.hash.write_i32s(&self.block);
         }
+        self.block.clear();
     }
 }
 
@@ -427,36 +422,14 @@ impl LaneHash {
     fn golden_kind(&self) -> String {
         self.old.map_or_else(|| self.run.hex(), |h| h.hex())
     }
-}
 
-/// The trace hash of each case streamed, of its golden's kind, its blocks
-/// as they come (one from each case still running, in turn). A case that
-/// stopped sends no more: its hash is then partial, and unused.
-fn trace_hashes(traces: Vec<(Receiver<Vec<i32>>, HashKind)>) -> Vec<LaneHash> {
-    let mut hashes: Vec<LaneHash> = traces
-        .iter()
-        .map(|&(_, kind)| LaneHash {
-            run: Xxh3::new(),
-            old: (kind == HashKind::Fnv1a).then(Fnv1a::new),
-        })
-        .collect();
-    let mut running = vec![true; traces.len()];
-    while running.iter().any(|&r| r) {
-        for (((rx, _), h), r) in traces.iter().zip(&mut hashes).zip(&mut running) {
-            if *r {
-                match rx.recv() {
-                    Ok(b) => {
-                        h.run.write_i32s(&b);
-                        if let Some(old) = &mut h.old {
-                            old.write_i32s(&b);
-                        }
-                    }
-                    Err(_) => *r = false,
-                }
-            }
+    /// The next rows, in order.
+    fn write_i32s(&mut self, rows: &[i32]) {
+        self.run.write_i32s(rows);
+        if let Some(old) = &mut self.old {
+            old.write_i32s(rows);
         }
     }
-    hashes
 }
 
 #[cfg(test)]
@@ -498,7 +471,6 @@ mod tests {
         let (tx, rx) = std::sync::mpsc::channel();
         crate::session::stream::blocks_of(&drive, &mut |b| tx.send(Arc::new(b)).is_ok());
         drop(tx);
-        let (trace_tx, _trace_rx) = sync_channel(1 << 10);
-        assert!(replay_matching(c, ready, &gate, rx, (0, trace_tx)).is_none());
+        assert!(replay_matching(c, ready, &gate, rx).is_none());
     }
 }

@@ -614,22 +614,47 @@ impl GoldenBlocks {
     /// as the golden has); they are passed either way.
     pub fn next_same(&mut self, rows: &[i32]) -> bool {
         use std::io::Read;
+        /// Rows compared column by column at a time: a tile of rows stays
+        /// in cache while each column passes over it (a whole block's
+        /// column walks each missed it: 2048 rows of 57 fields is 467 KB).
+        const TILE: usize = 64;
         let width = self.columns.len();
         let n = rows.len() / width;
         if !rows.len().is_multiple_of(width) || n as u64 > self.left {
             return false;
         }
         self.left -= n as u64;
-        self.buf.resize(n * 4, 0);
-        for (j, (d, p)) in self.columns.iter_mut().zip(&mut self.prev).enumerate() {
-            if d.read_exact(&mut self.buf).is_err() {
+        // every column's deltas for these rows, column after column
+        self.buf.resize(width * n * 4, 0);
+        for (d, column) in self
+            .columns
+            .iter_mut()
+            .zip(self.buf.chunks_exact_mut(n * 4))
+        {
+            if d.read_exact(column).is_err() {
                 return false;
             }
-            for (chunk, row) in self.buf.chunks_exact(4).zip(rows.chunks_exact(width)) {
-                *p = p.wrapping_add(i32::from_le_bytes(chunk.try_into().expect("4 bytes")));
-                if *p != row[j] {
-                    return false;
+        }
+        // the golden's values are its deltas summed; the rows are the same
+        // values exactly when their deltas are the golden's: each delta of
+        // its own, no chain through a running sum, no branch per value
+        let mut differ = 0i32;
+        for start in (0..n).step_by(TILE) {
+            let end = (start + TILE).min(n);
+            let tile = &rows[start * width..end * width];
+            let columns = self.buf.chunks_exact(n * 4);
+            for (j, (column, p)) in columns.zip(&mut self.prev).enumerate() {
+                let deltas = column[start * 4..end * 4].chunks_exact(4);
+                let mut prev = *p;
+                for (delta, row) in deltas.zip(tile.chunks_exact(width)) {
+                    let delta = i32::from_le_bytes(delta.try_into().expect("4 bytes"));
+                    differ |= row[j].wrapping_sub(prev) ^ delta;
+                    prev = row[j];
                 }
+                *p = prev;
+            }
+            if differ != 0 {
+                return false;
             }
         }
         true
@@ -972,6 +997,44 @@ mod tests {
             made_from: None,
         };
         (header, values)
+    }
+
+    /// `next_same` holds a golden against blocks of rows: equal blocks
+    /// pass, and one value off anywhere (any column, any row of a block
+    /// longer than a tile of the comparison) fails that block.
+    #[test]
+    fn next_same_passes_the_same_rows_and_fails_one_value_off() {
+        let (mut header, _) = sample();
+        let width = header.fields.len();
+        let frames = 1000;
+        let values: Vec<i32> = (0..frames * width)
+            .map(|i| ((i as i64 * 2_654_435_761) % 100_003) as i32 - 50_000)
+            .collect();
+        header.frames = frames as u64;
+        header.trace_hash = trace_hash(&values);
+        let dir = std::env::temp_dir().join(format!("next_same_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("t.dbtrace");
+        write(&file, &header, &values).unwrap();
+        let blocks = |values: &[i32]| {
+            let mut g = GoldenBlocks::open(&file).expect("a valid trace");
+            let ok = values.chunks(600 * width).all(|b| g.next_same(b));
+            ok && g.at_end()
+        };
+        assert!(blocks(&values));
+        for at in [
+            0,
+            1,
+            64 * width + 2,
+            599 * width + 1,
+            600 * width,
+            values.len() - 1,
+        ] {
+            let mut off = values.clone();
+            off[at] = off[at].wrapping_add(1);
+            assert!(!blocks(&off), "one value off at {at} passed");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! same bytes in the same order), so the results are the same bits as a
 //! replay that keeps the traces, on any number of cores.
 
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::sync::mpsc::{sync_channel, Receiver, Sender, SyncSender};
 use std::sync::Arc;
 
 use crate::calibration::loader::LoadError;
@@ -32,17 +32,22 @@ enum Msg<V> {
 }
 
 /// A [`FrameSink`] that sends full blocks down a channel. When the
-/// receiver has gone (it stopped on an error), rows are dropped.
+/// receiver has gone (it stopped on an error), rows are dropped. The
+/// receiver hands spent blocks back (`spent`), to be filled again: a fresh
+/// block each time is fresh pages each time (a twin block is 0.9 MB, its
+/// page faults were 10 % of a replay's CPU).
 struct BlockSender<V> {
     tx: SyncSender<Msg<V>>,
+    spent: Receiver<Vec<V>>,
     block: Vec<V>,
     capacity: usize,
 }
 
 impl<V> BlockSender<V> {
-    fn new(tx: SyncSender<Msg<V>>) -> Self {
+    fn new(tx: SyncSender<Msg<V>>, spent: Receiver<Vec<V>>) -> Self {
         BlockSender {
             tx,
+            spent,
             block: Vec::new(),
             capacity: 0,
         }
@@ -50,7 +55,14 @@ impl<V> BlockSender<V> {
 
     fn flush(&mut self) {
         if !self.block.is_empty() {
-            let block = std::mem::replace(&mut self.block, Vec::with_capacity(self.capacity));
+            let next = match self.spent.try_recv() {
+                Ok(mut b) => {
+                    b.clear();
+                    b
+                }
+                Err(_) => Vec::with_capacity(self.capacity),
+            };
+            let block = std::mem::replace(&mut self.block, next);
             let _ = self.tx.send(Msg::Rows(block));
         }
     }
@@ -160,9 +172,11 @@ impl StreamOf<'_> {
             });
             let (ftx, frx) = sync_channel(DEPTH);
             let (ttx, trx) = sync_channel(DEPTH);
+            let (fixed_back, fixed_spent) = std::sync::mpsc::channel();
+            let (twin_back, twin_spent) = std::sync::mpsc::channel();
             let fixed = s.spawn(move || {
                 let mut cpu = replay_cpu(self.costs, self.frames_hint, self.history);
-                let mut sink = BlockSender::new(ftx);
+                let mut sink = BlockSender::new(ftx, fixed_spent);
                 let frames = frames_of(brx_fixed);
                 let r = stream_fixed(
                     &mut cpu,
@@ -176,12 +190,13 @@ impl StreamOf<'_> {
                 r.map(|_| cpu)
             });
             let twin = s.spawn(move || {
-                let mut sink = BlockSender::new(ttx);
+                let mut sink = BlockSender::new(ttx, twin_spent);
                 let r = stream_twin(self.cal, self.pipeline, frames_of(brx_twin), &mut sink);
                 sink.flush();
                 r
             });
-            let consumed = self.consume(frx, trx, brx_sum, &mut each_block);
+            let back = (fixed_back, twin_back);
+            let consumed = self.consume(frx, trx, brx_sum, back, &mut each_block);
             let source = source.join().expect("the source does not panic");
             let fixed = fixed.join().expect("the fixed-point replay does not panic");
             let twin = twin.join().expect("the twin does not panic");
@@ -210,6 +225,7 @@ impl StreamOf<'_> {
         frx: Receiver<Msg<i32>>,
         trx: Receiver<Msg<f64>>,
         brx: Receiver<Arc<FrameBlock>>,
+        (fixed_back, twin_back): (Sender<Vec<i32>>, Sender<Vec<f64>>),
         each_block: &mut impl FnMut(&[Field], &[i32]),
     ) -> Option<(Vec<Field>, SummaryBuilder, Xxh3)> {
         let Ok(Msg::Fields(fields)) = frx.recv() else {
@@ -236,6 +252,10 @@ impl StreamOf<'_> {
             }
             hash.write_i32s(&block);
             each_block(&fields, &block);
+            // the producers fill them again (or they are dropped once
+            // the producer is done)
+            let _ = fixed_back.send(block);
+            let _ = twin_back.send(twin);
         }
         Some((fields, builder, hash))
     }
