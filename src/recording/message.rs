@@ -37,10 +37,18 @@ pub fn decode_row(fields: &[Field], data: &[u8], row: &mut Vec<f64>) -> Result<(
 /// other key orders, whitespace, exponents, long numbers, and every
 /// malformed message — goes through the strict generic decoder, which
 /// gives the same values or the error.
+///
+/// A decoder may want only some of the fields ([`RowDecoder::wanting`]):
+/// a number field not wanted is checked by [`skip_number`], which takes
+/// exactly the texts [`number_at`] takes without converting them (and
+/// an integer or boolean field is read as ever), so what is refused, and
+/// with which error, does not depend on what is wanted.
 pub struct RowDecoder<'f> {
     fields: &'f [Field],
     /// `{"name":` for the first field, `,"name":` for the others.
     keys: Vec<Vec<u8>>,
+    /// Per field: its value goes into the row (else the row holds 0).
+    wanted: Vec<bool>,
 }
 
 const POW10: [f64; 19] = [
@@ -52,34 +60,70 @@ const MAX_DIGITS: usize = 18;
 
 impl<'f> RowDecoder<'f> {
     pub fn new(fields: &'f [Field]) -> RowDecoder<'f> {
+        Self::wanting(fields, vec![true; fields.len()])
+    }
+
+    /// A decoder that converts only the fields `wanted` marks (one flag per
+    /// field); the others are checked all the same and read as 0.
+    pub fn wanting(fields: &'f [Field], wanted: Vec<bool>) -> RowDecoder<'f> {
+        assert_eq!(wanted.len(), fields.len(), "one flag per field");
         let keys = fields
             .iter()
             .enumerate()
             .map(|(k, f)| format!("{}\"{}\":", if k == 0 { '{' } else { ',' }, f.name).into_bytes())
             .collect();
-        RowDecoder { fields, keys }
+        RowDecoder {
+            fields,
+            keys,
+            wanted,
+        }
     }
 
     /// Decodes one message into `row` (see [`decode_row`]).
     pub fn decode(&self, data: &[u8], row: &mut Vec<f64>) -> Result<(), String> {
         row.clear();
         row.resize(self.fields.len(), 0.0);
+        self.decode_into(data, row)
+    }
+
+    /// Decodes one message into `row`, one value per field (0 for a field
+    /// not wanted).
+    #[inline]
+    pub fn decode_into(&self, data: &[u8], row: &mut [f64]) -> Result<(), String> {
+        debug_assert_eq!(row.len(), self.fields.len());
         if !self.fields.is_empty() && self.fast(data, row).is_some() {
             return Ok(());
         }
-        generic(self.fields, data, row)
+        generic(self.fields, data, row)?;
+        for (v, &w) in row.iter_mut().zip(&self.wanted) {
+            if !w {
+                *v = 0.0;
+            }
+        }
+        Ok(())
     }
 
     /// The canonical form, or None (then the generic decoder decides).
     #[inline]
     fn fast(&self, data: &[u8], row: &mut [f64]) -> Option<()> {
         let mut at = 0usize;
-        for ((f, key), out) in self.fields.iter().zip(&self.keys).zip(row.iter_mut()) {
+        for (((f, key), out), &wanted) in self
+            .fields
+            .iter()
+            .zip(&self.keys)
+            .zip(row.iter_mut())
+            .zip(&self.wanted)
+        {
             if !has_at(data, at, key) {
                 return None;
             }
             at += key.len();
-            *out = match f.kind {
+            if !wanted && matches!(f.kind, FieldKind::Number { .. }) {
+                at += skip_number(data, at)?;
+                *out = 0.0;
+                continue;
+            }
+            let v = match f.kind {
                 FieldKind::Bool => {
                     if data[at..].starts_with(b"true") {
                         at += 4;
@@ -92,11 +136,12 @@ impl<'f> RowDecoder<'f> {
                     }
                 }
                 kind => {
-                    let (v, len) = fast_number(&data[at..], kind)?;
+                    let (v, len) = number_at(data, at, kind)?;
                     at += len;
                     v
                 }
             };
+            *out = if wanted { v } else { 0.0 };
         }
         (data.len() == at + 1 && data[at] == b'}').then_some(())
     }
@@ -118,11 +163,19 @@ fn has_at(data: &[u8], at: usize, key: &[u8]) -> bool {
     same && d[tail..].iter().zip(&key[tail..]).all(|(a, b)| a == b)
 }
 
-/// A number of the canonical form at the start of `b`: its value and its
-/// length, or None.
-#[inline]
+/// [`number_at`] of a text that is only the number and what follows.
+#[cfg(test)]
 fn fast_number(b: &[u8], kind: FieldKind) -> Option<(f64, usize)> {
-    if let Some(n) = word_number(b) {
+    number_at(b, 0, kind)
+}
+
+/// The number of the canonical form at `data[at..]`: its value and its
+/// length, or None. The text before it is there to be read too, so a
+/// number that ends the message is read a word at a time all the same.
+#[inline]
+fn number_at(data: &[u8], at: usize, kind: FieldKind) -> Option<(f64, usize)> {
+    let b = &data[at..];
+    if let Some(n) = word_number(data, at) {
         return n.value(b, kind);
     }
     let mut i = 0usize;
@@ -186,12 +239,7 @@ struct Parsed {
 /// one add; the digits combined pairwise by three multiplies).
 #[inline(always)]
 fn word_digits(w: u64) -> (usize, u64) {
-    const ONES: u64 = 0x0101_0101_0101_0101;
-    let x = w ^ (0x30 * ONES);
-    // a byte above 9 (not a digit) gets its high bit; a carry out of such a
-    // byte reaches only later bytes, so the first one is found right
-    let not_digit = (x.wrapping_add(0x76 * ONES) | x) & (0x80 * ONES);
-    let len = (not_digit.trailing_zeros() / 8) as usize;
+    let (len, x) = digit_run(w);
     if len == 0 {
         return (0, 0);
     }
@@ -203,28 +251,94 @@ fn word_digits(w: u64) -> (usize, u64) {
     (len, y)
 }
 
-/// The 8 bytes of `b` from `at`, if there are 8.
+/// How many digits begin `w` (8 bytes of text, the first in the low
+/// byte), and the bytes less `'0'` (each digit's value).
 #[inline(always)]
-fn word_at(b: &[u8], at: usize) -> Option<u64> {
-    let bytes = b.get(at..at + 8)?;
-    Some(u64::from_le_bytes(bytes.try_into().expect("8 bytes")))
+fn digit_run(w: u64) -> (usize, u64) {
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    let x = w ^ (0x30 * ONES);
+    // a byte above 9 (not a digit) gets its high bit; a carry out of such a
+    // byte reaches only later bytes, so the first one is found right
+    let not_digit = (x.wrapping_add(0x76 * ONES) | x) & (0x80 * ONES);
+    ((not_digit.trailing_zeros() / 8) as usize, x)
 }
 
-/// [`fast_number`]'s reading of the common case a word at a time: at
-/// most 7 integer digits and 7 decimals, with 8 bytes of text to read
-/// after each run (a message ends in `}`); None sends it to the byte loop.
+/// The first `len` (1..=7) digit values of a [`digit_run`] are all 0.
 #[inline(always)]
-fn word_number(b: &[u8]) -> Option<Parsed> {
+fn zeros(x: u64, len: usize) -> bool {
+    x << (8 * (8 - len)) == 0
+}
+
+/// The length of the number at `data[at..]` that [`number_at`] takes
+/// for a number field, or None where it takes none: the same texts, only
+/// not converted (a field the consumer does not want). The common case is
+/// read a word at a time as [`word_number`] reads it (at most 14 digits:
+/// below 2^53); every other one is [`number_at`]'s.
+#[inline(always)]
+fn skip_number(data: &[u8], at: usize) -> Option<usize> {
+    let slow = || number_at(data, at, FieldKind::Number { decimals: 0 }).map(|(_, len)| len);
+    let b = &data[at..];
     let negative = b.first() == Some(&b'-');
     let int_start = usize::from(negative);
-    let (int_digits, int) = word_digits(word_at(b, int_start)?);
+    let Some(w) = word_at(data, at + int_start) else {
+        return slow();
+    };
+    let (int_digits, x) = digit_run(w);
+    if int_digits == 0 || int_digits == 8 || (int_digits > 1 && b[int_start] == b'0') {
+        return slow();
+    }
+    let mut zero = zeros(x, int_digits);
+    let mut i = int_start + int_digits;
+    if b.get(i) == Some(&b'.') {
+        let Some(w) = word_at(data, at + i + 1) else {
+            return slow();
+        };
+        let (n, x) = digit_run(w);
+        if n == 0 || n == 8 {
+            return slow();
+        }
+        zero &= zeros(x, n);
+        i += 1 + n;
+    }
+    // as `Parsed::value`: no exponent, and no "-0"
+    if matches!(b.get(i), Some(b'e' | b'E')) || (negative && zero) {
+        return None;
+    }
+    Some(i)
+}
+
+/// The 8 bytes of `data` from `at`, the first in the low byte; fewer
+/// near the end, zeros (not digits) in place of the bytes past it, read
+/// as the last 8 bytes shifted; None when `data` is shorter than 8.
+#[inline(always)]
+fn word_at(data: &[u8], at: usize) -> Option<u64> {
+    let le = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8 bytes"));
+    if let Some(bytes) = data.get(at..at + 8) {
+        return Some(le(bytes));
+    }
+    let n = data.len();
+    if n < 8 || at > n {
+        return None;
+    }
+    let missing = (at + 8 - n) as u32;
+    Some(le(&data[n - 8..]).checked_shr(8 * missing).unwrap_or(0))
+}
+
+/// [`number_at`]'s reading of the common case a word at a time: at most
+/// 7 integer digits and 7 decimals; None sends it to the byte loop.
+#[inline(always)]
+fn word_number(data: &[u8], at: usize) -> Option<Parsed> {
+    let b = &data[at..];
+    let negative = b.first() == Some(&b'-');
+    let int_start = usize::from(negative);
+    let (int_digits, int) = word_digits(word_at(data, at + int_start)?);
     if int_digits == 0 || int_digits == 8 || (int_digits > 1 && b[int_start] == b'0') {
         return None;
     }
     let mut i = int_start + int_digits;
     let (mut m, mut decimals) = (int, 0);
-    if b[i] == b'.' {
-        let (n, frac) = word_digits(word_at(b, i + 1)?);
+    if b.get(i) == Some(&b'.') {
+        let (n, frac) = word_digits(word_at(data, at + i + 1)?);
         if n == 0 || n == 8 {
             return None;
         }
@@ -551,6 +665,95 @@ mod tests {
                     proptest::prop_assert!(text.len() > 16 || text.starts_with(b"-0"), "{}", String::from_utf8_lossy(&text));
                 }
             }
+        }
+    }
+
+    /// Messages of every kind: canonical, other forms serde_json reads,
+    /// and malformed ones.
+    const MESSAGES: &[&str] = &[
+        r#"{"speed_rpm":-12.5,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":0.001,"edges":0,"brakes":false}"#,
+        r#"{"speed_rpm":123456789012.345,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":-1234567.1234567,"edges":1234567,"brakes":true}"#,
+        r#"{"speed_rpm":12345678.1234567,"edges":0,"brakes":true}"#,
+        r#"{"edges":3,"speed_rpm":1,"brakes":true}"#,
+        r#"{"speed_rpm": 1,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1e2,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":01,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":-.5,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1.,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":-0,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":-0.000,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":1,"speed_rpm":2,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":-1,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":1}"#,
+        r#"{"speed_rpm":"1","edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":1e999,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":1}"#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":true,"x":0}"#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":true} x"#,
+        r#"{"speed_rpm":1-2,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":1.5.5,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":99999999999999999999999,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":true"#,
+        r#"{"speed_rpm":"#,
+        r#"[1,2,3]"#,
+    ];
+
+    /// A decoder that wants only some fields refuses what the full one
+    /// refuses, with the same error, and reads the wanted ones the same.
+    #[test]
+    fn wanting_fewer_fields_checks_as_strictly() {
+        let f = fields();
+        let all = RowDecoder::new(&f);
+        for wanted in [[false, false, false], [false, true, true], [true, false, false]] {
+            let some = RowDecoder::wanting(&f, wanted.to_vec());
+            for msg in MESSAGES {
+                let (mut a, mut b) = (vec![7.0; 3], vec![7.0; 3]);
+                let ra = all.decode_into(msg.as_bytes(), &mut a);
+                let rb = some.decode_into(msg.as_bytes(), &mut b);
+                assert_eq!(ra, rb, "{msg} wanting {wanted:?}");
+                if ra.is_ok() {
+                    for k in 0..3 {
+                        let expected = if wanted[k] { a[k] } else { 0.0 };
+                        assert_eq!(b[k].to_bits(), expected.to_bits(), "{msg} field {k}");
+                    }
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// Skipping a number takes exactly the texts reading it takes, to
+        /// the same length: texts of number characters, alone, ending a
+        /// message and inside one.
+        #[test]
+        fn skip_number_takes_what_number_at_takes(text in "[-0-9.eE]{0,22}", end in 0usize..3) {
+            let mut data = b"{\"speed_rpm\":".to_vec();
+            let at = data.len();
+            data.extend_from_slice(text.as_bytes());
+            data.extend_from_slice([&b""[..], b"}", b",\"edges\":1}"][end]);
+            let kind = FieldKind::Number { decimals: 0 };
+            let read = number_at(&data, at, kind).map(|(_, len)| len);
+            proptest::prop_assert_eq!(skip_number(&data, at), read);
+            proptest::prop_assert_eq!(skip_number(text.as_bytes(), 0), fast_number(text.as_bytes(), kind).map(|(_, len)| len));
+        }
+
+        /// A number that ends a message (read a word at a time from the
+        /// message's last 8 bytes) reads as the byte loop reads it.
+        #[test]
+        fn a_number_ending_the_message_reads_as_alone(d in 0u8..=7, m in -1.0e6f64..1.0e6, e in -8i32..3) {
+            let v = m * 10f64.powi(e);
+            let mut text = Vec::new();
+            super::super::push_fixed(&mut text, FieldKind::Number { decimals: d }, d, v);
+            let mut data = b"{\"speed_rpm\":".to_vec();
+            let at = data.len();
+            data.extend_from_slice(&text);
+            data.push(b'}');
+            let kind = FieldKind::Number { decimals: d };
+            let ended = number_at(&data, at, kind).map(|(v, len)| (v.to_bits(), len));
+            let alone = fast_number(&text, kind).map(|(v, len)| (v.to_bits(), len));
+            proptest::prop_assert_eq!(ended, alone);
         }
     }
 

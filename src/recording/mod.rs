@@ -553,91 +553,23 @@ pub fn declared_topics(bytes: &[u8]) -> Result<Vec<String>, String> {
         .collect())
 }
 
-/// Messages per batch from the container reader to the decoder.
-const BATCH_MESSAGES: usize = 4096;
+/// Rows per batch from the reader thread to the consumer.
+const BATCH_ROWS: usize = 4096;
 
-/// Messages copied out of their chunks: the bytes, and per message its
-/// channel id, log time and end in the bytes.
+/// Rows decoded on the reader thread, in file order: per row its channel's
+/// index and time, and the values, each row its channel's field count.
 #[derive(Default)]
-struct Batch {
-    data: Vec<u8>,
-    messages: Vec<(u16, u64, usize)>,
+struct RowBatch {
+    rows: Vec<(usize, i64)>,
+    values: Vec<f64>,
 }
 
-/// [`mcap_reader::McapFile::read_messages`] with the container on its own
-/// thread (CRCs, decompression, the record checks) and the messages handed
-/// to `on_message` on this one, in batches, in file order. The first error
-/// in file order wins, as reading on one thread: the reader's error comes
-/// after every batch before it, and an error of `on_message` stops the
-/// reader.
-fn read_batched<E: Send>(
-    file: &mcap_reader::McapFile,
-    on_message: &mut dyn FnMut(mcap_reader::Message) -> Result<(), E>,
-) -> Result<mcap_reader::MetadataRecords, mcap_reader::ReadError<E>> {
-    /// The decoder stopped: the reader stops too.
-    struct Stopped;
-    std::thread::scope(|s| {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(4);
-        // spent batches go back to the reader, to be filled again without
-        // growing new buffers (page faults, copies)
-        let (back, spent) = std::sync::mpsc::channel::<Batch>();
-        let reader = s.spawn(move || {
-            let mut batch = Batch::default();
-            let r = file.read_messages(|m| {
-                batch.data.extend_from_slice(m.data);
-                batch
-                    .messages
-                    .push((m.channel_id, m.log_time, batch.data.len()));
-                if batch.messages.len() == BATCH_MESSAGES {
-                    let next = match spent.try_recv() {
-                        Ok(mut b) => {
-                            b.data.clear();
-                            b.messages.clear();
-                            b
-                        }
-                        Err(_) => Batch {
-                            data: Vec::with_capacity(batch.data.capacity()),
-                            messages: Vec::with_capacity(BATCH_MESSAGES),
-                        },
-                    };
-                    tx.send(std::mem::replace(&mut batch, next))
-                        .map_err(|_| Stopped)?;
-                }
-                Ok(())
-            });
-            if !batch.messages.is_empty() {
-                let _ = tx.send(batch);
-            }
-            r
-        });
-        let mut failed = None;
-        'batches: for batch in rx {
-            let mut from = 0;
-            for &(channel_id, log_time, end) in &batch.messages {
-                let msg = mcap_reader::Message {
-                    channel_id,
-                    log_time,
-                    data: &batch.data[from..end],
-                };
-                from = end;
-                if let Err(e) = on_message(msg) {
-                    failed = Some(e);
-                    break 'batches;
-                }
-            }
-            let _ = back.send(batch);
-        }
-        let read = reader.join().expect("the container reader does not panic");
-        if let Some(e) = failed {
-            return Err(mcap_reader::ReadError::Caller(e));
-        }
-        read.map_err(|e| match e {
-            mcap_reader::ReadError::Container(m) => mcap_reader::ReadError::Container(m),
-            mcap_reader::ReadError::Caller(Stopped) => {
-                unreachable!("only the decoder stops the reader")
-            }
-        })
-    })
+/// What stops the reader thread's walk through the messages.
+enum Halt {
+    /// The consumer has gone (it panicked): there is nobody to decode for.
+    Stopped,
+    /// A message is refused: the error reading the recording gives.
+    Bad(RecordingError),
 }
 
 /// What one channel's messages spanned: for the spacing and span checks.
@@ -645,6 +577,142 @@ fn read_batched<E: Send>(
 struct Span {
     first: Option<i64>,
     last: i64,
+}
+
+/// The checks and the decoding of each message, on the reader thread: its
+/// channel known, its time a drive time, its JSON decoded (the wanted
+/// fields into values, the others only checked), its spacing one period.
+struct Decoding<'a> {
+    path: &'a Path,
+    channels: &'a [Channel],
+    decoders: Vec<message::RowDecoder<'a>>,
+    /// channel id → index, by array (no map lookup per message)
+    index_of: Vec<Option<usize>>,
+    spans: Vec<Span>,
+}
+
+impl Decoding<'_> {
+    /// Decodes `msg` onto the end of `batch`, or gives its error (the batch
+    /// then as it was).
+    #[inline]
+    fn message(
+        &mut self,
+        msg: mcap_reader::Message,
+        batch: &mut RowBatch,
+    ) -> Result<(), RecordingError> {
+        let path = self.path;
+        let k = self
+            .index_of
+            .get(usize::from(msg.channel_id))
+            .copied()
+            .flatten();
+        let k = k.ok_or_else(|| {
+            RecordingError::new(
+                path,
+                format!(
+                    "message on channel id {} not in the summary",
+                    msg.channel_id
+                ),
+            )
+        })?;
+        let c = &self.channels[k];
+        let t = i64::try_from(msg.log_time)
+            .ok()
+            .filter(|&t| t <= MAX_TIME_NS)
+            .ok_or_else(|| {
+                RecordingError::at(
+                    path,
+                    &c.topic,
+                    None,
+                    format!(
+                        "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
+                        msg.log_time
+                    ),
+                )
+            })?;
+        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
+        let from = batch.values.len();
+        batch.values.resize(from + c.fields.len(), 0.0);
+        let decoded = self.decoders[k].decode_into(msg.data, &mut batch.values[from..]);
+        let span = &mut self.spans[k];
+        let checked = decoded.and_then(|()| match span.first {
+            Some(_) => spacing(span.last, t, c.period_ns),
+            None => Ok(()),
+        });
+        if let Err(m) = checked {
+            batch.values.truncate(from);
+            return Err(err(m));
+        }
+        span.first.get_or_insert(t);
+        span.last = t;
+        batch.rows.push((k, t));
+        Ok(())
+    }
+}
+
+/// [`mcap_reader::McapFile::read_messages`] with the container (CRCs,
+/// decompression, the record checks) and the messages' decoding
+/// ([`Decoding`]) on their own thread, straight from the decompressed
+/// chunk, and the decoded rows handed to `consume` on this one, in
+/// batches, in file order. The first error in file order wins, as reading
+/// on one thread: every row before it is consumed first. Returns the
+/// metadata records and each channel's span.
+fn read_decoded(
+    file: &mcap_reader::McapFile,
+    mut decoding: Decoding,
+    consume: &mut dyn FnMut(usize, i64, &[f64]),
+) -> Result<(mcap_reader::MetadataRecords, Vec<Span>), RecordingError> {
+    let path = decoding.path;
+    let widths: Vec<usize> = decoding.channels.iter().map(|c| c.fields.len()).collect();
+    std::thread::scope(|s| {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<RowBatch>(4);
+        // spent batches go back to the reader, to be filled again without
+        // growing new buffers (page faults, copies)
+        let (back, spent) = std::sync::mpsc::channel::<RowBatch>();
+        let reader = s.spawn(move || {
+            let mut batch = RowBatch::default();
+            let r = file.read_messages(|m| {
+                decoding.message(m, &mut batch).map_err(Halt::Bad)?;
+                if batch.rows.len() == BATCH_ROWS {
+                    let next = match spent.try_recv() {
+                        Ok(mut b) => {
+                            b.rows.clear();
+                            b.values.clear();
+                            b
+                        }
+                        Err(_) => RowBatch {
+                            rows: Vec::with_capacity(BATCH_ROWS),
+                            values: Vec::with_capacity(batch.values.capacity()),
+                        },
+                    };
+                    tx.send(std::mem::replace(&mut batch, next))
+                        .map_err(|_| Halt::Stopped)?;
+                }
+                Ok(())
+            });
+            if !batch.rows.is_empty() {
+                let _ = tx.send(batch);
+            }
+            r.map(|metadata| (metadata, decoding.spans))
+        });
+        for batch in rx {
+            let mut from = 0;
+            for &(k, t) in &batch.rows {
+                let to = from + widths[k];
+                consume(k, t, &batch.values[from..to]);
+                from = to;
+            }
+            let _ = back.send(batch);
+        }
+        let read = reader.join().expect("the container reader does not panic");
+        read.map_err(|e| match e {
+            mcap_reader::ReadError::Container(m) => RecordingError::new(path, m),
+            mcap_reader::ReadError::Caller(Halt::Bad(e)) => e,
+            mcap_reader::ReadError::Caller(Halt::Stopped) => {
+                unreachable!("the consumer takes every batch")
+            }
+        })
+    })
 }
 
 /// Parses and validates MCAP bytes as [`from_mcap_bytes`] does, handing
@@ -661,65 +729,45 @@ pub fn read_rows<F: FnMut(usize, i64, &[f64])>(
     path: &Path,
     start: impl FnOnce(&[Channel]) -> F,
 ) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordingError> {
+    read_rows_of(bytes, release, path, &|_, _| true, start)
+}
+
+/// [`read_rows`] with only the fields `wanted(topic, field)` asks for
+/// decoded into the rows; the others hold 0. A field not asked for is
+/// still checked as strictly ([`message::RowDecoder::wanting`]): the
+/// errors are the same, and so are the wanted fields' values.
+pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
+    bytes: &[u8],
+    release: &mcap_reader::Release<'_>,
+    path: &Path,
+    wanted: &dyn Fn(&str, &str) -> bool,
+    start: impl FnOnce(&[Channel]) -> F,
+) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordingError> {
     let container = |e: String| RecordingError::new(path, e);
     let file = mcap_reader::McapFile::open(bytes)
         .map_err(container)?
         .releasing(release);
     let (channels, by_id) = known_channels(file.declarations(), path)?;
-    let decoders: Vec<message::RowDecoder> = channels
+    let decoders = channels
         .iter()
-        .map(|c| message::RowDecoder::new(&c.fields))
+        .map(|c| {
+            let asked = c.fields.iter().map(|f| wanted(&c.topic, &f.name));
+            message::RowDecoder::wanting(&c.fields, asked.collect())
+        })
         .collect();
-    let mut spans = vec![Span::default(); channels.len()];
-    let mut consume = start(&channels);
-    let mut row = Vec::new();
-    // channel id -> index, by array (no map lookup per message)
     let mut index_of = vec![None; by_id.keys().last().map_or(0, |&id| usize::from(id) + 1)];
     for (&id, &k) in &by_id {
         index_of[usize::from(id)] = Some(k);
     }
-    let mut on_message = |msg: mcap_reader::Message| -> Result<(), RecordingError> {
-        let k = index_of.get(usize::from(msg.channel_id)).copied().flatten();
-        let k = k.ok_or_else(|| {
-            RecordingError::new(
-                path,
-                format!(
-                    "message on channel id {} not in the summary",
-                    msg.channel_id
-                ),
-            )
-        })?;
-        let c = &channels[k];
-        let t = i64::try_from(msg.log_time)
-            .ok()
-            .filter(|&t| t <= MAX_TIME_NS)
-            .ok_or_else(|| {
-                RecordingError::at(
-                    path,
-                    &c.topic,
-                    None,
-                    format!(
-                        "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
-                        msg.log_time
-                    ),
-                )
-            })?;
-        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
-        decoders[k].decode(msg.data, &mut row).map_err(err)?;
-        let span = &mut spans[k];
-        if span.first.is_some() {
-            spacing(span.last, t, c.period_ns).map_err(err)?;
-        } else {
-            span.first = Some(t);
-        }
-        span.last = t;
-        consume(k, t, &row);
-        Ok(())
+    let decoding = Decoding {
+        path,
+        channels: &channels,
+        decoders,
+        index_of,
+        spans: vec![Span::default(); channels.len()],
     };
-    let metadata_records = read_batched(&file, &mut on_message).map_err(|e| match e {
-        mcap_reader::ReadError::Container(m) => container(m),
-        mcap_reader::ReadError::Caller(e) => e,
-    })?;
+    let mut consume = start(&channels);
+    let (metadata_records, spans) = read_decoded(&file, decoding, &mut consume)?;
     same_span(&channels, &spans, path)?;
     let mut metadata = BTreeMap::new();
     for (name, map) in metadata_records {

@@ -132,7 +132,22 @@ struct Assembler<'o, 'b> {
     out: &'o mut BlockOut<'b>,
 }
 
+/// The fields the assembler reads: the reader converts only these.
+const USED: &[(&str, &str)] = &[
+    (schema::TORQUE_DEMAND, "torque_nm"),
+    (schema::HALL, "speed_rpm"),
+    (schema::HALL, "edges"),
+    (schema::TRUTH, "motor_speed_rpm"),
+    (schema::TRUTH, "vehicle_speed_mps"),
+    (schema::TRUTH_VEHICLE, "mass_kg"),
+    (schema::TRUTH_VEHICLE, "gradient_rad"),
+    (schema::WHEEL_SPEED, "front_left_mps"),
+    (schema::DRIVER, "brakes"),
+    (schema::ACCELEROMETER, "accel_x_mps2"),
+];
+
 fn find(channels: &[Channel], topic: &str, field: &str) -> At {
+    debug_assert!(USED.contains(&(topic, field)), "{topic} {field} in USED");
     let c = channels.iter().position(|c| c.topic == topic)?;
     Some((c, channels[c].field_index(field)?))
 }
@@ -334,7 +349,8 @@ pub fn stream_frames_metadata(
     let name = file.display().to_string();
     let mut assembler: Option<Assembler> = None;
     let out_ref = &mut *out;
-    let metadata = recording::read_rows(bytes, release, file, |channels| {
+    let used = |topic: &str, field: &str| USED.contains(&(topic, field));
+    let metadata = recording::read_rows_of(bytes, release, file, &used, |channels| {
         let has = |topic: &str| channels.iter().any(|c| c.topic == topic);
         let (has_truth, has_wheel) = (has(schema::TRUTH), has(schema::WHEEL_SPEED));
         let mut a = Assembler {
