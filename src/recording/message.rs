@@ -43,13 +43,56 @@ pub fn decode_row(fields: &[Field], data: &[u8], row: &mut Vec<f64>) -> Result<(
 /// exactly the texts [`number_at`] takes without converting them (and
 /// an integer or boolean field is read as ever), so what is refused, and
 /// with which error, does not depend on what is wanted.
+///
+/// And when some number field is not wanted, the last message the fast
+/// path took is kept as a template ([`Shape`]): a message of the same
+/// shape — every byte that was not a digit the same, every digit a digit —
+/// is the same canonical text but for its digits, so only what digits
+/// decide is checked again (a leading zero, "-0", an integer's range) and
+/// only the wanted fields are read; the rest is a few word operations per
+/// 8 bytes. Anything else goes the fast path's way.
 pub struct RowDecoder<'f> {
     fields: &'f [Field],
     /// `{"name":` for the first field, `,"name":` for the others.
     keys: Vec<Vec<u8>>,
     /// Per field: its value goes into the row (else the row holds 0).
     wanted: Vec<bool>,
+    /// Some number field is not wanted: shapes are worth keeping.
+    templates: bool,
+    shape: Option<Shape>,
 }
+
+/// A message the fast path took, as the template of the next ones: its
+/// bytes a word at a time ([`word_at`]), which bytes are digits, and per
+/// field what its digits leave to check. Every number in it has at most 7
+/// integer digits and 7 decimals (below 2^53: exact).
+struct Shape {
+    len: usize,
+    words: Vec<u64>,
+    /// 0xff at each byte that is not a digit.
+    fixed: Vec<u64>,
+    /// 0x80 at each digit byte.
+    digits: Vec<u64>,
+    checks: Vec<Check>,
+}
+
+/// What a field's value leaves to check in a message of a known shape.
+#[derive(Clone, Copy)]
+enum Check {
+    /// Read (a wanted number, or an integer: its range), from `start`.
+    Read { start: usize },
+    /// A number not wanted: no leading zero (the first of several integer
+    /// digits at `lead`), and when negative not all zeros ("-0").
+    Skip {
+        start: usize,
+        lead: Option<usize>,
+        negative: bool,
+    },
+    /// true or false, the text being the template's.
+    Bool { start: usize },
+}
+
+const ONES: u64 = 0x0101_0101_0101_0101;
 
 const POW10: [f64; 19] = [
     1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
@@ -72,15 +115,21 @@ impl<'f> RowDecoder<'f> {
             .enumerate()
             .map(|(k, f)| format!("{}\"{}\":", if k == 0 { '{' } else { ',' }, f.name).into_bytes())
             .collect();
+        let templates = fields
+            .iter()
+            .zip(&wanted)
+            .any(|(f, &w)| !w && matches!(f.kind, FieldKind::Number { .. }));
         RowDecoder {
             fields,
             keys,
             wanted,
+            templates,
+            shape: None,
         }
     }
 
     /// Decodes one message into `row` (see [`decode_row`]).
-    pub fn decode(&self, data: &[u8], row: &mut Vec<f64>) -> Result<(), String> {
+    pub fn decode(&mut self, data: &[u8], row: &mut Vec<f64>) -> Result<(), String> {
         row.clear();
         row.resize(self.fields.len(), 0.0);
         self.decode_into(data, row)
@@ -89,9 +138,15 @@ impl<'f> RowDecoder<'f> {
     /// Decodes one message into `row`, one value per field (0 for a field
     /// not wanted).
     #[inline]
-    pub fn decode_into(&self, data: &[u8], row: &mut [f64]) -> Result<(), String> {
+    pub fn decode_into(&mut self, data: &[u8], row: &mut [f64]) -> Result<(), String> {
         debug_assert_eq!(row.len(), self.fields.len());
+        if self.by_shape(data, row).is_some() {
+            return Ok(());
+        }
         if !self.fields.is_empty() && self.fast(data, row).is_some() {
+            if self.templates {
+                self.shape = self.shape_of(data);
+            }
             return Ok(());
         }
         generic(self.fields, data, row)?;
@@ -144,6 +199,111 @@ impl<'f> RowDecoder<'f> {
             *out = if wanted { v } else { 0.0 };
         }
         (data.len() == at + 1 && data[at] == b'}').then_some(())
+    }
+
+    /// A message of the template's shape, read; None for any other (then
+    /// the fast path decides).
+    #[inline]
+    fn by_shape(&self, data: &[u8], row: &mut [f64]) -> Option<()> {
+        let s = self.shape.as_ref()?;
+        if data.len() != s.len {
+            return None;
+        }
+        let (mut changed, mut not_digit) = (0u64, 0u64);
+        for (i, ((&w0, &fixed), &digits)) in s.words.iter().zip(&s.fixed).zip(&s.digits).enumerate() {
+            let w = word_at(data, 8 * i)?;
+            changed |= (w ^ w0) & fixed;
+            let x = w ^ (0x30 * ONES);
+            not_digit |= (x.wrapping_add(0x76 * ONES) | x) & digits;
+        }
+        if changed | not_digit != 0 {
+            return None;
+        }
+        for (((check, f), &wanted), out) in s.checks.iter().zip(self.fields).zip(&self.wanted).zip(row.iter_mut()) {
+            match *check {
+                Check::Read { start } => {
+                    let (v, _) = number_at(data, start, f.kind)?;
+                    *out = if wanted { v } else { 0.0 };
+                }
+                Check::Skip { start, negative: true, .. } => {
+                    skip_number(data, start)?;
+                    *out = 0.0;
+                }
+                Check::Skip { lead, .. } => {
+                    if lead.is_some_and(|p| data[p] == b'0') {
+                        return None;
+                    }
+                    *out = 0.0;
+                }
+                Check::Bool { start } => {
+                    *out = if wanted && data[start] == b't' { 1.0 } else { 0.0 };
+                }
+            }
+        }
+        Some(())
+    }
+
+    /// The template of a message the fast path took, or None when a
+    /// number in it has more than 7 integer digits or decimals. Only the
+    /// digits of its numbers may differ in a message of its shape (a key's
+    /// digits are fixed bytes like the rest).
+    fn shape_of(&self, data: &[u8]) -> Option<Shape> {
+        let len = data.len();
+        let n = len.div_ceil(8);
+        let mut digit = vec![false; 8 * n];
+        let run = |from: usize| data[from..].iter().take_while(|c| c.is_ascii_digit()).count();
+        let mut checks = Vec::with_capacity(self.fields.len());
+        let mut at = 0;
+        for ((f, key), &wanted) in self.fields.iter().zip(&self.keys).zip(&self.wanted) {
+            at += key.len();
+            let start = at;
+            if f.kind == FieldKind::Bool {
+                checks.push(Check::Bool { start });
+                at += if data[at] == b't' { 4 } else { 5 };
+                continue;
+            }
+            let negative = data[at] == b'-';
+            let int_at = at + usize::from(negative);
+            let int = run(int_at);
+            digit[int_at..int_at + int].fill(true);
+            at = int_at + int;
+            let mut frac = 0;
+            if data.get(at) == Some(&b'.') {
+                frac = run(at + 1);
+                digit[at + 1..at + 1 + frac].fill(true);
+                at += 1 + frac;
+            }
+            if int > 7 || frac > 7 {
+                return None;
+            }
+            checks.push(if wanted || !matches!(f.kind, FieldKind::Number { .. }) {
+                Check::Read { start }
+            } else {
+                Check::Skip {
+                    start,
+                    lead: (int > 1).then_some(int_at),
+                    negative,
+                }
+            });
+        }
+        let (mut words, mut fixed, mut digits) =
+            (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        for (i, bytes) in digit.chunks_exact(8).enumerate() {
+            words.push(word_at(data, 8 * i)?);
+            let mask = bytes
+                .iter()
+                .enumerate()
+                .fold(0u64, |m, (j, &d)| m | (u64::from(d) * 0xff) << (8 * j));
+            fixed.push(!mask);
+            digits.push(mask & (0x80 * ONES));
+        }
+        Some(Shape {
+            len,
+            words,
+            fixed,
+            digits,
+            checks,
+        })
     }
 }
 
@@ -255,7 +415,6 @@ fn word_digits(w: u64) -> (usize, u64) {
 /// byte), and the bytes less `'0'` (each digit's value).
 #[inline(always)]
 fn digit_run(w: u64) -> (usize, u64) {
-    const ONES: u64 = 0x0101_0101_0101_0101;
     let x = w ^ (0x30 * ONES);
     // a byte above 9 (not a digit) gets its high bit; a carry out of such a
     // byte reaches only later bytes, so the first one is found right
@@ -705,9 +864,9 @@ mod tests {
     #[test]
     fn wanting_fewer_fields_checks_as_strictly() {
         let f = fields();
-        let all = RowDecoder::new(&f);
+        let mut all = RowDecoder::new(&f);
         for wanted in [[false, false, false], [false, true, true], [true, false, false]] {
-            let some = RowDecoder::wanting(&f, wanted.to_vec());
+            let mut some = RowDecoder::wanting(&f, wanted.to_vec());
             for msg in MESSAGES {
                 let (mut a, mut b) = (vec![7.0; 3], vec![7.0; 3]);
                 let ra = all.decode_into(msg.as_bytes(), &mut a);
@@ -718,6 +877,95 @@ mod tests {
                         let expected = if wanted[k] { a[k] } else { 0.0 };
                         assert_eq!(b[k].to_bits(), expected.to_bits(), "{msg} field {k}");
                     }
+                }
+            }
+        }
+    }
+
+    /// Fields with digits in their names, for the template tests.
+    fn template_fields() -> Vec<Field> {
+        let mut f = fields();
+        for (name, decimals) in [("x2", 2), ("a9_b", 4)] {
+            f.push(Field {
+                name: name.into(),
+                unit: "".into(),
+                kind: FieldKind::Number { decimals },
+            });
+        }
+        f
+    }
+
+    /// A canonical message of [`template_fields`].
+    fn canonical(v: [f64; 3], edges: u32, brakes: bool) -> Vec<u8> {
+        let mut m = b"{\"speed_rpm\":".to_vec();
+        super::super::push_fixed(&mut m, FieldKind::Number { decimals: 3 }, 3, v[0]);
+        m.extend_from_slice(format!(",\"edges\":{edges},\"brakes\":{brakes},\"x2\":").as_bytes());
+        super::super::push_fixed(&mut m, FieldKind::Number { decimals: 2 }, 2, v[1]);
+        m.extend_from_slice(b",\"a9_b\":");
+        super::super::push_fixed(&mut m, FieldKind::Number { decimals: 4 }, 4, v[2]);
+        m.push(b'}');
+        m
+    }
+
+    #[test]
+    fn a_template_takes_new_digits_and_nothing_else() {
+        let f = template_fields();
+        let mut d = RowDecoder::wanting(&f, vec![true, false, true, false, false]);
+        let mut row = vec![0.0; f.len()];
+        d.decode_into(&canonical([12.5, -3.25, 7.0], 12, true), &mut row)
+            .unwrap();
+        assert!(d.shape.is_some());
+        let next = canonical([13.5, -4.25, 8.0], 13, true);
+        assert!(d.by_shape(&next, &mut row).is_some());
+        assert_eq!(row, vec![13.5, 0.0, 1.0, 0.0, 0.0]);
+        // a digit of a key is no digit of a number
+        let renamed = String::from_utf8(next.clone()).unwrap().replace("x2", "x3");
+        assert!(d.by_shape(renamed.as_bytes(), &mut row).is_none());
+        let e = d.decode_into(renamed.as_bytes(), &mut row).unwrap_err();
+        assert!(e.contains("`x3` the schema does not list"), "{e}");
+        // what digits decide: a leading zero, "-0"
+        let mut lead = canonical([13.5, -4.25, 8.0], 13, true);
+        let p = lead.windows(5).position(|w| w == b"13.50").unwrap();
+        lead[p] = b'0';
+        assert!(d.by_shape(&lead, &mut row).is_none());
+        assert!(d.decode_into(&lead, &mut row).is_err());
+        let mut minus_zero = canonical([13.5, -4.25, 8.0], 13, true);
+        let p = minus_zero.windows(5).position(|w| w == b"-4.25").unwrap();
+        minus_zero[p + 1..p + 5].copy_from_slice(b"0.00");
+        assert!(d.by_shape(&minus_zero, &mut row).is_none());
+        d.decode_into(&minus_zero, &mut row).unwrap();
+        assert_eq!(row, vec![13.5, 0.0, 1.0, 0.0, 0.0]);
+    }
+
+    proptest::proptest! {
+        /// A message read against the template of the one before (same
+        /// length, one byte changed to anything of JSON's) is refused or
+        /// read as a decoder without templates refuses or reads it.
+        #[test]
+        fn a_message_of_a_known_shape_reads_as_without_templates(
+            v in proptest::array::uniform3(-20000.0f64..20000.0),
+            edges in 0u32..20000,
+            brakes: bool,
+            at in 0usize..200,
+            byte in proptest::sample::select(b"0123456789-.eE+x,:\" }{9".to_vec()),
+            wanted in proptest::array::uniform5(proptest::bool::ANY),
+        ) {
+            let f = template_fields();
+            let base = canonical(v, edges, brakes);
+            let mut changed = base.clone();
+            let at = at % changed.len();
+            changed[at] = byte;
+            let mut templated = RowDecoder::wanting(&f, wanted.to_vec());
+            let mut row = vec![0.0; f.len()];
+            templated.decode_into(&base, &mut row).unwrap();
+            let mut plain = vec![0.0; f.len()];
+            let expected = RowDecoder::new(&f).decode_into(&changed, &mut plain);
+            let got = templated.decode_into(&changed, &mut row);
+            proptest::prop_assert_eq!(&got, &expected, "{}", String::from_utf8_lossy(&changed));
+            if got.is_ok() {
+                for k in 0..f.len() {
+                    let e = if wanted[k] { plain[k] } else { 0.0 };
+                    proptest::prop_assert_eq!(row[k].to_bits(), e.to_bits(), "field {}", k);
                 }
             }
         }
