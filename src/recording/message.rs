@@ -59,28 +59,34 @@ pub struct RowDecoder<'f> {
     wanted: Vec<bool>,
     /// Some number field is not wanted: shapes are worth keeping.
     templates: bool,
-    shape: Option<Shape>,
+    shape: Shape,
 }
 
 /// A message the fast path took, as the template of the next ones: its
-/// bytes a word at a time ([`word_at`]), which bytes are digits, and per
-/// field what its digits leave to check. Every number in it has at most 7
-/// integer digits and 7 decimals (below 2^53: exact).
+/// bytes, which of them are digits of its numbers, and per field what its
+/// digits leave to check. Every number in it has at most 7 integer digits
+/// and 7 decimals (below 2^53: exact).
+#[derive(Default)]
 struct Shape {
-    len: usize,
-    words: Vec<u64>,
-    /// 0xff at each byte that is not a digit.
-    fixed: Vec<u64>,
-    /// 0x80 at each digit byte.
-    digits: Vec<u64>,
+    /// There is a template (the last message taken had one).
+    valid: bool,
+    bytes: Vec<u8>,
+    /// 0xff at each byte that must stay as it is, 0 at each digit.
+    fixed: Vec<u8>,
     checks: Vec<Check>,
 }
 
 /// What a field's value leaves to check in a message of a known shape.
 #[derive(Clone, Copy)]
 enum Check {
-    /// Read (a wanted number, or an integer: its range), from `start`.
-    Read { start: usize },
+    /// Read (a wanted number, or an integer: its range), from `start`: a
+    /// sign before `int_at`, then `int` integer digits and `frac` decimals.
+    Read {
+        start: usize,
+        int_at: usize,
+        int: usize,
+        frac: usize,
+    },
     /// A number not wanted: no leading zero (the first of several integer
     /// digits at `lead`), and when negative not all zeros ("-0").
     Skip {
@@ -124,7 +130,7 @@ impl<'f> RowDecoder<'f> {
             keys,
             wanted,
             templates,
-            shape: None,
+            shape: Shape::default(),
         }
     }
 
@@ -145,7 +151,7 @@ impl<'f> RowDecoder<'f> {
         }
         if !self.fields.is_empty() && self.fast(data, row).is_some() {
             if self.templates {
-                self.shape = self.shape_of(data);
+                self.reshape(data);
             }
             return Ok(());
         }
@@ -205,24 +211,46 @@ impl<'f> RowDecoder<'f> {
     /// the fast path decides).
     #[inline]
     fn by_shape(&self, data: &[u8], row: &mut [f64]) -> Option<()> {
-        let s = self.shape.as_ref()?;
-        if data.len() != s.len {
+        let s = &self.shape;
+        if !s.valid || data.len() != s.bytes.len() {
             return None;
         }
-        let (mut changed, mut not_digit) = (0u64, 0u64);
-        for (i, ((&w0, &fixed), &digits)) in s.words.iter().zip(&s.fixed).zip(&s.digits).enumerate() {
-            let w = word_at(data, 8 * i)?;
-            changed |= (w ^ w0) & fixed;
-            let x = w ^ (0x30 * ONES);
-            not_digit |= (x.wrapping_add(0x76 * ONES) | x) & digits;
+        // one pass without branches (vectorised): a fixed byte changed, or
+        // a digit that is none
+        let mut wrong = 0u8;
+        for ((&b, &t), &fixed) in data.iter().zip(&s.bytes).zip(&s.fixed) {
+            let not_digit = u8::from(b.wrapping_sub(b'0') > 9);
+            wrong |= ((b ^ t) & fixed) | (not_digit & !fixed);
         }
-        if changed | not_digit != 0 {
+        if wrong != 0 {
             return None;
         }
         for (((check, f), &wanted), out) in s.checks.iter().zip(self.fields).zip(&self.wanted).zip(row.iter_mut()) {
             match *check {
-                Check::Read { start } => {
-                    let (v, _) = number_at(data, start, f.kind)?;
+                Check::Read {
+                    start,
+                    int_at,
+                    int,
+                    frac,
+                } => {
+                    // the digits as `word_number` reads them, the value as
+                    // `Parsed::value` gives it
+                    if int > 1 && data[int_at] == b'0' {
+                        return None;
+                    }
+                    let mut m = word_digits(word_at(data, int_at)?).1;
+                    let mut len = int_at - start + int;
+                    if frac > 0 {
+                        m = m * POW10_U64[frac] + word_digits(word_at(data, int_at + int + 1)?).1;
+                        len += 1 + frac;
+                    }
+                    let parsed = Parsed {
+                        negative: int_at > start,
+                        m,
+                        decimals: frac,
+                        len,
+                    };
+                    let (v, _) = parsed.value(&data[start..], f.kind)?;
                     *out = if wanted { v } else { 0.0 };
                 }
                 Check::Skip { start, negative: true, .. } => {
@@ -243,41 +271,49 @@ impl<'f> RowDecoder<'f> {
         Some(())
     }
 
-    /// The template of a message the fast path took, or None when a
-    /// number in it has more than 7 integer digits or decimals. Only the
-    /// digits of its numbers may differ in a message of its shape (a key's
-    /// digits are fixed bytes like the rest).
-    fn shape_of(&self, data: &[u8]) -> Option<Shape> {
-        let len = data.len();
-        let n = len.div_ceil(8);
-        let mut digit = vec![false; 8 * n];
+    /// Makes the message the fast path took the template, unless a number
+    /// in it has more than 7 integer digits or decimals (then there is
+    /// none). Only the digits of its numbers may differ in a message of its
+    /// shape (a key's digits are fixed bytes like the rest).
+    fn reshape(&mut self, data: &[u8]) {
+        let s = &mut self.shape;
+        s.valid = false;
+        s.bytes.clear();
+        s.bytes.extend_from_slice(data);
+        s.fixed.clear();
+        s.fixed.resize(data.len(), 0xff);
+        s.checks.clear();
         let run = |from: usize| data[from..].iter().take_while(|c| c.is_ascii_digit()).count();
-        let mut checks = Vec::with_capacity(self.fields.len());
         let mut at = 0;
         for ((f, key), &wanted) in self.fields.iter().zip(&self.keys).zip(&self.wanted) {
             at += key.len();
             let start = at;
             if f.kind == FieldKind::Bool {
-                checks.push(Check::Bool { start });
+                s.checks.push(Check::Bool { start });
                 at += if data[at] == b't' { 4 } else { 5 };
                 continue;
             }
             let negative = data[at] == b'-';
             let int_at = at + usize::from(negative);
             let int = run(int_at);
-            digit[int_at..int_at + int].fill(true);
+            s.fixed[int_at..int_at + int].fill(0);
             at = int_at + int;
             let mut frac = 0;
             if data.get(at) == Some(&b'.') {
                 frac = run(at + 1);
-                digit[at + 1..at + 1 + frac].fill(true);
+                s.fixed[at + 1..at + 1 + frac].fill(0);
                 at += 1 + frac;
             }
             if int > 7 || frac > 7 {
-                return None;
+                return;
             }
-            checks.push(if wanted || !matches!(f.kind, FieldKind::Number { .. }) {
-                Check::Read { start }
+            s.checks.push(if wanted || !matches!(f.kind, FieldKind::Number { .. }) {
+                Check::Read {
+                    start,
+                    int_at,
+                    int,
+                    frac,
+                }
             } else {
                 Check::Skip {
                     start,
@@ -286,24 +322,7 @@ impl<'f> RowDecoder<'f> {
                 }
             });
         }
-        let (mut words, mut fixed, mut digits) =
-            (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
-        for (i, bytes) in digit.chunks_exact(8).enumerate() {
-            words.push(word_at(data, 8 * i)?);
-            let mask = bytes
-                .iter()
-                .enumerate()
-                .fold(0u64, |m, (j, &d)| m | (u64::from(d) * 0xff) << (8 * j));
-            fixed.push(!mask);
-            digits.push(mask & (0x80 * ONES));
-        }
-        Some(Shape {
-            len,
-            words,
-            fixed,
-            digits,
-            checks,
-        })
+        s.valid = true;
     }
 }
 
@@ -914,7 +933,7 @@ mod tests {
         let mut row = vec![0.0; f.len()];
         d.decode_into(&canonical([12.5, -3.25, 7.0], 12, true), &mut row)
             .unwrap();
-        assert!(d.shape.is_some());
+        assert!(d.shape.valid);
         let next = canonical([13.5, -4.25, 8.0], 13, true);
         assert!(d.by_shape(&next, &mut row).is_some());
         assert_eq!(row, vec![13.5, 0.0, 1.0, 0.0, 0.0]);
