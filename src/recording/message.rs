@@ -225,7 +225,13 @@ impl<'f> RowDecoder<'f> {
         if wrong != 0 {
             return None;
         }
-        for (((check, f), &wanted), out) in s.checks.iter().zip(self.fields).zip(&self.wanted).zip(row.iter_mut()) {
+        for (((check, f), &wanted), out) in s
+            .checks
+            .iter()
+            .zip(self.fields)
+            .zip(&self.wanted)
+            .zip(row.iter_mut())
+        {
             match *check {
                 Check::Read {
                     start,
@@ -253,7 +259,11 @@ impl<'f> RowDecoder<'f> {
                     let (v, _) = parsed.value(&data[start..], f.kind)?;
                     *out = if wanted { v } else { 0.0 };
                 }
-                Check::Skip { start, negative: true, .. } => {
+                Check::Skip {
+                    start,
+                    negative: true,
+                    ..
+                } => {
                     skip_number(data, start)?;
                     *out = 0.0;
                 }
@@ -264,7 +274,11 @@ impl<'f> RowDecoder<'f> {
                     *out = 0.0;
                 }
                 Check::Bool { start } => {
-                    *out = if wanted && data[start] == b't' { 1.0 } else { 0.0 };
+                    *out = if wanted && data[start] == b't' {
+                        1.0
+                    } else {
+                        0.0
+                    };
                 }
             }
         }
@@ -283,7 +297,12 @@ impl<'f> RowDecoder<'f> {
         s.fixed.clear();
         s.fixed.resize(data.len(), 0xff);
         s.checks.clear();
-        let run = |from: usize| data[from..].iter().take_while(|c| c.is_ascii_digit()).count();
+        let run = |from: usize| {
+            data[from..]
+                .iter()
+                .take_while(|c| c.is_ascii_digit())
+                .count()
+        };
         let mut at = 0;
         for ((f, key), &wanted) in self.fields.iter().zip(&self.keys).zip(&self.wanted) {
             at += key.len();
@@ -307,20 +326,21 @@ impl<'f> RowDecoder<'f> {
             if int > 7 || frac > 7 {
                 return;
             }
-            s.checks.push(if wanted || !matches!(f.kind, FieldKind::Number { .. }) {
-                Check::Read {
-                    start,
-                    int_at,
-                    int,
-                    frac,
-                }
-            } else {
-                Check::Skip {
-                    start,
-                    lead: (int > 1).then_some(int_at),
-                    negative,
-                }
-            });
+            s.checks
+                .push(if wanted || !matches!(f.kind, FieldKind::Number { .. }) {
+                    Check::Read {
+                        start,
+                        int_at,
+                        int,
+                        frac,
+                    }
+                } else {
+                    Check::Skip {
+                        start,
+                        lead: (int > 1).then_some(int_at),
+                        negative,
+                    }
+                });
         }
         s.valid = true;
     }
@@ -773,6 +793,27 @@ mod tests {
         generic(&fields(), s.as_bytes(), &mut row).map(|()| row)
     }
 
+    /// Messages the fast path leaves to serde_json.
+    const NOT_CANONICAL: &[&str] = &[
+        r#"{"edges":3,"speed_rpm":1,"brakes":true}"#,
+        r#"{"speed_rpm": 1,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1e2,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":01,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":-01.5,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":00.5,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":-.5,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1.5e1,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1.,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1.2345678901234567,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":-0,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":-0.0,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":-1,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":1.5,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":1}"#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":true} "#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":true,"x":0}"#,
+    ];
+
     #[test]
     fn the_fast_path_takes_the_canonical_form_and_agrees_with_serde() {
         let f = fields();
@@ -798,25 +839,7 @@ mod tests {
             );
         }
         // not canonical: left to serde_json, which decides
-        for msg in [
-            r#"{"edges":3,"speed_rpm":1,"brakes":true}"#,
-            r#"{"speed_rpm": 1,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":1e2,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":01,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":-01.5,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":00.5,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":-.5,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":1.5e1,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":1.,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":1.2345678901234567,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":-0,"edges":1,"brakes":true}"#,
-            r#"{"speed_rpm":-0.0,"edges":1,"brakes":true}"#,
-            r#"{"speed_rpm":1,"edges":-1,"brakes":true}"#,
-            r#"{"speed_rpm":1,"edges":1.5,"brakes":true}"#,
-            r#"{"speed_rpm":1,"edges":1,"brakes":1}"#,
-            r#"{"speed_rpm":1,"edges":1,"brakes":true} "#,
-            r#"{"speed_rpm":1,"edges":1,"brakes":true,"x":0}"#,
-        ] {
+        for msg in NOT_CANONICAL {
             assert!(dec.fast(msg.as_bytes(), &mut row).is_none(), "{msg}");
         }
     }
@@ -846,37 +869,27 @@ mod tests {
         }
     }
 
-    /// Messages of every kind: canonical, other forms serde_json reads,
-    /// and malformed ones.
-    const MESSAGES: &[&str] = &[
-        r#"{"speed_rpm":-12.5,"edges":3,"brakes":true}"#,
-        r#"{"speed_rpm":0.001,"edges":0,"brakes":false}"#,
-        r#"{"speed_rpm":123456789012.345,"edges":1,"brakes":true}"#,
-        r#"{"speed_rpm":-1234567.1234567,"edges":1234567,"brakes":true}"#,
-        r#"{"speed_rpm":12345678.1234567,"edges":0,"brakes":true}"#,
-        r#"{"edges":3,"speed_rpm":1,"brakes":true}"#,
-        r#"{"speed_rpm": 1,"edges":3,"brakes":true}"#,
-        r#"{"speed_rpm":1e2,"edges":3,"brakes":true}"#,
-        r#"{"speed_rpm":01,"edges":3,"brakes":true}"#,
-        r#"{"speed_rpm":-.5,"edges":3,"brakes":true}"#,
-        r#"{"speed_rpm":1.,"edges":3,"brakes":true}"#,
-        r#"{"speed_rpm":-0,"edges":1,"brakes":true}"#,
-        r#"{"speed_rpm":-0.000,"edges":1,"brakes":true}"#,
-        r#"{"speed_rpm":1,"speed_rpm":2,"edges":1,"brakes":true}"#,
-        r#"{"speed_rpm":1,"edges":-1,"brakes":true}"#,
-        r#"{"speed_rpm":1,"edges":1,"brakes":1}"#,
-        r#"{"speed_rpm":"1","edges":1,"brakes":true}"#,
-        r#"{"speed_rpm":1e999,"edges":1,"brakes":true}"#,
-        r#"{"speed_rpm":1,"edges":1}"#,
-        r#"{"speed_rpm":1,"edges":1,"brakes":true,"x":0}"#,
-        r#"{"speed_rpm":1,"edges":1,"brakes":true} x"#,
-        r#"{"speed_rpm":1-2,"edges":1,"brakes":true}"#,
-        r#"{"speed_rpm":1.5.5,"edges":1,"brakes":true}"#,
-        r#"{"speed_rpm":99999999999999999999999,"edges":1,"brakes":true}"#,
-        r#"{"speed_rpm":1,"edges":1,"brakes":true"#,
-        r#"{"speed_rpm":"#,
-        r#"[1,2,3]"#,
-    ];
+    /// Messages of every kind (with [`NOT_CANONICAL`]): canonical, other
+    /// forms serde_json reads, and malformed ones; one a line.
+    const MESSAGES: &str = r#"
+{"speed_rpm":-12.5,"edges":3,"brakes":true}
+{"speed_rpm":0.001,"edges":0,"brakes":false}
+{"speed_rpm":123456789012.345,"edges":1,"brakes":true}
+{"speed_rpm":-1234567.1234567,"edges":1234567,"brakes":true}
+{"speed_rpm":12345678.1234567,"edges":0,"brakes":true}
+{"speed_rpm":-0.000,"edges":1,"brakes":true}
+{"speed_rpm":1,"speed_rpm":2,"edges":1,"brakes":true}
+{"speed_rpm":"1","edges":1,"brakes":true}
+{"speed_rpm":1e999,"edges":1,"brakes":true}
+{"speed_rpm":1,"edges":1}
+{"speed_rpm":1,"edges":1,"brakes":true} x
+{"speed_rpm":1-2,"edges":1,"brakes":true}
+{"speed_rpm":1.5.5,"edges":1,"brakes":true}
+{"speed_rpm":99999999999999999999999,"edges":1,"brakes":true}
+{"speed_rpm":1,"edges":1,"brakes":true
+{"speed_rpm":
+[1,2,3]
+"#;
 
     /// A decoder that wants only some fields refuses what the full one
     /// refuses, with the same error, and reads the wanted ones the same.
@@ -884,9 +897,17 @@ mod tests {
     fn wanting_fewer_fields_checks_as_strictly() {
         let f = fields();
         let mut all = RowDecoder::new(&f);
-        for wanted in [[false, false, false], [false, true, true], [true, false, false]] {
+        for wanted in [
+            [false, false, false],
+            [false, true, true],
+            [true, false, false],
+        ] {
             let mut some = RowDecoder::wanting(&f, wanted.to_vec());
-            for msg in MESSAGES {
+            for msg in MESSAGES
+                .lines()
+                .skip(1)
+                .chain(NOT_CANONICAL.iter().copied())
+            {
                 let (mut a, mut b) = (vec![7.0; 3], vec![7.0; 3]);
                 let ra = all.decode_into(msg.as_bytes(), &mut a);
                 let rb = some.decode_into(msg.as_bytes(), &mut b);
