@@ -869,8 +869,22 @@ fn known_channels(
 
 /// The step from one sample to the next must be one period: no duplicate,
 /// nothing backwards, no gap over 1.5 periods, no spacing below 0.9 (the
-/// arithmetic is in `i128`, so no timestamp can make it wrap).
+/// arithmetic is in `i128`, so no timestamp can make it wrap). A step
+/// within two periods is decided in `i64` (no product can wrap there).
+#[inline]
 fn spacing(last: i64, t: i64, period_ns: i64) -> Result<(), String> {
+    let p = period_ns;
+    if let (true, Some(dt)) = ((1..=1 << 40).contains(&p), t.checked_sub(last)) {
+        if dt > 0 && dt <= 2 * p && dt * 2 <= 3 * p && dt * 10 >= 9 * p {
+            return Ok(());
+        }
+    }
+    spacing_slow(last, t, p)
+}
+
+/// [`spacing`] in `i128`, with the error.
+#[cold]
+fn spacing_slow(last: i64, t: i64, period_ns: i64) -> Result<(), String> {
     if t == last {
         return Err("duplicate timestamp".into());
     }
@@ -1159,6 +1173,14 @@ mod tests {
     }
 
     proptest! {
+        /// The `i64` shortcut decides as the `i128` arithmetic does.
+        #[test]
+        fn spacing_shortcut_agrees(last in proptest::num::i64::ANY, step in -3_000_000i64..30_000_000, p in prop_oneof![Just(1_000_000i64), Just(5_000_000), Just(10_000_000), 1i64..i64::MAX], far in proptest::num::i64::ANY) {
+            for t in [last.saturating_add(step), far] {
+                prop_assert_eq!(spacing(last, t, p), spacing_slow(last, t, p));
+            }
+        }
+
         #[test]
         fn fixed_decimals_match_format(d in 0u8..=7, m in -1.0e6f64..1.0e6, e in -8i32..4) {
             let v = m * 10f64.powi(e);
