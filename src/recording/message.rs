@@ -37,11 +37,68 @@ pub fn decode_row(fields: &[Field], data: &[u8], row: &mut Vec<f64>) -> Result<(
 /// other key orders, whitespace, exponents, long numbers, and every
 /// malformed message — goes through the strict generic decoder, which
 /// gives the same values or the error.
+///
+/// A decoder may want only some of the fields ([`RowDecoder::wanting`]):
+/// a number field not wanted is checked by [`skip_number`], which takes
+/// exactly the texts [`number_at`] takes without converting them (and
+/// an integer or boolean field is read as ever), so what is refused, and
+/// with which error, does not depend on what is wanted.
+///
+/// And when some number field is not wanted, the last message the fast
+/// path took is kept as a template ([`Shape`]): a message of the same
+/// shape — every byte that was not a digit the same, every digit a digit —
+/// is the same canonical text but for its digits, so only what digits
+/// decide is checked again (a leading zero, "-0", an integer's range) and
+/// only the wanted fields are read; the rest is a few word operations per
+/// 8 bytes. Anything else goes the fast path's way.
 pub struct RowDecoder<'f> {
     fields: &'f [Field],
     /// `{"name":` for the first field, `,"name":` for the others.
     keys: Vec<Vec<u8>>,
+    /// Per field: its value goes into the row (else the row holds 0).
+    wanted: Vec<bool>,
+    /// Some number field is not wanted: shapes are worth keeping.
+    templates: bool,
+    shape: Shape,
 }
+
+/// A message the fast path took, as the template of the next ones: its
+/// bytes, which of them are digits of its numbers, and per field what its
+/// digits leave to check. Every number in it has at most 7 integer digits
+/// and 7 decimals (below 2^53: exact).
+#[derive(Default)]
+struct Shape {
+    /// There is a template (the last message taken had one).
+    valid: bool,
+    bytes: Vec<u8>,
+    /// 0xff at each byte that must stay as it is, 0 at each digit.
+    fixed: Vec<u8>,
+    checks: Vec<Check>,
+}
+
+/// What a field's value leaves to check in a message of a known shape.
+#[derive(Clone, Copy)]
+enum Check {
+    /// Read (a wanted number, or an integer: its range), from `start`: a
+    /// sign before `int_at`, then `int` integer digits and `frac` decimals.
+    Read {
+        start: usize,
+        int_at: usize,
+        int: usize,
+        frac: usize,
+    },
+    /// A number not wanted: no leading zero (the first of several integer
+    /// digits at `lead`), and when negative not all zeros ("-0").
+    Skip {
+        start: usize,
+        lead: Option<usize>,
+        negative: bool,
+    },
+    /// true or false, the text being the template's.
+    Bool { start: usize },
+}
+
+const ONES: u64 = 0x0101_0101_0101_0101;
 
 const POW10: [f64; 19] = [
     1.0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
@@ -52,34 +109,82 @@ const MAX_DIGITS: usize = 18;
 
 impl<'f> RowDecoder<'f> {
     pub fn new(fields: &'f [Field]) -> RowDecoder<'f> {
+        Self::wanting(fields, vec![true; fields.len()])
+    }
+
+    /// A decoder that converts only the fields `wanted` marks (one flag per
+    /// field); the others are checked all the same and read as 0.
+    pub fn wanting(fields: &'f [Field], wanted: Vec<bool>) -> RowDecoder<'f> {
+        assert_eq!(wanted.len(), fields.len(), "one flag per field");
         let keys = fields
             .iter()
             .enumerate()
             .map(|(k, f)| format!("{}\"{}\":", if k == 0 { '{' } else { ',' }, f.name).into_bytes())
             .collect();
-        RowDecoder { fields, keys }
+        let templates = fields
+            .iter()
+            .zip(&wanted)
+            .any(|(f, &w)| !w && matches!(f.kind, FieldKind::Number { .. }));
+        RowDecoder {
+            fields,
+            keys,
+            wanted,
+            templates,
+            shape: Shape::default(),
+        }
     }
 
     /// Decodes one message into `row` (see [`decode_row`]).
-    pub fn decode(&self, data: &[u8], row: &mut Vec<f64>) -> Result<(), String> {
+    pub fn decode(&mut self, data: &[u8], row: &mut Vec<f64>) -> Result<(), String> {
         row.clear();
         row.resize(self.fields.len(), 0.0);
-        if !self.fields.is_empty() && self.fast(data, row).is_some() {
+        self.decode_into(data, row)
+    }
+
+    /// Decodes one message into `row`, one value per field (0 for a field
+    /// not wanted).
+    #[inline]
+    pub fn decode_into(&mut self, data: &[u8], row: &mut [f64]) -> Result<(), String> {
+        debug_assert_eq!(row.len(), self.fields.len());
+        if self.by_shape(data, row).is_some() {
             return Ok(());
         }
-        generic(self.fields, data, row)
+        if !self.fields.is_empty() && self.fast(data, row).is_some() {
+            if self.templates {
+                self.reshape(data);
+            }
+            return Ok(());
+        }
+        generic(self.fields, data, row)?;
+        for (v, &w) in row.iter_mut().zip(&self.wanted) {
+            if !w {
+                *v = 0.0;
+            }
+        }
+        Ok(())
     }
 
     /// The canonical form, or None (then the generic decoder decides).
     #[inline]
     fn fast(&self, data: &[u8], row: &mut [f64]) -> Option<()> {
         let mut at = 0usize;
-        for ((f, key), out) in self.fields.iter().zip(&self.keys).zip(row.iter_mut()) {
+        for (((f, key), out), &wanted) in self
+            .fields
+            .iter()
+            .zip(&self.keys)
+            .zip(row.iter_mut())
+            .zip(&self.wanted)
+        {
             if !has_at(data, at, key) {
                 return None;
             }
             at += key.len();
-            *out = match f.kind {
+            if !wanted && matches!(f.kind, FieldKind::Number { .. }) {
+                at += skip_number(data, at)?;
+                *out = 0.0;
+                continue;
+            }
+            let v = match f.kind {
                 FieldKind::Bool => {
                     if data[at..].starts_with(b"true") {
                         at += 4;
@@ -92,13 +197,152 @@ impl<'f> RowDecoder<'f> {
                     }
                 }
                 kind => {
-                    let (v, len) = fast_number(&data[at..], kind)?;
+                    let (v, len) = number_at(data, at, kind)?;
                     at += len;
                     v
                 }
             };
+            *out = if wanted { v } else { 0.0 };
         }
         (data.len() == at + 1 && data[at] == b'}').then_some(())
+    }
+
+    /// A message of the template's shape, read; None for any other (then
+    /// the fast path decides).
+    #[inline]
+    fn by_shape(&self, data: &[u8], row: &mut [f64]) -> Option<()> {
+        let s = &self.shape;
+        if !s.valid || data.len() != s.bytes.len() {
+            return None;
+        }
+        // one pass without branches (vectorised): a fixed byte changed, or
+        // a digit that is none
+        let mut wrong = 0u8;
+        for ((&b, &t), &fixed) in data.iter().zip(&s.bytes).zip(&s.fixed) {
+            let not_digit = u8::from(b.wrapping_sub(b'0') > 9);
+            wrong |= ((b ^ t) & fixed) | (not_digit & !fixed);
+        }
+        if wrong != 0 {
+            return None;
+        }
+        for (((check, f), &wanted), out) in s
+            .checks
+            .iter()
+            .zip(self.fields)
+            .zip(&self.wanted)
+            .zip(row.iter_mut())
+        {
+            match *check {
+                Check::Read {
+                    start,
+                    int_at,
+                    int,
+                    frac,
+                } => {
+                    // the digits as `word_number` reads them, the value as
+                    // `Parsed::value` gives it
+                    if int > 1 && data[int_at] == b'0' {
+                        return None;
+                    }
+                    let mut m = word_digits(word_at(data, int_at)?).1;
+                    let mut len = int_at - start + int;
+                    if frac > 0 {
+                        m = m * POW10_U64[frac] + word_digits(word_at(data, int_at + int + 1)?).1;
+                        len += 1 + frac;
+                    }
+                    let parsed = Parsed {
+                        negative: int_at > start,
+                        m,
+                        decimals: frac,
+                        len,
+                    };
+                    let (v, _) = parsed.value(&data[start..], f.kind)?;
+                    *out = if wanted { v } else { 0.0 };
+                }
+                Check::Skip {
+                    start,
+                    negative: true,
+                    ..
+                } => {
+                    skip_number(data, start)?;
+                    *out = 0.0;
+                }
+                Check::Skip { lead, .. } => {
+                    if lead.is_some_and(|p| data[p] == b'0') {
+                        return None;
+                    }
+                    *out = 0.0;
+                }
+                Check::Bool { start } => {
+                    *out = if wanted && data[start] == b't' {
+                        1.0
+                    } else {
+                        0.0
+                    };
+                }
+            }
+        }
+        Some(())
+    }
+
+    /// Makes the message the fast path took the template, unless a number
+    /// in it has more than 7 integer digits or decimals (then there is
+    /// none). Only the digits of its numbers may differ in a message of its
+    /// shape (a key's digits are fixed bytes like the rest).
+    fn reshape(&mut self, data: &[u8]) {
+        let s = &mut self.shape;
+        s.valid = false;
+        s.bytes.clear();
+        s.bytes.extend_from_slice(data);
+        s.fixed.clear();
+        s.fixed.resize(data.len(), 0xff);
+        s.checks.clear();
+        let run = |from: usize| {
+            data[from..]
+                .iter()
+                .take_while(|c| c.is_ascii_digit())
+                .count()
+        };
+        let mut at = 0;
+        for ((f, key), &wanted) in self.fields.iter().zip(&self.keys).zip(&self.wanted) {
+            at += key.len();
+            let start = at;
+            if f.kind == FieldKind::Bool {
+                s.checks.push(Check::Bool { start });
+                at += if data[at] == b't' { 4 } else { 5 };
+                continue;
+            }
+            let negative = data[at] == b'-';
+            let int_at = at + usize::from(negative);
+            let int = run(int_at);
+            s.fixed[int_at..int_at + int].fill(0);
+            at = int_at + int;
+            let mut frac = 0;
+            if data.get(at) == Some(&b'.') {
+                frac = run(at + 1);
+                s.fixed[at + 1..at + 1 + frac].fill(0);
+                at += 1 + frac;
+            }
+            if int > 7 || frac > 7 {
+                return;
+            }
+            s.checks
+                .push(if wanted || !matches!(f.kind, FieldKind::Number { .. }) {
+                    Check::Read {
+                        start,
+                        int_at,
+                        int,
+                        frac,
+                    }
+                } else {
+                    Check::Skip {
+                        start,
+                        lead: (int > 1).then_some(int_at),
+                        negative,
+                    }
+                });
+        }
+        s.valid = true;
     }
 }
 
@@ -118,11 +362,19 @@ fn has_at(data: &[u8], at: usize, key: &[u8]) -> bool {
     same && d[tail..].iter().zip(&key[tail..]).all(|(a, b)| a == b)
 }
 
-/// A number of the canonical form at the start of `b`: its value and its
-/// length, or None.
-#[inline]
+/// [`number_at`] of a text that is only the number and what follows.
+#[cfg(test)]
 fn fast_number(b: &[u8], kind: FieldKind) -> Option<(f64, usize)> {
-    if let Some(n) = word_number(b) {
+    number_at(b, 0, kind)
+}
+
+/// The number of the canonical form at `data[at..]`: its value and its
+/// length, or None. The text before it is there to be read too, so a
+/// number that ends the message is read a word at a time all the same.
+#[inline]
+fn number_at(data: &[u8], at: usize, kind: FieldKind) -> Option<(f64, usize)> {
+    let b = &data[at..];
+    if let Some(n) = word_number(data, at) {
         return n.value(b, kind);
     }
     let mut i = 0usize;
@@ -186,12 +438,7 @@ struct Parsed {
 /// one add; the digits combined pairwise by three multiplies).
 #[inline(always)]
 fn word_digits(w: u64) -> (usize, u64) {
-    const ONES: u64 = 0x0101_0101_0101_0101;
-    let x = w ^ (0x30 * ONES);
-    // a byte above 9 (not a digit) gets its high bit; a carry out of such a
-    // byte reaches only later bytes, so the first one is found right
-    let not_digit = (x.wrapping_add(0x76 * ONES) | x) & (0x80 * ONES);
-    let len = (not_digit.trailing_zeros() / 8) as usize;
+    let (len, x) = digit_run(w);
     if len == 0 {
         return (0, 0);
     }
@@ -203,28 +450,93 @@ fn word_digits(w: u64) -> (usize, u64) {
     (len, y)
 }
 
-/// The 8 bytes of `b` from `at`, if there are 8.
+/// How many digits begin `w` (8 bytes of text, the first in the low
+/// byte), and the bytes less `'0'` (each digit's value).
 #[inline(always)]
-fn word_at(b: &[u8], at: usize) -> Option<u64> {
-    let bytes = b.get(at..at + 8)?;
-    Some(u64::from_le_bytes(bytes.try_into().expect("8 bytes")))
+fn digit_run(w: u64) -> (usize, u64) {
+    let x = w ^ (0x30 * ONES);
+    // a byte above 9 (not a digit) gets its high bit; a carry out of such a
+    // byte reaches only later bytes, so the first one is found right
+    let not_digit = (x.wrapping_add(0x76 * ONES) | x) & (0x80 * ONES);
+    ((not_digit.trailing_zeros() / 8) as usize, x)
 }
 
-/// [`fast_number`]'s reading of the common case a word at a time: at
-/// most 7 integer digits and 7 decimals, with 8 bytes of text to read
-/// after each run (a message ends in `}`); None sends it to the byte loop.
+/// The first `len` (1..=7) digit values of a [`digit_run`] are all 0.
 #[inline(always)]
-fn word_number(b: &[u8]) -> Option<Parsed> {
+fn zeros(x: u64, len: usize) -> bool {
+    x << (8 * (8 - len)) == 0
+}
+
+/// The length of the number at `data[at..]` that [`number_at`] takes
+/// for a number field, or None where it takes none: the same texts, only
+/// not converted (a field the consumer does not want). The common case is
+/// read a word at a time as [`word_number`] reads it (at most 14 digits:
+/// below 2^53); every other one is [`number_at`]'s.
+#[inline(always)]
+fn skip_number(data: &[u8], at: usize) -> Option<usize> {
+    let slow = || number_at(data, at, FieldKind::Number { decimals: 0 }).map(|(_, len)| len);
+    let b = &data[at..];
     let negative = b.first() == Some(&b'-');
     let int_start = usize::from(negative);
-    let (int_digits, int) = word_digits(word_at(b, int_start)?);
+    let Some(w) = word_at(data, at + int_start) else {
+        return slow();
+    };
+    let (int_digits, x) = digit_run(w);
+    if int_digits == 0 || int_digits == 8 || (int_digits > 1 && b[int_start] == b'0') {
+        return slow();
+    }
+    let mut zero = zeros(x, int_digits);
+    let mut i = int_start + int_digits;
+    if b.get(i) == Some(&b'.') {
+        let Some(w) = word_at(data, at + i + 1) else {
+            return slow();
+        };
+        let (n, x) = digit_run(w);
+        if n == 0 || n == 8 {
+            return slow();
+        }
+        zero &= zeros(x, n);
+        i += 1 + n;
+    }
+    // as `Parsed::value`: no exponent, and no "-0"
+    if matches!(b.get(i), Some(b'e' | b'E')) || (negative && zero) {
+        return None;
+    }
+    Some(i)
+}
+
+/// The 8 bytes of `data` from `at`, the first in the low byte; fewer
+/// near the end, zeros (not digits) in place of the bytes past it, read
+/// as the last 8 bytes shifted; None when `data` is shorter than 8.
+#[inline(always)]
+fn word_at(data: &[u8], at: usize) -> Option<u64> {
+    let le = |b: &[u8]| u64::from_le_bytes(b.try_into().expect("8 bytes"));
+    if let Some(bytes) = data.get(at..at + 8) {
+        return Some(le(bytes));
+    }
+    let n = data.len();
+    if n < 8 || at > n {
+        return None;
+    }
+    let missing = (at + 8 - n) as u32;
+    Some(le(&data[n - 8..]).checked_shr(8 * missing).unwrap_or(0))
+}
+
+/// [`number_at`]'s reading of the common case a word at a time: at most
+/// 7 integer digits and 7 decimals; None sends it to the byte loop.
+#[inline(always)]
+fn word_number(data: &[u8], at: usize) -> Option<Parsed> {
+    let b = &data[at..];
+    let negative = b.first() == Some(&b'-');
+    let int_start = usize::from(negative);
+    let (int_digits, int) = word_digits(word_at(data, at + int_start)?);
     if int_digits == 0 || int_digits == 8 || (int_digits > 1 && b[int_start] == b'0') {
         return None;
     }
     let mut i = int_start + int_digits;
     let (mut m, mut decimals) = (int, 0);
-    if b[i] == b'.' {
-        let (n, frac) = word_digits(word_at(b, i + 1)?);
+    if b.get(i) == Some(&b'.') {
+        let (n, frac) = word_digits(word_at(data, at + i + 1)?);
         if n == 0 || n == 8 {
             return None;
         }
@@ -481,6 +793,27 @@ mod tests {
         generic(&fields(), s.as_bytes(), &mut row).map(|()| row)
     }
 
+    /// Messages the fast path leaves to serde_json.
+    const NOT_CANONICAL: &[&str] = &[
+        r#"{"edges":3,"speed_rpm":1,"brakes":true}"#,
+        r#"{"speed_rpm": 1,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1e2,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":01,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":-01.5,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":00.5,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":-.5,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1.5e1,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1.,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":1.2345678901234567,"edges":3,"brakes":true}"#,
+        r#"{"speed_rpm":-0,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":-0.0,"edges":1,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":-1,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":1.5,"brakes":true}"#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":1}"#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":true} "#,
+        r#"{"speed_rpm":1,"edges":1,"brakes":true,"x":0}"#,
+    ];
+
     #[test]
     fn the_fast_path_takes_the_canonical_form_and_agrees_with_serde() {
         let f = fields();
@@ -506,25 +839,7 @@ mod tests {
             );
         }
         // not canonical: left to serde_json, which decides
-        for msg in [
-            r#"{"edges":3,"speed_rpm":1,"brakes":true}"#,
-            r#"{"speed_rpm": 1,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":1e2,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":01,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":-01.5,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":00.5,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":-.5,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":1.5e1,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":1.,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":1.2345678901234567,"edges":3,"brakes":true}"#,
-            r#"{"speed_rpm":-0,"edges":1,"brakes":true}"#,
-            r#"{"speed_rpm":-0.0,"edges":1,"brakes":true}"#,
-            r#"{"speed_rpm":1,"edges":-1,"brakes":true}"#,
-            r#"{"speed_rpm":1,"edges":1.5,"brakes":true}"#,
-            r#"{"speed_rpm":1,"edges":1,"brakes":1}"#,
-            r#"{"speed_rpm":1,"edges":1,"brakes":true} "#,
-            r#"{"speed_rpm":1,"edges":1,"brakes":true,"x":0}"#,
-        ] {
+        for msg in NOT_CANONICAL {
             assert!(dec.fast(msg.as_bytes(), &mut row).is_none(), "{msg}");
         }
     }
@@ -551,6 +866,182 @@ mod tests {
                     proptest::prop_assert!(text.len() > 16 || text.starts_with(b"-0"), "{}", String::from_utf8_lossy(&text));
                 }
             }
+        }
+    }
+
+    /// Messages of every kind (with [`NOT_CANONICAL`]): canonical, other
+    /// forms serde_json reads, and malformed ones; one a line.
+    const MESSAGES: &str = r#"
+{"speed_rpm":-12.5,"edges":3,"brakes":true}
+{"speed_rpm":0.001,"edges":0,"brakes":false}
+{"speed_rpm":123456789012.345,"edges":1,"brakes":true}
+{"speed_rpm":-1234567.1234567,"edges":1234567,"brakes":true}
+{"speed_rpm":12345678.1234567,"edges":0,"brakes":true}
+{"speed_rpm":-0.000,"edges":1,"brakes":true}
+{"speed_rpm":1,"speed_rpm":2,"edges":1,"brakes":true}
+{"speed_rpm":"1","edges":1,"brakes":true}
+{"speed_rpm":1e999,"edges":1,"brakes":true}
+{"speed_rpm":1,"edges":1}
+{"speed_rpm":1,"edges":1,"brakes":true} x
+{"speed_rpm":1-2,"edges":1,"brakes":true}
+{"speed_rpm":1.5.5,"edges":1,"brakes":true}
+{"speed_rpm":99999999999999999999999,"edges":1,"brakes":true}
+{"speed_rpm":1,"edges":1,"brakes":true
+{"speed_rpm":
+[1,2,3]
+"#;
+
+    /// A decoder that wants only some fields refuses what the full one
+    /// refuses, with the same error, and reads the wanted ones the same.
+    #[test]
+    fn wanting_fewer_fields_checks_as_strictly() {
+        let f = fields();
+        let mut all = RowDecoder::new(&f);
+        for wanted in [
+            [false, false, false],
+            [false, true, true],
+            [true, false, false],
+        ] {
+            let mut some = RowDecoder::wanting(&f, wanted.to_vec());
+            for msg in MESSAGES
+                .lines()
+                .skip(1)
+                .chain(NOT_CANONICAL.iter().copied())
+            {
+                let (mut a, mut b) = (vec![7.0; 3], vec![7.0; 3]);
+                let ra = all.decode_into(msg.as_bytes(), &mut a);
+                let rb = some.decode_into(msg.as_bytes(), &mut b);
+                assert_eq!(ra, rb, "{msg} wanting {wanted:?}");
+                if ra.is_ok() {
+                    for k in 0..3 {
+                        let expected = if wanted[k] { a[k] } else { 0.0 };
+                        assert_eq!(b[k].to_bits(), expected.to_bits(), "{msg} field {k}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// Fields with digits in their names, for the template tests.
+    fn template_fields() -> Vec<Field> {
+        let mut f = fields();
+        for (name, decimals) in [("x2", 2), ("a9_b", 4)] {
+            f.push(Field {
+                name: name.into(),
+                unit: "".into(),
+                kind: FieldKind::Number { decimals },
+            });
+        }
+        f
+    }
+
+    /// A canonical message of [`template_fields`].
+    fn canonical(v: [f64; 3], edges: u32, brakes: bool) -> Vec<u8> {
+        let mut m = b"{\"speed_rpm\":".to_vec();
+        super::super::push_fixed(&mut m, FieldKind::Number { decimals: 3 }, 3, v[0]);
+        m.extend_from_slice(format!(",\"edges\":{edges},\"brakes\":{brakes},\"x2\":").as_bytes());
+        super::super::push_fixed(&mut m, FieldKind::Number { decimals: 2 }, 2, v[1]);
+        m.extend_from_slice(b",\"a9_b\":");
+        super::super::push_fixed(&mut m, FieldKind::Number { decimals: 4 }, 4, v[2]);
+        m.push(b'}');
+        m
+    }
+
+    #[test]
+    fn a_template_takes_new_digits_and_nothing_else() {
+        let f = template_fields();
+        let mut d = RowDecoder::wanting(&f, vec![true, false, true, false, false]);
+        let mut row = vec![0.0; f.len()];
+        d.decode_into(&canonical([12.5, -3.25, 7.0], 12, true), &mut row)
+            .unwrap();
+        assert!(d.shape.valid);
+        let next = canonical([13.5, -4.25, 8.0], 13, true);
+        assert!(d.by_shape(&next, &mut row).is_some());
+        assert_eq!(row, vec![13.5, 0.0, 1.0, 0.0, 0.0]);
+        // a digit of a key is no digit of a number
+        let renamed = String::from_utf8(next.clone()).unwrap().replace("x2", "x3");
+        assert!(d.by_shape(renamed.as_bytes(), &mut row).is_none());
+        let e = d.decode_into(renamed.as_bytes(), &mut row).unwrap_err();
+        assert!(e.contains("`x3` the schema does not list"), "{e}");
+        // what digits decide: a leading zero, "-0"
+        let mut lead = canonical([13.5, -4.25, 8.0], 13, true);
+        let p = lead.windows(5).position(|w| w == b"13.50").unwrap();
+        lead[p] = b'0';
+        assert!(d.by_shape(&lead, &mut row).is_none());
+        assert!(d.decode_into(&lead, &mut row).is_err());
+        let mut minus_zero = canonical([13.5, -4.25, 8.0], 13, true);
+        let p = minus_zero.windows(5).position(|w| w == b"-4.25").unwrap();
+        minus_zero[p + 1..p + 5].copy_from_slice(b"0.00");
+        assert!(d.by_shape(&minus_zero, &mut row).is_none());
+        d.decode_into(&minus_zero, &mut row).unwrap();
+        assert_eq!(row, vec![13.5, 0.0, 1.0, 0.0, 0.0]);
+    }
+
+    proptest::proptest! {
+        /// A message read against the template of the one before (same
+        /// length, one byte changed to anything of JSON's) is refused or
+        /// read as a decoder without templates refuses or reads it.
+        #[test]
+        fn a_message_of_a_known_shape_reads_as_without_templates(
+            v in proptest::array::uniform3(-20000.0f64..20000.0),
+            edges in 0u32..20000,
+            brakes: bool,
+            at in 0usize..200,
+            byte in proptest::sample::select(b"0123456789-.eE+x,:\" }{9".to_vec()),
+            wanted in proptest::array::uniform5(proptest::bool::ANY),
+        ) {
+            let f = template_fields();
+            let base = canonical(v, edges, brakes);
+            let mut changed = base.clone();
+            let at = at % changed.len();
+            changed[at] = byte;
+            let mut templated = RowDecoder::wanting(&f, wanted.to_vec());
+            let mut row = vec![0.0; f.len()];
+            templated.decode_into(&base, &mut row).unwrap();
+            let mut plain = vec![0.0; f.len()];
+            let expected = RowDecoder::new(&f).decode_into(&changed, &mut plain);
+            let got = templated.decode_into(&changed, &mut row);
+            proptest::prop_assert_eq!(&got, &expected, "{}", String::from_utf8_lossy(&changed));
+            if got.is_ok() {
+                for k in 0..f.len() {
+                    let e = if wanted[k] { plain[k] } else { 0.0 };
+                    proptest::prop_assert_eq!(row[k].to_bits(), e.to_bits(), "field {}", k);
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// Skipping a number takes exactly the texts reading it takes, to
+        /// the same length: texts of number characters, alone, ending a
+        /// message and inside one.
+        #[test]
+        fn skip_number_takes_what_number_at_takes(text in "[-0-9.eE]{0,22}", end in 0usize..3) {
+            let mut data = b"{\"speed_rpm\":".to_vec();
+            let at = data.len();
+            data.extend_from_slice(text.as_bytes());
+            data.extend_from_slice([&b""[..], b"}", b",\"edges\":1}"][end]);
+            let kind = FieldKind::Number { decimals: 0 };
+            let read = number_at(&data, at, kind).map(|(_, len)| len);
+            proptest::prop_assert_eq!(skip_number(&data, at), read);
+            proptest::prop_assert_eq!(skip_number(text.as_bytes(), 0), fast_number(text.as_bytes(), kind).map(|(_, len)| len));
+        }
+
+        /// A number that ends a message (read a word at a time from the
+        /// message's last 8 bytes) reads as the byte loop reads it.
+        #[test]
+        fn a_number_ending_the_message_reads_as_alone(d in 0u8..=7, m in -1.0e6f64..1.0e6, e in -8i32..3) {
+            let v = m * 10f64.powi(e);
+            let mut text = Vec::new();
+            super::super::push_fixed(&mut text, FieldKind::Number { decimals: d }, d, v);
+            let mut data = b"{\"speed_rpm\":".to_vec();
+            let at = data.len();
+            data.extend_from_slice(&text);
+            data.push(b'}');
+            let kind = FieldKind::Number { decimals: d };
+            let ended = number_at(&data, at, kind).map(|(v, len)| (v.to_bits(), len));
+            let alone = fast_number(&text, kind).map(|(v, len)| (v.to_bits(), len));
+            proptest::prop_assert_eq!(ended, alone);
         }
     }
 
