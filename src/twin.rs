@@ -54,6 +54,10 @@ impl Arith for Float {
     fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: f64, b: f64) -> f64 {
         a * b
     }
+    #[inline(always)]
+    fn rmpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: f64, b: f64) -> f64 {
+        a * b
+    }
     /// Division; by zero gives the largest f64, like `_IQdiv`'s saturation.
     #[inline(always)]
     fn div<const Q: u32>(&mut self, a: f64, b: f64) -> f64 {

@@ -51,6 +51,14 @@ pub trait Arith {
         a: Self::Num<Q>,
         b: Self::Num<B>,
     ) -> Self::Num<R>;
+    /// `_IQNrmpy(a, b)` with N = `Q + B − R`: `a` (format Q) times `b`
+    /// (format B), rounded to nearest into format R, where `_IQmpyIQX`
+    /// truncates toward −∞.
+    fn rmpy_iqx<const Q: u32, const B: u32, const R: u32>(
+        &mut self,
+        a: Self::Num<Q>,
+        b: Self::Num<B>,
+    ) -> Self::Num<R>;
     /// `_IQsat(a, pos, neg)`.
     fn sat<const Q: u32>(
         &mut self,
@@ -238,6 +246,10 @@ impl Arith for Cpu {
         Cpu::mpy_iqx(self, a, b)
     }
     #[inline(always)]
+    fn rmpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: Iq<Q>, b: Iq<B>) -> Iq<R> {
+        Cpu::rmpy_iqx(self, a, b)
+    }
+    #[inline(always)]
     fn div<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
         Cpu::div(self, a, b)
     }
@@ -392,6 +404,10 @@ impl Arith for Plain {
     #[inline(always)]
     fn mpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: Iq<Q>, b: Iq<B>) -> Iq<R> {
         a.mpy_iqx::<B, R>(b).ignore_event()
+    }
+    #[inline(always)]
+    fn rmpy_iqx<const Q: u32, const B: u32, const R: u32>(&mut self, a: Iq<Q>, b: Iq<B>) -> Iq<R> {
+        a.rmpy_iqx::<B, R>(b).ignore_event()
     }
     #[inline(always)]
     fn div<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {

@@ -176,8 +176,9 @@ impl Cpu {
 
     /// The operations of one complete mass correction (6.51–6.55), charged
     /// without computing it: 1/m_v and δ, then per matrix entry with a
-    /// Jacobian term (every entry with `pricing.dense_rows`) one
-    /// `_IQmpyIQX`, add and store. `entries()` gives (with a term, all).
+    /// Jacobian term (every entry with `pricing.dense_rows`) one rounded
+    /// multiply (`_IQ28rmpy`, as `firmware::mass_correction` does it), add
+    /// and store. `entries()` gives (with a term, all).
     pub(crate) fn price_mass_correction(
         &mut self,
         pricing: Pricing,
@@ -187,7 +188,7 @@ impl Cpu {
         let n = if pricing.dense_rows { all } else { sparse };
         self.charge(Op::IqDiv);
         self.charge_n(Op::Add, 2 + n);
-        self.charge_n(Op::IqMpy, n);
+        self.charge_n(Op::IqRmpy, n);
         self.charge_n(Op::Store, 1 + n);
         if pricing.dense_rows {
             self.loop_overhead(n);
@@ -345,6 +346,18 @@ impl Cpu {
     #[inline(always)]
     pub fn rmpy<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
         self.take(Op::IqRmpy, a.rmpy(b))
+    }
+
+    /// `_IQNrmpy(a, b)` with N = `Q + B − R` (a Q18 value times a Q28 one
+    /// into Q18 is `_IQ28rmpy`): the rounded product of two formats, priced
+    /// as the called `_IQrmpy` routine it is.
+    #[inline(always)]
+    pub fn rmpy_iqx<const Q: u32, const B: u32, const R: u32>(
+        &mut self,
+        a: Iq<Q>,
+        b: Iq<B>,
+    ) -> Iq<R> {
+        self.take(Op::IqRmpy, a.rmpy_iqx::<B, R>(b))
     }
 
     /// `_IQrsmpy(a, b)`; TI's routine is a cycle dearer for Q ≤ 15.

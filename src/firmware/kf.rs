@@ -252,6 +252,19 @@ pub const KF4: Layout = Layout {
 const THETA_M: usize = 0;
 const D_V: usize = 2;
 
+impl Layout {
+    /// The index of state `state`'s term in a row of [`Rows`]: in the
+    /// position-difference form the terms are `[Δ, the states but θm and
+    /// dv, ...]`, otherwise the states in order.
+    pub fn term(&self, state: usize) -> usize {
+        if self.wrapping_positions {
+            1 + state - usize::from(state > THETA_M) - usize::from(state > D_V)
+        } else {
+            state
+        }
+    }
+}
+
 /// The rows of `[A_d B_d]` as the filter uses them: for kf5/kf6 in
 /// position-difference form on `[Δ, ωm, vv, θbl, (F_load), Tm, F_stic]`, for
 /// kf4 on `[x, Tm, F_stic]`.

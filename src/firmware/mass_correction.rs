@@ -9,13 +9,39 @@
 //! the wheel-referred rotating inertia, the mass the calibration's Jacobians
 //! are taken against. δ is of order 1e-3 1/kg, so it is held in Q28: with m_v in I16Q16, the raw
 //! result of `_IQ16div(4096, m_v)` *is* 1/m_v in Q28, and the products
-//! J × δ are `_IQmpyIQX(J, 18, δ, 28)` into Q18. The correction is applied as row jobs (each row of each of the
+//! J × δ are `_IQ28rmpy(J, δ)` into Q18. The correction is applied as row jobs (each row of each of the
 //! three matrices); `rows_per_step` of them per 1 ms step spreads the cost
 //! over several frames, as §7.3.4 suggests, or all at once.
+//!
+//! # Rounding: the losses of a corrected row
+//!
+//! A change J × δ is a few LSB of Q18 against entries of 10⁵ LSB, so how
+//! it is rounded matters where entries cancel. At a steady speed
+//! (ω_m = v_v, the shaft's twist constant) a row of A_d,co (6.52) acts on
+//! the speeds only through the sum of its ω_m and v_v coefficients, and
+//! that sum minus the diagonal's 1 is all that is left of the losses in
+//! the row: b_v T/m_v in the v_v row (§5.3.2, about 13 LSB for kf5), where
+//! each coefficient alone is 100 to 10⁴ times larger. The offset ω_m − v_v
+//! the filter settles at is that sum's error over the ω_m coefficient
+//! (c_g T/(m_v n r), 158 LSB), so one LSB of it is 0.6 % of the speed.
+//! Two things keep it within half an LSB of the f64 twin's:
+//!
+//! - every product J × δ is rounded to nearest (`_IQ28rmpy`, TI's called
+//!   routine, priced as such: `docs/cost-model.md`), where `_IQmpyIQX`
+//!   truncates toward −∞ and so biases every corrected entry by half an
+//!   LSB on average, and the pairs that cancel (+J on Δ, −J on θbl) by a
+//!   whole one;
+//! - in the rows of A_d,co and A_d,bl that have both, the v_v coefficient
+//!   is set so that the ω_m and v_v coefficients sum to their nominal sum
+//!   plus the rounded change of the sum, (J_ω + J_v) × δ, one rounding in
+//!   place of two. A −8 kg selection changes the kf5 v_v row's sum by
+//!   −0.20 LSB: truncated separately +2.42 → 2 and −2.62 → −3, rounded
+//!   separately 2 and −3, both −1 LSB, +0.45 % of the speed (+22 rpm at
+//!   5000 rpm) where the twin stayed on the truth; as one sum, 0.
 
 use super::block::{Block, Constant};
 use super::frame::Field;
-use super::kf::{Rows, SwitchedKf, Q};
+use super::kf::{Layout, Rows, SwitchedKf, Q};
 use crate::cpu::{Arith, BlockId, Op, Task};
 use crate::q::{Iq, QFormat};
 
@@ -119,6 +145,9 @@ pub struct MassCorrection<A: Arith, const N: usize, const T: usize, const M: usi
     pub rows_per_step: u8,
     /// Corrections started so far.
     pub corrections: u32,
+    /// The row terms of ω_m and v_v, whose coefficients the A_d rows
+    /// correct as one sum (module documentation).
+    speed_terms: (usize, usize),
     block: BlockId,
 }
 
@@ -142,6 +171,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
             next_job: Self::JOBS,
             rows_per_step: rows_per_step.clamp(1, Self::JOBS),
             corrections: 0,
+            speed_terms: speed_terms(&kf.c.layout),
             block: ar.register_block(LEDGER),
         }
     }
@@ -191,6 +221,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
                         &self.nominal_contact[row],
                         &self.jacobians.contact[row],
                         self.delta,
+                        Some(self.speed_terms),
                     ),
                     1 => correct_row(
                         ar,
@@ -198,6 +229,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
                         &self.nominal_backlash[row],
                         &self.jacobians.backlash[row],
                         self.delta,
+                        Some(self.speed_terms),
                     ),
                     _ => correct_row(
                         ar,
@@ -205,6 +237,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
                         &self.nominal_gain[row],
                         &self.jacobians.gain[row],
                         self.delta,
+                        None,
                     ),
                 }
             }
@@ -218,19 +251,43 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
     }
 }
 
-/// `row = nominal + jacobian × δ`, skipping entries whose Jacobian is zero.
+/// The row terms of ω_m and v_v ([`Layout::term`]).
+fn speed_terms(layout: &Layout) -> (usize, usize) {
+    (layout.term(layout.omega_m), layout.term(layout.v_v))
+}
+
+/// `row = nominal + jacobian × δ` (6.52–6.55), each product rounded to
+/// nearest, skipping entries whose Jacobian is zero (terms the code does
+/// not contain). With `pair = Some((ω, v))` and both Jacobians non-zero,
+/// entry v is instead set so that entries ω and v sum to their nominal sum
+/// plus the rounded change of the sum (module documentation): one more
+/// add for J_ω + J_v, the same number of multiplies.
 fn correct_row<A: Arith, const N: usize>(
     ar: &mut A,
     row: &mut [A::Num<Q>; N],
     nominal: &[A::Num<Q>; N],
     jacobian: &[A::Num<Q>; N],
     delta: A::Num<DQ>,
+    pair: Option<(usize, usize)>,
 ) {
+    let pair = pair.filter(|&(w, v)| jacobian[w] != A::zero() && jacobian[v] != A::zero());
+    let mut change_w = A::zero();
     for t in 0..N {
-        if jacobian[t] != A::zero() {
-            let change = ar.mpy_iqx::<Q, DQ, Q>(jacobian[t], delta);
-            row[t] = ar.add(nominal[t], change);
-            ar.charge(Op::Store);
+        if jacobian[t] == A::zero() || pair.is_some_and(|(_, v)| t == v) {
+            continue;
         }
+        let change = ar.rmpy_iqx::<Q, DQ, Q>(jacobian[t], delta);
+        row[t] = ar.add(nominal[t], change);
+        ar.charge(Op::Store);
+        if pair.is_some_and(|(w, _)| t == w) {
+            change_w = change;
+        }
+    }
+    if let Some((w, v)) = pair {
+        let sum = ar.add(jacobian[w], jacobian[v]);
+        let sum_change = ar.rmpy_iqx::<Q, DQ, Q>(sum, delta);
+        let change_v = ar.sub(sum_change, change_w);
+        row[v] = ar.add(nominal[v], change_v);
+        ar.charge(Op::Store);
     }
 }

@@ -19,7 +19,7 @@
 //! letting the mass creep by 9 kg a sample, selected a gentle launch 173 kg
 //! low) and P has fallen to `rls.select_max_p`, so that a mass is selected
 //! only after enough excitation, and never in a push during which the wheels
-//! spun (Θ above its range, see [`Rls::estimate`]). No selection is a valid outcome: the KF
+//! spun (Θ above its range for 40 ms, see [`Rls::estimate`]). No selection is a valid outcome: the KF
 //! keeps the unloaded matrices, which is better than a wrong mass.
 //! After 2 s stationary everything returns to the unloaded mass. When noise
 //! spikes wrap or saturate the I9Q23 arithmetic (Fig. 6.23) and Θ leaves its
@@ -56,6 +56,17 @@ pub const MQ: u32 = 16;
 
 /// A format for small constants (0.01, π/30), I2Q30.
 pub const FQ: u32 = 30;
+
+/// Consecutive enabled samples with Θ above its range (40 ms) that mark a
+/// push as one in which the wheels spun (see [`Rls::estimate`]). A spinning
+/// wheel keeps the motor accelerating as no vehicle would for as long as it
+/// spins (the dry full-torque launch: 36 samples in a row); the shuffle
+/// after a backlash impact, the first drivetrain mode at about 15 Hz
+/// (k_g = 9100 Nm/rad against J_m n², §5.3.2), swings through the range for
+/// at most half a period (5 samples at the start of the −25 Nm reversal,
+/// which otherwise latched the whole 1 s push as slipping and selected the
+/// mass later, in the shuffle after the reversal, 92 kg low).
+pub const SLIP_CONFIRM_SAMPLES: u16 = 8;
 
 const R: QFormat = Iq::<RQ>::FORMAT;
 const K: QFormat = Iq::<KQ>::FORMAT;
@@ -224,7 +235,11 @@ pub const FIELDS: &[Field] = &[
     RECOVERIES,
     Field::flag(
         "rls_slipped",
-        "the wheels spun in the present push (Θ above its range): no selection until it ends",
+        "the wheels spun in the present push (Θ above its range for 40 ms): no selection until it ends",
+    ),
+    Field::count(
+        "rls_light_samples",
+        "consecutive enabled samples with Θ above its range",
     ),
 ];
 
@@ -362,9 +377,12 @@ pub struct Rls<A: Arith> {
     pub stationary_samples: u16,
     /// Re-initialisations after Θ left its range.
     pub recoveries: u32,
-    /// The wheels spun during the present push: Θ rose above its range
-    /// (see [`Rls::estimate`]); no selection until the push ends.
+    /// The wheels spun during the present push: Θ stayed above its range
+    /// for [`SLIP_CONFIRM_SAMPLES`] enabled samples in a row (see
+    /// [`Rls::estimate`]); no selection until the push ends.
     pub slipped: bool,
+    /// Consecutive enabled samples with Θ above its range.
+    pub light_samples: u16,
     last_rpm: A::Num<KQ>,
     blocks: [BlockId; 3],
 }
@@ -387,6 +405,7 @@ impl<A: Arith> Rls<A> {
         put(A::export_count(self.stationary_samples as u32));
         put(A::export_count(self.recoveries));
         put(A::export_count(self.slipped as u32));
+        put(A::export_count(self.light_samples as u32));
     }
 
     pub fn new(ar: &mut A, c: RlsConstants<A>) -> Rls<A> {
@@ -411,6 +430,7 @@ impl<A: Arith> Rls<A> {
             stationary_samples: 0,
             recoveries: 0,
             slipped: false,
+            light_samples: 0,
             last_rpm: A::zero(),
             blocks,
             c,
@@ -487,6 +507,7 @@ impl<A: Arith> Rls<A> {
             // a run interrupted by a pause (a stop, a coast) starts again
             self.enabled = false;
             self.steady_samples = 0;
+            self.light_samples = 0;
             return;
         }
         if ar.branch(!self.initialised) {
@@ -514,15 +535,22 @@ impl<A: Arith> Rls<A> {
         ar.charge(Op::Store);
         ar.charge(Op::Store);
         let too_light = !ar.lt(self.theta, c.theta_max);
-        if ar.branch(too_light) {
-            // Θ above its range: the motor accelerates as no plausible
-            // vehicle would under this torque, the driven wheels spin (§4.5)
-            // and the motor no longer sees the vehicle's inertia. What
-            // follows in the same push is no better: a tyre sliding at its
-            // friction limit passes μN, not the torque, and the vehicle
-            // then accelerates as a heavier one would (the dry full-torque
-            // launch selected +189 kg). No mass is selected until the push
-            // ends (the filtered net torque under the enable threshold).
+        self.light_samples = if ar.branch(too_light) {
+            self.light_samples.saturating_add(1)
+        } else {
+            0
+        };
+        if ar.branch(self.light_samples >= SLIP_CONFIRM_SAMPLES) {
+            // Θ above its range, sample after sample: the motor accelerates
+            // as no plausible vehicle would under this torque, the driven
+            // wheels spin (§4.5) and the motor no longer sees the vehicle's
+            // inertia. What follows in the same push is no better: a tyre
+            // sliding at its friction limit passes μN, not the torque, and
+            // the vehicle then accelerates as a heavier one would (the dry
+            // full-torque launch selected +189 kg). No mass is selected
+            // until the push ends (the filtered net torque under the enable
+            // threshold). A shorter excursion is the drivetrain shuffle
+            // after a backlash impact: a recovery, not a slip.
             self.slipped = true;
         }
         let out_of_range = ar.lt(self.theta, c.theta_min) || too_light;

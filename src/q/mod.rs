@@ -207,6 +207,18 @@ impl<const Q: u32> Iq<Q> {
         Self::out(raw::rmpy(self.0, rhs.0, Q))
     }
 
+    /// `_IQNrmpy` with N = `Q + B − R`: times a number in another format
+    /// `B`, rounded to nearest into format `R` (`Q + B > R`); wraps on
+    /// overflow.
+    #[inline(always)]
+    pub fn rmpy_iqx<const B: u32, const R: u32>(self, rhs: Iq<B>) -> Outcome<Iq<R>> {
+        let (v, event) = raw::rmpy_iqx(self.0, Q, rhs.raw(), B, R);
+        Outcome {
+            value: Iq::<R>::from_raw(v),
+            event,
+        }
+    }
+
     /// `_IQrsmpy`: rounded, saturated multiply.
     #[inline(always)]
     pub fn rsmpy(self, rhs: Self) -> Outcome<Self> {

@@ -81,6 +81,17 @@ pub fn rmpy(a: i32, b: i32, q: u32) -> Raw {
     wrap64((a as i64 * b as i64 + (1i64 << (q - 1))) >> q)
 }
 
+/// `_IQNrmpy(a, b)` on numbers in different formats: `a` in `qa` times `b`
+/// in `qb`, rounded to nearest into `qr`, i.e. TI's `_IQNrmpy` with
+/// N = `qa + qb − qr` (`_IQ28rmpy(J, δ)` is a Q18 Jacobian times a Q28 δ,
+/// the product in Q18). Half an LSB of the result is added to the 64-bit
+/// product before the shift (ties toward +∞); wraps on overflow. Requires
+/// `qa + qb > qr`.
+#[inline(always)]
+pub fn rmpy_iqx(a: i32, qa: u32, b: i32, qb: u32, qr: u32) -> Raw {
+    rmpy(a, b, qa + qb - qr)
+}
+
 /// `_IQNrsmpy(a, b)`: rounded like [`rmpy`], then saturated to
 /// `[i32::MIN, i32::MAX]` instead of wrapping.
 #[inline(always)]
