@@ -176,9 +176,11 @@ impl Cpu {
 
     /// The operations of one complete mass correction (6.51–6.55), charged
     /// without computing it: 1/m_v and δ, then per matrix entry with a
-    /// Jacobian term (every entry with `pricing.dense_rows`) one rounded
-    /// multiply (`_IQ28rmpy`, as `firmware::mass_correction` does it), add
-    /// and store. `entries()` gives (with a term, all).
+    /// Jacobian term (every entry with `pricing.dense_rows`) one
+    /// `_IQmpyIQX`, add and store: the thesis' "just one multiplication ...
+    /// for each entry" (§6.3.5), which this bound prices, not the firmware's
+    /// rounded `_IQ28rmpy` (`firmware::mass_correction`), so the bound is
+    /// the thesis' own. `entries()` gives (with a term, all).
     pub(crate) fn price_mass_correction(
         &mut self,
         pricing: Pricing,
@@ -188,7 +190,7 @@ impl Cpu {
         let n = if pricing.dense_rows { all } else { sparse };
         self.charge(Op::IqDiv);
         self.charge_n(Op::Add, 2 + n);
-        self.charge_n(Op::IqRmpy, n);
+        self.charge_n(Op::IqMpy, n);
         self.charge_n(Op::Store, 1 + n);
         if pricing.dense_rows {
             self.loop_overhead(n);

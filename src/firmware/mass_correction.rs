@@ -291,3 +291,89 @@ fn correct_row<A: Arith, const N: usize>(
         ar.charge(Op::Store);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::{CostTable, Cpu, Plain};
+
+    /// The kf5 contact v_v row (terms Δ, ωm, vv, θbl, Tm, F_stic) and its
+    /// Jacobian row of the shipped calibration, raw I14Q18.
+    const NOMINAL: [i32; 6] = [101561, 158, 261973, -101561, 1, -162];
+    const JACOBIAN: [i32; 6] = [53719294, 83590, -90516, -53719294, 549, -85557];
+
+    fn row(raw: [i32; 6]) -> [Iq<Q>; 6] {
+        raw.map(Iq::from_raw)
+    }
+
+    /// δ (Q28) for a body mass, against the calibration's no-load model mass.
+    fn delta(body_kg: f64) -> Iq<DQ> {
+        let (rotating, no_load) = (46.544_217_687_074_82, 529.044_217_687_074_8);
+        Iq::from_f64(1.0 / (body_kg + rotating) - 1.0 / no_load).unwrap()
+    }
+
+    fn corrected(ar: &mut impl Arith<Num<Q> = Iq<Q>, Num<DQ> = Iq<DQ>>, d: Iq<DQ>) -> [i32; 6] {
+        let mut r = row(NOMINAL);
+        correct_row(ar, &mut r, &row(NOMINAL), &row(JACOBIAN), d, Some((1, 2)));
+        r.map(|v| v.raw())
+    }
+
+    /// The loss residual ωm + vv − 1 of the row (§5.3.2 b_v T/m_v, 6.52).
+    fn residual(r: &[i32; 6]) -> i32 {
+        r[1] + r[2] - (1 << Q)
+    }
+
+    /// A −8 kg selection changes the row's loss residual by −0.20 LSB: as one
+    /// rounded sum it stays at −13, where two truncated products (or two
+    /// rounded ones) made it −14, +0.45 % of the speed (module docs).
+    #[test]
+    fn the_speed_pair_carries_the_rounded_change_of_its_sum() {
+        let d = delta(474.5);
+        let exact = |t: usize| JACOBIAN[t] as f64 * d.raw() as f64 / (1u64 << DQ) as f64;
+        assert!((exact(1) + exact(2) + 0.197).abs() < 0.01);
+        let r = corrected(&mut Plain, d);
+        assert_eq!(residual(&r), -13);
+        let truncated = |t: usize| {
+            NOMINAL[t]
+                + Iq::<Q>::from_raw(JACOBIAN[t])
+                    .mpy_iqx::<DQ, Q>(d)
+                    .value
+                    .raw()
+        };
+        assert_eq!(truncated(1) + truncated(2) - (1 << Q), -14);
+        // every other entry is its rounded product; +J on Δ and −J on θbl
+        // still cancel, as they do exactly
+        for t in [0, 3, 4, 5] {
+            assert_eq!(r[t], NOMINAL[t] + exact(t).round() as i32, "term {t}");
+        }
+        assert_eq!(r[0] + r[3], 0);
+        // the ωm entry is its own rounded product
+        assert_eq!(r[1], NOMINAL[1] + exact(1).round() as i32);
+    }
+
+    /// With 200 kg on board the residual follows b_v T/m_v within half an
+    /// LSB of the exact correction, and the emulated CPU computes the same
+    /// values as the plain integers, each product charged as `_IQrmpy`.
+    #[test]
+    fn a_heavy_correction_keeps_the_residual_within_half_an_lsb() {
+        let d = delta(682.5);
+        let exact: f64 = [1, 2]
+            .iter()
+            .map(|&t| NOMINAL[t] as f64 + JACOBIAN[t] as f64 * d.raw() as f64 / (1u64 << DQ) as f64)
+            .sum::<f64>()
+            - (1 << Q) as f64;
+        let plain = corrected(&mut Plain, d);
+        assert!(
+            (residual(&plain) as f64 - exact).abs() <= 0.5,
+            "{plain:?} {exact}"
+        );
+        let table = CostTable::shipped();
+        let mut cpu = Cpu::new(&table);
+        assert_eq!(corrected(&mut cpu, d), plain);
+        // five entries and the pair's sum, each `_IQ28rmpy`, add, store;
+        // the pair's J_ω + J_v and its difference two adds more
+        let c = |op| table.cycles(op);
+        let expected = 6 * c(Op::IqRmpy) + 8 * c(Op::Add) + 6 * c(Op::Store);
+        assert_eq!(cpu.ledger().frame_cycles(), expected);
+    }
+}
