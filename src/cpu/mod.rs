@@ -177,7 +177,10 @@ impl Cpu {
     /// The operations of one complete mass correction (6.51–6.55), charged
     /// without computing it: 1/m_v and δ, then per matrix entry with a
     /// Jacobian term (every entry with `pricing.dense_rows`) one
-    /// `_IQmpyIQX`, add and store. `entries()` gives (with a term, all).
+    /// `_IQmpyIQX`, add and store: the thesis' "just one multiplication ...
+    /// for each entry" (§6.3.5), which this bound prices, not the firmware's
+    /// rounded `_IQ28rmpy` (`firmware::mass_correction`), so the bound is
+    /// the thesis' own. `entries()` gives (with a term, all).
     pub(crate) fn price_mass_correction(
         &mut self,
         pricing: Pricing,
@@ -345,6 +348,18 @@ impl Cpu {
     #[inline(always)]
     pub fn rmpy<const Q: u32>(&mut self, a: Iq<Q>, b: Iq<Q>) -> Iq<Q> {
         self.take(Op::IqRmpy, a.rmpy(b))
+    }
+
+    /// `_IQNrmpy(a, b)` with N = `Q + B − R` (a Q18 value times a Q28 one
+    /// into Q18 is `_IQ28rmpy`): the rounded product of two formats, priced
+    /// as the called `_IQrmpy` routine it is.
+    #[inline(always)]
+    pub fn rmpy_iqx<const Q: u32, const B: u32, const R: u32>(
+        &mut self,
+        a: Iq<Q>,
+        b: Iq<B>,
+    ) -> Iq<R> {
+        self.take(Op::IqRmpy, a.rmpy_iqx::<B, R>(b))
     }
 
     /// `_IQrsmpy(a, b)`; TI's routine is a cycle dearer for Q ≤ 15.
