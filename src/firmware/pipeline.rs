@@ -395,9 +395,15 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
         let held = self.kf.braked || self.kf.at_standstill();
         let contact = self.kf.mode == Mode::Contact && !held;
         let fresh = self.inputs.hall_fresh;
-        let outcome = self
-            .traction
-            .update(ar, hall, fresh, v_v, self.inputs.accel, contact);
+        let outcome = self.traction.update(
+            ar,
+            hall,
+            fresh,
+            v_v,
+            self.inputs.accel,
+            contact,
+            self.torque_demand,
+        );
         if let TractionOutcome::Regained(v) = outcome {
             self.kf.restart_vehicle_speed(ar, v);
         }

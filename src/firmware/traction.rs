@@ -133,6 +133,23 @@ pub const SLIP_WINDOWS: usize = 4;
 /// the first edge after a standstill is a jump from zero, no slip.
 pub const FRESH_WINDOWS: u8 = 2;
 
+/// Windows of contact (not held) before the slow test anchors: the first
+/// 100 ms after a backlash crossing or a launch rattle the motor is still
+/// swinging on the shaft, which is no slip.
+pub const SETTLE_WINDOWS: u8 = 20;
+
+/// The longest the slow test integrates before it anchors anew, windows
+/// (200 ms): long enough for a slip of ~1 rpm per ms to exceed its
+/// threshold, short enough that the accelerometer's error stays small.
+pub const ANCHOR_WINDOWS: u8 = 40;
+
+/// Windows after which a slip is confirmed (100 ms): before, it ends as
+/// soon as the Hall speed is back in the grip band (a shaft still swinging
+/// after a reversal or a launch is found as a slip for up to 65 ms in the
+/// corpus); after, it ends only when the wheel also moves as the vehicle
+/// does, and a wheel beyond the vehicle the other way is a slip that way.
+pub const CONFIRM_WINDOWS: u8 = 20;
+
 /// The detector's constants, firmware units.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TractionConstants<A: Arith> {
@@ -181,6 +198,17 @@ pub struct Traction<A: Arith> {
     upwards: bool,
     /// Consecutive windows with a Hall edge (saturating).
     fresh_windows: u8,
+    /// Consecutive windows in contact and not held (saturating).
+    contact_windows: u8,
+    /// The slow test has an anchor: the Hall speed and the filter's vehicle
+    /// speed of a window, and the accelerometer's speed change since.
+    anchored: bool,
+    anchor_hall: A::Num<Q>,
+    anchor_v_v: A::Num<Q>,
+    /// `Σ (a·Δt − b)` since the anchor, rpm.
+    drift: A::Num<Q>,
+    /// Windows since the anchor.
+    anchor_windows: u8,
     block: BlockId,
 }
 
@@ -206,6 +234,12 @@ impl<A: Arith> Traction<A> {
             gripping: 0,
             upwards: false,
             fresh_windows: 0,
+            contact_windows: 0,
+            anchored: false,
+            anchor_hall: A::zero(),
+            anchor_v_v: A::zero(),
+            drift: A::zero(),
+            anchor_windows: 0,
             block: ar.register_block(LEDGER),
         }
     }
@@ -221,8 +255,10 @@ impl<A: Arith> Traction<A> {
 
     /// The 5 ms step: the Hall sample (`fresh`: an edge in its window), the
     /// filter's vehicle speed before its correction, the accelerometer
-    /// sample (m/s², `None` without an accelerometer) and whether the
-    /// filter is in contact and not held at a standstill.
+    /// sample (m/s², `None` without an accelerometer), whether the filter
+    /// is in contact and not held at a standstill, and the torque demand
+    /// (0.01 Nm at the motor).
+    #[allow(clippy::too_many_arguments)]
     pub fn update(
         &mut self,
         ar: &mut A,
@@ -231,6 +267,7 @@ impl<A: Arith> Traction<A> {
         v_v: A::Num<Q>,
         accel: Option<A::Num<Q>>,
         contact: bool,
+        torque: A::Num<Q>,
     ) -> TractionOutcome<A::Num<Q>> {
         let Some(accel) = accel else {
             return TractionOutcome::Nothing;
@@ -251,11 +288,20 @@ impl<A: Arith> Traction<A> {
             for _ in 0..3 {
                 ar.charge(Op::Store);
             }
+            self.contact_windows = if ar.branch(contact) {
+                self.contact_windows.saturating_add(1)
+            } else {
+                0
+            };
             if ar.branch(self.slipping) {
+                self.anchored = false;
                 self.carry(ar, hall, step)
             } else {
                 let tested = contact && self.fresh_windows >= FRESH_WINDOWS;
                 self.watch(ar, step, tested);
+                if !ar.branch(self.slipping) {
+                    self.watch_slow(ar, step, fresh, torque);
+                }
                 TractionOutcome::Nothing
             }
         })
@@ -275,24 +321,107 @@ impl<A: Arith> Traction<A> {
         if !ar.branch(tested) {
             return;
         }
-        let mut accel_rise = A::zero();
-        for &s in &self.steps[1..] {
-            let s = ar.sub(s, self.bias);
-            accel_rise = ar.add(accel_rise, s);
-        }
-        let motor_rise = ar.sub(self.hall[w], self.hall[0]);
-        let excess = ar.sub(motor_rise, accel_rise);
+        let (excess, accel_rise) = self.rise_beyond_accel(ar);
         let apart = ar.sub(self.hall[w], self.v_v[w]);
         let upwards = ar.lt(A::zero(), excess);
         let away = upwards == ar.lt(A::zero(), apart);
         let magnitude = ar.abs(excess);
         let beyond = ar.lt(self.c.slip_rise, magnitude);
         if ar.branch(away && beyond) {
-            self.slipping = true;
-            self.slip_windows = 0;
-            self.gripping = 0;
-            self.upwards = upwards;
-            self.v_accel = ar.add(self.v_v[0], accel_rise);
+            let v = ar.add(self.v_v[0], accel_rise);
+            self.begin_slip(ar, upwards, v);
+        }
+    }
+
+    /// The Hall speed's rise over the last [`SLIP_WINDOWS`] beyond the
+    /// accelerometer's `Σ (a·Δt − b)`, and that sum.
+    fn rise_beyond_accel(&self, ar: &mut A) -> (A::Num<Q>, A::Num<Q>) {
+        let w = SLIP_WINDOWS;
+        let mut accel_rise = A::zero();
+        for &s in &self.steps[1..] {
+            let s = ar.sub(s, self.bias);
+            accel_rise = ar.add(accel_rise, s);
+        }
+        let motor_rise = ar.sub(self.hall[w], self.hall[0]);
+        (ar.sub(motor_rise, accel_rise), accel_rise)
+    }
+
+    /// Traction lost: the filter goes open loop, the vehicle speed `v`
+    /// carried on by the accelerometer from here.
+    fn begin_slip(&mut self, ar: &mut A, upwards: bool, v: A::Num<Q>) {
+        self.slipping = true;
+        self.slip_windows = 0;
+        self.gripping = 0;
+        self.upwards = upwards;
+        self.anchored = false;
+        self.v_accel = v;
+        ar.charge(Op::Store);
+    }
+
+    /// The slow test: a wheel that the motor drives away from the vehicle
+    /// a little at a time (a reversed wheel on ice gaining ~8 rpm per
+    /// window, which the filter follows) never rises by
+    /// [`TractionConstants::slip_rise`] within [`SLIP_WINDOWS`], but over
+    /// up to [`ANCHOR_WINDOWS`] its Hall speed leaves the accelerometer's
+    /// `Σ (a·Δt − b)` from an anchor window by more than half of it. Only
+    /// a wheel spinning away from zero in the direction the torque drives
+    /// it is tested: the motor cannot push a gripping drivetrain faster
+    /// than the vehicle accelerates, and gravity on a gradient (up to
+    /// 0.98 m/s² at 10 %, 2.7 rpm per window) moves the accelerometer
+    /// against the Hall speed by too little. Anchored only after
+    /// [`SETTLE_WINDOWS`] in contact and [`FRESH_WINDOWS`] with an edge;
+    /// tested only on windows with an edge; the anchor dropped when the
+    /// filter leaves contact or is held.
+    fn watch_slow(&mut self, ar: &mut A, step: A::Num<Q>, fresh: bool, torque: A::Num<Q>) {
+        let w = SLIP_WINDOWS;
+        let hall = self.hall[w];
+        if !ar.branch(self.contact_windows > 0) {
+            self.anchored = false;
+            return;
+        }
+        if !ar.branch(self.anchored) {
+            let settled = self.contact_windows >= SETTLE_WINDOWS;
+            if ar.branch(settled && self.fresh_windows >= FRESH_WINDOWS) {
+                self.anchor(ar);
+            }
+            return;
+        }
+        let s = ar.sub(step, self.bias);
+        self.drift = ar.add(self.drift, s);
+        ar.charge(Op::Store);
+        self.anchor_windows = self.anchor_windows.saturating_add(1);
+        if !ar.branch(fresh) {
+            return;
+        }
+        let positive = ar.lt(A::zero(), hall);
+        let same_sign = positive == ar.lt(A::zero(), self.anchor_hall);
+        let driven = if positive {
+            ar.lt(A::zero(), torque)
+        } else {
+            ar.lt(torque, A::zero())
+        };
+        let moved = ar.sub(hall, self.anchor_hall);
+        let rise = ar.sub(moved, self.drift);
+        let away = if positive { rise } else { ar.neg(rise) };
+        let half = ar.convert::<19, Q>(A::reinterpret::<Q, 19>(self.c.slip_rise));
+        let beyond = ar.lt(half, away);
+        if ar.branch(same_sign && driven && beyond) {
+            let v = ar.add(self.anchor_v_v, self.drift);
+            self.begin_slip(ar, positive, v);
+        } else if ar.branch(self.anchor_windows >= ANCHOR_WINDOWS) {
+            self.anchor(ar);
+        }
+    }
+
+    /// The slow test starts anew from this window.
+    fn anchor(&mut self, ar: &mut A) {
+        let w = SLIP_WINDOWS;
+        self.anchored = true;
+        self.anchor_hall = self.hall[w];
+        self.anchor_v_v = self.v_v[w];
+        self.drift = A::zero();
+        self.anchor_windows = 0;
+        for _ in 0..3 {
             ar.charge(Op::Store);
         }
     }
@@ -327,7 +456,27 @@ impl<A: Arith> Traction<A> {
         self.slip_windows = self.slip_windows.saturating_add(1);
         let ahead = ar.sub(hall, self.v_accel);
         let ahead = if self.upwards { ahead } else { ar.neg(ahead) };
-        self.gripping = if ar.lt(ahead, self.c.grip_band) {
+        // the wheel beyond the vehicle the other way (a locked wheel spun
+        // backwards, a reversed torque spinning it the other way) is a slip
+        // in that direction: it goes on, and ends only in the band
+        let confirmed = self.slip_windows >= CONFIRM_WINDOWS as u16;
+        let floor = ar.neg(self.c.slip_rise);
+        let reversed = confirmed && ar.lt(ahead, floor);
+        if ar.branch(reversed) {
+            self.upwards = !self.upwards;
+            ar.charge(Op::Store);
+        }
+        // in the band, and moving as the vehicle does: a wheel that swings
+        // back through the vehicle's speed (a reversed torque spinning it
+        // the other way) is not gripping
+        let steady = if ar.branch(confirmed) {
+            let (excess, _) = self.rise_beyond_accel(ar);
+            let unsteady = ar.abs(excess);
+            ar.lt(unsteady, self.c.grip_band)
+        } else {
+            true
+        };
+        self.gripping = if !reversed && ar.lt(ahead, self.c.grip_band) && steady {
             self.gripping + 1
         } else {
             0

@@ -33,7 +33,7 @@ fn drive(t: &mut Traction<Cpu>, cpu: &mut Cpu, windows: &[(f64, f64, f64)]) -> V
     windows
         .iter()
         .map(|&(hall, v_v, a)| {
-            t.update(cpu, q(hall), true, q(v_v), Some(q(a)), true);
+            t.update(cpu, q(hall), true, q(v_v), Some(q(a)), true, q(0.0));
             t.slipping
         })
         .collect()
@@ -80,7 +80,7 @@ fn traction_regained_ends_the_slip_and_no_accelerometer_finds_none() {
     let mut t = traction(&mut cpu);
     for i in 0..20 {
         let hall = q(100.0 + 300.0 * i as f64);
-        let r = t.update(&mut cpu, hall, true, q(100.0), None, true);
+        let r = t.update(&mut cpu, hall, true, q(100.0), None, true, q(0.0));
         assert_eq!(r, TractionOutcome::Nothing);
         assert!(!t.slipping);
     }
