@@ -707,6 +707,29 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         ar.charge(Op::Store);
     }
 
+    /// After a confirmed slip (`super::traction`): the shaft restarts
+    /// unwound, at the contact edge of the backlash on the side it was
+    /// wound to (θm − dv, or θdiff + θbl, = ±α/2). Through the slip it kept
+    /// the twist of the torque that spun the wheel (see
+    /// [`SwitchedKf::follow_slip`]); a wheel that grips again has only
+    /// carried its friction, and a model shaft still wound for the launch
+    /// torque drove vv 250 rpm past the Hall speed after a wet launch.
+    pub fn unwind_shaft(&mut self, ar: &mut A) {
+        let l = self.c.layout;
+        let d = self.displacement(ar);
+        let edge = if ar.lt(d, A::zero()) {
+            ar.neg(self.c.half_backlash)
+        } else {
+            self.c.half_backlash
+        };
+        if l.wrapping_positions {
+            self.x[D_V] = ar.wrapping_sub(self.x[THETA_M], edge);
+        } else {
+            self.x[l.twist] = ar.sub(edge, self.theta_bl);
+        }
+        ar.charge(Op::Store);
+    }
+
     /// Through a slip (§7.4.2): vv is the accelerometer's, and the shaft
     /// keeps the twist it had, so the spinning motor does not wind the
     /// model's shaft up (θm − dv, or kf4's θdiff, held at its value before

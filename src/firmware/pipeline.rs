@@ -406,6 +406,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
         );
         if let TractionOutcome::Regained(v) = outcome {
             self.kf.restart_vehicle_speed(ar, v);
+            if ar.branch(self.traction.confirmed()) {
+                self.kf.unwind_shaft(ar);
+            }
         }
         self.kf.slipping = self.traction.slipping;
         self.kf.slip_speed = self.traction.v_accel;

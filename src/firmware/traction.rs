@@ -244,6 +244,11 @@ impl<A: Arith> Traction<A> {
         }
     }
 
+    /// The present (or last) slip lasted [`CONFIRM_WINDOWS`]: confirmed.
+    pub fn confirmed(&self) -> bool {
+        self.slip_windows >= CONFIRM_WINDOWS as u16
+    }
+
     /// Writes its [`FIELDS`], `accel` the latest accelerometer sample.
     pub fn export(&self, accel: Option<A::Num<Q>>, put: &mut impl FnMut(A::Value)) {
         put(A::export::<Q>(accel.unwrap_or(A::zero())));
@@ -459,36 +464,48 @@ impl<A: Arith> Traction<A> {
         // the wheel beyond the vehicle the other way (a locked wheel spun
         // backwards, a reversed torque spinning it the other way) is a slip
         // in that direction: it goes on, and ends only in the band
-        let confirmed = self.slip_windows >= CONFIRM_WINDOWS as u16;
+        let confirmed = self.confirmed();
         let floor = ar.neg(self.c.slip_rise);
         let reversed = confirmed && ar.lt(ahead, floor);
         if ar.branch(reversed) {
             self.upwards = !self.upwards;
             ar.charge(Op::Store);
         }
-        // in the band, and moving as the vehicle does: a wheel that swings
-        // back through the vehicle's speed (a reversed torque spinning it
-        // the other way) is not gripping
-        let steady = if ar.branch(confirmed) {
+        let in_band = ar.lt(ahead, self.c.grip_band);
+        let (gripped, from_hall) = if ar.branch(confirmed) {
+            // moving as the vehicle does: a wheel that swings back through
+            // the vehicle's speed (a reversed torque spinning it the other
+            // way) is not gripping, nor one still ahead of the vehicle (a
+            // wheel freewheeling on ice is steady too). Not ahead and within
+            // the band both ways for [`SLIP_WINDOWS`]: grip, at the
+            // accelerometer's speed; not ahead and steady for
+            // [`CONFIRM_WINDOWS`] but behind: grip, and the accelerometer's
+            // speed has drifted: the Hall speed's
             let (excess, _) = self.rise_beyond_accel(ar);
             let unsteady = ar.abs(excess);
-            ar.lt(unsteady, self.c.grip_band)
+            let steady = ar.lt(unsteady, self.c.grip_band);
+            let apart = ar.sub(hall, self.v_accel);
+            let apart = ar.abs(apart);
+            let close = ar.lt(apart, self.c.grip_band);
+            self.gripping = if !reversed && in_band && steady {
+                self.gripping.saturating_add(1)
+            } else {
+                0
+            };
+            let settled = self.gripping >= CONFIRM_WINDOWS;
+            let gripped = close && self.gripping as usize >= SLIP_WINDOWS;
+            (gripped || settled, settled && !gripped)
         } else {
-            true
+            self.gripping = if in_band { self.gripping + 1 } else { 0 };
+            (self.gripping as usize >= SLIP_WINDOWS, false)
         };
-        self.gripping = if !reversed && ar.lt(ahead, self.c.grip_band) && steady {
-            self.gripping + 1
-        } else {
-            0
-        };
-        let gripped = self.gripping as usize >= SLIP_WINDOWS;
         let expired = self.slip_windows >= self.c.max_slip_windows;
         if !ar.branch(gripped || expired) {
             return TractionOutcome::Nothing;
         }
         self.slipping = false;
         self.gripping = 0;
-        if ar.branch(expired) {
+        if ar.branch(expired || from_hall) {
             self.v_accel = hall;
             ar.charge(Op::Store);
         }
