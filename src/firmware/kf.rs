@@ -707,17 +707,29 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         ar.charge(Op::Store);
     }
 
-    /// After a confirmed slip (`super::traction`): the shaft restarts
-    /// unwound, at the contact edge of the backlash on the side it was
-    /// wound to (θm − dv, or θdiff + θbl, = ±α/2). Through the slip it kept
+    /// After a confirmed slip (`super::traction`), unless the torque still
+    /// drives the way the shaft is wound: the shaft restarts unwound, at
+    /// the contact edge of the backlash on the side it was wound to
+    /// (θm − dv, or θdiff + θbl, = ±α/2). Through the slip it kept
     /// the twist of the torque that spun the wheel (see
-    /// [`SwitchedKf::follow_slip`]); a wheel that grips again has only
+    /// `SwitchedKf::follow_slip`); a wheel that grips again has only
     /// carried its friction, and a model shaft still wound for the launch
     /// torque drove vv 250 rpm past the Hall speed after a wet launch.
     pub fn unwind_shaft(&mut self, ar: &mut A) {
         let l = self.c.layout;
         let d = self.displacement(ar);
-        let edge = if ar.lt(d, A::zero()) {
+        let negative = ar.lt(d, A::zero());
+        // a torque still driving the way the shaft is wound holds it wound
+        // (a dry launch that grips again at 38 Nm): the twist kept
+        let driving = if negative {
+            ar.lt(self.torque, A::zero())
+        } else {
+            ar.lt(A::zero(), self.torque)
+        };
+        if ar.branch(driving) {
+            return;
+        }
+        let edge = if negative {
             ar.neg(self.c.half_backlash)
         } else {
             self.c.half_backlash

@@ -26,33 +26,57 @@
 //!   accelerometer gives (`Σ (a·Δt − b)`), away from the vehicle speed: a
 //!   spinning wheel gains thousands of rpm per second, a gripping drivetrain
 //!   at most its shaft oscillation. In backlash the motor is free and is not
-//!   tested;
+//!   tested. A **slow slip** (a reversed wheel on ice gaining ~8 rpm per
+//!   window, which the filter follows) never rises that fast; it is found
+//!   by the slow test (`watch_slow`): from an anchor window the Hall speed
+//!   leaves the accelerometer's `Σ (a·Δt − b)` by more than half of
+//!   `slip_rise` within [`ANCHOR_WINDOWS`] (200 ms), away from zero and in
+//!   the direction the torque drives the wheel. That is the slip estimation
+//!   of §3.9 (its ref. 76: from an accelerometer, without the vehicle speed) in its
+//!   simplest form, for a single-motor vehicle with no undriven-wheel speed:
+//!   only the motor can push a wheel away from the vehicle, so the torque's
+//!   sign rules out a shaft rattling at a launch and a vehicle rolling down
+//!   a gradient, and gravity on a 10 % gradient moves the accelerometer
+//!   against the Hall speed by 2.7 rpm per window, 108 rpm over the window
+//!   (the corpus' drives without slip reach at most 81);
 //! - **slipping**: the vehicle speed is the filter's from before the
 //!   windows that detected it, carried on by the accelerometer,
 //!   `v_a ← v_a + a·Δt − b`; the filter runs open loop on the motor side
-//!   (see `SwitchedKf::measure`). Traction is back when for [`SLIP_WINDOWS`]
-//!   windows the Hall speed has not been ahead of `v_a` (in the direction
-//!   the slip went) by more than [`TractionConstants::grip_band`]: the
-//!   filter restarts from `v_a` and corrects from there. (Restarting from
-//!   the Hall speed when it is far behind `v_a` was tried: the drivetrain's
-//!   oscillation after a reversal then set vv to an oscillation's peak.) After
+//!   (see `SwitchedKf::measure`). For its first [`CONFIRM_WINDOWS`]
+//!   (100 ms) a slip is tentative: traction is back when for
+//!   [`SLIP_WINDOWS`] windows the Hall speed has not been ahead of `v_a`
+//!   (in the direction the slip went) by more than
+//!   [`TractionConstants::grip_band`], and the filter restarts from `v_a`
+//!   (a shaft still swinging after a reversal or a rattling launch is found
+//!   as a slip for up to 65 ms in the corpus, and ends so). A confirmed
+//!   slip ends only when the wheel also moves as the vehicle does (its
+//!   rise over [`SLIP_WINDOWS`] within the grip band of the
+//!   accelerometer's): a wheel that a reversed torque swings back through
+//!   `v_a` is not gripping, and one beyond `v_a` the other way by more than
+//!   `slip_rise` is a slip that way. Within the band both ways, the filter
+//!   restarts from `v_a`; behind it but steady for [`CONFIRM_WINDOWS`], the
+//!   accelerometer has drifted and it restarts from the Hall speed; either
+//!   way its shaft restarts unwound (`SwitchedKf::unwind_shaft`), since a
+//!   slipping tyre carried only its friction. After
 //!   [`TractionConstants::max_slip_windows`] the slip is no longer believed
 //!   (an accelerometer integrated open loop drifts) and the filter restarts
 //!   from the Hall speed.
 //!
 //! Only windows with a Hall edge in each of the last [`FRESH_WINDOWS`] are
 //! tested: the first edge after a standstill jumps from zero to the edge
-//! timing's speed, which is no slip.
+//! timing's speed, which is no slip. The slow test anchors only after
+//! [`SETTLE_WINDOWS`] (100 ms) in contact and not held.
 //!
 //! Without an accelerometer (a field log that has none) nothing is detected
 //! and the filters behave as before.
 //!
 //! The thresholds (`design::build::firmware_choices`) were chosen on the
-//! corpus' slip and reversal recordings. Two kinds of slip stay beyond it.
-//! A slow slip, a reversed wheel spinning up at ~30 rpm per 20 ms that the
-//! filter follows, looks like accelerometer bias. A wet launch is found, but
-//! the accelerometer, which also reads body pitch, integrates 0.1–0.3 m/s²
-//! of error over the 2 s it lasts.
+//! corpus' slip and reversal recordings. What stays beyond it: a slip that
+//! starts at a standstill on ice is found only once the filter has been in
+//! contact for [`SETTLE_WINDOWS`], by when it has followed the wheel by
+//! ~250 rpm; and after a wet launch the accelerometer, which also reads
+//! body pitch, has integrated 0.1–0.3 m/s² of error over the 2 s it lasts,
+//! and the filter's shaft model takes ~0.5 s to settle after the restart.
 
 use super::block::{Block, Constant};
 use super::frame::Field;
