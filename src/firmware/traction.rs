@@ -29,16 +29,20 @@
 //!   tested. A **slow slip** (a reversed wheel on ice gaining ~8 rpm per
 //!   window, which the filter follows) never rises that fast; it is found
 //!   by the slow test (`watch_slow`): from an anchor window the Hall speed
-//!   leaves the accelerometer's `Σ (a·Δt − b)` by more than half of
-//!   `slip_rise` within [`ANCHOR_WINDOWS`] (200 ms), away from zero and in
-//!   the direction the torque drives the wheel. That is the slip estimation
-//!   of §3.9 (its ref. 76: from an accelerometer, without the vehicle speed) in its
-//!   simplest form, for a single-motor vehicle with no undriven-wheel speed:
-//!   only the motor can push a wheel away from the vehicle, so the torque's
-//!   sign rules out a shaft rattling at a launch and a vehicle rolling down
-//!   a gradient, and gravity on a 10 % gradient moves the accelerometer
-//!   against the Hall speed by 2.7 rpm per window, 108 rpm over the window
-//!   (the corpus' drives without slip reach at most 81);
+//!   leaves the accelerometer's `Σ (a·Δt − b)` by more than `slip_rise`
+//!   within [`ANCHOR_WINDOWS`] (200 ms), away from zero, in the direction
+//!   the torque drives the wheel, and ahead of the filter's vehicle speed
+//!   by more than `grip_band`. That is the slip estimation of §3.9 (its
+//!   ref. 76: from an accelerometer, without the vehicle speed) in its
+//!   simplest form, for a single-motor vehicle with no undriven-wheel
+//!   speed: only the motor can push a wheel away from the vehicle, so the
+//!   torque's sign rules out a shaft rattling at a launch and a vehicle
+//!   rolling down a gradient. What bounds the threshold from below is the
+//!   learnt bias, which follows a change of gradient at 0.001 rpm per
+//!   window per window: after the long descents of `mixed_10min` it is
+//!   ~2 rpm per window stale, and with the Hall speed's jitter the
+//!   drives without slip reach 173 rpm over the window (250 at half the
+//!   threshold without the lead test: both found slips there);
 //! - **slipping**: the vehicle speed is the filter's from before the
 //!   windows that detected it, carried on by the accelerometer,
 //!   `v_a ← v_a + a·Δt − b`; the filter runs open loop on the motor side
@@ -392,12 +396,11 @@ impl<A: Arith> Traction<A> {
     /// window, which the filter follows) never rises by
     /// [`TractionConstants::slip_rise`] within [`SLIP_WINDOWS`], but over
     /// up to [`ANCHOR_WINDOWS`] its Hall speed leaves the accelerometer's
-    /// `Σ (a·Δt − b)` from an anchor window by more than half of it. Only
-    /// a wheel spinning away from zero in the direction the torque drives
-    /// it is tested: the motor cannot push a gripping drivetrain faster
-    /// than the vehicle accelerates, and gravity on a gradient (up to
-    /// 0.98 m/s² at 10 %, 2.7 rpm per window) moves the accelerometer
-    /// against the Hall speed by too little. Anchored only after
+    /// `Σ (a·Δt − b)` from an anchor window by more than it, and leads the
+    /// filter's vehicle speed by more than [`TractionConstants::grip_band`].
+    /// Only a wheel spinning away from zero in the direction the torque
+    /// drives it is tested: the motor cannot push a gripping drivetrain
+    /// faster than the vehicle accelerates. Anchored only after
     /// [`SETTLE_WINDOWS`] in contact and [`FRESH_WINDOWS`] with an edge;
     /// tested only on windows with an edge; the anchor dropped when the
     /// filter leaves contact or is held.
@@ -432,9 +435,11 @@ impl<A: Arith> Traction<A> {
         let moved = ar.sub(hall, self.anchor_hall);
         let rise = ar.sub(moved, self.drift);
         let away = if positive { rise } else { ar.neg(rise) };
-        let half = ar.convert::<19, Q>(A::reinterpret::<Q, 19>(self.c.slip_rise));
-        let beyond = ar.lt(half, away);
-        if ar.branch(same_sign && driven && beyond) {
+        let beyond = ar.lt(self.c.slip_rise, away);
+        let lead = ar.sub(hall, self.v_v[w]);
+        let lead = if positive { lead } else { ar.neg(lead) };
+        let ahead = ar.lt(self.c.grip_band, lead);
+        if ar.branch(same_sign && driven && beyond && ahead) {
             let v = ar.add(self.anchor_v_v, self.drift);
             self.begin_slip(ar, positive, v);
         } else if ar.branch(self.anchor_windows >= ANCHOR_WINDOWS) {

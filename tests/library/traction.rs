@@ -85,3 +85,57 @@ fn traction_regained_ends_the_slip_and_no_accelerometer_finds_none() {
         assert!(!t.slipping);
     }
 }
+
+/// Windows with a torque demand (0.01 Nm): (Hall, vv, accelerometer,
+/// torque); the slip flag after each.
+fn drive_torque(
+    t: &mut Traction<Cpu>,
+    cpu: &mut Cpu,
+    windows: &[(f64, f64, f64, f64)],
+) -> Vec<bool> {
+    windows
+        .iter()
+        .map(|&(hall, v_v, a, torque)| {
+            t.update(cpu, q(hall), true, q(v_v), Some(q(a)), true, q(torque));
+            t.slipping
+        })
+        .collect()
+}
+
+/// 30 windows gripping at 300 rpm, then the Hall gaining `rate` rpm per
+/// window with the filter's vv `lag` behind it, the accelerometer at 0
+/// and the torque demand `torque`.
+fn slow_slip(rate: f64, lag: f64, torque: f64) -> Vec<(f64, f64, f64, f64)> {
+    let mut w: Vec<_> = (0..30).map(|_| (300.0, 300.0, 0.0, torque)).collect();
+    w.extend((1..=40).map(|i| {
+        let hall = 300.0 + rate * i as f64;
+        (hall, hall - lag, 0.0, torque)
+    }));
+    w
+}
+
+#[test]
+fn a_slow_slip_the_filter_follows_is_found_from_its_anchor() {
+    let mut cpu = Cpu::new(&CostTable::shipped());
+    let mut t = traction(&mut cpu);
+    // 10 rpm per window (2,000 rpm/s) never rises 250 rpm in 4 windows
+    let slips = drive_torque(&mut t, &mut cpu, &slow_slip(10.0, 80.0, 600.0));
+    assert!(!slips[..40].iter().any(|&s| s), "{slips:?}");
+    assert!(slips[69], "{slips:?}");
+    // carried from the anchor's vv, not the dragged one
+    let v = t.v_accel.to_f64();
+    assert!((295.0..305.0).contains(&v), "v_accel {v}");
+}
+
+#[test]
+fn the_slow_test_needs_the_torque_driving_the_wheel_and_a_lead_on_the_filter() {
+    let mut cpu = Cpu::new(&CostTable::shipped());
+    // braking while the Hall speed rises: the motor is not spinning it up
+    let mut t = traction(&mut cpu);
+    let slips = drive_torque(&mut t, &mut cpu, &slow_slip(10.0, 80.0, -600.0));
+    assert!(!slips.iter().any(|&s| s), "{slips:?}");
+    // the filter's vv with the Hall speed: the vehicle accelerates with it
+    let mut t = traction(&mut cpu);
+    let slips = drive_torque(&mut t, &mut cpu, &slow_slip(10.0, 20.0, 600.0));
+    assert!(!slips.iter().any(|&s| s), "{slips:?}");
+}
