@@ -237,6 +237,8 @@ pub struct Traction<A: Arith> {
     drift: A::Num<Q>,
     /// Windows since the anchor.
     anchor_windows: u8,
+    /// Consecutive tested windows beyond the slow test's threshold.
+    beyond_windows: u8,
     block: BlockId,
 }
 
@@ -268,6 +270,7 @@ impl<A: Arith> Traction<A> {
             anchor_v_v: A::zero(),
             drift: A::zero(),
             anchor_windows: 0,
+            beyond_windows: 0,
             block: ar.register_block(LEDGER),
         }
     }
@@ -439,7 +442,14 @@ impl<A: Arith> Traction<A> {
         let lead = ar.sub(hall, self.v_v[w]);
         let lead = if positive { lead } else { ar.neg(lead) };
         let ahead = ar.lt(self.c.grip_band, lead);
-        if ar.branch(same_sign && driven && beyond && ahead) {
+        // twice in a row: one window's Hall jitter is no slip (the f64 twin
+        // of kf5 found one in mixed_10min on a single window)
+        self.beyond_windows = if same_sign && driven && beyond && ahead {
+            self.beyond_windows + 1
+        } else {
+            0
+        };
+        if ar.branch(self.beyond_windows >= 2) {
             let v = ar.add(self.anchor_v_v, self.drift);
             self.begin_slip(ar, positive, v);
         } else if ar.branch(self.anchor_windows >= ANCHOR_WINDOWS) {
@@ -455,6 +465,7 @@ impl<A: Arith> Traction<A> {
         self.anchor_v_v = self.v_v[w];
         self.drift = A::zero();
         self.anchor_windows = 0;
+        self.beyond_windows = 0;
         for _ in 0..3 {
             ar.charge(Op::Store);
         }
