@@ -26,33 +26,61 @@
 //!   accelerometer gives (`Σ (a·Δt − b)`), away from the vehicle speed: a
 //!   spinning wheel gains thousands of rpm per second, a gripping drivetrain
 //!   at most its shaft oscillation. In backlash the motor is free and is not
-//!   tested;
+//!   tested. A **slow slip** (a reversed wheel on ice gaining ~8 rpm per
+//!   window, which the filter follows) never rises that fast; it is found
+//!   by the slow test (`watch_slow`): from an anchor window the Hall speed
+//!   leaves the accelerometer's `Σ (a·Δt − b)` by more than `slip_rise`
+//!   within [`ANCHOR_WINDOWS`] (200 ms), away from zero, in the direction
+//!   the torque drives the wheel, and ahead of the filter's vehicle speed
+//!   by more than `grip_band`. That is the slip estimation of §3.9 (its
+//!   ref. 76: from an accelerometer, without the vehicle speed) in its
+//!   simplest form, for a single-motor vehicle with no undriven-wheel
+//!   speed: only the motor can push a wheel away from the vehicle, so the
+//!   torque's sign rules out a shaft rattling at a launch and a vehicle
+//!   rolling down a gradient. What bounds the threshold from below is the
+//!   learnt bias, which follows a change of gradient at 0.001 rpm per
+//!   window per window: after the long descents of `mixed_10min` it is
+//!   ~2 rpm per window stale, and with the Hall speed's jitter the
+//!   drives without slip reach 173 rpm over the window (250 at half the
+//!   threshold without the lead test: both found slips there);
 //! - **slipping**: the vehicle speed is the filter's from before the
 //!   windows that detected it, carried on by the accelerometer,
 //!   `v_a ← v_a + a·Δt − b`; the filter runs open loop on the motor side
-//!   (see `SwitchedKf::measure`). Traction is back when for [`SLIP_WINDOWS`]
-//!   windows the Hall speed has not been ahead of `v_a` (in the direction
-//!   the slip went) by more than [`TractionConstants::grip_band`]: the
-//!   filter restarts from `v_a` and corrects from there. (Restarting from
-//!   the Hall speed when it is far behind `v_a` was tried: the drivetrain's
-//!   oscillation after a reversal then set vv to an oscillation's peak.) After
+//!   (see `SwitchedKf::measure`). For its first [`CONFIRM_WINDOWS`]
+//!   (100 ms) a slip is tentative: traction is back when for
+//!   [`SLIP_WINDOWS`] windows the Hall speed has not been ahead of `v_a`
+//!   (in the direction the slip went) by more than
+//!   [`TractionConstants::grip_band`], and the filter restarts from `v_a`
+//!   (a shaft still swinging after a reversal or a rattling launch is found
+//!   as a slip for up to 65 ms in the corpus, and ends so). A confirmed
+//!   slip ends only when the wheel also moves as the vehicle does (its
+//!   rise over [`SLIP_WINDOWS`] within the grip band of the
+//!   accelerometer's): a wheel that a reversed torque swings back through
+//!   `v_a` is not gripping, and one beyond `v_a` the other way by more than
+//!   `slip_rise` is a slip that way. Within the band both ways, the filter
+//!   restarts from `v_a`; behind it but steady for [`CONFIRM_WINDOWS`], the
+//!   accelerometer has drifted and it restarts from the Hall speed; either
+//!   way its shaft restarts unwound (`SwitchedKf::unwind_shaft`), since a
+//!   slipping tyre carried only its friction. After
 //!   [`TractionConstants::max_slip_windows`] the slip is no longer believed
 //!   (an accelerometer integrated open loop drifts) and the filter restarts
 //!   from the Hall speed.
 //!
 //! Only windows with a Hall edge in each of the last [`FRESH_WINDOWS`] are
 //! tested: the first edge after a standstill jumps from zero to the edge
-//! timing's speed, which is no slip.
+//! timing's speed, which is no slip. The slow test anchors only after
+//! [`SETTLE_WINDOWS`] (100 ms) in contact and not held.
 //!
 //! Without an accelerometer (a field log that has none) nothing is detected
 //! and the filters behave as before.
 //!
 //! The thresholds (`design::build::firmware_choices`) were chosen on the
-//! corpus' slip and reversal recordings. Two kinds of slip stay beyond it.
-//! A slow slip, a reversed wheel spinning up at ~30 rpm per 20 ms that the
-//! filter follows, looks like accelerometer bias. A wet launch is found, but
-//! the accelerometer, which also reads body pitch, integrates 0.1–0.3 m/s²
-//! of error over the 2 s it lasts.
+//! corpus' slip and reversal recordings. What stays beyond it: a slip that
+//! starts at a standstill on ice is found only once the filter has been in
+//! contact for [`SETTLE_WINDOWS`], by when it has followed the wheel by
+//! ~250 rpm; and after a wet launch the accelerometer, which also reads
+//! body pitch, has integrated 0.1–0.3 m/s² of error over the 2 s it lasts,
+//! and the filter's shaft model takes ~0.5 s to settle after the restart.
 
 use super::block::{Block, Constant};
 use super::frame::Field;
@@ -133,6 +161,23 @@ pub const SLIP_WINDOWS: usize = 4;
 /// the first edge after a standstill is a jump from zero, no slip.
 pub const FRESH_WINDOWS: u8 = 2;
 
+/// Windows of contact (not held) before the slow test anchors: the first
+/// 100 ms after a backlash crossing or a launch rattle the motor is still
+/// swinging on the shaft, which is no slip.
+pub const SETTLE_WINDOWS: u8 = 20;
+
+/// The longest the slow test integrates before it anchors anew, windows
+/// (200 ms): long enough for a slip of ~1 rpm per ms to exceed its
+/// threshold, short enough that the accelerometer's error stays small.
+pub const ANCHOR_WINDOWS: u8 = 40;
+
+/// Windows after which a slip is confirmed (100 ms): before, it ends as
+/// soon as the Hall speed is back in the grip band (a shaft still swinging
+/// after a reversal or a launch is found as a slip for up to 65 ms in the
+/// corpus); after, it ends only when the wheel also moves as the vehicle
+/// does, and a wheel beyond the vehicle the other way is a slip that way.
+pub const CONFIRM_WINDOWS: u8 = 20;
+
 /// The detector's constants, firmware units.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TractionConstants<A: Arith> {
@@ -181,6 +226,19 @@ pub struct Traction<A: Arith> {
     upwards: bool,
     /// Consecutive windows with a Hall edge (saturating).
     fresh_windows: u8,
+    /// Consecutive windows in contact and not held (saturating).
+    contact_windows: u8,
+    /// The slow test has an anchor: the Hall speed and the filter's vehicle
+    /// speed of a window, and the accelerometer's speed change since.
+    anchored: bool,
+    anchor_hall: A::Num<Q>,
+    anchor_v_v: A::Num<Q>,
+    /// `Σ (a·Δt − b)` since the anchor, rpm.
+    drift: A::Num<Q>,
+    /// Windows since the anchor.
+    anchor_windows: u8,
+    /// Consecutive tested windows beyond the slow test's threshold.
+    beyond_windows: u8,
     block: BlockId,
 }
 
@@ -206,8 +264,20 @@ impl<A: Arith> Traction<A> {
             gripping: 0,
             upwards: false,
             fresh_windows: 0,
+            contact_windows: 0,
+            anchored: false,
+            anchor_hall: A::zero(),
+            anchor_v_v: A::zero(),
+            drift: A::zero(),
+            anchor_windows: 0,
+            beyond_windows: 0,
             block: ar.register_block(LEDGER),
         }
+    }
+
+    /// The present (or last) slip lasted [`CONFIRM_WINDOWS`]: confirmed.
+    pub fn confirmed(&self) -> bool {
+        self.slip_windows >= CONFIRM_WINDOWS as u16
     }
 
     /// Writes its [`FIELDS`], `accel` the latest accelerometer sample.
@@ -221,8 +291,10 @@ impl<A: Arith> Traction<A> {
 
     /// The 5 ms step: the Hall sample (`fresh`: an edge in its window), the
     /// filter's vehicle speed before its correction, the accelerometer
-    /// sample (m/s², `None` without an accelerometer) and whether the
-    /// filter is in contact and not held at a standstill.
+    /// sample (m/s², `None` without an accelerometer), whether the filter
+    /// is in contact and not held at a standstill, and the torque demand
+    /// (0.01 Nm at the motor).
+    #[allow(clippy::too_many_arguments)]
     pub fn update(
         &mut self,
         ar: &mut A,
@@ -231,6 +303,7 @@ impl<A: Arith> Traction<A> {
         v_v: A::Num<Q>,
         accel: Option<A::Num<Q>>,
         contact: bool,
+        torque: A::Num<Q>,
     ) -> TractionOutcome<A::Num<Q>> {
         let Some(accel) = accel else {
             return TractionOutcome::Nothing;
@@ -251,11 +324,20 @@ impl<A: Arith> Traction<A> {
             for _ in 0..3 {
                 ar.charge(Op::Store);
             }
+            self.contact_windows = if ar.branch(contact) {
+                self.contact_windows.saturating_add(1)
+            } else {
+                0
+            };
             if ar.branch(self.slipping) {
+                self.anchored = false;
                 self.carry(ar, hall, step)
             } else {
                 let tested = contact && self.fresh_windows >= FRESH_WINDOWS;
                 self.watch(ar, step, tested);
+                if !ar.branch(self.slipping) {
+                    self.watch_slow(ar, step, fresh, torque);
+                }
                 TractionOutcome::Nothing
             }
         })
@@ -275,24 +357,116 @@ impl<A: Arith> Traction<A> {
         if !ar.branch(tested) {
             return;
         }
-        let mut accel_rise = A::zero();
-        for &s in &self.steps[1..] {
-            let s = ar.sub(s, self.bias);
-            accel_rise = ar.add(accel_rise, s);
-        }
-        let motor_rise = ar.sub(self.hall[w], self.hall[0]);
-        let excess = ar.sub(motor_rise, accel_rise);
+        let (excess, accel_rise) = self.rise_beyond_accel(ar);
         let apart = ar.sub(self.hall[w], self.v_v[w]);
         let upwards = ar.lt(A::zero(), excess);
         let away = upwards == ar.lt(A::zero(), apart);
         let magnitude = ar.abs(excess);
         let beyond = ar.lt(self.c.slip_rise, magnitude);
         if ar.branch(away && beyond) {
-            self.slipping = true;
-            self.slip_windows = 0;
-            self.gripping = 0;
-            self.upwards = upwards;
-            self.v_accel = ar.add(self.v_v[0], accel_rise);
+            let v = ar.add(self.v_v[0], accel_rise);
+            self.begin_slip(ar, upwards, v);
+        }
+    }
+
+    /// The Hall speed's rise over the last [`SLIP_WINDOWS`] beyond the
+    /// accelerometer's `Σ (a·Δt − b)`, and that sum.
+    fn rise_beyond_accel(&self, ar: &mut A) -> (A::Num<Q>, A::Num<Q>) {
+        let w = SLIP_WINDOWS;
+        let mut accel_rise = A::zero();
+        for &s in &self.steps[1..] {
+            let s = ar.sub(s, self.bias);
+            accel_rise = ar.add(accel_rise, s);
+        }
+        let motor_rise = ar.sub(self.hall[w], self.hall[0]);
+        (ar.sub(motor_rise, accel_rise), accel_rise)
+    }
+
+    /// Traction lost: the filter goes open loop, the vehicle speed `v`
+    /// carried on by the accelerometer from here.
+    fn begin_slip(&mut self, ar: &mut A, upwards: bool, v: A::Num<Q>) {
+        self.slipping = true;
+        self.slip_windows = 0;
+        self.gripping = 0;
+        self.upwards = upwards;
+        self.anchored = false;
+        self.v_accel = v;
+        ar.charge(Op::Store);
+    }
+
+    /// The slow test: a wheel that the motor drives away from the vehicle
+    /// a little at a time (a reversed wheel on ice gaining ~8 rpm per
+    /// window, which the filter follows) never rises by
+    /// [`TractionConstants::slip_rise`] within [`SLIP_WINDOWS`], but over
+    /// up to [`ANCHOR_WINDOWS`] its Hall speed leaves the accelerometer's
+    /// `Σ (a·Δt − b)` from an anchor window by more than it, and leads the
+    /// filter's vehicle speed by more than [`TractionConstants::grip_band`].
+    /// Only a wheel spinning away from zero in the direction the torque
+    /// drives it is tested: the motor cannot push a gripping drivetrain
+    /// faster than the vehicle accelerates. Anchored only after
+    /// [`SETTLE_WINDOWS`] in contact and [`FRESH_WINDOWS`] with an edge;
+    /// tested only on windows with an edge; the anchor dropped when the
+    /// filter leaves contact or is held.
+    fn watch_slow(&mut self, ar: &mut A, step: A::Num<Q>, fresh: bool, torque: A::Num<Q>) {
+        let w = SLIP_WINDOWS;
+        let hall = self.hall[w];
+        if !ar.branch(self.contact_windows > 0) {
+            self.anchored = false;
+            return;
+        }
+        if !ar.branch(self.anchored) {
+            let settled = self.contact_windows >= SETTLE_WINDOWS;
+            if ar.branch(settled && self.fresh_windows >= FRESH_WINDOWS) {
+                self.anchor(ar);
+            }
+            return;
+        }
+        let s = ar.sub(step, self.bias);
+        self.drift = ar.add(self.drift, s);
+        ar.charge(Op::Store);
+        self.anchor_windows = self.anchor_windows.saturating_add(1);
+        if !ar.branch(fresh) {
+            return;
+        }
+        let positive = ar.lt(A::zero(), hall);
+        let same_sign = positive == ar.lt(A::zero(), self.anchor_hall);
+        let driven = if positive {
+            ar.lt(A::zero(), torque)
+        } else {
+            ar.lt(torque, A::zero())
+        };
+        let moved = ar.sub(hall, self.anchor_hall);
+        let rise = ar.sub(moved, self.drift);
+        let away = if positive { rise } else { ar.neg(rise) };
+        let beyond = ar.lt(self.c.slip_rise, away);
+        let lead = ar.sub(hall, self.v_v[w]);
+        let lead = if positive { lead } else { ar.neg(lead) };
+        let ahead = ar.lt(self.c.grip_band, lead);
+        // twice in a row: one window's Hall jitter is no slip (the f64 twin
+        // of kf5 found one in mixed_10min on a single window)
+        self.beyond_windows = if same_sign && driven && beyond && ahead {
+            self.beyond_windows + 1
+        } else {
+            0
+        };
+        if ar.branch(self.beyond_windows >= 2) {
+            let v = ar.add(self.anchor_v_v, self.drift);
+            self.begin_slip(ar, positive, v);
+        } else if ar.branch(self.anchor_windows >= ANCHOR_WINDOWS) {
+            self.anchor(ar);
+        }
+    }
+
+    /// The slow test starts anew from this window.
+    fn anchor(&mut self, ar: &mut A) {
+        let w = SLIP_WINDOWS;
+        self.anchored = true;
+        self.anchor_hall = self.hall[w];
+        self.anchor_v_v = self.v_v[w];
+        self.drift = A::zero();
+        self.anchor_windows = 0;
+        self.beyond_windows = 0;
+        for _ in 0..3 {
             ar.charge(Op::Store);
         }
     }
@@ -327,19 +501,51 @@ impl<A: Arith> Traction<A> {
         self.slip_windows = self.slip_windows.saturating_add(1);
         let ahead = ar.sub(hall, self.v_accel);
         let ahead = if self.upwards { ahead } else { ar.neg(ahead) };
-        self.gripping = if ar.lt(ahead, self.c.grip_band) {
-            self.gripping + 1
+        // the wheel beyond the vehicle the other way (a locked wheel spun
+        // backwards, a reversed torque spinning it the other way) is a slip
+        // in that direction: it goes on, and ends only in the band
+        let confirmed = self.confirmed();
+        let floor = ar.neg(self.c.slip_rise);
+        let reversed = confirmed && ar.lt(ahead, floor);
+        if ar.branch(reversed) {
+            self.upwards = !self.upwards;
+            ar.charge(Op::Store);
+        }
+        let in_band = ar.lt(ahead, self.c.grip_band);
+        let (gripped, from_hall) = if ar.branch(confirmed) {
+            // moving as the vehicle does: a wheel that swings back through
+            // the vehicle's speed (a reversed torque spinning it the other
+            // way) is not gripping, nor one still ahead of the vehicle (a
+            // wheel freewheeling on ice is steady too). Not ahead and within
+            // the band both ways for [`SLIP_WINDOWS`]: grip, at the
+            // accelerometer's speed; not ahead and steady for
+            // [`CONFIRM_WINDOWS`] but behind: grip, and the accelerometer's
+            // speed has drifted: the Hall speed's
+            let (excess, _) = self.rise_beyond_accel(ar);
+            let unsteady = ar.abs(excess);
+            let steady = ar.lt(unsteady, self.c.grip_band);
+            let apart = ar.sub(hall, self.v_accel);
+            let apart = ar.abs(apart);
+            let close = ar.lt(apart, self.c.grip_band);
+            self.gripping = if !reversed && in_band && steady {
+                self.gripping.saturating_add(1)
+            } else {
+                0
+            };
+            let settled = self.gripping >= CONFIRM_WINDOWS;
+            let gripped = close && self.gripping as usize >= SLIP_WINDOWS;
+            (gripped || settled, settled && !gripped)
         } else {
-            0
+            self.gripping = if in_band { self.gripping + 1 } else { 0 };
+            (self.gripping as usize >= SLIP_WINDOWS, false)
         };
-        let gripped = self.gripping as usize >= SLIP_WINDOWS;
         let expired = self.slip_windows >= self.c.max_slip_windows;
         if !ar.branch(gripped || expired) {
             return TractionOutcome::Nothing;
         }
         self.slipping = false;
         self.gripping = 0;
-        if ar.branch(expired) {
+        if ar.branch(expired || from_hall) {
             self.v_accel = hall;
             ar.charge(Op::Store);
         }
