@@ -38,7 +38,8 @@ def trace_column(path, name):
         n = struct.unpack_from("<I", f, off)[0]
         off += 4
         if fld["name"] == name:
-            raw = d.decompress(f[off:off + n], max_output_size=1 << 31)
+            # a column is a run of zstd frames (pieces of 16384 values)
+            raw = d.stream_reader(f[off:off + n], read_across_frames=True).read()
             col = np.frombuffer(raw, dtype="<i4").astype(np.int64)
             return np.cumsum(col).astype(np.int32).astype(np.float64) / (1 << 18)
         off += n
