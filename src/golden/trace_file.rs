@@ -623,6 +623,9 @@ impl GoldenBlocks {
         if !rows.len().is_multiple_of(width) || n as u64 > self.left {
             return false;
         }
+        if n == 0 {
+            return true;
+        }
         self.left -= n as u64;
         // every column's deltas for these rows, column after column
         self.buf.resize(width * n * 4, 0);
@@ -1022,6 +1025,10 @@ mod tests {
             ok && g.at_end()
         };
         assert!(blocks(&values));
+        // no rows (a replay that stopped before its first frame) are the
+        // golden's next none
+        let mut g = GoldenBlocks::open(&file).expect("a valid trace");
+        assert!(g.next_same(&[]));
         for at in [
             0,
             1,

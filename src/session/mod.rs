@@ -16,7 +16,7 @@ use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::provenance::MadeFrom;
 use crate::golden::trace_file::{
-    fnv1a, trace_hash, FieldHeader, HashKind, TraceHeader, TRACE_SCHEMA,
+    fnv1a, trace_hash, FieldHeader, HashKind, TraceHeader, OLDEST_TRUSTED_SCHEMA, TRACE_SCHEMA,
 };
 use crate::recording::mapped::Mapped;
 use crate::replay::drive::{self, Conversions, Drive, DriveError, Measured};
@@ -109,16 +109,18 @@ pub fn recording_hashes_of_file(file: &Path, kinds: &[HashKind]) -> std::io::Res
 
 /// The run's header as a golden of another schema records its recording
 /// hash ([`HashKind::of_recording_hash`]), for comparing the two: the
-/// run's own header when the kinds agree, else a copy with the hash of the
-/// golden's kind (`hash_of` computes it; `None` when the recording cannot
-/// be read, which leaves the run's hash, and so a difference).
+/// run's own header when the kinds agree or the golden's schema is not one
+/// `check` trusts (that is the error then), else a copy with the hash of
+/// the golden's kind (`hash_of` computes it; `None` when the recording
+/// cannot be read, which leaves the run's hash, and so a difference).
 pub fn comparable_header<'h>(
     golden: &TraceHeader,
     run: &'h TraceHeader,
     hash_of: impl FnOnce(HashKind) -> Option<String>,
 ) -> std::borrow::Cow<'h, TraceHeader> {
     let want = HashKind::of_recording_hash(golden.schema);
-    if want == HashKind::of_recording_hash(run.schema) {
+    let trusted = (OLDEST_TRUSTED_SCHEMA..=TRACE_SCHEMA).contains(&golden.schema);
+    if !trusted || want == HashKind::of_recording_hash(run.schema) {
         return std::borrow::Cow::Borrowed(run);
     }
     match hash_of(want) {
