@@ -1,13 +1,15 @@
 //! The hashes of the identities drivebench stores.
 //!
-//! - FNV-1a 64: a recording's content hash, a calibration's hash, the
-//!   build's code and synthesis versions (`build.rs` computes the same
-//!   function), and the trace hash and file checksum of goldens written
-//!   before trace schema 4. Byte-serial by definition: one multiply per
-//!   byte on one chain, about 1 byte per 4 cycles.
+//! - FNV-1a 64: a calibration's hash, the build's code and synthesis
+//!   versions (`build.rs` computes the same function), an imported log's
+//!   `source_fnv1a64`, and in goldens written before trace schema 4 the
+//!   trace hash and file checksum (before schema 5 the recording hash).
+//!   Byte-serial by definition: one multiply per byte on one chain, about
+//!   1 byte per 4 cycles.
 //! - XXH3-64 (seed 0, the `xxhash` reference's `XXH3_64bits`, which
 //!   Python's `xxhash.xxh3_64` computes too): the trace hash and the golden
-//!   file checksum from trace schema 4 on ([`Xxh3`]). A hash designed for
+//!   file checksum from trace schema 4 on, the recording's content hash
+//!   from schema 5 on ([`Xxh3`]). A hash designed for
 //!   word- and lane-parallel input (eight 64-bit lanes per 64-byte stripe):
 //!   about 10x faster than FNV here, which made it the slowest part of
 //!   `replay --json` and `check` (12-16 % of their CPU).
