@@ -92,12 +92,13 @@ pub(super) fn passes(
         return verdicts;
     };
     // the recording hash of each kind the goldens record (FNV before schema 5)
-    let mut kinds: Vec<HashKind> = ready
-        .iter()
-        .flatten()
-        .map(|r| HashKind::of_recording_hash(r.golden.header().schema))
-        .collect();
-    kinds.dedup();
+    let mut kinds: Vec<HashKind> = Vec::new();
+    for r in ready.iter().flatten() {
+        let kind = HashKind::of_recording_hash(r.golden.header().schema);
+        if !kinds.contains(&kind) {
+            kinds.push(kind);
+        }
+    }
     let (hash, matched) = std::thread::scope(|s| {
         let hash = s.spawn(|| session::recording_hashes_of_file(&file, &kinds));
         let mut senders = Vec::new();
