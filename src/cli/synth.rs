@@ -7,9 +7,9 @@ use std::time::Instant;
 use clap::Args as ClapArgs;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
-use crate::recording::{to_mcap_bytes, write_mcap};
+use crate::recording::{to_mcap_bytes, write_mcap, Encoding};
 use crate::synth::scenario::Scenario;
-use crate::synth::{synthesise, synthesise_mcap, synthesise_mcap_to};
+use crate::synth::{synthesise, synthesise_mcap, synthesise_mcap_as};
 
 /// Synthesise recordings from scenario files.
 #[derive(Debug, ClapArgs)]
@@ -32,6 +32,12 @@ pub struct Args {
     /// built-in 60 s speed-mode run of the two-mass plant with all sensors).
     #[arg(long)]
     bench: bool,
+    /// Message encoding of the recording: `json` (JSON Schema, readable as
+    /// text; the corpus's) or `cdr` (ROS 2 CDR with ros2msg schemas: a
+    /// third of the bytes, several times faster to replay). Foxglove and
+    /// the mcap CLI read both; a replay gives the same frames from either.
+    #[arg(long, value_enum, default_value_t = Encoding::Json)]
+    encoding: Encoding,
 }
 
 /// The built-in benchmark: two-mass drivetrain (no tyre flex), all sensors,
@@ -111,7 +117,7 @@ fn run_one(
     scenario: &Path,
     output: &Path,
     seed: Option<u64>,
-    tty: bool,
+    (tty, encoding): (bool, Encoding),
     ctx: &Ctx,
 ) -> Result<(), BadInput> {
     let sc = Scenario::load(scenario)?;
@@ -129,7 +135,7 @@ fn run_one(
             }
         };
         let fail = |e: &mut BadInput| std::io::Error::other(e.0.clone());
-        match synthesise_mcap_to(&sc, seed, None, progress, output, &mut file) {
+        match synthesise_mcap_as(&sc, seed, (None, encoding), progress, output, &mut file) {
             Ok(Ok(())) => Ok(()),
             Ok(Err(e)) => Err(fail(failed.insert(e.into()))),
             Err(e) => Err(fail(failed.insert(e.into()))),
@@ -238,7 +244,7 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         }
         for s in &scenarios {
             let out = s.with_extension("mcap");
-            run_one(s, &out, args.seed, tty, ctx)?;
+            run_one(s, &out, args.seed, (tty, args.encoding), ctx)?;
         }
         return Ok(Outcome::Success);
     }
@@ -248,6 +254,6 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let output = args
         .output
         .ok_or_else(|| BadInput("synth: give -o OUT.mcap".into()))?;
-    run_one(&scenario, &output, args.seed, tty, ctx)?;
+    run_one(&scenario, &output, args.seed, (tty, args.encoding), ctx)?;
     Ok(Outcome::Success)
 }

@@ -8,6 +8,7 @@
 //! The reader validates everything it reads and names file, channel and
 //! time in its errors; replay reads recordings through it.
 
+pub mod cdr;
 pub mod mapped;
 pub mod mcap_reader;
 mod mcap_writer;
@@ -295,9 +296,8 @@ struct JsonEncoder {
 }
 
 impl JsonEncoder {
-    fn new(c: &Channel) -> JsonEncoder {
-        let keys = c
-            .fields
+    fn new_for(fields: &[Field]) -> JsonEncoder {
+        let keys = fields
             .iter()
             .enumerate()
             .map(|(k, f)| Key::new(format!("{}\"{}\":", if k == 0 { '{' } else { ',' }, f.name)))
@@ -326,6 +326,91 @@ impl JsonEncoder {
         }
         buf.push(b'}');
         Ok(())
+    }
+}
+
+/// The message encoding of a recording's channels: JSON with a JSON
+/// Schema (the default: readable as text), or ROS 2 CDR with a `ros2msg`
+/// schema ([`cdr`]: a third of the bytes, several times faster to read).
+/// Both are read by Foxglove and the stock MCAP readers, and a recording
+/// replays to the same frames in either.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Encoding {
+    #[default]
+    Json,
+    Cdr,
+}
+
+impl Encoding {
+    /// The MCAP schema encoding, schema name and schema data of a channel.
+    fn schema(self, spec: &ChannelSpec) -> (&'static str, String, String) {
+        match self {
+            Encoding::Json => (
+                SCHEMA_ENCODING,
+                spec.schema_name.to_string(),
+                spec.json_schema(),
+            ),
+            Encoding::Cdr => (
+                cdr::SCHEMA_ENCODING,
+                cdr::schema_name(spec),
+                cdr::schema_text(spec),
+            ),
+        }
+    }
+
+    /// The MCAP message encoding.
+    pub fn message_encoding(self) -> &'static str {
+        match self {
+            Encoding::Json => MESSAGE_ENCODING,
+            Encoding::Cdr => cdr::MESSAGE_ENCODING,
+        }
+    }
+}
+
+/// The message writer of one channel.
+enum MessageEncoder {
+    Json(JsonEncoder),
+    Cdr(cdr::Layout),
+}
+
+impl MessageEncoder {
+    fn new(encoding: Encoding, fields: &[Field]) -> MessageEncoder {
+        match encoding {
+            Encoding::Json => MessageEncoder::Json(JsonEncoder::new_for(fields)),
+            Encoding::Cdr => MessageEncoder::Cdr(cdr::Layout::new(fields)),
+        }
+    }
+
+    #[inline]
+    fn message(&self, fields: &[Field], row: &[f64], buf: &mut Vec<u8>) -> Result<(), String> {
+        match self {
+            MessageEncoder::Json(j) => j.message(fields, row, buf),
+            MessageEncoder::Cdr(c) => c.encode(fields, row, buf),
+        }
+    }
+}
+
+/// The message reader of one channel.
+enum MessageDecoder<'f> {
+    Json(message::RowDecoder<'f>),
+    Cdr {
+        layout: cdr::Layout,
+        fields: &'f [Field],
+        wanted: Vec<bool>,
+    },
+}
+
+impl MessageDecoder<'_> {
+    #[inline]
+    fn decode_into(&mut self, data: &[u8], row: &mut [f64]) -> Result<(), String> {
+        match self {
+            MessageDecoder::Json(j) => j.decode_into(data, row),
+            MessageDecoder::Cdr {
+                layout,
+                fields,
+                wanted,
+            } => layout.decode_into(fields, wanted, data, row),
+        }
     }
 }
 
@@ -365,15 +450,25 @@ fn channel_metadata(c: &Channel) -> BTreeMap<String, String> {
 /// The MCAP bytes of `rec` (`path` only labels errors). Deterministic: the
 /// same recording gives the same bytes.
 pub fn to_mcap_bytes(rec: &Recording, path: &Path) -> Result<Vec<u8>, RecordingError> {
-    encode(rec, path, ChunkCompression::Zstd(ZSTD_LEVEL))
+    to_mcap_bytes_as(rec, path, Encoding::Json)
+}
+
+/// [`to_mcap_bytes`] with the messages in `encoding`.
+pub fn to_mcap_bytes_as(
+    rec: &Recording,
+    path: &Path,
+    encoding: Encoding,
+) -> Result<Vec<u8>, RecordingError> {
+    encode(rec, path, ChunkCompression::Zstd(ZSTD_LEVEL), encoding)
 }
 
 fn encode(
     rec: &Recording,
     path: &Path,
     compression: ChunkCompression,
+    encoding: Encoding,
 ) -> Result<Vec<u8>, RecordingError> {
-    let mut e = StreamEncoder::with_compression(&rec.channels, path, compression)?;
+    let mut e = StreamEncoder::with_compression(&rec.channels, path, compression, encoding)?;
     // the message index alone takes 16 bytes a message, the compressed
     // JSON about as much again
     let messages: usize = rec.channels.iter().map(Channel::len).sum();
@@ -409,7 +504,7 @@ pub struct StreamEncoder {
     path: PathBuf,
     topics: Vec<String>,
     fields: Vec<Vec<Field>>,
-    json: Vec<JsonEncoder>,
+    encoders: Vec<MessageEncoder>,
     ids: Vec<u16>,
     /// Messages written per channel (their sequence numbers).
     written: Vec<usize>,
@@ -419,13 +514,23 @@ impl StreamEncoder {
     /// An encoder for recordings with the channels of `channels` (only their
     /// topics and fields are used; `path` labels errors).
     pub fn new(channels: &[Channel], path: &Path) -> Result<StreamEncoder, RecordingError> {
-        Self::with_compression(channels, path, ChunkCompression::Zstd(ZSTD_LEVEL))
+        Self::new_as(channels, path, Encoding::Json)
+    }
+
+    /// [`StreamEncoder::new`] with the messages in `encoding`.
+    pub fn new_as(
+        channels: &[Channel],
+        path: &Path,
+        encoding: Encoding,
+    ) -> Result<StreamEncoder, RecordingError> {
+        Self::with_compression(channels, path, ChunkCompression::Zstd(ZSTD_LEVEL), encoding)
     }
 
     fn with_compression(
         channels: &[Channel],
         path: &Path,
         compression: ChunkCompression,
+        encoding: Encoding,
     ) -> Result<StreamEncoder, RecordingError> {
         let library = format!("drivebench {}", env!("CARGO_PKG_VERSION"));
         let mut w = McapWriter::new(&library, compression, CHUNK_SIZE);
@@ -434,20 +539,20 @@ impl StreamEncoder {
             let spec = schema::spec(&c.topic).ok_or_else(|| {
                 RecordingError::at(path, &c.topic, None, "not a drivebench channel")
             })?;
-            let sid = w.add_schema(
-                spec.schema_name,
-                SCHEMA_ENCODING,
-                spec.json_schema().as_bytes(),
-            );
+            let (schema_encoding, name, data) = encoding.schema(spec);
+            let sid = w.add_schema(&name, schema_encoding, data.as_bytes());
             let meta = channel_metadata(c);
-            ids.push(w.add_channel(sid, &c.topic, MESSAGE_ENCODING, &meta));
+            ids.push(w.add_channel(sid, &c.topic, encoding.message_encoding(), &meta));
         }
         Ok(StreamEncoder {
             w,
             path: path.to_path_buf(),
             topics: channels.iter().map(|c| c.topic.clone()).collect(),
             fields: channels.iter().map(|c| c.fields.clone()).collect(),
-            json: channels.iter().map(JsonEncoder::new).collect(),
+            encoders: channels
+                .iter()
+                .map(|c| MessageEncoder::new(encoding, &c.fields))
+                .collect(),
             ids,
             written: vec![0; channels.len()],
         })
@@ -480,10 +585,10 @@ impl StreamEncoder {
             let n = fields.len();
             let i = cursors[k];
             let row = &rows[k].values[i * n..(i + 1) * n];
-            let json = &self.json[k];
+            let enc = &self.encoders[k];
             let seq = self.written[k] as u32;
             self.w
-                .message(self.ids[k], seq, t as u64, |b| json.message(fields, row, b))
+                .message(self.ids[k], seq, t as u64, |b| enc.message(fields, row, b))
                 .map_err(|m| RecordingError::at(&self.path, &self.topics[k], Some(t), m))?;
             cursors[k] += 1;
             self.written[k] += 1;
@@ -585,7 +690,7 @@ struct Span {
 struct Decoding<'a> {
     path: &'a Path,
     channels: &'a [Channel],
-    decoders: Vec<message::RowDecoder<'a>>,
+    decoders: Vec<MessageDecoder<'a>>,
     /// channel id → index, by array (no map lookup per message)
     index_of: Vec<Option<usize>>,
     spans: Vec<Span>,
@@ -747,12 +852,22 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
     let file = mcap_reader::McapFile::open(bytes)
         .map_err(container)?
         .releasing(release);
-    let (channels, by_id) = known_channels(file.declarations(), path)?;
+    let (channels, encodings, by_id) = known_channels(file.declarations(), path)?;
     let decoders = channels
         .iter()
-        .map(|c| {
-            let asked = c.fields.iter().map(|f| wanted(&c.topic, &f.name));
-            message::RowDecoder::wanting(&c.fields, asked.collect())
+        .zip(&encodings)
+        .map(|(c, &e)| {
+            let asked: Vec<bool> = c.fields.iter().map(|f| wanted(&c.topic, &f.name)).collect();
+            match e {
+                Encoding::Json => {
+                    MessageDecoder::Json(message::RowDecoder::wanting(&c.fields, asked))
+                }
+                Encoding::Cdr => MessageDecoder::Cdr {
+                    layout: cdr::Layout::new(&c.fields),
+                    fields: &c.fields,
+                    wanted: asked,
+                },
+            }
         })
         .collect();
     let mut index_of = vec![None; by_id.keys().last().map_or(0, |&id| usize::from(id) + 1)];
@@ -782,12 +897,15 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
 }
 
 /// The declared channels, each checked against the drivebench topic it
-/// names; returns them in channel-id order and the id → index map.
+/// names and one of the two encodings; returns them in channel-id order,
+/// each one's encoding, and the id → index map.
+#[allow(clippy::type_complexity)]
 fn known_channels(
     decl: &mcap_reader::Declarations,
     path: &Path,
-) -> Result<(Vec<Channel>, BTreeMap<u16, usize>), RecordingError> {
+) -> Result<(Vec<Channel>, Vec<Encoding>, BTreeMap<u16, usize>), RecordingError> {
     let mut channels: Vec<Channel> = Vec::new();
+    let mut encodings: Vec<Encoding> = Vec::new();
     let mut by_id: BTreeMap<u16, usize> = BTreeMap::new();
     for (&id, ch) in &decl.channels {
         let topic = ch.topic.as_str();
@@ -803,21 +921,30 @@ fn known_channels(
             .schemas
             .get(&ch.schema_id)
             .ok_or_else(|| RecordingError::at(path, topic, None, "channel has no schema"))?;
-        if sch.name != spec.schema_name
-            || sch.encoding != SCHEMA_ENCODING
-            || ch.message_encoding != MESSAGE_ENCODING
-        {
-            return Err(RecordingError::at(
-                path,
-                topic,
-                None,
-                format!(
-                    "unknown schema `{}` ({}, messages {}); expected `{}` (jsonschema, json)",
-                    sch.name, sch.encoding, ch.message_encoding, spec.schema_name
-                ),
-            ));
-        }
-        if sch.data != spec.json_schema().as_bytes() {
+        let encoding = [Encoding::Json, Encoding::Cdr]
+            .into_iter()
+            .find(|e| {
+                let (schema_encoding, name, _) = e.schema(spec);
+                sch.name == name
+                    && sch.encoding == schema_encoding
+                    && ch.message_encoding == e.message_encoding()
+            })
+            .ok_or_else(|| {
+                RecordingError::at(
+                    path,
+                    topic,
+                    None,
+                    format!(
+                        "unknown schema `{}` ({}, messages {}); expected `{}` (jsonschema, json) or `{}` (ros2msg, cdr)",
+                        sch.name,
+                        sch.encoding,
+                        ch.message_encoding,
+                        spec.schema_name,
+                        cdr::schema_name(spec)
+                    ),
+                )
+            })?;
+        if sch.data != encoding.schema(spec).2.as_bytes() {
             return Err(RecordingError::at(
                 path,
                 topic,
@@ -853,6 +980,7 @@ fn known_channels(
         }
         by_id.insert(id, channels.len());
         channels.push(Channel::from_spec(spec));
+        encodings.push(encoding);
     }
     for spec in CHANNELS.iter().filter(|s| s.required) {
         if !channels.iter().any(|c| c.topic == spec.topic) {
@@ -864,7 +992,7 @@ fn known_channels(
             ));
         }
     }
-    Ok((channels, by_id))
+    Ok((channels, encodings, by_id))
 }
 
 /// The step from one sample to the next must be one period: no duplicate,
@@ -1138,7 +1266,7 @@ mod tests {
     fn writer_matches_the_mcap_crate_byte_for_byte_without_compression() {
         // 30 s: several 4 MiB chunks
         let rec = sample_recording(30);
-        let ours = encode(&rec, Path::new("t"), ChunkCompression::None).unwrap();
+        let ours = encode(&rec, Path::new("t"), ChunkCompression::None, Encoding::Json).unwrap();
         let theirs = reference_mcap(&rec);
         assert!(ours == theirs, "{} vs {} bytes", ours.len(), theirs.len());
         let summary = mcap::read::Summary::read(&ours).unwrap().unwrap();
@@ -1148,7 +1276,7 @@ mod tests {
     #[test]
     fn zstd_chunks_hold_the_same_records() {
         let rec = sample_recording(12);
-        let plain = encode(&rec, Path::new("t"), ChunkCompression::None).unwrap();
+        let plain = encode(&rec, Path::new("t"), ChunkCompression::None, Encoding::Json).unwrap();
         let packed = to_mcap_bytes(&rec, Path::new("t")).unwrap();
         let a = mcap::read::Summary::read(&plain).unwrap().unwrap();
         let b = mcap::read::Summary::read(&packed).unwrap().unwrap();

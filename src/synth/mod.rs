@@ -14,7 +14,7 @@ use crate::recording::schema::{
     self, ACCELEROMETER, DRIVER, HALL, QUADRATURE, TORQUE_DEMAND, TRUTH, TRUTH_VEHICLE, WHEEL_SPEED,
 };
 use crate::recording::{
-    to_mcap_bytes, Channel, Recording, RecordingError, Rows, StreamEncoder, META_RUN,
+    to_mcap_bytes, Channel, Encoding, Recording, RecordingError, Rows, StreamEncoder, META_RUN,
     META_SCENARIO, META_VEHICLE,
 };
 use crate::synth::plant::driver::{Command, Driver, Measured};
@@ -359,7 +359,15 @@ pub fn synthesise_mcap(
         return Ok((rec, bytes));
     }
     let mut bytes = Vec::new();
-    let (rec, encoded) = synthesise_into(sc, seed, driver, progress, path, true, &mut bytes)?;
+    let (rec, encoded) = synthesise_into(
+        sc,
+        seed,
+        driver,
+        progress,
+        path,
+        (true, Encoding::Json),
+        &mut bytes,
+    )?;
     Ok((rec, encoded.map(|()| bytes)))
 }
 
@@ -374,18 +382,30 @@ pub fn synthesise_mcap_to(
     path: &Path,
     out: &mut (dyn std::io::Write + Send),
 ) -> Result<Result<(), RecordingError>, SynthError> {
-    Ok(synthesise_into(sc, seed, driver, progress, path, false, out)?.1)
+    synthesise_mcap_as(sc, seed, (driver, Encoding::Json), progress, path, out)
 }
 
-/// The simulation on this thread, the encoding on a second one writing to
-/// `out`; `keep`: as [`synthesise_in_blocks`].
+/// [`synthesise_mcap_to`] with the messages in `encoding`.
+pub fn synthesise_mcap_as(
+    sc: &Scenario,
+    seed: u64,
+    (driver, encoding): (Option<Box<dyn Driver>>, Encoding),
+    progress: impl FnMut(f64),
+    path: &Path,
+    out: &mut (dyn std::io::Write + Send),
+) -> Result<Result<(), RecordingError>, SynthError> {
+    Ok(synthesise_into(sc, seed, driver, progress, path, (false, encoding), out)?.1)
+}
+
+/// The simulation on this thread, the encoding (in `encoding`) on a second
+/// one writing to `out`; `keep`: as [`synthesise_in_blocks`].
 fn synthesise_into(
     sc: &Scenario,
     seed: u64,
     driver: Option<Box<dyn Driver>>,
     progress: impl FnMut(f64),
     path: &Path,
-    keep: bool,
+    (keep, encoding): (bool, Encoding),
     out: &mut (dyn std::io::Write + Send),
 ) -> Result<(Recording, Result<(), RecordingError>), SynthError> {
     // the channels as the simulation creates them (topics and fields)
@@ -404,7 +424,7 @@ fn synthesise_into(
         // filling memory
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(Vec<i64>, Vec<f64>)>>(4);
         let encoder = scope.spawn(move || {
-            let mut e = StreamEncoder::new(&templates, path)?;
+            let mut e = StreamEncoder::new_as(&templates, path, encoding)?;
             for b in rx {
                 let rows: Vec<Rows> = b
                     .iter()

@@ -302,3 +302,74 @@ fn every_shipped_recording_is_valid_and_has_its_scenario() {
     }
     assert!(n >= 45, "{n} recordings");
 }
+
+/// `synth --encoding cdr` writes the same drive as the JSON default in
+/// ROS 2 CDR: on five corpus scenarios and every pipeline, the replay of
+/// the CDR recording prints the same summary (trace hash included) and
+/// writes the same trace as the replay of its JSON twin.
+#[test]
+fn a_cdr_recording_replays_as_its_json_twin() {
+    let dir = TempDir::new("synth-cdr");
+    let repo = cli::repo();
+    let scenarios = [
+        "traction_brake_rev_icy",
+        "reversal_25nm_three_mass",
+        "gradient_5deg_5m",
+        "speed_3000rpm_200kg",
+        "csv_speed_wave",
+    ];
+    for enc in ["json", "cdr"] {
+        std::fs::create_dir_all(dir.join(enc)).expect("mkdir");
+    }
+    for name in scenarios {
+        let sc = repo.join(format!("recordings/{name}.toml"));
+        let mut recs = Vec::new();
+        for enc in ["json", "cdr"] {
+            let out = dir.join(&format!("{enc}/{name}.mcap"));
+            let (code, err) = run(&[
+                "synth",
+                sc.to_str().expect("utf8"),
+                "-o",
+                out.to_str().expect("utf8"),
+                "--encoding",
+                enc,
+            ]);
+            assert_eq!(code, 0, "{err}");
+            recs.push(out);
+        }
+        let (json, cdr) = (
+            std::fs::read(&recs[0]).expect("json"),
+            std::fs::read(&recs[1]).expect("cdr"),
+        );
+        assert_ne!(json, cdr);
+        let a = drivebench::recording::from_mcap_bytes(&json, &recs[0]).expect("json reads");
+        let b = drivebench::recording::from_mcap_bytes(&cdr, &recs[1]).expect("cdr reads");
+        assert!(a == b, "{name}: the same channels, values and metadata");
+        for pipeline in ["kf5", "kf5-rls", "kf4", "kf6", "kf4-rls"] {
+            let mut outs = Vec::new();
+            for r in &recs {
+                let trace = r.with_extension(format!("{pipeline}.dbtrace"));
+                let o = cli::run(&[
+                    "-q",
+                    "replay",
+                    r.to_str().expect("utf8"),
+                    "--pipeline",
+                    pipeline,
+                    "--json",
+                    "-o",
+                    trace.to_str().expect("utf8"),
+                ]);
+                assert!(o.status.success(), "{}", cli::stderr(&o));
+                let text = cli::stdout(&o);
+                assert!(text.contains("\"trace_hash\""), "{text}");
+                let mut stored = drivebench::golden::trace_file::read(&trace).expect("trace");
+                // (the one difference: the hash of the recording's bytes)
+                assert!(!stored.header.recording_hash.is_empty());
+                stored.header.recording_hash.clear();
+                outs.push((text, stored));
+            }
+            assert_eq!(outs[0].0, outs[1].0, "{name} {pipeline}: summaries differ");
+            assert!(outs[0].1 == outs[1].1, "{name} {pipeline}: traces differ");
+        }
+    }
+}

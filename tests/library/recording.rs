@@ -519,3 +519,117 @@ fn counts_are_integers_in_range_and_keys_are_unique() {
         );
     }
 }
+
+/// A torque channel in CDR (`ros2msg` schema) beside a JSON Hall channel:
+/// the reader takes either encoding per channel, and names file, channel
+/// and time for a CDR message of the wrong length or an odd value.
+fn hand_made_cdr(payloads: &[&[u8]]) -> Vec<u8> {
+    use drivebench::recording::cdr;
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+        .create(std::io::Cursor::new(Vec::new()))
+        .expect("writer");
+    let spec = schema::spec(TORQUE_DEMAND).expect("known");
+    let sid = w
+        .add_schema(
+            &cdr::schema_name(spec),
+            cdr::SCHEMA_ENCODING,
+            cdr::schema_text(spec).as_bytes(),
+        )
+        .expect("schema");
+    let mut meta = BTreeMap::new();
+    meta.insert("period_ns".to_string(), "1000000".to_string());
+    let cid = w
+        .add_channel(sid, TORQUE_DEMAND, cdr::MESSAGE_ENCODING, &meta)
+        .expect("channel");
+    let hs = schema::spec(HALL).expect("known");
+    let hsid = w
+        .add_schema(hs.schema_name, "jsonschema", hs.json_schema().as_bytes())
+        .expect("schema");
+    meta.insert("period_ns".to_string(), "5000000".to_string());
+    let hid = w.add_channel(hsid, HALL, "json", &meta).expect("channel");
+    for (i, p) in payloads.iter().enumerate() {
+        let t = i as u64 * 1_000_000;
+        let h = mcap::records::MessageHeader {
+            channel_id: cid,
+            sequence: i as u32,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&h, p).expect("message");
+    }
+    let h = mcap::records::MessageHeader {
+        channel_id: hid,
+        sequence: 0,
+        log_time: 0,
+        publish_time: 0,
+    };
+    w.write_to_known_channel(&h, br#"{"speed_rpm":0.0,"edges":0,"position_edges":0}"#)
+        .expect("message");
+    w.finish().expect("finish");
+    w.into_inner().into_inner()
+}
+
+#[test]
+fn cdr_channels_read_beside_json_ones_and_odd_messages_are_refused() {
+    let torque = |v: f64| {
+        let mut m = vec![0, 1, 0, 0];
+        m.extend_from_slice(&v.to_le_bytes());
+        m
+    };
+    let (a, b) = (torque(1.25), torque(-3.5));
+    let rec = from_mcap_bytes(&hand_made_cdr(&[&a, &b]), Path::new("x")).expect("valid");
+    assert_eq!(rec.torque_demand().expect("torque").values, [1.25, -3.5]);
+    let mut nan = b.clone();
+    nan[4..].copy_from_slice(&f64::NAN.to_le_bytes());
+    let mut be = b.clone();
+    be[1] = 0;
+    for (bad, what) in [
+        (
+            &b[..11],
+            "CDR message truncated: 11 bytes, the schema's layout is 12",
+        ),
+        (&[&b[..], &[0]].concat()[..], "CDR message too long"),
+        (&nan[..], "field torque_nm: NaN is not a finite number"),
+        (&be[..], "big-endian"),
+    ] {
+        let e = err_of(&hand_made_cdr(&[&a, bad]));
+        assert!(
+            e.starts_with("bad.mcap: channel /drive/torque_demand: at t = 0.001000 s: ")
+                && e.contains(what),
+            "{what}: {e}"
+        );
+    }
+}
+
+/// A CDR recording: the stock reader (the `mcap` crate) sees `ros2msg`
+/// schemas and `cdr` messages, and drivebench reads back the recording
+/// the JSON encoding gives.
+#[test]
+fn a_cdr_recording_is_the_json_recording_in_a_third_of_the_message_bytes() {
+    use drivebench::recording::{to_mcap_bytes_as, Encoding};
+    let rec = small();
+    let json = to_mcap_bytes(&rec, Path::new("j")).expect("json");
+    let cdr = to_mcap_bytes_as(&rec, Path::new("c"), Encoding::Cdr).expect("cdr");
+    let back = from_mcap_bytes(&cdr, Path::new("c")).expect("reads");
+    assert!(back == from_mcap_bytes(&json, Path::new("j")).expect("reads"));
+    let (mut bytes_json, mut bytes_cdr) = (0, 0);
+    for (m, total) in [(&json, &mut bytes_json), (&cdr, &mut bytes_cdr)] {
+        for msg in mcap::MessageStream::new(m).expect("stock reader") {
+            let msg = msg.expect("message");
+            *total += msg.data.len();
+            let enc = if std::ptr::eq(m, &cdr) {
+                ("cdr", "ros2msg")
+            } else {
+                ("json", "jsonschema")
+            };
+            assert_eq!(msg.channel.message_encoding, enc.0);
+            assert_eq!(msg.channel.schema.as_ref().expect("schema").encoding, enc.1);
+        }
+    }
+    assert!(
+        bytes_cdr * 5 < bytes_json * 2,
+        "{bytes_cdr} vs {bytes_json}"
+    );
+}

@@ -1,0 +1,305 @@
+//! The binary message encoding of a recording: ROS 2 CDR (XCDR1,
+//! little-endian) with a `ros2msg` schema per channel, which Foxglove, the
+//! `mcap` CLI and the ROS 2 tools read without drivebench code.
+//!
+//! A message is the 4-byte encapsulation header `00 01 00 00` (CDR_LE, no
+//! options), then the channel's fields in schema order, each aligned to its
+//! own size counted from the end of the header: a number field is a
+//! `float64`, an integer field (a count, a mode) an `int64`, a boolean a
+//! `bool` (one byte, 0 or 1). No trailing padding is written; up to three
+//! zero bytes of it (to a multiple of 4, as some ROS 2 writers add) are
+//! accepted.
+//!
+//! The values are those the JSON encoding gives back: a number is stored
+//! quantised to its field's resolution (`FieldKind::quantise`, with −0
+//! written as 0), which is exactly the `f64` the JSON text of that number
+//! reads as (the nearest double to n/10^d, the one correctly rounded
+//! division n/10^d); a count is the same integer. A recording written in
+//! either encoding therefore replays to the same frames, bit for bit.
+//!
+//! The reader is as strict as the JSON one: the length must be the
+//! layout's, every number finite, every count within its field's range,
+//! every boolean 0 or 1; the error names the field.
+
+use super::{Field, FieldKind};
+use crate::recording::schema::ChannelSpec;
+
+/// The MCAP message encoding of CDR channels.
+pub const MESSAGE_ENCODING: &str = "cdr";
+/// The MCAP schema encoding of CDR channels.
+pub const SCHEMA_ENCODING: &str = "ros2msg";
+/// The encapsulation header: CDR little-endian (0x0001), options 0.
+const HEADER: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
+
+/// The wire type of a field.
+fn wire(kind: FieldKind) -> (&'static str, usize) {
+    match kind {
+        FieldKind::Number { .. } => ("float64", 8),
+        FieldKind::Integer { .. } => ("int64", 8),
+        FieldKind::Bool => ("bool", 1),
+    }
+}
+
+/// The ROS 2 schema name of a channel: `drivebench/msg/TorqueDemand` for
+/// the JSON schema `drivebench.TorqueDemand`.
+pub fn schema_name(spec: &ChannelSpec) -> String {
+    spec.schema_name.replacen('.', "/msg/", 1)
+}
+
+/// The `ros2msg` schema text of a channel: a comment with the channel's
+/// description, then per field a comment (description and unit) and its
+/// declaration.
+pub fn schema_text(spec: &ChannelSpec) -> String {
+    let mut s = format!("# {}\n", spec.description);
+    for f in spec.fields {
+        let unit = if f.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" [{}]", f.unit)
+        };
+        s.push_str(&format!(
+            "# {}{unit}\n{} {}\n",
+            f.description,
+            wire(f.kind).0,
+            f.name
+        ));
+    }
+    s
+}
+
+/// Where each field of a channel sits in a message, and the message's
+/// length (header included).
+#[derive(Debug, Clone)]
+pub struct Layout {
+    /// Per field: its kind and the byte offset of its value in the message.
+    slots: Vec<(FieldKind, usize)>,
+    len: usize,
+}
+
+impl Layout {
+    pub fn new(fields: &[Field]) -> Layout {
+        let mut at = 0usize;
+        let slots = fields
+            .iter()
+            .map(|f| {
+                let size = wire(f.kind).1;
+                at = at.div_ceil(size) * size;
+                let slot = (f.kind, HEADER.len() + at);
+                at += size;
+                slot
+            })
+            .collect();
+        Layout {
+            slots,
+            len: HEADER.len() + at,
+        }
+    }
+
+    /// The length of a message, bytes.
+    pub fn size(&self) -> usize {
+        self.len
+    }
+
+    /// Appends the message of one row to `buf` (`fields` name the values in
+    /// the error of a non-finite one).
+    #[inline]
+    pub fn encode(&self, fields: &[Field], row: &[f64], buf: &mut Vec<u8>) -> Result<(), String> {
+        let start = buf.len();
+        buf.resize(start + self.len, 0);
+        let out = &mut buf[start..];
+        out[..4].copy_from_slice(&HEADER);
+        for ((&(kind, at), &v), f) in self.slots.iter().zip(row).zip(fields) {
+            if !v.is_finite() {
+                buf.truncate(start);
+                return Err(format!("field {} is {v}", f.name));
+            }
+            match kind {
+                FieldKind::Number { .. } => {
+                    // + 0.0 turns -0 into 0, as the JSON text has it
+                    let q = kind.quantise(v) + 0.0;
+                    out[at..at + 8].copy_from_slice(&q.to_le_bytes());
+                }
+                FieldKind::Integer { .. } => {
+                    let n = crate::util::num::round(v) as i64;
+                    out[at..at + 8].copy_from_slice(&n.to_le_bytes());
+                }
+                FieldKind::Bool => out[at] = u8::from(v != 0.0),
+            }
+        }
+        Ok(())
+    }
+
+    /// Decodes one message into `row`, one value per field; a field not
+    /// `wanted` is checked all the same and reads as 0.
+    #[inline]
+    pub fn decode_into(
+        &self,
+        fields: &[Field],
+        wanted: &[bool],
+        data: &[u8],
+        row: &mut [f64],
+    ) -> Result<(), String> {
+        if data.len() != self.len {
+            let padded = self.len.div_ceil(4) * 4;
+            if data.len() != padded || data[self.len..].iter().any(|&b| b != 0) {
+                return Err(self.length_error(data));
+            }
+        }
+        if data[..4] != HEADER {
+            return Err(header_error(&data[..4]));
+        }
+        for (((&(kind, at), f), &w), v) in self.slots.iter().zip(fields).zip(wanted).zip(row) {
+            let word = || u64::from_le_bytes(data[at..at + 8].try_into().expect("8 bytes"));
+            let x = match kind {
+                FieldKind::Number { .. } => {
+                    let x = f64::from_bits(word());
+                    if !x.is_finite() {
+                        return Err(format!("field {}: {x} is not a finite number", f.name));
+                    }
+                    x
+                }
+                FieldKind::Integer { min, max } => {
+                    let n = word() as i64;
+                    if n < min || n > max {
+                        return Err(format!(
+                            "field {}: {n} is out of range ({min}..={max})",
+                            f.name
+                        ));
+                    }
+                    n as f64
+                }
+                FieldKind::Bool => match data[at] {
+                    0 => 0.0,
+                    1 => 1.0,
+                    b => {
+                        return Err(format!(
+                            "field {}: bool byte {b:#04x} is not 0 or 1",
+                            f.name
+                        ))
+                    }
+                },
+            };
+            *v = if w { x } else { 0.0 };
+        }
+        Ok(())
+    }
+
+    #[cold]
+    fn length_error(&self, data: &[u8]) -> String {
+        let what = if data.len() < self.len {
+            "truncated"
+        } else {
+            "too long"
+        };
+        format!(
+            "CDR message {what}: {} bytes, the schema's layout is {} bytes",
+            data.len(),
+            self.len
+        )
+    }
+}
+
+#[cold]
+fn header_error(h: &[u8]) -> String {
+    match h {
+        [0, 0, ..] => "CDR message is big-endian (CDR_BE); only little-endian CDR is read".into(),
+        [0, 1, ..] => format!(
+            "CDR encapsulation options {:02x} {:02x}: expected 00 00",
+            h[2], h[3]
+        ),
+        _ => format!(
+            "CDR encapsulation header {:02x} {:02x}: expected 00 01 (CDR little-endian)",
+            h[0], h[1]
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recording::schema::{spec, CHANNELS, DRIVER, TRUTH};
+
+    #[test]
+    fn layouts_align_each_field_to_its_size() {
+        // 5 float64, a bool, 7 bytes of padding, 2 float64
+        assert_eq!(Layout::new(&spec(TRUTH).unwrap().fields()).size(), 4 + 64);
+        // int64, 2 float64, bool
+        assert_eq!(Layout::new(&spec(DRIVER).unwrap().fields()).size(), 4 + 25);
+        for s in CHANNELS {
+            assert!(schema_text(s).lines().count() == 1 + 2 * s.fields.len());
+            assert!(schema_name(s).starts_with("drivebench/msg/"));
+        }
+    }
+
+    #[test]
+    fn a_row_reads_back_as_its_json_text_reads() {
+        for s in CHANNELS {
+            let fields = s.fields();
+            let l = Layout::new(&fields);
+            for i in 0..2000i64 {
+                let row: Vec<f64> = fields
+                    .iter()
+                    .enumerate()
+                    .map(|(j, f)| {
+                        let v = ((i * 7919 + j as i64 * 104_729) % 200_001 - 100_000) as f64
+                            * 0.000_731_3;
+                        match f.kind {
+                            FieldKind::Integer { min, max } => {
+                                v.round().clamp(min as f64, max as f64)
+                            }
+                            _ => v,
+                        }
+                    })
+                    .collect();
+                let mut buf = Vec::new();
+                l.encode(&fields, &row, &mut buf).unwrap();
+                let mut back = vec![0.0; fields.len()];
+                l.decode_into(&fields, &vec![true; fields.len()], &buf, &mut back)
+                    .unwrap();
+                let mut json = Vec::new();
+                super::super::JsonEncoder::new_for(&fields)
+                    .message(&fields, &row, &mut json)
+                    .unwrap();
+                let mut via_json = Vec::new();
+                super::super::message::decode_row(&fields, &json, &mut via_json).unwrap();
+                let bits = |r: &[f64]| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&back), bits(&via_json), "{} row {i}", s.topic);
+            }
+        }
+    }
+
+    #[test]
+    fn odd_messages_are_refused_with_the_field() {
+        let fields = spec(DRIVER).unwrap().fields();
+        let l = Layout::new(&fields);
+        let mut buf = Vec::new();
+        l.encode(&fields, &[1.0, 3.0, 2.5, 1.0], &mut buf).unwrap();
+        let want = vec![true; 4];
+        let mut row = vec![0.0; 4];
+        let dec = |b: &[u8], row: &mut [f64]| l.decode_into(&fields, &want, b, row);
+        dec(&buf, &mut row).unwrap();
+        assert_eq!(row, [1.0, 3.0, 2.5, 1.0]);
+        // zero padding to 4 bytes is taken
+        let mut padded = buf.clone();
+        padded.extend_from_slice(&[0, 0, 0]);
+        dec(&padded, &mut row).unwrap();
+        assert!(dec(&buf[..20], &mut row).unwrap_err().contains("truncated"));
+        let mut long = buf.clone();
+        long.push(0);
+        assert!(dec(&long, &mut row).unwrap_err().contains("too long"));
+        let mut b = buf.clone();
+        b[1] = 0;
+        assert!(dec(&b, &mut row).unwrap_err().contains("big-endian"));
+        let mut b = buf.clone();
+        b[4] = 2; // mode 2
+        assert!(dec(&b, &mut row).unwrap_err().contains("field mode"));
+        let mut b = buf.clone();
+        b[28] = 7; // brakes
+        assert!(dec(&b, &mut row).unwrap_err().contains("field brakes"));
+        let mut b = buf.clone();
+        b[12..20].copy_from_slice(&f64::NAN.to_le_bytes());
+        assert!(dec(&b, &mut row)
+            .unwrap_err()
+            .contains("field speed_demand_rpm"));
+    }
+}
