@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Args as ClapArgs;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
-use crate::recording::{to_mcap_bytes, write_mcap, Encoding};
+use crate::recording::{to_mcap_bytes, write_mcap, Compression, Encoding};
 use crate::synth::scenario::Scenario;
 use crate::synth::{synthesise, synthesise_mcap, synthesise_mcap_as};
 
@@ -38,6 +38,10 @@ pub struct Args {
     /// the mcap CLI read both; a replay gives the same frames from either.
     #[arg(long, value_enum, default_value_t = Encoding::Json)]
     encoding: Encoding,
+    /// How the chunks are stored: `zstd` (level 1) or `none` (no
+    /// decompression to replay, at 2.5x (CDR) to 9x (JSON) the file size).
+    #[arg(long, value_enum, default_value_t = Compression::Zstd)]
+    compression: Compression,
 }
 
 /// The built-in benchmark: two-mass drivetrain (no tyre flex), all sensors,
@@ -117,7 +121,7 @@ fn run_one(
     scenario: &Path,
     output: &Path,
     seed: Option<u64>,
-    (tty, encoding): (bool, Encoding),
+    (tty, format): (bool, (Encoding, Compression)),
     ctx: &Ctx,
 ) -> Result<(), BadInput> {
     let sc = Scenario::load(scenario)?;
@@ -135,7 +139,7 @@ fn run_one(
             }
         };
         let fail = |e: &mut BadInput| std::io::Error::other(e.0.clone());
-        match synthesise_mcap_as(&sc, seed, (None, encoding), progress, output, &mut file) {
+        match synthesise_mcap_as(&sc, seed, (None, format), progress, output, &mut file) {
             Ok(Ok(())) => Ok(()),
             Ok(Err(e)) => Err(fail(failed.insert(e.into()))),
             Err(e) => Err(fail(failed.insert(e.into()))),
@@ -244,7 +248,13 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
         }
         for s in &scenarios {
             let out = s.with_extension("mcap");
-            run_one(s, &out, args.seed, (tty, args.encoding), ctx)?;
+            run_one(
+                s,
+                &out,
+                args.seed,
+                (tty, (args.encoding, args.compression)),
+                ctx,
+            )?;
         }
         return Ok(Outcome::Success);
     }
@@ -254,6 +264,12 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let output = args
         .output
         .ok_or_else(|| BadInput("synth: give -o OUT.mcap".into()))?;
-    run_one(&scenario, &output, args.seed, (tty, args.encoding), ctx)?;
+    run_one(
+        &scenario,
+        &output,
+        args.seed,
+        (tty, (args.encoding, args.compression)),
+        ctx,
+    )?;
     Ok(Outcome::Success)
 }

@@ -89,8 +89,7 @@ struct ChunkIndex {
 pub enum ChunkCompression {
     /// zstd at this level, one frame per chunk.
     Zstd(i32),
-    /// Stored as is (compression ""); for the tests.
-    #[cfg_attr(not(test), allow(dead_code))]
+    /// Stored as is (compression ""): `synth --compression none`.
     None,
 }
 

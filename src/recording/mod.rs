@@ -367,6 +367,25 @@ impl Encoding {
     }
 }
 
+/// How the chunks of a written recording are stored: zstd (level
+/// [`ZSTD_LEVEL`], the default) or as they are (MCAP compression "": no
+/// decompression to read them, at two to four times the file size).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Compression {
+    #[default]
+    Zstd,
+    None,
+}
+
+impl Compression {
+    fn chunks(self) -> ChunkCompression {
+        match self {
+            Compression::Zstd => ChunkCompression::Zstd(ZSTD_LEVEL),
+            Compression::None => ChunkCompression::None,
+        }
+    }
+}
+
 /// The message writer of one channel.
 enum MessageEncoder {
     Json(JsonEncoder),
@@ -514,16 +533,17 @@ impl StreamEncoder {
     /// An encoder for recordings with the channels of `channels` (only their
     /// topics and fields are used; `path` labels errors).
     pub fn new(channels: &[Channel], path: &Path) -> Result<StreamEncoder, RecordingError> {
-        Self::new_as(channels, path, Encoding::Json)
+        Self::new_as(channels, path, (Encoding::Json, Compression::Zstd))
     }
 
-    /// [`StreamEncoder::new`] with the messages in `encoding`.
+    /// [`StreamEncoder::new`] with the messages in `encoding`, the chunks
+    /// stored with `compression`.
     pub fn new_as(
         channels: &[Channel],
         path: &Path,
-        encoding: Encoding,
+        (encoding, compression): (Encoding, Compression),
     ) -> Result<StreamEncoder, RecordingError> {
-        Self::with_compression(channels, path, ChunkCompression::Zstd(ZSTD_LEVEL), encoding)
+        Self::with_compression(channels, path, compression.chunks(), encoding)
     }
 
     fn with_compression(

@@ -128,6 +128,11 @@ struct Assembler<'o, 'b> {
     accel_error: Option<InputError>,
     /// The stages stopped: decode on for the reader's errors only.
     done: bool,
+    /// The channel whose samples the next frame waits for, when one is
+    /// known: only its rows can make the frame ready (readiness changes
+    /// with a channel's samples, and with the frame), so rows of the other
+    /// channels do not look again.
+    waiting_for: Option<usize>,
     block: FrameBlock,
     out: &'o mut BlockOut<'b>,
 }
@@ -191,7 +196,9 @@ impl Assembler<'_, '_> {
             let raw = self.keep(raw, Input::Accel);
             self.accel.ahead.push_back((t, raw));
         }
-        self.frames();
+        if self.waiting_for.is_none_or(|w| w == c) {
+            self.frames();
+        }
     }
 
     /// A quantised input, or 0 with its error kept (the first per channel).
@@ -217,18 +224,36 @@ impl Assembler<'_, '_> {
         {
             let t = t0 + self.k as i64 * FRAME_PERIOD_NS;
             let frame_time = t + FRAME_PERIOD_NS;
-            let ready = (self.torque.ready(t + 7 * NS_PER_SLOT) || self.torque.ended)
-                && self.hall.ready(frame_time)
-                && self.motor.ready(frame_time)
-                && self.vehicle.ready(frame_time)
-                && self.mass.ready(frame_time)
-                && self.gradient.ready(frame_time)
-                && self.wheel.ready(frame_time)
-                && self.brakes.ready(t)
-                && self.accel.ready(t);
-            if !ready || t > self.last_torque {
+            // the first channel the frame waits for (as the conditions
+            // were and-ed, in this order)
+            let waiting = if !(self.torque.ready(t + 7 * NS_PER_SLOT) || self.torque.ended) {
+                Some(self.torque_at)
+            } else if !self.hall.ready(frame_time) {
+                Some(self.hall_at)
+            } else if !self.motor.ready(frame_time) {
+                Some(self.motor_at)
+            } else if !self.vehicle.ready(frame_time) {
+                Some(self.vehicle_at)
+            } else if !self.mass.ready(frame_time) {
+                Some(self.mass_at)
+            } else if !self.gradient.ready(frame_time) {
+                Some(self.gradient_at)
+            } else if !self.wheel.ready(frame_time) {
+                Some(self.wheel_at)
+            } else if !self.brakes.ready(t) {
+                Some(self.brakes_at)
+            } else if !self.accel.ready(t) {
+                Some(self.accel_at)
+            } else if t > self.last_torque {
+                Some(self.torque_at)
+            } else {
+                None
+            };
+            if let Some(at) = waiting {
+                self.waiting_for = at.map(|(c, _)| c);
                 return;
             }
+            self.waiting_for = None;
             self.frame(t, frame_time);
         }
     }
@@ -383,6 +408,7 @@ pub fn stream_frames_metadata(
             hall_error: None,
             accel_error: None,
             done: false,
+            waiting_for: None,
             block: FrameBlock::default(),
             out: out_ref,
         };

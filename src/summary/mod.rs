@@ -136,12 +136,12 @@ fn q_span(q: u32) -> f64 {
 }
 
 /// The difference a − b of a wrapping IQ field of range `span`
-/// ([`q_span`]): into the format's range.
+/// ([`q_span`]; `half` is 0.5 × `span`): into the format's range.
 #[inline(always)]
-fn wrapped_in(d: f64, span: f64) -> f64 {
+fn wrapped_in(d: f64, span: f64, half: f64) -> f64 {
     // within half a span the rounding is 0 (d / span is exact: the span is
     // a power of two) and the formula gives d
-    if d.abs() < 0.5 * span {
+    if d.abs() < half {
         d
     } else {
         d - span * (d / span).round()
@@ -161,12 +161,8 @@ fn wrapped_in(d: f64, span: f64) -> f64 {
 pub struct SummaryBuilder {
     fields: Vec<Field>,
     frames: usize,
-    /// The Q fields (twin differences) and their scales.
-    q: Vec<(usize, f64)>,
-    /// The Q fields' spans ([`q_span`]), as `q`.
-    spans: Vec<f64>,
-    worst: Vec<f64>,
-    sq: Vec<f64>,
+    /// The Q fields' twin differences so far, in field order.
+    twin: Vec<TwinSum>,
     min: Vec<i32>,
     max: Vec<i32>,
     last: Vec<i32>,
@@ -179,6 +175,20 @@ pub struct SummaryBuilder {
     /// first frame's true mass.
     moving_off: Option<usize>,
     true_mass_kg: Option<f64>,
+}
+
+/// One Q field's difference from the twin so far: what a frame needs of
+/// the field side by side (one pass over one array per frame).
+#[derive(Debug, Clone, Copy)]
+struct TwinSum {
+    /// The field's index in the row and its scale.
+    j: usize,
+    scale: f64,
+    /// Its span ([`q_span`]) and half of it ([`wrapped_in`]'s bound).
+    span: f64,
+    half: f64,
+    worst: f64,
+    sq: f64,
 }
 
 /// The measurements pushed so far, spilled as they come (f64 bits).
@@ -236,9 +246,18 @@ impl SummaryBuilder {
     pub fn new(fields: &[Field], truth: bool, measured: Option<Measured>) -> SummaryBuilder {
         let width = fields.len();
         let field = |n: &str| fields.iter().position(|f| f.name == n);
-        let q: Vec<(usize, f64)> = (0..width)
-            .filter(|&j| matches!(fields[j].format, Format::Q(_)))
-            .map(|j| (j, scale(&fields[j])))
+        let twin: Vec<TwinSum> = (0..width)
+            .filter_map(|j| match fields[j].format {
+                Format::Q(q) => Some(TwinSum {
+                    j,
+                    scale: scale(&fields[j]),
+                    span: q_span(q),
+                    half: 0.5 * q_span(q),
+                    worst: 0.0,
+                    sq: 0.0,
+                }),
+                Format::Count | Format::Flag => None,
+            })
             .collect();
         let checkpoint_fields: Vec<String> = CHECKPOINT_FIELDS
             .iter()
@@ -277,16 +296,7 @@ impl SummaryBuilder {
         SummaryBuilder {
             fields: fields.to_vec(),
             frames: 0,
-            worst: vec![0.0; q.len()],
-            sq: vec![0.0; q.len()],
-            spans: q
-                .iter()
-                .map(|&(j, _)| match fields[j].format {
-                    Format::Q(q) => q_span(q),
-                    Format::Count | Format::Flag => unreachable!("Q fields only"),
-                })
-                .collect(),
-            q,
+            twin,
             min: vec![i32::MAX; width],
             max: vec![i32::MIN; width],
             last: vec![0; width],
@@ -320,11 +330,13 @@ impl SummaryBuilder {
             *m = (*m).min(v);
             *x = (*x).max(v);
         }
-        let sums = self.worst.iter_mut().zip(self.sq.iter_mut());
-        for ((&(j, s), &span), (worst, sq)) in self.q.iter().zip(&self.spans).zip(sums) {
-            let d = wrapped_in(row[j] as f64 * s - twin[j], span).abs();
-            *worst = worst.max(d);
-            *sq += d * d;
+        for t in &mut self.twin {
+            let d = wrapped_in(row[t.j] as f64 * t.scale - twin[t.j], t.span, t.half).abs();
+            // = worst.max(d): worst is never NaN, and a NaN d leaves it
+            if d > t.worst {
+                t.worst = d;
+            }
+            t.sq += d * d;
         }
         self.last.copy_from_slice(row);
         if k.is_multiple_of(CHECKPOINT_EVERY) {
@@ -368,14 +380,13 @@ impl SummaryBuilder {
             self.checkpoint(k);
         }
         let twin = self
-            .q
+            .twin
             .iter()
-            .enumerate()
-            .map(|(i, &(j, _))| TwinDifference {
-                field: self.fields[j].name.to_string(),
-                unit: self.fields[j].unit.to_string(),
-                worst: self.worst[i],
-                rms: (self.sq[i] / frames.max(1) as f64).sqrt(),
+            .map(|t| TwinDifference {
+                field: self.fields[t.j].name.to_string(),
+                unit: self.fields[t.j].unit.to_string(),
+                worst: t.worst,
+                rms: (t.sq / frames.max(1) as f64).sqrt(),
             })
             .collect();
         let states = self

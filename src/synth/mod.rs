@@ -14,8 +14,8 @@ use crate::recording::schema::{
     self, ACCELEROMETER, DRIVER, HALL, QUADRATURE, TORQUE_DEMAND, TRUTH, TRUTH_VEHICLE, WHEEL_SPEED,
 };
 use crate::recording::{
-    to_mcap_bytes, Channel, Encoding, Recording, RecordingError, Rows, StreamEncoder, META_RUN,
-    META_SCENARIO, META_VEHICLE,
+    to_mcap_bytes, Channel, Compression, Encoding, Recording, RecordingError, Rows, StreamEncoder,
+    META_RUN, META_SCENARIO, META_VEHICLE,
 };
 use crate::synth::plant::driver::{Command, Driver, Measured};
 use crate::synth::plant::sensors::{Accelerometer, EdgeEncoder, EdgeTimingSpeed, WheelSpeedSensor};
@@ -365,7 +365,7 @@ pub fn synthesise_mcap(
         driver,
         progress,
         path,
-        (true, Encoding::Json),
+        (true, (Encoding::Json, Compression::Zstd)),
         &mut bytes,
     )?;
     Ok((rec, encoded.map(|()| bytes)))
@@ -382,22 +382,25 @@ pub fn synthesise_mcap_to(
     path: &Path,
     out: &mut (dyn std::io::Write + Send),
 ) -> Result<Result<(), RecordingError>, SynthError> {
-    synthesise_mcap_as(sc, seed, (driver, Encoding::Json), progress, path, out)
+    let format = (Encoding::Json, Compression::Zstd);
+    synthesise_mcap_as(sc, seed, (driver, format), progress, path, out)
 }
 
-/// [`synthesise_mcap_to`] with the messages in `encoding`.
+/// [`synthesise_mcap_to`] with the messages in `encoding`, the chunks
+/// stored with `compression`.
+#[allow(clippy::type_complexity)]
 pub fn synthesise_mcap_as(
     sc: &Scenario,
     seed: u64,
-    (driver, encoding): (Option<Box<dyn Driver>>, Encoding),
+    (driver, format): (Option<Box<dyn Driver>>, (Encoding, Compression)),
     progress: impl FnMut(f64),
     path: &Path,
     out: &mut (dyn std::io::Write + Send),
 ) -> Result<Result<(), RecordingError>, SynthError> {
-    Ok(synthesise_into(sc, seed, driver, progress, path, (false, encoding), out)?.1)
+    Ok(synthesise_into(sc, seed, driver, progress, path, (false, format), out)?.1)
 }
 
-/// The simulation on this thread, the encoding (in `encoding`) on a second
+/// The simulation on this thread, the encoding (in `format`) on a second
 /// one writing to `out`; `keep`: as [`synthesise_in_blocks`].
 fn synthesise_into(
     sc: &Scenario,
@@ -405,7 +408,7 @@ fn synthesise_into(
     driver: Option<Box<dyn Driver>>,
     progress: impl FnMut(f64),
     path: &Path,
-    (keep, encoding): (bool, Encoding),
+    (keep, format): (bool, (Encoding, Compression)),
     out: &mut (dyn std::io::Write + Send),
 ) -> Result<(Recording, Result<(), RecordingError>), SynthError> {
     // the channels as the simulation creates them (topics and fields)
@@ -424,7 +427,7 @@ fn synthesise_into(
         // filling memory
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(Vec<i64>, Vec<f64>)>>(4);
         let encoder = scope.spawn(move || {
-            let mut e = StreamEncoder::new_as(&templates, path, encoding)?;
+            let mut e = StreamEncoder::new_as(&templates, path, format)?;
             for b in rx {
                 let rows: Vec<Rows> = b
                     .iter()
