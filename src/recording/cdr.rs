@@ -139,6 +139,58 @@ impl Layout {
         data: &[u8],
         row: &mut [f64],
     ) -> Result<(), String> {
+        if self.read(wanted, data, row) {
+            return Ok(());
+        }
+        self.decode_checked(fields, wanted, data, row)
+    }
+
+    /// The message as drivebench writes it (the layout's length, no
+    /// padding) and valid: read into `row`, true; anything else false
+    /// (then [`Layout::decode_checked`] decides, and says why).
+    #[inline(always)]
+    fn read(&self, wanted: &[bool], data: &[u8], row: &mut [f64]) -> bool {
+        if data.len() != self.len || data[..4] != HEADER {
+            return false;
+        }
+        for ((&(kind, at), &w), v) in self.slots.iter().zip(wanted).zip(row) {
+            let x = match kind {
+                FieldKind::Number { .. } => {
+                    let x = f64::from_le_bytes(data[at..at + 8].try_into().expect("8 bytes"));
+                    if !x.is_finite() {
+                        return false;
+                    }
+                    x
+                }
+                FieldKind::Integer { min, max } => {
+                    let n = i64::from_le_bytes(data[at..at + 8].try_into().expect("8 bytes"));
+                    if n < min || n > max {
+                        return false;
+                    }
+                    n as f64
+                }
+                FieldKind::Bool => match data[at] {
+                    0 => 0.0,
+                    1 => 1.0,
+                    _ => return false,
+                },
+            };
+            *v = if w { x } else { 0.0 };
+        }
+        true
+    }
+
+    /// [`Layout::decode_into`] with every check spelt out: a padded
+    /// message read, an odd one refused with its reason.
+    #[cold]
+    #[inline(never)]
+    fn decode_checked(
+        &self,
+        fields: &[Field],
+        wanted: &[bool],
+        data: &[u8],
+        row: &mut [f64],
+    ) -> Result<(), String> {
         if data.len() != self.len {
             let padded = self.len.div_ceil(4) * 4;
             if data.len() != padded || data[self.len..].iter().any(|&b| b != 0) {
