@@ -139,58 +139,24 @@ impl Layout {
         data: &[u8],
         row: &mut [f64],
     ) -> Result<(), String> {
-        if self.read(wanted, data, row) {
-            return Ok(());
-        }
-        self.decode_checked(fields, wanted, data, row)
-    }
-
-    /// The message as drivebench writes it (the layout's length, no
-    /// padding) and valid: read into `row`, true; anything else false
-    /// (then [`Layout::decode_checked`] decides, and says why).
-    #[inline(always)]
-    fn read(&self, wanted: &[bool], data: &[u8], row: &mut [f64]) -> bool {
         if data.len() != self.len || data[..4] != HEADER {
-            return false;
+            self.framing(data)?;
         }
-        for ((&(kind, at), &w), v) in self.slots.iter().zip(wanted).zip(row) {
-            let x = match kind {
-                FieldKind::Number { .. } => {
-                    let x = f64::from_le_bytes(data[at..at + 8].try_into().expect("8 bytes"));
-                    if !x.is_finite() {
-                        return false;
-                    }
-                    x
-                }
-                FieldKind::Integer { min, max } => {
-                    let n = i64::from_le_bytes(data[at..at + 8].try_into().expect("8 bytes"));
-                    if n < min || n > max {
-                        return false;
-                    }
-                    n as f64
-                }
-                FieldKind::Bool => match data[at] {
-                    0 => 0.0,
-                    1 => 1.0,
-                    _ => return false,
-                },
+        for (((&(kind, at), f), &w), v) in self.slots.iter().zip(fields).zip(wanted).zip(row) {
+            let Some(x) = value(kind, data, at) else {
+                return Err(refusal(kind, &f.name, data, at));
             };
             *v = if w { x } else { 0.0 };
         }
-        true
+        Ok(())
     }
 
-    /// [`Layout::decode_into`] with every check spelt out: a padded
-    /// message read, an odd one refused with its reason.
+    /// A message not as drivebench writes it: its length the layout's or
+    /// padded to a multiple of 4 with zeros, and the little-endian header;
+    /// else why not.
     #[cold]
     #[inline(never)]
-    fn decode_checked(
-        &self,
-        fields: &[Field],
-        wanted: &[bool],
-        data: &[u8],
-        row: &mut [f64],
-    ) -> Result<(), String> {
+    fn framing(&self, data: &[u8]) -> Result<(), String> {
         if data.len() != self.len {
             let padded = self.len.div_ceil(4) * 4;
             if data.len() != padded || data[self.len..].iter().any(|&b| b != 0) {
@@ -199,39 +165,6 @@ impl Layout {
         }
         if data[..4] != HEADER {
             return Err(header_error(&data[..4]));
-        }
-        for (((&(kind, at), f), &w), v) in self.slots.iter().zip(fields).zip(wanted).zip(row) {
-            let word = || u64::from_le_bytes(data[at..at + 8].try_into().expect("8 bytes"));
-            let x = match kind {
-                FieldKind::Number { .. } => {
-                    let x = f64::from_bits(word());
-                    if !x.is_finite() {
-                        return Err(format!("field {}: {x} is not a finite number", f.name));
-                    }
-                    x
-                }
-                FieldKind::Integer { min, max } => {
-                    let n = word() as i64;
-                    if n < min || n > max {
-                        return Err(format!(
-                            "field {}: {n} is out of range ({min}..={max})",
-                            f.name
-                        ));
-                    }
-                    n as f64
-                }
-                FieldKind::Bool => match data[at] {
-                    0 => 0.0,
-                    1 => 1.0,
-                    b => {
-                        return Err(format!(
-                            "field {}: bool byte {b:#04x} is not 0 or 1",
-                            f.name
-                        ))
-                    }
-                },
-            };
-            *v = if w { x } else { 0.0 };
         }
         Ok(())
     }
@@ -248,6 +181,48 @@ impl Layout {
             data.len(),
             self.len
         )
+    }
+}
+
+/// The value of a field of `kind` at `at` of a message (within its
+/// length), or None when it is not one: a non-finite number, a count out
+/// of its range, a `bool` byte other than 0 or 1.
+#[inline(always)]
+fn value(kind: FieldKind, data: &[u8], at: usize) -> Option<f64> {
+    let word = || data[at..at + 8].try_into().map(u64::from_le_bytes).ok();
+    match kind {
+        FieldKind::Number { .. } => Some(f64::from_bits(word()?)).filter(|x| x.is_finite()),
+        FieldKind::Integer { min, max } => {
+            let n = word()? as i64;
+            (min..=max).contains(&n).then_some(n as f64)
+        }
+        FieldKind::Bool => match data[at] {
+            0 => Some(0.0),
+            1 => Some(1.0),
+            _ => None,
+        },
+    }
+}
+
+/// Why [`value`] gave None, naming the field.
+#[cold]
+fn refusal(kind: FieldKind, name: &str, data: &[u8], at: usize) -> String {
+    // (a number's 8 bytes are within the message: its length was checked)
+    let word = || u64::from_le_bytes(data[at..at + 8].try_into().expect("8 bytes"));
+    match kind {
+        FieldKind::Number { .. } => {
+            format!(
+                "field {name}: {} is not a finite number",
+                f64::from_bits(word())
+            )
+        }
+        FieldKind::Integer { min, max } => {
+            format!(
+                "field {name}: {} is out of range ({min}..={max})",
+                word() as i64
+            )
+        }
+        FieldKind::Bool => format!("field {name}: bool byte {:#04x} is not 0 or 1", data[at]),
     }
 }
 

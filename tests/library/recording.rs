@@ -240,19 +240,32 @@ fn hand_made(schema_name: &str, payloads: &[&str]) -> Vec<u8> {
 
 /// [`hand_made`] with the Hall message at t = 0 given too.
 fn hand_made_with_hall(schema_name: &str, payloads: &[&str], hall: &str) -> Vec<u8> {
+    let spec = schema::spec(TORQUE_DEMAND).expect("known");
+    let torque = (schema_name, "jsonschema", spec.json_schema(), "json");
+    let payloads: Vec<&[u8]> = payloads.iter().map(|p| p.as_bytes()).collect();
+    hand_made_as(torque, &payloads, hall)
+}
+
+/// An MCAP written by the `mcap` crate: a torque-demand channel with the
+/// schema (name, schema encoding, text) and message encoding given, its
+/// messages every 1 ms, and a JSON Hall channel with one message at t = 0.
+fn hand_made_as(
+    (name, schema_encoding, text, message_encoding): (&str, &str, String, &str),
+    payloads: &[&[u8]],
+    hall: &str,
+) -> Vec<u8> {
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .compression_threads(0)
         .create(std::io::Cursor::new(Vec::new()))
         .expect("writer");
-    let spec = schema::spec(TORQUE_DEMAND).expect("known");
     let sid = w
-        .add_schema(schema_name, "jsonschema", spec.json_schema().as_bytes())
+        .add_schema(name, schema_encoding, text.as_bytes())
         .expect("schema");
     let mut meta = BTreeMap::new();
     meta.insert("period_ns".to_string(), "1000000".to_string());
     let cid = w
-        .add_channel(sid, TORQUE_DEMAND, "json", &meta)
+        .add_channel(sid, TORQUE_DEMAND, message_encoding, &meta)
         .expect("channel");
     let hs = schema::spec(HALL).expect("known");
     let hsid = w
@@ -268,7 +281,7 @@ fn hand_made_with_hall(schema_name: &str, payloads: &[&str], hall: &str) -> Vec<
             log_time: t,
             publish_time: t,
         };
-        w.write_to_known_channel(&h, p.as_bytes()).expect("message");
+        w.write_to_known_channel(&h, p).expect("message");
     }
     let h = mcap::records::MessageHeader {
         channel_id: hid,
@@ -525,50 +538,18 @@ fn counts_are_integers_in_range_and_keys_are_unique() {
 /// and time for a CDR message of the wrong length or an odd value.
 fn hand_made_cdr(payloads: &[&[u8]]) -> Vec<u8> {
     use drivebench::recording::cdr;
-    let mut w = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_threads(0)
-        .create(std::io::Cursor::new(Vec::new()))
-        .expect("writer");
     let spec = schema::spec(TORQUE_DEMAND).expect("known");
-    let sid = w
-        .add_schema(
-            &cdr::schema_name(spec),
-            cdr::SCHEMA_ENCODING,
-            cdr::schema_text(spec).as_bytes(),
-        )
-        .expect("schema");
-    let mut meta = BTreeMap::new();
-    meta.insert("period_ns".to_string(), "1000000".to_string());
-    let cid = w
-        .add_channel(sid, TORQUE_DEMAND, cdr::MESSAGE_ENCODING, &meta)
-        .expect("channel");
-    let hs = schema::spec(HALL).expect("known");
-    let hsid = w
-        .add_schema(hs.schema_name, "jsonschema", hs.json_schema().as_bytes())
-        .expect("schema");
-    meta.insert("period_ns".to_string(), "5000000".to_string());
-    let hid = w.add_channel(hsid, HALL, "json", &meta).expect("channel");
-    for (i, p) in payloads.iter().enumerate() {
-        let t = i as u64 * 1_000_000;
-        let h = mcap::records::MessageHeader {
-            channel_id: cid,
-            sequence: i as u32,
-            log_time: t,
-            publish_time: t,
-        };
-        w.write_to_known_channel(&h, p).expect("message");
-    }
-    let h = mcap::records::MessageHeader {
-        channel_id: hid,
-        sequence: 0,
-        log_time: 0,
-        publish_time: 0,
-    };
-    w.write_to_known_channel(&h, br#"{"speed_rpm":0.0,"edges":0,"position_edges":0}"#)
-        .expect("message");
-    w.finish().expect("finish");
-    w.into_inner().into_inner()
+    let torque = (
+        cdr::schema_name(spec),
+        cdr::SCHEMA_ENCODING,
+        cdr::schema_text(spec),
+        cdr::MESSAGE_ENCODING,
+    );
+    hand_made_as(
+        (&torque.0, torque.1, torque.2, torque.3),
+        payloads,
+        r#"{"speed_rpm":0.0,"edges":0,"position_edges":0}"#,
+    )
 }
 
 #[test]
