@@ -5,7 +5,9 @@
 use std::path::Path;
 
 use drivebench::golden::trace_file::{self, trace_hash};
-use drivebench::recording::{from_mcap_bytes, to_mcap_bytes, Recording};
+use drivebench::recording::{
+    from_mcap_bytes, to_mcap_bytes, to_mcap_bytes_as, Encoding, Recording,
+};
 use rand::Rng;
 
 use crate::mutate::FuzzRng;
@@ -152,16 +154,18 @@ fn truncated(rec: &Recording, until_ns: i64) -> Recording {
 }
 
 /// The first 200 ms and the first 20 ms of a few shipped recordings,
-/// written by the library's own writer.
+/// written by the library's own writer, in JSON and in CDR (the mcap
+/// target then mutates the CDR messages and their `ros2msg` schemas too).
 fn short_recordings(root: &Path) -> std::io::Result<Vec<Vec<u8>>> {
     let mut out = Vec::new();
     for name in SHORT_RECORDINGS {
         let path = root.join("recordings").join(format!("{name}.mcap"));
         let rec = from_mcap_bytes(&std::fs::read(&path)?, &path).map_err(std::io::Error::other)?;
         for ms in [200, 20] {
+            let short = truncated(&rec, ms * 1_000_000);
+            out.push(to_mcap_bytes(&short, &path).map_err(std::io::Error::other)?);
             out.push(
-                to_mcap_bytes(&truncated(&rec, ms * 1_000_000), &path)
-                    .map_err(std::io::Error::other)?,
+                to_mcap_bytes_as(&short, &path, Encoding::Cdr).map_err(std::io::Error::other)?,
             );
         }
     }
