@@ -39,7 +39,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = Encoding::Json)]
     encoding: Encoding,
     /// How the chunks are stored: `zstd` (level 1) or `none` (no
-    /// decompression to replay, at 2.5x (CDR) to 9x (JSON) the file size).
+    /// decompression to replay, at 2.5x (CDR) to 4.8x (JSON) the file size).
     #[arg(long, value_enum, default_value_t = Compression::Zstd)]
     compression: Compression,
 }
