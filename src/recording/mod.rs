@@ -758,15 +758,18 @@ impl Decoding<'_> {
         let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
         let from = batch.values.len();
         batch.values.resize(from + c.fields.len(), 0.0);
-        let decoded = self.decoders[k].decode_into(msg.data, &mut batch.values[from..]);
-        let span = &mut self.spans[k];
-        let checked = decoded.and_then(|()| match span.first {
-            Some(_) => spacing(span.last, t, c.period_ns),
-            None => Ok(()),
-        });
-        if let Err(m) = checked {
+        // (each check returns at once: a result merged from the two paths
+        // is moved through memory, a stall per message)
+        if let Err(m) = self.decoders[k].decode_into(msg.data, &mut batch.values[from..]) {
             batch.values.truncate(from);
             return Err(err(m));
+        }
+        let span = &mut self.spans[k];
+        if span.first.is_some() {
+            if let Err(m) = spacing(span.last, t, c.period_ns) {
+                batch.values.truncate(from);
+                return Err(err(m));
+            }
         }
         span.first.get_or_insert(t);
         span.last = t;
