@@ -128,6 +128,11 @@ struct Assembler<'o, 'b> {
     accel_error: Option<InputError>,
     /// The stages stopped: decode on for the reader's errors only.
     done: bool,
+    /// The channel whose samples the next frame waits for, when one is
+    /// known: only its rows can make the frame ready (readiness changes
+    /// with a channel's samples, and with the frame), so rows of the other
+    /// channels do not look again.
+    waiting_for: Option<usize>,
     block: FrameBlock,
     out: &'o mut BlockOut<'b>,
 }
@@ -191,7 +196,9 @@ impl Assembler<'_, '_> {
             let raw = self.keep(raw, Input::Accel);
             self.accel.ahead.push_back((t, raw));
         }
-        self.frames();
+        if self.waiting_for.is_none_or(|w| w == c) {
+            self.frames();
+        }
     }
 
     /// A quantised input, or 0 with its error kept (the first per channel).
@@ -217,18 +224,28 @@ impl Assembler<'_, '_> {
         {
             let t = t0 + self.k as i64 * FRAME_PERIOD_NS;
             let frame_time = t + FRAME_PERIOD_NS;
-            let ready = (self.torque.ready(t + 7 * NS_PER_SLOT) || self.torque.ended)
-                && self.hall.ready(frame_time)
-                && self.motor.ready(frame_time)
-                && self.vehicle.ready(frame_time)
-                && self.mass.ready(frame_time)
-                && self.gradient.ready(frame_time)
-                && self.wheel.ready(frame_time)
-                && self.brakes.ready(t)
-                && self.accel.ready(t);
-            if !ready || t > self.last_torque {
+            // the first channel the frame waits for, in this order
+            let waits = [
+                (
+                    self.torque.ready(t + 7 * NS_PER_SLOT) || self.torque.ended,
+                    self.torque_at,
+                ),
+                (self.hall.ready(frame_time), self.hall_at),
+                (self.motor.ready(frame_time), self.motor_at),
+                (self.vehicle.ready(frame_time), self.vehicle_at),
+                (self.mass.ready(frame_time), self.mass_at),
+                (self.gradient.ready(frame_time), self.gradient_at),
+                (self.wheel.ready(frame_time), self.wheel_at),
+                (self.brakes.ready(t), self.brakes_at),
+                (self.accel.ready(t), self.accel_at),
+                (t <= self.last_torque, self.torque_at),
+            ];
+            let waiting = waits.iter().find(|w| !w.0).map(|w| w.1);
+            if let Some(at) = waiting {
+                self.waiting_for = at.map(|(c, _)| c);
                 return;
             }
+            self.waiting_for = None;
             self.frame(t, frame_time);
         }
     }
@@ -383,6 +400,7 @@ pub fn stream_frames_metadata(
             hall_error: None,
             accel_error: None,
             done: false,
+            waiting_for: None,
             block: FrameBlock::default(),
             out: out_ref,
         };
