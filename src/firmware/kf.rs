@@ -755,6 +755,21 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         ar.charge(Op::Store);
     }
 
+    /// After a confirmed slip (`super::traction`): the measured position
+    /// restarts from the filter's θm (kf5, kf6). Through the slip the Hall
+    /// speed set ωm every 5 ms and the measured position integrated it,
+    /// while θm integrated the open-loop prediction between the samples,
+    /// which the wound model shaft pulls away from the Hall speed by up to
+    /// 250 rpm: after a 2 s wet launch the two positions were 365 rpm·s
+    /// apart, and the position innovation (6.37) of every correction after
+    /// the restart dragged vv 300 rpm from the truth.
+    pub fn realign_measured_position(&mut self, ar: &mut A) {
+        if self.c.layout.wrapping_positions {
+            self.theta_measured = self.x[THETA_M];
+            ar.charge(Op::Store);
+        }
+    }
+
     /// Through a slip (§7.4.2): vv is the accelerometer's, and the shaft
     /// keeps the twist it had, so the spinning motor does not wind the
     /// model's shaft up (θm − dv, or kf4's θdiff, held at its value before

@@ -395,6 +395,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
         let held = self.kf.braked || self.kf.at_standstill();
         let contact = self.kf.mode == Mode::Contact && !held;
         let fresh = self.inputs.hall_fresh;
+        if ar.branch(self.kf.at_standstill()) {
+            self.traction.at_rest(ar);
+        }
         let outcome = self.traction.update(
             ar,
             hall,
@@ -404,15 +407,28 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
             contact,
             self.torque_demand,
         );
+        let mut restart = false;
         if let TractionOutcome::Regained(v) = outcome {
             self.kf.restart_vehicle_speed(ar, v);
-            if ar.branch(self.traction.confirmed()) {
+            restart = ar.branch(self.traction.confirmed());
+            if restart {
                 self.kf.unwind_shaft(ar);
             }
         }
-        self.kf.slipping = self.traction.slipping;
+        // the window a confirmed slip ends is still the slip's for the
+        // filter: the Hall sample sets ωm and corrects nothing, so the
+        // restart is the accelerometer's vv with the measured ωm (between
+        // Hall samples the slip's open-loop prediction of ωm drifted by up
+        // to 250 rpm from it, and the restart's first correction, or a
+        // backlash that followed it, carried that into vv); the measured
+        // position restarts from θm
+        self.kf.slipping = self.traction.slipping || restart;
         self.kf.slip_speed = self.traction.v_accel;
         self.kf.measure(ar, hall, self.inputs.hall_fresh);
+        self.kf.slipping = self.traction.slipping;
+        if restart {
+            self.kf.realign_measured_position(ar);
+        }
         if let Some((rls, correction)) = &mut self.mass {
             match rls.update(ar, self.torque_demand, hall) {
                 RlsOutcome::Selected => correction.begin(ar, &mut self.kf, rls.selected_kg),

@@ -171,6 +171,14 @@ pub const SETTLE_WINDOWS: u8 = 20;
 /// threshold, short enough that the accelerometer's error stays small.
 pub const ANCHOR_WINDOWS: u8 = 40;
 
+/// The longest the slow test integrates from an anchor at rest, windows
+/// (400 ms): a wheel that starts slipping at a standstill (a reversed
+/// wheel on ice gaining ~7 rpm per window from the first Hall edge) has
+/// the filter following it from the start, and only the vehicle speed of
+/// the standstill, zero, is known good; the accelerometer's error over
+/// 400 ms with the bias learnt at rest is a few rpm.
+pub const REST_ANCHOR_WINDOWS: u8 = 80;
+
 /// Windows after which a slip is confirmed (100 ms): before, it ends as
 /// soon as the Hall speed is back in the grip band (a shaft still swinging
 /// after a reversal or a launch is found as a slip for up to 65 ms in the
@@ -237,6 +245,10 @@ pub struct Traction<A: Arith> {
     drift: A::Num<Q>,
     /// Windows since the anchor.
     anchor_windows: u8,
+    /// The anchor is the last window at rest (see [`Traction::at_rest`]).
+    rest_anchor: bool,
+    /// A Hall edge has come since power-up.
+    moved: bool,
     /// Consecutive tested windows beyond the slow test's threshold.
     beyond_windows: u8,
     block: BlockId,
@@ -270,6 +282,8 @@ impl<A: Arith> Traction<A> {
             anchor_v_v: A::zero(),
             drift: A::zero(),
             anchor_windows: 0,
+            rest_anchor: false,
+            moved: false,
             beyond_windows: 0,
             block: ar.register_block(LEDGER),
         }
@@ -309,6 +323,11 @@ impl<A: Arith> Traction<A> {
             return TractionOutcome::Nothing;
         };
         ar.block(self.block, |ar| {
+            if ar.branch(!fresh && !self.moved) {
+                // no edge since power-up: at rest, as the filter starts
+                self.anchor_at_rest(ar);
+            }
+            self.moved |= fresh;
             self.fresh_windows = if ar.branch(fresh) {
                 self.fresh_windows.saturating_add(1)
             } else {
@@ -410,7 +429,11 @@ impl<A: Arith> Traction<A> {
     fn watch_slow(&mut self, ar: &mut A, step: A::Num<Q>, fresh: bool, torque: A::Num<Q>) {
         let w = SLIP_WINDOWS;
         let hall = self.hall[w];
-        if !ar.branch(self.contact_windows > 0) {
+        // an anchor at rest is kept through the launch's backlash and
+        // rattle: the accelerometer integrates the vehicle's speed from
+        // zero whatever the drivetrain does
+        let rest = self.anchored && self.rest_anchor;
+        if !ar.branch(self.contact_windows > 0 || rest) {
             self.anchored = false;
             return;
         }
@@ -425,11 +448,18 @@ impl<A: Arith> Traction<A> {
         self.drift = ar.add(self.drift, s);
         ar.charge(Op::Store);
         self.anchor_windows = self.anchor_windows.saturating_add(1);
-        if !ar.branch(fresh) {
+        // from rest, tested only in contact [`SETTLE_WINDOWS`] after the
+        // first edge: the launch's rattle is no slip
+        let testable = !rest || (self.contact_windows > 0 && self.anchor_windows >= SETTLE_WINDOWS);
+        if !ar.branch(fresh && testable) {
+            if ar.branch(rest) {
+                self.expire_rest_anchor(ar);
+            }
             return;
         }
         let positive = ar.lt(A::zero(), hall);
-        let same_sign = positive == ar.lt(A::zero(), self.anchor_hall);
+        // from rest every direction is away from zero
+        let same_sign = rest || positive == ar.lt(A::zero(), self.anchor_hall);
         let driven = if positive {
             ar.lt(A::zero(), torque)
         } else {
@@ -452,8 +482,48 @@ impl<A: Arith> Traction<A> {
         if ar.branch(self.beyond_windows >= 2) {
             let v = ar.add(self.anchor_v_v, self.drift);
             self.begin_slip(ar, positive, v);
+        } else if ar.branch(rest) {
+            self.expire_rest_anchor(ar);
         } else if ar.branch(self.anchor_windows >= ANCHOR_WINDOWS) {
             self.anchor(ar);
+        }
+    }
+
+    /// After [`REST_ANCHOR_WINDOWS`] the slow test anchors anew, from this
+    /// window if the filter has settled in contact, else once it has.
+    fn expire_rest_anchor(&mut self, ar: &mut A) {
+        if !ar.branch(self.anchor_windows >= REST_ANCHOR_WINDOWS) {
+            return;
+        }
+        let settled = self.contact_windows >= SETTLE_WINDOWS;
+        if ar.branch(settled && self.fresh_windows >= FRESH_WINDOWS) {
+            self.anchor(ar);
+        } else {
+            self.anchored = false;
+            self.rest_anchor = false;
+        }
+    }
+
+    /// The vehicle stands (the zero-speed timeout ran out, or no Hall edge
+    /// since power-up): the slow test anchors at rest, at a vehicle speed
+    /// of zero, so a wheel that starts slipping from a standstill is
+    /// measured against the accelerometer from zero, not from a filter
+    /// that has followed it (§3.9, §7.4.2). Called by the pipeline every
+    /// window at a standstill.
+    pub fn at_rest(&mut self, ar: &mut A) {
+        ar.block(self.block, |ar| self.anchor_at_rest(ar));
+    }
+
+    fn anchor_at_rest(&mut self, ar: &mut A) {
+        self.anchored = true;
+        self.rest_anchor = true;
+        self.anchor_hall = A::zero();
+        self.anchor_v_v = A::zero();
+        self.drift = A::zero();
+        self.anchor_windows = 0;
+        self.beyond_windows = 0;
+        for _ in 0..3 {
+            ar.charge(Op::Store);
         }
     }
 
@@ -461,6 +531,7 @@ impl<A: Arith> Traction<A> {
     fn anchor(&mut self, ar: &mut A) {
         let w = SLIP_WINDOWS;
         self.anchored = true;
+        self.rest_anchor = false;
         self.anchor_hall = self.hall[w];
         self.anchor_v_v = self.v_v[w];
         self.drift = A::zero();
