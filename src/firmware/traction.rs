@@ -251,6 +251,14 @@ pub struct Traction<A: Arith> {
     moved: bool,
     /// Consecutive tested windows beyond the slow test's threshold.
     beyond_windows: u8,
+    /// Windows left after a tentative slip's end in which the
+    /// accelerometer's vehicle speed `v_after` is carried on.
+    after_windows: u8,
+    v_after: A::Num<Q>,
+    /// Consecutive windows since with the Hall speed beyond `v_after` by
+    /// more than `slip_rise`, one way.
+    after_beyond: u8,
+    after_upwards: bool,
     block: BlockId,
 }
 
@@ -285,6 +293,10 @@ impl<A: Arith> Traction<A> {
             rest_anchor: false,
             moved: false,
             beyond_windows: 0,
+            after_windows: 0,
+            v_after: A::zero(),
+            after_beyond: 0,
+            after_upwards: false,
             block: ar.register_block(LEDGER),
         }
     }
@@ -354,6 +366,9 @@ impl<A: Arith> Traction<A> {
             } else {
                 let tested = contact && self.fresh_windows >= FRESH_WINDOWS;
                 self.watch(ar, step, tested);
+                if ar.branch(!self.slipping && self.after_windows > 0) {
+                    self.watch_after(ar, hall, step, fresh);
+                }
                 if !ar.branch(self.slipping) {
                     self.watch_slow(ar, step, fresh, torque);
                 }
@@ -406,11 +421,51 @@ impl<A: Arith> Traction<A> {
     fn begin_slip(&mut self, ar: &mut A, upwards: bool, v: A::Num<Q>) {
         self.slipping = true;
         self.slip_windows = 0;
+        self.after_windows = 0;
         self.gripping = 0;
         self.upwards = upwards;
         self.anchored = false;
         self.v_accel = v;
         ar.charge(Op::Store);
+    }
+
+    /// After a tentative slip's end: a wheel that the torque swung back
+    /// through the vehicle's speed and on beyond it (a regenerative brake
+    /// after a reversal locking the wheel that the reversal's backlash
+    /// crossing had thrown forward) is slipping the other way even though
+    /// it crossed the grip band; the filter restarted in it follows the
+    /// wheel down at 6 rpm per ms, below the fast test's rise. For
+    /// [`CONFIRM_WINDOWS`] the accelerometer carries the vehicle speed on
+    /// from the restart, and a Hall speed beyond it by more than
+    /// [`TractionConstants::slip_rise`] one way for [`SLIP_WINDOWS`] edge
+    /// windows in a row is a slip, carried from that speed (§7.4.2). A
+    /// shaft still swinging after a reversal comes back within 20 ms (in
+    /// the corpus at most 228 rpm beyond it, for 15 ms).
+    fn watch_after(&mut self, ar: &mut A, hall: A::Num<Q>, step: A::Num<Q>, fresh: bool) {
+        self.after_windows -= 1;
+        let s = ar.sub(step, self.bias);
+        self.v_after = ar.add(self.v_after, s);
+        ar.charge(Op::Store);
+        if !ar.branch(fresh) {
+            return;
+        }
+        let apart = ar.sub(hall, self.v_after);
+        let upwards = ar.lt(A::zero(), apart);
+        let magnitude = ar.abs(apart);
+        let beyond = ar.lt(self.c.slip_rise, magnitude);
+        self.after_beyond = if !beyond {
+            0
+        } else if self.after_beyond > 0 && upwards != self.after_upwards {
+            1
+        } else {
+            self.after_beyond + 1
+        };
+        self.after_upwards = upwards;
+        if ar.branch(self.after_beyond as usize >= SLIP_WINDOWS) {
+            self.after_windows = 0;
+            let v = self.v_after;
+            self.begin_slip(ar, upwards, v);
+        }
     }
 
     /// The slow test: a wheel that the motor drives away from the vehicle
@@ -618,6 +673,14 @@ impl<A: Arith> Traction<A> {
         self.gripping = 0;
         if ar.branch(expired || from_hall) {
             self.v_accel = hall;
+            ar.charge(Op::Store);
+        }
+        if ar.branch(!confirmed && !expired) {
+            // a tentative slip's end: the accelerometer's speed is kept on
+            // for [`CONFIRM_WINDOWS`] (see `Traction::watch_after`)
+            self.after_windows = CONFIRM_WINDOWS;
+            self.after_beyond = 0;
+            self.v_after = self.v_accel;
             ar.charge(Op::Store);
         }
         TractionOutcome::Regained(self.v_accel)
