@@ -139,3 +139,96 @@ fn the_slow_test_needs_the_torque_driving_the_wheel_and_a_lead_on_the_filter() {
     let slips = drive_torque(&mut t, &mut cpu, &slow_slip(10.0, 20.0, 600.0));
     assert!(!slips.iter().any(|&s| s), "{slips:?}");
 }
+
+/// One window: (Hall, fresh, vv, accelerometer, contact, torque); the
+/// slip flag after it.
+type Window = (f64, bool, f64, f64, bool, f64);
+
+fn drive_windows(t: &mut Traction<Cpu>, cpu: &mut Cpu, windows: &[Window]) -> Vec<bool> {
+    windows
+        .iter()
+        .map(|&(hall, fresh, v_v, a, contact, torque)| {
+            t.update(cpu, q(hall), fresh, q(v_v), Some(q(a)), contact, q(torque));
+            t.slipping
+        })
+        .collect()
+}
+
+#[test]
+fn a_slip_from_a_standstill_is_found_against_the_vehicle_at_rest() {
+    let mut cpu = Cpu::new(&CostTable::shipped());
+    // at rest from power-up (no edge), then a reversed wheel on ice gaining
+    // 7 rpm per window with the filter's vv following it at 70 %, the
+    // vehicle creeping off at -0.2 m/s²
+    let mut w: Vec<Window> = (0..10)
+        .map(|_| (0.0, false, 0.0, 0.0, false, -600.0))
+        .collect();
+    w.extend((1..=60).map(|i| {
+        let hall = -7.0 * i as f64;
+        (hall, true, 0.7 * hall, -0.2, true, -600.0)
+    }));
+    let mut t = traction(&mut cpu);
+    let slips = drive_windows(&mut t, &mut cpu, &w);
+    let found = slips.iter().position(|&s| s).expect("a slip");
+    // anchored at 0 rpm: found once the Hall speed is 250 rpm beyond the
+    // accelerometer's, 40 windows after the first edge (anchored after
+    // 100 ms of contact instead, the slow test needs 60)
+    assert!((10 + 38..=10 + 42).contains(&found), "found at {found}");
+    // carried from the standstill, not from the filter that followed
+    let v = t.v_accel.to_f64();
+    // (and on by the accelerometer to the last window, -0.56 rpm each)
+    assert!((-40.0..-28.0).contains(&v), "v_accel {v}");
+
+    // the same windows from a traction that has seen an edge: no rest
+    let mut t = traction(&mut cpu);
+    t.update(&mut cpu, q(0.0), true, q(0.0), Some(q(0.0)), false, q(0.0));
+    let slips = drive_windows(&mut t, &mut cpu, &w);
+    assert!(!slips[..55].iter().any(|&s| s), "{slips:?}");
+}
+
+/// Gripping at 800 rpm under a 30 Nm regenerative brake, a tentative slip
+/// upwards (the Hall jumping 300 rpm) that ends as the Hall comes back,
+/// then the Hall falling `fall` rpm per window for `windows`, then level,
+/// the filter's vv 100 rpm above it.
+fn swing_back(fall: f64, windows: usize) -> Vec<Window> {
+    let mut w: Vec<Window> = (0..10)
+        .map(|_| (800.0, true, 800.0, 0.0, true, -3000.0))
+        .collect();
+    w.push((1100.0, true, 800.0, 0.0, true, -3000.0));
+    w.extend((0..5).map(|_| (800.0, true, 800.0, 0.0, true, -3000.0)));
+    let mut hall = 800.0;
+    for i in 0..16 {
+        if i < windows {
+            hall -= fall;
+        }
+        w.push((hall, true, hall + 100.0, 0.0, true, -3000.0));
+    }
+    w
+}
+
+#[test]
+fn a_wheel_swung_back_beyond_the_vehicle_after_a_tentative_slip_is_a_slip() {
+    let mut cpu = Cpu::new(&CostTable::shipped());
+    let mut t = traction(&mut cpu);
+    let slips = drive_windows(&mut t, &mut cpu, &swing_back(60.0, 16));
+    assert!(slips[10], "{slips:?}");
+    assert!(!slips[15], "the tentative slip ended: {slips:?}");
+    // 60 rpm per window never rises 250 rpm within 4 windows, but is
+    // beyond the accelerometer's 800 rpm by more than that from the 5th
+    // window of the fall: the 4th beyond is the slip
+    let found = slips[16..].iter().position(|&s| s).map(|i| i + 16);
+    assert_eq!(found, Some(16 + 7), "{slips:?}");
+    let v = t.v_accel.to_f64();
+    assert!((795.0..805.0).contains(&v), "v_accel {v}");
+
+    // a shaft swinging back beyond it for 3 edge windows and returning:
+    // none
+    let mut t = traction(&mut cpu);
+    let mut w = swing_back(60.0, 5);
+    for x in w.iter_mut().skip(16 + 7) {
+        x.0 = 780.0;
+        x.2 = 780.0;
+    }
+    let slips = drive_windows(&mut t, &mut cpu, &w);
+    assert!(!slips[16..].iter().any(|&s| s), "{slips:?}");
+}
