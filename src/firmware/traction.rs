@@ -179,6 +179,17 @@ pub const ANCHOR_WINDOWS: u8 = 40;
 /// 400 ms with the bias learnt at rest is a few rpm.
 pub const REST_ANCHOR_WINDOWS: u8 = 80;
 
+/// The accelerometer's pitch gain, 2^(PITCH_Q − 30) = 1/16: the body
+/// pitches with the longitudinal acceleration, and the x-axis sensor tilted
+/// with it reads that share of g as acceleration too (§3 ref. 13: an
+/// accelerometer "calibrated and compensated for changes in vehicle pitch
+/// when accelerating or braking" integrates to the vehicle speed). On the
+/// corpus' confirmed slips (the thesis vehicle, 0–20 kg payload) the
+/// accelerometer's integral gained 4.1–6.2 % of the true speed change
+/// (median 5.4 %); its steps are scaled by 1 − 1/16 through a confirmed
+/// slip. A tentative slip is too short for it to matter.
+pub const PITCH_Q: u32 = 26;
+
 /// Windows after which a slip is confirmed (100 ms): before, it ends as
 /// soon as the Hall speed is back in the grip band (a shaft still swinging
 /// after a reversal or a launch is found as a slip for up to 65 ms in the
@@ -526,7 +537,9 @@ impl<A: Arith> Traction<A> {
         let beyond = ar.lt(self.c.slip_rise, away);
         let lead = ar.sub(hall, self.v_v[w]);
         let lead = if positive { lead } else { ar.neg(lead) };
-        let ahead = ar.lt(self.c.grip_band, lead);
+        // from rest the accelerometer's speed is the reference, whatever
+        // the filter does: kf4 and kf6 follow a slow slip within 30 rpm
+        let ahead = rest || ar.lt(self.c.grip_band, lead);
         // twice in a row: one window's Hall jitter is no slip (the f64 twin
         // of kf5 found one in mixed_10min on a single window)
         self.beyond_windows = if same_sign && driven && beyond && ahead {
@@ -621,6 +634,14 @@ impl<A: Arith> Traction<A> {
         hall: A::Num<Q>,
         step: A::Num<Q>,
     ) -> TractionOutcome<A::Num<Q>> {
+        let step = if ar.branch(self.confirmed()) {
+            // a confirmed slip's acceleration is the tyre's friction, for
+            // seconds: the body's pitch with it is read as acceleration
+            let pitch = ar.mpy_iqx::<Q, 30, Q>(step, A::reinterpret::<PITCH_Q, 30>(A::one()));
+            ar.sub(step, pitch)
+        } else {
+            step
+        };
         let s = ar.sub(step, self.bias);
         self.v_accel = ar.add(self.v_accel, s);
         ar.charge(Op::Store);
