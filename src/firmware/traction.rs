@@ -270,6 +270,9 @@ pub struct Traction<A: Arith> {
     /// more than `slip_rise`, one way.
     after_beyond: u8,
     after_upwards: bool,
+    /// The accelerometer's speed since the rest anchor less the slip's
+    /// start, for a slip the fast test found under a rest anchor (else 0).
+    rest_offset: A::Num<Q>,
     block: BlockId,
 }
 
@@ -308,6 +311,7 @@ impl<A: Arith> Traction<A> {
             v_after: A::zero(),
             after_beyond: 0,
             after_upwards: false,
+            rest_offset: A::zero(),
             block: ar.register_block(LEDGER),
         }
     }
@@ -410,7 +414,19 @@ impl<A: Arith> Traction<A> {
         let beyond = ar.lt(self.c.slip_rise, magnitude);
         if ar.branch(away && beyond) {
             let v = ar.add(self.v_v[0], accel_rise);
+            // from a rest anchor the accelerometer's speed since the
+            // standstill is the better start (the filter lags a launch
+            // through the backlash by ~50 rpm), taken on at confirmation
+            let offset = if ar.branch(self.anchored && self.rest_anchor) {
+                let s = ar.sub(step, self.bias);
+                let since_rest = ar.add(self.drift, s);
+                ar.sub(since_rest, v)
+            } else {
+                A::zero()
+            };
             self.begin_slip(ar, upwards, v);
+            self.rest_offset = offset;
+            ar.charge(Op::Store);
         }
     }
 
@@ -433,6 +449,7 @@ impl<A: Arith> Traction<A> {
         self.slipping = true;
         self.slip_windows = 0;
         self.after_windows = 0;
+        self.rest_offset = A::zero();
         self.gripping = 0;
         self.upwards = upwards;
         self.anchored = false;
@@ -646,6 +663,12 @@ impl<A: Arith> Traction<A> {
         self.v_accel = ar.add(self.v_accel, s);
         ar.charge(Op::Store);
         self.slip_windows = self.slip_windows.saturating_add(1);
+        if ar.branch(self.slip_windows == CONFIRM_WINDOWS as u16) {
+            // confirmed: carried on from the standstill's speed if it began
+            // under a rest anchor (a tentative slip keeps its start)
+            self.v_accel = ar.add(self.v_accel, self.rest_offset);
+            ar.charge(Op::Store);
+        }
         let ahead = ar.sub(hall, self.v_accel);
         let ahead = if self.upwards { ahead } else { ar.neg(ahead) };
         // the wheel beyond the vehicle the other way (a locked wheel spun
