@@ -43,16 +43,38 @@
 //!   ~2 rpm per window stale, and with the Hall speed's jitter the
 //!   drives without slip reach 173 rpm over the window (250 at half the
 //!   threshold without the lead test: both found slips there);
+//! - **at rest** (the zero-speed timeout ran out, or no Hall edge since
+//!   power-up: `Traction::at_rest`) the slow test anchors at a vehicle
+//!   speed of zero, the one speed known exactly, and keeps that anchor
+//!   through the launch's backlash and rattle for [`REST_ANCHOR_WINDOWS`]
+//!   (400 ms), tested from [`SETTLE_WINDOWS`] after the first edge and
+//!   with no lead on the filter required: a wheel that starts slipping at
+//!   a standstill (a reversed wheel on ice) has the filter following it
+//!   from the first edge (kf4 and kf6 within 30 rpm), and an anchor taken
+//!   after 100 ms of contact started from a filter already 100–250 rpm
+//!   off. On the corpus' drives without slip the Hall speed comes at most
+//!   224 rpm beyond the accelerometer's from rest (a 10 Nm launch's
+//!   rattle). A slip the fast test finds under a rest anchor starts from
+//!   the filter like any other, and once confirmed is carried from the
+//!   accelerometer's speed since the standstill instead (the filter lags
+//!   a launch through the backlash by ~50 rpm);
 //! - **slipping**: the vehicle speed is the filter's from before the
 //!   windows that detected it, carried on by the accelerometer,
-//!   `v_a ← v_a + a·Δt − b`; the filter runs open loop on the motor side
+//!   `v_a ← v_a + a·Δt − b`, through a confirmed slip with `a·Δt` less its
+//!   pitch share ([`PITCH_Q`]); the filter runs open loop on the motor side
 //!   (see `SwitchedKf::measure`). For its first [`CONFIRM_WINDOWS`]
 //!   (100 ms) a slip is tentative: traction is back when for
 //!   [`SLIP_WINDOWS`] windows the Hall speed has not been ahead of `v_a`
 //!   (in the direction the slip went) by more than
 //!   [`TractionConstants::grip_band`], and the filter restarts from `v_a`
 //!   (a shaft still swinging after a reversal or a rattling launch is found
-//!   as a slip for up to 65 ms in the corpus, and ends so). A confirmed
+//!   as a slip for up to 65 ms in the corpus, and ends so). For
+//!   [`CONFIRM_WINDOWS`] after such an end the accelerometer carries `v_a`
+//!   on, and a Hall speed beyond it by more than `slip_rise` one way for
+//!   [`SLIP_WINDOWS`] edge windows is a slip from `v_a` (`watch_after`:
+//!   the regenerative brake after a reversal locking the wheel that the
+//!   backlash crossing threw forward, which the filter restarted in would
+//!   follow down below the fast test's rise). A confirmed
 //!   slip ends only when the wheel also moves as the vehicle does (its
 //!   rise over [`SLIP_WINDOWS`] within the grip band of the
 //!   accelerometer's): a wheel that a reversed torque swings back through
@@ -61,7 +83,10 @@
 //!   restarts from `v_a`; behind it but steady for [`CONFIRM_WINDOWS`], the
 //!   accelerometer has drifted and it restarts from the Hall speed; either
 //!   way its shaft restarts unwound (`SwitchedKf::unwind_shaft`), since a
-//!   slipping tyre carried only its friction. After
+//!   slipping tyre carried only its friction, its ωm is the Hall sample of
+//!   that window with no correction, and its measured position restarts
+//!   from θm (`SwitchedKf::realign_measured_position`; `Pipeline::slow`).
+//!   After
 //!   [`TractionConstants::max_slip_windows`] the slip is no longer believed
 //!   (an accelerometer integrated open loop drifts) and the filter restarts
 //!   from the Hall speed.
@@ -69,18 +94,21 @@
 //! Only windows with a Hall edge in each of the last [`FRESH_WINDOWS`] are
 //! tested: the first edge after a standstill jumps from zero to the edge
 //! timing's speed, which is no slip. The slow test anchors only after
-//! [`SETTLE_WINDOWS`] (100 ms) in contact and not held.
+//! [`SETTLE_WINDOWS`] (100 ms) in contact and not held, or at rest.
 //!
 //! Without an accelerometer (a field log that has none) nothing is detected
 //! and the filters behave as before.
 //!
 //! The thresholds (`design::build::firmware_choices`) were chosen on the
-//! corpus' slip and reversal recordings. What stays beyond it: a slip that
-//! starts at a standstill on ice is found only once the filter has been in
-//! contact for [`SETTLE_WINDOWS`], by when it has followed the wheel by
-//! ~250 rpm; and after a wet launch the accelerometer, which also reads
-//! body pitch, has integrated 0.1–0.3 m/s² of error over the 2 s it lasts,
-//! and the filter's shaft model takes ~0.5 s to settle after the restart.
+//! corpus' slip and reversal recordings. What stays beyond it: a slow slip
+//! from a standstill on ice rises 250 rpm beyond the accelerometer only
+//! ~300 ms after the first edge (the Hall speed swings ±100 rpm on the
+//! rattling shaft meanwhile), by when kf5 has followed the wheel by
+//! ~160 rpm; a brake that reverses an icy wheel near 300 rpm is found
+//! 50 ms late, through the backlash crossing, with the filter ~100 rpm off;
+//! the accelerometer's pitch share is a constant for the thesis vehicle,
+//! not designed from its suspension; and kf4 and kf6 after a restart can
+//! run open loop in backlash with a load force the slip left stale.
 
 use super::block::{Block, Constant};
 use super::frame::Field;
