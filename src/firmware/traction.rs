@@ -209,7 +209,7 @@ pub const REST_ANCHOR_WINDOWS: u8 = 80;
 
 /// The accelerometer's pitch gain, 2^(PITCH_Q − 30) = 1/16: the body
 /// pitches with the longitudinal acceleration, and the x-axis sensor tilted
-/// with it reads that share of g as acceleration too (§3 ref. 13: an
+/// with it reads that share of g as acceleration too (§3.4, its ref. 13: an
 /// accelerometer "calibrated and compensated for changes in vehicle pitch
 /// when accelerating or braking" integrates to the vehicle speed). On the
 /// corpus' confirmed slips (the thesis vehicle, 0–20 kg payload) the
