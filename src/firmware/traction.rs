@@ -43,16 +43,38 @@
 //!   ~2 rpm per window stale, and with the Hall speed's jitter the
 //!   drives without slip reach 173 rpm over the window (250 at half the
 //!   threshold without the lead test: both found slips there);
+//! - **at rest** (the zero-speed timeout ran out, or no Hall edge since
+//!   power-up: `Traction::at_rest`) the slow test anchors at a vehicle
+//!   speed of zero, the one speed known exactly, and keeps that anchor
+//!   through the launch's backlash and rattle for [`REST_ANCHOR_WINDOWS`]
+//!   (400 ms), tested from [`SETTLE_WINDOWS`] after the first edge and
+//!   with no lead on the filter required: a wheel that starts slipping at
+//!   a standstill (a reversed wheel on ice) has the filter following it
+//!   from the first edge (kf4 and kf6 within 30 rpm), and an anchor taken
+//!   after 100 ms of contact started from a filter already 100–250 rpm
+//!   off. On the corpus' drives without slip the Hall speed comes at most
+//!   224 rpm beyond the accelerometer's from rest (a 10 Nm launch's
+//!   rattle). A slip the fast test finds under a rest anchor starts from
+//!   the filter like any other, and once confirmed is carried from the
+//!   accelerometer's speed since the standstill instead (the filter lags
+//!   a launch through the backlash by ~50 rpm);
 //! - **slipping**: the vehicle speed is the filter's from before the
 //!   windows that detected it, carried on by the accelerometer,
-//!   `v_a ← v_a + a·Δt − b`; the filter runs open loop on the motor side
+//!   `v_a ← v_a + a·Δt − b`, through a confirmed slip with `a·Δt` less its
+//!   pitch share ([`PITCH_Q`]); the filter runs open loop on the motor side
 //!   (see `SwitchedKf::measure`). For its first [`CONFIRM_WINDOWS`]
 //!   (100 ms) a slip is tentative: traction is back when for
 //!   [`SLIP_WINDOWS`] windows the Hall speed has not been ahead of `v_a`
 //!   (in the direction the slip went) by more than
 //!   [`TractionConstants::grip_band`], and the filter restarts from `v_a`
 //!   (a shaft still swinging after a reversal or a rattling launch is found
-//!   as a slip for up to 65 ms in the corpus, and ends so). A confirmed
+//!   as a slip for up to 65 ms in the corpus, and ends so). For
+//!   [`CONFIRM_WINDOWS`] after such an end the accelerometer carries `v_a`
+//!   on, and a Hall speed beyond it by more than `slip_rise` one way for
+//!   [`SLIP_WINDOWS`] edge windows is a slip from `v_a` (`watch_after`:
+//!   the regenerative brake after a reversal locking the wheel that the
+//!   backlash crossing threw forward, which the filter restarted in would
+//!   follow down below the fast test's rise). A confirmed
 //!   slip ends only when the wheel also moves as the vehicle does (its
 //!   rise over [`SLIP_WINDOWS`] within the grip band of the
 //!   accelerometer's): a wheel that a reversed torque swings back through
@@ -61,7 +83,10 @@
 //!   restarts from `v_a`; behind it but steady for [`CONFIRM_WINDOWS`], the
 //!   accelerometer has drifted and it restarts from the Hall speed; either
 //!   way its shaft restarts unwound (`SwitchedKf::unwind_shaft`), since a
-//!   slipping tyre carried only its friction. After
+//!   slipping tyre carried only its friction, its ωm is the Hall sample of
+//!   that window with no correction, and its measured position restarts
+//!   from θm (`SwitchedKf::realign_measured_position`; `Pipeline::slow`).
+//!   After
 //!   [`TractionConstants::max_slip_windows`] the slip is no longer believed
 //!   (an accelerometer integrated open loop drifts) and the filter restarts
 //!   from the Hall speed.
@@ -69,18 +94,21 @@
 //! Only windows with a Hall edge in each of the last [`FRESH_WINDOWS`] are
 //! tested: the first edge after a standstill jumps from zero to the edge
 //! timing's speed, which is no slip. The slow test anchors only after
-//! [`SETTLE_WINDOWS`] (100 ms) in contact and not held.
+//! [`SETTLE_WINDOWS`] (100 ms) in contact and not held, or at rest.
 //!
 //! Without an accelerometer (a field log that has none) nothing is detected
 //! and the filters behave as before.
 //!
 //! The thresholds (`design::build::firmware_choices`) were chosen on the
-//! corpus' slip and reversal recordings. What stays beyond it: a slip that
-//! starts at a standstill on ice is found only once the filter has been in
-//! contact for [`SETTLE_WINDOWS`], by when it has followed the wheel by
-//! ~250 rpm; and after a wet launch the accelerometer, which also reads
-//! body pitch, has integrated 0.1–0.3 m/s² of error over the 2 s it lasts,
-//! and the filter's shaft model takes ~0.5 s to settle after the restart.
+//! corpus' slip and reversal recordings. What stays beyond it: a slow slip
+//! from a standstill on ice rises 250 rpm beyond the accelerometer only
+//! ~300 ms after the first edge (the Hall speed swings ±100 rpm on the
+//! rattling shaft meanwhile), by when kf5 has followed the wheel by
+//! ~160 rpm; a brake that reverses an icy wheel near 300 rpm is found
+//! 50 ms late, through the backlash crossing, with the filter ~100 rpm off;
+//! the accelerometer's pitch share is a constant for the thesis vehicle,
+//! not designed from its suspension; and kf4 and kf6 after a restart can
+//! run open loop in backlash with a load force the slip left stale.
 
 use super::block::{Block, Constant};
 use super::frame::Field;
@@ -171,6 +199,25 @@ pub const SETTLE_WINDOWS: u8 = 20;
 /// threshold, short enough that the accelerometer's error stays small.
 pub const ANCHOR_WINDOWS: u8 = 40;
 
+/// The longest the slow test integrates from an anchor at rest, windows
+/// (400 ms): a wheel that starts slipping at a standstill (a reversed
+/// wheel on ice gaining ~7 rpm per window from the first Hall edge) has
+/// the filter following it from the start, and only the vehicle speed of
+/// the standstill, zero, is known good; the accelerometer's error over
+/// 400 ms with the bias learnt at rest is a few rpm.
+pub const REST_ANCHOR_WINDOWS: u8 = 80;
+
+/// The accelerometer's pitch gain, 2^(PITCH_Q − 30) = 1/16: the body
+/// pitches with the longitudinal acceleration, and the x-axis sensor tilted
+/// with it reads that share of g as acceleration too (§3.4, its ref. 13: an
+/// accelerometer "calibrated and compensated for changes in vehicle pitch
+/// when accelerating or braking" integrates to the vehicle speed). On the
+/// corpus' confirmed slips (the thesis vehicle, 0–20 kg payload) the
+/// accelerometer's integral gained 4.1–6.2 % of the true speed change
+/// (median 5.4 %); its steps are scaled by 1 − 1/16 through a confirmed
+/// slip. A tentative slip is too short for it to matter.
+pub const PITCH_Q: u32 = 26;
+
 /// Windows after which a slip is confirmed (100 ms): before, it ends as
 /// soon as the Hall speed is back in the grip band (a shaft still swinging
 /// after a reversal or a launch is found as a slip for up to 65 ms in the
@@ -237,8 +284,23 @@ pub struct Traction<A: Arith> {
     drift: A::Num<Q>,
     /// Windows since the anchor.
     anchor_windows: u8,
+    /// The anchor is the last window at rest (see [`Traction::at_rest`]).
+    rest_anchor: bool,
+    /// A Hall edge has come since power-up.
+    moved: bool,
     /// Consecutive tested windows beyond the slow test's threshold.
     beyond_windows: u8,
+    /// Windows left after a tentative slip's end in which the
+    /// accelerometer's vehicle speed `v_after` is carried on.
+    after_windows: u8,
+    v_after: A::Num<Q>,
+    /// Consecutive windows since with the Hall speed beyond `v_after` by
+    /// more than `slip_rise`, one way.
+    after_beyond: u8,
+    after_upwards: bool,
+    /// The accelerometer's speed since the rest anchor less the slip's
+    /// start, for a slip the fast test found under a rest anchor (else 0).
+    rest_offset: A::Num<Q>,
     block: BlockId,
 }
 
@@ -270,7 +332,14 @@ impl<A: Arith> Traction<A> {
             anchor_v_v: A::zero(),
             drift: A::zero(),
             anchor_windows: 0,
+            rest_anchor: false,
+            moved: false,
             beyond_windows: 0,
+            after_windows: 0,
+            v_after: A::zero(),
+            after_beyond: 0,
+            after_upwards: false,
+            rest_offset: A::zero(),
             block: ar.register_block(LEDGER),
         }
     }
@@ -309,6 +378,11 @@ impl<A: Arith> Traction<A> {
             return TractionOutcome::Nothing;
         };
         ar.block(self.block, |ar| {
+            if ar.branch(!fresh && !self.moved) {
+                // no edge since power-up: at rest, as the filter starts
+                self.anchor_at_rest(ar);
+            }
+            self.moved |= fresh;
             self.fresh_windows = if ar.branch(fresh) {
                 self.fresh_windows.saturating_add(1)
             } else {
@@ -335,6 +409,9 @@ impl<A: Arith> Traction<A> {
             } else {
                 let tested = contact && self.fresh_windows >= FRESH_WINDOWS;
                 self.watch(ar, step, tested);
+                if ar.branch(!self.slipping && self.after_windows > 0) {
+                    self.watch_after(ar, hall, step, fresh);
+                }
                 if !ar.branch(self.slipping) {
                     self.watch_slow(ar, step, fresh, torque);
                 }
@@ -365,7 +442,19 @@ impl<A: Arith> Traction<A> {
         let beyond = ar.lt(self.c.slip_rise, magnitude);
         if ar.branch(away && beyond) {
             let v = ar.add(self.v_v[0], accel_rise);
+            // from a rest anchor the accelerometer's speed since the
+            // standstill is the better start (the filter lags a launch
+            // through the backlash by ~50 rpm), taken on at confirmation
+            let offset = if ar.branch(self.anchored && self.rest_anchor) {
+                let s = ar.sub(step, self.bias);
+                let since_rest = ar.add(self.drift, s);
+                ar.sub(since_rest, v)
+            } else {
+                A::zero()
+            };
             self.begin_slip(ar, upwards, v);
+            self.rest_offset = offset;
+            ar.charge(Op::Store);
         }
     }
 
@@ -387,11 +476,52 @@ impl<A: Arith> Traction<A> {
     fn begin_slip(&mut self, ar: &mut A, upwards: bool, v: A::Num<Q>) {
         self.slipping = true;
         self.slip_windows = 0;
+        self.after_windows = 0;
+        self.rest_offset = A::zero();
         self.gripping = 0;
         self.upwards = upwards;
         self.anchored = false;
         self.v_accel = v;
         ar.charge(Op::Store);
+    }
+
+    /// After a tentative slip's end: a wheel that the torque swung back
+    /// through the vehicle's speed and on beyond it (a regenerative brake
+    /// after a reversal locking the wheel that the reversal's backlash
+    /// crossing had thrown forward) is slipping the other way even though
+    /// it crossed the grip band; the filter restarted in it follows the
+    /// wheel down at 6 rpm per ms, below the fast test's rise. For
+    /// [`CONFIRM_WINDOWS`] the accelerometer carries the vehicle speed on
+    /// from the restart, and a Hall speed beyond it by more than
+    /// [`TractionConstants::slip_rise`] one way for [`SLIP_WINDOWS`] edge
+    /// windows in a row is a slip, carried from that speed (§7.4.2). A
+    /// shaft still swinging after a reversal comes back within 20 ms (in
+    /// the corpus at most 228 rpm beyond it, for 15 ms).
+    fn watch_after(&mut self, ar: &mut A, hall: A::Num<Q>, step: A::Num<Q>, fresh: bool) {
+        self.after_windows -= 1;
+        let s = ar.sub(step, self.bias);
+        self.v_after = ar.add(self.v_after, s);
+        ar.charge(Op::Store);
+        if !ar.branch(fresh) {
+            return;
+        }
+        let apart = ar.sub(hall, self.v_after);
+        let upwards = ar.lt(A::zero(), apart);
+        let magnitude = ar.abs(apart);
+        let beyond = ar.lt(self.c.slip_rise, magnitude);
+        self.after_beyond = if !beyond {
+            0
+        } else if self.after_beyond > 0 && upwards != self.after_upwards {
+            1
+        } else {
+            self.after_beyond + 1
+        };
+        self.after_upwards = upwards;
+        if ar.branch(self.after_beyond as usize >= SLIP_WINDOWS) {
+            self.after_windows = 0;
+            let v = self.v_after;
+            self.begin_slip(ar, upwards, v);
+        }
     }
 
     /// The slow test: a wheel that the motor drives away from the vehicle
@@ -410,7 +540,11 @@ impl<A: Arith> Traction<A> {
     fn watch_slow(&mut self, ar: &mut A, step: A::Num<Q>, fresh: bool, torque: A::Num<Q>) {
         let w = SLIP_WINDOWS;
         let hall = self.hall[w];
-        if !ar.branch(self.contact_windows > 0) {
+        // an anchor at rest is kept through the launch's backlash and
+        // rattle: the accelerometer integrates the vehicle's speed from
+        // zero whatever the drivetrain does
+        let rest = self.anchored && self.rest_anchor;
+        if !ar.branch(self.contact_windows > 0 || rest) {
             self.anchored = false;
             return;
         }
@@ -425,11 +559,18 @@ impl<A: Arith> Traction<A> {
         self.drift = ar.add(self.drift, s);
         ar.charge(Op::Store);
         self.anchor_windows = self.anchor_windows.saturating_add(1);
-        if !ar.branch(fresh) {
+        // from rest, tested only in contact [`SETTLE_WINDOWS`] after the
+        // first edge: the launch's rattle is no slip
+        let testable = !rest || (self.contact_windows > 0 && self.anchor_windows >= SETTLE_WINDOWS);
+        if !ar.branch(fresh && testable) {
+            if ar.branch(rest) {
+                self.expire_rest_anchor(ar);
+            }
             return;
         }
         let positive = ar.lt(A::zero(), hall);
-        let same_sign = positive == ar.lt(A::zero(), self.anchor_hall);
+        // from rest every direction is away from zero
+        let same_sign = rest || positive == ar.lt(A::zero(), self.anchor_hall);
         let driven = if positive {
             ar.lt(A::zero(), torque)
         } else {
@@ -441,7 +582,9 @@ impl<A: Arith> Traction<A> {
         let beyond = ar.lt(self.c.slip_rise, away);
         let lead = ar.sub(hall, self.v_v[w]);
         let lead = if positive { lead } else { ar.neg(lead) };
-        let ahead = ar.lt(self.c.grip_band, lead);
+        // from rest the accelerometer's speed is the reference, whatever
+        // the filter does: kf4 and kf6 follow a slow slip within 30 rpm
+        let ahead = rest || ar.lt(self.c.grip_band, lead);
         // twice in a row: one window's Hall jitter is no slip (the f64 twin
         // of kf5 found one in mixed_10min on a single window)
         self.beyond_windows = if same_sign && driven && beyond && ahead {
@@ -452,8 +595,48 @@ impl<A: Arith> Traction<A> {
         if ar.branch(self.beyond_windows >= 2) {
             let v = ar.add(self.anchor_v_v, self.drift);
             self.begin_slip(ar, positive, v);
+        } else if ar.branch(rest) {
+            self.expire_rest_anchor(ar);
         } else if ar.branch(self.anchor_windows >= ANCHOR_WINDOWS) {
             self.anchor(ar);
+        }
+    }
+
+    /// After [`REST_ANCHOR_WINDOWS`] the slow test anchors anew, from this
+    /// window if the filter has settled in contact, else once it has.
+    fn expire_rest_anchor(&mut self, ar: &mut A) {
+        if !ar.branch(self.anchor_windows >= REST_ANCHOR_WINDOWS) {
+            return;
+        }
+        let settled = self.contact_windows >= SETTLE_WINDOWS;
+        if ar.branch(settled && self.fresh_windows >= FRESH_WINDOWS) {
+            self.anchor(ar);
+        } else {
+            self.anchored = false;
+            self.rest_anchor = false;
+        }
+    }
+
+    /// The vehicle stands (the zero-speed timeout ran out, or no Hall edge
+    /// since power-up): the slow test anchors at rest, at a vehicle speed
+    /// of zero, so a wheel that starts slipping from a standstill is
+    /// measured against the accelerometer from zero, not from a filter
+    /// that has followed it (§3.9, §7.4.2). Called by the pipeline every
+    /// window at a standstill.
+    pub fn at_rest(&mut self, ar: &mut A) {
+        ar.block(self.block, |ar| self.anchor_at_rest(ar));
+    }
+
+    fn anchor_at_rest(&mut self, ar: &mut A) {
+        self.anchored = true;
+        self.rest_anchor = true;
+        self.anchor_hall = A::zero();
+        self.anchor_v_v = A::zero();
+        self.drift = A::zero();
+        self.anchor_windows = 0;
+        self.beyond_windows = 0;
+        for _ in 0..3 {
+            ar.charge(Op::Store);
         }
     }
 
@@ -461,6 +644,7 @@ impl<A: Arith> Traction<A> {
     fn anchor(&mut self, ar: &mut A) {
         let w = SLIP_WINDOWS;
         self.anchored = true;
+        self.rest_anchor = false;
         self.anchor_hall = self.hall[w];
         self.anchor_v_v = self.v_v[w];
         self.drift = A::zero();
@@ -495,10 +679,24 @@ impl<A: Arith> Traction<A> {
         hall: A::Num<Q>,
         step: A::Num<Q>,
     ) -> TractionOutcome<A::Num<Q>> {
+        let step = if ar.branch(self.confirmed()) {
+            // a confirmed slip's acceleration is the tyre's friction, for
+            // seconds: the body's pitch with it is read as acceleration
+            let pitch = ar.mpy_iqx::<Q, 30, Q>(step, A::reinterpret::<PITCH_Q, 30>(A::one()));
+            ar.sub(step, pitch)
+        } else {
+            step
+        };
         let s = ar.sub(step, self.bias);
         self.v_accel = ar.add(self.v_accel, s);
         ar.charge(Op::Store);
         self.slip_windows = self.slip_windows.saturating_add(1);
+        if ar.branch(self.slip_windows == CONFIRM_WINDOWS as u16) {
+            // confirmed: carried on from the standstill's speed if it began
+            // under a rest anchor (a tentative slip keeps its start)
+            self.v_accel = ar.add(self.v_accel, self.rest_offset);
+            ar.charge(Op::Store);
+        }
         let ahead = ar.sub(hall, self.v_accel);
         let ahead = if self.upwards { ahead } else { ar.neg(ahead) };
         // the wheel beyond the vehicle the other way (a locked wheel spun
@@ -547,6 +745,14 @@ impl<A: Arith> Traction<A> {
         self.gripping = 0;
         if ar.branch(expired || from_hall) {
             self.v_accel = hall;
+            ar.charge(Op::Store);
+        }
+        if ar.branch(!confirmed && !expired) {
+            // a tentative slip's end: the accelerometer's speed is kept on
+            // for [`CONFIRM_WINDOWS`] (see `Traction::watch_after`)
+            self.after_windows = CONFIRM_WINDOWS;
+            self.after_beyond = 0;
+            self.v_after = self.v_accel;
             ar.charge(Op::Store);
         }
         TractionOutcome::Regained(self.v_accel)
