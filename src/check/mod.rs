@@ -15,7 +15,7 @@ use crate::design::calibration::Calibration;
 use crate::golden::compare::{compare, compare_same_values, Drift, Tolerances};
 use crate::golden::header_check::{self, Class};
 use crate::golden::provenance::Cause;
-use crate::golden::trace_file;
+use crate::golden::trace_file::{self, HashKind, TraceHeader};
 use crate::session::{self, GateRun};
 use crate::summary::Summary;
 use crate::util::config::ConfigError;
@@ -355,65 +355,110 @@ fn judge(
         Golden::Same(h) => h,
         Golden::Read(g) => &g.header,
     };
+    let drift = || match &golden {
+        Golden::Same(h) => {
+            compare_same_values(h, &run.header, values, &gate.tolerances, FRAME_PERIOD_S)
+        }
+        Golden::Read(g) => compare(g, &run.header, values, &gate.tolerances, FRAME_PERIOD_S),
+    };
     // the recording hash of the golden's kind (an older schema's is FNV)
-    let compared = session::comparable_header(golden_header, &run.header, |kind| {
+    let hash_of = |kind| {
         let hashes = session::recording_hashes_of_file(recording_file, &[kind]).ok()?;
         hashes.into_iter().next()
-    });
-    let mismatches = header_check::mismatches(golden_header, &compared);
-    let messages = |class: Class| -> Vec<String> {
-        mismatches
-            .iter()
-            .filter(|m| m.class == class)
-            .map(|m| m.message(golden_file, recording_file, recording))
-            .collect()
     };
-    // a changed recording explains every other difference: say only that
-    let input = messages(Class::Input);
-    if !input.is_empty() {
-        let verdict = Verdict::Error {
-            message: input.join(ERROR_SEPARATOR),
-            golden: false,
-            recording_changed: true,
-        };
-        return (verdict, header_check::attribute(golden_header, &compared));
-    }
-    let stale = messages(Class::Golden);
-    if !stale.is_empty() {
-        return (
-            Verdict::golden_error(stale.join(ERROR_SEPARATOR)),
-            Vec::new(),
-        );
-    }
-    let mut drift = match &golden {
-        Golden::Same(h) => compare_same_values(h, &run.header, values, &gate.tolerances, 1e-3),
-        Golden::Read(g) => compare(g, &run.header, values, &gate.tolerances, 1e-3),
+    let judged = Judged {
+        golden_file,
+        recording_file,
+        golden: golden_header,
+        run: &run.header,
+        cpu: &run.fixed.cpu,
     };
-    drift.header = messages(Class::Drift);
-    let budget = gate
-        .budget_gate
-        .then(|| budget_verdict(&run.fixed.cpu, gate));
-    let over = budget.as_ref().is_some_and(|b| b.over);
-    if drift.is_clean() && !over {
-        let verdict = Verdict::Pass {
-            frames: run.header.frames,
-            trace_hash: run.header.trace_hash.clone(),
-            budget,
+    judged.verdict(gate, hash_of, drift)
+}
+
+/// The replay's frame period, s: a drift's frames as times.
+const FRAME_PERIOD_S: f64 = 1e-3;
+
+/// A replay and its golden once the golden is read (whole, or streamed
+/// past the replay): what [`Judged::verdict`] decides from.
+struct Judged<'a> {
+    golden_file: &'a Path,
+    /// The recording replayed.
+    recording_file: &'a Path,
+    /// The golden's header.
+    golden: &'a TraceHeader,
+    /// The replay's header.
+    run: &'a TraceHeader,
+    /// The CPU that ran the replay (its ledger: the budget).
+    cpu: &'a Cpu,
+}
+
+impl Judged<'_> {
+    /// The verdict and what changed since bless when the case failed or
+    /// its recording changed: the header field by field (`header_check`;
+    /// the recording hash of the golden's kind from `hash_of` when the
+    /// golden records another), then the values' drift (`drift`: asked only
+    /// when the headers leave it to decide) and the budget.
+    fn verdict(
+        &self,
+        gate: &Gate,
+        hash_of: impl FnOnce(HashKind) -> Option<String>,
+        drift: impl FnOnce() -> Drift,
+    ) -> (Verdict, Vec<Cause>) {
+        let (golden_file, recording_file) = (self.golden_file, self.recording_file);
+        let (golden_header, recording) = (self.golden, &self.run.recording);
+        let compared = session::comparable_header(golden_header, self.run, hash_of);
+        let mismatches = header_check::mismatches(golden_header, &compared);
+        let messages = |class: Class| -> Vec<String> {
+            mismatches
+                .iter()
+                .filter(|m| m.class == class)
+                .map(|m| m.message(golden_file, recording_file, recording))
+                .collect()
         };
-        (verdict, Vec::new())
-    } else {
-        let mut causes = header_check::attribute(golden_header, &compared);
-        if drift.is_clean() {
-            // over budget only: a cause is what changed since bless, if
-            // anything did; an unknown one explains nothing here
-            causes
-                .retain(|c| !matches!(c, Cause::Unknown | Cause::BlessedBeforeAttribution { .. }));
+        // a changed recording explains every other difference: say only that
+        let input = messages(Class::Input);
+        if !input.is_empty() {
+            let verdict = Verdict::Error {
+                message: input.join(ERROR_SEPARATOR),
+                golden: false,
+                recording_changed: true,
+            };
+            return (verdict, header_check::attribute(golden_header, &compared));
         }
-        let verdict = Verdict::Fail {
-            drift: (!drift.is_clean()).then_some(drift),
-            budget,
-        };
-        (verdict, causes)
+        let stale = messages(Class::Golden);
+        if !stale.is_empty() {
+            return (
+                Verdict::golden_error(stale.join(ERROR_SEPARATOR)),
+                Vec::new(),
+            );
+        }
+        let mut drift = drift();
+        drift.header = messages(Class::Drift);
+        let budget = gate.budget_gate.then(|| budget_verdict(self.cpu, gate));
+        let over = budget.as_ref().is_some_and(|b| b.over);
+        if drift.is_clean() && !over {
+            let verdict = Verdict::Pass {
+                frames: self.run.frames,
+                trace_hash: self.run.trace_hash.clone(),
+                budget,
+            };
+            (verdict, Vec::new())
+        } else {
+            let mut causes = header_check::attribute(golden_header, &compared);
+            if drift.is_clean() {
+                // over budget only: a cause is what changed since bless, if
+                // anything did; an unknown one explains nothing here
+                causes.retain(|c| {
+                    !matches!(c, Cause::Unknown | Cause::BlessedBeforeAttribution { .. })
+                });
+            }
+            let verdict = Verdict::Fail {
+                drift: (!drift.is_clean()).then_some(drift),
+                budget,
+            };
+            (verdict, causes)
+        }
     }
 }
 
@@ -479,17 +524,18 @@ fn check_cases(
         // a case's time: its recording's read and replays, split evenly
         // among its cases (they share the decoding and the threads)
         let start = Instant::now();
-        // the gate alone: every case that passes is found streaming, in
-        // memory independent of the recording's length; the others are
-        // judged on the whole traces, for their reports
-        let passed = if summaries {
+        // the gate alone: every case is judged streaming, in memory
+        // independent of the recording's length, but for what the stream
+        // cannot tell (a replay that fails, a golden that turns out
+        // corrupt), judged on the whole traces for their reports
+        let streamed = if summaries {
             vec![None; group.len()]
         } else {
-            streamed::passes(corpus, recording, &group, gate, &cals)
+            streamed::judged(corpus, recording, &group, gate, &cals)
         };
         let rest: Vec<&Case> = group
             .iter()
-            .zip(&passed)
+            .zip(&streamed)
             .filter(|(_, p)| p.is_none())
             .map(|(&c, _)| c)
             .collect();
@@ -527,10 +573,10 @@ fn check_cases(
             },
         );
         let mut judged = judged.into_iter();
-        let verdicts: Vec<_> = passed
+        let verdicts: Vec<_> = streamed
             .into_iter()
             .map(|p| match p {
-                Some(pass) => (pass, Vec::new(), None),
+                Some((verdict, causes)) => (verdict, causes, None),
                 None => judged.next().expect("judged in case order"),
             })
             .collect();

@@ -3,29 +3,36 @@
 //! once, chunk by chunk into blocks of frames ([`drive_stream`]), on one
 //! thread; each case replays the blocks on its own thread, hashing its
 //! trace and comparing it with its golden a block at a time
-//! ([`GoldenBlocks`]); the recording's content hash is read on another.
+//! ([`GoldenBlocks`]), the drift of a block that differs accumulated as it
+//! comes ([`DriftStream`]: first frame outside tolerance, largest
+//! difference, frames affected, per field); the recording's content hash is
+//! read on another.
 //!
-//! Only a pass is decided here: a case whose golden is missing, corrupt or
-//! of another shape, whose header or values differ at all, or that is over
-//! budget (anything with something to report) is left to the whole-trace
-//! path ([`super::judge`]), which reports it exactly as before. A case
-//! passes here only when the whole-trace path would pass it with the same
-//! report: every header field the same (`header_check` finds nothing),
-//! every value the same, and within budget.
+//! A case is judged here when its replay runs and its golden is missing or
+//! streams whole (checksum, layout, every column's length and the values'
+//! trace hash holding as [`trace_file::read`] verifies them): its verdict
+//! and causes are then those the whole-trace path ([`super::judge`]) gives,
+//! from the same [`Judged::verdict`]. A golden that exists but does not
+//! open is reported with [`trace_file::read`]'s error. Anything else (a
+//! replay or a recording that fails, a golden whose columns or hash turn
+//! out wrong, a golden `read` accepts but the stream refuses) is left to
+//! the whole-trace path, which reports it exactly as before.
 
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::Arc;
 
-use super::{budget_verdict, Calibrations, Gate, Verdict};
+use super::{Calibrations, Gate, Judged, Verdict, FRAME_PERIOD_S};
 use crate::corpus::{Case, Corpus};
 use crate::cpu::Cpu;
 use crate::design::calibration::Calibration;
 use crate::firmware::frame::Field;
-use crate::golden::header_check;
+use crate::golden::compare::{DriftStream, Tolerances};
+use crate::golden::provenance::Cause;
 use crate::golden::trace_file::{
-    FieldHeader, Fnv1a, GoldenBlocks, HashKind, TraceHeader, TraceWriter, Xxh3,
+    self, FieldHeader, GoldenBlocks, HashKind, Hasher, TraceHeader, TraceWriter, Xxh3,
+    TRACE_SCHEMA,
 };
 use crate::recording::mapped::Mapped;
 use crate::replay::drive::{Conversions, DriveError};
@@ -35,34 +42,49 @@ use crate::replay::{replay_cpu, stream_fixed, FrameSink};
 use crate::session::stream::DEPTH;
 use crate::session::{self, HeaderOf};
 
+/// A case's golden as the streamed gate finds it.
+enum GoldenOf {
+    /// Opened, to stream past the replay.
+    Blocks(GoldenBlocks),
+    /// No file: the case's error once its replay runs.
+    Missing,
+    /// A file that does not open whole: [`trace_file::read`]'s error.
+    Unopened,
+}
+
 /// A case ready to stream: its calibration (parsed, and its file) and its
-/// golden, opened.
+/// golden.
 struct Ready<'a> {
     cal: &'a Calibration,
     cal_file: PathBuf,
-    golden: GoldenBlocks,
+    golden: GoldenOf,
 }
 
-/// What one case's replay gave, while it matched its golden all along.
-struct Matched {
+/// What one case's replay gave.
+struct Replayed {
     cpu: Cpu,
     fields: Vec<Field>,
     frames: usize,
     /// Its trace hash.
-    hash: LaneHash,
-    golden: GoldenBlocks,
+    hash: Xxh3,
+    /// The golden's header and the drift accumulated, when it streamed
+    /// whole.
+    golden: Option<(TraceHeader, DriftStream)>,
     cal_file: PathBuf,
 }
 
-/// The pass verdict of each case of `recording` that streams to a pass;
-/// `None` for every other (the whole-trace path judges it).
-pub(super) fn passes(
+/// One case's verdict and causes, as [`super::judge`] gives them.
+pub(super) type Judgement = (Verdict, Vec<Cause>);
+
+/// The verdict of each case of `recording` judged streaming; `None` for
+/// every other (the whole-trace path judges it).
+pub(super) fn judged(
     corpus: &Corpus,
     recording: &str,
     cases: &[&Case],
     gate: &Gate,
     cals: &Calibrations,
-) -> Vec<Option<Verdict>> {
+) -> Vec<Option<Judgement>> {
     let mut verdicts = vec![None; cases.len()];
     let Ok(file) = corpus.recording_path(recording) else {
         return verdicts;
@@ -72,7 +94,12 @@ pub(super) fn passes(
         .map(|case| {
             let cal_file = corpus.calibration_path(case.pipeline);
             let cal = cals.get(&cal_file).ok()?;
-            let golden = GoldenBlocks::open(&corpus.trace_path(case))?;
+            let golden_file = corpus.trace_path(case);
+            let golden = if !golden_file.exists() {
+                GoldenOf::Missing
+            } else {
+                GoldenBlocks::open(&golden_file).map_or(GoldenOf::Unopened, GoldenOf::Blocks)
+            };
             Some(Ready {
                 cal,
                 cal_file,
@@ -91,15 +118,18 @@ pub(super) fn passes(
     let Ok(mapped) = Mapped::open(&file) else {
         return verdicts;
     };
-    // the recording hash of each kind the goldens record (FNV before schema 5)
-    let mut kinds: Vec<HashKind> = Vec::new();
+    // the recording hash of this drivebench's kind, and of each kind the
+    // goldens record (FNV before schema 5)
+    let mut kinds = vec![HashKind::of_recording_hash(TRACE_SCHEMA)];
     for r in ready.iter().flatten() {
-        let kind = HashKind::of_recording_hash(r.golden.header().schema);
-        if !kinds.contains(&kind) {
-            kinds.push(kind);
+        if let GoldenOf::Blocks(g) = &r.golden {
+            let kind = HashKind::of_recording_hash(g.header().schema);
+            if !kinds.contains(&kind) {
+                kinds.push(kind);
+            }
         }
     }
-    let (hash, matched) = std::thread::scope(|s| {
+    let (hash, replayed) = std::thread::scope(|s| {
         let hash = s.spawn(|| session::recording_hashes_of_file(&file, &kinds));
         let mut senders = Vec::new();
         let runs: Vec<_> = ready
@@ -109,58 +139,69 @@ pub(super) fn passes(
                 let ready = ready?;
                 let (tx, rx) = sync_channel::<Arc<FrameBlock>>(DEPTH);
                 senders.push(tx);
-                Some(s.spawn(move || replay_matching(case, ready, gate, rx)))
+                Some(s.spawn(move || replay_judging(case, ready, gate, rx)))
             })
             .collect();
         let decoded = send_blocks(&mapped, &file, conv, senders);
-        let matched: Vec<Option<Matched>> = runs
+        let replayed: Vec<Option<Option<Replayed>>> = runs
             .into_iter()
-            .map(|run| run?.join().expect("a streamed case does not panic"))
+            .map(|run| Some(run?.join().expect("a streamed case does not panic")))
             .collect();
         let hash = hash.join().expect("hashing does not panic");
-        (hash.ok().filter(|_| decoded.is_ok()), matched)
+        (hash.ok().filter(|_| decoded.is_ok()), replayed)
     });
     let Some(recording_hashes) = hash else {
         return verdicts;
     };
-    for ((verdict, m), case) in verdicts.iter_mut().zip(matched).zip(cases) {
-        let Some(mut m) = m else { continue };
-        let Ok(cal) = cals.get(&m.cal_file) else {
-            continue;
-        };
-        // compared with the golden in the hash kind it records
-        let kind = HashKind::of_recording_hash(m.golden.header().schema);
-        let Some(at) = kinds.iter().position(|&k| k == kind) else {
+    let hash_of = |kind| {
+        let at = kinds.iter().position(|&k| k == kind)?;
+        Some(recording_hashes[at].clone())
+    };
+    for ((verdict, r), case) in verdicts.iter_mut().zip(replayed).zip(cases) {
+        let Some(Some(r)) = r else { continue };
+        let Ok(cal) = cals.get(&r.cal_file) else {
             continue;
         };
         let header = HeaderOf {
             recording: &file,
-            recording_hash: &recording_hashes[at],
+            recording_hash: &recording_hashes[0],
             pipeline: case.pipeline,
             cal,
-            calibration: &m.cal_file,
+            calibration: &r.cal_file,
             costs: &gate.costs,
         }
         .header(
-            &m.fields,
-            m.frames,
-            m.cpu.events().total(),
-            m.hash.run.hex(),
+            &r.fields,
+            r.frames,
+            r.cpu.events().total(),
+            r.hash.hex(),
         );
-        let g = m.golden.header();
-        let same = g.fields == header.fields
-            && g.frames == header.frames
-            && g.trace_hash == m.hash.golden_kind()
-            && header_check::mismatches(g, &header).is_empty()
-            && m.golden.at_end();
-        let budget = gate.budget_gate.then(|| budget_verdict(&m.cpu, gate));
-        if same && !budget.as_ref().is_some_and(|b| b.over) {
-            *verdict = Some(Verdict::Pass {
-                frames: header.frames,
-                trace_hash: header.trace_hash,
-                budget,
-            });
-        }
+        let golden_file = corpus.trace_path(case);
+        *verdict = match r.golden {
+            Some((golden, drift)) => {
+                let judged = Judged {
+                    golden_file: &golden_file,
+                    recording_file: &file,
+                    golden: &golden,
+                    run: &header,
+                    cpu: &r.cpu,
+                };
+                Some(judged.verdict(gate, hash_of, || drift.finish(&golden, &header)))
+            }
+            None if !golden_file.exists() => Some((
+                Verdict::golden_error(format!(
+                    "{}: no golden trace yet: review the replay and run `drivebench bless {} --accept`",
+                    golden_file.display(),
+                    header.recording,
+                )),
+                Vec::new(),
+            )),
+            // a golden that does not open whole: `read`'s error, or the
+            // whole-trace path when `read` takes it
+            None => trace_file::read(&golden_file)
+                .err()
+                .map(|e| (Verdict::golden_error(e.to_string()), Vec::new())),
+        };
     }
     verdicts
 }
@@ -318,72 +359,154 @@ impl FrameSink<i32> for Spill<'_> {
     }
 }
 
-/// Replays one case's blocks as they come, its trace hashed and compared
-/// with its golden a block at a time; `None` (and its frames refused from
-/// then on) at the first difference.
-fn replay_matching(
+/// Replays one case's blocks as they come, its trace hashed and, when its
+/// golden opened, compared with it a block at a time, the drift
+/// accumulated; `None` when the replay fails or the golden turns out not
+/// to hold what its header says (the whole-trace path reports either).
+fn replay_judging(
     case: &Case,
     ready: Ready,
     gate: &Gate,
     rx: Receiver<Arc<FrameBlock>>,
-) -> Option<Matched> {
+) -> Option<Replayed> {
     let Ready {
         cal,
         cal_file,
         golden,
     } = ready;
-    let differs = Cell::new(false);
+    let broken = Cell::new(false);
     let frames = rx
         .into_iter()
-        .take_while(|_| !differs.get())
+        .take_while(|_| !broken.get())
         .flat_map(|b| (0..b.inputs.len()).map(move |i| b.inputs[i]));
-    let hash = LaneHash {
-        run: Xxh3::new(),
-        old: (HashKind::of_schema(golden.header().schema) == HashKind::Fnv1a).then(Fnv1a::new),
+    let against = match golden {
+        GoldenOf::Blocks(g) => Some(Against {
+            hash: HashKind::of_schema(g.header().schema).hasher(),
+            golden: g,
+            drift: None,
+            same_fields: false,
+            rows: Vec::new(),
+        }),
+        GoldenOf::Missing | GoldenOf::Unopened => None,
     };
     let mut sink = Compare {
-        golden,
+        against,
+        tolerances: &gate.tolerances,
         width: 0,
         block: Vec::new(),
         frames: 0,
-        hash,
-        differs: &differs,
+        hash: Xxh3::new(),
+        broken: &broken,
     };
     let mut cpu = replay_cpu(&gate.costs, 0, false);
     let fields = stream_fixed(&mut cpu, cal, case.pipeline, frames, gate.budget, &mut sink).ok()?;
     sink.flush();
-    if differs.get() {
-        return None;
-    }
-    Some(Matched {
+    let golden = match sink.against {
+        Some(a) => Some(a.finish().filter(|_| !broken.get())?),
+        None => None,
+    };
+    Some(Replayed {
         cpu,
         fields,
         frames: sink.frames,
         hash: sink.hash,
-        golden: sink.golden,
+        golden,
         cal_file,
     })
 }
 
-/// The fixed-point rows, a block at a time against the golden and into
-/// the trace hash (on the case's thread: XXH3 costs less than handing the
-/// block to another), the block then filled again.
-struct Compare<'c> {
+/// A golden streamed past a replay: its rows compared with the replay's,
+/// hashed (of its schema's kind, to verify it as [`trace_file::read`]
+/// does) and the drift accumulated.
+struct Against {
     golden: GoldenBlocks,
+    /// The golden's values' trace hash so far.
+    hash: Hasher,
+    /// Made once the replay's fields are known.
+    drift: Option<DriftStream>,
+    /// The replay's fields are the golden's.
+    same_fields: bool,
+    /// The golden's rows of a block that differs.
+    rows: Vec<i32>,
+}
+
+impl Against {
+    /// The replay's next rows (row-major, `width` fields) against the
+    /// golden's; false when the golden cannot give its rows.
+    fn next(&mut self, block: &[i32], width: usize) -> bool {
+        let Some(drift) = &mut self.drift else {
+            return false;
+        };
+        // the frames both have: a replay longer than its golden is a
+        // difference of shape, its frames past the golden's not compared
+        let n = (block.len() / width.max(1)).min(self.golden.left() as usize);
+        let now = &block[..n * width];
+        if self.same_fields {
+            match self.golden.next_compared(now, Some(&mut self.rows)) {
+                Some(true) => {
+                    self.hash.write_i32s(now);
+                    drift.same(now);
+                }
+                Some(false) => {
+                    self.hash.write_i32s(&self.rows);
+                    drift.rows(&self.rows, now);
+                }
+                None => return false,
+            }
+        } else {
+            if !self.golden.next_rows(n, &mut self.rows) {
+                return false;
+            }
+            self.hash.write_i32s(&self.rows);
+            drift.rows(&self.rows, now);
+        }
+        true
+    }
+
+    /// Once the replay has ended: the golden's frames past it hashed, the
+    /// golden verified whole (nothing more in its columns, its trace hash
+    /// its header's); its header and the drift, or `None`.
+    fn finish(mut self) -> Option<(TraceHeader, DriftStream)> {
+        while self.golden.left() > 0 {
+            let n = self.golden.left().min(BLOCK_FRAMES as u64) as usize;
+            if !self.golden.next_rows(n, &mut self.rows) {
+                return None;
+            }
+            self.hash.write_i32s(&self.rows);
+        }
+        let whole = self.golden.at_end() && self.hash.hex() == self.golden.header().trace_hash;
+        let header = self.golden.header().clone();
+        whole.then_some(())?;
+        // a replay that stopped before its first frame made no fields
+        let drift = self.drift.unwrap_or_else(|| {
+            DriftStream::new(&header.fields, &[], &Tolerances::default(), FRAME_PERIOD_S)
+        });
+        Some((header, drift))
+    }
+}
+
+/// The fixed-point rows, a block at a time into the trace hash (on the
+/// case's thread: XXH3 costs less than handing the block to another) and
+/// against the golden, the block then filled again.
+struct Compare<'c> {
+    against: Option<Against>,
+    tolerances: &'c Tolerances,
     width: usize,
     block: Vec<i32>,
     frames: usize,
-    hash: LaneHash,
-    differs: &'c Cell<bool>,
+    hash: Xxh3,
+    /// The golden cannot give what its header says: the rest is not
+    /// replayed.
+    broken: &'c Cell<bool>,
 }
 
 impl Compare<'_> {
     fn flush(&mut self) {
-        if !self.differs.get() && !self.golden.next_same(&self.block) {
-            self.differs.set(true);
-        }
-        if !self.differs.get() {
-            self.hash.write_i32s(&self.block);
+        self.hash.write_i32s(&self.block);
+        if let Some(a) = &mut self.against {
+            if !self.broken.get() && !a.next(&self.block, self.width) {
+                self.broken.set(true);
+            }
         }
         self.block.clear();
     }
@@ -393,9 +516,16 @@ impl FrameSink<i32> for Compare<'_> {
     fn fields(&mut self, fields: &[Field]) {
         self.width = fields.len();
         self.block = Vec::with_capacity(self.width * BLOCK_FRAMES);
-        let of: Vec<FieldHeader> = fields.iter().map(FieldHeader::of).collect();
-        if of != self.golden.header().fields {
-            self.differs.set(true);
+        if let Some(a) = &mut self.against {
+            let of: Vec<FieldHeader> = fields.iter().map(FieldHeader::of).collect();
+            let golden = &a.golden.header().fields;
+            a.same_fields = of == *golden;
+            a.drift = Some(DriftStream::new(
+                golden,
+                &of,
+                self.tolerances,
+                FRAME_PERIOD_S,
+            ));
         }
     }
 
@@ -405,30 +535,6 @@ impl FrameSink<i32> for Compare<'_> {
         self.frames += 1;
         if self.block.len() >= self.width * BLOCK_FRAMES {
             self.flush();
-        }
-    }
-}
-
-/// A streamed case's trace hash: the run's (what this drivebench writes),
-/// and the FNV-1a one too when its golden is of schema 1–3, to hold the
-/// golden's `trace_hash` against.
-#[derive(Debug, Clone)]
-struct LaneHash {
-    run: Xxh3,
-    old: Option<Fnv1a>,
-}
-
-impl LaneHash {
-    /// The trace hash of the kind the golden stores.
-    fn golden_kind(&self) -> String {
-        self.old.map_or_else(|| self.run.hex(), |h| h.hex())
-    }
-
-    /// The next rows, in order.
-    fn write_i32s(&mut self, rows: &[i32]) {
-        self.run.write_i32s(rows);
-        if let Some(old) = &mut self.old {
-            old.write_i32s(rows);
         }
     }
 }

@@ -161,87 +161,193 @@ fn compare_values(
     tolerances: &Tolerances,
     frame_period_s: f64,
 ) -> Drift {
-    let mut drift = Drift {
-        recording: now.recording.clone(),
-        pipeline: now.pipeline.clone(),
-        schema: Vec::new(),
-        header: Vec::new(),
-        fields: Vec::new(),
-        likely_causes: Vec::new(),
-    };
-    if g.frames != now.frames {
-        drift.schema.push(format!(
-            "golden has {} frames, the replay {}",
-            g.frames, now.frames
-        ));
-    }
-    for f in &g.fields {
-        if !now.fields.iter().any(|n| n.name == f.name) {
-            drift.schema.push(format!(
-                "field `{}` is in golden but no longer replayed",
-                f.name
-            ));
-        }
-    }
+    let mut stream = DriftStream::new(&g.fields, &now.fields, tolerances, frame_period_s);
     let frames = g.frames.min(now.frames) as usize;
-    let (gw, nw) = (g.fields.len(), now.fields.len());
-    for (nj, nf) in now.fields.iter().enumerate() {
-        let Some(gj) = g.fields.iter().position(|f| f.name == nf.name) else {
-            drift
-                .schema
-                .push(format!("field `{}` is new: not in golden", nf.name));
-            continue;
-        };
-        if g.fields[gj].format != nf.format {
-            drift.schema.push(format!(
-                "field `{}` changed format: {} in golden, {} now",
-                nf.name, g.fields[gj].format, nf.format
-            ));
-            continue;
+    let now_values = &now_values[..frames * now.fields.len()];
+    match golden_values {
+        Some(gv) => stream.rows(&gv[..frames * g.fields.len()], now_values),
+        None => stream.same(now_values),
+    }
+    stream.finish(g, now)
+}
+
+/// One field both traces hold in the same format, compared frame by frame.
+#[derive(Debug, Clone)]
+struct Compared {
+    /// Its column in the golden's rows and in the replay's.
+    gj: usize,
+    nj: usize,
+    field: FieldHeader,
+    tolerance: Option<Tolerance>,
+    drift: Option<FieldDrift>,
+    /// Σ (difference in LSB)² over the frames outside tolerance, in frame
+    /// order (the RMS of the report).
+    sum_sq: f64,
+}
+
+/// The drift of a replay from its golden trace built a block of rows at a
+/// time, as the two are read (`check` streaming a long drive): each field's
+/// first frame outside tolerance, its largest difference and the frames
+/// affected, accumulated in frame order, so that [`DriftStream::finish`]
+/// gives the [`Drift`] that [`compare`] gives of the whole traces, bit for
+/// bit, holding a few numbers per field whatever the drive's length. The
+/// rows passed are those of the frames both traces have (the shorter's).
+#[derive(Debug, Clone)]
+pub struct DriftStream {
+    gw: usize,
+    nw: usize,
+    fields: Vec<Compared>,
+    /// Frames compared so far.
+    frames: u64,
+    frame_period_s: f64,
+}
+
+impl DriftStream {
+    /// A comparison of a replay of `now` fields with a golden of `golden`
+    /// fields (matched by name; a field of another format is a schema
+    /// difference, not compared).
+    pub fn new(
+        golden: &[FieldHeader],
+        now: &[FieldHeader],
+        tolerances: &Tolerances,
+        frame_period_s: f64,
+    ) -> DriftStream {
+        let fields = now
+            .iter()
+            .enumerate()
+            .filter_map(|(nj, nf)| {
+                let gj = golden.iter().position(|f| f.name == nf.name)?;
+                (golden[gj].format == nf.format).then(|| Compared {
+                    gj,
+                    nj,
+                    field: nf.clone(),
+                    tolerance: tolerances.fields.get(&nf.name).copied(),
+                    drift: None,
+                    sum_sq: 0.0,
+                })
+            })
+            .collect();
+        DriftStream {
+            gw: golden.len(),
+            nw: now.len(),
+            fields,
+            frames: 0,
+            frame_period_s,
         }
-        let tolerance = tolerances.fields.get(&nf.name);
-        // identical values: within any tolerance that allows 0 (every one
-        // a tolerance file can give)
-        if golden_values.is_none() && allows(tolerance, nf, 0) {
-            continue;
-        }
-        let golden_values = golden_values.unwrap_or(now_values);
-        let mut d: Option<FieldDrift> = None;
-        let mut sum_sq = 0.0f64;
-        for k in 0..frames {
-            let (a, b) = (golden_values[k * gw + gj], now_values[k * nw + nj]);
-            let lsb = (a as i64 - b as i64).unsigned_abs();
-            if allows(tolerance, nf, lsb) {
+    }
+
+    /// Frames compared so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// The next frames: the golden's rows and the replay's (row-major,
+    /// each of its own fields), as many of each.
+    pub fn rows(&mut self, golden: &[i32], now: &[i32]) {
+        let n = now.len() / self.nw.max(1);
+        assert_eq!(
+            golden.len(),
+            n * self.gw,
+            "DriftStream::rows: as many golden rows as the replay's"
+        );
+        self.compare(Some(golden), now, n);
+    }
+
+    /// The next frames, the golden's the same as the replay's `now` (the
+    /// fields the same): a drift only where a tolerance refuses even 0 LSB.
+    pub fn same(&mut self, now: &[i32]) {
+        assert_eq!(self.gw, self.nw, "DriftStream::same: the same fields");
+        let n = now.len() / self.nw.max(1);
+        self.compare(None, now, n);
+    }
+
+    fn compare(&mut self, golden: Option<&[i32]>, now: &[i32], n: usize) {
+        let (gw, nw, k0) = (self.gw, self.nw, self.frames);
+        for c in &mut self.fields {
+            // identical values: within any tolerance that allows 0 (every
+            // one a tolerance file can give)
+            if golden.is_none() && allows(c.tolerance.as_ref(), &c.field, 0) {
                 continue;
             }
-            let e = d.get_or_insert_with(|| FieldDrift {
-                field: nf.name.clone(),
-                format: nf.format.clone(),
-                unit: nf.unit.clone(),
-                first_frame: k as u64,
-                first_time_s: crate::replay::frame_time_s(k, frame_period_s),
-                golden_at_first: a,
-                now_at_first: b,
-                max_lsb: 0,
-                max_units: 0.0,
-                rms_lsb: 0.0,
-                rms_units: 0.0,
-                frames_affected: 0,
-            });
-            e.max_lsb = e.max_lsb.max(lsb);
-            e.frames_affected += 1;
-            sum_sq += (lsb as f64).powi(2);
+            let golden = golden.unwrap_or(now);
+            for i in 0..n {
+                let (a, b) = (golden[i * gw + c.gj], now[i * nw + c.nj]);
+                let lsb = (a as i64 - b as i64).unsigned_abs();
+                if allows(c.tolerance.as_ref(), &c.field, lsb) {
+                    continue;
+                }
+                let k = k0 + i as u64;
+                let e = c.drift.get_or_insert_with(|| FieldDrift {
+                    field: c.field.name.clone(),
+                    format: c.field.format.clone(),
+                    unit: c.field.unit.clone(),
+                    first_frame: k,
+                    first_time_s: crate::replay::frame_time_s(k as usize, self.frame_period_s),
+                    golden_at_first: a,
+                    now_at_first: b,
+                    max_lsb: 0,
+                    max_units: 0.0,
+                    rms_lsb: 0.0,
+                    rms_units: 0.0,
+                    frames_affected: 0,
+                });
+                e.max_lsb = e.max_lsb.max(lsb);
+                e.frames_affected += 1;
+                c.sum_sq += (lsb as f64).powi(2);
+            }
         }
-        if let Some(mut e) = d {
-            e.max_units = lsb_to_units(nf, e.max_lsb);
-            e.rms_lsb = (sum_sq / e.frames_affected as f64).sqrt();
-            e.rms_units = lsb_to_units(nf, 1) * e.rms_lsb;
-            drift.fields.push(e);
-        }
+        self.frames += n as u64;
     }
-    drift.fields.sort_by_key(|f| f.first_frame);
-    drift.likely_causes = likely_causes(g, now, &drift);
-    drift
+
+    /// The drift of the golden `g` and the replay `now` (their headers:
+    /// shape, calibration, events) over the frames passed.
+    pub fn finish(self, g: &TraceHeader, now: &TraceHeader) -> Drift {
+        let mut drift = Drift {
+            recording: now.recording.clone(),
+            pipeline: now.pipeline.clone(),
+            schema: Vec::new(),
+            header: Vec::new(),
+            fields: Vec::new(),
+            likely_causes: Vec::new(),
+        };
+        if g.frames != now.frames {
+            drift.schema.push(format!(
+                "golden has {} frames, the replay {}",
+                g.frames, now.frames
+            ));
+        }
+        for f in &g.fields {
+            if !now.fields.iter().any(|n| n.name == f.name) {
+                drift.schema.push(format!(
+                    "field `{}` is in golden but no longer replayed",
+                    f.name
+                ));
+            }
+        }
+        for nf in &now.fields {
+            match g.fields.iter().find(|f| f.name == nf.name) {
+                None => drift
+                    .schema
+                    .push(format!("field `{}` is new: not in golden", nf.name)),
+                Some(gf) if gf.format != nf.format => drift.schema.push(format!(
+                    "field `{}` changed format: {} in golden, {} now",
+                    nf.name, gf.format, nf.format
+                )),
+                Some(_) => {}
+            }
+        }
+        for c in self.fields {
+            if let Some(mut e) = c.drift {
+                e.max_units = lsb_to_units(&c.field, e.max_lsb);
+                e.rms_lsb = (c.sum_sq / e.frames_affected as f64).sqrt();
+                e.rms_units = lsb_to_units(&c.field, 1) * e.rms_lsb;
+                drift.fields.push(e);
+            }
+        }
+        drift.fields.sort_by_key(|f| f.first_frame);
+        drift.likely_causes = likely_causes(g, now, &drift);
+        drift
+    }
 }
 
 fn likely_causes(g: &TraceHeader, now: &TraceHeader, drift: &Drift) -> Vec<String> {

@@ -234,7 +234,7 @@ impl Hasher {
         }
     }
 
-    fn write_i32s(&mut self, values: &[i32]) {
+    pub fn write_i32s(&mut self, values: &[i32]) {
         match self {
             Hasher::Fnv1a(h) => h.write_i32s(values),
             Hasher::Xxh3(h) => h.write_i32s(values),
@@ -528,6 +528,8 @@ pub struct GoldenBlocks {
     columns:
         Vec<zstd::stream::read::Decoder<'static, std::io::BufReader<std::io::Take<std::fs::File>>>>,
     prev: Vec<i32>,
+    /// `prev` where the block being compared began.
+    start: Vec<i32>,
     /// Frames not yet compared.
     left: u64,
     buf: Vec<u8>,
@@ -598,6 +600,7 @@ impl GoldenBlocks {
         }
         Some(GoldenBlocks {
             prev: vec![0; columns.len()],
+            start: Vec::new(),
             left: header.frames,
             header,
             columns,
@@ -613,6 +616,20 @@ impl GoldenBlocks {
     /// Whether the golden's next rows are `rows` (row-major, as many fields
     /// as the golden has); they are passed either way.
     pub fn next_same(&mut self, rows: &[i32]) -> bool {
+        self.next_compared(rows, None) == Some(true)
+    }
+
+    /// The golden's next rows held against `rows` (row-major, as many
+    /// fields as the golden has), and passed: `Some(true)` when they are
+    /// the same; `Some(false)` when they differ, the golden's rows then in
+    /// `differing` (when given: what a drift report compares); `None` when
+    /// the golden does not hold that many rows of that width, or its columns
+    /// do not decode.
+    pub fn next_compared(
+        &mut self,
+        rows: &[i32],
+        differing: Option<&mut Vec<i32>>,
+    ) -> Option<bool> {
         use std::io::Read;
         /// Rows compared column by column at a time: a tile of rows stays
         /// in cache while each column passes over it (a whole block's
@@ -621,10 +638,10 @@ impl GoldenBlocks {
         let width = self.columns.len();
         let n = rows.len() / width;
         if !rows.len().is_multiple_of(width) || n as u64 > self.left {
-            return false;
+            return None;
         }
         if n == 0 {
-            return true;
+            return Some(true);
         }
         self.left -= n as u64;
         // every column's deltas for these rows, column after column
@@ -634,10 +651,9 @@ impl GoldenBlocks {
             .iter_mut()
             .zip(self.buf.chunks_exact_mut(n * 4))
         {
-            if d.read_exact(column).is_err() {
-                return false;
-            }
+            d.read_exact(column).ok()?;
         }
+        self.start.clone_from(&self.prev);
         // the golden's values are its deltas summed; the rows are the same
         // values exactly when their deltas are the golden's: each delta of
         // its own, no chain through a running sum, no branch per value
@@ -657,10 +673,36 @@ impl GoldenBlocks {
                 *p = prev;
             }
             if differ != 0 {
-                return false;
+                break;
             }
         }
-        true
+        if differ == 0 {
+            return Some(true);
+        }
+        // the golden's own rows, its deltas summed from where the block
+        // began (the running values follow the golden, not the rows)
+        let mut scratch = Vec::new();
+        let golden = differing.unwrap_or(&mut scratch);
+        golden.clear();
+        golden.resize(n * width, 0);
+        let columns = self.buf.chunks_exact(n * 4);
+        for (j, (column, (p, start))) in columns
+            .zip(self.prev.iter_mut().zip(&self.start))
+            .enumerate()
+        {
+            let mut v = *start;
+            for (delta, row) in column.chunks_exact(4).zip(golden.chunks_exact_mut(width)) {
+                v = v.wrapping_add(i32::from_le_bytes(delta.try_into().expect("4 bytes")));
+                row[j] = v;
+            }
+            *p = v;
+        }
+        Some(false)
+    }
+
+    /// Frames of the golden not yet passed.
+    pub fn left(&self) -> u64 {
+        self.left
     }
 
     /// The golden's next `n` rows (row-major) into `rows`, or false when
