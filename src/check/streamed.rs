@@ -31,8 +31,7 @@ use crate::firmware::frame::Field;
 use crate::golden::compare::{DriftStream, Tolerances};
 use crate::golden::provenance::Cause;
 use crate::golden::trace_file::{
-    self, FieldHeader, GoldenBlocks, HashKind, Hasher, TraceHeader, TraceWriter, Xxh3,
-    TRACE_SCHEMA,
+    self, FieldHeader, GoldenBlocks, HashKind, Hasher, TraceHeader, TraceWriter, Xxh3, TRACE_SCHEMA,
 };
 use crate::recording::mapped::Mapped;
 use crate::replay::drive::{Conversions, DriveError};
@@ -170,12 +169,7 @@ pub(super) fn judged(
             calibration: &r.cal_file,
             costs: &gate.costs,
         }
-        .header(
-            &r.fields,
-            r.frames,
-            r.cpu.events().total(),
-            r.hash.hex(),
-        );
+        .header(&r.fields, r.frames, r.cpu.events().total(), r.hash.hex());
         let golden_file = corpus.trace_path(case);
         *verdict = match r.golden {
             Some((golden, drift)) => {
@@ -544,11 +538,11 @@ mod tests {
     use super::*;
     use std::path::Path;
 
-    /// The streamed gate passes every case of a shipped recording with the
-    /// verdict the whole-trace path gives, and leaves a case whose golden
-    /// differs (another case's golden in its place) to that path.
+    /// The streamed gate judges every case of a shipped recording as the
+    /// whole-trace path does, and a case streamed against a golden of
+    /// other fields (another case's) still gives a drift, of shape.
     #[test]
-    fn streamed_passes_are_the_whole_paths_and_a_difference_is_left() {
+    fn streamed_verdicts_are_the_whole_paths() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
         let corpus = Corpus::open(root).unwrap();
         let cases: Vec<Case> = corpus
@@ -560,24 +554,27 @@ mod tests {
         let gate = Gate::for_corpus(&corpus, true).unwrap();
         let group: Vec<&Case> = cases.iter().collect();
         let cals = Calibrations::load(&corpus, cases.iter());
-        let streamed = passes(&corpus, "reversal_10nm_pos", &group, &gate, &cals);
-        let whole = super::super::check(&corpus, &cases, &gate, 1);
+        let streamed = judged(&corpus, "reversal_10nm_pos", &group, &gate, &cals);
+        let whole = super::super::check_with_summaries(&corpus, &cases, &gate, 1);
         for (s, w) in streamed.iter().zip(&whole) {
-            assert!(matches!(w.verdict, Verdict::Pass { .. }), "{w:?}");
-            assert_eq!(s.as_ref(), Some(&w.verdict), "{}", w.case);
+            let (verdict, causes) = s.as_ref().expect("judged streaming");
+            assert_eq!(verdict, &w.report.verdict, "{}", w.report.case);
+            assert_eq!(causes, &w.report.causes, "{}", w.report.case);
         }
-        // a golden that is not the replay's: nothing decided here
-        let c = &cases[0];
+        // a golden of other fields: streamed whole, its drift of shape
+        let (c, other) = (&cases[0], &cases[1]);
         let ready = Ready {
             cal: cals.get(&corpus.calibration_path(c.pipeline)).unwrap(),
             cal_file: corpus.calibration_path(c.pipeline),
-            golden: GoldenBlocks::open(&corpus.trace_path(&cases[1])).unwrap(),
+            golden: GoldenOf::Blocks(GoldenBlocks::open(&corpus.trace_path(other)).unwrap()),
         };
         let drive =
             session::load_drive(&corpus.recording_path(&c.recording).unwrap(), ready.cal).unwrap();
         let (tx, rx) = std::sync::mpsc::channel();
         crate::session::stream::blocks_of(&drive, &mut |b| tx.send(Arc::new(b)).is_ok());
         drop(tx);
-        assert!(replay_matching(c, ready, &gate, rx).is_none());
+        let r = replay_judging(c, ready, &gate, rx).expect("replayed");
+        let (golden, _) = r.golden.expect("the other golden streamed whole");
+        assert_eq!(golden.pipeline, other.pipeline.name());
     }
 }

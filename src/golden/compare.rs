@@ -477,6 +477,89 @@ mod tests {
         }
     }
 
+    /// The drift built block by block is the whole traces' drift, whatever
+    /// the blocks' length, with each field's first frame, largest
+    /// difference and frames affected those a plain walk over every frame
+    /// finds, differences placed at, around and across block boundaries.
+    #[test]
+    fn the_drift_streamed_in_blocks_is_the_whole_traces() {
+        let fields: &[(&str, &str)] = &[
+            ("v_v", "I14Q18"),
+            ("backlash", "flag"),
+            ("f_load", "I14Q18"),
+        ];
+        let (w, frames) = (fields.len(), 5000usize);
+        let golden: Vec<i32> = (0..frames * w)
+            .map(|i| (i as i32 * 7919) % 4001 - 2000)
+            .collect();
+        let mut now = golden.clone();
+        // v_v: first at 1023, worst at 2048 (a block's first frame)
+        for (k, d) in [
+            (1023usize, 2),
+            (1024, -1),
+            (2047, 5),
+            (2048, -40),
+            (4999, 3),
+        ] {
+            now[k * w] += d;
+        }
+        // f_load: only across the end of one block and the start of the next
+        for k in 4094..4099 {
+            now[k * w + 2] -= k as i32 - 4090;
+        }
+        let mut t = Tolerances::default();
+        t.fields.insert("v_v".into(), Tolerance::Lsb(1));
+        let (g, n) = (header(&golden, fields), header(&now, fields));
+        let whole = compare(
+            &StoredTrace {
+                header: g.clone(),
+                values: golden.clone(),
+            },
+            &n,
+            &now,
+            &t,
+            0.001,
+        );
+        for block in [1usize, 7, 1024, 2048, 4096, frames] {
+            let mut s = DriftStream::new(&g.fields, &n.fields, &t, 0.001);
+            for (a, b) in golden.chunks(block * w).zip(now.chunks(block * w)) {
+                if a == b {
+                    s.same(b);
+                } else {
+                    s.rows(a, b);
+                }
+            }
+            assert_eq!(s.frames(), frames as u64);
+            assert_eq!(s.finish(&g, &n), whole, "blocks of {block}");
+        }
+        // a plain walk: first frame, largest difference, frames outside
+        let walk = |j: usize, allowed: u64| {
+            let d: Vec<(usize, u64)> = (0..frames)
+                .map(|k| {
+                    (
+                        k,
+                        (golden[k * w + j] as i64 - now[k * w + j] as i64).unsigned_abs(),
+                    )
+                })
+                .filter(|&(_, d)| d > allowed)
+                .collect();
+            (
+                d[0].0 as u64,
+                d.iter().map(|x| x.1).max().unwrap(),
+                d.len() as u64,
+            )
+        };
+        let got = |name: &str| {
+            let f = whole.fields.iter().find(|f| f.field == name).unwrap();
+            (f.first_frame, f.max_lsb, f.frames_affected)
+        };
+        assert_eq!(got("v_v"), walk(0, 1));
+        assert_eq!(got("v_v"), (1023, 40, 4));
+        assert_eq!(got("f_load"), walk(2, 0));
+        assert_eq!(got("f_load"), (4094, 8, 5));
+        assert_eq!(whole.fields.len(), 2);
+    }
+
     #[test]
     fn tolerances_in_lsb_and_units() {
         let golden: Vec<i32> = vec![0; 20];

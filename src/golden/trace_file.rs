@@ -1086,6 +1086,56 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
+    /// `next_compared` gives the golden's own rows of a block that differs
+    /// (whatever column and row differ), and the blocks after it compare
+    /// from the golden's values, not the differing rows'.
+    #[test]
+    fn next_compared_gives_the_goldens_rows_of_a_block_that_differs() {
+        let (mut header, _) = sample();
+        let width = header.fields.len();
+        let frames = 1000;
+        let values: Vec<i32> = (0..frames * width)
+            .map(|i| ((i as i64 * 2_654_435_761) % 100_003) as i32 - 50_000)
+            .collect();
+        header.frames = frames as u64;
+        header.trace_hash = trace_hash(&values);
+        let dir = std::env::temp_dir().join(format!("next_compared_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("t.dbtrace");
+        write(&file, &header, &values).unwrap();
+        for at in [
+            0,
+            1,
+            64 * width + 2,
+            299 * width + 2,
+            300 * width,
+            values.len() - 1,
+        ] {
+            let mut off = values.clone();
+            off[at] = off[at].wrapping_add(7);
+            let mut g = GoldenBlocks::open(&file).expect("a valid trace");
+            let mut rows = Vec::new();
+            let mut seen = Vec::new();
+            for (now, golden) in off.chunks(300 * width).zip(values.chunks(300 * width)) {
+                match g.next_compared(now, Some(&mut rows)) {
+                    Some(true) => assert_eq!(now, golden, "{at}"),
+                    Some(false) => {
+                        assert_eq!(rows, golden, "{at}");
+                        seen.push(at / (300 * width));
+                    }
+                    None => panic!("{at}: the golden holds these rows"),
+                }
+            }
+            assert_eq!(seen, vec![at / (300 * width)]);
+            assert!(g.at_end() && g.left() == 0);
+        }
+        // more rows than the golden has left, or of another width: None
+        let mut g = GoldenBlocks::open(&file).expect("a valid trace");
+        assert_eq!(g.next_compared(&values[..width + 1], None), None);
+        assert_eq!(g.next_compared(&vec![0; (frames + 1) * width], None), None);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn same_values_streams_only_a_golden_the_values_reproduce() {
         // several blocks and more columns than are decoded at once

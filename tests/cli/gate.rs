@@ -78,6 +78,61 @@ fn one_lsb_in_a_calibration_fails_the_gate_and_names_the_first_tick_and_state() 
     assert!(t.contains("likely cause: the calibration changed"), "{t}");
 }
 
+/// A failing check reports what the whole-trace comparison reports, byte
+/// for byte: the binary judges every case streaming (the golden read a
+/// block at a time, the drift accumulated as the replay runs), the
+/// library's `check_with_summaries` on the whole traces. Cases drift by a
+/// calibration entry (every kf4 frame from the first backlash change on),
+/// by one golden value edited in a late block, and by a tolerance that
+/// lets some of it through.
+#[test]
+fn a_failing_checks_report_is_the_whole_trace_comparisons() {
+    use drivebench::golden::trace_file;
+    let c = corpus("stream-drift");
+    let file = c.root.join("calibrations/kf4-thesis.toml");
+    let mut cal = Calibration::load(&file).unwrap();
+    let m = &mut cal.kf.contact_rows;
+    m.raw[1][1] += 1;
+    m.value[1][1] = m.format.to_f64(m.raw[1][1]);
+    cal.save(&file).unwrap();
+    // one value of one golden, past the first blocks of frames
+    let g = c.root.join("golden/locked_25pct/kf5-rls.dbtrace");
+    let mut t = trace_file::read(&g).unwrap();
+    let width = t.header.fields.len();
+    let k = t.header.frames as usize - 3;
+    t.values[k * width + 1] += 5;
+    t.header.trace_hash = trace_file::trace_hash(&t.values);
+    trace_file::write(&g, &t.header, &t.values).unwrap();
+    fs::write(
+        c.root.join("golden/tolerances.toml"),
+        "[fields]\nv_v = { lsb = 2 }\n",
+    )
+    .unwrap();
+    let json = c.root.join("r.json");
+    let o = drivebench(&c.root, &["check", "-o", json.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("5 passed, 3 failed, 0 errors"),
+        "{}",
+        text(&o)
+    );
+    let corpus = drivebench::corpus::Corpus::open(&c.root).unwrap();
+    let gate = drivebench::check::Gate::for_corpus(&corpus, false).unwrap();
+    let whole: Vec<_> = drivebench::check::check_with_summaries(&corpus, &corpus.cases(), &gate, 1)
+        .into_iter()
+        .map(|c| c.report)
+        .collect();
+    let failed = whole
+        .iter()
+        .filter(|r| matches!(r.verdict, drivebench::check::Verdict::Fail { .. }))
+        .count();
+    assert_eq!(failed, 3);
+    assert_eq!(
+        fs::read_to_string(&json).unwrap(),
+        drivebench::report::json::to_string(&whole)
+    );
+}
+
 #[test]
 fn jobs_do_not_change_the_report() {
     let c = corpus("jobs");
