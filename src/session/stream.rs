@@ -35,13 +35,25 @@ enum Msg<V> {
 /// receiver has gone (it stopped on an error), rows are dropped. The
 /// receiver hands spent blocks back (`spent`), to be filled again: a fresh
 /// block each time is fresh pages each time (a twin block is 0.9 MB, its
-/// page faults were 10 % of a replay's CPU).
+/// page faults were 10 % of a replay's CPU). At most [`POOL`] blocks are
+/// ever made: with all of them out, the next is waited for, so that the
+/// blocks held do not depend on how far the producer happened to run
+/// ahead (it was 4 on a 10 min drive, 6 on a 4 h one: 2 MB of the peak's
+/// growth with the drive's length).
 struct BlockSender<V> {
     tx: SyncSender<Msg<V>>,
     spent: Receiver<Vec<V>>,
+    /// The block being filled; none (no capacity) until the next row
+    /// after a flush.
     block: Vec<V>,
     capacity: usize,
+    /// Blocks made so far.
+    made: usize,
 }
+
+/// Blocks of rows a producing stage fills, sends and gets back: one it
+/// fills, one the consumer reads, the rest in the channel between them.
+const POOL: usize = DEPTH;
 
 impl<V> BlockSender<V> {
     fn new(tx: SyncSender<Msg<V>>, spent: Receiver<Vec<V>>) -> Self {
@@ -50,33 +62,50 @@ impl<V> BlockSender<V> {
             spent,
             block: Vec::new(),
             capacity: 0,
+            made: 0,
         }
     }
 
+    /// The full block sent (the next is taken when a row comes).
     fn flush(&mut self) {
         if !self.block.is_empty() {
-            let next = match self.spent.try_recv() {
-                Ok(mut b) => {
-                    b.clear();
-                    b
-                }
-                Err(_) => Vec::with_capacity(self.capacity),
-            };
-            let block = std::mem::replace(&mut self.block, next);
+            let block = std::mem::take(&mut self.block);
             let _ = self.tx.send(Msg::Rows(block));
         }
+    }
+
+    /// An empty block to fill: one given back, else a new one while fewer
+    /// than [`POOL`] were made, else the next given back (a receiver gone
+    /// gives none back: a new one then, its rows dropped).
+    #[cold]
+    fn next_block(&mut self) -> Vec<V> {
+        let mut block = match self.spent.try_recv() {
+            Ok(b) => b,
+            Err(_) if self.made < POOL => {
+                self.made += 1;
+                Vec::with_capacity(self.capacity)
+            }
+            Err(_) => self
+                .spent
+                .recv()
+                .unwrap_or_else(|_| Vec::with_capacity(self.capacity)),
+        };
+        block.clear();
+        block
     }
 }
 
 impl<V: Copy> FrameSink<V> for BlockSender<V> {
     fn fields(&mut self, fields: &[Field]) {
         self.capacity = fields.len().max(1) * BLOCK_FRAMES;
-        self.block = Vec::with_capacity(self.capacity);
         let _ = self.tx.send(Msg::Fields(fields.to_vec()));
     }
 
     #[inline]
     fn row(&mut self, row: &[V]) {
+        if self.block.capacity() == 0 {
+            self.block = self.next_block();
+        }
         self.block.extend_from_slice(row);
         if self.block.len() >= self.capacity {
             self.flush();

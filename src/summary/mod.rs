@@ -110,7 +110,57 @@ pub struct Summary {
     /// Every `checkpoint_every` frames: frame, and the raw value of each
     /// checkpoint field.
     pub checkpoint_fields: Vec<String>,
-    pub checkpoints: Vec<(usize, Vec<i32>)>,
+    pub checkpoints: Checkpoints,
+}
+
+/// The checkpoints of a replay: each one's frame and the raw values of the
+/// checkpoint fields, held flat (a checkpoint a second of drive: 4 h hold
+/// 14 400, 0.5 MB this way, twice that as a vector per checkpoint).
+/// Serialised as a sequence of `[frame, [value, …]]`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Checkpoints {
+    /// Values per checkpoint.
+    width: usize,
+    frames: Vec<usize>,
+    values: Vec<i32>,
+}
+
+impl Checkpoints {
+    fn new(width: usize) -> Checkpoints {
+        Checkpoints {
+            width,
+            ..Checkpoints::default()
+        }
+    }
+
+    fn push(&mut self, frame: usize, values: impl IntoIterator<Item = i32>) {
+        self.frames.push(frame);
+        self.values.extend(values);
+    }
+
+    /// Checkpoints held.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Each checkpoint's frame and values, in frame order.
+    pub fn iter(&self) -> impl Iterator<Item = (usize, &[i32])> {
+        let w = self.width;
+        self.frames
+            .iter()
+            .enumerate()
+            .map(move |(i, &k)| (k, &self.values[i * w..(i + 1) * w]))
+    }
+}
+
+impl Serialize for Checkpoints {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.iter())
+    }
 }
 
 const CHECKPOINT_FIELDS: &[&str] = &[
@@ -172,7 +222,7 @@ pub struct SummaryBuilder {
     last: Vec<i32>,
     checkpoint_fields: Vec<String>,
     checkpoint_idx: Vec<usize>,
-    checkpoints: Vec<(usize, Vec<i32>)>,
+    checkpoints: Checkpoints,
     accuracy: Option<AccuracySums>,
     mass: Option<MassSums>,
     /// The first frame whose true motor speed is above 10 rpm, and the
@@ -245,7 +295,8 @@ impl SummaryBuilder {
             .filter(|n| field(n).is_some())
             .map(|n| n.to_string())
             .collect();
-        let checkpoint_idx = checkpoint_fields.iter().filter_map(|n| field(n)).collect();
+        let checkpoint_idx: Vec<usize> =
+            checkpoint_fields.iter().filter_map(|n| field(n)).collect();
         let accuracy = truth.then(|| AccuracySums {
             measured: measured.map(|m| {
                 let spilled = |xs: &[f64]| {
@@ -291,8 +342,8 @@ impl SummaryBuilder {
             max: vec![i32::MIN; width],
             last: vec![0; width],
             checkpoint_fields,
+            checkpoints: Checkpoints::new(checkpoint_idx.len()),
             checkpoint_idx,
-            checkpoints: Vec::new(),
             accuracy,
             mass,
             moving_off: None,
@@ -349,8 +400,8 @@ impl SummaryBuilder {
     }
 
     fn checkpoint(&mut self, k: usize) {
-        let values = self.checkpoint_idx.iter().map(|&j| self.last[j]).collect();
-        self.checkpoints.push((k, values));
+        let values = self.checkpoint_idx.iter().map(|&j| self.last[j]);
+        self.checkpoints.push(k, values);
     }
 
     /// The summary, with the events and cycles of the CPU that ran the
@@ -689,7 +740,7 @@ impl fmt::Display for Summary {
             "\ncheckpoints (raw): frame {}",
             self.checkpoint_fields.join(" ")
         )?;
-        for (k, v) in &self.checkpoints {
+        for (k, v) in self.checkpoints.iter() {
             let v: Vec<String> = v.iter().map(i32::to_string).collect();
             writeln!(f, "  {k} {}", v.join(" "))?;
         }

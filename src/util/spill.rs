@@ -78,8 +78,20 @@ impl Spilled {
             }
         }
         let f = self.file.as_ref().expect("made above");
-        let bytes: Vec<u8> = self.head.iter().flat_map(|w| w.to_le_bytes()).collect();
-        if f.write_all_at(&bytes, self.spilled * 8).is_ok() {
+        // written a piece at a time through a small buffer: a copy of the
+        // whole head (512 KiB) was a transient only long drives reach
+        let mut piece = [0u8; 8 * 1024];
+        let mut at = self.spilled * 8;
+        let written = self.head.chunks(piece.len() / 8).all(|words| {
+            let bytes = &mut piece[..words.len() * 8];
+            for (b, w) in bytes.chunks_exact_mut(8).zip(words) {
+                b.copy_from_slice(&w.to_le_bytes());
+            }
+            let ok = f.write_all_at(bytes, at).is_ok();
+            at += bytes.len() as u64;
+            ok
+        });
+        if written {
             self.spilled += self.head.len() as u64;
             self.head.clear();
         } else {
