@@ -44,7 +44,7 @@ use crate::session::{self, HeaderOf};
 /// A case's golden as the streamed gate finds it.
 enum GoldenOf {
     /// Opened, to stream past the replay.
-    Blocks(GoldenBlocks),
+    Blocks(Box<GoldenBlocks>),
     /// No file: the case's error once its replay runs.
     Missing,
     /// A file that does not open whole: [`trace_file::read`]'s error.
@@ -97,7 +97,8 @@ pub(super) fn judged(
             let golden = if !golden_file.exists() {
                 GoldenOf::Missing
             } else {
-                GoldenBlocks::open(&golden_file).map_or(GoldenOf::Unopened, GoldenOf::Blocks)
+                GoldenBlocks::open(&golden_file)
+                    .map_or(GoldenOf::Unopened, |g| GoldenOf::Blocks(Box::new(g)))
             };
             Some(Ready {
                 cal,
@@ -376,7 +377,7 @@ fn replay_judging(
     let against = match golden {
         GoldenOf::Blocks(g) => Some(Against {
             hash: HashKind::of_schema(g.header().schema).hasher(),
-            golden: g,
+            golden: *g,
             drift: None,
             same_fields: false,
             rows: Vec::new(),
@@ -566,7 +567,9 @@ mod tests {
         let ready = Ready {
             cal: cals.get(&corpus.calibration_path(c.pipeline)).unwrap(),
             cal_file: corpus.calibration_path(c.pipeline),
-            golden: GoldenOf::Blocks(GoldenBlocks::open(&corpus.trace_path(other)).unwrap()),
+            golden: GoldenOf::Blocks(Box::new(
+                GoldenBlocks::open(&corpus.trace_path(other)).unwrap(),
+            )),
         };
         let drive =
             session::load_drive(&corpus.recording_path(&c.recording).unwrap(), ready.cal).unwrap();

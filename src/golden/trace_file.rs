@@ -1044,11 +1044,10 @@ mod tests {
         (header, values)
     }
 
-    /// `next_same` holds a golden against blocks of rows: equal blocks
-    /// pass, and one value off anywhere (any column, any row of a block
-    /// longer than a tile of the comparison) fails that block.
-    #[test]
-    fn next_same_passes_the_same_rows_and_fails_one_value_off() {
+    /// A trace of 1000 frames of [`sample`]'s fields written to a file in
+    /// a directory of its own (`label`): the directory, the file, the
+    /// values and the width.
+    fn long_sample(label: &str) -> (PathBuf, PathBuf, Vec<i32>, usize) {
         let (mut header, _) = sample();
         let width = header.fields.len();
         let frames = 1000;
@@ -1057,10 +1056,44 @@ mod tests {
             .collect();
         header.frames = frames as u64;
         header.trace_hash = trace_hash(&values);
-        let dir = std::env::temp_dir().join(format!("next_same_{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("{label}_{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("t.dbtrace");
         write(&file, &header, &values).unwrap();
+        (dir, file, values, width)
+    }
+
+    /// `values` with one value moved by `by`, at each place a comparison
+    /// in blocks of `block` rows of `width` could miss: the first value, a
+    /// row past a tile, the last row of the first block and the first of
+    /// the next, the last value. With the index moved.
+    fn one_off(
+        values: &[i32],
+        width: usize,
+        block: usize,
+        by: i32,
+    ) -> impl Iterator<Item = (usize, Vec<i32>)> + '_ {
+        let places = [
+            0,
+            1,
+            64 * width + 2,
+            (block - 1) * width + 1,
+            block * width,
+            values.len() - 1,
+        ];
+        places.into_iter().map(move |at| {
+            let mut off = values.to_vec();
+            off[at] = off[at].wrapping_add(by);
+            (at, off)
+        })
+    }
+
+    /// `next_same` holds a golden against blocks of rows: equal blocks
+    /// pass, and one value off anywhere (any column, any row of a block
+    /// longer than a tile of the comparison) fails that block.
+    #[test]
+    fn next_same_passes_the_same_rows_and_fails_one_value_off() {
+        let (dir, file, values, width) = long_sample("next_same");
         let blocks = |values: &[i32]| {
             let mut g = GoldenBlocks::open(&file).expect("a valid trace");
             let ok = values.chunks(600 * width).all(|b| g.next_same(b));
@@ -1071,16 +1104,7 @@ mod tests {
         // golden's next none
         let mut g = GoldenBlocks::open(&file).expect("a valid trace");
         assert!(g.next_same(&[]));
-        for at in [
-            0,
-            1,
-            64 * width + 2,
-            599 * width + 1,
-            600 * width,
-            values.len() - 1,
-        ] {
-            let mut off = values.clone();
-            off[at] = off[at].wrapping_add(1);
+        for (at, off) in one_off(&values, width, 600, 1) {
             assert!(!blocks(&off), "one value off at {at} passed");
         }
         std::fs::remove_dir_all(&dir).unwrap();
@@ -1091,28 +1115,9 @@ mod tests {
     /// from the golden's values, not the differing rows'.
     #[test]
     fn next_compared_gives_the_goldens_rows_of_a_block_that_differs() {
-        let (mut header, _) = sample();
-        let width = header.fields.len();
-        let frames = 1000;
-        let values: Vec<i32> = (0..frames * width)
-            .map(|i| ((i as i64 * 2_654_435_761) % 100_003) as i32 - 50_000)
-            .collect();
-        header.frames = frames as u64;
-        header.trace_hash = trace_hash(&values);
-        let dir = std::env::temp_dir().join(format!("next_compared_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("t.dbtrace");
-        write(&file, &header, &values).unwrap();
-        for at in [
-            0,
-            1,
-            64 * width + 2,
-            299 * width + 2,
-            300 * width,
-            values.len() - 1,
-        ] {
-            let mut off = values.clone();
-            off[at] = off[at].wrapping_add(7);
+        let (dir, file, values, width) = long_sample("next_compared");
+        let frames = values.len() / width;
+        for (at, off) in one_off(&values, width, 300, 7) {
             let mut g = GoldenBlocks::open(&file).expect("a valid trace");
             let mut rows = Vec::new();
             let mut seen = Vec::new();

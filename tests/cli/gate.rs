@@ -24,6 +24,17 @@ fn corpus(tag: &str) -> Corpus {
     Corpus { _dir: dir, root }
 }
 
+/// One LSB more in an entry of kf4's calibration: every kf4 case drifts.
+fn one_lsb_in_kf4(c: &Corpus) {
+    let file = c.root.join("calibrations/kf4-thesis.toml");
+    let mut cal = Calibration::load(&file).unwrap();
+    // kf4's row form is [A_d B_d] itself: A_d-co[1][1]
+    let m = &mut cal.kf.contact_rows;
+    m.raw[1][1] += 1;
+    m.value[1][1] = m.format.to_f64(m.raw[1][1]);
+    cal.save(&file).unwrap();
+}
+
 #[test]
 fn the_shipped_golden_passes() {
     let c = corpus("pass");
@@ -39,13 +50,7 @@ fn the_shipped_golden_passes() {
 #[test]
 fn one_lsb_in_a_calibration_fails_the_gate_and_names_the_first_tick_and_state() {
     let c = corpus("lsb");
-    let file = c.root.join("calibrations/kf4-thesis.toml");
-    let mut cal = Calibration::load(&file).unwrap();
-    // kf4's row form is [A_d B_d] itself: A_d-co[1][1]
-    let m = &mut cal.kf.contact_rows;
-    m.raw[1][1] += 1;
-    m.value[1][1] = m.format.to_f64(m.raw[1][1]);
-    cal.save(&file).unwrap();
+    one_lsb_in_kf4(&c);
     let o = drivebench(&c.root, &["check", "--details"]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     let t = text(&o);
@@ -89,12 +94,7 @@ fn one_lsb_in_a_calibration_fails_the_gate_and_names_the_first_tick_and_state() 
 fn a_failing_checks_report_is_the_whole_trace_comparisons() {
     use drivebench::golden::trace_file;
     let c = corpus("stream-drift");
-    let file = c.root.join("calibrations/kf4-thesis.toml");
-    let mut cal = Calibration::load(&file).unwrap();
-    let m = &mut cal.kf.contact_rows;
-    m.raw[1][1] += 1;
-    m.value[1][1] = m.format.to_f64(m.raw[1][1]);
-    cal.save(&file).unwrap();
+    one_lsb_in_kf4(&c);
     // one value of one golden, past the first blocks of frames
     let g = c.root.join("golden/locked_25pct/kf5-rls.dbtrace");
     let mut t = trace_file::read(&g).unwrap();
