@@ -234,7 +234,7 @@ impl Hasher {
         }
     }
 
-    fn write_i32s(&mut self, values: &[i32]) {
+    pub fn write_i32s(&mut self, values: &[i32]) {
         match self {
             Hasher::Fnv1a(h) => h.write_i32s(values),
             Hasher::Xxh3(h) => h.write_i32s(values),
@@ -528,6 +528,8 @@ pub struct GoldenBlocks {
     columns:
         Vec<zstd::stream::read::Decoder<'static, std::io::BufReader<std::io::Take<std::fs::File>>>>,
     prev: Vec<i32>,
+    /// `prev` where the block being compared began.
+    start: Vec<i32>,
     /// Frames not yet compared.
     left: u64,
     buf: Vec<u8>,
@@ -598,6 +600,7 @@ impl GoldenBlocks {
         }
         Some(GoldenBlocks {
             prev: vec![0; columns.len()],
+            start: Vec::new(),
             left: header.frames,
             header,
             columns,
@@ -613,6 +616,20 @@ impl GoldenBlocks {
     /// Whether the golden's next rows are `rows` (row-major, as many fields
     /// as the golden has); they are passed either way.
     pub fn next_same(&mut self, rows: &[i32]) -> bool {
+        self.next_compared(rows, None) == Some(true)
+    }
+
+    /// The golden's next rows held against `rows` (row-major, as many
+    /// fields as the golden has), and passed: `Some(true)` when they are
+    /// the same; `Some(false)` when they differ, the golden's rows then in
+    /// `differing` (when given: what a drift report compares); `None` when
+    /// the golden does not hold that many rows of that width, or its columns
+    /// do not decode.
+    pub fn next_compared(
+        &mut self,
+        rows: &[i32],
+        differing: Option<&mut Vec<i32>>,
+    ) -> Option<bool> {
         use std::io::Read;
         /// Rows compared column by column at a time: a tile of rows stays
         /// in cache while each column passes over it (a whole block's
@@ -621,10 +638,10 @@ impl GoldenBlocks {
         let width = self.columns.len();
         let n = rows.len() / width;
         if !rows.len().is_multiple_of(width) || n as u64 > self.left {
-            return false;
+            return None;
         }
         if n == 0 {
-            return true;
+            return Some(true);
         }
         self.left -= n as u64;
         // every column's deltas for these rows, column after column
@@ -634,10 +651,9 @@ impl GoldenBlocks {
             .iter_mut()
             .zip(self.buf.chunks_exact_mut(n * 4))
         {
-            if d.read_exact(column).is_err() {
-                return false;
-            }
+            d.read_exact(column).ok()?;
         }
+        self.start.clone_from(&self.prev);
         // the golden's values are its deltas summed; the rows are the same
         // values exactly when their deltas are the golden's: each delta of
         // its own, no chain through a running sum, no branch per value
@@ -657,10 +673,36 @@ impl GoldenBlocks {
                 *p = prev;
             }
             if differ != 0 {
-                return false;
+                break;
             }
         }
-        true
+        if differ == 0 {
+            return Some(true);
+        }
+        // the golden's own rows, its deltas summed from where the block
+        // began (the running values follow the golden, not the rows)
+        let mut scratch = Vec::new();
+        let golden = differing.unwrap_or(&mut scratch);
+        golden.clear();
+        golden.resize(n * width, 0);
+        let columns = self.buf.chunks_exact(n * 4);
+        for (j, (column, (p, start))) in columns
+            .zip(self.prev.iter_mut().zip(&self.start))
+            .enumerate()
+        {
+            let mut v = *start;
+            for (delta, row) in column.chunks_exact(4).zip(golden.chunks_exact_mut(width)) {
+                v = v.wrapping_add(i32::from_le_bytes(delta.try_into().expect("4 bytes")));
+                row[j] = v;
+            }
+            *p = v;
+        }
+        Some(false)
+    }
+
+    /// Frames of the golden not yet passed.
+    pub fn left(&self) -> u64 {
+        self.left
     }
 
     /// The golden's next `n` rows (row-major) into `rows`, or false when
@@ -1002,11 +1044,10 @@ mod tests {
         (header, values)
     }
 
-    /// `next_same` holds a golden against blocks of rows: equal blocks
-    /// pass, and one value off anywhere (any column, any row of a block
-    /// longer than a tile of the comparison) fails that block.
-    #[test]
-    fn next_same_passes_the_same_rows_and_fails_one_value_off() {
+    /// A trace of 1000 frames of [`sample`]'s fields written to a file in
+    /// a directory of its own (`label`): the directory, the file, the
+    /// values and the width.
+    fn long_sample(label: &str) -> (PathBuf, PathBuf, Vec<i32>, usize) {
         let (mut header, _) = sample();
         let width = header.fields.len();
         let frames = 1000;
@@ -1015,10 +1056,44 @@ mod tests {
             .collect();
         header.frames = frames as u64;
         header.trace_hash = trace_hash(&values);
-        let dir = std::env::temp_dir().join(format!("next_same_{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("{label}_{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("t.dbtrace");
         write(&file, &header, &values).unwrap();
+        (dir, file, values, width)
+    }
+
+    /// `values` with one value moved by `by`, at each place a comparison
+    /// in blocks of `block` rows of `width` could miss: the first value, a
+    /// row past a tile, the last row of the first block and the first of
+    /// the next, the last value. With the index moved.
+    fn one_off(
+        values: &[i32],
+        width: usize,
+        block: usize,
+        by: i32,
+    ) -> impl Iterator<Item = (usize, Vec<i32>)> + '_ {
+        let places = [
+            0,
+            1,
+            64 * width + 2,
+            (block - 1) * width + 1,
+            block * width,
+            values.len() - 1,
+        ];
+        places.into_iter().map(move |at| {
+            let mut off = values.to_vec();
+            off[at] = off[at].wrapping_add(by);
+            (at, off)
+        })
+    }
+
+    /// `next_same` holds a golden against blocks of rows: equal blocks
+    /// pass, and one value off anywhere (any column, any row of a block
+    /// longer than a tile of the comparison) fails that block.
+    #[test]
+    fn next_same_passes_the_same_rows_and_fails_one_value_off() {
+        let (dir, file, values, width) = long_sample("next_same");
         let blocks = |values: &[i32]| {
             let mut g = GoldenBlocks::open(&file).expect("a valid trace");
             let ok = values.chunks(600 * width).all(|b| g.next_same(b));
@@ -1029,18 +1104,40 @@ mod tests {
         // golden's next none
         let mut g = GoldenBlocks::open(&file).expect("a valid trace");
         assert!(g.next_same(&[]));
-        for at in [
-            0,
-            1,
-            64 * width + 2,
-            599 * width + 1,
-            600 * width,
-            values.len() - 1,
-        ] {
-            let mut off = values.clone();
-            off[at] = off[at].wrapping_add(1);
+        for (at, off) in one_off(&values, width, 600, 1) {
             assert!(!blocks(&off), "one value off at {at} passed");
         }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// `next_compared` gives the golden's own rows of a block that differs
+    /// (whatever column and row differ), and the blocks after it compare
+    /// from the golden's values, not the differing rows'.
+    #[test]
+    fn next_compared_gives_the_goldens_rows_of_a_block_that_differs() {
+        let (dir, file, values, width) = long_sample("next_compared");
+        let frames = values.len() / width;
+        for (at, off) in one_off(&values, width, 300, 7) {
+            let mut g = GoldenBlocks::open(&file).expect("a valid trace");
+            let mut rows = Vec::new();
+            let mut seen = Vec::new();
+            for (now, golden) in off.chunks(300 * width).zip(values.chunks(300 * width)) {
+                match g.next_compared(now, Some(&mut rows)) {
+                    Some(true) => assert_eq!(now, golden, "{at}"),
+                    Some(false) => {
+                        assert_eq!(rows, golden, "{at}");
+                        seen.push(at / (300 * width));
+                    }
+                    None => panic!("{at}: the golden holds these rows"),
+                }
+            }
+            assert_eq!(seen, vec![at / (300 * width)]);
+            assert!(g.at_end() && g.left() == 0);
+        }
+        // more rows than the golden has left, or of another width: None
+        let mut g = GoldenBlocks::open(&file).expect("a valid trace");
+        assert_eq!(g.next_compared(&values[..width + 1], None), None);
+        assert_eq!(g.next_compared(&vec![0; (frames + 1) * width], None), None);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
