@@ -621,7 +621,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 return;
             }
             let informative = fresh || speed != omega;
-            if !ar.branch(self.mode == Mode::Contact && informative) {
+            if !ar.branch(informative) {
                 self.pending_steps = 0;
                 return;
             }
@@ -630,6 +630,10 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 e[0] = ar.wrapping_sub(self.theta_measured, self.x[THETA_M]);
             }
             e[M - 1] = ar.sub(speed, omega);
+            if ar.branch(self.mode == Mode::Backlash) {
+                self.correct_motor_side(ar, &e);
+                return;
+            }
             for i in 0..N {
                 let correction = dot(ar, &self.c.gain[i], &e);
                 self.pending[i] = ar.mpy_reciprocal(correction, self.c.one_fifth);
@@ -637,6 +641,40 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             }
             self.pending_steps = 5;
         });
+    }
+
+    /// The correction in backlash: the motor side only.
+    ///
+    /// (6.38) runs the filter open loop in backlash because "the system is
+    /// not observable or controllable due to the disconnect between the
+    /// motor and vehicle; there is only feedback and controllable inputs on
+    /// the motor side", and "as this only occurs for very short intervals
+    /// the Kalman gain is set to zero" (§6.2.4). The first half holds for
+    /// the vehicle side; the premise of the second does not hold at a light
+    /// cruise, where the demand hovers near zero and the gap is crossed
+    /// slowly (speed_5000rpm_200kg: 50–150 ms in backlash). Open loop, the
+    /// model's motor then coasts on its own losses while the real one is
+    /// still carried by the shaft, the estimated gap lags the real one
+    /// (θbl follows θm − dv, 6.23), contact is found 48 ms late and 0.85
+    /// rpm·s inside the gap edge, and the twist that snaps back throws vv
+    /// 35 rpm off. The motor side is observed in either mode (C of 6.25
+    /// measures θm and ωm), so its states take their rows of K_d,co on the
+    /// innovations, spread over five steps like a contact correction
+    /// (§6.2.5); the vehicle side (dv, vv) and θbl get none, as (6.38)
+    /// says. θbl then follows the corrected motor position through its row
+    /// of A_d,bl.
+    fn correct_motor_side(&mut self, ar: &mut A, e: &[A::Num<Q>; M]) {
+        let l = self.c.layout;
+        self.pending = [A::zero(); N];
+        for i in 0..N {
+            let motor = i == l.omega_m || (l.wrapping_positions && i == THETA_M);
+            if motor {
+                let correction = dot(ar, &self.c.gain[i], e);
+                self.pending[i] = ar.mpy_reciprocal(correction, self.c.one_fifth);
+                ar.charge(Op::Store);
+            }
+        }
+        self.pending_steps = 5;
     }
 
     /// ωm limited to the bound of `stale_windows` windows without an edge:
