@@ -16,8 +16,11 @@
 //! - Every 5 ms ([`SwitchedKf::measure`]): the Hall speed arrives (and, for
 //!   kf5/kf6, the measured position, its integral); in contact the correction
 //!   K_d,co (y − C x) of (6.37) is computed, divided by five and spread over
-//!   the next five 1 ms steps (Figs. 6.4, 6.5). In backlash there is none
-//!   (6.38) and what is left of the last one is dropped. A window without a
+//!   the next five 1 ms steps (Figs. 6.4, 6.5). In backlash the vehicle
+//!   side gets none (6.38) and what is left of the last one is dropped;
+//!   kf5 corrects its motor side (θm, ωm) with their rows of K_d,co above
+//!   500 rpm ([`SwitchedKf::correct_motor_side`]), kf4 and kf6 run fully
+//!   open loop as (6.38) prints. A window without a
 //!   Hall edge is a bound on the speed, and 100 ms of them a standstill,
 //!   held while stiction or the brakes hold the vehicle (see
 //!   [`SwitchedKf::measure`]).
@@ -190,6 +193,11 @@ pub struct Layout {
     /// in which case `twist` is θdiff's state.
     pub theta_bl: Option<usize>,
     pub twist: usize,
+    /// In backlash the motor side (θm, ωm) is corrected from the Hall
+    /// sample, the vehicle side left open loop
+    /// ([`SwitchedKf::correct_motor_side`]); otherwise (6.38) as printed,
+    /// no correction at all.
+    pub motor_side_in_backlash: bool,
 }
 
 /// The frame names of the states the host reads by name (summaries,
@@ -217,6 +225,7 @@ pub const KF5: Layout = Layout {
     v_v: 3,
     theta_bl: Some(4),
     twist: 4,
+    motor_side_in_backlash: true,
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
@@ -230,6 +239,9 @@ pub const KF6: Layout = Layout {
         "pending_f_load",
     ],
     units: &["rpm·s", "rpm", "rpm·s", "rpm", "rpm·s", "0.1 Nm"],
+    // measured (correct_motor_side): gradient_5deg_15m 52 -> 108 rpm,
+    // reversal_50nm_neg 314 -> 748 with it
+    motor_side_in_backlash: false,
     ..KF5
 };
 /// kf4's layout (6.70).
@@ -247,6 +259,8 @@ pub const KF4: Layout = Layout {
     v_v: 1,
     theta_bl: None,
     twist: 2,
+    // measured (correct_motor_side): sae_j227a_b 143 -> 168 rpm with it
+    motor_side_in_backlash: false,
 };
 
 const THETA_M: usize = 0;
@@ -621,7 +635,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 return;
             }
             let informative = fresh || speed != omega;
-            if !ar.branch(informative) {
+            // the layout's flag is the build's, not a run-time test
+            let observed = self.mode == Mode::Contact || self.c.layout.motor_side_in_backlash;
+            if !ar.branch(observed && informative) {
                 self.pending_steps = 0;
                 return;
             }
@@ -630,7 +646,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 e[0] = ar.wrapping_sub(self.theta_measured, self.x[THETA_M]);
             }
             e[M - 1] = ar.sub(speed, omega);
-            if ar.branch(self.mode == Mode::Backlash) {
+            if self.c.layout.motor_side_in_backlash && ar.branch(self.mode == Mode::Backlash) {
                 self.correct_motor_side(ar, &e);
                 return;
             }
@@ -662,9 +678,31 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// innovations, spread over five steps like a contact correction
     /// (§6.2.5); the vehicle side (dv, vv) and θbl get none, as (6.38)
     /// says. θbl then follows the corrected motor position through its row
-    /// of A_d,bl.
+    /// of A_d,bl: the corrected θm − dv is where the motor stands in the
+    /// gap. (Moving dv with θm instead, or correcting ωm alone, leaves the
+    /// model stuck in the gap under a regenerating torque while the real
+    /// shaft is in contact: the model's free motor decelerates as fast as
+    /// the correction lifts it; ece15_urban 66 -> 104 and 72 rpm.)
+    ///
+    /// Only while the motor turns at least one edge pitch per window
+    /// (500 rpm): below it the Hall speed of a motor rocking in the gap
+    /// (a launch against stiction) is edge jitter, ±150–270 rpm where the
+    /// motor turns at ±40 (speed_1000rpm_200kg), and the window is left
+    /// open loop as (6.38) has it.
+    ///
+    /// Known cost: after a slip (`super::traction`) the measured position
+    /// can stand 177 rpm·s off θm, and its θm correction in backlash moves
+    /// the model across the gap (traction_accel_fwd_wet 299 -> 417 rpm,
+    /// reversal_50nm_neg 324 -> 415).
     fn correct_motor_side(&mut self, ar: &mut A, e: &[A::Num<Q>; M]) {
         let l = self.c.layout;
+        let speed = ar.abs(self.x[l.omega_m]);
+        let travel = ar.mpy(speed, self.c.hall_period);
+        let slow = ar.lt(travel, self.c.edge_pitch);
+        if ar.branch(slow) {
+            self.pending_steps = 0;
+            return;
+        }
         self.pending = [A::zero(); N];
         for i in 0..N {
             let motor = i == l.omega_m || (l.wrapping_positions && i == THETA_M);

@@ -477,3 +477,25 @@ fn a_slipping_launch_selects_no_wrong_mass() {
         );
     }
 }
+
+/// A cruise at 5000 rpm with 200 kg (speed_5000rpm_200kg) holds a demand
+/// near zero and crosses the gap slowly (50–150 ms in backlash). Open loop
+/// in backlash (6.38), the model's motor coasted while the real one was
+/// still carried, contact was found 48 ms late and the snap back threw vv
+/// 49 rpm off (kf5-rls); with the motor side corrected in backlash
+/// (`SwitchedKf::correct_motor_side`) it reads 26 rpm. kf4 and kf6 keep
+/// (6.38) as printed.
+#[test]
+fn a_slow_gap_crossing_at_cruise_is_found_in_time() {
+    for kind in [PipelineKind::Kf5Rls, PipelineKind::Kf5] {
+        let session = replay_recording("speed_5000rpm_200kg", kind);
+        let a = session.summary.accuracy.expect("a synthesised recording");
+        let e = a.vehicle_error_rpm.expect("the truth has vehicle speeds");
+        assert!(
+            e.max_abs < 35.0,
+            "{kind:?}: max vehicle speed error {} rpm at frame {}",
+            e.max_abs,
+            e.max_at
+        );
+    }
+}

@@ -26,8 +26,9 @@
 //!   x⁻ = A_d x + B_d u (6.5) of each mode in the filter's row form,
 //!   u = [T_m, F_stic] in 0.01 Nm at the motor, the contact B_d in both
 //!   modes (§6.3.6).
-//! - `kf.gain.k`: the steady-state gain K_d-co (contact only; backlash runs
-//!   open loop, 6.38), designed on the rate `kf.gain.rate`; the measurement
+//! - `kf.gain.k`: the steady-state gain K_d-co (contact; in backlash the
+//!   vehicle side runs open loop, 6.38, and kf5 corrects its motor side
+//!   with the θm and ωm rows), designed on the rate `kf.gain.rate`; the measurement
 //!   arrives every 5 ms and its correction K(y − C x⁻) times
 //!   `kf.gain.share_per_step` (1/5) is applied over the next five 1 ms
 //!   steps (§6.2.5).
