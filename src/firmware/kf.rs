@@ -690,10 +690,13 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// motor turns at ±40 (speed_1000rpm_200kg), and the window is left
     /// open loop as (6.38) has it.
     ///
-    /// Known cost: after a slip (`super::traction`) the measured position
-    /// can stand 177 rpm·s off θm, and its θm correction in backlash moves
-    /// the model across the gap (traction_accel_fwd_wet 299 -> 417 rpm,
-    /// reversal_50nm_neg 324 -> 415).
+    /// After a slip (`super::traction`) the measured position could stand
+    /// 177 rpm·s off θm, and this θm correction in backlash moved the model
+    /// across the gap (traction_accel_fwd_wet 299 -> 417 rpm,
+    /// reversal_50nm_neg 324 -> 415); the restart at a confirmed slip's end
+    /// realigns the measured position with θm
+    /// ([`Self::realign_measured_position`]), and with both the two
+    /// runs are at 57 and 62 rpm.
     fn correct_motor_side(&mut self, ar: &mut A, e: &[A::Num<Q>; M]) {
         let l = self.c.layout;
         let speed = ar.abs(self.x[l.omega_m]);
