@@ -1093,20 +1093,21 @@ fn check_message_index(
     let entries = b.bytes32("records")?;
     b.end()?;
     let expected = owed.remove(&channel).unwrap_or_default();
-    let listed: Vec<(u64, u64)> = if entries.len() % 16 == 0 {
-        entries
-            .chunks_exact(16)
-            .map(|e| {
-                (
-                    u64::from_le_bytes(e[..8].try_into().expect("8")),
-                    u64::from_le_bytes(e[8..].try_into().expect("8")),
-                )
-            })
-            .collect()
-    } else {
-        Vec::new()
+    // compared in place, entry by entry (no list built per index)
+    let entry = |e: &[u8]| {
+        (
+            u64::from_le_bytes(e[..8].try_into().expect("8")),
+            u64::from_le_bytes(e[8..].try_into().expect("8")),
+        )
     };
-    if listed.is_empty() || listed != expected {
+    let matches = !entries.is_empty()
+        && entries.len() % 16 == 0
+        && entries.len() / 16 == expected.len()
+        && entries
+            .chunks_exact(16)
+            .zip(&expected)
+            .all(|(e, &x)| entry(e) == x);
+    if !matches {
         return Err(format!(
             "MessageIndex at byte {}: its {} entries for channel {channel} do not match the times and offsets of that channel's {} messages in the chunk at byte {chunk_at} (corrupt)",
             r.offset,

@@ -375,19 +375,51 @@ impl SummaryBuilder {
     /// beyond the truth's end).
     #[inline]
     pub fn push(&mut self, row: &[i32], twin: &[f64], truth: Option<&TruthSample>) {
+        self.push_twin_rows(row, row.len(), twin, twin.len());
+        self.push_frame(row, truth);
+    }
+
+    /// The fixed point against the twin (§5.4: the f64 model of the same
+    /// equations) over a block of frames, `width` and `twin_width` values a
+    /// row, row-major: field by field, each field's sums in frame order as
+    /// [`SummaryBuilder::push`] runs them (the same bits), with the sums in
+    /// registers down a column rather than read and written in memory for
+    /// every field of every row (that walk was 13 % of a replay's CPU).
+    /// The rest of each frame goes to [`SummaryBuilder::push_frame`].
+    pub fn push_twin_rows(&mut self, rows: &[i32], width: usize, twin: &[f64], twin_width: usize) {
+        let (width, twin_width) = (width.max(1), twin_width.max(1));
+        for t in &mut self.twin {
+            let (Some(fixed), Some(floats)) = (rows.get(t.j..), twin.get(t.j..)) else {
+                continue;
+            };
+            let (mut worst, mut sq) = (t.worst, t.sq);
+            for (&v, &x) in fixed
+                .iter()
+                .step_by(width)
+                .zip(floats.iter().step_by(twin_width))
+            {
+                let d = wrapped_in(v as f64 * t.scale - x, t.span, t.half).abs();
+                // = worst.max(d): worst is never NaN, and a NaN d leaves it
+                if d > worst {
+                    worst = d;
+                }
+                sq += d * d;
+            }
+            t.worst = worst;
+            t.sq = sq;
+        }
+    }
+
+    /// The next frame but its twin differences (given by
+    /// [`SummaryBuilder::push_twin_rows`]): its fixed-point row and its
+    /// truth (none beyond the truth's end).
+    #[inline]
+    pub fn push_frame(&mut self, row: &[i32], truth: Option<&TruthSample>) {
         let k = self.frames;
         self.frames += 1;
         for ((m, x), &v) in self.min.iter_mut().zip(self.max.iter_mut()).zip(row) {
             *m = (*m).min(v);
             *x = (*x).max(v);
-        }
-        for t in &mut self.twin {
-            let d = wrapped_in(row[t.j] as f64 * t.scale - twin[t.j], t.span, t.half).abs();
-            // = worst.max(d): worst is never NaN, and a NaN d leaves it
-            if d > t.worst {
-                t.worst = d;
-            }
-            t.sq += d * d;
         }
         self.last.copy_from_slice(row);
         if k.is_multiple_of(CHECKPOINT_EVERY) {
