@@ -743,6 +743,41 @@ impl McapFile<'_> {
     }
 }
 
+/// Bytes of the data section past which its CRC is computed in two
+/// halves, on two threads.
+const CRC_SPLIT_BYTES: usize = 8 * CRC_PIECE;
+
+/// The CRC-32 of `data` (the data section before DataEnd), `release` told
+/// of each piece passed. Nothing else runs while it is computed (no
+/// message reaches a caller before it is verified), so a long section is
+/// taken in two halves on two threads and their CRCs combined
+/// (`crc32fast::Hasher::combine`: the CRC of the whole, the same value):
+/// that pass was 15 ms of a 600 s recording's 141 MB with one core idle.
+fn data_crc(data: &[u8], release: &Release<'_>) -> u32 {
+    let crc_of = |from: usize, bytes: &[u8]| {
+        let mut crc = crc32fast::Hasher::new();
+        for (i, piece) in bytes.chunks(CRC_PIECE).enumerate() {
+            crc.update(piece);
+            let at = from + i * CRC_PIECE;
+            release(at, at + piece.len());
+        }
+        crc
+    };
+    if data.len() < CRC_SPLIT_BYTES {
+        return crc_of(0, data).finalize();
+    }
+    // the halves split on a piece boundary
+    let half = data.len() / 2 / CRC_PIECE * CRC_PIECE;
+    let (front, back) = data.split_at(half);
+    let (mut crc, rest) = std::thread::scope(|s| {
+        let rest = s.spawn(|| crc_of(half, back));
+        let crc = crc_of(0, front);
+        (crc, rest.join().expect("a CRC does not panic"))
+    });
+    crc.combine(&rest);
+    crc.finalize()
+}
+
 fn read_messages<E>(
     bytes: &[u8],
     summary_start: u64,
@@ -778,12 +813,7 @@ fn read_messages<E>(
         )
         .into());
     }
-    let mut crc = crc32fast::Hasher::new();
-    for (i, piece) in data[..data_end_at].chunks(CRC_PIECE).enumerate() {
-        crc.update(piece);
-        release(i * CRC_PIECE, i * CRC_PIECE + piece.len());
-    }
-    let computed = crc.finalize();
+    let computed = data_crc(&data[..data_end_at], release);
     if computed != stored {
         return Err(format!(
             "DataEnd at byte {data_end_at}: data section CRC mismatch (stored 0x{stored:08x}, computed 0x{computed:08x}): bytes 0..{data_end_at} are corrupt"

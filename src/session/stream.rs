@@ -25,9 +25,6 @@ use crate::summary::{Summary, SummaryBuilder};
 /// Blocks a stage may run ahead of the next.
 pub const DEPTH: usize = 4;
 
-/// Rows whose twin differences are summed column by column at a time.
-const TWIN_RUN: usize = 32;
-
 /// What flows from a producing stage: its fields, then its rows in blocks.
 enum Msg<V> {
     Fields(Vec<Field>),
@@ -274,21 +271,10 @@ impl StreamOf<'_> {
             let (Ok(Msg::Rows(twin)), Ok(frames)) = (trx.recv(), brx.recv()) else {
                 return None;
             };
-            // the twin's rows column by column, then the frames; the rows
-            // paired as a zip pairs them (to the shorter block)
-            let rows = block.len() / width;
-            let n = rows.min(twin.len() / twin_width);
-            // (in runs of rows that stay in the cache: a twin block is
-            // 0.9 MB, a walk down each column of it was slower than rows)
-            let fixed_runs = block[..n * width].chunks(TWIN_RUN * width);
-            for (rows, trows) in
-                fixed_runs.zip(twin[..n * twin_width].chunks(TWIN_RUN * twin_width))
-            {
-                builder.push_twin_rows(rows, width, trows, twin_width);
-            }
-            for (k, row) in block.chunks_exact(width).take(n).enumerate() {
+            let rows = block.chunks_exact(width).zip(twin.chunks_exact(twin_width));
+            for (k, (row, trow)) in rows.enumerate() {
                 let truth = frames.truth.as_ref().and_then(|t| t.get(k));
-                builder.push_frame(row, truth);
+                builder.push(row, trow, truth);
             }
             for &(motor, vehicle) in &frames.measured {
                 builder.push_measured(motor, vehicle);

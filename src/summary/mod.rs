@@ -375,51 +375,19 @@ impl SummaryBuilder {
     /// beyond the truth's end).
     #[inline]
     pub fn push(&mut self, row: &[i32], twin: &[f64], truth: Option<&TruthSample>) {
-        self.push_twin_rows(row, row.len(), twin, twin.len());
-        self.push_frame(row, truth);
-    }
-
-    /// The fixed point against the twin (§5.4: the f64 model of the same
-    /// equations) over a block of frames, `width` and `twin_width` values a
-    /// row, row-major: field by field, each field's sums in frame order as
-    /// [`SummaryBuilder::push`] runs them (the same bits), with the sums in
-    /// registers down a column rather than read and written in memory for
-    /// every field of every row (that walk was 13 % of a replay's CPU).
-    /// The rest of each frame goes to [`SummaryBuilder::push_frame`].
-    pub fn push_twin_rows(&mut self, rows: &[i32], width: usize, twin: &[f64], twin_width: usize) {
-        let (width, twin_width) = (width.max(1), twin_width.max(1));
-        for t in &mut self.twin {
-            let (Some(fixed), Some(floats)) = (rows.get(t.j..), twin.get(t.j..)) else {
-                continue;
-            };
-            let (mut worst, mut sq) = (t.worst, t.sq);
-            for (&v, &x) in fixed
-                .iter()
-                .step_by(width)
-                .zip(floats.iter().step_by(twin_width))
-            {
-                let d = wrapped_in(v as f64 * t.scale - x, t.span, t.half).abs();
-                // = worst.max(d): worst is never NaN, and a NaN d leaves it
-                if d > worst {
-                    worst = d;
-                }
-                sq += d * d;
-            }
-            t.worst = worst;
-            t.sq = sq;
-        }
-    }
-
-    /// The next frame but its twin differences (given by
-    /// [`SummaryBuilder::push_twin_rows`]): its fixed-point row and its
-    /// truth (none beyond the truth's end).
-    #[inline]
-    pub fn push_frame(&mut self, row: &[i32], truth: Option<&TruthSample>) {
         let k = self.frames;
         self.frames += 1;
         for ((m, x), &v) in self.min.iter_mut().zip(self.max.iter_mut()).zip(row) {
             *m = (*m).min(v);
             *x = (*x).max(v);
+        }
+        for t in &mut self.twin {
+            let d = wrapped_in(row[t.j] as f64 * t.scale - twin[t.j], t.span, t.half).abs();
+            // = worst.max(d): worst is never NaN, and a NaN d leaves it
+            if d > t.worst {
+                t.worst = d;
+            }
+            t.sq += d * d;
         }
         self.last.copy_from_slice(row);
         if k.is_multiple_of(CHECKPOINT_EVERY) {
@@ -579,17 +547,29 @@ impl AccuracySums {
                 5.0,
             )
         };
-        let nvr_motor = self
-            .measured
-            .as_ref()
-            .filter(|_| has_w)
-            .and_then(|m| ratio(&self.omega_m_5ms, self.omega_m, &m.motor_rpm));
-        let nvr_vehicle = self
-            .measured
-            .as_ref()
-            .and_then(|m| m.vehicle_rpm.as_ref())
-            .filter(|_| has_v)
-            .and_then(|m| ratio(&self.v_v_5ms, self.v_v, m));
+        // the two ratios and the median read series spilled past the
+        // drive's first minutes, each on its own thread: they are
+        // independent (each the same operations in the same order as on
+        // one thread, the same bits), and were 26 ms of a 600 s replay's
+        // end with one core idle
+        let (nvr_motor, nvr_vehicle, median) = std::thread::scope(|s| {
+            let vehicle = s.spawn(|| {
+                self.measured
+                    .as_ref()
+                    .and_then(|m| m.vehicle_rpm.as_ref())
+                    .filter(|_| has_v)
+                    .and_then(|m| ratio(&self.v_v_5ms, self.v_v, m))
+            });
+            let median = s.spawn(|| self.pct.at_rank(self.pct.len() / 2));
+            let motor = self
+                .measured
+                .as_ref()
+                .filter(|_| has_w)
+                .and_then(|m| ratio(&self.omega_m_5ms, self.omega_m, &m.motor_rpm));
+            let vehicle = vehicle.join().expect("the vehicle ratio does not panic");
+            let median = median.join().expect("the median does not panic");
+            (motor, vehicle, median)
+        });
         let j = match (iae_motor_pu, iae_vehicle_pu, nvr_motor, nvr_vehicle) {
             (Some(a), Some(b), Some(c), Some(d)) => Some((a + b + c + d) / 4.0),
             _ => None,
@@ -601,7 +581,7 @@ impl AccuracySums {
             nvr_vehicle,
             j,
             vehicle_error_rpm: self.vehicle_error.stats(),
-            vehicle_error_median_pct: self.pct.at_rank(self.pct.len() / 2),
+            vehicle_error_median_pct: median,
             vehicle_error_on_gradient_rpm: self.on_gradient.stats(),
             motor_error_rpm: self.motor_error.stats(),
         }
