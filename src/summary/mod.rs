@@ -547,17 +547,29 @@ impl AccuracySums {
                 5.0,
             )
         };
-        let nvr_motor = self
-            .measured
-            .as_ref()
-            .filter(|_| has_w)
-            .and_then(|m| ratio(&self.omega_m_5ms, self.omega_m, &m.motor_rpm));
-        let nvr_vehicle = self
-            .measured
-            .as_ref()
-            .and_then(|m| m.vehicle_rpm.as_ref())
-            .filter(|_| has_v)
-            .and_then(|m| ratio(&self.v_v_5ms, self.v_v, m));
+        // the two ratios and the median read series spilled past the
+        // drive's first minutes, each on its own thread: they are
+        // independent (each the same operations in the same order as on
+        // one thread, the same bits), and were 26 ms of a 600 s replay's
+        // end with one core idle
+        let (nvr_motor, nvr_vehicle, median) = std::thread::scope(|s| {
+            let vehicle = s.spawn(|| {
+                self.measured
+                    .as_ref()
+                    .and_then(|m| m.vehicle_rpm.as_ref())
+                    .filter(|_| has_v)
+                    .and_then(|m| ratio(&self.v_v_5ms, self.v_v, m))
+            });
+            let median = s.spawn(|| self.pct.at_rank(self.pct.len() / 2));
+            let motor = self
+                .measured
+                .as_ref()
+                .filter(|_| has_w)
+                .and_then(|m| ratio(&self.omega_m_5ms, self.omega_m, &m.motor_rpm));
+            let vehicle = vehicle.join().expect("the vehicle ratio does not panic");
+            let median = median.join().expect("the median does not panic");
+            (motor, vehicle, median)
+        });
         let j = match (iae_motor_pu, iae_vehicle_pu, nvr_motor, nvr_vehicle) {
             (Some(a), Some(b), Some(c), Some(d)) => Some((a + b + c + d) / 4.0),
             _ => None,
@@ -569,7 +581,7 @@ impl AccuracySums {
             nvr_vehicle,
             j,
             vehicle_error_rpm: self.vehicle_error.stats(),
-            vehicle_error_median_pct: self.pct.at_rank(self.pct.len() / 2),
+            vehicle_error_median_pct: median,
             vehicle_error_on_gradient_rpm: self.on_gradient.stats(),
             motor_error_rpm: self.motor_error.stats(),
         }
