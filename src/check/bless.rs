@@ -16,7 +16,7 @@ use crate::check::{self, CaseReport, Gate, Verdict, Written};
 use crate::corpus::{Case, Corpus};
 use crate::design::calibration::Calibration;
 use crate::golden::provenance::MadeFrom;
-use crate::golden::trace_file::{self, GoldenBlocks, HashKind, TraceHeader, TRACE_SCHEMA};
+use crate::golden::trace_file::{self, GoldenHead, HashKind, TraceHeader, TRACE_SCHEMA};
 use crate::session;
 use crate::util::error_text::error_chain;
 
@@ -66,7 +66,7 @@ fn upgraded_header(
     let made_from = Some(MadeFrom::of(&cal, &cal_file, costs));
     // the header alone (the file's checksum verified, its values not held)
     // tells whether there is anything to upgrade
-    if let Some(g) = GoldenBlocks::open(&file) {
+    if let Some(g) = GoldenHead::open(&file) {
         if g.header().schema == TRACE_SCHEMA && g.header().made_from == made_from {
             return Ok(None);
         }
@@ -104,7 +104,7 @@ fn upgraded_header(
 /// hashed again, streaming ([`trace_file::rehash`]).
 fn same_values(file: &Path, trace_hash: &str) -> bool {
     let now = HashKind::of_schema(TRACE_SCHEMA);
-    match GoldenBlocks::open(file) {
+    match GoldenHead::open(file) {
         Some(g) if HashKind::of_schema(g.header().schema) == now => {
             g.header().trace_hash == trace_hash
         }
@@ -148,7 +148,13 @@ fn check_or_replay(
         .filter(|c| !replayed.contains_key(&c.id()))
         .cloned()
         .collect();
-    let mut checked = check::check(corpus, &rest, gate, jobs).into_iter();
+    // every golden's values verified against its header's hash: bless
+    // rewrites what it finds, so it trusts no header
+    let verifying = Gate {
+        verify_golden: true,
+        ..gate.clone()
+    };
+    let mut checked = check::check(corpus, &rest, &verifying, jobs).into_iter();
     let reports = cases
         .iter()
         .map(|c| match replayed.get(&c.id()) {

@@ -101,6 +101,11 @@ pub struct Gate {
     pub budget: Budget,
     /// Also fail a case whose mean frame exceeds the budget.
     pub budget_gate: bool,
+    /// Decompress every golden and verify its values against its header's
+    /// trace hash, rather than judge a case by the hash alone when the
+    /// replay's is the header's (`check --verify-golden`; `bless` always
+    /// does).
+    pub verify_golden: bool,
 }
 
 impl Gate {
@@ -119,6 +124,7 @@ impl Gate {
             costs: CostTable::shipped(),
             budget: Budget::THESIS,
             budget_gate,
+            verify_golden: false,
         })
     }
 }

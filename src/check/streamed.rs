@@ -31,7 +31,8 @@ use crate::firmware::frame::Field;
 use crate::golden::compare::{DriftStream, Tolerances};
 use crate::golden::provenance::Cause;
 use crate::golden::trace_file::{
-    self, FieldHeader, GoldenBlocks, HashKind, Hasher, TraceHeader, TraceWriter, Xxh3, TRACE_SCHEMA,
+    self, FieldHeader, GoldenBlocks, GoldenHead, HashKind, Hasher, TraceHeader, TraceWriter, Xxh3,
+    TRACE_SCHEMA,
 };
 use crate::recording::mapped::Mapped;
 use crate::replay::drive::{Conversions, DriveError};
@@ -45,6 +46,9 @@ use crate::session::{self, HeaderOf};
 enum GoldenOf {
     /// Opened, to stream past the replay.
     Blocks(Box<GoldenBlocks>),
+    /// Its header and checksum, its columns left compressed: judged by its
+    /// trace hash (the first pass, but with `--verify-golden`).
+    Head(Box<GoldenHead>),
     /// No file: the case's error once its replay runs.
     Missing,
     /// A file that does not open whole: [`trace_file::read`]'s error.
@@ -77,6 +81,19 @@ pub(super) type Judgement = (Verdict, Vec<Cause>);
 
 /// The verdict of each case of `recording` judged streaming; `None` for
 /// every other (the whole-trace path judges it).
+///
+/// Unless `gate.verify_golden`, each case is judged first by its trace
+/// hash: a golden whose checksum and layout hold, whose fields and frame
+/// count are the replay's and whose header's `trace_hash` is the replay's
+/// has the replay's values (XXH3-64: a difference that keeps the hash is a
+/// collision, 2^-64), and its columns are never decompressed. The cases
+/// whose hash differs (a drift), or whose shape does, are replayed again
+/// with their goldens streamed past the replay as `--verify-golden` does
+/// for every case: the drift table is the same, at the cost of a second
+/// decoding of the recording for them. What the first pass does not read
+/// is whether a golden's values are its own header's hash (a file
+/// hand-edited with its checksum restated): `--verify-golden`, `bless` and
+/// the whole-trace path verify that.
 pub(super) fn judged(
     corpus: &Corpus,
     recording: &str,
@@ -84,9 +101,32 @@ pub(super) fn judged(
     gate: &Gate,
     cals: &Calibrations,
 ) -> Vec<Option<Judgement>> {
+    let (mut verdicts, again) =
+        judged_pass(corpus, recording, cases, gate, cals, !gate.verify_golden);
+    if !again.is_empty() {
+        let group: Vec<&Case> = again.iter().map(|&i| cases[i]).collect();
+        let (redone, _) = judged_pass(corpus, recording, &group, gate, cals, false);
+        for (i, v) in again.into_iter().zip(redone) {
+            verdicts[i] = v;
+        }
+    }
+    verdicts
+}
+
+/// One pass of [`judged`], by trace hash when `by_hash`; with the verdicts,
+/// the indices of the cases the hash could not judge.
+fn judged_pass(
+    corpus: &Corpus,
+    recording: &str,
+    cases: &[&Case],
+    gate: &Gate,
+    cals: &Calibrations,
+    by_hash: bool,
+) -> (Vec<Option<Judgement>>, Vec<usize>) {
     let mut verdicts = vec![None; cases.len()];
+    let mut again = Vec::new();
     let Ok(file) = corpus.recording_path(recording) else {
-        return verdicts;
+        return (verdicts, again);
     };
     let ready: Vec<Option<Ready>> = cases
         .iter()
@@ -96,6 +136,9 @@ pub(super) fn judged(
             let golden_file = corpus.trace_path(case);
             let golden = if !golden_file.exists() {
                 GoldenOf::Missing
+            } else if by_hash {
+                GoldenHead::open(&golden_file)
+                    .map_or(GoldenOf::Unopened, |g| GoldenOf::Head(Box::new(g)))
             } else {
                 GoldenBlocks::open(&golden_file)
                     .map_or(GoldenOf::Unopened, |g| GoldenOf::Blocks(Box::new(g)))
@@ -113,17 +156,22 @@ pub(super) fn judged(
         .next()
         .map(|r| session::conversions(r.cal))
     else {
-        return verdicts;
+        return (verdicts, again);
     };
     let Ok(mapped) = Mapped::open(&file) else {
-        return verdicts;
+        return (verdicts, again);
     };
     // the recording hash of this drivebench's kind, and of each kind the
     // goldens record (FNV before schema 5)
     let mut kinds = vec![HashKind::of_recording_hash(TRACE_SCHEMA)];
     for r in ready.iter().flatten() {
-        if let GoldenOf::Blocks(g) = &r.golden {
-            let kind = HashKind::of_recording_hash(g.header().schema);
+        let header = match &r.golden {
+            GoldenOf::Blocks(g) => Some(g.header()),
+            GoldenOf::Head(g) => Some(g.header()),
+            GoldenOf::Missing | GoldenOf::Unopened => None,
+        };
+        if let Some(header) = header {
+            let kind = HashKind::of_recording_hash(header.schema);
             if !kinds.contains(&kind) {
                 kinds.push(kind);
             }
@@ -143,7 +191,7 @@ pub(super) fn judged(
             })
             .collect();
         let decoded = send_blocks(&mapped, &file, conv, senders);
-        let replayed: Vec<Option<Option<Replayed>>> = runs
+        let replayed: Vec<Option<Run>> = runs
             .into_iter()
             .map(|run| Some(run?.join().expect("a streamed case does not panic")))
             .collect();
@@ -151,14 +199,21 @@ pub(super) fn judged(
         (hash.ok().filter(|_| decoded.is_ok()), replayed)
     });
     let Some(recording_hashes) = hash else {
-        return verdicts;
+        return (verdicts, again);
     };
     let hash_of = |kind| {
         let at = kinds.iter().position(|&k| k == kind)?;
         Some(recording_hashes[at].clone())
     };
-    for ((verdict, r), case) in verdicts.iter_mut().zip(replayed).zip(cases) {
-        let Some(Some(r)) = r else { continue };
+    for (i, ((verdict, r), case)) in verdicts.iter_mut().zip(replayed).zip(cases).enumerate() {
+        let r = match r {
+            Some(Run::Judged(r)) => r,
+            Some(Run::Again) => {
+                again.push(i);
+                continue;
+            }
+            Some(Run::Whole) | None => continue,
+        };
         let Ok(cal) = cals.get(&r.cal_file) else {
             continue;
         };
@@ -198,7 +253,7 @@ pub(super) fn judged(
                 .map(|e| (Verdict::golden_error(e.to_string()), Vec::new())),
         };
     }
-    verdicts
+    (verdicts, again)
 }
 
 /// Decodes the recording `file` (`mapped`) once, each block of its frames
@@ -354,11 +409,34 @@ impl FrameSink<i32> for Spill<'_> {
     }
 }
 
+/// How one case's streamed replay ended.
+enum Run {
+    Judged(Replayed),
+    /// Its golden's trace hash or shape is not the replay's: replayed again
+    /// with the golden's columns streamed past it.
+    Again,
+    /// The replay failed, or the golden turned out not to hold what its
+    /// header says: the whole-trace path reports either.
+    Whole,
+}
+
 /// Replays one case's blocks as they come, its trace hashed and, when its
-/// golden opened, compared with it a block at a time, the drift
-/// accumulated; `None` when the replay fails or the golden turns out not
-/// to hold what its header says (the whole-trace path reports either).
-fn replay_judging(
+/// golden opened, compared with it a block at a time (its columns
+/// streamed, or its trace hash alone: [`GoldenOf::Head`]), the drift
+/// accumulated.
+fn replay_judging(case: &Case, ready: Ready, gate: &Gate, rx: Receiver<Arc<FrameBlock>>) -> Run {
+    let by_hash = matches!(ready.golden, GoldenOf::Head(_));
+    match replay_streaming(case, ready, gate, rx) {
+        Some(r) => Run::Judged(r),
+        None if by_hash => Run::Again,
+        None => Run::Whole,
+    }
+}
+
+/// [`replay_judging`]: `None` when the replay fails or the golden turns out
+/// not to hold what its header says (or, judged by hash, not to be the
+/// replay's).
+fn replay_streaming(
     case: &Case,
     ready: Ready,
     gate: &Gate,
@@ -377,7 +455,18 @@ fn replay_judging(
     let against = match golden {
         GoldenOf::Blocks(g) => Some(Against {
             hash: HashKind::of_schema(g.header().schema).hasher(),
-            golden: *g,
+            left: g.header().frames,
+            header: g.header().clone(),
+            golden: Some(*g),
+            drift: None,
+            same_fields: false,
+            rows: Vec::new(),
+        }),
+        GoldenOf::Head(g) => Some(Against {
+            hash: HashKind::of_schema(g.header().schema).hasher(),
+            left: g.header().frames,
+            header: g.header().clone(),
+            golden: None,
             drift: None,
             same_fields: false,
             rows: Vec::new(),
@@ -397,7 +486,10 @@ fn replay_judging(
     let fields = stream_fixed(&mut cpu, cal, case.pipeline, frames, gate.budget, &mut sink).ok()?;
     sink.flush();
     let golden = match sink.against {
-        Some(a) => Some(a.finish().filter(|_| !broken.get())?),
+        Some(a) => Some(
+            a.finish(&sink.hash, sink.frames)
+                .filter(|_| !broken.get())?,
+        ),
         None => None,
     };
     Some(Replayed {
@@ -412,9 +504,14 @@ fn replay_judging(
 
 /// A golden streamed past a replay: its rows compared with the replay's,
 /// hashed (of its schema's kind, to verify it as [`trace_file::read`]
-/// does) and the drift accumulated.
+/// does) and the drift accumulated; or, its columns left compressed, its
+/// header's trace hash to hold against the replay's at the end.
 struct Against {
-    golden: GoldenBlocks,
+    /// Its columns, when streamed.
+    golden: Option<GoldenBlocks>,
+    header: TraceHeader,
+    /// Frames of the golden not yet passed.
+    left: u64,
     /// The golden's values' trace hash so far.
     hash: Hasher,
     /// Made once the replay's fields are known.
@@ -434,10 +531,20 @@ impl Against {
         };
         // the frames both have: a replay longer than its golden is a
         // difference of shape, its frames past the golden's not compared
-        let n = (block.len() / width.max(1)).min(self.golden.left() as usize);
+        let n = (block.len() as u64 / width.max(1) as u64).min(self.left) as usize;
+        self.left -= n as u64;
         let now = &block[..n * width];
+        let Some(golden) = &mut self.golden else {
+            // by hash: the values are the replay's if the hash says so at
+            // the end, and the fields must be the same for that
+            if !self.same_fields {
+                return false;
+            }
+            drift.same(now);
+            return true;
+        };
         if self.same_fields {
-            match self.golden.next_compared(now, Some(&mut self.rows)) {
+            match golden.next_compared(now, Some(&mut self.rows)) {
                 Some(true) => {
                     self.hash.write_i32s(now);
                     drift.same(now);
@@ -449,7 +556,7 @@ impl Against {
                 None => return false,
             }
         } else {
-            if !self.golden.next_rows(n, &mut self.rows) {
+            if !golden.next_rows(n, &mut self.rows) {
                 return false;
             }
             self.hash.write_i32s(&self.rows);
@@ -458,20 +565,34 @@ impl Against {
         true
     }
 
-    /// Once the replay has ended: the golden's frames past it hashed, the
-    /// golden verified whole (nothing more in its columns, its trace hash
-    /// its header's); its header and the drift, or `None`.
-    fn finish(mut self) -> Option<(TraceHeader, DriftStream)> {
-        while self.golden.left() > 0 {
-            let n = self.golden.left().min(BLOCK_FRAMES as u64) as usize;
-            if !self.golden.next_rows(n, &mut self.rows) {
-                return None;
+    /// Once the replay (of `frames` frames, hashing to `replay`) has
+    /// ended: the golden's frames past it hashed, the golden verified whole
+    /// (nothing more in its columns, its trace hash its header's); by
+    /// hash, the replay's frame count and trace hash the header's (of this
+    /// drivebench's kind: an older schema's FNV hash is verified
+    /// streaming); its header and the drift, or `None`.
+    fn finish(mut self, replay: &Xxh3, frames: usize) -> Option<(TraceHeader, DriftStream)> {
+        let header = self.header;
+        match &mut self.golden {
+            Some(golden) => {
+                while golden.left() > 0 {
+                    let n = golden.left().min(BLOCK_FRAMES as u64) as usize;
+                    if !golden.next_rows(n, &mut self.rows) {
+                        return None;
+                    }
+                    self.hash.write_i32s(&self.rows);
+                }
+                let whole = golden.at_end() && self.hash.hex() == header.trace_hash;
+                whole.then_some(())?;
             }
-            self.hash.write_i32s(&self.rows);
+            None => {
+                let same = self.left == 0
+                    && header.frames == frames as u64
+                    && HashKind::of_schema(header.schema) == HashKind::of_schema(TRACE_SCHEMA)
+                    && replay.hex() == header.trace_hash;
+                same.then_some(())?;
+            }
         }
-        let whole = self.golden.at_end() && self.hash.hex() == self.golden.header().trace_hash;
-        let header = self.golden.header().clone();
-        whole.then_some(())?;
         // a replay that stopped before its first frame made no fields
         let drift = self.drift.unwrap_or_else(|| {
             DriftStream::new(&header.fields, &[], &Tolerances::default(), FRAME_PERIOD_S)
@@ -513,7 +634,7 @@ impl FrameSink<i32> for Compare<'_> {
         self.block = Vec::with_capacity(self.width * BLOCK_FRAMES);
         if let Some(a) = &mut self.against {
             let of: Vec<FieldHeader> = fields.iter().map(FieldHeader::of).collect();
-            let golden = &a.golden.header().fields;
+            let golden = &a.header.fields;
             a.same_fields = of == *golden;
             a.drift = Some(DriftStream::new(
                 golden,
@@ -576,7 +697,9 @@ mod tests {
         let (tx, rx) = std::sync::mpsc::channel();
         crate::session::stream::blocks_of(&drive, &mut |b| tx.send(Arc::new(b)).is_ok());
         drop(tx);
-        let r = replay_judging(c, ready, &gate, rx).expect("replayed");
+        let Run::Judged(r) = replay_judging(c, ready, &gate, rx) else {
+            panic!("replayed")
+        };
         let (golden, _) = r.golden.expect("the other golden streamed whole");
         assert_eq!(golden.pipeline, other.pipeline.name());
     }

@@ -36,6 +36,16 @@ pub struct Args {
     /// Also fail a case whose mean frame exceeds the cycle budget.
     #[arg(long)]
     budget: bool,
+    /// Decompress every golden and verify its values against its header's
+    /// trace hash. Without it, a golden whose checksum and layout hold and
+    /// whose header's trace hash, fields and frame count are the replay's
+    /// passes on the hash alone (its columns not read); only a case whose
+    /// hash differs is compared value by value (its recording decoded
+    /// again). A golden hand-edited with its checksum restated but its
+    /// values no longer its header's hash is refused only with this flag
+    /// (or by `bless`).
+    #[arg(long)]
+    verify_golden: bool,
     /// Also print every case's line and the drift table of each failure
     /// (the JSON and HTML reports always hold them).
     #[arg(long)]
@@ -67,7 +77,8 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
             )));
         }
     }
-    let gate = Gate::for_corpus(&corpus, args.budget)?;
+    let mut gate = Gate::for_corpus(&corpus, args.budget)?;
+    gate.verify_golden = args.verify_golden;
     let reports = check::check(&corpus, &cases, &gate, args.jobs);
     let human = ctx.human(args.json);
     human.print(report::check_text(&reports, args.details));

@@ -540,72 +540,118 @@ const CHECKSUM_CHUNK: usize = 1 << 20;
 /// Each column's read buffer.
 const COLUMN_BUFFER: usize = 64 * 1024;
 
-impl GoldenBlocks {
-    /// Opens `file`; `None` when it is not a whole, valid trace file.
-    pub fn open(file: &Path) -> Option<GoldenBlocks> {
+/// A golden trace file's header, once the whole file's checksum holds and
+/// its layout is whole (the header, one column per field, nothing after
+/// them), its columns not yet decompressed: what `check` needs of a golden
+/// whose trace hash is the replay's ([`GoldenHead::blocks`] to read its
+/// values). The checksum is the kind its header's schema says
+/// ([`HashKind::of_schema`]); a file hand-edited with its checksum restated
+/// passes it, which only decompressing its columns and hashing their values
+/// against the header's `trace_hash` tells ([`read`], [`GoldenBlocks`]).
+#[derive(Debug, Clone)]
+pub struct GoldenHead {
+    file: PathBuf,
+    header: TraceHeader,
+    /// Each column's offset and compressed length.
+    columns: Vec<(u64, u64)>,
+}
+
+impl GoldenHead {
+    /// Opens `file`; `None` when it is not a whole trace file whose
+    /// checksum holds.
+    pub fn open(file: &Path) -> Option<GoldenHead> {
         use std::io::{BufReader, Read, Seek, SeekFrom};
-        let open = || std::fs::File::open(file).ok();
-        let mut f = open()?;
+        let mut f = std::fs::File::open(file).ok()?;
         let len = f.metadata().ok()?.len();
         if len < (MAGIC.len() + 4 + 8) as u64 {
             return None;
         }
         let body_len = len - 8;
-        let u32_at = |f: &mut std::fs::File, at: u64| -> Option<u64> {
-            let mut b = [0u8; 4];
-            f.seek(SeekFrom::Start(at)).ok()?;
-            f.read_exact(&mut b).ok()?;
-            Some(u64::from(u32::from_le_bytes(b)))
-        };
-        let mut magic = [0u8; 8];
-        f.read_exact(&mut magic).ok()?;
-        let header_len = u32_at(&mut f, 8)?;
-        if &magic != MAGIC || 12 + header_len > body_len {
+        let mut start = [0u8; 12];
+        f.read_exact(&mut start).ok()?;
+        let header_len = u64::from(u32::from_le_bytes(start[8..].try_into().ok()?));
+        if &start[..8] != MAGIC || 12 + header_len > body_len {
             return None;
         }
         let mut json = vec![0u8; usize::try_from(header_len).ok()?];
         f.read_exact(&mut json).ok()?;
         let header: TraceHeader = serde_json::from_slice(&json).ok()?;
         // the checksum over the whole body, of the schema's kind, before
-        // anything else is trusted (as [`decode`] does)
+        // anything else is trusted (as [`decode`] does), a chunk at a time
+        // (a 4 h golden is tens of MB), the columns' lengths read as they
+        // pass
         let mut hash = HashKind::of_schema(header.schema).hasher();
-        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
-        f.seek(SeekFrom::Start(0)).ok()?;
-        let mut body = (&mut f).take(body_len);
-        loop {
-            let n = body.read(&mut chunk).ok()?;
-            if n == 0 {
-                break;
-            }
-            hash.write_bytes(&chunk[..n]);
-        }
-        let mut tail = [0u8; 8];
-        f.read_exact(&mut tail).ok()?;
-        if hash.value() != u64::from_le_bytes(tail) {
-            return None;
-        }
-        let mut at = 12 + header_len;
+        hash.write_bytes(&start);
+        hash.write_bytes(&json);
         let mut columns = Vec::with_capacity(header.fields.len());
+        let mut at = 12 + header_len;
+        let mut body = BufReader::with_capacity(CHECKSUM_CHUNK, (&mut f).take(body_len - at));
+        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
         for _ in &header.fields {
-            let n = u32_at(&mut f, at).filter(|_| at + 4 <= body_len)?;
-            let start = at + 4;
-            at = start.checked_add(n).filter(|&end| end <= body_len)?;
-            let mut c = open()?;
-            c.seek(SeekFrom::Start(start)).ok()?;
-            let reader = BufReader::with_capacity(COLUMN_BUFFER, c.take(n));
-            columns.push(zstd::stream::read::Decoder::with_buffer(reader).ok()?);
+            let mut n = [0u8; 4];
+            body.read_exact(&mut n).ok()?;
+            hash.write_bytes(&n);
+            let n = u64::from(u32::from_le_bytes(n));
+            at = (at + 4).checked_add(n).filter(|&end| end <= body_len)?;
+            columns.push((at - n, n));
+            let mut column = (&mut body).take(n);
+            loop {
+                let got = column.read(&mut chunk).ok()?;
+                if got == 0 {
+                    break;
+                }
+                hash.write_bytes(&chunk[..got]);
+            }
         }
         if at != body_len || columns.is_empty() {
             return None;
         }
+        drop(body);
+        let mut tail = [0u8; 8];
+        f.seek(SeekFrom::Start(body_len)).ok()?;
+        f.read_exact(&mut tail).ok()?;
+        if hash.value() != u64::from_le_bytes(tail) {
+            return None;
+        }
+        Some(GoldenHead {
+            file: file.to_path_buf(),
+            header,
+            columns,
+        })
+    }
+
+    /// The file's header.
+    pub fn header(&self) -> &TraceHeader {
+        &self.header
+    }
+
+    /// The file's columns to stream, each through its own decoder on its
+    /// own handle of the file; `None` when the file no longer opens.
+    pub fn blocks(self) -> Option<GoldenBlocks> {
+        use std::io::{BufReader, Read, Seek, SeekFrom};
+        let mut columns = Vec::with_capacity(self.columns.len());
+        for &(start, n) in &self.columns {
+            let mut c = std::fs::File::open(&self.file).ok()?;
+            c.seek(SeekFrom::Start(start)).ok()?;
+            let reader = BufReader::with_capacity(COLUMN_BUFFER, c.take(n));
+            columns.push(zstd::stream::read::Decoder::with_buffer(reader).ok()?);
+        }
         Some(GoldenBlocks {
             prev: vec![0; columns.len()],
             start: Vec::new(),
-            left: header.frames,
-            header,
+            left: self.header.frames,
+            header: self.header,
             columns,
             buf: Vec::new(),
         })
+    }
+}
+
+impl GoldenBlocks {
+    /// Opens `file`; `None` when it is not a whole, valid trace file
+    /// ([`GoldenHead::open`], then its columns' decoders).
+    pub fn open(file: &Path) -> Option<GoldenBlocks> {
+        GoldenHead::open(file)?.blocks()
     }
 
     /// The file's header.
