@@ -673,15 +673,19 @@ mod tests {
             .filter(|c| c.recording == "reversal_10nm_pos")
             .collect();
         assert!(cases.len() >= 2);
-        let gate = Gate::for_corpus(&corpus, true).unwrap();
+        let mut gate = Gate::for_corpus(&corpus, true).unwrap();
         let group: Vec<&Case> = cases.iter().collect();
         let cals = Calibrations::load(&corpus, cases.iter());
-        let streamed = judged(&corpus, "reversal_10nm_pos", &group, &gate, &cals);
         let whole = super::super::check_with_summaries(&corpus, &cases, &gate, 1);
-        for (s, w) in streamed.iter().zip(&whole) {
-            let (verdict, causes) = s.as_ref().expect("judged streaming");
-            assert_eq!(verdict, &w.report.verdict, "{}", w.report.case);
-            assert_eq!(causes, &w.report.causes, "{}", w.report.case);
+        // judged by trace hash, and every golden streamed
+        for verify in [false, true] {
+            gate.verify_golden = verify;
+            let streamed = judged(&corpus, "reversal_10nm_pos", &group, &gate, &cals);
+            for (s, w) in streamed.iter().zip(&whole) {
+                let (verdict, causes) = s.as_ref().expect("judged streaming");
+                assert_eq!(verdict, &w.report.verdict, "{}", w.report.case);
+                assert_eq!(causes, &w.report.causes, "{}", w.report.case);
+            }
         }
         // a golden of other fields: streamed whole, its drift of shape
         let (c, other) = (&cases[0], &cases[1]);

@@ -131,6 +131,47 @@ fn a_failing_checks_report_is_the_whole_trace_comparisons() {
         fs::read_to_string(&json).unwrap(),
         drivebench::report::json::to_string(&whole)
     );
+    // judged by trace hash first or every golden streamed: the same report
+    let verified = c.root.join("v.json");
+    let o = drivebench(
+        &c.root,
+        &["check", "--verify-golden", "-o", verified.to_str().unwrap()],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert_eq!(fs::read(&json).unwrap(), fs::read(&verified).unwrap());
+}
+
+/// A golden whose values no longer hash to its own header's trace hash
+/// (one value edited, the header kept, the checksum restated): `check`
+/// judges a case by the hash its header states when the replay's is that
+/// hash, so it passes on the header's word (the documented trade-off);
+/// `check --verify-golden` decompresses every golden and refuses it, as the
+/// whole-trace read does. A golden whose header states the edited values'
+/// hash is a drift either way (above).
+#[test]
+fn a_golden_unlike_its_own_header_is_refused_with_verify_golden() {
+    use drivebench::golden::trace_file;
+    let c = corpus("verify");
+    let g = c.root.join("golden/reversal_10nm_pos/kf4.dbtrace");
+    let mut t = trace_file::read(&g).unwrap();
+    let width = t.header.fields.len();
+    t.values[(t.header.frames as usize / 2) * width] += 1;
+    trace_file::write(&g, &t.header, &t.values).unwrap();
+    assert!(trace_file::read(&g).is_err(), "the whole read refuses it");
+    let o = drivebench(&c.root, &["check"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let o = drivebench(&c.root, &["check", "--verify-golden"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let t = text(&o);
+    let line = t
+        .lines()
+        .find(|l| l.starts_with("reversal_10nm_pos/kf4 "))
+        .unwrap_or_else(|| panic!("{t}"));
+    assert!(
+        line.contains("ERROR") && line.contains("do not match the header's trace hash"),
+        "{line}"
+    );
+    assert!(t.contains("7 passed, 0 failed, 1 errors"), "{t}");
 }
 
 #[test]
