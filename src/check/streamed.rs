@@ -38,7 +38,7 @@ use crate::recording::mapped::Mapped;
 use crate::replay::drive::{Conversions, DriveError};
 use crate::replay::drive_stream;
 use crate::replay::drive_stream::{FrameBlock, BLOCK_FRAMES};
-use crate::replay::{replay_cpu, stream_fixed, FrameSink};
+use crate::replay::{replay_cpu, stream_fixed, FrameSink, RawFrameInputs};
 use crate::session::stream::DEPTH;
 use crate::session::{self, HeaderOf};
 
@@ -275,6 +275,48 @@ fn send_blocks(
     })
 }
 
+/// The frames of the blocks a case's channel brings, one by one; no block
+/// more once `stop` is set.
+struct BlockFrames<'s> {
+    rx: Receiver<Arc<FrameBlock>>,
+    block: Option<Arc<FrameBlock>>,
+    /// The next frame's index in `block`.
+    at: usize,
+    stop: Option<&'s Cell<bool>>,
+}
+
+impl<'s> BlockFrames<'s> {
+    fn new(rx: Receiver<Arc<FrameBlock>>, stop: Option<&'s Cell<bool>>) -> BlockFrames<'s> {
+        BlockFrames {
+            rx,
+            block: None,
+            at: 0,
+            stop,
+        }
+    }
+}
+
+impl Iterator for BlockFrames<'_> {
+    type Item = RawFrameInputs;
+
+    #[inline]
+    fn next(&mut self) -> Option<RawFrameInputs> {
+        loop {
+            if let Some(f) = self.block.as_ref().and_then(|b| b.inputs.get(self.at)) {
+                self.at += 1;
+                return Some(*f);
+            }
+            // the block passed is let go before the next is waited for
+            self.block = None;
+            if self.stop.is_some_and(Cell::get) {
+                return None;
+            }
+            self.block = Some(self.rx.recv().ok()?);
+            self.at = 0;
+        }
+    }
+}
+
 /// A case's trace replayed for `bless`, spilled and ready to write
 /// ([`TraceWriter::finish`] with its header).
 #[derive(Debug)]
@@ -325,9 +367,7 @@ pub fn replay_writing(
                 senders.push(tx);
                 let dir = &dir;
                 Ok::<_, String>(s.spawn(move || {
-                    let frames = rx
-                        .into_iter()
-                        .flat_map(|b| (0..b.inputs.len()).map(move |i| b.inputs[i]));
+                    let frames = BlockFrames::new(rx, None);
                     let mut sink = Spill {
                         dir,
                         writer: None,
@@ -448,10 +488,7 @@ fn replay_streaming(
         golden,
     } = ready;
     let broken = Cell::new(false);
-    let frames = rx
-        .into_iter()
-        .take_while(|_| !broken.get())
-        .flat_map(|b| (0..b.inputs.len()).map(move |i| b.inputs[i]));
+    let frames = BlockFrames::new(rx, Some(&broken));
     let against = match golden {
         GoldenOf::Blocks(g) => Some(Against {
             hash: HashKind::of_schema(g.header().schema).hasher(),
@@ -478,6 +515,7 @@ fn replay_streaming(
         tolerances: &gate.tolerances,
         width: 0,
         block: Vec::new(),
+        bytes: Vec::new(),
         frames: 0,
         hash: Xxh3::new(),
         broken: &broken,
@@ -609,6 +647,8 @@ struct Compare<'c> {
     tolerances: &'c Tolerances,
     width: usize,
     block: Vec<i32>,
+    /// The block's bytes, to hash.
+    bytes: Vec<u8>,
     frames: usize,
     hash: Xxh3,
     /// The golden cannot give what its header says: the rest is not
@@ -618,7 +658,15 @@ struct Compare<'c> {
 
 impl Compare<'_> {
     fn flush(&mut self) {
-        self.hash.write_i32s(&self.block);
+        // the block's little-endian bytes hashed at once: XXH3 consumes a
+        // long input in place (fed 256 bytes at a time, as `write_i32s`
+        // does, it copies each piece into its buffer first)
+        self.bytes.clear();
+        self.bytes.resize(self.block.len() * 4, 0);
+        for (b, v) in self.bytes.chunks_exact_mut(4).zip(&self.block) {
+            b.copy_from_slice(&v.to_le_bytes());
+        }
+        self.hash.write_bytes(&self.bytes);
         if let Some(a) = &mut self.against {
             if !self.broken.get() && !a.next(&self.block, self.width) {
                 self.broken.set(true);
