@@ -647,7 +647,7 @@ struct Compare<'c> {
     tolerances: &'c Tolerances,
     width: usize,
     block: Vec<i32>,
-    /// The block's bytes, to hash.
+    /// The block's bytes, to hash (its first `4 × block.len()`).
     bytes: Vec<u8>,
     frames: usize,
     hash: Xxh3,
@@ -661,12 +661,14 @@ impl Compare<'_> {
         // the block's little-endian bytes hashed at once: XXH3 consumes a
         // long input in place (fed 256 bytes at a time, as `write_i32s`
         // does, it copies each piece into its buffer first)
-        self.bytes.clear();
-        self.bytes.resize(self.block.len() * 4, 0);
+        let n = self.block.len() * 4;
+        if self.bytes.len() < n {
+            self.bytes.resize(n, 0);
+        }
         for (b, v) in self.bytes.chunks_exact_mut(4).zip(&self.block) {
             b.copy_from_slice(&v.to_le_bytes());
         }
-        self.hash.write_bytes(&self.bytes);
+        self.hash.write_bytes(&self.bytes[..n]);
         if let Some(a) = &mut self.against {
             if !self.broken.get() && !a.next(&self.block, self.width) {
                 self.broken.set(true);

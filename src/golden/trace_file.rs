@@ -535,8 +535,9 @@ pub struct GoldenBlocks {
     buf: Vec<u8>,
 }
 
-/// Bytes read at a time while the file's checksum is computed.
-const CHECKSUM_CHUNK: usize = 1 << 20;
+/// Bytes read at a time while a file's checksum is computed or its
+/// columns copied.
+const CHECKSUM_CHUNK: usize = 1 << 16;
 /// Each column's read buffer.
 const COLUMN_BUFFER: usize = 64 * 1024;
 
@@ -560,7 +561,7 @@ impl GoldenHead {
     /// Opens `file`; `None` when it is not a whole trace file whose
     /// checksum holds.
     pub fn open(file: &Path) -> Option<GoldenHead> {
-        use std::io::{BufReader, Read, Seek, SeekFrom};
+        use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
         let mut f = std::fs::File::open(file).ok()?;
         let len = f.metadata().ok()?.len();
         if len < (MAGIC.len() + 4 + 8) as u64 {
@@ -577,16 +578,15 @@ impl GoldenHead {
         f.read_exact(&mut json).ok()?;
         let header: TraceHeader = serde_json::from_slice(&json).ok()?;
         // the checksum over the whole body, of the schema's kind, before
-        // anything else is trusted (as [`decode`] does), a chunk at a time
-        // (a 4 h golden is tens of MB), the columns' lengths read as they
-        // pass
+        // anything else is trusted (as [`decode`] does), a buffer at a time
+        // (a 4 h golden is tens of MB; hashed in the reader's buffer), the
+        // columns' lengths read as they pass
         let mut hash = HashKind::of_schema(header.schema).hasher();
         hash.write_bytes(&start);
         hash.write_bytes(&json);
         let mut columns = Vec::with_capacity(header.fields.len());
         let mut at = 12 + header_len;
         let mut body = BufReader::with_capacity(CHECKSUM_CHUNK, (&mut f).take(body_len - at));
-        let mut chunk = vec![0u8; CHECKSUM_CHUNK];
         for _ in &header.fields {
             let mut n = [0u8; 4];
             body.read_exact(&mut n).ok()?;
@@ -594,13 +594,16 @@ impl GoldenHead {
             let n = u64::from(u32::from_le_bytes(n));
             at = (at + 4).checked_add(n).filter(|&end| end <= body_len)?;
             columns.push((at - n, n));
-            let mut column = (&mut body).take(n);
-            loop {
-                let got = column.read(&mut chunk).ok()?;
-                if got == 0 {
-                    break;
+            let mut left = n;
+            while left > 0 {
+                let buf = body.fill_buf().ok()?;
+                if buf.is_empty() {
+                    return None;
                 }
-                hash.write_bytes(&chunk[..got]);
+                let k = buf.len().min(usize::try_from(left).unwrap_or(usize::MAX));
+                hash.write_bytes(&buf[..k]);
+                body.consume(k);
+                left -= k as u64;
             }
         }
         if at != body_len || columns.is_empty() {
