@@ -451,7 +451,7 @@ impl FrameSink<i32> for Spill<'_> {
 
 /// How one case's streamed replay ended.
 enum Run {
-    Judged(Replayed),
+    Judged(Box<Replayed>),
     /// Its golden's trace hash or shape is not the replay's: replayed again
     /// with the golden's columns streamed past it.
     Again,
@@ -467,7 +467,7 @@ enum Run {
 fn replay_judging(case: &Case, ready: Ready, gate: &Gate, rx: Receiver<Arc<FrameBlock>>) -> Run {
     let by_hash = matches!(ready.golden, GoldenOf::Head(_));
     match replay_streaming(case, ready, gate, rx) {
-        Some(r) => Run::Judged(r),
+        Some(r) => Run::Judged(Box::new(r)),
         None if by_hash => Run::Again,
         None => Run::Whole,
     }
