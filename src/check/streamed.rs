@@ -490,24 +490,8 @@ fn replay_streaming(
     let broken = Cell::new(false);
     let frames = BlockFrames::new(rx, Some(&broken));
     let against = match golden {
-        GoldenOf::Blocks(g) => Some(Against {
-            hash: HashKind::of_schema(g.header().schema).hasher(),
-            left: g.header().frames,
-            header: g.header().clone(),
-            golden: Some(*g),
-            drift: None,
-            same_fields: false,
-            rows: Vec::new(),
-        }),
-        GoldenOf::Head(g) => Some(Against {
-            hash: HashKind::of_schema(g.header().schema).hasher(),
-            left: g.header().frames,
-            header: g.header().clone(),
-            golden: None,
-            drift: None,
-            same_fields: false,
-            rows: Vec::new(),
-        }),
+        GoldenOf::Blocks(g) => Some(Against::new(g.header().clone(), Some(*g))),
+        GoldenOf::Head(g) => Some(Against::new(g.header().clone(), None)),
         GoldenOf::Missing | GoldenOf::Unopened => None,
     };
     let mut sink = Compare {
@@ -561,6 +545,18 @@ struct Against {
 }
 
 impl Against {
+    fn new(header: TraceHeader, golden: Option<GoldenBlocks>) -> Against {
+        Against {
+            hash: HashKind::of_schema(header.schema).hasher(),
+            left: header.frames,
+            header,
+            golden,
+            drift: None,
+            same_fields: false,
+            rows: Vec::new(),
+        }
+    }
+
     /// The replay's next rows (row-major, `width` fields) against the
     /// golden's; false when the golden cannot give its rows.
     fn next(&mut self, block: &[i32], width: usize) -> bool {
