@@ -1347,6 +1347,41 @@ mod tests {
         assert_eq!(t.values, v);
     }
 
+    /// A golden's head opens only when its checksum and layout hold, and
+    /// the checksum is all it verifies: a value edited with the checksum
+    /// restated opens (what `check --verify-golden` reads the columns for).
+    #[test]
+    fn a_head_opens_only_a_whole_file_and_trusts_its_checksum() {
+        let (dir, file, mut values, _) = long_sample("golden_head");
+        let header = read(&file).unwrap().header;
+        let head = GoldenHead::open(&file).expect("a whole file");
+        assert_eq!(head.header(), &header);
+        let bytes = std::fs::read(&file).unwrap();
+        let other = dir.join("u.dbtrace");
+        let mut flipped = bytes.clone();
+        let mid = flipped.len() / 2;
+        flipped[mid] ^= 0x40;
+        // a byte past the last column, the checksum restated over it
+        let mut longer = bytes[..bytes.len() - 8].to_vec();
+        longer.push(0);
+        let checksum = HashKind::of_schema(TRACE_SCHEMA).checksum(&longer);
+        longer.extend_from_slice(&checksum.to_le_bytes());
+        for broken in [
+            &bytes[..bytes.len() - 1],
+            &bytes[..bytes.len() / 2],
+            &flipped,
+            &longer,
+        ] {
+            std::fs::write(&other, broken).unwrap();
+            assert!(GoldenHead::open(&other).is_none());
+        }
+        values[17] += 1;
+        write(&other, &header, &values).unwrap();
+        assert!(read(&other).is_err());
+        assert!(GoldenHead::open(&other).is_some());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn truncation_and_corruption_are_reported() {
         let (h, v) = sample();
