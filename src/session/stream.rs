@@ -3,6 +3,11 @@
 //! of the trace) on the caller's, joined by bounded channels of frame
 //! blocks. Memory holds a few blocks per stage, not the drive's trace.
 //!
+//! The fixed-point blocks go to the twin's thread, which sums each twin
+//! row's differences from the fixed-point row of its frame as the twin
+//! makes it ([`TwinSums`]: the twin's rows, 55 f64 a frame for kf5-rls,
+//! never leave its core), and from there to the summary's.
+//!
 //! Each stage sees the frames in order and does exactly what it does over
 //! a whole trace (the summary's sums run in frame order, the hash over the
 //! same bytes in the same order), so the results are the same bits as a
@@ -20,7 +25,7 @@ use crate::golden::trace_file::Xxh3;
 use crate::replay::drive::{Drive, Measured};
 use crate::replay::drive_stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
 use crate::replay::{replay_cpu, stream_fixed, stream_twin, FrameSink, RawFrameInputs};
-use crate::summary::{Summary, SummaryBuilder};
+use crate::summary::{Summary, SummaryBuilder, TwinSums};
 
 /// Blocks a stage may run ahead of the next.
 pub const DEPTH: usize = 4;
@@ -113,6 +118,85 @@ impl<V: Copy> FrameSink<V> for BlockSender<V> {
     }
 }
 
+/// The twin's [`FrameSink`]: each twin row against the fixed-point row of
+/// its frame, from the fixed-point stage's blocks (`rx`), into the twin
+/// sums; each block, once compared, sent on to the summary (`tx`), the
+/// fields first. A fixed-point stage that stopped leaves the rows
+/// uncompared (its error comes from its join).
+struct TwinCompare {
+    rx: Receiver<Msg<i32>>,
+    tx: SyncSender<Msg<i32>>,
+    /// The fixed-point block being compared, and where its next row starts.
+    block: Vec<i32>,
+    next: usize,
+    width: usize,
+    sums: Option<TwinSums>,
+}
+
+impl TwinCompare {
+    fn new(rx: Receiver<Msg<i32>>, tx: SyncSender<Msg<i32>>) -> Self {
+        TwinCompare {
+            rx,
+            tx,
+            block: Vec::new(),
+            next: 0,
+            width: 1,
+            sums: None,
+        }
+    }
+
+    /// The block compared sent on, the next received (the fields on the
+    /// way); false when the fixed-point stage has no more.
+    #[cold]
+    fn refill(&mut self) -> bool {
+        self.send_on();
+        loop {
+            match self.rx.recv() {
+                Ok(Msg::Fields(fields)) => {
+                    self.width = fields.len().max(1);
+                    self.sums = Some(TwinSums::new(&fields));
+                    let _ = self.tx.send(Msg::Fields(fields));
+                }
+                Ok(Msg::Rows(block)) => {
+                    self.block = block;
+                    self.next = 0;
+                    return true;
+                }
+                Err(_) => return false,
+            }
+        }
+    }
+
+    fn send_on(&mut self) {
+        if !self.block.is_empty() {
+            let block = std::mem::take(&mut self.block);
+            let _ = self.tx.send(Msg::Rows(block));
+        }
+        self.next = 0;
+    }
+
+    /// After the twin's last row: everything the fixed-point stage still
+    /// sends passed on (its fields, when the drive had no frame); the sums.
+    fn finish(mut self) -> Option<TwinSums> {
+        while self.refill() {}
+        self.sums
+    }
+}
+
+impl FrameSink<f64> for TwinCompare {
+    #[inline]
+    fn row(&mut self, twin: &[f64]) {
+        if self.next >= self.block.len() && !self.refill() {
+            return;
+        }
+        let at = self.next;
+        self.next += self.width;
+        if let (Some(sums), Some(row)) = (self.sums.as_mut(), self.block.get(at..self.next)) {
+            sums.push(row, twin);
+        }
+    }
+}
+
 /// One streamed replay to make: a drive's frames, through `pipeline` with
 /// `cal`, priced by `costs` against `budget`; summarised against the
 /// truth when `truth`, with the noise ratios when `measured` (the samples
@@ -200,9 +284,8 @@ impl StreamOf<'_> {
                 source(&mut out)
             });
             let (ftx, frx) = sync_channel(DEPTH);
-            let (ttx, trx) = sync_channel(DEPTH);
+            let (ctx, crx) = sync_channel(DEPTH);
             let (fixed_back, fixed_spent) = std::sync::mpsc::channel();
-            let (twin_back, twin_spent) = std::sync::mpsc::channel();
             let fixed = s.spawn(move || {
                 let mut cpu = replay_cpu(self.costs, self.frames_hint, self.history);
                 let mut sink = BlockSender::new(ftx, fixed_spent);
@@ -219,22 +302,21 @@ impl StreamOf<'_> {
                 r.map(|_| cpu)
             });
             let twin = s.spawn(move || {
-                let mut sink = BlockSender::new(ttx, twin_spent);
+                let mut sink = TwinCompare::new(frx, ctx);
                 let r = stream_twin(self.cal, self.pipeline, frames_of(brx_twin), &mut sink);
-                sink.flush();
-                r
+                r.map(|_| sink.finish())
             });
-            let back = (fixed_back, twin_back);
-            let consumed = self.consume(frx, trx, brx_sum, back, &mut each_block);
+            let consumed = self.consume(crx, brx_sum, fixed_back, &mut each_block);
             let source = source.join().expect("the source does not panic");
             let fixed = fixed.join().expect("the fixed-point replay does not panic");
             let twin = twin.join().expect("the twin does not panic");
             source?;
             Ok((|| {
                 let cpu = fixed?;
-                twin?;
-                let (fields, builder, hash) =
+                let twin = twin?;
+                let (fields, mut builder, hash) =
                     consumed.expect("a replay that ran sends its fields first");
+                builder.with_twin(twin.expect("a replay that ran sends its fields first"));
                 let summary = builder.finish(recording, self.pipeline.name(), &cpu, hash.hex());
                 Ok(Streamed {
                     cpu,
@@ -245,46 +327,39 @@ impl StreamOf<'_> {
         })
     }
 
-    /// The consuming stage: each fixed-point block with the twin's block
-    /// and the source's block of the same frames into the summary and the
-    /// hash. `None` when a producer stopped before its fields (its error
-    /// comes from its join).
+    /// The consuming stage: each fixed-point block (the twin's stage
+    /// compared it) with the source's block of the same frames into the
+    /// summary and the hash. `None` when a producer stopped before its
+    /// fields (its error comes from its join).
     fn consume(
         &self,
         frx: Receiver<Msg<i32>>,
-        trx: Receiver<Msg<f64>>,
         brx: Receiver<Arc<FrameBlock>>,
-        (fixed_back, twin_back): (Sender<Vec<i32>>, Sender<Vec<f64>>),
+        fixed_back: Sender<Vec<i32>>,
         each_block: &mut impl FnMut(&[Field], &[i32]),
     ) -> Option<(Vec<Field>, SummaryBuilder, Xxh3)> {
         let Ok(Msg::Fields(fields)) = frx.recv() else {
             return None;
         };
-        let Ok(Msg::Fields(twin_fields)) = trx.recv() else {
-            return None;
-        };
         let width = fields.len().max(1);
-        let twin_width = twin_fields.len().max(1);
         let mut builder = SummaryBuilder::new(&fields, self.truth, self.measured.clone());
         let mut hash = Xxh3::new();
         while let Ok(Msg::Rows(block)) = frx.recv() {
-            let (Ok(Msg::Rows(twin)), Ok(frames)) = (trx.recv(), brx.recv()) else {
+            let Ok(frames) = brx.recv() else {
                 return None;
             };
-            let rows = block.chunks_exact(width).zip(twin.chunks_exact(twin_width));
-            for (k, (row, trow)) in rows.enumerate() {
+            for (k, row) in block.chunks_exact(width).enumerate() {
                 let truth = frames.truth.as_ref().and_then(|t| t.get(k));
-                builder.push(row, trow, truth);
+                builder.push_fixed(row, truth);
             }
             for &(motor, vehicle) in &frames.measured {
                 builder.push_measured(motor, vehicle);
             }
             hash.write_i32s(&block);
             each_block(&fields, &block);
-            // the producers fill them again (or they are dropped once
-            // the producer is done)
+            // the producer fills it again (or it is dropped once the
+            // producer is done)
             let _ = fixed_back.send(block);
-            let _ = twin_back.send(twin);
         }
         Some((fields, builder, hash))
     }

@@ -212,7 +212,7 @@ pub struct SummaryBuilder {
     fields: Vec<Field>,
     frames: usize,
     /// The Q fields' twin differences so far, in field order.
-    twin: Vec<TwinSum>,
+    twin: TwinSums,
     min: Vec<i32>,
     max: Vec<i32>,
     last: Vec<i32>,
@@ -225,6 +225,50 @@ pub struct SummaryBuilder {
     /// first frame's true mass.
     moving_off: Option<usize>,
     true_mass_kg: Option<f64>,
+}
+
+/// The Q fields' differences from the f64 twin so far (§6.3: the fixed
+/// point against its floating-point reference), frame by frame in order:
+/// a [`SummaryBuilder`]'s own, or summed on the twin's thread while the
+/// twin runs (its rows then go no further) and given to the builder at the
+/// end ([`SummaryBuilder::with_twin`]). The same sums in the same order
+/// either way: the same bits.
+#[derive(Debug, Clone)]
+pub struct TwinSums {
+    sums: Vec<TwinSum>,
+}
+
+impl TwinSums {
+    /// No frame yet, for a trace with these fields.
+    pub fn new(fields: &[Field]) -> TwinSums {
+        let sums = (0..fields.len())
+            .filter_map(|j| match fields[j].format {
+                Format::Q(q) => Some(TwinSum {
+                    j,
+                    scale: scale(&fields[j]),
+                    span: q_span(q),
+                    half: 0.5 * q_span(q),
+                    worst: 0.0,
+                    sq: 0.0,
+                }),
+                Format::Count | Format::Flag => None,
+            })
+            .collect();
+        TwinSums { sums }
+    }
+
+    /// The next frame's fixed-point row and the twin's.
+    #[inline]
+    pub fn push(&mut self, row: &[i32], twin: &[f64]) {
+        for t in &mut self.sums {
+            let d = wrapped_in(row[t.j] as f64 * t.scale - twin[t.j], t.span, t.half).abs();
+            // = worst.max(d): worst is never NaN, and a NaN d leaves it
+            if d > t.worst {
+                t.worst = d;
+            }
+            t.sq += d * d;
+        }
+    }
 }
 
 /// One Q field's difference from the twin so far: what a frame needs of
@@ -296,19 +340,7 @@ impl SummaryBuilder {
     pub fn new(fields: &[Field], truth: bool, measured: Option<Measured>) -> SummaryBuilder {
         let width = fields.len();
         let field = |n: &str| fields.iter().position(|f| f.name == n);
-        let twin: Vec<TwinSum> = (0..width)
-            .filter_map(|j| match fields[j].format {
-                Format::Q(q) => Some(TwinSum {
-                    j,
-                    scale: scale(&fields[j]),
-                    span: q_span(q),
-                    half: 0.5 * q_span(q),
-                    worst: 0.0,
-                    sq: 0.0,
-                }),
-                Format::Count | Format::Flag => None,
-            })
-            .collect();
+        let twin = TwinSums::new(fields);
         let checkpoint_fields: Vec<String> = CHECKPOINT_FIELDS
             .iter()
             .filter(|n| field(n).is_some())
@@ -375,19 +407,26 @@ impl SummaryBuilder {
     /// beyond the truth's end).
     #[inline]
     pub fn push(&mut self, row: &[i32], twin: &[f64], truth: Option<&TruthSample>) {
+        self.twin.push(row, twin);
+        self.push_fixed(row, truth);
+    }
+
+    /// The twin's differences, summed elsewhere over the frames pushed
+    /// with [`SummaryBuilder::push_fixed`].
+    pub fn with_twin(&mut self, twin: TwinSums) {
+        self.twin = twin;
+    }
+
+    /// [`SummaryBuilder::push`] without the twin's row: its differences
+    /// are summed elsewhere ([`TwinSums`]) and given at the end
+    /// ([`SummaryBuilder::with_twin`]).
+    #[inline]
+    pub fn push_fixed(&mut self, row: &[i32], truth: Option<&TruthSample>) {
         let k = self.frames;
         self.frames += 1;
         for ((m, x), &v) in self.min.iter_mut().zip(self.max.iter_mut()).zip(row) {
             *m = (*m).min(v);
             *x = (*x).max(v);
-        }
-        for t in &mut self.twin {
-            let d = wrapped_in(row[t.j] as f64 * t.scale - twin[t.j], t.span, t.half).abs();
-            // = worst.max(d): worst is never NaN, and a NaN d leaves it
-            if d > t.worst {
-                t.worst = d;
-            }
-            t.sq += d * d;
         }
         self.last.copy_from_slice(row);
         if k.is_multiple_of(CHECKPOINT_EVERY) {
@@ -432,6 +471,7 @@ impl SummaryBuilder {
         }
         let twin = self
             .twin
+            .sums
             .iter()
             .map(|t| TwinDifference {
                 field: self.fields[t.j].name.to_string(),
