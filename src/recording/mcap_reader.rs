@@ -830,6 +830,10 @@ fn read_messages<E>(
     let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
     let mut first = true;
     let mut owed: Option<OwedIndexes> = None;
+    // the message index entries' lists, checked, to be filled again for
+    // the next chunk (a chunk's lists grown afresh were reallocations and
+    // new pages on every chunk)
+    let mut spent: Vec<Vec<(u64, u64)>> = Vec::new();
     // the records passed are given back every RELEASE_EVERY bytes
     let mut released_to = 0usize;
     while let Some(r) = recs.next_record()? {
@@ -879,6 +883,7 @@ fn read_messages<E>(
                     &mut chunk_buf,
                     &mut inflated,
                     budget,
+                    &mut spent,
                     &mut on_message,
                 )?;
                 seen.chunks.push(index);
@@ -896,7 +901,7 @@ fn read_messages<E>(
                     )
                     .into());
                 };
-                check_message_index(&r, o.chunk_at, &mut o.channels)?;
+                check_message_index(&r, o.chunk_at, &mut o.channels, &mut spent)?;
                 o.indexed += 1;
                 let chunk = seen.chunks.last_mut().expect("owed after a chunk");
                 chunk
@@ -967,6 +972,7 @@ fn read_chunk<E>(
     buf: &mut Vec<u8>,
     inflated: &mut u64,
     budget: u64,
+    spent: &mut Vec<Vec<(u64, u64)>>,
     on_message: &mut impl FnMut(Message) -> Result<(), E>,
 ) -> Result<(ChunkIndex, BTreeMap<u16, Vec<(u64, u64)>>), ReadError<E>> {
     let mut b = Body::new(r.body, r.offset, r.opcode);
@@ -1069,7 +1075,7 @@ fn read_chunk<E>(
                 let slot = match per_channel.iter().position(|(c, _)| *c == msg.channel_id) {
                     Some(i) => i,
                     None => {
-                        per_channel.push((msg.channel_id, Vec::new()));
+                        per_channel.push((msg.channel_id, spent.pop().unwrap_or_default()));
                         per_channel.len() - 1
                     }
                 };
@@ -1117,12 +1123,13 @@ fn check_message_index(
     r: &Record,
     chunk_at: u64,
     owed: &mut BTreeMap<u16, Vec<(u64, u64)>>,
+    spent: &mut Vec<Vec<(u64, u64)>>,
 ) -> Result<(), String> {
     let mut b = Body::new(r.body, r.offset, r.opcode);
     let channel = b.u16("channel id")?;
     let entries = b.bytes32("records")?;
     b.end()?;
-    let expected = owed.remove(&channel).unwrap_or_default();
+    let mut expected = owed.remove(&channel).unwrap_or_default();
     // compared in place, entry by entry (no list built per index)
     let entry = |e: &[u8]| {
         (
@@ -1137,12 +1144,15 @@ fn check_message_index(
             .chunks_exact(16)
             .zip(&expected)
             .all(|(e, &x)| entry(e) == x);
+    let listed = expected.len();
+    expected.clear();
+    spent.push(expected);
     if !matches {
         return Err(format!(
             "MessageIndex at byte {}: its {} entries for channel {channel} do not match the times and offsets of that channel's {} messages in the chunk at byte {chunk_at} (corrupt)",
             r.offset,
             entries.len() / 16,
-            expected.len()
+            listed
         ));
     }
     Ok(())
