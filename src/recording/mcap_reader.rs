@@ -725,9 +725,13 @@ pub type MetadataRecords = Vec<(String, BTreeMap<String, String>)>;
 
 impl McapFile<'_> {
     /// Verifies the whole file and hands every message to `on_message` in
-    /// file order. Returns the metadata records. Nothing reaches the
-    /// callback before the data-section CRC has been verified; a chunk's
-    /// messages reach it only after that chunk's CRC has been.
+    /// file order. Returns the metadata records. A chunk's messages reach
+    /// the callback only after that chunk's CRC has been verified; the
+    /// data-section CRC is computed as the records are read
+    /// ([`DataCrc`]) and verified after the last: when it does not match,
+    /// that is the error, whatever else the walk found (the errors are
+    /// those of checking it first), but messages before may have reached
+    /// the callback.
     pub fn read_messages<E>(
         &self,
         on_message: impl FnMut(Message) -> Result<(), E>,
@@ -743,39 +747,50 @@ impl McapFile<'_> {
     }
 }
 
-/// Bytes of the data section past which its CRC is computed in two
-/// halves, on two threads.
-const CRC_SPLIT_BYTES: usize = 8 * CRC_PIECE;
+/// The data section's CRC, computed as the records are read (the file is
+/// walked once: a pass of its own first faulted a 600 s recording's
+/// 141 MB in twice, and hashed an uncompressed chunk's records twice). An
+/// uncompressed chunk's records are not hashed again: the chunk's own CRC
+/// over them is combined in (`crc32fast::Hasher::combine`: the CRC of the
+/// whole, the same value).
+struct DataCrc<'a> {
+    /// The section before DataEnd.
+    data: &'a [u8],
+    hasher: crc32fast::Hasher,
+    /// The bytes hashed so far: `data[..to]`.
+    to: usize,
+}
 
-/// The CRC-32 of `data` (the data section before DataEnd), `release` told
-/// of each piece passed. Nothing else runs while it is computed (no
-/// message reaches a caller before it is verified), so a long section is
-/// taken in two halves on two threads and their CRCs combined
-/// (`crc32fast::Hasher::combine`: the CRC of the whole, the same value):
-/// that pass was 15 ms of a 600 s recording's 141 MB with one core idle.
-fn data_crc(data: &[u8], release: &Release<'_>) -> u32 {
-    let crc_of = |from: usize, bytes: &[u8]| {
-        let mut crc = crc32fast::Hasher::new();
-        for (i, piece) in bytes.chunks(CRC_PIECE).enumerate() {
-            crc.update(piece);
-            let at = from + i * CRC_PIECE;
-            release(at, at + piece.len());
+impl DataCrc<'_> {
+    /// The bytes up to `end` hashed.
+    fn upto(&mut self, end: usize) {
+        let end = end.min(self.data.len());
+        if end > self.to {
+            self.hasher.update(&self.data[self.to..end]);
+            self.to = end;
         }
-        crc
-    };
-    if data.len() < CRC_SPLIT_BYTES {
-        return crc_of(0, data).finalize();
     }
-    // the halves split on a piece boundary
-    let half = data.len() / 2 / CRC_PIECE * CRC_PIECE;
-    let (front, back) = data.split_at(half);
-    let (mut crc, rest) = std::thread::scope(|s| {
-        let rest = s.spawn(|| crc_of(half, back));
-        let crc = crc_of(0, front);
-        (crc, rest.join().expect("a CRC does not panic"))
-    });
-    crc.combine(&rest);
-    crc.finalize()
+
+    /// The `len` bytes at `from` (an uncompressed chunk's records) hashed
+    /// by `crc`: the bytes before them hashed, then `crc` combined.
+    fn with(&mut self, from: usize, len: usize, crc: &crc32fast::Hasher) {
+        self.upto(from);
+        if self.to == from && from + len <= self.data.len() {
+            self.hasher.combine(crc);
+            self.to = from + len;
+        }
+    }
+
+    /// The CRC of the whole section, the bytes not reached hashed
+    /// ([`CRC_PIECE`] at a time, `release` told of each piece).
+    fn finish(mut self, release: &Release<'_>) -> u32 {
+        while self.to < self.data.len() {
+            let from = self.to;
+            self.upto(from + CRC_PIECE);
+            release(from, self.to);
+        }
+        self.hasher.finalize()
+    }
 }
 
 fn read_messages<E>(
@@ -783,7 +798,7 @@ fn read_messages<E>(
     summary_start: u64,
     summary: &Summary,
     release: &Release<'_>,
-    mut on_message: impl FnMut(Message) -> Result<(), E>,
+    on_message: impl FnMut(Message) -> Result<(), E>,
 ) -> Result<MetadataRecords, ReadError<E>> {
     let data = &bytes[..summary_start as usize];
     // The data section ends with DataEnd, whose CRC covers everything
@@ -813,15 +828,35 @@ fn read_messages<E>(
         )
         .into());
     }
-    let computed = data_crc(&data[..data_end_at], release);
+    let mut crc = DataCrc {
+        data: &data[..data_end_at],
+        hasher: crc32fast::Hasher::new(),
+        to: 0,
+    };
+    let budget = MIN_BUDGET.max((bytes.len() as u64).saturating_mul(MAX_EXPANSION));
+    let walked = walk(data, data_end_at, budget, summary, release, &mut crc, on_message);
+    let computed = crc.finish(release);
     if computed != stored {
         return Err(format!(
             "DataEnd at byte {data_end_at}: data section CRC mismatch (stored 0x{stored:08x}, computed 0x{computed:08x}): bytes 0..{data_end_at} are corrupt"
         )
         .into());
     }
+    walked
+}
 
-    let budget = MIN_BUDGET.max((bytes.len() as u64).saturating_mul(MAX_EXPANSION));
+/// The data section's records checked in order, every message handed to
+/// `on_message`, `crc` fed each record as it is read.
+fn walk<E>(
+    data: &[u8],
+    data_end_at: usize,
+    budget: u64,
+    summary: &Summary,
+    release: &Release<'_>,
+    crc: &mut DataCrc<'_>,
+    mut on_message: impl FnMut(Message) -> Result<(), E>,
+) -> Result<MetadataRecords, ReadError<E>> {
+
     let mut inflated = 0u64;
     let mut seen = Seen::default();
     let mut metadata = Vec::new();
@@ -838,6 +873,10 @@ fn read_messages<E>(
     let mut released_to = 0usize;
     while let Some(r) = recs.next_record()? {
         let at = r.offset as usize;
+        let end = at + 9 + r.body.len();
+        if r.opcode != op::CHUNK {
+            crc.upto(end);
+        }
         if at - released_to >= RELEASE_EVERY {
             release(released_to, at);
             released_to = at;
@@ -876,7 +915,7 @@ fn read_messages<E>(
                 on_message(m).map_err(ReadError::Caller)?;
             }
             op::CHUNK => {
-                let (index, per_channel) = read_chunk(
+                let (index, per_channel, records) = read_chunk(
                     &r,
                     &mut seen,
                     &mut zstd,
@@ -886,6 +925,10 @@ fn read_messages<E>(
                     &mut spent,
                     &mut on_message,
                 )?;
+                if let Some((from, len, h)) = records {
+                    crc.with(from - data.as_ptr() as usize, len, &h);
+                }
+                crc.upto(end);
                 seen.chunks.push(index);
                 owed = Some(OwedIndexes {
                     chunk_at: r.offset,
@@ -962,8 +1005,18 @@ fn note_message(seen: &mut Seen, m: &Message, offset: u64) -> Result<(), String>
     Ok(())
 }
 
-/// Decompresses, verifies and walks one chunk; returns its index as read
-/// and the message index entries it owes.
+/// What [`read_chunk`] gives: the chunk's index as read, the message
+/// index entries it owes and, when it is uncompressed, where its records
+/// are (their address and length) and their CRC, for the data section's.
+type ChunkRead = (
+    ChunkIndex,
+    BTreeMap<u16, Vec<(u64, u64)>>,
+    Option<(usize, usize, crc32fast::Hasher)>,
+);
+
+/// Decompresses, verifies and walks one chunk; returns its index as read,
+/// the message index entries it owes and its records' CRC when it is
+/// uncompressed ([`ChunkRead`]).
 #[allow(clippy::type_complexity)]
 fn read_chunk<E>(
     r: &Record,
@@ -974,7 +1027,7 @@ fn read_chunk<E>(
     budget: u64,
     spent: &mut Vec<Vec<(u64, u64)>>,
     on_message: &mut impl FnMut(Message) -> Result<(), E>,
-) -> Result<(ChunkIndex, BTreeMap<u16, Vec<(u64, u64)>>), ReadError<E>> {
+) -> Result<ChunkRead, ReadError<E>> {
     let mut b = Body::new(r.body, r.offset, r.opcode);
     let start = b.u64("message start time")?;
     let end = b.u64("message end time")?;
@@ -1004,6 +1057,7 @@ fn read_chunk<E>(
         )
         .into());
     }
+    let compression_is_none = compression.is_empty();
     let records: &[u8] = match compression.as_str() {
         "" => {
             if len != size {
@@ -1049,7 +1103,9 @@ fn read_chunk<E>(
             .into())
         }
     };
-    let computed = crc32fast::hash(records);
+    let mut hasher = crc32fast::Hasher::new();
+    hasher.update(records);
+    let computed = hasher.clone().finalize();
     if computed != crc {
         return Err(format!(
             "Chunk at byte {at}: CRC mismatch (stored 0x{crc:08x}, computed 0x{computed:08x} over its {size} uncompressed bytes): the chunk is corrupt"
@@ -1114,7 +1170,8 @@ fn read_chunk<E>(
         compressed_size: len,
         uncompressed_size: size,
     };
-    Ok((index, per_channel.into_iter().collect()))
+    let uncompressed = compression_is_none.then(|| (records.as_ptr() as usize, records.len(), hasher));
+    Ok((index, per_channel.into_iter().collect(), uncompressed))
 }
 
 /// A message index must list exactly the messages its chunk holds on its

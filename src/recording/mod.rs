@@ -1296,6 +1296,23 @@ mod tests {
         assert!(summary.chunk_indexes.len() > 2);
     }
 
+    /// The data-section CRC is computed as the walk reads the records (an
+    /// uncompressed chunk's by the chunk's own CRC, combined): a good file
+    /// reads, and a byte flipped inside a chunk is the data section's CRC
+    /// mismatch, the error a CRC pass of its own before the walk gave.
+    #[test]
+    fn the_data_crc_is_checked_as_the_records_are_read() {
+        let rec = sample_recording(30);
+        for compression in [ChunkCompression::None, ChunkCompression::Zstd(ZSTD_LEVEL)] {
+            let mut b = encode(&rec, Path::new("t"), compression, Encoding::Json).unwrap();
+            assert_eq!(from_mcap_bytes(&b, Path::new("t")).unwrap(), rec);
+            let at = b.len() / 3;
+            b[at] ^= 1;
+            let e = from_mcap_bytes(&b, Path::new("t")).unwrap_err().to_string();
+            assert!(e.contains("data section CRC mismatch"), "{e}");
+        }
+    }
+
     #[test]
     fn zstd_chunks_hold_the_same_records() {
         let rec = sample_recording(12);

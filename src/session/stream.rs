@@ -39,8 +39,8 @@ enum Msg<V> {
 /// A [`FrameSink`] that sends full blocks down a channel. When the
 /// receiver has gone (it stopped on an error), rows are dropped. The
 /// receiver hands spent blocks back (`spent`), to be filled again: a fresh
-/// block each time is fresh pages each time (a twin block is 0.9 MB, its
-/// page faults were 10 % of a replay's CPU). At most [`POOL`] blocks are
+/// block each time is fresh pages each time (a twin block was 0.9 MB, its
+/// page faults 10 % of a replay's CPU, when the twin's rows were sent). At most [`POOL`] blocks are
 /// ever made: with all of them out, the next is waited for, so that the
 /// blocks held do not depend on how far the producer happened to run
 /// ahead (it was 4 on a 10 min drive, 6 on a 4 h one: 2 MB of the peak's
@@ -341,17 +341,13 @@ impl StreamOf<'_> {
         let Ok(Msg::Fields(fields)) = frx.recv() else {
             return None;
         };
-        let width = fields.len().max(1);
         let mut builder = SummaryBuilder::new(&fields, self.truth, self.measured.clone());
         let mut hash = Xxh3::new();
         while let Ok(Msg::Rows(block)) = frx.recv() {
             let Ok(frames) = brx.recv() else {
                 return None;
             };
-            for (k, row) in block.chunks_exact(width).enumerate() {
-                let truth = frames.truth.as_ref().and_then(|t| t.get(k));
-                builder.push_fixed(row, truth);
-            }
+            builder.push_block(&block, frames.truth.as_deref());
             for &(motor, vehicle) in &frames.measured {
                 builder.push_measured(motor, vehicle);
             }

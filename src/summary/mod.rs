@@ -235,81 +235,54 @@ pub struct SummaryBuilder {
 /// either way: the same bits.
 #[derive(Debug, Clone)]
 pub struct TwinSums {
-    /// The Q fields' indices in the row.
-    q: Vec<usize>,
-    /// Per field of the row (a field that is no Q number has scale 0 and
-    /// an infinite half span: its sums are made and never read): its
-    /// scale, span ([`q_span`]) and half of it ([`wrapped_in`]'s bound),
-    /// and its worst difference and sum of squares so far.
-    scale: Vec<f64>,
-    span: Vec<f64>,
-    half: Vec<f64>,
-    worst: Vec<f64>,
-    sq: Vec<f64>,
-    /// The current frame's differences before wrapping.
-    d: Vec<f64>,
+    sums: Vec<TwinSum>,
+}
+
+/// One Q field's difference from the twin so far: what a frame needs of
+/// the field side by side (one pass over one array per frame; arrays per
+/// quantity, four fields at a time in vector registers, were slower: a few
+/// fields wrap on every frame, 944 instructions a frame against 805).
+#[derive(Debug, Clone, Copy)]
+struct TwinSum {
+    /// The field's index in the row and its scale.
+    j: usize,
+    scale: f64,
+    /// Its span ([`q_span`]) and half of it ([`wrapped_in`]'s bound).
+    span: f64,
+    half: f64,
+    worst: f64,
+    sq: f64,
 }
 
 impl TwinSums {
     /// No frame yet, for a trace with these fields.
     pub fn new(fields: &[Field]) -> TwinSums {
-        let q_of = |f: &Field| match f.format {
-            Format::Q(q) => Some(q),
-            Format::Count | Format::Flag => None,
-        };
-        let width = fields.len();
-        TwinSums {
-            q: (0..width).filter(|&j| q_of(&fields[j]).is_some()).collect(),
-            scale: fields
-                .iter()
-                .map(|f| q_of(f).map_or(0.0, |_| scale(f)))
-                .collect(),
-            span: fields.iter().map(|f| q_of(f).map_or(0.0, q_span)).collect(),
-            half: fields
-                .iter()
-                .map(|f| q_of(f).map_or(f64::INFINITY, |q| 0.5 * q_span(q)))
-                .collect(),
-            worst: vec![0.0; width],
-            sq: vec![0.0; width],
-            d: vec![0.0; width],
-        }
+        let sums = (0..fields.len())
+            .filter_map(|j| match fields[j].format {
+                Format::Q(q) => Some(TwinSum {
+                    j,
+                    scale: scale(&fields[j]),
+                    span: q_span(q),
+                    half: 0.5 * q_span(q),
+                    worst: 0.0,
+                    sq: 0.0,
+                }),
+                Format::Count | Format::Flag => None,
+            })
+            .collect();
+        TwinSums { sums }
     }
 
-    /// The next frame's fixed-point row and the twin's. Field by field in
-    /// two passes over arrays the compiler runs in vector registers: the
-    /// differences, then (none wraps, the rule; else [`wrapped_in`] field by
-    /// field) their worst and squares: each sum the same operations in the
-    /// same order as one field at a time, the same bits.
+    /// The next frame's fixed-point row and the twin's.
     #[inline]
     pub fn push(&mut self, row: &[i32], twin: &[f64]) {
-        let n = self.d.len();
-        let (row, twin) = (&row[..n], &twin[..n]);
-        let (scale, half) = (&self.scale[..n], &self.half[..n]);
-        let d = &mut self.d[..n];
-        let mut wraps = false;
-        for j in 0..n {
-            let x = row[j] as f64 * scale[j] - twin[j];
-            d[j] = x;
-            // (a NaN takes the field-by-field path, as it always did)
-            wraps |= !(x.abs() < half[j]);
-        }
-        let (worst, sq) = (&mut self.worst[..n], &mut self.sq[..n]);
-        if wraps {
-            let span = &self.span[..n];
-            for j in 0..n {
-                let a = wrapped_in(d[j], span[j], half[j]).abs();
-                // = worst.max(a): worst is never NaN, and a NaN a leaves it
-                if a > worst[j] {
-                    worst[j] = a;
-                }
-                sq[j] += a * a;
+        for t in &mut self.sums {
+            let d = wrapped_in(row[t.j] as f64 * t.scale - twin[t.j], t.span, t.half).abs();
+            // = worst.max(d): worst is never NaN, and a NaN d leaves it
+            if d > t.worst {
+                t.worst = d;
             }
-        } else {
-            for j in 0..n {
-                let a = d[j].abs();
-                worst[j] = if a > worst[j] { a } else { worst[j] };
-                sq[j] += a * a;
-            }
+            t.sq += d * d;
         }
     }
 }
@@ -451,15 +424,34 @@ impl SummaryBuilder {
     /// ([`SummaryBuilder::with_twin`]).
     #[inline]
     pub fn push_fixed(&mut self, row: &[i32], truth: Option<&TruthSample>) {
+        self.push_row(row, truth);
+        self.last.copy_from_slice(row);
+    }
+
+    /// [`SummaryBuilder::push_fixed`] for a block of rows, row-major, with
+    /// the truth of each frame of it (none beyond the truth's end): the
+    /// last row kept once, not each.
+    pub fn push_block(&mut self, rows: &[i32], truth: Option<&[TruthSample]>) {
+        let width = self.fields.len().max(1);
+        for (k, row) in rows.chunks_exact(width).enumerate() {
+            self.push_row(row, truth.and_then(|t| t.get(k)));
+        }
+        if let Some(row) = rows.chunks_exact(width).next_back() {
+            self.last.copy_from_slice(row);
+        }
+    }
+
+    /// A frame into every sum but the last row's.
+    #[inline]
+    fn push_row(&mut self, row: &[i32], truth: Option<&TruthSample>) {
         let k = self.frames;
         self.frames += 1;
         for ((m, x), &v) in self.min.iter_mut().zip(self.max.iter_mut()).zip(row) {
             *m = (*m).min(v);
             *x = (*x).max(v);
         }
-        self.last.copy_from_slice(row);
         if k.is_multiple_of(CHECKPOINT_EVERY) {
-            self.checkpoint(k);
+            self.checkpoint(k, row);
         }
         if let Some(t) = truth {
             if k == 0 {
@@ -479,8 +471,8 @@ impl SummaryBuilder {
         }
     }
 
-    fn checkpoint(&mut self, k: usize) {
-        let values = self.checkpoint_idx.iter().map(|&j| self.last[j]);
+    fn checkpoint(&mut self, k: usize, row: &[i32]) {
+        let values = self.checkpoint_idx.iter().map(|&j| row[j]);
         self.checkpoints.push(k, values);
     }
 
@@ -496,17 +488,19 @@ impl SummaryBuilder {
         let frames = self.frames;
         // the last frame is a checkpoint too, unless it already is one
         if let Some(k) = frames.checked_sub(1).filter(|k| k % CHECKPOINT_EVERY != 0) {
-            self.checkpoint(k);
+            let last = std::mem::take(&mut self.last);
+            self.checkpoint(k, &last);
+            self.last = last;
         }
         let twin = self
             .twin
-            .q
+            .sums
             .iter()
-            .map(|&j| TwinDifference {
-                field: self.fields[j].name.to_string(),
-                unit: self.fields[j].unit.to_string(),
-                worst: self.twin.worst[j],
-                rms: (self.twin.sq[j] / frames.max(1) as f64).sqrt(),
+            .map(|t| TwinDifference {
+                field: self.fields[t.j].name.to_string(),
+                unit: self.fields[t.j].unit.to_string(),
+                worst: t.worst,
+                rms: (t.sq / frames.max(1) as f64).sqrt(),
             })
             .collect();
         let states = self
