@@ -834,7 +834,15 @@ fn read_messages<E>(
         to: 0,
     };
     let budget = MIN_BUDGET.max((bytes.len() as u64).saturating_mul(MAX_EXPANSION));
-    let walked = walk(data, data_end_at, budget, summary, release, &mut crc, on_message);
+    let walked = walk(
+        data,
+        data_end_at,
+        budget,
+        summary,
+        release,
+        &mut crc,
+        on_message,
+    );
     let computed = crc.finish(release);
     if computed != stored {
         return Err(format!(
@@ -856,19 +864,13 @@ fn walk<E>(
     crc: &mut DataCrc<'_>,
     mut on_message: impl FnMut(Message) -> Result<(), E>,
 ) -> Result<MetadataRecords, ReadError<E>> {
-
     let mut inflated = 0u64;
     let mut seen = Seen::default();
     let mut metadata = Vec::new();
-    let mut zstd: Option<zstd::bulk::Decompressor<'static>> = None;
-    let mut chunk_buf: Vec<u8> = Vec::new();
+    let mut scratch = ChunkScratch::default();
     let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
     let mut first = true;
     let mut owed: Option<OwedIndexes> = None;
-    // the message index entries' lists, checked, to be filled again for
-    // the next chunk (a chunk's lists grown afresh were reallocations and
-    // new pages on every chunk)
-    let mut spent: Vec<Vec<(u64, u64)>> = Vec::new();
     // the records passed are given back every RELEASE_EVERY bytes
     let mut released_to = 0usize;
     while let Some(r) = recs.next_record()? {
@@ -918,11 +920,9 @@ fn walk<E>(
                 let (index, per_channel, records) = read_chunk(
                     &r,
                     &mut seen,
-                    &mut zstd,
-                    &mut chunk_buf,
+                    &mut scratch,
                     &mut inflated,
                     budget,
-                    &mut spent,
                     &mut on_message,
                 )?;
                 if let Some((from, len, h)) = records {
@@ -944,7 +944,7 @@ fn walk<E>(
                     )
                     .into());
                 };
-                check_message_index(&r, o.chunk_at, &mut o.channels, &mut spent)?;
+                check_message_index(&r, o.chunk_at, &mut o.channels, &mut scratch.spent)?;
                 o.indexed += 1;
                 let chunk = seen.chunks.last_mut().expect("owed after a chunk");
                 chunk
@@ -1005,6 +1005,17 @@ fn note_message(seen: &mut Seen, m: &Message, offset: u64) -> Result<(), String>
     Ok(())
 }
 
+/// What the chunks of a file share, one after the other: one zstd
+/// context, one buffer decompressed into, and the message index entries'
+/// lists checked, to be filled again for the next chunk (a chunk's lists
+/// grown afresh were reallocations and new pages on every chunk).
+#[derive(Default)]
+struct ChunkScratch {
+    zstd: Option<zstd::bulk::Decompressor<'static>>,
+    buf: Vec<u8>,
+    spent: Vec<Vec<(u64, u64)>>,
+}
+
 /// What [`read_chunk`] gives: the chunk's index as read, the message
 /// index entries it owes and, when it is uncompressed, where its records
 /// are (their address and length) and their CRC, for the data section's.
@@ -1021,13 +1032,12 @@ type ChunkRead = (
 fn read_chunk<E>(
     r: &Record,
     seen: &mut Seen,
-    zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
-    buf: &mut Vec<u8>,
+    scratch: &mut ChunkScratch,
     inflated: &mut u64,
     budget: u64,
-    spent: &mut Vec<Vec<(u64, u64)>>,
     on_message: &mut impl FnMut(Message) -> Result<(), E>,
 ) -> Result<ChunkRead, ReadError<E>> {
+    let ChunkScratch { zstd, buf, spent } = scratch;
     let mut b = Body::new(r.body, r.offset, r.opcode);
     let start = b.u64("message start time")?;
     let end = b.u64("message end time")?;
@@ -1170,7 +1180,8 @@ fn read_chunk<E>(
         compressed_size: len,
         uncompressed_size: size,
     };
-    let uncompressed = compression_is_none.then(|| (records.as_ptr() as usize, records.len(), hasher));
+    let uncompressed =
+        compression_is_none.then_some((records.as_ptr() as usize, records.len(), hasher));
     Ok((index, per_channel.into_iter().collect(), uncompressed))
 }
 
