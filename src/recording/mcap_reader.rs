@@ -18,7 +18,11 @@
 //!
 //! Errors name the record and its byte offset; the caller adds the file.
 //! Chunks are decompressed one at a time into one buffer with one zstd
-//! context for the whole file.
+//! context for the whole file. The file is walked once: the data section's
+//! CRC is computed as its records are read (an uncompressed chunk's
+//! records by the chunk's own CRC, combined in) and verified after the
+//! last; when it does not match, that is the error, whatever else the walk
+//! found.
 
 use std::collections::BTreeMap;
 
