@@ -18,7 +18,11 @@
 //!
 //! Errors name the record and its byte offset; the caller adds the file.
 //! Chunks are decompressed one at a time into one buffer with one zstd
-//! context for the whole file.
+//! context for the whole file. The file is walked once: the data section's
+//! CRC is computed as its records are read (an uncompressed chunk's
+//! records by the chunk's own CRC, combined in) and verified after the
+//! last; when it does not match, that is the error, whatever else the walk
+//! found.
 
 use std::collections::BTreeMap;
 
@@ -725,9 +729,13 @@ pub type MetadataRecords = Vec<(String, BTreeMap<String, String>)>;
 
 impl McapFile<'_> {
     /// Verifies the whole file and hands every message to `on_message` in
-    /// file order. Returns the metadata records. Nothing reaches the
-    /// callback before the data-section CRC has been verified; a chunk's
-    /// messages reach it only after that chunk's CRC has been.
+    /// file order. Returns the metadata records. A chunk's messages reach
+    /// the callback only after that chunk's CRC has been verified; the
+    /// data-section CRC is computed as the records are read
+    /// ([`DataCrc`]) and verified after the last: when it does not match,
+    /// that is the error, whatever else the walk found (the errors are
+    /// those of checking it first), but messages before may have reached
+    /// the callback.
     pub fn read_messages<E>(
         &self,
         on_message: impl FnMut(Message) -> Result<(), E>,
@@ -743,39 +751,50 @@ impl McapFile<'_> {
     }
 }
 
-/// Bytes of the data section past which its CRC is computed in two
-/// halves, on two threads.
-const CRC_SPLIT_BYTES: usize = 8 * CRC_PIECE;
+/// The data section's CRC, computed as the records are read (the file is
+/// walked once: a pass of its own first faulted a 600 s recording's
+/// 141 MB in twice, and hashed an uncompressed chunk's records twice). An
+/// uncompressed chunk's records are not hashed again: the chunk's own CRC
+/// over them is combined in (`crc32fast::Hasher::combine`: the CRC of the
+/// whole, the same value).
+struct DataCrc<'a> {
+    /// The section before DataEnd.
+    data: &'a [u8],
+    hasher: crc32fast::Hasher,
+    /// The bytes hashed so far: `data[..to]`.
+    to: usize,
+}
 
-/// The CRC-32 of `data` (the data section before DataEnd), `release` told
-/// of each piece passed. Nothing else runs while it is computed (no
-/// message reaches a caller before it is verified), so a long section is
-/// taken in two halves on two threads and their CRCs combined
-/// (`crc32fast::Hasher::combine`: the CRC of the whole, the same value):
-/// that pass was 15 ms of a 600 s recording's 141 MB with one core idle.
-fn data_crc(data: &[u8], release: &Release<'_>) -> u32 {
-    let crc_of = |from: usize, bytes: &[u8]| {
-        let mut crc = crc32fast::Hasher::new();
-        for (i, piece) in bytes.chunks(CRC_PIECE).enumerate() {
-            crc.update(piece);
-            let at = from + i * CRC_PIECE;
-            release(at, at + piece.len());
+impl DataCrc<'_> {
+    /// The bytes up to `end` hashed.
+    fn upto(&mut self, end: usize) {
+        let end = end.min(self.data.len());
+        if end > self.to {
+            self.hasher.update(&self.data[self.to..end]);
+            self.to = end;
         }
-        crc
-    };
-    if data.len() < CRC_SPLIT_BYTES {
-        return crc_of(0, data).finalize();
     }
-    // the halves split on a piece boundary
-    let half = data.len() / 2 / CRC_PIECE * CRC_PIECE;
-    let (front, back) = data.split_at(half);
-    let (mut crc, rest) = std::thread::scope(|s| {
-        let rest = s.spawn(|| crc_of(half, back));
-        let crc = crc_of(0, front);
-        (crc, rest.join().expect("a CRC does not panic"))
-    });
-    crc.combine(&rest);
-    crc.finalize()
+
+    /// The `len` bytes at `from` (an uncompressed chunk's records) hashed
+    /// by `crc`: the bytes before them hashed, then `crc` combined.
+    fn with(&mut self, from: usize, len: usize, crc: &crc32fast::Hasher) {
+        self.upto(from);
+        if self.to == from && from + len <= self.data.len() {
+            self.hasher.combine(crc);
+            self.to = from + len;
+        }
+    }
+
+    /// The CRC of the whole section, the bytes not reached hashed
+    /// ([`CRC_PIECE`] at a time, `release` told of each piece).
+    fn finish(mut self, release: &Release<'_>) -> u32 {
+        while self.to < self.data.len() {
+            let from = self.to;
+            self.upto(from + CRC_PIECE);
+            release(from, self.to);
+        }
+        self.hasher.finalize()
+    }
 }
 
 fn read_messages<E>(
@@ -783,7 +802,7 @@ fn read_messages<E>(
     summary_start: u64,
     summary: &Summary,
     release: &Release<'_>,
-    mut on_message: impl FnMut(Message) -> Result<(), E>,
+    on_message: impl FnMut(Message) -> Result<(), E>,
 ) -> Result<MetadataRecords, ReadError<E>> {
     let data = &bytes[..summary_start as usize];
     // The data section ends with DataEnd, whose CRC covers everything
@@ -813,20 +832,46 @@ fn read_messages<E>(
         )
         .into());
     }
-    let computed = data_crc(&data[..data_end_at], release);
+    let mut crc = DataCrc {
+        data: &data[..data_end_at],
+        hasher: crc32fast::Hasher::new(),
+        to: 0,
+    };
+    let budget = MIN_BUDGET.max((bytes.len() as u64).saturating_mul(MAX_EXPANSION));
+    let walked = walk(
+        data,
+        data_end_at,
+        budget,
+        summary,
+        release,
+        &mut crc,
+        on_message,
+    );
+    let computed = crc.finish(release);
     if computed != stored {
         return Err(format!(
             "DataEnd at byte {data_end_at}: data section CRC mismatch (stored 0x{stored:08x}, computed 0x{computed:08x}): bytes 0..{data_end_at} are corrupt"
         )
         .into());
     }
+    walked
+}
 
-    let budget = MIN_BUDGET.max((bytes.len() as u64).saturating_mul(MAX_EXPANSION));
+/// The data section's records checked in order, every message handed to
+/// `on_message`, `crc` fed each record as it is read.
+fn walk<E>(
+    data: &[u8],
+    data_end_at: usize,
+    budget: u64,
+    summary: &Summary,
+    release: &Release<'_>,
+    crc: &mut DataCrc<'_>,
+    mut on_message: impl FnMut(Message) -> Result<(), E>,
+) -> Result<MetadataRecords, ReadError<E>> {
     let mut inflated = 0u64;
     let mut seen = Seen::default();
     let mut metadata = Vec::new();
-    let mut zstd: Option<zstd::bulk::Decompressor<'static>> = None;
-    let mut chunk_buf: Vec<u8> = Vec::new();
+    let mut scratch = ChunkScratch::default();
     let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
     let mut first = true;
     let mut owed: Option<OwedIndexes> = None;
@@ -834,6 +879,10 @@ fn read_messages<E>(
     let mut released_to = 0usize;
     while let Some(r) = recs.next_record()? {
         let at = r.offset as usize;
+        let end = at + 9 + r.body.len();
+        if r.opcode != op::CHUNK {
+            crc.upto(end);
+        }
         if at - released_to >= RELEASE_EVERY {
             release(released_to, at);
             released_to = at;
@@ -872,15 +921,18 @@ fn read_messages<E>(
                 on_message(m).map_err(ReadError::Caller)?;
             }
             op::CHUNK => {
-                let (index, per_channel) = read_chunk(
+                let (index, per_channel, records) = read_chunk(
                     &r,
                     &mut seen,
-                    &mut zstd,
-                    &mut chunk_buf,
+                    &mut scratch,
                     &mut inflated,
                     budget,
                     &mut on_message,
                 )?;
+                if let Some((from, len, h)) = records {
+                    crc.with(from - data.as_ptr() as usize, len, &h);
+                }
+                crc.upto(end);
                 seen.chunks.push(index);
                 owed = Some(OwedIndexes {
                     chunk_at: r.offset,
@@ -896,7 +948,7 @@ fn read_messages<E>(
                     )
                     .into());
                 };
-                check_message_index(&r, o.chunk_at, &mut o.channels)?;
+                check_message_index(&r, o.chunk_at, &mut o.channels, &mut scratch.spent)?;
                 o.indexed += 1;
                 let chunk = seen.chunks.last_mut().expect("owed after a chunk");
                 chunk
@@ -957,18 +1009,39 @@ fn note_message(seen: &mut Seen, m: &Message, offset: u64) -> Result<(), String>
     Ok(())
 }
 
-/// Decompresses, verifies and walks one chunk; returns its index as read
-/// and the message index entries it owes.
+/// What the chunks of a file share, one after the other: one zstd
+/// context, one buffer decompressed into, and the message index entries'
+/// lists checked, to be filled again for the next chunk (a chunk's lists
+/// grown afresh were reallocations and new pages on every chunk).
+#[derive(Default)]
+struct ChunkScratch {
+    zstd: Option<zstd::bulk::Decompressor<'static>>,
+    buf: Vec<u8>,
+    spent: Vec<Vec<(u64, u64)>>,
+}
+
+/// What [`read_chunk`] gives: the chunk's index as read, the message
+/// index entries it owes and, when it is uncompressed, where its records
+/// are (their address and length) and their CRC, for the data section's.
+type ChunkRead = (
+    ChunkIndex,
+    BTreeMap<u16, Vec<(u64, u64)>>,
+    Option<(usize, usize, crc32fast::Hasher)>,
+);
+
+/// Decompresses, verifies and walks one chunk; returns its index as read,
+/// the message index entries it owes and its records' CRC when it is
+/// uncompressed ([`ChunkRead`]).
 #[allow(clippy::type_complexity)]
 fn read_chunk<E>(
     r: &Record,
     seen: &mut Seen,
-    zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
-    buf: &mut Vec<u8>,
+    scratch: &mut ChunkScratch,
     inflated: &mut u64,
     budget: u64,
     on_message: &mut impl FnMut(Message) -> Result<(), E>,
-) -> Result<(ChunkIndex, BTreeMap<u16, Vec<(u64, u64)>>), ReadError<E>> {
+) -> Result<ChunkRead, ReadError<E>> {
+    let ChunkScratch { zstd, buf, spent } = scratch;
     let mut b = Body::new(r.body, r.offset, r.opcode);
     let start = b.u64("message start time")?;
     let end = b.u64("message end time")?;
@@ -998,6 +1071,7 @@ fn read_chunk<E>(
         )
         .into());
     }
+    let compression_is_none = compression.is_empty();
     let records: &[u8] = match compression.as_str() {
         "" => {
             if len != size {
@@ -1043,7 +1117,9 @@ fn read_chunk<E>(
             .into())
         }
     };
-    let computed = crc32fast::hash(records);
+    let mut hasher = crc32fast::Hasher::new();
+    hasher.update(records);
+    let computed = hasher.clone().finalize();
     if computed != crc {
         return Err(format!(
             "Chunk at byte {at}: CRC mismatch (stored 0x{crc:08x}, computed 0x{computed:08x} over its {size} uncompressed bytes): the chunk is corrupt"
@@ -1069,7 +1145,7 @@ fn read_chunk<E>(
                 let slot = match per_channel.iter().position(|(c, _)| *c == msg.channel_id) {
                     Some(i) => i,
                     None => {
-                        per_channel.push((msg.channel_id, Vec::new()));
+                        per_channel.push((msg.channel_id, spent.pop().unwrap_or_default()));
                         per_channel.len() - 1
                     }
                 };
@@ -1108,7 +1184,9 @@ fn read_chunk<E>(
         compressed_size: len,
         uncompressed_size: size,
     };
-    Ok((index, per_channel.into_iter().collect()))
+    let uncompressed =
+        compression_is_none.then_some((records.as_ptr() as usize, records.len(), hasher));
+    Ok((index, per_channel.into_iter().collect(), uncompressed))
 }
 
 /// A message index must list exactly the messages its chunk holds on its
@@ -1117,12 +1195,13 @@ fn check_message_index(
     r: &Record,
     chunk_at: u64,
     owed: &mut BTreeMap<u16, Vec<(u64, u64)>>,
+    spent: &mut Vec<Vec<(u64, u64)>>,
 ) -> Result<(), String> {
     let mut b = Body::new(r.body, r.offset, r.opcode);
     let channel = b.u16("channel id")?;
     let entries = b.bytes32("records")?;
     b.end()?;
-    let expected = owed.remove(&channel).unwrap_or_default();
+    let mut expected = owed.remove(&channel).unwrap_or_default();
     // compared in place, entry by entry (no list built per index)
     let entry = |e: &[u8]| {
         (
@@ -1137,12 +1216,15 @@ fn check_message_index(
             .chunks_exact(16)
             .zip(&expected)
             .all(|(e, &x)| entry(e) == x);
+    let listed = expected.len();
+    expected.clear();
+    spent.push(expected);
     if !matches {
         return Err(format!(
             "MessageIndex at byte {}: its {} entries for channel {channel} do not match the times and offsets of that channel's {} messages in the chunk at byte {chunk_at} (corrupt)",
             r.offset,
             entries.len() / 16,
-            expected.len()
+            listed
         ));
     }
     Ok(())
