@@ -10,8 +10,9 @@ use serde::Serialize;
 
 use crate::corpus::{default_calibration, Corpus};
 use crate::cpu::{Budget, CostTable};
+use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
-use crate::golden::trace_file;
+use crate::golden::trace_file::{self, TraceHeader};
 use crate::recording::{read_mcap, to_mcap_bytes, write_mcap_bytes};
 use crate::session::{self, Session};
 use crate::summary::Summary;
@@ -60,38 +61,109 @@ struct ReplayJson<'a> {
     summary: &'a Summary,
 }
 
-fn write_frames(
+/// Where `replay -o` writes, known from the file's extension before the
+/// replay starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum OutKind {
+    Trace,
+    Mcap,
+    #[cfg(feature = "parquet")]
+    Parquet,
+}
+
+fn out_kind(out: &Path) -> Result<OutKind, BadInput> {
+    match out.extension().and_then(|e| e.to_str()) {
+        Some("dbtrace") => Ok(OutKind::Trace),
+        Some("mcap") => Ok(OutKind::Mcap),
+        #[cfg(feature = "parquet")]
+        Some("parquet") => Ok(OutKind::Parquet),
+        #[cfg(not(feature = "parquet"))]
+        Some("parquet") => Err(BadInput(format!(
+            "{}: Parquet output needs the `parquet` feature: cargo build --release --features parquet",
+            out.display()
+        ))),
+        _ => Err(BadInput(format!(
+            "{}: write to a .mcap, .parquet or .dbtrace file",
+            out.display()
+        ))),
+    }
+}
+
+/// A writer of the frames as the replay streams them, opened at its first
+/// block (the trace's fields known); its first error is kept and given at
+/// the end. Nothing is in place before [`FramesOut::finish`]: each writes
+/// a temporary file, renamed over the target once complete.
+enum FramesOut {
+    Trace(Option<std::io::Result<trace_file::TraceWriter>>),
+    #[cfg(feature = "parquet")]
+    Parquet(Option<Result<crate::session::frames_parquet::FramesWriter, BadInput>>),
+}
+
+impl FramesOut {
+    fn rows(&mut self, out: &Path, fields: &[Field], rows: &[i32]) {
+        match self {
+            FramesOut::Trace(w) => {
+                let dir = out.parent().unwrap_or(Path::new("."));
+                let w = w.get_or_insert_with(|| trace_file::TraceWriter::new(fields.len(), dir));
+                if let Ok(t) = w {
+                    if let Err(e) = t.rows(rows) {
+                        *w = Err(e);
+                    }
+                }
+            }
+            #[cfg(feature = "parquet")]
+            FramesOut::Parquet(w) => {
+                let w = w.get_or_insert_with(|| {
+                    let headers: Vec<_> = fields.iter().map(trace_file::FieldHeader::of).collect();
+                    Ok(crate::session::frames_parquet::FramesWriter::new(
+                        out, &headers,
+                    )?)
+                });
+                if let Ok(p) = w {
+                    if let Err(e) = p.rows(rows) {
+                        *w = Err(e.into());
+                    }
+                }
+            }
+        }
+    }
+
+    /// The file written, with the replay's `header`.
+    fn finish(self, out: &Path, header: &TraceHeader) -> Result<(), BadInput> {
+        let dir = out.parent().unwrap_or(Path::new("."));
+        let io = |e: std::io::Error| BadInput(format!("{}: {e}", out.display()));
+        match self {
+            FramesOut::Trace(w) => {
+                let w = match w {
+                    Some(w) => w.map_err(io)?,
+                    None => trace_file::TraceWriter::new(header.fields.len(), dir).map_err(io)?,
+                };
+                w.finish(out, header)?;
+            }
+            #[cfg(feature = "parquet")]
+            FramesOut::Parquet(w) => {
+                let w = match w {
+                    Some(w) => w?,
+                    None => crate::session::frames_parquet::FramesWriter::new(out, &header.fields)?,
+                };
+                w.finish(header)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `replay -o OUT.mcap`: the recording read again and written with the
+/// estimates beside its channels (a whole replay: the estimates are
+/// interleaved with the recording's messages).
+fn write_mcap(
     out: &Path,
     s: &Session,
     recording: &Path,
     calibration: &Path,
-    ctx: &Ctx,
 ) -> Result<(), BadInput> {
-    let (header, values) = (&s.header, &s.fixed.trace.values);
-    match out.extension().and_then(|e| e.to_str()) {
-        Some("dbtrace") => trace_file::write(out, header, values)?,
-        Some("mcap") => {
-            // the replay kept no channel data: the recording is read again
-            let rec = session::estimates::with_estimates(read_mcap(recording)?, s, calibration);
-            write_mcap_bytes(&to_mcap_bytes(&rec, out)?, out)?;
-        }
-        #[cfg(feature = "parquet")]
-        Some("parquet") => crate::session::frames_parquet::write(out, header, values)?,
-        #[cfg(not(feature = "parquet"))]
-        Some("parquet") => {
-            return Err(BadInput(format!(
-                "{}: Parquet output needs the `parquet` feature: cargo build --release --features parquet",
-                out.display()
-            )))
-        }
-        _ => {
-            return Err(BadInput(format!(
-                "{}: write to a .mcap, .parquet or .dbtrace file",
-                out.display()
-            )))
-        }
-    }
-    ctx.wrote(out);
+    let rec = session::estimates::with_estimates(read_mcap(recording)?, s, calibration);
+    write_mcap_bytes(&to_mcap_bytes(&rec, out)?, out)?;
     Ok(())
 }
 
@@ -112,24 +184,27 @@ pub fn default_calibration_for(
 
 pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let pipeline = args.pipeline;
-    let calibration = match args.calibration {
-        Some(c) => c,
+    let calibration = match &args.calibration {
+        Some(c) => c.clone(),
         None => default_calibration_for(ctx, pipeline, Some(&args.recording))?,
     };
     let (costs, budget) = (CostTable::shipped(), Budget::THESIS);
-    let summary = if args.output.is_none() && args.html.is_none() {
-        // nothing needs the frames afterwards: streamed, in constant memory
-        session::summarise(&args.recording, pipeline, &calibration, &costs, budget)?
-    } else {
+    let kind = args.output.as_deref().map(out_kind).transpose()?;
+    let summary = if kind == Some(OutKind::Mcap) {
         let s = session::run(&args.recording, pipeline, &calibration, &costs, budget)?;
-        if let Some(out) = &args.output {
-            write_frames(out, &s, &args.recording, &calibration, ctx)?;
-        }
+        let out = args.output.as_deref().expect("an output");
+        write_mcap(out, &s, &args.recording, &calibration)?;
+        ctx.wrote(out);
         if let Some(dir) = &args.html {
             let page = crate::report::html::replay_page(&s, budget.cycles_per_frame, dir)?;
             ctx.wrote(&page);
         }
         s.summary
+    } else if args.output.is_none() && args.html.is_none() {
+        // nothing needs the frames afterwards: the summary alone
+        session::summarise(&args.recording, pipeline, &calibration, &costs, budget)?
+    } else {
+        streamed(&args, kind, &calibration, &costs, budget, ctx)?
     };
     if args.json {
         super::print_json(&ReplayJson {
@@ -141,4 +216,64 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     }
     ctx.human(args.json).print(&summary);
     Ok(Outcome::Success)
+}
+
+/// `replay -o X.dbtrace|X.parquet` and `--html`, streamed: the frames
+/// written and the plots decimated as the replay makes them (memory does
+/// not grow with the drive); the files put in place only once complete.
+fn streamed(
+    args: &Args,
+    kind: Option<OutKind>,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+    ctx: &Ctx,
+) -> Result<Summary, BadInput> {
+    use crate::report::html::ReplayPlots;
+    let mut frames_out = match kind {
+        Some(OutKind::Trace) => Some(FramesOut::Trace(None)),
+        #[cfg(feature = "parquet")]
+        Some(OutKind::Parquet) => Some(FramesOut::Parquet(None)),
+        Some(OutKind::Mcap) | None => None,
+    };
+    let out = args.output.as_deref().unwrap_or(Path::new(""));
+    let plots = args.html.as_ref().map(|_| ReplayPlots::new());
+    let (mut est, mut truth) = match &plots {
+        Some(p) => (Some(p.estimates()), Some(p.truth())),
+        None => (None, None),
+    };
+    let sinks = session::Sinks {
+        rows: |fields: &[Field], rows: &[i32]| {
+            if let Some(w) = &mut frames_out {
+                w.rows(out, fields, rows);
+            }
+            if let Some(e) = &mut est {
+                e.rows(fields, rows);
+            }
+        },
+        frames: |block: &crate::replay::drive_stream::FrameBlock| {
+            if let Some(t) = &mut truth {
+                t.block(block);
+            }
+        },
+    };
+    let s = session::stream_with(
+        &args.recording,
+        args.pipeline,
+        calibration,
+        costs,
+        budget,
+        plots.is_some(),
+        sinks,
+    )?;
+    if let Some(w) = frames_out {
+        w.finish(out, &s.header)?;
+        ctx.wrote(out);
+    }
+    if let (Some(dir), Some(p)) = (&args.html, plots) {
+        let (est, truth) = (est.expect("with the plots"), truth.expect("with the plots"));
+        let page = p.page(&s, est, truth, budget.cycles_per_frame, dir)?;
+        ctx.wrote(&page);
+    }
+    Ok(s.summary)
 }

@@ -17,12 +17,15 @@ use super::causes;
 use super::plot::{self, Series};
 use crate::check::{self, CaseReport, Gate, Verdict};
 use crate::corpus::{Case, Corpus};
+use crate::cpu::Cpu;
 use crate::design::calibration::Calibration;
+use crate::firmware::frame::Field;
 use crate::firmware::{kf, rls};
 use crate::golden::trace_file::{self, FieldHeader, StoredTrace};
-use crate::replay::drive::Truth;
+use crate::replay::drive::{Truth, TruthSample};
+use crate::replay::drive_stream::FrameBlock;
 use crate::replay::{frame_time_s, FixedRun};
-use crate::session::{self, Session};
+use crate::session::{self, Session, StreamedReplay};
 
 /// Drifting states plotted per page (the table lists them all).
 pub const STATE_PLOTS: usize = 6;
@@ -103,58 +106,224 @@ fn column(
         .collect()
 }
 
-/// The estimate against truth, over the whole drive: speeds in rpm, and the
-/// selected mass when the pipeline has one.
-fn truth_plots(
-    out: &mut String,
-    run: &FixedRun,
-    truth: &Truth,
-    case: &str,
-) -> Result<(), HtmlError> {
+/// The states plotted against the recording's truth, with what each is
+/// and the truth it is plotted against: speeds in rpm, and the selected
+/// mass when the pipeline has one.
+const AGAINST_TRUTH: [(&str, &str); 3] = [
+    (kf::V_V, "vehicle speed at the motor"),
+    (kf::OMEGA_M, "motor speed"),
+    (rls::SELECTED_MASS.name, "selected mass"),
+];
+
+/// Frame `k`'s truth of the `i`th of [`AGAINST_TRUTH`].
+fn truth_of(i: usize, t: &TruthSample) -> f64 {
+    [t.vehicle_rpm, t.motor_rpm, t.mass_kg][i]
+}
+
+/// One plot of a state against truth, its series already decimated.
+struct TruthPlot {
+    field: &'static str,
+    what: &'static str,
+    unit: String,
+    truth: Vec<(f64, f64)>,
+    estimate: Vec<(f64, f64)>,
+}
+
+/// The estimate against truth, over the whole drive (of a trace held).
+fn truth_plots_of(run: &FixedRun, truth: &Truth) -> Vec<TruthPlot> {
     let t = &run.trace;
     let width = t.fields.len();
-    let headers: Vec<FieldHeader> = t.fields.iter().map(FieldHeader::of).collect();
-    for (field, truth_of, what) in [
-        (kf::V_V, &truth.vehicle_rpm, "vehicle speed at the motor"),
-        (kf::OMEGA_M, &truth.motor_rpm, "motor speed"),
-        (rls::SELECTED_MASS.name, &truth.mass_kg, "selected mass"),
-    ] {
+    let mut plots = Vec::new();
+    for (i, &(field, what)) in AGAINST_TRUTH.iter().enumerate() {
         let Some(j) = t.field(field) else { continue };
-        let n = t.frames().min(truth_of.len());
+        let n = (0..t.frames())
+            .take_while(|&k| truth.sample(k).is_some())
+            .count();
         if n == 0 {
             continue;
         }
-        let h = &headers[j];
-        let est = column(&t.values, width, j, h, 0..n);
+        let h = FieldHeader::of(&t.fields[j]);
+        let est = column(&t.values, width, j, &h, 0..n);
         let tru: Vec<(f64, f64)> = (0..n)
-            .map(|k| (frame_time_s(k, FRAME_S), truth_of[k]))
+            .map(|k| {
+                let sample = truth.sample(k).expect("within the truth");
+                (frame_time_s(k, FRAME_S), truth_of(i, &sample))
+            })
             .collect();
+        plots.push(TruthPlot {
+            field,
+            what,
+            unit: h.unit.clone(),
+            truth: plot::decimate(&tru, DRIVE_POINTS),
+            estimate: plot::decimate(&est, DRIVE_POINTS),
+        });
+    }
+    plots
+}
+
+/// The plots of each state against truth.
+fn truth_plots(out: &mut String, plots: Vec<TruthPlot>, case: &str) -> Result<(), HtmlError> {
+    for p in plots {
         let series = [
             Series {
                 name: "truth".into(),
-                points: plot::decimate(&tru, DRIVE_POINTS),
+                points: p.truth,
                 color: plot::TRUTH,
                 width: 3,
             },
             Series {
-                name: format!("{field} (fixed point)"),
-                points: plot::decimate(&est, DRIVE_POINTS),
+                name: format!("{} (fixed point)", p.field),
+                points: p.estimate,
                 color: plot::ESTIMATE,
                 width: 1,
             },
         ];
-        let title = format!("{what}: {field} against truth");
+        let title = format!("{}: {} against truth", p.what, p.field);
         figure(
             out,
-            plot::lines(&title, "time, s", &h.unit, &series, None),
+            plot::lines(&title, "time, s", &p.unit, &series, None),
             case,
         )?;
     }
     Ok(())
 }
 
-fn histogram(out: &mut String, run: &FixedRun, budget: u32, case: &str) -> Result<(), HtmlError> {
-    let Some(cycles) = run.cpu.ledger().history().filter(|h| !h.is_empty()) else {
+/// The plots of `replay --html`, made as the replay streams: the truth
+/// decimated on the decoding thread ([`TruthSeries`]), the estimates on
+/// the consuming one ([`EstimateSeries`]), each into
+/// [`plot::Decimator`]s, up to the frames both have; the frame cycles from
+/// the ledger's history. Memory: a few thousand points, whatever the
+/// drive's length.
+#[derive(Debug, Default)]
+pub struct ReplayPlots {
+    /// Frames with a truth sample so far (the decoding thread is ahead of
+    /// the estimates: its count is final for any frame they reach).
+    truth_frames: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+}
+
+/// The truth's series of [`AGAINST_TRUTH`], fed the recording's blocks.
+#[derive(Debug)]
+pub struct TruthSeries {
+    frames: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    /// Whether the recording has truth channels.
+    any: bool,
+    series: Vec<plot::Decimator>,
+}
+
+/// The estimates' series of [`AGAINST_TRUTH`], fed the trace's rows.
+#[derive(Debug)]
+pub struct EstimateSeries {
+    truth_frames: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    /// Each plotted state's column and header, once the fields are known.
+    columns: Option<Vec<Option<(usize, FieldHeader)>>>,
+    series: Vec<plot::Decimator>,
+    frames: usize,
+}
+
+impl TruthSeries {
+    pub fn block(&mut self, block: &FrameBlock) {
+        let Some(truth) = &block.truth else { return };
+        self.any = true;
+        let k0 = self.frames.load(std::sync::atomic::Ordering::Acquire);
+        for (dk, sample) in truth.iter().enumerate() {
+            let t = frame_time_s(k0 + dk, FRAME_S);
+            for (i, s) in self.series.iter_mut().enumerate() {
+                s.push((t, truth_of(i, sample)));
+            }
+        }
+        self.frames
+            .store(k0 + truth.len(), std::sync::atomic::Ordering::Release);
+    }
+}
+
+impl EstimateSeries {
+    pub fn rows(&mut self, fields: &[Field], rows: &[i32]) {
+        let columns = self.columns.get_or_insert_with(|| {
+            AGAINST_TRUTH
+                .iter()
+                .map(|(name, _)| {
+                    let j = fields.iter().position(|f| f.name == *name)?;
+                    Some((j, FieldHeader::of(&fields[j])))
+                })
+                .collect()
+        });
+        let width = fields.len().max(1);
+        let truth = self.truth_frames.load(std::sync::atomic::Ordering::Acquire);
+        for row in rows.chunks_exact(width) {
+            let k = self.frames;
+            self.frames += 1;
+            if k >= truth {
+                continue;
+            }
+            let t = frame_time_s(k, FRAME_S);
+            for (c, s) in columns.iter().zip(&mut self.series) {
+                if let Some((j, h)) = c {
+                    s.push((t, row[*j] as f64 * scale(h)));
+                }
+            }
+        }
+    }
+}
+
+impl ReplayPlots {
+    pub fn new() -> ReplayPlots {
+        ReplayPlots::default()
+    }
+
+    /// The truth's side, for the decoding thread.
+    pub fn truth(&self) -> TruthSeries {
+        TruthSeries {
+            frames: self.truth_frames.clone(),
+            any: false,
+            series: vec![plot::Decimator::new(DRIVE_POINTS); AGAINST_TRUTH.len()],
+        }
+    }
+
+    /// The estimates' side, for the trace's rows.
+    pub fn estimates(&self) -> EstimateSeries {
+        EstimateSeries {
+            truth_frames: self.truth_frames.clone(),
+            columns: None,
+            series: vec![plot::Decimator::new(DRIVE_POINTS); AGAINST_TRUTH.len()],
+            frames: 0,
+        }
+    }
+
+    /// Writes the page of the streamed replay `s` into `dir`, as
+    /// [`replay_page`] does of a replay held whole.
+    pub fn page(
+        self,
+        s: &StreamedReplay,
+        est: EstimateSeries,
+        truth: TruthSeries,
+        budget: u32,
+        dir: &Path,
+    ) -> Result<PathBuf, HtmlError> {
+        let plots = truth.any.then(|| {
+            let columns = est.columns.unwrap_or_default();
+            let series = est.series.iter().zip(truth.series.iter());
+            AGAINST_TRUTH
+                .iter()
+                .zip(columns)
+                .zip(series)
+                .filter_map(|((&(field, what), c), (e, t))| {
+                    let (_, h) = c?;
+                    (!e.is_empty()).then(|| TruthPlot {
+                        field,
+                        what,
+                        unit: h.unit,
+                        truth: t.points(),
+                        estimate: e.points(),
+                    })
+                })
+                .collect()
+        });
+        page_of_replay(&s.header, &s.summary, plots, &s.cpu, budget, dir)
+    }
+}
+
+fn histogram(out: &mut String, cpu: &Cpu, budget: u32, case: &str) -> Result<(), HtmlError> {
+    let Some(cycles) = cpu.ledger().history().filter(|h| !h.is_empty()) else {
         out.push_str("<p>no frame cycles were kept for this run</p>\n");
         return Ok(());
     };
@@ -163,7 +332,7 @@ fn histogram(out: &mut String, run: &FixedRun, budget: u32, case: &str) -> Resul
         cycles.iter().copied().max().unwrap_or(0).max(budget),
     );
     let bin = ((hi - lo) / 80).max(1);
-    let f = run.cpu.ledger().frames();
+    let f = cpu.ledger().frames();
     let title = format!(
         "cycles per frame: mean {:.1}, max {}, budget {budget}",
         f.total_cycles as f64 / f.frames.max(1) as f64,
@@ -329,10 +498,10 @@ fn case_page(
     }
     if let Some(t) = truth {
         out.push_str("<h2 id=\"truth\">estimate against truth</h2>\n");
-        truth_plots(&mut out, run, t, &r.case)?;
+        truth_plots(&mut out, truth_plots_of(run, t), &r.case)?;
     }
     out.push_str("<h2 id=\"cycles\">frame cycles</h2>\n");
-    histogram(&mut out, run, budget, &r.case)?;
+    histogram(&mut out, &run.cpu, budget, &r.case)?;
     close_page(&mut out);
     Ok(out)
 }
@@ -489,22 +658,36 @@ pub fn check_report(
 /// Writes the page of one replay into `dir` (`RECORDING--PIPELINE.html`):
 /// its summary, the estimate against truth, and the frame-cycle histogram. Returns the page's path.
 pub fn replay_page(s: &Session, budget: u32, dir: &Path) -> Result<PathBuf, HtmlError> {
-    let case = format!("{}/{}", s.header.recording, s.header.pipeline);
+    let plots = s.drive.truth.as_ref().map(|t| truth_plots_of(&s.fixed, t));
+    page_of_replay(&s.header, &s.summary, plots, &s.fixed.cpu, budget, dir)
+}
+
+/// The page of a replay: `plots` against truth (none: the recording has
+/// no truth channels) and the frame cycles `cpu` kept.
+fn page_of_replay(
+    header: &trace_file::TraceHeader,
+    summary: &crate::summary::Summary,
+    plots: Option<Vec<TruthPlot>>,
+    cpu: &Cpu,
+    budget: u32,
+    dir: &Path,
+) -> Result<PathBuf, HtmlError> {
+    let case = format!("{}/{}", header.recording, header.pipeline);
     let mut out = String::new();
     open_page(&mut out, &case);
     let _ = writeln!(out, "<h1>replay {}</h1>", esc(&case));
-    let _ = writeln!(out, "<pre>{}</pre>", esc(&s.summary.to_string()));
-    match &s.drive.truth {
-        Some(t) => {
+    let _ = writeln!(out, "<pre>{}</pre>", esc(&summary.to_string()));
+    match plots {
+        Some(p) => {
             out.push_str("<h2 id=\"truth\">estimate against truth</h2>\n");
-            truth_plots(&mut out, &s.fixed, t, &case)?;
+            truth_plots(&mut out, p, &case)?;
         }
         None => out.push_str("<p>the recording has no truth channels</p>\n"),
     }
     out.push_str("<h2 id=\"cycles\">frame cycles</h2>\n");
-    histogram(&mut out, &s.fixed, budget, &case)?;
+    histogram(&mut out, cpu, budget, &case)?;
     close_page(&mut out);
-    let name = format!("{}--{}.html", s.header.recording, s.header.pipeline);
+    let name = format!("{}--{}.html", header.recording, header.pipeline);
     write_all(dir, &[(name.clone(), out)])?;
     Ok(dir.join(name))
 }

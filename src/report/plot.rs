@@ -56,6 +56,146 @@ pub fn decimate(points: &[(f64, f64)], max_points: usize) -> Vec<(f64, f64)> {
     out
 }
 
+/// [`decimate`] of a series that streams, in memory bounded by
+/// `max_points` whatever its length: the points are kept as they come
+/// until there are more than `max_points`; then in buckets of a width (in
+/// points) that doubles, two buckets merged into one, whenever
+/// `max_points` of them are held; at the end the buckets are merged in
+/// groups to at most `max_points / 3`. Each bucket keeps its first,
+/// lowest and highest point, as [`decimate`]'s do, so a one-frame spike
+/// survives. The result is [`decimate`]'s when the series has at most
+/// `max_points` points, or when its bucket width (the length over
+/// `max_points / 3`, rounded up) is a power of two; otherwise the buckets
+/// are up to twice as wide (for a 10 min drive and 900 points, 2048 frames
+/// instead of 2000): the same curve at about 2 px resolution.
+#[derive(Debug, Clone)]
+pub struct Decimator {
+    max_points: usize,
+    /// Points per bucket (a power of two).
+    width: usize,
+    buckets: Vec<Bucket>,
+    /// Points in the last bucket.
+    filled: usize,
+}
+
+/// A bucket of consecutive points: its first, lowest and highest.
+#[derive(Debug, Clone, Copy)]
+struct Bucket {
+    first: (f64, f64),
+    lo: (f64, f64),
+    hi: (f64, f64),
+}
+
+impl Bucket {
+    fn of(p: (f64, f64)) -> Bucket {
+        Bucket {
+            first: p,
+            lo: p,
+            hi: p,
+        }
+    }
+
+    /// `later` merged in, with [`decimate`]'s ties: the first lowest and
+    /// the last highest.
+    fn merge(&mut self, later: &Bucket) {
+        if later.lo.1.total_cmp(&self.lo.1).is_lt() {
+            self.lo = later.lo;
+        }
+        if later.hi.1.total_cmp(&self.hi.1).is_ge() {
+            self.hi = later.hi;
+        }
+    }
+}
+
+impl Decimator {
+    pub fn new(max_points: usize) -> Decimator {
+        Decimator {
+            max_points: max_points.max(3),
+            width: 1,
+            buckets: Vec::new(),
+            filled: 0,
+        }
+    }
+
+    /// The next point (in x order).
+    pub fn push(&mut self, p: (f64, f64)) {
+        if self.filled > 0 && self.filled < self.width {
+            let last = self.buckets.last_mut().expect("a bucket being filled");
+            last.merge(&Bucket::of(p));
+            self.filled += 1;
+            return;
+        }
+        if self.buckets.len() == self.max_points {
+            self.halve();
+        }
+        if self.filled > 0 && self.filled < self.width {
+            self.push(p);
+            return;
+        }
+        self.buckets.push(Bucket::of(p));
+        self.filled = 1;
+    }
+
+    /// Buckets merged in pairs: twice as wide.
+    fn halve(&mut self) {
+        let merged: Vec<Bucket> = self
+            .buckets
+            .chunks(2)
+            .map(|pair| {
+                let mut b = pair[0];
+                if let Some(later) = pair.get(1) {
+                    b.merge(later);
+                }
+                b
+            })
+            .collect();
+        // the last pair whole, else its one bucket half-filled
+        self.filled = if self.buckets.len() % 2 == 0 {
+            self.width * 2
+        } else {
+            self.filled
+        };
+        self.buckets = merged;
+        self.width *= 2;
+    }
+
+    /// Points pushed so far.
+    pub fn len(&self) -> usize {
+        match self.buckets.len() {
+            0 => 0,
+            n => (n - 1) * self.width + self.filled,
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The decimated series.
+    pub fn points(&self) -> Vec<(f64, f64)> {
+        if self.width == 1 && self.buckets.len() <= self.max_points {
+            return self.buckets.iter().map(|b| b.first).collect();
+        }
+        let keep = (self.max_points / 3).max(1);
+        let group = self.buckets.len().div_ceil(keep);
+        let mut out = Vec::with_capacity(keep * 3);
+        for run in self.buckets.chunks(group) {
+            let mut b = run[0];
+            for later in &run[1..] {
+                b.merge(later);
+            }
+            let mut points = [b.first, b.lo, b.hi];
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            for p in points {
+                if out.last() != Some(&p) {
+                    out.push(p);
+                }
+            }
+        }
+        out
+    }
+}
+
 /// The range of `values` padded by 5 % (and never empty).
 fn padded(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
@@ -229,6 +369,41 @@ mod tests {
         assert!(d.contains(&(54_321.0, 9.0)) && d.contains(&(77_777.0, -4.0)));
         assert!(d.windows(2).all(|w| w[0].0 < w[1].0));
         assert_eq!(decimate(&p[..10], 600), p[..10].to_vec());
+    }
+
+    fn streamed(points: &[(f64, f64)], max_points: usize) -> Vec<(f64, f64)> {
+        let mut d = Decimator::new(max_points);
+        for &p in points {
+            d.push(p);
+        }
+        assert_eq!(d.len(), points.len());
+        d.points()
+    }
+
+    /// The streamed decimation is the whole one when the series fits, and
+    /// when its bucket width is a power of two; else buckets at most twice
+    /// as wide, the spikes kept, the points bounded and in x order.
+    #[test]
+    fn streamed_decimation_is_the_whole_one_or_as_faithful() {
+        let wave = |n: usize| -> Vec<(f64, f64)> {
+            (0..n)
+                .map(|k| (k as f64, ((k * 7919) % 1013) as f64 - (k % 17) as f64))
+                .collect()
+        };
+        for n in [0, 1, 2, 599, 600, 900, 300 * 1024, 300 * 64 + 1 - 64] {
+            let p = wave(n);
+            if n <= 900 || n.div_ceil(300).is_power_of_two() {
+                assert_eq!(streamed(&p, 900), decimate(&p, 900), "{n} points");
+            }
+        }
+        let mut p: Vec<(f64, f64)> = (0..600_001).map(|k| (k as f64, 0.0)).collect();
+        p[54_321].1 = 9.0;
+        p[477_777].1 = -4.0;
+        let d = streamed(&p, 900);
+        assert!(d.len() <= 900, "{}", d.len());
+        assert!(d.contains(&(54_321.0, 9.0)) && d.contains(&(477_777.0, -4.0)));
+        assert!(d.windows(2).all(|w| w[0].0 < w[1].0));
+        assert_eq!(d.first(), Some(&(0.0, 0.0)));
     }
 
     #[test]

@@ -20,7 +20,7 @@ use crate::golden::trace_file::{
 };
 use crate::recording::mapped::Mapped;
 use crate::replay::drive::{self, Conversions, Drive, DriveError, Measured};
-use crate::replay::drive_stream::{self, Shape};
+use crate::replay::drive_stream::{self, FrameBlock, Shape};
 use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
 use crate::session::stream::{blocks_of, StreamOf};
 use crate::summary::Summary;
@@ -199,6 +199,95 @@ pub fn stream(
     budget: Budget,
     history: bool,
 ) -> Result<crate::session::stream::Streamed, SessionError> {
+    let sinks = Sinks {
+        rows: |_: &[Field], _: &[i32]| {},
+        frames: |_: &FrameBlock| {},
+    };
+    Ok(stream_of(
+        recording,
+        pipeline,
+        calibration,
+        costs,
+        budget,
+        history,
+        sinks,
+    )?
+    .0)
+}
+
+/// What a streamed replay hands on as it runs: `rows`, the fixed-point
+/// rows a block at a time in frame order (row-major, with the trace's
+/// fields); `frames`, each block of the recording's frames (inputs, truth,
+/// measurements) before the stages see it, on the decoding thread.
+#[derive(Debug, Clone, Copy)]
+pub struct Sinks<R, F> {
+    pub rows: R,
+    pub frames: F,
+}
+
+/// [`stream`] with `sinks` fed as the replay runs, giving its trace header
+/// too (the recording hashed in a second pass over the file, a chunk at a
+/// time): what the writers of `replay -o` and `replay --html` need, in
+/// memory independent of the drive's length. The errors are [`run`]'s
+/// (the recording's error text is the whole reading's, mid-file included:
+/// [`drive_stream`]); on one the sinks have seen the frames before it only.
+pub fn stream_with(
+    recording: &Path,
+    pipeline: PipelineKind,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+    history: bool,
+    sinks: Sinks<impl FnMut(&[Field], &[i32]), impl FnMut(&FrameBlock) + Send>,
+) -> Result<StreamedReplay, SessionError> {
+    let (s, cal) = stream_of(
+        recording,
+        pipeline,
+        calibration,
+        costs,
+        budget,
+        history,
+        sinks,
+    )?;
+    let hash = recording_hash_of_file(recording).map_err(|source| DriveError::Read {
+        file: recording.display().to_string(),
+        source,
+    })?;
+    let header = HeaderOf {
+        recording,
+        recording_hash: &hash,
+        pipeline,
+        cal: &cal,
+        calibration,
+        costs,
+    }
+    .header(
+        &s.fields,
+        s.summary.frames,
+        s.cpu.events().total(),
+        s.summary.trace_hash.clone(),
+    );
+    Ok(StreamedReplay {
+        cpu: s.cpu,
+        header,
+        summary: s.summary,
+    })
+}
+
+/// [`stream_with`] without the header, giving the calibration it loaded.
+fn stream_of(
+    recording: &Path,
+    pipeline: PipelineKind,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+    history: bool,
+    sinks: Sinks<impl FnMut(&[Field], &[i32]), impl FnMut(&FrameBlock) + Send>,
+) -> Result<(crate::session::stream::Streamed, Calibration), SessionError> {
+    let Sinks {
+        rows,
+        frames: mut tap,
+    } = sinks;
     let cal = Calibration::load(calibration)?;
     let mapped = Mapped::open(recording).map_err(|source| DriveError::Read {
         file: recording.display().to_string(),
@@ -224,14 +313,19 @@ pub fn stream(
         &recording_name(recording),
         |out| {
             let release = |a, b| mapped.release(a, b);
-            drive_stream::stream_frames(bytes, &release, recording, conv, out)
+            let mut tapped = |block: FrameBlock| {
+                tap(&block);
+                out(block)
+            };
+            drive_stream::stream_frames(bytes, &release, recording, conv, &mut tapped)
         },
-        |_, _| {},
+        rows,
     )?;
-    streamed.map_err(|source| SessionError::Load {
+    let streamed = streamed.map_err(|source| SessionError::Load {
         file: calibration.to_path_buf(),
         source,
-    })
+    })?;
+    Ok((streamed, cal))
 }
 
 /// What [`ReplayOf::full`] gives: a [`Session`] without the drive and the

@@ -22,33 +22,75 @@ pub fn write_atomic_with(
     file: &Path,
     write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
-    let dir = match file.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&dir)?;
-    let name = file
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let result = (|| {
-        // readable too, for a writer that reads back what it wrote
-        let mut f = std::fs::OpenOptions::new()
+    let mut pending = Pending::create(file)?;
+    write(pending.file())?;
+    pending.commit()
+}
+
+/// A file being written atomically over a longer time than one call (a
+/// writer that streams as a replay runs): the temporary file beside
+/// `file`, renamed over it by [`Pending::commit`]; dropped uncommitted
+/// (an error, a panic, a replay that failed half-way), the temporary file
+/// is removed and `file` left as it was.
+#[derive(Debug)]
+pub struct Pending {
+    target: PathBuf,
+    tmp: PathBuf,
+    file: Option<std::fs::File>,
+}
+
+impl Pending {
+    /// The temporary file for `file`, created empty (missing parent
+    /// directories are created); readable too, for a writer that reads
+    /// back what it wrote.
+    pub fn create(file: &Path) -> std::io::Result<Pending> {
+        let dir = match file.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        std::fs::create_dir_all(&dir)?;
+        let name = file
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+        let f = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(true)
             .open(&tmp)?;
-        write(&mut f)?;
+        Ok(Pending {
+            target: file.to_path_buf(),
+            tmp,
+            file: Some(f),
+        })
+    }
+
+    /// The temporary file, to write into.
+    pub fn file(&mut self) -> &mut std::fs::File {
+        self.file.as_mut().expect("open until committed")
+    }
+
+    /// Synced to disk and renamed over the target (on an error the
+    /// temporary file is removed).
+    pub fn commit(mut self) -> std::io::Result<()> {
+        let f = self.file.take().expect("open until committed");
         f.sync_all()?;
         drop(f);
-        std::fs::rename(&tmp, file)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+        std::fs::rename(&self.tmp, &self.target)?;
+        // renamed: nothing left for drop to remove
+        self.tmp = PathBuf::new();
+        Ok(())
     }
-    result
+}
+
+impl Drop for Pending {
+    fn drop(&mut self) {
+        if !self.tmp.as_os_str().is_empty() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -84,6 +126,28 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("taken")]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_pending_file_dropped_uncommitted_leaves_nothing() {
+        use std::io::Write as _;
+        let dir = std::env::temp_dir().join(format!("atomic_file_pending_{}", std::process::id()));
+        let file = dir.join("out.bin");
+        write_atomic(&file, b"old").unwrap();
+        let mut p = Pending::create(&file).unwrap();
+        p.file().write_all(b"half").unwrap();
+        drop(p);
+        assert_eq!(std::fs::read(&file).unwrap(), b"old");
+        let mut p = Pending::create(&file).unwrap();
+        p.file().write_all(b"new").unwrap();
+        p.commit().unwrap();
+        assert_eq!(std::fs::read(&file).unwrap(), b"new");
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("out.bin")]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -11,6 +11,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
+use drivebench::design::calibration::Calibration;
 use drivebench::golden::trace_file::{self, HashKind, StoredTrace};
 
 use crate::cli;
@@ -803,6 +804,8 @@ fn every_class_of_corrupted_recording_is_refused_by_replay() {
     let rec_s = rec.to_str().unwrap().to_string();
     let out = r.path("out.dbtrace");
     let out_s = out.to_str().unwrap().to_string();
+    let pq_s = r.path("out.parquet").to_str().unwrap().to_string();
+    let cal = Calibration::load(&r.path("calibrations/kf5-thesis.toml")).unwrap();
     let classes = corrupted_recordings();
     assert!(classes.len() >= 35, "{} classes", classes.len());
     for (what, bytes, names) in classes {
@@ -812,6 +815,23 @@ fn every_class_of_corrupted_recording_is_refused_by_replay() {
         let t = r.refuses_exactly(&["replay", &rec_s, "-o", &out_s], 2, &want);
         assert!(!out.exists(), "{what}: -o left a file: {t}");
         assert!(!t.contains("panicked"), "{what}: {t}");
+        // streamed, the error is the whole recording's reading's, word for
+        // word (file, channel, time), whatever the replay writes
+        let whole = drivebench::session::load_drive(&rec, &cal).unwrap_err();
+        let whole = drivebench::report::error_chain(&whole);
+        assert!(t.contains(&whole), "{what}: {whole} not in {t}");
+        let html = r.path("html");
+        let html_s = html.to_str().unwrap().to_string();
+        let mut writers = vec![vec!["--html", html_s.as_str()]];
+        if cfg!(feature = "parquet") {
+            writers.push(vec!["-o", pq_s.as_str()]);
+        }
+        for w in writers {
+            let mut args = vec!["replay", rec_s.as_str()];
+            args.extend(w);
+            let other = r.refuses_exactly(&args, 2, &want);
+            assert_eq!(other, t, "{what}: {args:?}");
+        }
     }
 }
 
