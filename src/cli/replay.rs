@@ -13,8 +13,8 @@ use crate::cpu::{Budget, CostTable};
 use crate::firmware::frame::Field;
 use crate::firmware::pipeline::PipelineKind;
 use crate::golden::trace_file::{self, TraceHeader};
-use crate::recording::{read_mcap, to_mcap_bytes, write_mcap_bytes};
-use crate::session::{self, Session};
+use crate::session;
+use crate::session::estimates::EstimateSpill;
 use crate::summary::Summary;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
@@ -153,20 +153,6 @@ impl FramesOut {
     }
 }
 
-/// `replay -o OUT.mcap`: the recording read again and written with the
-/// estimates beside its channels (a whole replay: the estimates are
-/// interleaved with the recording's messages).
-fn write_mcap(
-    out: &Path,
-    s: &Session,
-    recording: &Path,
-    calibration: &Path,
-) -> Result<(), BadInput> {
-    let rec = session::estimates::with_estimates(read_mcap(recording)?, s, calibration);
-    write_mcap_bytes(&to_mcap_bytes(&rec, out)?, out)?;
-    Ok(())
-}
-
 /// The calibration of `pipeline` when none is given: the corpus manifest's
 /// under the root (found from the working directory or the recording),
 /// else the shipped default under it.
@@ -190,17 +176,7 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     };
     let (costs, budget) = (CostTable::shipped(), Budget::THESIS);
     let kind = args.output.as_deref().map(out_kind).transpose()?;
-    let summary = if kind == Some(OutKind::Mcap) {
-        let s = session::run(&args.recording, pipeline, &calibration, &costs, budget)?;
-        let out = args.output.as_deref().expect("an output");
-        write_mcap(out, &s, &args.recording, &calibration)?;
-        ctx.wrote(out);
-        if let Some(dir) = &args.html {
-            let page = crate::report::html::replay_page(&s, budget.cycles_per_frame, dir)?;
-            ctx.wrote(&page);
-        }
-        s.summary
-    } else if args.output.is_none() && args.html.is_none() {
+    let summary = if args.output.is_none() && args.html.is_none() {
         // nothing needs the frames afterwards: the summary alone
         session::summarise(&args.recording, pipeline, &calibration, &costs, budget)?
     } else {
@@ -218,8 +194,9 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     Ok(Outcome::Success)
 }
 
-/// `replay -o X.dbtrace|X.parquet` and `--html`, streamed: the frames
-/// written and the plots decimated as the replay makes them (memory does
+/// `replay -o X.dbtrace|X.parquet|X.mcap` and `--html`, streamed: the
+/// frames written (for an MCAP, the estimates spilled, then merged into
+/// the recording read again) and the plots decimated as the replay makes them (memory does
 /// not grow with the drive); the files put in place only once complete.
 fn streamed(
     args: &Args,
@@ -236,6 +213,13 @@ fn streamed(
         Some(OutKind::Parquet) => Some(FramesOut::Parquet(None)),
         Some(OutKind::Mcap) | None => None,
     };
+    let mut estimates = match kind {
+        Some(OutKind::Mcap) => {
+            let cal = crate::design::calibration::Calibration::load(calibration)?;
+            Some(EstimateSpill::new(cal.units.motor_rpm_per_vehicle_mps))
+        }
+        _ => None,
+    };
     let out = args.output.as_deref().unwrap_or(Path::new(""));
     let plots = args.html.as_ref().map(|_| ReplayPlots::new());
     let (mut est, mut truth) = match &plots {
@@ -248,6 +232,9 @@ fn streamed(
                 w.rows(out, fields, rows);
             }
             if let Some(e) = &mut est {
+                e.rows(fields, rows);
+            }
+            if let Some(e) = &mut estimates {
                 e.rows(fields, rows);
             }
         },
@@ -268,6 +255,11 @@ fn streamed(
     )?;
     if let Some(w) = frames_out {
         w.finish(out, &s.header)?;
+        ctx.wrote(out);
+    }
+    if let Some(e) = estimates {
+        // the replay kept no channel data: the recording is read again
+        e.write(out, &args.recording, &s.header, calibration)?;
         ctx.wrote(out);
     }
     if let (Some(dir), Some(p)) = (&args.html, plots) {

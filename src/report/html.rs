@@ -25,7 +25,7 @@ use crate::golden::trace_file::{self, FieldHeader, StoredTrace};
 use crate::replay::drive::{Truth, TruthSample};
 use crate::replay::drive_stream::FrameBlock;
 use crate::replay::{frame_time_s, FixedRun};
-use crate::session::{self, Session, StreamedReplay};
+use crate::session::{self, StreamedReplay};
 
 /// Drifting states plotted per page (the table lists them all).
 pub const STATE_PLOTS: usize = 6;
@@ -289,8 +289,9 @@ impl ReplayPlots {
         }
     }
 
-    /// Writes the page of the streamed replay `s` into `dir`, as
-    /// [`replay_page`] does of a replay held whole.
+    /// Writes the page of the streamed replay `s` into `dir`
+    /// (`RECORDING--PIPELINE.html`): its summary, the estimate against
+    /// truth, and the frame-cycle histogram. Returns the page's path.
     pub fn page(
         self,
         s: &StreamedReplay,
@@ -653,13 +654,6 @@ pub fn check_report(
     pages.push(("index.html".into(), index(reports)));
     write_all(dir, &pages)?;
     Ok(n)
-}
-
-/// Writes the page of one replay into `dir` (`RECORDING--PIPELINE.html`):
-/// its summary, the estimate against truth, and the frame-cycle histogram. Returns the page's path.
-pub fn replay_page(s: &Session, budget: u32, dir: &Path) -> Result<PathBuf, HtmlError> {
-    let plots = s.drive.truth.as_ref().map(|t| truth_plots_of(&s.fixed, t));
-    page_of_replay(&s.header, &s.summary, plots, &s.fixed.cpu, budget, dir)
 }
 
 /// The page of a replay: `plots` against truth (none: the recording has

@@ -57,20 +57,25 @@ pub fn decimate(points: &[(f64, f64)], max_points: usize) -> Vec<(f64, f64)> {
 }
 
 /// [`decimate`] of a series that streams, in memory bounded by
-/// `max_points` whatever its length: the points are kept as they come
-/// until there are more than `max_points`; then in buckets of a width (in
-/// points) that doubles, two buckets merged into one, whenever
-/// `max_points` of them are held; at the end the buckets are merged in
-/// groups to at most `max_points / 3`. Each bucket keeps its first,
-/// lowest and highest point, as [`decimate`]'s do, so a one-frame spike
-/// survives. The result is [`decimate`]'s when the series has at most
-/// `max_points` points, or when its bucket width (the length over
-/// `max_points / 3`, rounded up) is a power of two; otherwise the buckets
-/// are up to twice as wide (for a 10 min drive and 900 points, 2048 frames
-/// instead of 2000): the same curve at about 2 px resolution.
+/// `max_points` whatever its length: the points are kept in buckets of a
+/// width (in points) that doubles, two buckets merged into one, whenever
+/// [`HELD`] × `max_points` of them are held; at the end the buckets are
+/// merged in groups to at most `max_points / 3`. Each bucket keeps its
+/// first, lowest and highest point, as [`decimate`]'s do, so a one-frame
+/// spike survives. The result is [`decimate`]'s when the series has at
+/// most [`HELD`] × `max_points` points (7,200 for a drive's plot: 7.2 s),
+/// or when [`decimate`]'s bucket width (the length over `max_points / 3`,
+/// rounded up) is a power of two; otherwise the buckets are a little wider
+/// (at most about 1 + 2 / (3 [`HELD`]) times: for a 10 min drive, 2048
+/// frames instead of 2001): the same curve, a few per cent fewer points.
+/// [`Decimator`]'s buckets held, per point it gives at most.
+pub const HELD: usize = 8;
+
 #[derive(Debug, Clone)]
 pub struct Decimator {
     max_points: usize,
+    /// Buckets held at most.
+    capacity: usize,
     /// Points per bucket (a power of two).
     width: usize,
     buckets: Vec<Bucket>,
@@ -111,6 +116,7 @@ impl Decimator {
     pub fn new(max_points: usize) -> Decimator {
         Decimator {
             max_points: max_points.max(3),
+            capacity: HELD * max_points.max(3),
             width: 1,
             buckets: Vec::new(),
             filled: 0,
@@ -125,7 +131,7 @@ impl Decimator {
             self.filled += 1;
             return;
         }
-        if self.buckets.len() == self.max_points {
+        if self.buckets.len() == self.capacity {
             self.halve();
         }
         if self.filled > 0 && self.filled < self.width {
@@ -173,7 +179,7 @@ impl Decimator {
 
     /// The decimated series.
     pub fn points(&self) -> Vec<(f64, f64)> {
-        if self.width == 1 && self.buckets.len() <= self.max_points {
+        if self.len() <= self.max_points {
             return self.buckets.iter().map(|b| b.first).collect();
         }
         let keep = (self.max_points / 3).max(1);
@@ -390,9 +396,21 @@ mod tests {
                 .map(|k| (k as f64, ((k * 7919) % 1013) as f64 - (k % 17) as f64))
                 .collect()
         };
-        for n in [0, 1, 2, 599, 600, 900, 300 * 1024, 300 * 64 + 1 - 64] {
+        for n in [
+            0,
+            1,
+            2,
+            599,
+            900,
+            901,
+            7200,
+            7201,
+            12_001,
+            300 * 1024,
+            300 * 64 + 1 - 64,
+        ] {
             let p = wave(n);
-            if n <= 900 || n.div_ceil(300).is_power_of_two() {
+            if n <= 7200 || n.div_ceil(300).is_power_of_two() {
                 assert_eq!(streamed(&p, 900), decimate(&p, 900), "{n} points");
             }
         }
