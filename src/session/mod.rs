@@ -556,3 +556,44 @@ pub fn conversions(cal: &Calibration) -> Conversions {
 pub fn load_drive(recording: &Path, cal: &Calibration) -> Result<Drive, SessionError> {
     Ok(drive::load(recording, conversions(cal))?)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A replay streamed with sinks hands them the whole replay's rows and
+    /// the drive's frames, and gives its header, summary and frame cycles.
+    #[test]
+    fn stream_with_gives_the_whole_replay() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let recording = root.join("recordings/gradient_5deg_10m.mcap");
+        let calibration = root.join("calibrations/kf5-thesis.toml");
+        let (costs, budget) = (CostTable::shipped(), Budget::THESIS);
+        let pipeline = PipelineKind::Kf5Rls;
+        let whole = run(&recording, pipeline, &calibration, &costs, budget).unwrap();
+        let (mut rows, mut frames, mut truth) = (Vec::new(), 0, 0);
+        let sinks = Sinks {
+            rows: |_: &[Field], r: &[i32]| rows.extend_from_slice(r),
+            frames: |b: &FrameBlock| {
+                frames += b.inputs.len();
+                truth += b.truth.as_ref().map_or(0, Vec::len);
+            },
+        };
+        let s = stream_with(
+            &recording,
+            pipeline,
+            &calibration,
+            &costs,
+            budget,
+            true,
+            sinks,
+        )
+        .unwrap();
+        assert_eq!(s.header, whole.header);
+        assert_eq!(s.summary, whole.summary);
+        assert!(rows == whole.fixed.trace.values);
+        assert_eq!(frames, whole.drive.inputs.frames.len());
+        assert_eq!(truth, whole.drive.truth.as_ref().unwrap().motor_rpm.len());
+        assert_eq!(s.cpu.ledger().history(), whole.fixed.cpu.ledger().history());
+    }
+}
