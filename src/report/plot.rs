@@ -156,7 +156,7 @@ impl Decimator {
             })
             .collect();
         // the last pair whole, else its one bucket half-filled
-        self.filled = if self.buckets.len() % 2 == 0 {
+        self.filled = if self.buckets.len().is_multiple_of(2) {
             self.width * 2
         } else {
             self.filled

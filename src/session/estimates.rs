@@ -30,6 +30,9 @@ fn scale(f: &Field) -> f64 {
     }
 }
 
+/// Fields of the trace: each one's column and its raw-to-units scale.
+type Columns = Vec<(usize, f64)>;
+
 /// The estimates of a replay, spilled as its rows come: `/estimate/speed`
 /// every frame (`omega_m` and `v_v` over the calibration's rpm per m/s),
 /// and for a pipeline with a mass estimator `/estimate/mass` every 10
@@ -40,7 +43,7 @@ pub struct EstimateSpill {
     per_mps: f64,
     /// The columns and scales of `omega_m`, `v_v`; and of the three mass
     /// fields; found at the first rows.
-    columns: Option<[Option<Vec<(usize, f64)>>; 2]>,
+    columns: Option<[Option<Columns>; 2]>,
     speed: Spilled,
     mass: Spilled,
     frames: usize,
@@ -61,7 +64,7 @@ impl EstimateSpill {
     /// The next rows of the trace, row-major.
     pub fn rows(&mut self, fields: &[Field], rows: &[i32]) {
         let columns = self.columns.get_or_insert_with(|| {
-            let find = |names: &[&str]| -> Option<Vec<(usize, f64)>> {
+            let find = |names: &[&str]| -> Option<Columns> {
                 names
                     .iter()
                     .map(|n| {
@@ -87,7 +90,7 @@ impl EstimateSpill {
                 self.speed.push(value(0).to_bits());
                 self.speed.push((value(1) / self.per_mps).to_bits());
             }
-            if let Some(c) = columns[1].as_ref().filter(|_| k % 10 == 0) {
+            if let Some(c) = columns[1].as_ref().filter(|_| k.is_multiple_of(10)) {
                 for &(j, s) in c {
                     self.mass.push((row[j] as f64 * s).to_bits());
                 }

@@ -253,7 +253,7 @@ pub fn stream_with(
         file: recording.display().to_string(),
         source,
     })?;
-    let header = HeaderOf {
+    Ok(HeaderOf {
         recording,
         recording_hash: &hash,
         pipeline,
@@ -261,17 +261,7 @@ pub fn stream_with(
         calibration,
         costs,
     }
-    .header(
-        &s.fields,
-        s.summary.frames,
-        s.cpu.events().total(),
-        s.summary.trace_hash.clone(),
-    );
-    Ok(StreamedReplay {
-        cpu: s.cpu,
-        header,
-        summary: s.summary,
-    })
+    .replayed(s))
 }
 
 /// [`stream_with`] without the header, giving the calibration it loaded.
@@ -433,17 +423,7 @@ impl ReplayOf<'_> {
         )
         .unwrap_or_else(|e| match e {})
         .map_err(|e| self.load_error(e))?;
-        let header = self.header(
-            &s.fields,
-            s.summary.frames,
-            s.cpu.events().total(),
-            s.summary.trace_hash.clone(),
-        );
-        Ok(StreamedReplay {
-            cpu: s.cpu,
-            header,
-            summary: s.summary,
-        })
+        Ok(self.header_of_run().replayed(s))
     }
 
     fn fixed(&self) -> Result<FixedRun, SessionError> {
@@ -484,6 +464,12 @@ impl ReplayOf<'_> {
         events: u64,
         trace_hash: String,
     ) -> TraceHeader {
+        self.header_of_run()
+            .header(fields, frames, events, trace_hash)
+    }
+
+    /// What the trace header says of this replay besides its trace.
+    fn header_of_run(&self) -> HeaderOf<'_> {
         HeaderOf {
             recording: self.recording,
             recording_hash: &self.drive.recording_hash,
@@ -492,7 +478,6 @@ impl ReplayOf<'_> {
             calibration: self.calibration,
             costs: self.costs,
         }
-        .header(fields, frames, events, trace_hash)
     }
 }
 
@@ -531,6 +516,21 @@ impl HeaderOf<'_> {
             calibration_hash: calibration_hash(self.cal),
             events,
             made_from: Some(MadeFrom::of(self.cal, self.calibration, self.costs)),
+        }
+    }
+
+    /// A streamed replay's results with their trace header.
+    pub fn replayed(&self, s: crate::session::stream::Streamed) -> StreamedReplay {
+        let header = self.header(
+            &s.fields,
+            s.summary.frames,
+            s.cpu.events().total(),
+            s.summary.trace_hash.clone(),
+        );
+        StreamedReplay {
+            cpu: s.cpu,
+            header,
+            summary: s.summary,
         }
     }
 }
