@@ -22,7 +22,7 @@ use crate::design::calibration::Calibration;
 use crate::firmware::frame::Field;
 use crate::firmware::{kf, rls};
 use crate::golden::trace_file::{self, FieldHeader, StoredTrace};
-use crate::replay::drive::{Truth, TruthSample};
+use crate::replay::drive::TruthSample;
 use crate::replay::drive_stream::FrameBlock;
 use crate::replay::{frame_time_s, FixedRun};
 use crate::session::{self, StreamedReplay};
@@ -129,38 +129,6 @@ struct TruthPlot {
     estimate: Vec<(f64, f64)>,
 }
 
-/// The estimate against truth, over the whole drive (of a trace held).
-fn truth_plots_of(run: &FixedRun, truth: &Truth) -> Vec<TruthPlot> {
-    let t = &run.trace;
-    let width = t.fields.len();
-    let mut plots = Vec::new();
-    for (i, &(field, what)) in AGAINST_TRUTH.iter().enumerate() {
-        let Some(j) = t.field(field) else { continue };
-        let n = (0..t.frames())
-            .take_while(|&k| truth.sample(k).is_some())
-            .count();
-        if n == 0 {
-            continue;
-        }
-        let h = FieldHeader::of(&t.fields[j]);
-        let est = column(&t.values, width, j, &h, 0..n);
-        let tru: Vec<(f64, f64)> = (0..n)
-            .map(|k| {
-                let sample = truth.sample(k).expect("within the truth");
-                (frame_time_s(k, FRAME_S), truth_of(i, &sample))
-            })
-            .collect();
-        plots.push(TruthPlot {
-            field,
-            what,
-            unit: h.unit.clone(),
-            truth: plot::decimate(&tru, DRIVE_POINTS),
-            estimate: plot::decimate(&est, DRIVE_POINTS),
-        });
-    }
-    plots
-}
-
 /// The plots of each state against truth.
 fn truth_plots(out: &mut String, plots: Vec<TruthPlot>, case: &str) -> Result<(), HtmlError> {
     for p in plots {
@@ -186,6 +154,56 @@ fn truth_plots(out: &mut String, plots: Vec<TruthPlot>, case: &str) -> Result<()
         )?;
     }
     Ok(())
+}
+
+/// Each state of [`AGAINST_TRUTH`] the trace has against its truth; none
+/// when the recording has no truth channels.
+fn against_truth(est: &EstimateSeries, truth: &TruthSeries) -> Option<Vec<TruthPlot>> {
+    truth.any.then(|| {
+        let columns = est.columns.clone().unwrap_or_default();
+        let series = est.series.iter().zip(truth.series.iter());
+        AGAINST_TRUTH
+            .iter()
+            .zip(columns)
+            .zip(series)
+            .filter_map(|((&(field, what), c), (e, t))| {
+                let (_, h) = c?;
+                (!e.is_empty()).then(|| TruthPlot {
+                    field,
+                    what,
+                    unit: h.unit,
+                    truth: t.points(),
+                    estimate: e.points(),
+                })
+            })
+            .collect()
+    })
+}
+
+/// The recording's truth decimated, read a chunk at a time
+/// ([`crate::replay::drive_stream`]: the errors of reading it whole), for
+/// the case pages of its failing cases.
+fn truth_of_recording(file: &Path, cal: &Calibration) -> Result<TruthSeries, String> {
+    let text = |e: &dyn std::error::Error| crate::report::error_chain(e);
+    let read = |source| crate::replay::drive::DriveError::Read {
+        file: file.display().to_string(),
+        source,
+    };
+    let mapped = crate::recording::mapped::Mapped::open(file).map_err(|e| text(&read(e)))?;
+    let release = |a, b| mapped.release(a, b);
+    let mut truth = ReplayPlots::new().truth();
+    crate::replay::drive_stream::stream_frames(
+        mapped.bytes(),
+        &release,
+        file,
+        session::conversions(cal),
+        &mut |block| {
+            truth.block(&block);
+            true
+        },
+    )
+    .map_err(|e| text(&e))?;
+    Ok(truth)
 }
 
 /// The plots of `replay --html`, made as the replay streams: the truth
@@ -237,6 +255,16 @@ impl TruthSeries {
 }
 
 impl EstimateSeries {
+    /// Series up to the frames `truth_frames` counts.
+    fn new(truth_frames: std::sync::Arc<std::sync::atomic::AtomicUsize>) -> EstimateSeries {
+        EstimateSeries {
+            truth_frames,
+            columns: None,
+            series: vec![plot::Decimator::new(DRIVE_POINTS); AGAINST_TRUTH.len()],
+            frames: 0,
+        }
+    }
+
     pub fn rows(&mut self, fields: &[Field], rows: &[i32]) {
         let columns = self.columns.get_or_insert_with(|| {
             AGAINST_TRUTH
@@ -281,12 +309,7 @@ impl ReplayPlots {
 
     /// The estimates' side, for the trace's rows.
     pub fn estimates(&self) -> EstimateSeries {
-        EstimateSeries {
-            truth_frames: self.truth_frames.clone(),
-            columns: None,
-            series: vec![plot::Decimator::new(DRIVE_POINTS); AGAINST_TRUTH.len()],
-            frames: 0,
-        }
+        EstimateSeries::new(self.truth_frames.clone())
     }
 
     /// Writes the page of the streamed replay `s` into `dir`
@@ -300,25 +323,7 @@ impl ReplayPlots {
         budget: u32,
         dir: &Path,
     ) -> Result<PathBuf, HtmlError> {
-        let plots = truth.any.then(|| {
-            let columns = est.columns.unwrap_or_default();
-            let series = est.series.iter().zip(truth.series.iter());
-            AGAINST_TRUTH
-                .iter()
-                .zip(columns)
-                .zip(series)
-                .filter_map(|((&(field, what), c), (e, t))| {
-                    let (_, h) = c?;
-                    (!e.is_empty()).then(|| TruthPlot {
-                        field,
-                        what,
-                        unit: h.unit,
-                        truth: t.points(),
-                        estimate: e.points(),
-                    })
-                })
-                .collect()
-        });
+        let plots = against_truth(&est, &truth);
         page_of_replay(&s.header, &s.summary, plots, &s.cpu, budget, dir)
     }
 }
@@ -463,7 +468,7 @@ fn case_page(
     r: &CaseReport,
     golden: Option<&StoredTrace>,
     run: &FixedRun,
-    truth: Option<&Truth>,
+    truth: Option<&TruthSeries>,
     budget: u32,
 ) -> Result<String, HtmlError> {
     let mut out = String::new();
@@ -497,9 +502,14 @@ fn case_page(
         );
         state_plots(&mut out, r, g, run)?;
     }
-    if let Some(t) = truth {
+    let plots = truth.and_then(|t| {
+        let mut est = EstimateSeries::new(t.frames.clone());
+        est.rows(&run.trace.fields, &run.trace.values);
+        against_truth(&est, t)
+    });
+    if let Some(p) = plots {
         out.push_str("<h2 id=\"truth\">estimate against truth</h2>\n");
-        truth_plots(&mut out, truth_plots_of(run, t), &r.case)?;
+        truth_plots(&mut out, p, &r.case)?;
     }
     out.push_str("<h2 id=\"cycles\">frame cycles</h2>\n");
     histogram(&mut out, &run.cpu, budget, &r.case)?;
@@ -617,7 +627,7 @@ pub fn check_report(
             .collect();
         let of_rec: Vec<&Case> = mine.iter().map(|(_, c)| *c).collect();
         let runs = check::replay_recording(corpus, rec, &of_rec, gate);
-        let mut truth: Option<Option<Truth>> = None;
+        let mut truth: Option<TruthSeries> = None;
         let mut pages = Vec::new();
         for ((r, case), run) in mine.into_iter().zip(runs) {
             let fail = |message: String| HtmlError::Case {
@@ -631,15 +641,14 @@ pub fn check_report(
                 let cal = Calibration::load(&corpus.calibration_path(case.pipeline))
                     .map_err(|e| fail(text(&e)))?;
                 let file = corpus.recording_path(rec).map_err(|e| fail(text(&e)))?;
-                let drive = session::load_drive(&file, &cal).map_err(|e| fail(text(&e)))?;
-                truth = Some(drive.truth);
+                truth = Some(truth_of_recording(&file, &cal).map_err(fail)?);
             }
             let golden = trace_file::read(&corpus.trace_path(case)).ok();
             let page = case_page(
                 r,
                 golden.as_ref(),
                 &run.fixed,
-                truth.as_ref().and_then(Option::as_ref),
+                truth.as_ref(),
                 gate.budget.cycles_per_frame,
             )?;
             pages.push((page_name(r), page));
