@@ -96,7 +96,7 @@ fn out_kind(out: &Path) -> Result<OutKind, BadInput> {
 enum FramesOut {
     Trace(Option<std::io::Result<trace_file::TraceWriter>>),
     #[cfg(feature = "parquet")]
-    Parquet(Option<Result<crate::session::frames_parquet::FramesWriter, BadInput>>),
+    Parquet(Option<Result<Box<crate::session::frames_parquet::FramesWriter>, BadInput>>),
 }
 
 impl FramesOut {
@@ -115,9 +115,9 @@ impl FramesOut {
             FramesOut::Parquet(w) => {
                 let w = w.get_or_insert_with(|| {
                     let headers: Vec<_> = fields.iter().map(trace_file::FieldHeader::of).collect();
-                    Ok(crate::session::frames_parquet::FramesWriter::new(
+                    Ok(Box::new(crate::session::frames_parquet::FramesWriter::new(
                         out, &headers,
-                    )?)
+                    )?))
                 });
                 if let Ok(p) = w {
                     if let Err(e) = p.rows(rows) {
@@ -144,7 +144,10 @@ impl FramesOut {
             FramesOut::Parquet(w) => {
                 let w = match w {
                     Some(w) => w?,
-                    None => crate::session::frames_parquet::FramesWriter::new(out, &header.fields)?,
+                    None => Box::new(crate::session::frames_parquet::FramesWriter::new(
+                        out,
+                        &header.fields,
+                    )?),
                 };
                 w.finish(header)?;
             }
