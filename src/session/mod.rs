@@ -20,7 +20,7 @@ use crate::golden::trace_file::{
 };
 use crate::recording::mapped::Mapped;
 use crate::replay::drive::{self, Conversions, Drive, DriveError, Measured};
-use crate::replay::drive_stream::{self, Shape};
+use crate::replay::drive_stream::{self, FrameBlock, Shape};
 use crate::replay::{run_fixed, run_twin, FixedRun, Trace};
 use crate::session::stream::{blocks_of, StreamOf};
 use crate::summary::Summary;
@@ -199,6 +199,85 @@ pub fn stream(
     budget: Budget,
     history: bool,
 ) -> Result<crate::session::stream::Streamed, SessionError> {
+    let sinks = Sinks {
+        rows: |_: &[Field], _: &[i32]| {},
+        frames: |_: &FrameBlock| {},
+    };
+    Ok(stream_of(
+        recording,
+        pipeline,
+        calibration,
+        costs,
+        budget,
+        history,
+        sinks,
+    )?
+    .0)
+}
+
+/// What a streamed replay hands on as it runs: `rows`, the fixed-point
+/// rows a block at a time in frame order (row-major, with the trace's
+/// fields); `frames`, each block of the recording's frames (inputs, truth,
+/// measurements) before the stages see it, on the decoding thread.
+#[derive(Debug, Clone, Copy)]
+pub struct Sinks<R, F> {
+    pub rows: R,
+    pub frames: F,
+}
+
+/// [`stream`] with `sinks` fed as the replay runs, giving its trace header
+/// too (the recording hashed in a second pass over the file, a chunk at a
+/// time): what the writers of `replay -o` and `replay --html` need, in
+/// memory independent of the drive's length. The errors are [`run`]'s
+/// (the recording's error text is the whole reading's, mid-file included:
+/// [`drive_stream`]); on one the sinks have seen the frames before it only.
+pub fn stream_with(
+    recording: &Path,
+    pipeline: PipelineKind,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+    history: bool,
+    sinks: Sinks<impl FnMut(&[Field], &[i32]), impl FnMut(&FrameBlock) + Send>,
+) -> Result<StreamedReplay, SessionError> {
+    let (s, cal) = stream_of(
+        recording,
+        pipeline,
+        calibration,
+        costs,
+        budget,
+        history,
+        sinks,
+    )?;
+    let hash = recording_hash_of_file(recording).map_err(|source| DriveError::Read {
+        file: recording.display().to_string(),
+        source,
+    })?;
+    Ok(HeaderOf {
+        recording,
+        recording_hash: &hash,
+        pipeline,
+        cal: &cal,
+        calibration,
+        costs,
+    }
+    .replayed(s))
+}
+
+/// [`stream_with`] without the header, giving the calibration it loaded.
+fn stream_of(
+    recording: &Path,
+    pipeline: PipelineKind,
+    calibration: &Path,
+    costs: &CostTable,
+    budget: Budget,
+    history: bool,
+    sinks: Sinks<impl FnMut(&[Field], &[i32]), impl FnMut(&FrameBlock) + Send>,
+) -> Result<(crate::session::stream::Streamed, Calibration), SessionError> {
+    let Sinks {
+        rows,
+        frames: mut tap,
+    } = sinks;
     let cal = Calibration::load(calibration)?;
     let mapped = Mapped::open(recording).map_err(|source| DriveError::Read {
         file: recording.display().to_string(),
@@ -224,14 +303,19 @@ pub fn stream(
         &recording_name(recording),
         |out| {
             let release = |a, b| mapped.release(a, b);
-            drive_stream::stream_frames(bytes, &release, recording, conv, out)
+            let mut tapped = |block: FrameBlock| {
+                tap(&block);
+                out(block)
+            };
+            drive_stream::stream_frames(bytes, &release, recording, conv, &mut tapped)
         },
-        |_, _| {},
+        rows,
     )?;
-    streamed.map_err(|source| SessionError::Load {
+    let streamed = streamed.map_err(|source| SessionError::Load {
         file: calibration.to_path_buf(),
         source,
-    })
+    })?;
+    Ok((streamed, cal))
 }
 
 /// What [`ReplayOf::full`] gives: a [`Session`] without the drive and the
@@ -339,17 +423,7 @@ impl ReplayOf<'_> {
         )
         .unwrap_or_else(|e| match e {})
         .map_err(|e| self.load_error(e))?;
-        let header = self.header(
-            &s.fields,
-            s.summary.frames,
-            s.cpu.events().total(),
-            s.summary.trace_hash.clone(),
-        );
-        Ok(StreamedReplay {
-            cpu: s.cpu,
-            header,
-            summary: s.summary,
-        })
+        Ok(self.header_of_run().replayed(s))
     }
 
     fn fixed(&self) -> Result<FixedRun, SessionError> {
@@ -390,6 +464,12 @@ impl ReplayOf<'_> {
         events: u64,
         trace_hash: String,
     ) -> TraceHeader {
+        self.header_of_run()
+            .header(fields, frames, events, trace_hash)
+    }
+
+    /// What the trace header says of this replay besides its trace.
+    fn header_of_run(&self) -> HeaderOf<'_> {
         HeaderOf {
             recording: self.recording,
             recording_hash: &self.drive.recording_hash,
@@ -398,7 +478,6 @@ impl ReplayOf<'_> {
             calibration: self.calibration,
             costs: self.costs,
         }
-        .header(fields, frames, events, trace_hash)
     }
 }
 
@@ -439,6 +518,21 @@ impl HeaderOf<'_> {
             made_from: Some(MadeFrom::of(self.cal, self.calibration, self.costs)),
         }
     }
+
+    /// A streamed replay's results with their trace header.
+    pub fn replayed(&self, s: crate::session::stream::Streamed) -> StreamedReplay {
+        let header = self.header(
+            &s.fields,
+            s.summary.frames,
+            s.cpu.events().total(),
+            s.summary.trace_hash.clone(),
+        );
+        StreamedReplay {
+            cpu: s.cpu,
+            header,
+            summary: s.summary,
+        }
+    }
 }
 
 /// What [`ReplayOf::streamed`] gives: the CPU that ran the replay (ledger
@@ -461,4 +555,45 @@ pub fn conversions(cal: &Calibration) -> Conversions {
 /// Reads a recording, with the unit conversions of `cal` for its truth.
 pub fn load_drive(recording: &Path, cal: &Calibration) -> Result<Drive, SessionError> {
     Ok(drive::load(recording, conversions(cal))?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A replay streamed with sinks hands them the whole replay's rows and
+    /// the drive's frames, and gives its header, summary and frame cycles.
+    #[test]
+    fn stream_with_gives_the_whole_replay() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let recording = root.join("recordings/gradient_5deg_10m.mcap");
+        let calibration = root.join("calibrations/kf5-thesis.toml");
+        let (costs, budget) = (CostTable::shipped(), Budget::THESIS);
+        let pipeline = PipelineKind::Kf5Rls;
+        let whole = run(&recording, pipeline, &calibration, &costs, budget).unwrap();
+        let (mut rows, mut frames, mut truth) = (Vec::new(), 0, 0);
+        let sinks = Sinks {
+            rows: |_: &[Field], r: &[i32]| rows.extend_from_slice(r),
+            frames: |b: &FrameBlock| {
+                frames += b.inputs.len();
+                truth += b.truth.as_ref().map_or(0, Vec::len);
+            },
+        };
+        let s = stream_with(
+            &recording,
+            pipeline,
+            &calibration,
+            &costs,
+            budget,
+            true,
+            sinks,
+        )
+        .unwrap();
+        assert_eq!(s.header, whole.header);
+        assert_eq!(s.summary, whole.summary);
+        assert!(rows == whole.fixed.trace.values);
+        assert_eq!(frames, whole.drive.inputs.frames.len());
+        assert_eq!(truth, whole.drive.truth.as_ref().unwrap().motor_rpm.len());
+        assert_eq!(s.cpu.ledger().history(), whole.fixed.cpu.ledger().history());
+    }
 }
