@@ -19,8 +19,10 @@
 //!   the next five 1 ms steps (Figs. 6.4, 6.5). In backlash the vehicle
 //!   side gets none (6.38) and what is left of the last one is dropped;
 //!   kf5 corrects its motor side (θm, ωm) with their rows of K_d,co above
-//!   500 rpm ([`SwitchedKf::correct_motor_side`]), kf4 and kf6 run fully
-//!   open loop as (6.38) prints. A window without a
+//!   500 rpm ([`SwitchedKf::correct_motor_side`]), kf4 and kf6 get no
+//!   correction as (6.38) prints, but their vehicle speed is carried by the
+//!   accelerometer for the first 50 ms of a backlash interval
+//!   ([`SwitchedKf::carry_vehicle_in_backlash`], §7.4.3). A window without a
 //!   Hall edge is a bound on the speed, and 100 ms of them a standstill,
 //!   held while stiction or the brakes hold the vehicle (see
 //!   [`SwitchedKf::measure`]).
@@ -161,6 +163,10 @@ pub const BLOCK: Block = Block {
 /// sensor's 100 ms zero-speed timeout (`docs/recording-format.md`).
 pub const STANDSTILL_WINDOWS: u8 = 20;
 
+/// The longest a backlash interval's vehicle speed is carried by the
+/// accelerometer, 1 ms steps ([`SwitchedKf::carry_vehicle_in_backlash`]).
+pub const ACCEL_CARRY_STEPS: u8 = 50;
+
 /// The 5-state filter: N = 5 states, T = 6 terms per row, M = 2 outputs.
 pub type Kf5<A> = SwitchedKf<A, 5, 6, 2>;
 /// The 6-state filter: kf5 plus F_load.
@@ -198,6 +204,10 @@ pub struct Layout {
     /// ([`SwitchedKf::correct_motor_side`]); otherwise (6.38) as printed,
     /// no correction at all.
     pub motor_side_in_backlash: bool,
+    /// In backlash the vehicle speed is carried by the accelerometer for
+    /// up to [`ACCEL_CARRY_STEPS`] ([`SwitchedKf::carry_vehicle_in_backlash`]);
+    /// otherwise by the model's vehicle row as (6.38) prints.
+    pub accel_in_backlash: bool,
 }
 
 /// The frame names of the states the host reads by name (summaries,
@@ -226,6 +236,11 @@ pub const KF5: Layout = Layout {
     theta_bl: Some(4),
     twist: 4,
     motor_side_in_backlash: true,
+    // measured (issue12_table, corpus + 10 drives): kf5 with the carry
+    // traction_brake_rev_dry 70.1 -> 64.8, coastdown 35 -> 26, but
+    // reversal_10nm_pos 58.6 -> 78.0, eudc_extra_urban 55.6 -> 64.2: its
+    // motor-side correction in backlash already holds the crossing
+    accel_in_backlash: false,
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
@@ -242,6 +257,7 @@ pub const KF6: Layout = Layout {
     // measured (correct_motor_side): gradient_5deg_15m 52 -> 108 rpm,
     // reversal_50nm_neg 314 -> 748 with it
     motor_side_in_backlash: false,
+    accel_in_backlash: true,
     ..KF5
 };
 /// kf4's layout (6.70).
@@ -261,6 +277,7 @@ pub const KF4: Layout = Layout {
     twist: 2,
     // measured (correct_motor_side): sae_j227a_b 143 -> 168 rpm with it
     motor_side_in_backlash: false,
+    accel_in_backlash: true,
 };
 
 const THETA_M: usize = 0;
@@ -363,6 +380,13 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     /// Traction is lost (`super::traction`, §7.4.2), set by the pipeline
     /// every 5 ms: the filter runs open loop, vv is `slip_speed`.
     pub slipping: bool,
+    /// The vehicle speed the accelerometer contributes per 1 ms step
+    /// (`a·Δt − b`, motor rpm), set by the pipeline every 5 ms; `None`
+    /// without an accelerometer. In backlash it carries vv (see
+    /// [`SwitchedKf::carry_vehicle_in_backlash`]).
+    pub vehicle_accel: Option<A::Num<Q>>,
+    /// 1 ms steps in backlash since the last contact (saturating).
+    pub backlash_steps: u8,
     /// The vehicle speed the accelerometer carries through a slip.
     pub slip_speed: A::Num<Q>,
     blocks: Blocks,
@@ -395,6 +419,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             brakes: false,
             braked: false,
             slipping: false,
+            vehicle_accel: None,
+            backlash_steps: 0,
             slip_speed: A::zero(),
             blocks,
             c,
@@ -484,6 +510,15 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                     self.x[i] = si;
                 }
                 ar.charge(Op::Store);
+            }
+            // the layout's flag is the build's, not a run-time test
+            if self.c.layout.accel_in_backlash {
+                self.backlash_steps = if ar.branch(self.mode == Mode::Backlash) {
+                    self.carry_vehicle_in_backlash(ar, v_v);
+                    self.backlash_steps.saturating_add(1)
+                } else {
+                    0
+                };
             }
             if ar.branch(self.pending_steps > 0) {
                 for i in 0..N {
@@ -791,6 +826,45 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         self.pending[v] = A::zero();
         ar.charge(Op::Store);
         ar.charge(Op::Store);
+    }
+
+    /// In backlash the vehicle side runs open loop (6.38): nothing the
+    /// motor does reaches it, and the model's own vehicle row is all that
+    /// moves vv. For kf4 and kf6 that row carries the load force F_load,
+    /// an estimate that only contact corrections keep (6.62, 6.70): after a
+    /// reversal, a slip or a launch it is whatever the last corrections
+    /// left (kf4 restarted after the slip of reversal_50nm_neg with F_load
+    /// at 16 Nm and crossed the gap 250 rpm below the truth). A braking,
+    /// a road-load or a gradient change while the shaft is in the gap is
+    /// no input of the model at all (the brake switch is a digital input:
+    /// it says that the brakes act, not how hard). The controller's
+    /// accelerometer (§5.1.5) measures exactly what that open loop lacks,
+    /// the vehicle's acceleration, whatever the drivetrain does: as in
+    /// §7.4.3 ("the vehicle speed comes from the accelerometer during
+    /// transients"), vv in backlash is carried by it,
+    /// `vv ← vv + (a·Δt − b)/5` per 1 ms step, with the bias `b` (sensor
+    /// offset and gravity on a gradient) learnt against the filter in
+    /// contact (`super::traction`). The vehicle-side position dv (kf6) and
+    /// θdiff (kf4) keep their model rows (over a crossing of some 10 ms the
+    /// difference is far below the gap).
+    ///
+    /// Only for the first [`ACCEL_CARRY_STEPS`] of a backlash interval: a
+    /// crossing under torque lasts 10–50 ms (§6.2.4: "this only occurs for
+    /// very short intervals"); a model that stays in backlash longer while
+    /// the real shaft is in contact (kf6 at 5,000 rpm in sae_j227a_b, kf5
+    /// in eudc_extra_urban) is a model out of step, and unbounded the carry
+    /// let its vv leave the motor's: sae_j227a_b kf6 176 -> 908 rpm,
+    /// mixed_10min kf4 115 -> 213. Without an accelerometer, (6.38) as
+    /// printed. kf5 keeps (6.38) for its vehicle side
+    /// ([`Layout::accel_in_backlash`]).
+    fn carry_vehicle_in_backlash(&mut self, ar: &mut A, v_before: A::Num<Q>) {
+        if !ar.branch(self.backlash_steps < ACCEL_CARRY_STEPS) {
+            return;
+        }
+        if let Some(dv) = self.vehicle_accel {
+            self.x[self.c.layout.v_v] = ar.add(v_before, dv);
+            ar.charge(Op::Store);
+        }
     }
 
     /// Traction is back (`super::traction`): vv restarts from `v`.

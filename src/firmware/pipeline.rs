@@ -422,6 +422,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
         // to 250 rpm from it, and the restart's first correction, or a
         // backlash that followed it, carried that into vv); the measured
         // position restarts from θm
+        if self.kf.c.layout.accel_in_backlash {
+            self.kf.vehicle_accel =
+                self.traction
+                    .step_speed(ar, self.inputs.accel, self.kf.c.one_fifth);
+        }
         self.kf.slipping = self.traction.slipping || restart;
         self.kf.slip_speed = self.traction.v_accel;
         self.kf.measure(ar, hall, self.inputs.hall_fresh);

@@ -344,6 +344,23 @@ impl<A: Arith> Traction<A> {
         }
     }
 
+    /// The accelerometer's vehicle speed change per 1 ms step, motor rpm:
+    /// `(a·Δt − b) / 5` with the learnt bias (`SwitchedKf::vehicle_accel`);
+    /// `None` without an accelerometer.
+    pub fn step_speed(
+        &self,
+        ar: &mut A,
+        accel: Option<A::Num<Q>>,
+        one_fifth: A::Num<Q>,
+    ) -> Option<A::Num<Q>> {
+        let accel = accel?;
+        Some(ar.block(self.block, |ar| {
+            let step = ar.mpy(accel, self.c.accel_step);
+            let s = ar.sub(step, self.bias);
+            ar.mpy(s, one_fifth)
+        }))
+    }
+
     /// The present (or last) slip lasted [`CONFIRM_WINDOWS`]: confirmed.
     pub fn confirmed(&self) -> bool {
         self.slip_windows >= CONFIRM_WINDOWS as u16
