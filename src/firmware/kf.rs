@@ -20,9 +20,10 @@
 //!   side gets none (6.38) and what is left of the last one is dropped;
 //!   kf5 corrects its motor side (θm, ωm) with their rows of K_d,co above
 //!   500 rpm ([`SwitchedKf::correct_motor_side`]), kf4 and kf6 get no
-//!   correction as (6.38) prints, but their vehicle speed is carried by the
-//!   accelerometer for the first 50 ms of a backlash interval
-//!   ([`SwitchedKf::carry_vehicle_in_backlash`], §7.4.3). A window without a
+//!   correction as (6.38) prints; the vehicle speed of all three is carried
+//!   by the accelerometer for the first 50 ms of a backlash interval (kf5's
+//!   above 500 rpm: [`SwitchedKf::carry_vehicle_in_backlash`], §7.4.3).
+//!   A window without a
 //!   Hall edge is a bound on the speed, and 100 ms of them a standstill,
 //!   held while stiction or the brakes hold the vehicle (see
 //!   [`SwitchedKf::measure`]).
@@ -236,11 +237,11 @@ pub const KF5: Layout = Layout {
     theta_bl: Some(4),
     twist: 4,
     motor_side_in_backlash: true,
-    // measured (issue12_table, corpus + 10 drives): kf5 with the carry
-    // traction_brake_rev_dry 70.1 -> 64.8, coastdown 35 -> 26, but
-    // reversal_10nm_pos 58.6 -> 78.0, eudc_extra_urban 55.6 -> 64.2: its
-    // motor-side correction in backlash already holds the crossing
-    accel_in_backlash: false,
+    // above 500 rpm only, with the motor-side correction (measured with
+    // tools/issue12_table.py: at every speed reversal_10nm_pos 58.6 -> 78.0
+    // and eudc_extra_urban 55.6 -> 64.2 rpm; kf4 and kf6 lose most of their
+    // gain with the limit: reversal_50nm_neg kf4 114 -> 251)
+    accel_in_backlash: true,
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
@@ -855,11 +856,29 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// in eudc_extra_urban) is a model out of step, and unbounded the carry
     /// let its vv leave the motor's: sae_j227a_b kf6 176 -> 908 rpm,
     /// mixed_10min kf4 115 -> 213. Without an accelerometer, (6.38) as
-    /// printed. kf5 keeps (6.38) for its vehicle side
-    /// ([`Layout::accel_in_backlash`]).
+    /// printed.
+    ///
+    /// kf5 carries vv so only while its motor side is corrected in
+    /// backlash, at 500 rpm and above ([`Self::correct_motor_side`]): below
+    /// it a launch's shaft rattles through the gap with the body pitching
+    /// (the x-axis sensor reads that share of g as acceleration,
+    /// `super::traction::PITCH_Q`), and the carry moved kf5's
+    /// reversal_10nm_pos 58.6 -> 78.0 rpm; kf4 and kf6, whose F_load
+    /// otherwise drives the open loop, carry it at every speed.
     fn carry_vehicle_in_backlash(&mut self, ar: &mut A, v_before: A::Num<Q>) {
         if !ar.branch(self.backlash_steps < ACCEL_CARRY_STEPS) {
             return;
+        }
+        // kf5: only with its motor side corrected (one edge pitch per
+        // window, [`Self::correct_motor_side`]); the layout's flag is the
+        // build's, not a run-time test
+        if self.c.layout.motor_side_in_backlash {
+            let speed = ar.abs(self.x[self.c.layout.omega_m]);
+            let travel = ar.mpy(speed, self.c.hall_period);
+            let slow = ar.lt(travel, self.c.edge_pitch);
+            if ar.branch(slow) {
+                return;
+            }
         }
         if let Some(dv) = self.vehicle_accel {
             self.x[self.c.layout.v_v] = ar.add(v_before, dv);
