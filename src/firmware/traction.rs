@@ -107,8 +107,11 @@
 //! ~160 rpm; a brake that reverses an icy wheel near 300 rpm is found
 //! 50 ms late, through the backlash crossing, with the filter ~100 rpm off;
 //! the accelerometer's pitch share is a constant for the thesis vehicle,
-//! not designed from its suspension; and kf4 and kf6 after a restart can
-//! run open loop in backlash with a load force the slip left stale.
+//! not designed from its suspension; and kf4 and kf6 restart with the load
+//! force the slip left stale (their vehicle speed in the backlash that
+//! follows is the accelerometer's, `SwitchedKf::carry_vehicle_in_backlash`,
+//! which took kf4's reversal_50nm_neg from 251 to 114 rpm, but F_load
+//! itself is not re-estimated).
 
 use super::block::{Block, Constant};
 use super::frame::Field;
