@@ -84,13 +84,12 @@ fn modelled_cycles(c: &mut Criterion<ModelledCycles>) {
         for kind in PipelineKind::ALL {
             let cal = calibration(kind);
             let run = run_fixed(&cal, kind, &inputs, costs, Budget::THESIS).expect("replay");
-            let history: Vec<u32> = run.cpu.ledger().history().expect("kept").to_vec();
+            // `iters` frames at the run's mean: the sum over whole passes
+            // of the run's frames is the same as summing them in order
+            let f = run.cpu.ledger().frames();
+            let (total, frames) = (f.total_cycles as u128, f.frames.max(1) as u128);
             g.bench_function(format!("{}{build}", kind.name()), |b| {
-                b.iter_custom(|iters| {
-                    (0..iters as usize)
-                        .map(|k| history[k % history.len()] as u64)
-                        .sum()
-                })
+                b.iter_custom(|iters| (iters as u128 * total / frames) as u64)
             });
         }
     }

@@ -374,7 +374,7 @@ pub fn replay_writing(
                         hash: Xxh3::new(),
                         frames: 0,
                     };
-                    let mut cpu = replay_cpu(&gate.costs, 0, false);
+                    let mut cpu = replay_cpu(&gate.costs, false);
                     let fields =
                         stream_fixed(&mut cpu, cal, case.pipeline, frames, gate.budget, &mut sink)
                             .map_err(|e| {
@@ -504,7 +504,7 @@ fn replay_streaming(
         hash: Xxh3::new(),
         broken: &broken,
     };
-    let mut cpu = replay_cpu(&gate.costs, 0, false);
+    let mut cpu = replay_cpu(&gate.costs, false);
     let fields = stream_fixed(&mut cpu, cal, case.pipeline, frames, gate.budget, &mut sink).ok()?;
     sink.flush();
     let golden = match sink.against {

@@ -371,7 +371,6 @@ fn streamed(
                                 motor_rpm: Vec::new(),
                                 vehicle_rpm: shape.wheel.then(Vec::new),
                             }),
-                            frames_hint: 0,
                             history: false,
                         };
                         let mut writer: Option<std::io::Result<trace_file::TraceWriter>> = None;

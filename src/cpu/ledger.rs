@@ -98,6 +98,73 @@ impl FrameStats {
     }
 }
 
+/// How many frames cost each number of cycles: the distribution of the
+/// frames' totals, exact, in memory that grows with the dearest frame
+/// (8 bytes a cycle value up to it, a few KB) and not with the run's length.
+/// The same minimum, maximum, ranks and bin counts as the sorted list of
+/// every frame's total.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CycleHistogram {
+    /// Frames by total cycles: `counts[c]` frames cost `c` cycles.
+    counts: Vec<u64>,
+    frames: u64,
+}
+
+impl CycleHistogram {
+    /// Counts one frame of `cycles` cycles.
+    #[inline]
+    pub fn record(&mut self, cycles: u32) {
+        let c = cycles as usize;
+        if c >= self.counts.len() {
+            self.counts.resize(c + 1, 0);
+        }
+        self.counts[c] += 1;
+        self.frames += 1;
+    }
+
+    /// Frames counted.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// No frame counted.
+    pub fn is_empty(&self) -> bool {
+        self.frames == 0
+    }
+
+    /// Every cycle value some frame cost, ascending, with its frames.
+    pub fn iter(&self) -> impl DoubleEndedIterator<Item = (u32, u64)> + '_ {
+        self.counts
+            .iter()
+            .enumerate()
+            .filter(|(_, &n)| n > 0)
+            .map(|(c, &n)| (c as u32, n))
+    }
+
+    /// The cheapest frame's cycles.
+    pub fn min(&self) -> Option<u32> {
+        self.iter().next().map(|(c, _)| c)
+    }
+
+    /// The dearest frame's cycles.
+    pub fn max(&self) -> Option<u32> {
+        self.iter().next_back().map(|(c, _)| c)
+    }
+
+    /// The cycles of the frame of rank `rank` (1-based, cheapest first), as
+    /// `sorted[rank - 1]` of the sorted totals; `None` outside `1..=frames`.
+    pub fn nth(&self, rank: u64) -> Option<u32> {
+        if rank == 0 {
+            return None;
+        }
+        let mut seen = 0u64;
+        self.iter().find_map(|(c, n)| {
+            seen += n;
+            (seen >= rank).then_some(c)
+        })
+    }
+}
+
 /// Cycles per block, per task and per frame.
 #[derive(Debug, Clone)]
 pub struct Ledger {
@@ -120,7 +187,7 @@ pub struct Ledger {
     frame_by_block: Box<[u32; MAX_BLOCKS]>,
     blocks: Box<[BlockStats; MAX_BLOCKS]>,
     frames: FrameStats,
-    history: Option<Vec<u32>>,
+    cycles: Option<CycleHistogram>,
     frame_index: u64,
 }
 
@@ -138,7 +205,7 @@ impl Ledger {
             frame_by_block: Box::new([0; MAX_BLOCKS]),
             blocks: Box::new([BlockStats::default(); MAX_BLOCKS]),
             frames: FrameStats::default(),
-            history: Some(Vec::new()),
+            cycles: Some(CycleHistogram::default()),
             frame_index: 0,
         };
         ledger.add_block("(unattributed)");
@@ -273,8 +340,8 @@ impl Ledger {
             f.worst = Some(summary);
             f.worst_by_block.copy_from_slice(&self.frame_by_block[..n]);
         }
-        if let Some(h) = &mut self.history {
-            h.push(summary.cycles);
+        if let Some(h) = &mut self.cycles {
+            h.record(summary.cycles);
         }
         // the whole fixed-size array: inline stores, no call to memset
         *self.frame_by_block = [0; MAX_BLOCKS];
@@ -285,23 +352,15 @@ impl Ledger {
         summary
     }
 
-    /// Makes room for `frames` more frames' totals, so keeping the history
-    /// does not reallocate during a run.
-    pub fn reserve_frames(&mut self, frames: usize) {
-        if let Some(h) = &mut self.history {
-            h.reserve(frames);
-        }
-    }
-
-    /// Stops keeping every frame's total (for long runs that need only the
-    /// statistics).
+    /// Stops counting the frames' totals by cycles (for runs that need only
+    /// the statistics).
     pub fn forget_history(&mut self) {
-        self.history = None;
+        self.cycles = None;
     }
 
-    /// Every closed frame's cycles, in order, unless forgotten.
-    pub fn history(&self) -> Option<&[u32]> {
-        self.history.as_deref()
+    /// How many closed frames cost each number of cycles, unless forgotten.
+    pub fn cycle_histogram(&self) -> Option<&CycleHistogram> {
+        self.cycles.as_ref()
     }
 
     /// Name of a block.

@@ -29,7 +29,7 @@ pub use arith::{Arith, Plain};
 pub use build::{additive_weights, Build, BuildTerms, FitNote, Optimisation, Pricing, ADDITIVE};
 pub use cost::{Basis, CostEntry, CostTable, Op};
 pub use events::{EventRecord, EventTally};
-pub use ledger::{BlockId, BlockStats, FrameStats, FrameSummary, Ledger};
+pub use ledger::{BlockId, BlockStats, CycleHistogram, FrameStats, FrameSummary, Ledger};
 pub use scheduler::{Budget, BudgetError, Firmware, Scheduler, Task};
 
 use crate::q::{Iq, Outcome};

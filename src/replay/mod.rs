@@ -363,13 +363,11 @@ impl<V: Copy> FrameSink<V> for TraceSink<V> {
     }
 }
 
-/// The emulated CPU of a replay, with its ledger made ready for `frames`
-/// frames (`history`: keeping every frame's cycles, for plots and profiles).
-pub fn replay_cpu(costs: &CostTable, frames: usize, history: bool) -> Cpu {
+/// The emulated CPU of a replay (`history`: its ledger counts the frames by
+/// cycles, for plots and profiles).
+pub fn replay_cpu(costs: &CostTable, history: bool) -> Cpu {
     let mut cpu = Cpu::new(costs);
-    if history {
-        cpu.ledger_mut().reserve_frames(frames);
-    } else {
+    if !history {
         cpu.ledger_mut().forget_history();
     }
     cpu
@@ -413,7 +411,7 @@ pub fn run_fixed(
     costs: &CostTable,
     budget: Budget,
 ) -> Result<FixedRun, LoadError> {
-    let mut cpu = replay_cpu(costs, inputs.frames.len(), true);
+    let mut cpu = replay_cpu(costs, true);
     let scheduler = Scheduler::new(budget);
     let trace = run_trace(
         &mut cpu,

@@ -210,7 +210,7 @@ fn truth_of_recording(file: &Path, cal: &Calibration) -> Result<TruthSeries, Str
 /// decimated on the decoding thread ([`TruthSeries`]), the estimates on
 /// the consuming one ([`EstimateSeries`]), each into
 /// [`plot::Decimator`]s, up to the frames both have; the frame cycles from
-/// the ledger's history. Memory: a few thousand points, whatever the
+/// the ledger's count of frames by cycles. Memory: a few thousand points, whatever the
 /// drive's length.
 #[derive(Debug, Default)]
 pub struct ReplayPlots {
@@ -329,13 +329,13 @@ impl ReplayPlots {
 }
 
 fn histogram(out: &mut String, cpu: &Cpu, budget: u32, case: &str) -> Result<(), HtmlError> {
-    let Some(cycles) = cpu.ledger().history().filter(|h| !h.is_empty()) else {
+    let Some(cycles) = cpu.ledger().cycle_histogram().filter(|h| !h.is_empty()) else {
         out.push_str("<p>no frame cycles were kept for this run</p>\n");
         return Ok(());
     };
     let (lo, hi) = (
-        cycles.iter().copied().min().unwrap_or(0),
-        cycles.iter().copied().max().unwrap_or(0).max(budget),
+        cycles.min().unwrap_or(0),
+        cycles.max().unwrap_or(0).max(budget),
     );
     let bin = ((hi - lo) / 80).max(1);
     let f = cpu.ledger().frames();

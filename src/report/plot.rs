@@ -7,6 +7,8 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::cpu::CycleHistogram;
+
 /// Chart size in SVG pixels.
 const WIDTH: u32 = 900;
 const HEIGHT: u32 = 260;
@@ -299,20 +301,21 @@ pub fn lines(
     Ok(svg)
 }
 
-/// A histogram of per-frame cycles in `bin`-cycle bins, with the budget as
+/// A histogram of per-frame cycles (the ledger's count of frames by cycles)
+/// in `bin`-cycle bins, with the budget as
 /// a vertical line. Returns the `<svg>` element.
 pub fn cycle_histogram(
     title: &str,
-    cycles: &[u32],
+    cycles: &CycleHistogram,
     bin: u32,
     budget: u32,
 ) -> Result<String, String> {
     let bin = bin.max(1);
-    let lo = cycles.iter().copied().min().unwrap_or(0) / bin * bin;
-    let hi = cycles.iter().copied().max().unwrap_or(0).max(budget) / bin * bin + bin;
+    let lo = cycles.min().unwrap_or(0) / bin * bin;
+    let hi = cycles.max().unwrap_or(0).max(budget) / bin * bin + bin;
     let mut counts = vec![0u64; ((hi - lo) / bin) as usize];
-    for &c in cycles {
-        counts[((c - lo) / bin) as usize] += 1;
+    for (c, n) in cycles.iter() {
+        counts[((c - lo) / bin) as usize] += n;
     }
     let top = counts.iter().copied().max().unwrap_or(1).max(1) as f64 * 1.08;
     let mut svg = String::new();
@@ -439,7 +442,11 @@ mod tests {
             svg.starts_with("<svg") && svg.contains("<polyline"),
             "{svg}"
         );
-        let h = cycle_histogram("c", &[1000, 1010, 1500, 2100], 25, 2200).unwrap();
+        let mut frames = CycleHistogram::default();
+        [1000, 1010, 1500, 2100]
+            .into_iter()
+            .for_each(|c| frames.record(c));
+        let h = cycle_histogram("c", &frames, 25, 2200).unwrap();
         assert!(
             h.contains("<rect") && h.contains("budget 2200 cycles"),
             "{h}"

@@ -189,8 +189,9 @@ pub fn summarise(
 }
 
 /// [`summarise`], giving the CPU that ran the replay too (its ledger and
-/// events: what `profile` reports); `history`: the ledger keeps every
-/// frame's cycles (4 bytes a frame, for the percentiles).
+/// events: what `profile` reports); `history`: the ledger counts the
+/// frames by cycles (a few KB whatever the drive's length, for the
+/// percentiles).
 pub fn stream(
     recording: &Path,
     pipeline: PipelineKind,
@@ -296,7 +297,6 @@ fn stream_of(
             motor_rpm: Vec::new(),
             vehicle_rpm: shape.wheel.then(Vec::new),
         }),
-        frames_hint: 0,
         history,
     }
     .run(
@@ -396,7 +396,7 @@ impl ReplayOf<'_> {
 
     /// The replay streamed ([`crate::session::stream`]): the summary and the header
     /// without keeping a trace; `each_block` sees the fixed-point rows a
-    /// block at a time (`history`: keep every frame's cycles).
+    /// block at a time (`history`: count the frames by cycles).
     pub fn streamed(
         &self,
         history: bool,
@@ -410,7 +410,6 @@ impl ReplayOf<'_> {
             budget: self.budget,
             truth: drive.truth.is_some(),
             measured: Some(drive.measured.clone()),
-            frames_hint: drive.inputs.frames.len(),
             history,
         }
         .run(
@@ -594,6 +593,9 @@ mod tests {
         assert!(rows == whole.fixed.trace.values);
         assert_eq!(frames, whole.drive.inputs.frames.len());
         assert_eq!(truth, whole.drive.truth.as_ref().unwrap().motor_rpm.len());
-        assert_eq!(s.cpu.ledger().history(), whole.fixed.cpu.ledger().history());
+        assert_eq!(
+            s.cpu.ledger().cycle_histogram(),
+            whole.fixed.cpu.ledger().cycle_histogram()
+        );
     }
 }

@@ -209,9 +209,7 @@ pub struct StreamOf<'a> {
     pub budget: Budget,
     pub truth: bool,
     pub measured: Option<Measured>,
-    /// Frames the drive is expected to have (room reserved), when known.
-    pub frames_hint: usize,
-    /// Keep every frame's cycles in the ledger (for plots and profiles).
+    /// Count the frames by cycles in the ledger (for plots and profiles).
     pub history: bool,
 }
 
@@ -287,7 +285,7 @@ impl StreamOf<'_> {
             let (ctx, crx) = sync_channel(DEPTH);
             let (fixed_back, fixed_spent) = std::sync::mpsc::channel();
             let fixed = s.spawn(move || {
-                let mut cpu = replay_cpu(self.costs, self.frames_hint, self.history);
+                let mut cpu = replay_cpu(self.costs, self.history);
                 let mut sink = BlockSender::new(ftx, fixed_spent);
                 let frames = frames_of(brx_fixed);
                 let r = stream_fixed(

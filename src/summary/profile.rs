@@ -6,7 +6,7 @@ use std::fmt;
 
 use serde::Serialize;
 
-use crate::cpu::{Budget, Cpu, Task};
+use crate::cpu::{Budget, Cpu, CycleHistogram, Task};
 
 /// One block's line of the profile.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -58,12 +58,15 @@ pub struct Profile {
     pub histogram: Vec<(u32, u32, u64)>,
 }
 
-fn percentile(sorted: &[u32], p: f64) -> u32 {
-    if sorted.is_empty() {
+/// The `p` percentile of the frames' cycles: the frame of rank
+/// ceil(p/100 · n), clamped to 1..n, cheapest first (0 with no frames).
+fn percentile(h: &CycleHistogram, p: f64) -> u32 {
+    let n = h.frames();
+    if n == 0 {
         return 0;
     }
-    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
-    sorted[rank.clamp(1, sorted.len()) - 1]
+    let rank = ((p / 100.0) * n as f64).ceil() as u64;
+    h.nth(rank.clamp(1, n)).unwrap_or(0)
 }
 
 impl Profile {
@@ -96,8 +99,8 @@ impl Profile {
                 share: stats.by_task[t.index()] as f64 / total,
             })
             .collect();
-        let mut sorted: Vec<u32> = ledger.history().map(<[u32]>::to_vec).unwrap_or_default();
-        sorted.sort_unstable();
+        let empty = CycleHistogram::default();
+        let cycles = ledger.cycle_histogram().unwrap_or(&empty);
         let worst = stats.worst;
         let mut worst_composition: Vec<(String, u32)> = ledger
             .blocks()
@@ -115,14 +118,14 @@ impl Profile {
             frames: FrameLine {
                 frames: stats.frames,
                 mean: stats.total_cycles as f64 / n,
-                p50: percentile(&sorted, 50.0),
-                p99: percentile(&sorted, 99.0),
+                p50: percentile(cycles, 50.0),
+                p99: percentile(cycles, 99.0),
                 max,
                 worst_frame: worst.map_or(0, |w| w.index),
                 worst_composition,
                 over_budget: stats.over_budget,
             },
-            histogram: histogram(&sorted, 12),
+            histogram: histogram(cycles, 12),
         }
     }
 
@@ -132,17 +135,19 @@ impl Profile {
     }
 }
 
-fn histogram(sorted: &[u32], bins: u32) -> Vec<(u32, u32, u64)> {
-    let (Some(&lo), Some(&hi)) = (sorted.first(), sorted.last()) else {
+/// `bins` bins of equal width from the cheapest frame to the dearest, the
+/// empty ones at the top dropped.
+fn histogram(h: &CycleHistogram, bins: u32) -> Vec<(u32, u32, u64)> {
+    let (Some(lo), Some(hi)) = (h.min(), h.max()) else {
         return Vec::new();
     };
     let width = ((hi - lo) / bins + 1).max(1);
     let mut out: Vec<(u32, u32, u64)> = (0..bins)
         .map(|b| (lo + b * width, lo + (b + 1) * width, 0))
         .collect();
-    for &c in sorted {
+    for (c, n) in h.iter() {
         let b = ((c - lo) / width).min(bins - 1) as usize;
-        out[b].2 += 1;
+        out[b].2 += n;
     }
     while out.last().is_some_and(|b| b.2 == 0) {
         out.pop();
@@ -227,14 +232,93 @@ impl fmt::Display for Profile {
 mod tests {
     use super::*;
 
+    fn of(frames: &[u32]) -> CycleHistogram {
+        let mut h = CycleHistogram::default();
+        frames.iter().for_each(|&c| h.record(c));
+        h
+    }
+
+    /// The percentile as computed from the sorted list of every frame.
+    fn sorted_percentile(sorted: &[u32], p: f64) -> u32 {
+        if sorted.is_empty() {
+            return 0;
+        }
+        let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
+        sorted[rank.clamp(1, sorted.len()) - 1]
+    }
+
+    /// The bins as computed from the sorted list of every frame.
+    fn sorted_histogram(sorted: &[u32], bins: u32) -> Vec<(u32, u32, u64)> {
+        let (Some(&lo), Some(&hi)) = (sorted.first(), sorted.last()) else {
+            return Vec::new();
+        };
+        let width = ((hi - lo) / bins + 1).max(1);
+        let mut out: Vec<(u32, u32, u64)> = (0..bins)
+            .map(|b| (lo + b * width, lo + (b + 1) * width, 0))
+            .collect();
+        for &c in sorted {
+            out[((c - lo) / width).min(bins - 1) as usize].2 += 1;
+        }
+        while out.last().is_some_and(|b| b.2 == 0) {
+            out.pop();
+        }
+        out
+    }
+
+    fn same_as_sorted(frames: &[u32]) {
+        let h = of(frames);
+        let mut sorted = frames.to_vec();
+        sorted.sort_unstable();
+        assert_eq!(h.frames(), sorted.len() as u64);
+        assert_eq!(h.min(), sorted.first().copied());
+        assert_eq!(h.max(), sorted.last().copied());
+        for p in [0.0, 0.1, 1.0, 25.0, 50.0, 90.0, 99.0, 99.9, 100.0] {
+            assert_eq!(percentile(&h, p), sorted_percentile(&sorted, p), "p{p}");
+        }
+        for bins in [1, 7, 12, 80] {
+            assert_eq!(histogram(&h, bins), sorted_histogram(&sorted, bins));
+        }
+        for (k, &c) in sorted.iter().enumerate() {
+            assert_eq!(h.nth(k as u64 + 1), Some(c));
+        }
+        assert_eq!(h.nth(0), None);
+        assert_eq!(h.nth(sorted.len() as u64 + 1), None);
+    }
+
     #[test]
     fn percentiles_and_histogram() {
         let v: Vec<u32> = (1..=100).collect();
-        assert_eq!(percentile(&v, 50.0), 50);
-        assert_eq!(percentile(&v, 99.0), 99);
-        assert_eq!(percentile(&v, 100.0), 100);
-        let h = histogram(&v, 10);
-        assert_eq!(h.iter().map(|b| b.2).sum::<u64>(), 100);
-        assert_eq!(h[0].0, 1);
+        let h = of(&v);
+        assert_eq!(percentile(&h, 50.0), 50);
+        assert_eq!(percentile(&h, 99.0), 99);
+        assert_eq!(percentile(&h, 100.0), 100);
+        let bins = histogram(&h, 10);
+        assert_eq!(bins.iter().map(|b| b.2).sum::<u64>(), 100);
+        assert_eq!(bins[0].0, 1);
+    }
+
+    #[test]
+    fn histogram_gives_what_the_sorted_frames_give() {
+        same_as_sorted(&[]);
+        same_as_sorted(&[737]);
+        same_as_sorted(&[0]);
+        same_as_sorted(&[512; 1000]);
+        let mut outlier = vec![600u32; 5000];
+        outlier[1234] = 1_000_000;
+        same_as_sorted(&outlier);
+        // pseudo-random frames (xorshift), in a few spreads
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for spread in [3u32, 50, 900, 20_000] {
+            let frames: Vec<u32> = (0..3001)
+                .map(|_| {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    400 + (x % spread as u64) as u32
+                })
+                .collect();
+            same_as_sorted(&frames);
+        }
+        assert_eq!(percentile(&of(&[]), 50.0), 0);
     }
 }

@@ -162,7 +162,11 @@ fn frame_totals_are_the_sum_of_blocks_and_of_tasks() {
     let worst = ledger.frames().worst.unwrap();
     assert_eq!(worst.index, 0);
     assert_eq!(ledger.frames().worst_by_block[fw.divide.index()], divide);
-    assert_eq!(ledger.history().unwrap().len(), 10);
+    let cycles = ledger.cycle_histogram().unwrap();
+    assert_eq!(cycles.frames(), 10);
+    assert_eq!(cycles.max(), Some(worst.cycles));
+    let counted: u64 = cycles.iter().map(|(c, n)| c as u64 * n).sum();
+    assert_eq!(counted, frame_sum);
 }
 
 #[test]
