@@ -265,7 +265,9 @@ fn send_blocks(
     senders: Vec<SyncSender<Arc<FrameBlock>>>,
 ) -> Result<(), DriveError> {
     let release = |a, b| mapped.release(a, b);
-    drive_stream::stream_frames(mapped.bytes(), &release, file, conv, &mut |block| {
+    // the cases compare the firmware's states: no truth, no measurements
+    let wants = drive_stream::Wants::INPUTS;
+    drive_stream::stream_frames_wanting(mapped.bytes(), &release, file, conv, wants, &mut |block| {
         let block = Arc::new(block);
         let mut any = false;
         for tx in &senders {

@@ -38,8 +38,10 @@ pub struct Args {
     /// the mcap CLI read both; a replay gives the same frames from either.
     #[arg(long, value_enum, default_value_t = Encoding::Json)]
     encoding: Encoding,
-    /// How the chunks are stored: `zstd` (level 1) or `none` (no
-    /// decompression to replay, at 2.5x (CDR) to 4.8x (JSON) the file size).
+    /// How the chunks are stored: `zstd` (level 1), `lz4` (LZ4 frames, as
+    /// the mcap CLI and ros2 bag write them: faster to decompress, larger)
+    /// or `none` (no decompression to replay, at 2.5x (CDR) to 4.8x (JSON)
+    /// the file size).
     #[arg(long, value_enum, default_value_t = Compression::Zstd)]
     compression: Compression,
 }

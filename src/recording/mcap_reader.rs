@@ -17,8 +17,12 @@
 //!   replayed.
 //!
 //! Errors name the record and its byte offset; the caller adds the file.
-//! Chunks are decompressed one at a time into one buffer with one zstd
-//! context for the whole file. The file is walked once: the data section's
+//! Chunks (zstd, or lz4 frames as the mcap CLI and ros2 bag write them)
+//! are decompressed with one zstd context for the whole file, on a thread
+//! of their own a chunk or two ahead of the walk ([`inflate_ahead`]),
+//! which takes each chunk's records from it (or, when it stopped, at the
+//! first thing not as it should be, decompresses the chunk itself and
+//! gives the error). The file is walked once: the data section's
 //! CRC is computed as its records are read (an uncompressed chunk's
 //! records by the chunk's own CRC, combined in) and verified after the
 //! last; when it does not match, that is the error, whatever else the walk
@@ -838,15 +842,36 @@ fn read_messages<E>(
         to: 0,
     };
     let budget = MIN_BUDGET.max((bytes.len() as u64).saturating_mul(MAX_EXPANSION));
-    let walked = walk(
-        data,
-        data_end_at,
-        budget,
-        summary,
-        release,
-        &mut crc,
-        on_message,
-    );
+    // compressed chunks are decompressed on a thread of their own, the
+    // next while the walk reads one (a JSON recording's decompression was
+    // a third of the reader thread's time)
+    let compressed = summary
+        .chunk_indexes
+        .iter()
+        .filter(|(_, c)| !c.compression.is_empty())
+        .count();
+    let walked = std::thread::scope(|s| {
+        let ahead = (compressed > 1).then(|| {
+            let (tx, rx) = std::sync::mpsc::sync_channel(INFLATE_AHEAD);
+            let (back, spent) = std::sync::mpsc::channel();
+            s.spawn(move || inflate_ahead(data, data_end_at, budget, tx, spent));
+            Ahead {
+                rx,
+                back,
+                pending: None,
+            }
+        });
+        walk(
+            data,
+            data_end_at,
+            budget,
+            summary,
+            release,
+            &mut crc,
+            ahead,
+            on_message,
+        )
+    });
     let computed = crc.finish(release);
     if computed != stored {
         return Err(format!(
@@ -866,12 +891,16 @@ fn walk<E>(
     summary: &Summary,
     release: &Release<'_>,
     crc: &mut DataCrc<'_>,
+    ahead: Option<Ahead>,
     mut on_message: impl FnMut(Message) -> Result<(), E>,
 ) -> Result<MetadataRecords, ReadError<E>> {
     let mut inflated = 0u64;
     let mut seen = Seen::default();
     let mut metadata = Vec::new();
-    let mut scratch = ChunkScratch::default();
+    let mut scratch = ChunkScratch {
+        ahead,
+        ..ChunkScratch::default()
+    };
     let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
     let mut first = true;
     let mut owed: Option<OwedIndexes> = None;
@@ -1018,6 +1047,9 @@ struct ChunkScratch {
     zstd: Option<zstd::bulk::Decompressor<'static>>,
     buf: Vec<u8>,
     spent: Vec<Vec<(u64, u64)>>,
+    /// The chunks decompressed ahead, when a thread does that
+    /// ([`inflate_ahead`]).
+    ahead: Option<Ahead>,
 }
 
 /// What [`read_chunk`] gives: the chunk's index as read, the message
@@ -1028,6 +1060,185 @@ type ChunkRead = (
     BTreeMap<u16, Vec<(u64, u64)>>,
     Option<(usize, usize, crc32fast::Hasher)>,
 );
+
+/// A chunk record's fields.
+struct ChunkHeader<'a> {
+    start: u64,
+    end: u64,
+    /// uncompressed size
+    size: u64,
+    crc: u32,
+    compression: String,
+    /// the records as stored
+    packed: &'a [u8],
+}
+
+fn chunk_header<'a>(r: &Record<'a>) -> Result<ChunkHeader<'a>, String> {
+    let mut b = Body::new(r.body, r.offset, r.opcode);
+    let start = b.u64("message start time")?;
+    let end = b.u64("message end time")?;
+    let size = b.u64("uncompressed size")?;
+    let crc = b.u32("uncompressed CRC")?;
+    let compression = b.string("compression")?;
+    let len = b.u64("records length")?;
+    let packed = b.take(len, "records")?;
+    b.end()?;
+    Ok(ChunkHeader {
+        start,
+        end,
+        size,
+        crc,
+        compression,
+        packed,
+    })
+}
+
+/// Decompresses the records of the chunk at byte `at` (`compression`
+/// "zstd" or "lz4") into `buf`, which must then hold exactly `size` bytes
+/// (`size` at most [`MAX_CHUNK_BYTES`]; no more than one byte past it is
+/// ever written).
+fn inflate(
+    compression: &str,
+    packed: &[u8],
+    size: u64,
+    at: u64,
+    zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
+    buf: &mut Vec<u8>,
+) -> Result<(), String> {
+    buf.clear();
+    buf.reserve(size as usize);
+    let n = if compression == "lz4" {
+        // an LZ4 frame (what the mcap CLI and ros2 bag write), read at
+        // most one byte past the declared size: the size is bounded as
+        // zstd's is, whatever the frame claims
+        use std::io::Read;
+        let mut frame = lz4_flex::frame::FrameDecoder::new(packed).take(size + 1);
+        frame.read_to_end(buf).map_err(|e| {
+            format!(
+                "Chunk at byte {at}: lz4 data does not decompress to its declared {size} bytes: {e} (corrupt)"
+            )
+        })?;
+        buf.len()
+    } else {
+        let z = match zstd {
+            Some(z) => z,
+            None => zstd.insert(
+                zstd::bulk::Decompressor::new()
+                    .map_err(|e| format!("Chunk at byte {at}: cannot start zstd: {e}"))?,
+            ),
+        };
+        z.decompress_to_buffer(packed, buf).map_err(|e| {
+            format!(
+                "Chunk at byte {at}: zstd data does not decompress to its declared {size} bytes: {e} (corrupt)"
+            )
+        })?
+    };
+    if n as u64 != size {
+        let n = if n as u64 > size {
+            format!("more than {size}")
+        } else {
+            n.to_string()
+        };
+        return Err(format!(
+            "Chunk at byte {at}: decompresses to {n} bytes, its header says {size} (corrupt)"
+        ));
+    }
+    Ok(())
+}
+
+/// A chunk's records decompressed ahead of the walk ([`inflate_ahead`]):
+/// the chunk record's offset and its records.
+struct Inflated {
+    at: u64,
+    records: Vec<u8>,
+}
+
+/// How many chunks [`inflate_ahead`] decompresses before the walk takes
+/// them (each about 4 MiB).
+const INFLATE_AHEAD: usize = 2;
+
+/// Decompresses the compressed chunks of the data section `data` (up to
+/// DataEnd at `data_end_at`) in file order, on a thread of its own, while
+/// the walk reads the chunks before them: each chunk's records are sent
+/// on `tx`, and the buffers come back on `spent`. It only ever does what
+/// the walk would: the same size limits, per chunk and in all, and it
+/// stops at the first thing that is not as it should be (a record that
+/// does not parse, a chunk over a limit or that does not decompress to
+/// its size), leaving the walk to decompress that chunk itself and give
+/// its error. It stops too when the walk no longer takes its chunks.
+fn inflate_ahead(
+    data: &[u8],
+    data_end_at: usize,
+    budget: u64,
+    tx: std::sync::mpsc::SyncSender<Inflated>,
+    spent: std::sync::mpsc::Receiver<Vec<u8>>,
+) {
+    let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
+    let mut zstd = None;
+    let mut inflated = 0u64;
+    while let Ok(Some(r)) = recs.next_record() {
+        if r.opcode != op::CHUNK {
+            continue;
+        }
+        let Ok(h) = chunk_header(&r) else { return };
+        if h.compression.is_empty() {
+            continue;
+        }
+        inflated += h.size;
+        if h.size > MAX_CHUNK_BYTES || inflated > budget {
+            return;
+        }
+        let mut buf = spent.try_recv().unwrap_or_default();
+        if inflate(
+            &h.compression,
+            h.packed,
+            h.size,
+            r.offset,
+            &mut zstd,
+            &mut buf,
+        )
+        .is_err()
+        {
+            return;
+        }
+        let chunk = Inflated {
+            at: r.offset,
+            records: buf,
+        };
+        if tx.send(chunk).is_err() {
+            return;
+        }
+    }
+}
+
+/// The walk's end of [`inflate_ahead`].
+struct Ahead {
+    rx: std::sync::mpsc::Receiver<Inflated>,
+    back: std::sync::mpsc::Sender<Vec<u8>>,
+    /// A chunk received for a later record than the one asked for.
+    pending: Option<Inflated>,
+}
+
+impl Ahead {
+    /// The records of the chunk at byte `at`, when they were decompressed
+    /// ahead (else the walk decompresses them itself).
+    fn take(&mut self, at: u64) -> Option<Vec<u8>> {
+        loop {
+            let next = match self.pending.take() {
+                Some(p) => p,
+                None => self.rx.recv().ok()?,
+            };
+            if next.at == at {
+                return Some(next.records);
+            }
+            if next.at > at {
+                self.pending = Some(next);
+                return None;
+            }
+            let _ = self.back.send(next.records);
+        }
+    }
+}
 
 /// Decompresses, verifies and walks one chunk; returns its index as read,
 /// the message index entries it owes and its records' CRC when it is
@@ -1041,17 +1252,23 @@ fn read_chunk<E>(
     budget: u64,
     on_message: &mut impl FnMut(Message) -> Result<(), E>,
 ) -> Result<ChunkRead, ReadError<E>> {
-    let ChunkScratch { zstd, buf, spent } = scratch;
-    let mut b = Body::new(r.body, r.offset, r.opcode);
-    let start = b.u64("message start time")?;
-    let end = b.u64("message end time")?;
-    let size = b.u64("uncompressed size")?;
-    let crc = b.u32("uncompressed CRC")?;
-    let compression = b.string("compression")?;
-    let len = b.u64("records length")?;
-    let packed = b.take(len, "records")?;
-    b.end()?;
+    let ChunkScratch {
+        zstd,
+        buf,
+        spent,
+        ahead,
+    } = scratch;
+    let ChunkHeader {
+        start,
+        end,
+        size,
+        crc,
+        compression,
+        packed,
+    } = chunk_header(r)?;
+    let len = packed.len() as u64;
     let at = r.offset;
+
     if size > MAX_CHUNK_BYTES {
         return Err(format!(
             "Chunk at byte {at}: uncompressed size {size} bytes is over the {MAX_CHUNK_BYTES}-byte limit (corrupt, or rewrite with smaller chunks)"
@@ -1082,39 +1299,22 @@ fn read_chunk<E>(
             }
             packed
         }
-        "zstd" => {
-            let z = match zstd {
-                Some(z) => z,
-                None => zstd.insert(zstd::bulk::Decompressor::new().map_err(|e| {
-                    format!("Chunk at byte {at}: cannot start zstd: {e}")
-                })?),
-            };
-            buf.clear();
-            buf.reserve(size as usize);
-            let n = z.decompress_to_buffer(packed, buf).map_err(|e| {
-                format!(
-                    "Chunk at byte {at}: zstd data does not decompress to its declared {size} bytes: {e} (corrupt)"
-                )
-            })?;
-            if n as u64 != size {
-                return Err(format!(
-                    "Chunk at byte {at}: decompresses to {n} bytes, its header says {size} (corrupt)"
-                )
-                .into());
+        "zstd" | "lz4" => {
+            let early = ahead.as_mut().and_then(|a| a.take(at));
+            if let Some(records) = early {
+                let spent = std::mem::replace(buf, records);
+                if let Some(a) = ahead.as_ref() {
+                    let _ = a.back.send(spent);
+                }
+            } else {
+                inflate(&compression, packed, size, at, zstd, buf)?;
             }
             buf
         }
-        "lz4" => {
-            return Err(format!(
-                "Chunk at byte {at}: lz4 chunks are not supported; recompress with `mcap compress --compression zstd`"
-            )
-            .into())
-        }
         other => {
-            return Err(format!(
-                "Chunk at byte {at}: unknown compression `{other}` (corrupt)"
+            return Err(
+                format!("Chunk at byte {at}: unknown compression `{other}` (corrupt)").into(),
             )
-            .into())
         }
     };
     let mut hasher = crc32fast::Hasher::new();

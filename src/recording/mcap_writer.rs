@@ -91,6 +91,8 @@ pub enum ChunkCompression {
     Zstd(i32),
     /// Stored as is (compression ""): `synth --compression none`.
     None,
+    /// One LZ4 frame per chunk (MCAP "lz4"): `synth --compression lz4`.
+    Lz4,
 }
 
 /// Writes an MCAP file into memory. Call [`McapWriter::add_schema`] and
@@ -311,6 +313,17 @@ impl McapWriter {
                 z.compress_to_buffer(&chunk, &mut self.packed)
                     .expect("the buffer holds the compress bound");
                 ("zstd", &self.packed)
+            }
+            ChunkCompression::Lz4 => {
+                use std::io::Write;
+                self.packed.clear();
+                let mut frame =
+                    lz4_flex::frame::FrameEncoder::new(std::mem::take(&mut self.packed));
+                frame
+                    .write_all(&chunk)
+                    .expect("writing into memory does not fail");
+                self.packed = frame.finish().expect("writing into memory does not fail");
+                ("lz4", &self.packed)
             }
         };
         let (start, end) = self.chunk_bounds.unwrap_or((0, 0));

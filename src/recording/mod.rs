@@ -368,13 +368,16 @@ impl Encoding {
 }
 
 /// How the chunks of a written recording are stored: zstd (level
-/// [`ZSTD_LEVEL`], the default) or as they are (MCAP compression "": no
-/// decompression to read them, at two to four times the file size).
+/// [`ZSTD_LEVEL`], the default), as they are (MCAP compression "": no
+/// decompression to read them, at two to four times the file size) or as
+/// LZ4 frames (MCAP "lz4", as the mcap CLI and ros2 bag write them: larger
+/// than zstd's, several times faster to decompress).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Compression {
     #[default]
     Zstd,
     None,
+    Lz4,
 }
 
 impl Compression {
@@ -382,6 +385,7 @@ impl Compression {
         match self {
             Compression::Zstd => ChunkCompression::Zstd(ZSTD_LEVEL),
             Compression::None => ChunkCompression::None,
+            Compression::Lz4 => ChunkCompression::Lz4,
         }
     }
 }
@@ -714,6 +718,12 @@ struct Decoding<'a> {
     /// channel id → index, by array (no map lookup per message)
     index_of: Vec<Option<usize>>,
     spans: Vec<Span>,
+    /// Per channel: some field of it is wanted. A channel none of whose
+    /// fields is wanted is checked as strictly (decoded into `scratch`)
+    /// but hands on no rows: its rows would hold only zeros, and the
+    /// consumer passes over them.
+    emits: Vec<bool>,
+    scratch: Vec<f64>,
 }
 
 impl Decoding<'_> {
@@ -756,11 +766,17 @@ impl Decoding<'_> {
                 )
             })?;
         let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
+        let emits = self.emits[k];
         let from = batch.values.len();
-        batch.values.resize(from + c.fields.len(), 0.0);
+        let row = if emits {
+            batch.values.resize(from + c.fields.len(), 0.0);
+            &mut batch.values[from..]
+        } else {
+            &mut self.scratch[..c.fields.len()]
+        };
         // (each check returns at once: a result merged from the two paths
         // is moved through memory, a stall per message)
-        if let Err(m) = self.decoders[k].decode_into(msg.data, &mut batch.values[from..]) {
+        if let Err(m) = self.decoders[k].decode_into(msg.data, row) {
             batch.values.truncate(from);
             return Err(err(m));
         }
@@ -773,7 +789,9 @@ impl Decoding<'_> {
         }
         span.first.get_or_insert(t);
         span.last = t;
-        batch.rows.push((k, t));
+        if emits {
+            batch.rows.push((k, t));
+        }
         Ok(())
     }
 }
@@ -861,7 +879,8 @@ pub fn read_rows<F: FnMut(usize, i64, &[f64])>(
 }
 
 /// [`read_rows`] with only the fields `wanted(topic, field)` asks for
-/// decoded into the rows; the others hold 0. A field not asked for is
+/// decoded into the rows; the others hold 0, and a channel none of whose
+/// fields is asked for gives no rows at all. A field not asked for is
 /// still checked as strictly ([`message::RowDecoder::wanting`]): the
 /// errors are the same, and so are the wanted fields' values.
 pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
@@ -876,11 +895,13 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
         .map_err(container)?
         .releasing(release);
     let (channels, encodings, by_id) = known_channels(file.declarations(), path)?;
+    let mut emits = Vec::with_capacity(channels.len());
     let decoders = channels
         .iter()
         .zip(&encodings)
         .map(|(c, &e)| {
             let asked: Vec<bool> = c.fields.iter().map(|f| wanted(&c.topic, &f.name)).collect();
+            emits.push(asked.is_empty() || asked.iter().any(|&a| a));
             match e {
                 Encoding::Json => {
                     MessageDecoder::Json(message::RowDecoder::wanting(&c.fields, asked))
@@ -903,6 +924,8 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
         decoders,
         index_of,
         spans: vec![Span::default(); channels.len()],
+        emits,
+        scratch: vec![0.0; channels.iter().map(|c| c.fields.len()).max().unwrap_or(0)],
     };
     let mut consume = start(&channels);
     let (metadata_records, spans) = read_decoded(&file, decoding, &mut consume)?;
@@ -1337,6 +1360,90 @@ mod tests {
         assert_eq!(
             mcap::MessageStream::new(&packed).unwrap().count(),
             b.stats.unwrap().message_count as usize
+        );
+    }
+
+    /// LZ4 chunks (what the mcap CLI and ros2 bag write) hold the records
+    /// of the uncompressed file, each chunk one LZ4 frame (checked with
+    /// lz4_flex's own decoder: the mcap crate here reads no lz4), and read
+    /// back as the recording.
+    #[test]
+    fn lz4_chunks_hold_the_same_records() {
+        use std::io::Read;
+        let rec = sample_recording(12);
+        let plain = encode(&rec, Path::new("t"), ChunkCompression::None, Encoding::Json).unwrap();
+        let packed = encode(&rec, Path::new("t"), ChunkCompression::Lz4, Encoding::Json).unwrap();
+        let a = mcap::read::Summary::read(&plain).unwrap().unwrap();
+        let b = mcap::read::Summary::read(&packed).unwrap().unwrap();
+        assert_eq!(a.chunk_indexes.len(), b.chunk_indexes.len());
+        for (ca, cb) in a.chunk_indexes.iter().zip(&b.chunk_indexes) {
+            assert_eq!(cb.compression, "lz4");
+            assert_eq!(ca.uncompressed_size, cb.uncompressed_size);
+            let data = |f: &[u8], c: &mcap::records::ChunkIndex| {
+                let at = c.compressed_data_offset().unwrap() as usize;
+                f[at..at + c.compressed_size as usize].to_vec()
+            };
+            let mut db = Vec::new();
+            lz4_flex::frame::FrameDecoder::new(&data(&packed, cb)[..])
+                .read_to_end(&mut db)
+                .unwrap();
+            assert!(data(&plain, ca) == db);
+        }
+        assert_eq!(a.stats, b.stats);
+        assert_eq!(from_mcap_bytes(&packed, Path::new("t")).unwrap(), rec);
+        let cdr = encode(&rec, Path::new("t"), ChunkCompression::Lz4, Encoding::Cdr).unwrap();
+        assert_eq!(from_mcap_bytes(&cdr, Path::new("t")).unwrap(), rec);
+    }
+
+    /// The data section's CRC (in DataEnd) made that of the bytes as they
+    /// are: a chunk's own error then shows (a data CRC mismatch wins).
+    fn fix_data_crc(b: &mut [u8]) {
+        let footer = b.len() - 8 - 20;
+        let summary_start = u64::from_le_bytes(b[footer..footer + 8].try_into().unwrap());
+        let data_end = summary_start as usize - 13;
+        let crc = crc32fast::hash(&b[..data_end]);
+        b[data_end + 9..data_end + 13].copy_from_slice(&crc.to_le_bytes());
+    }
+
+    /// Bad lz4 chunks are errors naming the chunk, never a panic: data that
+    /// is not an LZ4 frame, and a frame longer than the size its chunk
+    /// declares (read no further than one byte past it).
+    #[test]
+    fn bad_lz4_chunks_are_errors_naming_the_chunk() {
+        let rec = sample_recording(12);
+        let good = encode(&rec, Path::new("t"), ChunkCompression::Lz4, Encoding::Json).unwrap();
+        let s = mcap::read::Summary::read(&good).unwrap().unwrap();
+        let c = &s.chunk_indexes[1];
+        let chunk = c.chunk_start_offset;
+        let data = c.compressed_data_offset().unwrap() as usize;
+        let mut garbage = good.clone();
+        for b in &mut garbage[data..data + 64] {
+            *b = 0x5a;
+        }
+        fix_data_crc(&mut garbage);
+        let e = from_mcap_bytes(&garbage, Path::new("t"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!(
+                "Chunk at byte {chunk}: lz4 data does not decompress"
+            )),
+            "{e}"
+        );
+        // the chunk's uncompressed size field, one byte short
+        let at = chunk as usize + 1 + 8 + 16;
+        let mut short = good.clone();
+        short[at..at + 8].copy_from_slice(&(c.uncompressed_size - 1).to_le_bytes());
+        fix_data_crc(&mut short);
+        let e = from_mcap_bytes(&short, Path::new("t"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!(
+                "Chunk at byte {chunk}: decompresses to more than {} bytes",
+                c.uncompressed_size - 1
+            )),
+            "{e}"
         );
     }
 

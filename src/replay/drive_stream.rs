@@ -133,8 +133,44 @@ struct Assembler<'o, 'b> {
     /// with a channel's samples, and with the frame), so rows of the other
     /// channels do not look again.
     waiting_for: Option<usize>,
+    /// The 5 ms measurements are wanted ([`Wants::measured`]).
+    measured: bool,
     block: FrameBlock,
     out: &'o mut BlockOut<'b>,
+}
+
+/// What a consumer reads of the frames besides the inputs: each frame's
+/// truth (a summary's accuracy) and the 5 ms measurements (the twin's
+/// and the summary's). `check` compares the firmware's states with its
+/// goldens and reads neither: the truth and wheel-speed channels are then
+/// checked but not assembled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wants {
+    pub truth: bool,
+    pub measured: bool,
+}
+
+impl Wants {
+    /// Everything a replay summarises.
+    pub const ALL: Wants = Wants {
+        truth: true,
+        measured: true,
+    };
+    /// The firmware's inputs only.
+    pub const INPUTS: Wants = Wants {
+        truth: false,
+        measured: false,
+    };
+
+    /// The field `topic`/`field` of [`USED`] is read.
+    fn reads(self, topic: &str, field: &str) -> bool {
+        USED.contains(&(topic, field))
+            && match topic {
+                schema::TRUTH | schema::TRUTH_VEHICLE => self.truth,
+                schema::WHEEL_SPEED => self.measured,
+                _ => true,
+            }
+    }
 }
 
 /// The fields the assembler reads: the reader converts only these.
@@ -151,8 +187,12 @@ const USED: &[(&str, &str)] = &[
     (schema::ACCELEROMETER, "accel_x_mps2"),
 ];
 
-fn find(channels: &[Channel], topic: &str, field: &str) -> At {
+/// Where `topic`/`field` is among `channels`, when `wants` reads it.
+fn find(channels: &[Channel], wants: Wants, topic: &str, field: &str) -> At {
     debug_assert!(USED.contains(&(topic, field)), "{topic} {field} in USED");
+    if !wants.reads(topic, field) {
+        return None;
+    }
     let c = channels.iter().position(|c| c.topic == topic)?;
     Some((c, channels[c].field_index(field)?))
 }
@@ -292,7 +332,7 @@ impl Assembler<'_, '_> {
             };
             self.block.truth.get_or_insert_with(Vec::new).push(sample);
         }
-        if self.k.is_multiple_of(5) {
+        if self.measured && self.k.is_multiple_of(5) {
             let motor = self.hall.at(frame_time).map_or(0.0, |(_, _, rpm)| rpm);
             let vehicle = self
                 .has_wheel
@@ -372,6 +412,20 @@ pub fn stream_frames(
     stream_frames_metadata(bytes, release, file, conv, out).map(|_| ())
 }
 
+/// [`stream_frames`] with only what `wants` asks for besides the inputs
+/// in the blocks (without it, `truth` is `None` and `measured` empty).
+/// The inputs, and the errors, are [`stream_frames`]'s.
+pub fn stream_frames_wanting(
+    bytes: &[u8],
+    release: &Release<'_>,
+    file: &Path,
+    conv: Conversions,
+    wants: Wants,
+    out: &mut BlockOut,
+) -> Result<(), DriveError> {
+    stream_frames_of(bytes, release, file, conv, wants, out).map(|_| ())
+}
+
 /// [`stream_frames`], giving the recording's metadata records too.
 pub fn stream_frames_metadata(
     bytes: &[u8],
@@ -380,25 +434,37 @@ pub fn stream_frames_metadata(
     conv: Conversions,
     out: &mut BlockOut,
 ) -> Result<Metadata, DriveError> {
+    stream_frames_of(bytes, release, file, conv, Wants::ALL, out)
+}
+
+fn stream_frames_of(
+    bytes: &[u8],
+    release: &Release<'_>,
+    file: &Path,
+    conv: Conversions,
+    wants: Wants,
+    out: &mut BlockOut,
+) -> Result<Metadata, DriveError> {
     let name = file.display().to_string();
     let mut assembler: Option<Assembler> = None;
     let out_ref = &mut *out;
-    let used = |topic: &str, field: &str| USED.contains(&(topic, field));
+    let used = |topic: &str, field: &str| wants.reads(topic, field);
     let metadata = recording::read_rows_of(bytes, release, file, &used, |channels| {
         let has = |topic: &str| channels.iter().any(|c| c.topic == topic);
-        let (has_truth, has_wheel) = (has(schema::TRUTH), has(schema::WHEEL_SPEED));
+        let has_truth = wants.truth && has(schema::TRUTH);
+        let has_wheel = wants.measured && has(schema::WHEEL_SPEED);
         let mut a = Assembler {
             conv,
-            torque_at: find(channels, schema::TORQUE_DEMAND, "torque_nm"),
-            hall_at: find(channels, schema::HALL, "speed_rpm"),
-            edges_at: find(channels, schema::HALL, "edges"),
-            motor_at: find(channels, schema::TRUTH, "motor_speed_rpm"),
-            vehicle_at: find(channels, schema::TRUTH, "vehicle_speed_mps"),
-            mass_at: find(channels, schema::TRUTH_VEHICLE, "mass_kg"),
-            gradient_at: find(channels, schema::TRUTH_VEHICLE, "gradient_rad"),
-            wheel_at: find(channels, schema::WHEEL_SPEED, "front_left_mps"),
-            brakes_at: find(channels, schema::DRIVER, "brakes"),
-            accel_at: find(channels, schema::ACCELEROMETER, "accel_x_mps2"),
+            torque_at: find(channels, wants, schema::TORQUE_DEMAND, "torque_nm"),
+            hall_at: find(channels, wants, schema::HALL, "speed_rpm"),
+            edges_at: find(channels, wants, schema::HALL, "edges"),
+            motor_at: find(channels, wants, schema::TRUTH, "motor_speed_rpm"),
+            vehicle_at: find(channels, wants, schema::TRUTH, "vehicle_speed_mps"),
+            mass_at: find(channels, wants, schema::TRUTH_VEHICLE, "mass_kg"),
+            gradient_at: find(channels, wants, schema::TRUTH_VEHICLE, "gradient_rad"),
+            wheel_at: find(channels, wants, schema::WHEEL_SPEED, "front_left_mps"),
+            brakes_at: find(channels, wants, schema::DRIVER, "brakes"),
+            accel_at: find(channels, wants, schema::ACCELEROMETER, "accel_x_mps2"),
             torque: Held::new(),
             hall: Held::new(),
             motor: Held::new(),
@@ -418,6 +484,7 @@ pub fn stream_frames_metadata(
             accel_error: None,
             done: false,
             waiting_for: None,
+            measured: wants.measured,
             block: FrameBlock::default(),
             out: out_ref,
         };
@@ -475,15 +542,27 @@ mod tests {
 
     /// Everything `stream_frames` hands out, joined.
     fn streamed(bytes: &[u8], file: &Path) -> Result<FrameBlock, DriveError> {
+        streamed_wanting(bytes, file, Wants::ALL)
+    }
+
+    /// Everything `stream_frames_wanting` hands out, joined.
+    fn streamed_wanting(bytes: &[u8], file: &Path, wants: Wants) -> Result<FrameBlock, DriveError> {
         let mut all = FrameBlock::default();
-        stream_frames(bytes, &|_, _| {}, file, CONV, &mut |b: FrameBlock| {
-            all.inputs.extend(b.inputs);
-            if let Some(t) = b.truth {
-                all.truth.get_or_insert_with(Vec::new).extend(t);
-            }
-            all.measured.extend(b.measured);
-            true
-        })?;
+        stream_frames_wanting(
+            bytes,
+            &|_, _| {},
+            file,
+            CONV,
+            wants,
+            &mut |b: FrameBlock| {
+                all.inputs.extend(b.inputs);
+                if let Some(t) = b.truth {
+                    all.truth.get_or_insert_with(Vec::new).extend(t);
+                }
+                all.measured.extend(b.measured);
+                true
+            },
+        )?;
         Ok(all)
     }
 
@@ -514,6 +593,11 @@ mod tests {
                 .map(|i| (m.motor_rpm[i], m.vehicle_rpm.as_ref().map(|v| v[i])))
                 .collect();
             assert_eq!(s.measured, measured, "{name}");
+            // the inputs alone, as `check` wants them: the same frames
+            let i = streamed_wanting(&bytes, &file, Wants::INPUTS).unwrap();
+            assert!(i.inputs == s.inputs, "{name}");
+            assert_eq!(i.truth, None, "{name}");
+            assert!(i.measured.is_empty(), "{name}");
         }
     }
 
@@ -535,6 +619,8 @@ mod tests {
         let expected = drive::from_recording(whole, bad, String::new(), CONV).unwrap_err();
         let got = streamed(&bytes, bad).unwrap_err();
         assert_eq!(got.to_string(), expected.to_string());
+        let inputs = streamed_wanting(&bytes, bad, Wants::INPUTS).unwrap_err();
+        assert_eq!(inputs.to_string(), expected.to_string());
         assert!(got.to_string().contains("torque"), "{got}");
     }
 }
