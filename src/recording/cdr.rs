@@ -73,13 +73,37 @@ pub fn schema_text(spec: &ChannelSpec) -> String {
 pub struct Layout {
     /// Per field: its kind and the byte offset of its value in the message.
     slots: Vec<(FieldKind, usize)>,
+    /// The same, compact, for the decoder's fast path ([`Slot`]).
+    plan: Vec<Slot>,
     len: usize,
 }
+
+/// A field of a [`Layout`] as the decoder's fast path reads it: where its
+/// value sits and what it is, in 24 bytes read in place (the `(FieldKind,
+/// usize)` of a slot was copied out field by field, a stall each).
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    at: u32,
+    tag: Tag,
+    /// An integer's range (0..=0 for the others).
+    min: i64,
+    max: i64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Tag {
+    Number,
+    Integer,
+    Bool,
+}
+
+/// The exponent bits of an `f64`: all set is an infinity or a NaN.
+const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
 
 impl Layout {
     pub fn new(fields: &[Field]) -> Layout {
         let mut at = 0usize;
-        let slots = fields
+        let slots: Vec<(FieldKind, usize)> = fields
             .iter()
             .map(|f| {
                 let size = wire(f.kind).1;
@@ -89,8 +113,21 @@ impl Layout {
                 slot
             })
             .collect();
+        let plan = slots
+            .iter()
+            .map(|&(kind, at)| {
+                let (tag, min, max) = match kind {
+                    FieldKind::Number { .. } => (Tag::Number, 0, 0),
+                    FieldKind::Integer { min, max } => (Tag::Integer, min, max),
+                    FieldKind::Bool => (Tag::Bool, 0, 0),
+                };
+                let at = u32::try_from(at).expect("a layout is a few hundred bytes");
+                Slot { at, tag, min, max }
+            })
+            .collect();
         Layout {
             slots,
+            plan,
             len: HEADER.len() + at,
         }
     }
@@ -142,6 +179,10 @@ impl Layout {
         if data.len() != self.len || data[..4] != HEADER {
             self.framing(data)?;
         }
+        if self.fast(wanted, &data[..self.len], row).is_some() {
+            return Ok(());
+        }
+        // a field refused: found again, in field order, and named
         for (((&(kind, at), f), &w), v) in self.slots.iter().zip(fields).zip(wanted).zip(row) {
             let Some(x) = value(kind, data, at) else {
                 return Err(refusal(kind, &f.name, data, at));
@@ -149,6 +190,43 @@ impl Layout {
             *v = if w { x } else { 0.0 };
         }
         Ok(())
+    }
+
+    /// [`Layout::decode_into`] of a message whose framing is checked
+    /// (`data` the layout's length): the values, or None when a field is
+    /// refused (the slow path then says which and why). The same checks as
+    /// [`value`]'s.
+    #[inline]
+    fn fast(&self, wanted: &[bool], data: &[u8], row: &mut [f64]) -> Option<()> {
+        let word = |at: usize| -> Option<u64> {
+            Some(u64::from_le_bytes(data.get(at..at + 8)?.try_into().ok()?))
+        };
+        for ((slot, &w), v) in self.plan.iter().zip(wanted).zip(row) {
+            let at = slot.at as usize;
+            let x = match slot.tag {
+                Tag::Number => {
+                    let b = word(at)?;
+                    if b & EXPONENT == EXPONENT {
+                        return None;
+                    }
+                    f64::from_bits(b)
+                }
+                Tag::Integer => {
+                    let n = word(at)? as i64;
+                    if n < slot.min || n > slot.max {
+                        return None;
+                    }
+                    n as f64
+                }
+                Tag::Bool => match *data.get(at)? {
+                    0 => 0.0,
+                    1 => 1.0,
+                    _ => return None,
+                },
+            };
+            *v = if w { x } else { 0.0 };
+        }
+        Some(())
     }
 
     /// A message not as drivebench writes it: its length the layout's or

@@ -686,11 +686,25 @@ pub fn declared_topics(bytes: &[u8]) -> Result<Vec<String>, String> {
 const BATCH_ROWS: usize = 4096;
 
 /// Rows decoded on the reader thread, in file order: per row its channel's
-/// index and time, and the values, each row its channel's field count.
-#[derive(Default)]
+/// index and time, and the values, each row its channel's field count, in
+/// `values[..used]`. `values` is made long enough for [`BATCH_ROWS`] of
+/// the widest rows once: a row is decoded in place, with no growing or
+/// zeroing per message.
 struct RowBatch {
     rows: Vec<(usize, i64)>,
     values: Vec<f64>,
+    used: usize,
+}
+
+impl RowBatch {
+    /// An empty batch for rows of at most `width` values.
+    fn new(width: usize) -> RowBatch {
+        RowBatch {
+            rows: Vec::with_capacity(BATCH_ROWS),
+            values: vec![0.0; BATCH_ROWS * width],
+            used: 0,
+        }
+    }
 }
 
 /// What stops the reader thread's walk through the messages.
@@ -767,29 +781,28 @@ impl Decoding<'_> {
             })?;
         let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
         let emits = self.emits[k];
-        let from = batch.values.len();
+        let (from, to) = (batch.used, batch.used + c.fields.len());
         let row = if emits {
-            batch.values.resize(from + c.fields.len(), 0.0);
-            &mut batch.values[from..]
+            &mut batch.values[from..to]
         } else {
             &mut self.scratch[..c.fields.len()]
         };
         // (each check returns at once: a result merged from the two paths
-        // is moved through memory, a stall per message)
+        // is moved through memory, a stall per message; a refused row is
+        // not counted in the batch)
         if let Err(m) = self.decoders[k].decode_into(msg.data, row) {
-            batch.values.truncate(from);
             return Err(err(m));
         }
         let span = &mut self.spans[k];
         if span.first.is_some() {
             if let Err(m) = spacing(span.last, t, c.period_ns) {
-                batch.values.truncate(from);
                 return Err(err(m));
             }
         }
         span.first.get_or_insert(t);
         span.last = t;
         if emits {
+            batch.used = to;
             batch.rows.push((k, t));
         }
         Ok(())
@@ -810,26 +823,24 @@ fn read_decoded(
 ) -> Result<(mcap_reader::MetadataRecords, Vec<Span>), RecordingError> {
     let path = decoding.path;
     let widths: Vec<usize> = decoding.channels.iter().map(|c| c.fields.len()).collect();
+    let widest = widths.iter().copied().max().unwrap_or(0);
     std::thread::scope(|s| {
         let (tx, rx) = std::sync::mpsc::sync_channel::<RowBatch>(4);
         // spent batches go back to the reader, to be filled again without
         // growing new buffers (page faults, copies)
         let (back, spent) = std::sync::mpsc::channel::<RowBatch>();
         let reader = s.spawn(move || {
-            let mut batch = RowBatch::default();
+            let mut batch = RowBatch::new(widest);
             let r = file.read_messages(|m| {
                 decoding.message(m, &mut batch).map_err(Halt::Bad)?;
                 if batch.rows.len() == BATCH_ROWS {
                     let next = match spent.try_recv() {
                         Ok(mut b) => {
                             b.rows.clear();
-                            b.values.clear();
+                            b.used = 0;
                             b
                         }
-                        Err(_) => RowBatch {
-                            rows: Vec::with_capacity(BATCH_ROWS),
-                            values: Vec::with_capacity(batch.values.capacity()),
-                        },
+                        Err(_) => RowBatch::new(widest),
                     };
                     tx.send(std::mem::replace(&mut batch, next))
                         .map_err(|_| Halt::Stopped)?;

@@ -108,10 +108,10 @@ struct Assembler<'o, 'b> {
     torque: Held<i32>,
     /// raw speed, fresh, speed in rpm
     hall: Held<(i32, bool, f64)>,
-    motor: Held<f64>,
-    vehicle: Held<f64>,
-    mass: Held<f64>,
-    gradient: Held<f64>,
+    /// motor speed (rpm) and vehicle speed (m/s), of one message
+    motor: Held<(f64, f64)>,
+    /// mass and gradient, of one message
+    mass: Held<(f64, f64)>,
     wheel: Held<f64>,
     /// The brake switch, sampled at each frame's start like the Hall speed.
     brakes: Held<bool>,
@@ -213,17 +213,15 @@ impl Assembler<'_, '_> {
             let fresh = is(self.edges_at).is_some_and(|e| row[e] > 0.0);
             self.hall.ahead.push_back((t, (raw, fresh, row[j])));
         }
+        // the two truths of a channel are held as one sample (the same
+        // times: fewer queues to look through per frame)
         if let Some(j) = is(self.motor_at) {
-            self.motor.ahead.push_back((t, row[j]));
-        }
-        if let Some(j) = is(self.vehicle_at) {
-            self.vehicle.ahead.push_back((t, row[j]));
+            let v = is(self.vehicle_at).map_or(0.0, |k| row[k]);
+            self.motor.ahead.push_back((t, (row[j], v)));
         }
         if let Some(j) = is(self.mass_at) {
-            self.mass.ahead.push_back((t, row[j]));
-        }
-        if let Some(j) = is(self.gradient_at) {
-            self.gradient.ahead.push_back((t, row[j]));
+            let g = is(self.gradient_at).map_or(0.0, |k| row[k]);
+            self.mass.ahead.push_back((t, (row[j], g)));
         }
         if let Some(j) = is(self.wheel_at) {
             self.wheel.ahead.push_back((t, row[j]));
@@ -288,12 +286,8 @@ impl Assembler<'_, '_> {
             Some(self.hall_at)
         } else if !self.motor.ready(frame_time) {
             Some(self.motor_at)
-        } else if !self.vehicle.ready(frame_time) {
-            Some(self.vehicle_at)
         } else if !self.mass.ready(frame_time) {
             Some(self.mass_at)
-        } else if !self.gradient.ready(frame_time) {
-            Some(self.gradient_at)
         } else if !self.wheel.ready(frame_time) {
             Some(self.wheel_at)
         } else if !self.brakes.ready(t) {
@@ -324,11 +318,13 @@ impl Assembler<'_, '_> {
         });
         let conv = self.conv.motor_rpm_per_vehicle_mps;
         if self.has_truth {
+            let (motor_rpm, vehicle_mps) = self.motor.at(frame_time).unwrap_or((0.0, 0.0));
+            let (mass_kg, gradient_rad) = self.mass.at(frame_time).unwrap_or((0.0, 0.0));
             let sample = TruthSample {
-                motor_rpm: self.motor.at(frame_time).unwrap_or(0.0),
-                vehicle_rpm: self.vehicle.at(frame_time).unwrap_or(0.0) * conv,
-                mass_kg: self.mass.at(frame_time).unwrap_or(0.0),
-                gradient_rad: self.gradient.at(frame_time).unwrap_or(0.0),
+                motor_rpm,
+                vehicle_rpm: vehicle_mps * conv,
+                mass_kg,
+                gradient_rad,
             };
             self.block.truth.get_or_insert_with(Vec::new).push(sample);
         }
@@ -358,15 +354,9 @@ impl Assembler<'_, '_> {
     }
 
     fn finish(&mut self) {
-        for h in [
-            &mut self.motor,
-            &mut self.vehicle,
-            &mut self.mass,
-            &mut self.gradient,
-            &mut self.wheel,
-        ] {
-            h.ended = true;
-        }
+        self.motor.ended = true;
+        self.mass.ended = true;
+        self.wheel.ended = true;
         self.torque.ended = true;
         self.hall.ended = true;
         self.brakes.ended = true;
@@ -468,9 +458,7 @@ fn stream_frames_of(
             torque: Held::new(),
             hall: Held::new(),
             motor: Held::new(),
-            vehicle: Held::new(),
             mass: Held::new(),
-            gradient: Held::new(),
             wheel: Held::new(),
             brakes: Held::new(),
             accel: Held::new(),
@@ -489,15 +477,9 @@ fn stream_frames_of(
             out: out_ref,
         };
         // an absent channel has ended before it began
-        for (at, h) in [
-            (a.motor_at, &mut a.motor),
-            (a.vehicle_at, &mut a.vehicle),
-            (a.mass_at, &mut a.mass),
-            (a.gradient_at, &mut a.gradient),
-            (a.wheel_at, &mut a.wheel),
-        ] {
-            h.ended = at.is_none();
-        }
+        a.motor.ended = a.motor_at.is_none();
+        a.mass.ended = a.mass_at.is_none();
+        a.wheel.ended = a.wheel_at.is_none();
         a.brakes.ended = a.brakes_at.is_none();
         a.accel.ended = a.accel_at.is_none();
         let a = assembler.insert(a);
