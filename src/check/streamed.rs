@@ -275,6 +275,7 @@ fn send_blocks(
         }
         any
     })
+    .map(|_| ())
 }
 
 /// The frames of the blocks a case's channel brings, one by one; no block

@@ -862,8 +862,7 @@ fn read_messages<E>(
             }
         });
         walk(
-            data,
-            data_end_at,
+            &data[..data_end_at],
             budget,
             summary,
             release,
@@ -882,11 +881,11 @@ fn read_messages<E>(
     walked
 }
 
-/// The data section's records checked in order, every message handed to
-/// `on_message`, `crc` fed each record as it is read.
+/// The data section's records (`data`, up to DataEnd) checked in order,
+/// every message handed to `on_message`, `crc` fed each record as it is
+/// read.
 fn walk<E>(
     data: &[u8],
-    data_end_at: usize,
     budget: u64,
     summary: &Summary,
     release: &Release<'_>,
@@ -901,7 +900,7 @@ fn walk<E>(
         ahead,
         ..ChunkScratch::default()
     };
-    let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
+    let mut recs = Records::new(&data[8..], 8, "data section");
     let mut first = true;
     let mut owed: Option<OwedIndexes> = None;
     // the records passed are given back every RELEASE_EVERY bytes

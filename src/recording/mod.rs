@@ -1347,63 +1347,66 @@ mod tests {
         }
     }
 
-    #[test]
-    fn zstd_chunks_hold_the_same_records() {
+    /// A recording written with `compression` (named `name` in its chunk
+    /// indexes) holds the records of the uncompressed file, each chunk's
+    /// decompressed by `inflate` (the codec's own decoder), and reads back
+    /// as the recording.
+    fn compressed_chunks_hold_the_same_records(
+        compression: ChunkCompression,
+        name: &str,
+        inflate: fn(&[u8], usize) -> Vec<u8>,
+    ) {
         let rec = sample_recording(12);
         let plain = encode(&rec, Path::new("t"), ChunkCompression::None, Encoding::Json).unwrap();
-        let packed = to_mcap_bytes(&rec, Path::new("t")).unwrap();
+        let packed = encode(&rec, Path::new("t"), compression, Encoding::Json).unwrap();
         let a = mcap::read::Summary::read(&plain).unwrap().unwrap();
         let b = mcap::read::Summary::read(&packed).unwrap().unwrap();
         assert_eq!(a.chunk_indexes.len(), b.chunk_indexes.len());
         for (ca, cb) in a.chunk_indexes.iter().zip(&b.chunk_indexes) {
-            assert_eq!(cb.compression, "zstd");
+            assert_eq!(cb.compression, name);
             assert_eq!(ca.uncompressed_size, cb.uncompressed_size);
             let data = |f: &[u8], c: &mcap::records::ChunkIndex| {
                 let at = c.compressed_data_offset().unwrap() as usize;
                 f[at..at + c.compressed_size as usize].to_vec()
             };
-            let db =
-                zstd::bulk::decompress(&data(&packed, cb), cb.uncompressed_size as usize).unwrap();
+            let db = inflate(&data(&packed, cb), cb.uncompressed_size as usize);
             assert!(data(&plain, ca) == db);
         }
         assert_eq!(a.stats, b.stats);
         assert_eq!(from_mcap_bytes(&packed, Path::new("t")).unwrap(), rec);
+        let cdr = encode(&rec, Path::new("t"), compression, Encoding::Cdr).unwrap();
+        assert_eq!(from_mcap_bytes(&cdr, Path::new("t")).unwrap(), rec);
+    }
+
+    #[test]
+    fn zstd_chunks_hold_the_same_records() {
+        compressed_chunks_hold_the_same_records(
+            ChunkCompression::Zstd(ZSTD_LEVEL),
+            "zstd",
+            |d, n| zstd::bulk::decompress(d, n).unwrap(),
+        );
+        // the stock reader reads them all
+        let packed = to_mcap_bytes(&sample_recording(12), Path::new("t")).unwrap();
+        let b = mcap::read::Summary::read(&packed).unwrap().unwrap();
         assert_eq!(
             mcap::MessageStream::new(&packed).unwrap().count(),
             b.stats.unwrap().message_count as usize
         );
     }
 
-    /// LZ4 chunks (what the mcap CLI and ros2 bag write) hold the records
-    /// of the uncompressed file, each chunk one LZ4 frame (checked with
-    /// lz4_flex's own decoder: the mcap crate here reads no lz4), and read
-    /// back as the recording.
+    /// LZ4 chunks (what the mcap CLI and ros2 bag write), each one LZ4
+    /// frame, checked with lz4_flex's own decoder (the mcap crate here is
+    /// built without lz4: its lz4 feature builds the C library).
     #[test]
     fn lz4_chunks_hold_the_same_records() {
-        use std::io::Read;
-        let rec = sample_recording(12);
-        let plain = encode(&rec, Path::new("t"), ChunkCompression::None, Encoding::Json).unwrap();
-        let packed = encode(&rec, Path::new("t"), ChunkCompression::Lz4, Encoding::Json).unwrap();
-        let a = mcap::read::Summary::read(&plain).unwrap().unwrap();
-        let b = mcap::read::Summary::read(&packed).unwrap().unwrap();
-        assert_eq!(a.chunk_indexes.len(), b.chunk_indexes.len());
-        for (ca, cb) in a.chunk_indexes.iter().zip(&b.chunk_indexes) {
-            assert_eq!(cb.compression, "lz4");
-            assert_eq!(ca.uncompressed_size, cb.uncompressed_size);
-            let data = |f: &[u8], c: &mcap::records::ChunkIndex| {
-                let at = c.compressed_data_offset().unwrap() as usize;
-                f[at..at + c.compressed_size as usize].to_vec()
-            };
-            let mut db = Vec::new();
-            lz4_flex::frame::FrameDecoder::new(&data(&packed, cb)[..])
-                .read_to_end(&mut db)
+        compressed_chunks_hold_the_same_records(ChunkCompression::Lz4, "lz4", |d, _| {
+            use std::io::Read;
+            let mut out = Vec::new();
+            lz4_flex::frame::FrameDecoder::new(d)
+                .read_to_end(&mut out)
                 .unwrap();
-            assert!(data(&plain, ca) == db);
-        }
-        assert_eq!(a.stats, b.stats);
-        assert_eq!(from_mcap_bytes(&packed, Path::new("t")).unwrap(), rec);
-        let cdr = encode(&rec, Path::new("t"), ChunkCompression::Lz4, Encoding::Cdr).unwrap();
-        assert_eq!(from_mcap_bytes(&cdr, Path::new("t")).unwrap(), rec);
+            out
+        });
     }
 
     /// The data section's CRC (in DataEnd) made that of the bytes as they

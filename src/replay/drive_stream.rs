@@ -402,20 +402,6 @@ pub fn stream_frames(
     stream_frames_metadata(bytes, release, file, conv, out).map(|_| ())
 }
 
-/// [`stream_frames`] with only what `wants` asks for besides the inputs
-/// in the blocks (without it, `truth` is `None` and `measured` empty).
-/// The inputs, and the errors, are [`stream_frames`]'s.
-pub fn stream_frames_wanting(
-    bytes: &[u8],
-    release: &Release<'_>,
-    file: &Path,
-    conv: Conversions,
-    wants: Wants,
-    out: &mut BlockOut,
-) -> Result<(), DriveError> {
-    stream_frames_of(bytes, release, file, conv, wants, out).map(|_| ())
-}
-
 /// [`stream_frames`], giving the recording's metadata records too.
 pub fn stream_frames_metadata(
     bytes: &[u8],
@@ -424,10 +410,13 @@ pub fn stream_frames_metadata(
     conv: Conversions,
     out: &mut BlockOut,
 ) -> Result<Metadata, DriveError> {
-    stream_frames_of(bytes, release, file, conv, Wants::ALL, out)
+    stream_frames_wanting(bytes, release, file, conv, Wants::ALL, out)
 }
 
-fn stream_frames_of(
+/// [`stream_frames_metadata`] with only what `wants` asks for besides the
+/// inputs in the blocks (without it, `truth` is `None` and `measured`
+/// empty). The inputs, and the errors, are [`stream_frames`]'s.
+pub fn stream_frames_wanting(
     bytes: &[u8],
     release: &Release<'_>,
     file: &Path,
