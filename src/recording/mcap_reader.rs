@@ -1154,7 +1154,7 @@ struct Inflated {
 
 /// How many chunks [`inflate_ahead`] decompresses before the walk takes
 /// them (each about 4 MiB).
-const INFLATE_AHEAD: usize = 2;
+const INFLATE_AHEAD: usize = 1;
 
 /// Decompresses the compressed chunks of the data section `data` (up to
 /// DataEnd at `data_end_at`) in file order, on a thread of its own, while
