@@ -368,13 +368,16 @@ impl Encoding {
 }
 
 /// How the chunks of a written recording are stored: zstd (level
-/// [`ZSTD_LEVEL`], the default) or as they are (MCAP compression "": no
-/// decompression to read them, at two to four times the file size).
+/// [`ZSTD_LEVEL`], the default), as they are (MCAP compression "": no
+/// decompression to read them, at two to four times the file size) or as
+/// LZ4 frames (MCAP "lz4", as the mcap CLI and ros2 bag write them: larger
+/// than zstd's, several times faster to decompress).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Compression {
     #[default]
     Zstd,
     None,
+    Lz4,
 }
 
 impl Compression {
@@ -382,6 +385,7 @@ impl Compression {
         match self {
             Compression::Zstd => ChunkCompression::Zstd(ZSTD_LEVEL),
             Compression::None => ChunkCompression::None,
+            Compression::Lz4 => ChunkCompression::Lz4,
         }
     }
 }
@@ -682,11 +686,25 @@ pub fn declared_topics(bytes: &[u8]) -> Result<Vec<String>, String> {
 const BATCH_ROWS: usize = 4096;
 
 /// Rows decoded on the reader thread, in file order: per row its channel's
-/// index and time, and the values, each row its channel's field count.
-#[derive(Default)]
+/// index and time, and the values, each row its channel's field count, in
+/// `values[..used]`. `values` is made long enough for [`BATCH_ROWS`] of
+/// the widest rows once: a row is decoded in place, with no growing or
+/// zeroing per message.
 struct RowBatch {
     rows: Vec<(usize, i64)>,
     values: Vec<f64>,
+    used: usize,
+}
+
+impl RowBatch {
+    /// An empty batch for rows of at most `width` values.
+    fn new(width: usize) -> RowBatch {
+        RowBatch {
+            rows: Vec::with_capacity(BATCH_ROWS),
+            values: vec![0.0; BATCH_ROWS * width],
+            used: 0,
+        }
+    }
 }
 
 /// What stops the reader thread's walk through the messages.
@@ -714,6 +732,12 @@ struct Decoding<'a> {
     /// channel id → index, by array (no map lookup per message)
     index_of: Vec<Option<usize>>,
     spans: Vec<Span>,
+    /// Per channel: some field of it is wanted. A channel none of whose
+    /// fields is wanted is checked as strictly (decoded into `scratch`)
+    /// but hands on no rows: its rows would hold only zeros, and the
+    /// consumer passes over them.
+    emits: Vec<bool>,
+    scratch: Vec<f64>,
 }
 
 impl Decoding<'_> {
@@ -756,24 +780,31 @@ impl Decoding<'_> {
                 )
             })?;
         let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
-        let from = batch.values.len();
-        batch.values.resize(from + c.fields.len(), 0.0);
+        let emits = self.emits[k];
+        let (from, to) = (batch.used, batch.used + c.fields.len());
+        let row = if emits {
+            &mut batch.values[from..to]
+        } else {
+            &mut self.scratch[..c.fields.len()]
+        };
         // (each check returns at once: a result merged from the two paths
-        // is moved through memory, a stall per message)
-        if let Err(m) = self.decoders[k].decode_into(msg.data, &mut batch.values[from..]) {
-            batch.values.truncate(from);
+        // is moved through memory, a stall per message; a refused row is
+        // not counted in the batch)
+        if let Err(m) = self.decoders[k].decode_into(msg.data, row) {
             return Err(err(m));
         }
         let span = &mut self.spans[k];
         if span.first.is_some() {
             if let Err(m) = spacing(span.last, t, c.period_ns) {
-                batch.values.truncate(from);
                 return Err(err(m));
             }
         }
         span.first.get_or_insert(t);
         span.last = t;
-        batch.rows.push((k, t));
+        if emits {
+            batch.used = to;
+            batch.rows.push((k, t));
+        }
         Ok(())
     }
 }
@@ -792,26 +823,24 @@ fn read_decoded(
 ) -> Result<(mcap_reader::MetadataRecords, Vec<Span>), RecordingError> {
     let path = decoding.path;
     let widths: Vec<usize> = decoding.channels.iter().map(|c| c.fields.len()).collect();
+    let widest = widths.iter().copied().max().unwrap_or(0);
     std::thread::scope(|s| {
         let (tx, rx) = std::sync::mpsc::sync_channel::<RowBatch>(4);
         // spent batches go back to the reader, to be filled again without
         // growing new buffers (page faults, copies)
         let (back, spent) = std::sync::mpsc::channel::<RowBatch>();
         let reader = s.spawn(move || {
-            let mut batch = RowBatch::default();
+            let mut batch = RowBatch::new(widest);
             let r = file.read_messages(|m| {
                 decoding.message(m, &mut batch).map_err(Halt::Bad)?;
                 if batch.rows.len() == BATCH_ROWS {
                     let next = match spent.try_recv() {
                         Ok(mut b) => {
                             b.rows.clear();
-                            b.values.clear();
+                            b.used = 0;
                             b
                         }
-                        Err(_) => RowBatch {
-                            rows: Vec::with_capacity(BATCH_ROWS),
-                            values: Vec::with_capacity(batch.values.capacity()),
-                        },
+                        Err(_) => RowBatch::new(widest),
                     };
                     tx.send(std::mem::replace(&mut batch, next))
                         .map_err(|_| Halt::Stopped)?;
@@ -861,7 +890,8 @@ pub fn read_rows<F: FnMut(usize, i64, &[f64])>(
 }
 
 /// [`read_rows`] with only the fields `wanted(topic, field)` asks for
-/// decoded into the rows; the others hold 0. A field not asked for is
+/// decoded into the rows; the others hold 0, and a channel none of whose
+/// fields is asked for gives no rows at all. A field not asked for is
 /// still checked as strictly ([`message::RowDecoder::wanting`]): the
 /// errors are the same, and so are the wanted fields' values.
 pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
@@ -876,11 +906,13 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
         .map_err(container)?
         .releasing(release);
     let (channels, encodings, by_id) = known_channels(file.declarations(), path)?;
+    let mut emits = Vec::with_capacity(channels.len());
     let decoders = channels
         .iter()
         .zip(&encodings)
         .map(|(c, &e)| {
             let asked: Vec<bool> = c.fields.iter().map(|f| wanted(&c.topic, &f.name)).collect();
+            emits.push(asked.is_empty() || asked.iter().any(|&a| a));
             match e {
                 Encoding::Json => {
                     MessageDecoder::Json(message::RowDecoder::wanting(&c.fields, asked))
@@ -903,6 +935,8 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
         decoders,
         index_of,
         spans: vec![Span::default(); channels.len()],
+        emits,
+        scratch: vec![0.0; channels.iter().map(|c| c.fields.len()).max().unwrap_or(0)],
     };
     let mut consume = start(&channels);
     let (metadata_records, spans) = read_decoded(&file, decoding, &mut consume)?;
@@ -1313,30 +1347,117 @@ mod tests {
         }
     }
 
-    #[test]
-    fn zstd_chunks_hold_the_same_records() {
+    /// A recording written with `compression` (named `name` in its chunk
+    /// indexes) holds the records of the uncompressed file, each chunk's
+    /// decompressed by `inflate` (the codec's own decoder), and reads back
+    /// as the recording.
+    fn compressed_chunks_hold_the_same_records(
+        compression: ChunkCompression,
+        name: &str,
+        inflate: fn(&[u8], usize) -> Vec<u8>,
+    ) {
         let rec = sample_recording(12);
         let plain = encode(&rec, Path::new("t"), ChunkCompression::None, Encoding::Json).unwrap();
-        let packed = to_mcap_bytes(&rec, Path::new("t")).unwrap();
+        let packed = encode(&rec, Path::new("t"), compression, Encoding::Json).unwrap();
         let a = mcap::read::Summary::read(&plain).unwrap().unwrap();
         let b = mcap::read::Summary::read(&packed).unwrap().unwrap();
         assert_eq!(a.chunk_indexes.len(), b.chunk_indexes.len());
         for (ca, cb) in a.chunk_indexes.iter().zip(&b.chunk_indexes) {
-            assert_eq!(cb.compression, "zstd");
+            assert_eq!(cb.compression, name);
             assert_eq!(ca.uncompressed_size, cb.uncompressed_size);
             let data = |f: &[u8], c: &mcap::records::ChunkIndex| {
                 let at = c.compressed_data_offset().unwrap() as usize;
                 f[at..at + c.compressed_size as usize].to_vec()
             };
-            let db =
-                zstd::bulk::decompress(&data(&packed, cb), cb.uncompressed_size as usize).unwrap();
+            let db = inflate(&data(&packed, cb), cb.uncompressed_size as usize);
             assert!(data(&plain, ca) == db);
         }
         assert_eq!(a.stats, b.stats);
         assert_eq!(from_mcap_bytes(&packed, Path::new("t")).unwrap(), rec);
+        let cdr = encode(&rec, Path::new("t"), compression, Encoding::Cdr).unwrap();
+        assert_eq!(from_mcap_bytes(&cdr, Path::new("t")).unwrap(), rec);
+    }
+
+    #[test]
+    fn zstd_chunks_hold_the_same_records() {
+        compressed_chunks_hold_the_same_records(
+            ChunkCompression::Zstd(ZSTD_LEVEL),
+            "zstd",
+            |d, n| zstd::bulk::decompress(d, n).unwrap(),
+        );
+        // the stock reader reads them all
+        let packed = to_mcap_bytes(&sample_recording(12), Path::new("t")).unwrap();
+        let b = mcap::read::Summary::read(&packed).unwrap().unwrap();
         assert_eq!(
             mcap::MessageStream::new(&packed).unwrap().count(),
             b.stats.unwrap().message_count as usize
+        );
+    }
+
+    /// LZ4 chunks (what the mcap CLI and ros2 bag write), each one LZ4
+    /// frame, checked with lz4_flex's own decoder (the mcap crate here is
+    /// built without lz4: its lz4 feature builds the C library).
+    #[test]
+    fn lz4_chunks_hold_the_same_records() {
+        compressed_chunks_hold_the_same_records(ChunkCompression::Lz4, "lz4", |d, _| {
+            use std::io::Read;
+            let mut out = Vec::new();
+            lz4_flex::frame::FrameDecoder::new(d)
+                .read_to_end(&mut out)
+                .unwrap();
+            out
+        });
+    }
+
+    /// The data section's CRC (in DataEnd) made that of the bytes as they
+    /// are: a chunk's own error then shows (a data CRC mismatch wins).
+    fn fix_data_crc(b: &mut [u8]) {
+        let footer = b.len() - 8 - 20;
+        let summary_start = u64::from_le_bytes(b[footer..footer + 8].try_into().unwrap());
+        let data_end = summary_start as usize - 13;
+        let crc = crc32fast::hash(&b[..data_end]);
+        b[data_end + 9..data_end + 13].copy_from_slice(&crc.to_le_bytes());
+    }
+
+    /// Bad lz4 chunks are errors naming the chunk, never a panic: data that
+    /// is not an LZ4 frame, and a frame longer than the size its chunk
+    /// declares (read no further than one byte past it).
+    #[test]
+    fn bad_lz4_chunks_are_errors_naming_the_chunk() {
+        let rec = sample_recording(12);
+        let good = encode(&rec, Path::new("t"), ChunkCompression::Lz4, Encoding::Json).unwrap();
+        let s = mcap::read::Summary::read(&good).unwrap().unwrap();
+        let c = &s.chunk_indexes[1];
+        let chunk = c.chunk_start_offset;
+        let data = c.compressed_data_offset().unwrap() as usize;
+        let mut garbage = good.clone();
+        for b in &mut garbage[data..data + 64] {
+            *b = 0x5a;
+        }
+        fix_data_crc(&mut garbage);
+        let e = from_mcap_bytes(&garbage, Path::new("t"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!(
+                "Chunk at byte {chunk}: lz4 data does not decompress"
+            )),
+            "{e}"
+        );
+        // the chunk's uncompressed size field, one byte short
+        let at = chunk as usize + 1 + 8 + 16;
+        let mut short = good.clone();
+        short[at..at + 8].copy_from_slice(&(c.uncompressed_size - 1).to_le_bytes());
+        fix_data_crc(&mut short);
+        let e = from_mcap_bytes(&short, Path::new("t"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!(
+                "Chunk at byte {chunk}: decompresses to more than {} bytes",
+                c.uncompressed_size - 1
+            )),
+            "{e}"
         );
     }
 

@@ -108,10 +108,10 @@ struct Assembler<'o, 'b> {
     torque: Held<i32>,
     /// raw speed, fresh, speed in rpm
     hall: Held<(i32, bool, f64)>,
-    motor: Held<f64>,
-    vehicle: Held<f64>,
-    mass: Held<f64>,
-    gradient: Held<f64>,
+    /// motor speed (rpm) and vehicle speed (m/s), of one message
+    motor: Held<(f64, f64)>,
+    /// mass and gradient, of one message
+    mass: Held<(f64, f64)>,
     wheel: Held<f64>,
     /// The brake switch, sampled at each frame's start like the Hall speed.
     brakes: Held<bool>,
@@ -133,8 +133,44 @@ struct Assembler<'o, 'b> {
     /// with a channel's samples, and with the frame), so rows of the other
     /// channels do not look again.
     waiting_for: Option<usize>,
+    /// The 5 ms measurements are wanted ([`Wants::measured`]).
+    measured: bool,
     block: FrameBlock,
     out: &'o mut BlockOut<'b>,
+}
+
+/// What a consumer reads of the frames besides the inputs: each frame's
+/// truth (a summary's accuracy) and the 5 ms measurements (the twin's
+/// and the summary's). `check` compares the firmware's states with its
+/// goldens and reads neither: the truth and wheel-speed channels are then
+/// checked but not assembled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wants {
+    pub truth: bool,
+    pub measured: bool,
+}
+
+impl Wants {
+    /// Everything a replay summarises.
+    pub const ALL: Wants = Wants {
+        truth: true,
+        measured: true,
+    };
+    /// The firmware's inputs only.
+    pub const INPUTS: Wants = Wants {
+        truth: false,
+        measured: false,
+    };
+
+    /// The field `topic`/`field` of [`USED`] is read.
+    fn reads(self, topic: &str, field: &str) -> bool {
+        USED.contains(&(topic, field))
+            && match topic {
+                schema::TRUTH | schema::TRUTH_VEHICLE => self.truth,
+                schema::WHEEL_SPEED => self.measured,
+                _ => true,
+            }
+    }
 }
 
 /// The fields the assembler reads: the reader converts only these.
@@ -151,8 +187,12 @@ const USED: &[(&str, &str)] = &[
     (schema::ACCELEROMETER, "accel_x_mps2"),
 ];
 
-fn find(channels: &[Channel], topic: &str, field: &str) -> At {
+/// Where `topic`/`field` is among `channels`, when `wants` reads it.
+fn find(channels: &[Channel], wants: Wants, topic: &str, field: &str) -> At {
     debug_assert!(USED.contains(&(topic, field)), "{topic} {field} in USED");
+    if !wants.reads(topic, field) {
+        return None;
+    }
     let c = channels.iter().position(|c| c.topic == topic)?;
     Some((c, channels[c].field_index(field)?))
 }
@@ -173,17 +213,15 @@ impl Assembler<'_, '_> {
             let fresh = is(self.edges_at).is_some_and(|e| row[e] > 0.0);
             self.hall.ahead.push_back((t, (raw, fresh, row[j])));
         }
+        // the two truths of a channel are held as one sample (the same
+        // times: fewer queues to look through per frame)
         if let Some(j) = is(self.motor_at) {
-            self.motor.ahead.push_back((t, row[j]));
-        }
-        if let Some(j) = is(self.vehicle_at) {
-            self.vehicle.ahead.push_back((t, row[j]));
+            let v = is(self.vehicle_at).map_or(0.0, |k| row[k]);
+            self.motor.ahead.push_back((t, (row[j], v)));
         }
         if let Some(j) = is(self.mass_at) {
-            self.mass.ahead.push_back((t, row[j]));
-        }
-        if let Some(j) = is(self.gradient_at) {
-            self.gradient.ahead.push_back((t, row[j]));
+            let g = is(self.gradient_at).map_or(0.0, |k| row[k]);
+            self.mass.ahead.push_back((t, (row[j], g)));
         }
         if let Some(j) = is(self.wheel_at) {
             self.wheel.ahead.push_back((t, row[j]));
@@ -248,12 +286,8 @@ impl Assembler<'_, '_> {
             Some(self.hall_at)
         } else if !self.motor.ready(frame_time) {
             Some(self.motor_at)
-        } else if !self.vehicle.ready(frame_time) {
-            Some(self.vehicle_at)
         } else if !self.mass.ready(frame_time) {
             Some(self.mass_at)
-        } else if !self.gradient.ready(frame_time) {
-            Some(self.gradient_at)
         } else if !self.wheel.ready(frame_time) {
             Some(self.wheel_at)
         } else if !self.brakes.ready(t) {
@@ -284,15 +318,17 @@ impl Assembler<'_, '_> {
         });
         let conv = self.conv.motor_rpm_per_vehicle_mps;
         if self.has_truth {
+            let (motor_rpm, vehicle_mps) = self.motor.at(frame_time).unwrap_or((0.0, 0.0));
+            let (mass_kg, gradient_rad) = self.mass.at(frame_time).unwrap_or((0.0, 0.0));
             let sample = TruthSample {
-                motor_rpm: self.motor.at(frame_time).unwrap_or(0.0),
-                vehicle_rpm: self.vehicle.at(frame_time).unwrap_or(0.0) * conv,
-                mass_kg: self.mass.at(frame_time).unwrap_or(0.0),
-                gradient_rad: self.gradient.at(frame_time).unwrap_or(0.0),
+                motor_rpm,
+                vehicle_rpm: vehicle_mps * conv,
+                mass_kg,
+                gradient_rad,
             };
             self.block.truth.get_or_insert_with(Vec::new).push(sample);
         }
-        if self.k.is_multiple_of(5) {
+        if self.measured && self.k.is_multiple_of(5) {
             let motor = self.hall.at(frame_time).map_or(0.0, |(_, _, rpm)| rpm);
             let vehicle = self
                 .has_wheel
@@ -318,15 +354,9 @@ impl Assembler<'_, '_> {
     }
 
     fn finish(&mut self) {
-        for h in [
-            &mut self.motor,
-            &mut self.vehicle,
-            &mut self.mass,
-            &mut self.gradient,
-            &mut self.wheel,
-        ] {
-            h.ended = true;
-        }
+        self.motor.ended = true;
+        self.mass.ended = true;
+        self.wheel.ended = true;
         self.torque.ended = true;
         self.hall.ended = true;
         self.brakes.ended = true;
@@ -380,31 +410,44 @@ pub fn stream_frames_metadata(
     conv: Conversions,
     out: &mut BlockOut,
 ) -> Result<Metadata, DriveError> {
+    stream_frames_wanting(bytes, release, file, conv, Wants::ALL, out)
+}
+
+/// [`stream_frames_metadata`] with only what `wants` asks for besides the
+/// inputs in the blocks (without it, `truth` is `None` and `measured`
+/// empty). The inputs, and the errors, are [`stream_frames`]'s.
+pub fn stream_frames_wanting(
+    bytes: &[u8],
+    release: &Release<'_>,
+    file: &Path,
+    conv: Conversions,
+    wants: Wants,
+    out: &mut BlockOut,
+) -> Result<Metadata, DriveError> {
     let name = file.display().to_string();
     let mut assembler: Option<Assembler> = None;
     let out_ref = &mut *out;
-    let used = |topic: &str, field: &str| USED.contains(&(topic, field));
+    let used = |topic: &str, field: &str| wants.reads(topic, field);
     let metadata = recording::read_rows_of(bytes, release, file, &used, |channels| {
         let has = |topic: &str| channels.iter().any(|c| c.topic == topic);
-        let (has_truth, has_wheel) = (has(schema::TRUTH), has(schema::WHEEL_SPEED));
+        let has_truth = wants.truth && has(schema::TRUTH);
+        let has_wheel = wants.measured && has(schema::WHEEL_SPEED);
         let mut a = Assembler {
             conv,
-            torque_at: find(channels, schema::TORQUE_DEMAND, "torque_nm"),
-            hall_at: find(channels, schema::HALL, "speed_rpm"),
-            edges_at: find(channels, schema::HALL, "edges"),
-            motor_at: find(channels, schema::TRUTH, "motor_speed_rpm"),
-            vehicle_at: find(channels, schema::TRUTH, "vehicle_speed_mps"),
-            mass_at: find(channels, schema::TRUTH_VEHICLE, "mass_kg"),
-            gradient_at: find(channels, schema::TRUTH_VEHICLE, "gradient_rad"),
-            wheel_at: find(channels, schema::WHEEL_SPEED, "front_left_mps"),
-            brakes_at: find(channels, schema::DRIVER, "brakes"),
-            accel_at: find(channels, schema::ACCELEROMETER, "accel_x_mps2"),
+            torque_at: find(channels, wants, schema::TORQUE_DEMAND, "torque_nm"),
+            hall_at: find(channels, wants, schema::HALL, "speed_rpm"),
+            edges_at: find(channels, wants, schema::HALL, "edges"),
+            motor_at: find(channels, wants, schema::TRUTH, "motor_speed_rpm"),
+            vehicle_at: find(channels, wants, schema::TRUTH, "vehicle_speed_mps"),
+            mass_at: find(channels, wants, schema::TRUTH_VEHICLE, "mass_kg"),
+            gradient_at: find(channels, wants, schema::TRUTH_VEHICLE, "gradient_rad"),
+            wheel_at: find(channels, wants, schema::WHEEL_SPEED, "front_left_mps"),
+            brakes_at: find(channels, wants, schema::DRIVER, "brakes"),
+            accel_at: find(channels, wants, schema::ACCELEROMETER, "accel_x_mps2"),
             torque: Held::new(),
             hall: Held::new(),
             motor: Held::new(),
-            vehicle: Held::new(),
             mass: Held::new(),
-            gradient: Held::new(),
             wheel: Held::new(),
             brakes: Held::new(),
             accel: Held::new(),
@@ -418,19 +461,14 @@ pub fn stream_frames_metadata(
             accel_error: None,
             done: false,
             waiting_for: None,
+            measured: wants.measured,
             block: FrameBlock::default(),
             out: out_ref,
         };
         // an absent channel has ended before it began
-        for (at, h) in [
-            (a.motor_at, &mut a.motor),
-            (a.vehicle_at, &mut a.vehicle),
-            (a.mass_at, &mut a.mass),
-            (a.gradient_at, &mut a.gradient),
-            (a.wheel_at, &mut a.wheel),
-        ] {
-            h.ended = at.is_none();
-        }
+        a.motor.ended = a.motor_at.is_none();
+        a.mass.ended = a.mass_at.is_none();
+        a.wheel.ended = a.wheel_at.is_none();
         a.brakes.ended = a.brakes_at.is_none();
         a.accel.ended = a.accel_at.is_none();
         let a = assembler.insert(a);
@@ -475,15 +513,27 @@ mod tests {
 
     /// Everything `stream_frames` hands out, joined.
     fn streamed(bytes: &[u8], file: &Path) -> Result<FrameBlock, DriveError> {
+        streamed_wanting(bytes, file, Wants::ALL)
+    }
+
+    /// Everything `stream_frames_wanting` hands out, joined.
+    fn streamed_wanting(bytes: &[u8], file: &Path, wants: Wants) -> Result<FrameBlock, DriveError> {
         let mut all = FrameBlock::default();
-        stream_frames(bytes, &|_, _| {}, file, CONV, &mut |b: FrameBlock| {
-            all.inputs.extend(b.inputs);
-            if let Some(t) = b.truth {
-                all.truth.get_or_insert_with(Vec::new).extend(t);
-            }
-            all.measured.extend(b.measured);
-            true
-        })?;
+        stream_frames_wanting(
+            bytes,
+            &|_, _| {},
+            file,
+            CONV,
+            wants,
+            &mut |b: FrameBlock| {
+                all.inputs.extend(b.inputs);
+                if let Some(t) = b.truth {
+                    all.truth.get_or_insert_with(Vec::new).extend(t);
+                }
+                all.measured.extend(b.measured);
+                true
+            },
+        )?;
         Ok(all)
     }
 
@@ -514,6 +564,11 @@ mod tests {
                 .map(|i| (m.motor_rpm[i], m.vehicle_rpm.as_ref().map(|v| v[i])))
                 .collect();
             assert_eq!(s.measured, measured, "{name}");
+            // the inputs alone, as `check` wants them: the same frames
+            let i = streamed_wanting(&bytes, &file, Wants::INPUTS).unwrap();
+            assert!(i.inputs == s.inputs, "{name}");
+            assert_eq!(i.truth, None, "{name}");
+            assert!(i.measured.is_empty(), "{name}");
         }
     }
 
@@ -535,6 +590,8 @@ mod tests {
         let expected = drive::from_recording(whole, bad, String::new(), CONV).unwrap_err();
         let got = streamed(&bytes, bad).unwrap_err();
         assert_eq!(got.to_string(), expected.to_string());
+        let inputs = streamed_wanting(&bytes, bad, Wants::INPUTS).unwrap_err();
+        assert_eq!(inputs.to_string(), expected.to_string());
         assert!(got.to_string().contains("torque"), "{got}");
     }
 }
