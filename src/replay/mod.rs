@@ -269,6 +269,18 @@ pub trait FrameSink<V> {
     fn fields(&mut self, _fields: &[Field]) {}
     /// The next frame's row.
     fn row(&mut self, row: &[V]);
+    /// Where the next frame's row (`width` values) may be written in
+    /// place, when the sink keeps rows: the replay writes it there and
+    /// calls [`FrameSink::commit`] instead of [`FrameSink::row`], so the
+    /// row is written once, not written and copied.
+    #[inline(always)]
+    fn slot(&mut self, _width: usize) -> Option<&mut [V]> {
+        None
+    }
+    /// The row written into the last [`FrameSink::slot`] is the next
+    /// frame's.
+    #[inline(always)]
+    fn commit(&mut self) {}
 }
 
 /// Runs `kind` over `inputs` into `sink`; gives back the trace's fields.
@@ -309,8 +321,13 @@ fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize
             accel: frame.accel.map(&to_num),
         };
         scheduler.step(ar, k as u64, &mut pipeline);
-        pipeline.snapshot(&mut row);
-        sink.row(&row);
+        if let Some(slot) = sink.slot(row.len()) {
+            pipeline.snapshot(slot);
+            sink.commit();
+        } else {
+            pipeline.snapshot(&mut row);
+            sink.row(&row);
+        }
     }
     Ok(fields)
 }

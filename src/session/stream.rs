@@ -36,7 +36,8 @@ enum Msg<V> {
     Rows(Vec<V>),
 }
 
-/// A [`FrameSink`] that sends full blocks down a channel. When the
+/// A [`FrameSink`] that sends full blocks down a channel, each row written
+/// in place into the block ([`FrameSink::slot`]). When the
 /// receiver has gone (it stopped on an error), rows are dropped. The
 /// receiver hands spent blocks back (`spent`), to be filled again: a fresh
 /// block each time is fresh pages each time (a twin block was 0.9 MB, its
@@ -48,9 +49,12 @@ enum Msg<V> {
 struct BlockSender<V> {
     tx: SyncSender<Msg<V>>,
     spent: Receiver<Vec<V>>,
-    /// The block being filled; none (no capacity) until the next row
-    /// after a flush.
+    /// The block being filled, at its full length (rows are written into
+    /// it); empty until the next row after a flush.
     block: Vec<V>,
+    /// Values and rows written into it so far.
+    filled: usize,
+    rows: usize,
     capacity: usize,
     /// Blocks made so far.
     made: usize,
@@ -60,28 +64,35 @@ struct BlockSender<V> {
 /// fills, one the consumer reads, the rest in the channel between them.
 const POOL: usize = DEPTH;
 
-impl<V> BlockSender<V> {
+impl<V: Copy + Default> BlockSender<V> {
     fn new(tx: SyncSender<Msg<V>>, spent: Receiver<Vec<V>>) -> Self {
         BlockSender {
             tx,
             spent,
             block: Vec::new(),
+            filled: 0,
+            rows: 0,
             capacity: 0,
             made: 0,
         }
     }
 
-    /// The full block sent (the next is taken when a row comes).
+    /// The block sent, cut to the rows written (the next is taken when a
+    /// row comes).
     fn flush(&mut self) {
-        if !self.block.is_empty() {
-            let block = std::mem::take(&mut self.block);
+        if self.rows > 0 {
+            let mut block = std::mem::take(&mut self.block);
+            block.truncate(self.filled);
+            (self.filled, self.rows) = (0, 0);
             let _ = self.tx.send(Msg::Rows(block));
         }
     }
 
-    /// An empty block to fill: one given back, else a new one while fewer
-    /// than [`POOL`] were made, else the next given back (a receiver gone
-    /// gives none back: a new one then, its rows dropped).
+    /// An empty block to fill, at its full length: one given back, else a
+    /// new one while fewer than [`POOL`] were made, else the next given
+    /// back (a receiver gone gives none back: a new one then, its rows
+    /// dropped). A block given back full is not written again until its
+    /// rows are.
     #[cold]
     fn next_block(&mut self) -> Vec<V> {
         let mut block = match self.spent.try_recv() {
@@ -95,12 +106,15 @@ impl<V> BlockSender<V> {
                 .recv()
                 .unwrap_or_else(|_| Vec::with_capacity(self.capacity)),
         };
-        block.clear();
+        if block.len() != self.capacity {
+            block.clear();
+            block.resize(self.capacity, V::default());
+        }
         block
     }
 }
 
-impl<V: Copy> FrameSink<V> for BlockSender<V> {
+impl<V: Copy + Default> FrameSink<V> for BlockSender<V> {
     fn fields(&mut self, fields: &[Field]) {
         self.capacity = fields.len().max(1) * BLOCK_FRAMES;
         let _ = self.tx.send(Msg::Fields(fields.to_vec()));
@@ -108,28 +122,49 @@ impl<V: Copy> FrameSink<V> for BlockSender<V> {
 
     #[inline]
     fn row(&mut self, row: &[V]) {
-        if self.block.capacity() == 0 {
+        if let Some(slot) = self.slot(row.len()) {
+            slot.copy_from_slice(row);
+        }
+        self.commit();
+    }
+
+    #[inline(always)]
+    fn slot(&mut self, width: usize) -> Option<&mut [V]> {
+        if self.block.is_empty() {
             self.block = self.next_block();
         }
-        self.block.extend_from_slice(row);
-        if self.block.len() >= self.capacity {
+        let at = self.filled;
+        self.filled += width;
+        Some(&mut self.block[at..at + width])
+    }
+
+    #[inline(always)]
+    fn commit(&mut self) {
+        self.rows += 1;
+        if self.rows == BLOCK_FRAMES {
             self.flush();
         }
     }
 }
 
-/// The twin's [`FrameSink`]: each twin row against the fixed-point row of
-/// its frame, from the fixed-point stage's blocks (`rx`), into the twin
-/// sums; each block, once compared, sent on to the summary (`tx`), the
-/// fields first. A fixed-point stage that stopped leaves the rows
-/// uncompared (its error comes from its join).
+/// The twin's [`FrameSink`]: the twin's rows written in place into a block
+/// of its own, each block of them then against the fixed-point rows of
+/// the same frames, from the fixed-point stage's blocks (`rx`), into the
+/// twin sums (plain slices, [`TwinSums::push_rows`]); each fixed-point
+/// block, once compared, sent on to the summary (`tx`), the fields first.
+/// A fixed-point stage that stopped leaves the rows uncompared (its error
+/// comes from its join).
 struct TwinCompare {
     rx: Receiver<Msg<i32>>,
     tx: SyncSender<Msg<i32>>,
-    /// The fixed-point block being compared, and where its next row starts.
+    /// The fixed-point block being compared, and the values of it compared.
     block: Vec<i32>,
     next: usize,
-    width: usize,
+    /// The twin's rows not compared yet ([`BLOCK_FRAMES`] rows' room, from
+    /// the first), and the values and rows of them.
+    twin: Vec<f64>,
+    filled: usize,
+    rows: usize,
     sums: Option<TwinSums>,
 }
 
@@ -140,7 +175,9 @@ impl TwinCompare {
             tx,
             block: Vec::new(),
             next: 0,
-            width: 1,
+            twin: Vec::new(),
+            filled: 0,
+            rows: 0,
             sums: None,
         }
     }
@@ -153,7 +190,6 @@ impl TwinCompare {
         loop {
             match self.rx.recv() {
                 Ok(Msg::Fields(fields)) => {
-                    self.width = fields.len().max(1);
                     self.sums = Some(TwinSums::new(&fields));
                     let _ = self.tx.send(Msg::Fields(fields));
                 }
@@ -175,9 +211,32 @@ impl TwinCompare {
         self.next = 0;
     }
 
-    /// After the twin's last row: everything the fixed-point stage still
-    /// sends passed on (its fields, when the drive had no frame); the sums.
+    /// The twin's rows so far against the fixed-point rows of their
+    /// frames, in frame order.
+    fn compare(&mut self) {
+        let mut done = 0;
+        while done < self.filled {
+            if self.next >= self.block.len() && !self.refill() {
+                break;
+            }
+            let n = (self.filled - done).min(self.block.len() - self.next);
+            if let Some(sums) = self.sums.as_mut() {
+                sums.push_rows(
+                    &self.block[self.next..self.next + n],
+                    &self.twin[done..done + n],
+                );
+            }
+            self.next += n;
+            done += n;
+        }
+        (self.filled, self.rows) = (0, 0);
+    }
+
+    /// After the twin's last row: its rows compared, everything the
+    /// fixed-point stage still sends passed on (its fields, when the drive
+    /// had no frame); the sums.
     fn finish(mut self) -> Option<TwinSums> {
+        self.compare();
         while self.refill() {}
         self.sums
     }
@@ -186,13 +245,27 @@ impl TwinCompare {
 impl FrameSink<f64> for TwinCompare {
     #[inline]
     fn row(&mut self, twin: &[f64]) {
-        if self.next >= self.block.len() && !self.refill() {
-            return;
+        if let Some(slot) = self.slot(twin.len()) {
+            slot.copy_from_slice(twin);
         }
-        let at = self.next;
-        self.next += self.width;
-        if let (Some(sums), Some(row)) = (self.sums.as_mut(), self.block.get(at..self.next)) {
-            sums.push(row, twin);
+        self.commit();
+    }
+
+    #[inline(always)]
+    fn slot(&mut self, width: usize) -> Option<&mut [f64]> {
+        if self.twin.is_empty() {
+            self.twin = vec![0.0; width.max(1) * BLOCK_FRAMES];
+        }
+        let at = self.filled;
+        self.filled += width;
+        Some(&mut self.twin[at..at + width])
+    }
+
+    #[inline(always)]
+    fn commit(&mut self) {
+        self.rows += 1;
+        if self.rows == BLOCK_FRAMES {
+            self.compare();
         }
     }
 }

@@ -186,8 +186,9 @@ fn q_span(q: u32) -> f64 {
 }
 
 /// The difference a − b of a wrapping IQ field of range `span`
-/// ([`q_span`]; `half` is 0.5 × `span`): into the format's range.
-#[inline(always)]
+/// ([`q_span`]; `half` is 0.5 × `span`): into the format's range. The
+/// reference [`wrapped`] is held to.
+#[cfg(test)]
 fn wrapped_in(d: f64, span: f64, half: f64) -> f64 {
     // within half a span the rounding is 0 (d / span is exact: the span is
     // a power of two) and the formula gives d
@@ -233,57 +234,150 @@ pub struct SummaryBuilder {
 /// twin runs (its rows then go no further) and given to the builder at the
 /// end ([`SummaryBuilder::with_twin`]). The same sums in the same order
 /// either way: the same bits.
+///
+/// Held by quantity (one array each of scale, span, worst, sum of squares,
+/// one lane per field of the row), so a row's differences are one straight
+/// loop over plain slices, without a branch: the wrap into the format's
+/// range is computed for every lane ([`wrapped`], the same value as
+/// [`wrapped_in`]'s), which the compiler vectorises (AVX2 where the host
+/// has it, [`TwinSums::push_rows`]). The lanes of counts and flags are
+/// computed too, on a scale of 0, and never read: in vector registers the
+/// whole row is cheaper than its Q fields gathered or walked by runs.
 #[derive(Debug, Clone)]
 pub struct TwinSums {
-    sums: Vec<TwinSum>,
+    /// The Q fields' indices in the row, in row order.
+    idx: Vec<usize>,
+    scale: Vec<f64>,
+    /// The field's span ([`q_span`]) and its inverse (a power of two:
+    /// `d * inv` is `d / span`, bit for bit).
+    span: Vec<f64>,
+    inv: Vec<f64>,
+    worst: Vec<f64>,
+    sq: Vec<f64>,
 }
 
-/// One Q field's difference from the twin so far: what a frame needs of
-/// the field side by side (one pass over one array per frame; arrays per
-/// quantity, four fields at a time in vector registers, were slower: a few
-/// fields wrap on every frame, 944 instructions a frame against 805).
-#[derive(Debug, Clone, Copy)]
-struct TwinSum {
-    /// The field's index in the row and its scale.
-    j: usize,
-    scale: f64,
-    /// Its span ([`q_span`]) and half of it ([`wrapped_in`]'s bound).
-    span: f64,
-    half: f64,
-    worst: f64,
-    sq: f64,
+/// 2^52: from here up every f64 is an integer.
+const TWO_52: f64 = 4_503_599_627_370_496.0;
+
+/// `x.round()` (half away from zero) without a call or a branch: the
+/// nearest integer, ties to even, by adding and taking away 2^52 (exact
+/// below 2^52), the ties then moved away from zero; |x| ≥ 2^52, an
+/// infinity and NaN are already their own rounding.
+#[inline(always)]
+fn round_half_away(x: f64) -> f64 {
+    let y = x.abs();
+    let even = (y + TWO_52) - TWO_52;
+    let away = if y - even >= 0.5 { even + 1.0 } else { even };
+    let r = if y < TWO_52 { away } else { y };
+    r.copysign(x)
+}
+
+/// [`wrapped_in`] without its branch: within half a span `d / span`
+/// rounds to ±0 and `d - span * ±0` is d (up to the sign of a zero, which
+/// the caller's `abs` drops), else the same formula. `inv` is 1 / `span`.
+#[inline(always)]
+fn wrapped(d: f64, span: f64, inv: f64) -> f64 {
+    d - span * round_half_away(d * inv)
+}
+
+/// One run of lanes of one row: each lane's |difference| into its worst
+/// and its sum of squares (`worst.max(d)` as `d > worst`: worst is never
+/// NaN, and a NaN d leaves it).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn push_lanes(
+    row: &[i32],
+    twin: &[f64],
+    scale: &[f64],
+    span: &[f64],
+    inv: &[f64],
+    worst: &mut [f64],
+    sq: &mut [f64],
+) {
+    let n = row.len();
+    let (twin, scale, span, inv) = (&twin[..n], &scale[..n], &span[..n], &inv[..n]);
+    let (worst, sq) = (&mut worst[..n], &mut sq[..n]);
+    for i in 0..n {
+        let d = wrapped(row[i] as f64 * scale[i] - twin[i], span[i], inv[i]).abs();
+        worst[i] = if d > worst[i] { d } else { worst[i] };
+        sq[i] += d * d;
+    }
 }
 
 impl TwinSums {
     /// No frame yet, for a trace with these fields.
     pub fn new(fields: &[Field]) -> TwinSums {
-        let sums = (0..fields.len())
-            .filter_map(|j| match fields[j].format {
-                Format::Q(q) => Some(TwinSum {
-                    j,
-                    scale: scale(&fields[j]),
-                    span: q_span(q),
-                    half: 0.5 * q_span(q),
-                    worst: 0.0,
-                    sq: 0.0,
-                }),
-                Format::Count | Format::Flag => None,
-            })
-            .collect();
-        TwinSums { sums }
+        let w = fields.len();
+        let mut sums = TwinSums {
+            idx: Vec::new(),
+            scale: vec![0.0; w],
+            span: vec![1.0; w],
+            inv: vec![1.0; w],
+            worst: vec![0.0; w],
+            sq: vec![0.0; w],
+        };
+        for (j, f) in fields.iter().enumerate() {
+            let Format::Q(q) = f.format else { continue };
+            sums.idx.push(j);
+            sums.scale[j] = scale(f);
+            sums.span[j] = q_span(q);
+            sums.inv[j] = 1.0 / q_span(q);
+        }
+        sums
     }
 
     /// The next frame's fixed-point row and the twin's.
     #[inline]
     pub fn push(&mut self, row: &[i32], twin: &[f64]) {
-        for t in &mut self.sums {
-            let d = wrapped_in(row[t.j] as f64 * t.scale - twin[t.j], t.span, t.half).abs();
-            // = worst.max(d): worst is never NaN, and a NaN d leaves it
-            if d > t.worst {
-                t.worst = d;
+        self.push_rows(row, twin);
+    }
+
+    /// The next frames' fixed-point rows and the twin's, row-major, as
+    /// many of each (whole rows): frame by frame, in order, as
+    /// [`TwinSums::push`] one at a time.
+    pub fn push_rows(&mut self, rows: &[i32], twin: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the host has AVX2 (checked just above)
+                unsafe { self.push_rows_avx2(rows, twin) };
+                return;
             }
-            t.sq += d * d;
         }
+        self.push_rows_any(rows, twin);
+    }
+
+    /// [`TwinSums::push_rows`] compiled for AVX2: the same operations on
+    /// wider registers (no fused multiply-add: the same bits).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn push_rows_avx2(&mut self, rows: &[i32], twin: &[f64]) {
+        self.push_rows_any(rows, twin);
+    }
+
+    #[inline(always)]
+    fn push_rows_any(&mut self, rows: &[i32], twin: &[f64]) {
+        let w = self.scale.len();
+        if w == 0 {
+            return;
+        }
+        for (row, twin) in rows.chunks_exact(w).zip(twin.chunks_exact(w)) {
+            push_lanes(
+                row,
+                twin,
+                &self.scale,
+                &self.span,
+                &self.inv,
+                &mut self.worst,
+                &mut self.sq,
+            );
+        }
+    }
+
+    /// Each Q field's index in the row, worst |difference| and sum of
+    /// squares so far, in field order.
+    fn iter(&self) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
+        self.idx.iter().map(|&j| (j, self.worst[j], self.sq[j]))
     }
 }
 
@@ -494,13 +588,12 @@ impl SummaryBuilder {
         }
         let twin = self
             .twin
-            .sums
             .iter()
-            .map(|t| TwinDifference {
-                field: self.fields[t.j].name.to_string(),
-                unit: self.fields[t.j].unit.to_string(),
-                worst: t.worst,
-                rms: (t.sq / frames.max(1) as f64).sqrt(),
+            .map(|(j, worst, sq)| TwinDifference {
+                field: self.fields[j].name.to_string(),
+                unit: self.fields[j].unit.to_string(),
+                worst,
+                rms: (sq / frames.max(1) as f64).sqrt(),
             })
             .collect();
         let states = self
@@ -831,5 +924,60 @@ impl fmt::Display for Summary {
             writeln!(f, "  {k} {}", v.join(" "))?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The branch-free rounding is `f64::round`, and the branch-free wrap
+    /// [`wrapped_in`]'s |value|, bit for bit: ties, the neighbours of
+    /// ties, 2^52 and beyond, zeros, infinities and NaN.
+    #[test]
+    fn branch_free_wrap_is_the_reference() {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.5,
+            1.5,
+            2.5,
+            0.49999999999999994,
+            1.0 - f64::EPSILON,
+            TWO_52 - 0.5,
+            TWO_52,
+            TWO_52 + 1.0,
+            2.0 * TWO_52 + 2.0,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            5e-324,
+            f64::INFINITY,
+            f64::NAN,
+        ];
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..20_000 {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            let bits = seed;
+            xs.push(f64::from_bits(bits));
+            xs.push((bits >> 11) as f64 / (1u64 << 40) as f64 - 2048.0);
+            xs.push(((bits >> 40) as f64 - 8_388_608.0) * 0.5);
+        }
+        let negated: Vec<f64> = xs.iter().map(|x| -x).collect();
+        xs.extend(negated);
+        for &x in &xs {
+            let (a, b) = (round_half_away(x), x.round());
+            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{x:e}");
+            for q in [16, 18, 23, 28] {
+                let span = q_span(q);
+                let d = x * span / 4.0;
+                let (a, b) = (
+                    wrapped(d, span, 1.0 / span).abs(),
+                    wrapped_in(d, span, 0.5 * span).abs(),
+                );
+                assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{d:e} q{q}");
+            }
+        }
     }
 }
