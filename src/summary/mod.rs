@@ -526,6 +526,29 @@ impl SummaryBuilder {
     /// the truth of each frame of it (none beyond the truth's end): the
     /// last row kept once, not each.
     pub fn push_block(&mut self, rows: &[i32], truth: Option<&[TruthSample]>) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the host has AVX2 (checked just above)
+                unsafe { self.push_block_avx2(rows, truth) };
+                return;
+            }
+        }
+        self.push_block_any(rows, truth);
+    }
+
+    /// [`SummaryBuilder::push_block`] compiled for AVX2: the per-field
+    /// minimum and maximum eight lanes at a time (`vpminsd`, which SSE2
+    /// lacks), the same operations otherwise (no fused multiply-add: the
+    /// same bits).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn push_block_avx2(&mut self, rows: &[i32], truth: Option<&[TruthSample]>) {
+        self.push_block_any(rows, truth);
+    }
+
+    #[inline(always)]
+    fn push_block_any(&mut self, rows: &[i32], truth: Option<&[TruthSample]>) {
         let width = self.fields.len().max(1);
         for (k, row) in rows.chunks_exact(width).enumerate() {
             self.push_row(row, truth.and_then(|t| t.get(k)));
@@ -536,7 +559,7 @@ impl SummaryBuilder {
     }
 
     /// A frame into every sum but the last row's.
-    #[inline]
+    #[inline(always)]
     fn push_row(&mut self, row: &[i32], truth: Option<&TruthSample>) {
         let k = self.frames;
         self.frames += 1;

@@ -86,6 +86,7 @@ impl std::fmt::Debug for Xxh3 {
 
 /// Values converted to bytes per piece of [`Xxh3::write_i32s`] (XXH3's
 /// stripe is 64 bytes; a small piece keeps a call for one row cheap).
+#[cfg(not(target_endian = "little"))]
 const XXH3_PIECE: usize = 64;
 
 impl Xxh3 {
@@ -99,6 +100,21 @@ impl Xxh3 {
     }
 
     /// Values as their little-endian bytes, in order (a trace's hash input).
+    /// On a little-endian host the values' memory is those bytes: hashed
+    /// where they lie, in one piece (no copy through a buffer: with the
+    /// copy, a block's hash was 29 % of the summary thread's instructions).
+    #[cfg(target_endian = "little")]
+    pub fn write_i32s(&mut self, values: &[i32]) {
+        // SAFETY: the bytes of an `[i32]` are initialised and live as long
+        // as it, and a `u8` needs no alignment
+        let bytes = unsafe {
+            std::slice::from_raw_parts(values.as_ptr().cast::<u8>(), std::mem::size_of_val(values))
+        };
+        self.0.update(bytes);
+    }
+
+    /// Values as their little-endian bytes, in order (a trace's hash input).
+    #[cfg(not(target_endian = "little"))]
     pub fn write_i32s(&mut self, values: &[i32]) {
         let mut buf = [0u8; XXH3_PIECE * 4];
         for piece in values.chunks(XXH3_PIECE) {
