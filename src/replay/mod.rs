@@ -269,44 +269,52 @@ pub trait FrameSink<V> {
     fn fields(&mut self, _fields: &[Field]) {}
     /// The next frame's row.
     fn row(&mut self, row: &[V]);
-    /// Where the next frame's row (`width` values) may be written in
-    /// place, when the sink keeps rows: the replay writes it there and
-    /// calls [`FrameSink::commit`] instead of [`FrameSink::row`], so the
-    /// row is written once, not written and copied.
-    #[inline(always)]
-    fn slot(&mut self, _width: usize) -> Option<&mut [V]> {
-        None
+    /// Whether the sink keeps rows where the replay can write them in
+    /// place ([`FrameSink::slot`]): the replay then writes each row there
+    /// and calls [`FrameSink::commit`] instead of [`FrameSink::row`], so a
+    /// row is written once, not written and copied. A constant: a sink
+    /// without it runs the replay's loop as if the choice were not there.
+    const IN_PLACE: bool = false;
+    /// Where the next frame's row (`width` values) is to be written (only
+    /// called when [`FrameSink::IN_PLACE`]).
+    fn slot(&mut self, _width: usize) -> &mut [V] {
+        unreachable!("only a sink that writes rows in place gives a slot")
     }
     /// The row written into the last [`FrameSink::slot`] is the next
     /// frame's.
-    #[inline(always)]
     fn commit(&mut self) {}
 }
 
 /// Runs `kind` over `inputs` into `sink`; gives back the trace's fields.
-fn run<A: FromCalibration>(
+fn run<A: FromCalibration, S: FrameSink<A::Value>>(
     ar: &mut A,
     cal: &Calibration,
     kind: PipelineKind,
     inputs: impl IntoIterator<Item = RawFrameInputs>,
     scheduler: &Scheduler,
     to_num: impl Fn(i32) -> A::Num<18>,
-    sink: &mut impl FrameSink<A::Value>,
+    sink: &mut S,
 ) -> Result<Vec<Field>, LoadError> {
     crate::on_filter!(
         kind.filter(),
-        run_filter::<A>(ar, cal, kind, inputs, scheduler, to_num, sink)
+        run_filter::<A, S>(ar, cal, kind, inputs, scheduler, to_num, sink)
     )
 }
 
-fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize>(
+fn run_filter<
+    A: FromCalibration,
+    S: FrameSink<A::Value>,
+    const N: usize,
+    const T: usize,
+    const M: usize,
+>(
     ar: &mut A,
     cal: &Calibration,
     kind: PipelineKind,
     inputs: impl IntoIterator<Item = RawFrameInputs>,
     scheduler: &Scheduler,
     to_num: impl Fn(i32) -> A::Num<18>,
-    sink: &mut impl FrameSink<A::Value>,
+    sink: &mut S,
 ) -> Result<Vec<Field>, LoadError> {
     let mut pipeline = loader::pipeline::<A, N, T, M>(ar, cal, kind)?;
     let fields = pipeline.fields();
@@ -321,8 +329,8 @@ fn run_filter<A: FromCalibration, const N: usize, const T: usize, const M: usize
             accel: frame.accel.map(&to_num),
         };
         scheduler.step(ar, k as u64, &mut pipeline);
-        if let Some(slot) = sink.slot(row.len()) {
-            pipeline.snapshot(slot);
+        if S::IN_PLACE {
+            pipeline.snapshot(sink.slot(row.len()));
             sink.commit();
         } else {
             pipeline.snapshot(&mut row);

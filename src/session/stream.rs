@@ -120,22 +120,22 @@ impl<V: Copy + Default> FrameSink<V> for BlockSender<V> {
         let _ = self.tx.send(Msg::Fields(fields.to_vec()));
     }
 
+    const IN_PLACE: bool = true;
+
     #[inline]
     fn row(&mut self, row: &[V]) {
-        if let Some(slot) = self.slot(row.len()) {
-            slot.copy_from_slice(row);
-        }
+        self.slot(row.len()).copy_from_slice(row);
         self.commit();
     }
 
     #[inline(always)]
-    fn slot(&mut self, width: usize) -> Option<&mut [V]> {
+    fn slot(&mut self, width: usize) -> &mut [V] {
         if self.block.is_empty() {
             self.block = self.next_block();
         }
         let at = self.filled;
         self.filled += width;
-        Some(&mut self.block[at..at + width])
+        &mut self.block[at..at + width]
     }
 
     #[inline(always)]
@@ -243,22 +243,22 @@ impl TwinCompare {
 }
 
 impl FrameSink<f64> for TwinCompare {
+    const IN_PLACE: bool = true;
+
     #[inline]
     fn row(&mut self, twin: &[f64]) {
-        if let Some(slot) = self.slot(twin.len()) {
-            slot.copy_from_slice(twin);
-        }
+        self.slot(twin.len()).copy_from_slice(twin);
         self.commit();
     }
 
     #[inline(always)]
-    fn slot(&mut self, width: usize) -> Option<&mut [f64]> {
+    fn slot(&mut self, width: usize) -> &mut [f64] {
         if self.twin.is_empty() {
             self.twin = vec![0.0; width.max(1) * BLOCK_FRAMES];
         }
         let at = self.filled;
         self.filled += width;
-        Some(&mut self.twin[at..at + width])
+        &mut self.twin[at..at + width]
     }
 
     #[inline(always)]
