@@ -991,7 +991,10 @@ mod tests {
         xs.extend(negated);
         for &x in &xs {
             let (a, b) = (round_half_away(x), x.round());
-            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{x:e}");
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "{x:e}"
+            );
             for q in [16, 18, 23, 28] {
                 let span = q_span(q);
                 let d = x * span / 4.0;
@@ -999,7 +1002,72 @@ mod tests {
                     wrapped(d, span, 1.0 / span).abs(),
                     wrapped_in(d, span, 0.5 * span).abs(),
                 );
-                assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{d:e} q{q}");
+                assert!(
+                    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                    "{d:e} q{q}"
+                );
+            }
+        }
+    }
+
+    /// The twin sums (every lane of the row, the wrap branch-free, AVX2
+    /// where the host has it) are the reference's, lane by lane in frame
+    /// order with [`wrapped_in`], bit for bit, over rows that wrap, nearly
+    /// wrap, and carry a NaN now and then.
+    #[test]
+    fn twin_sums_are_the_reference() {
+        use crate::firmware::pipeline::PipelineKind;
+        for kind in PipelineKind::ALL {
+            let fields = kind.fields();
+            let w = fields.len();
+            let mut seed = 0x2545_f491_4f6c_dd1du64;
+            let mut next = move || {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                seed
+            };
+            let (mut rows, mut twins) = (Vec::new(), Vec::new());
+            for _ in 0..3000 {
+                for f in &fields {
+                    let raw = next() as i32;
+                    let x = raw as f64 * scale(f);
+                    let span = match f.format {
+                        Format::Q(q) => q_span(q),
+                        _ => 1.0,
+                    };
+                    let r = next();
+                    let t = match r % 16 {
+                        0 => x + span,
+                        1 => x - 0.5 * span,
+                        2 => x + 0.5 * span * (1.0 + f64::EPSILON),
+                        3 if r % 256 == 3 => f64::NAN,
+                        _ => x + (r >> 40) as f64 * 1e-9 - 8e-3,
+                    };
+                    rows.push(raw);
+                    twins.push(t);
+                }
+            }
+            let mut sums = TwinSums::new(&fields);
+            let cut = 7 * w;
+            sums.push_rows(&rows[..cut], &twins[..cut]);
+            sums.push(&rows[cut..cut + w], &twins[cut..cut + w]);
+            sums.push_rows(&rows[cut + w..], &twins[cut + w..]);
+            for (j, worst, sq) in sums.iter() {
+                let Format::Q(q) = fields[j].format else {
+                    panic!("only Q fields")
+                };
+                let (span, s) = (q_span(q), scale(&fields[j]));
+                let (mut rw, mut rs) = (0.0f64, 0.0f64);
+                for (row, twin) in rows.chunks_exact(w).zip(twins.chunks_exact(w)) {
+                    let d = wrapped_in(row[j] as f64 * s - twin[j], span, 0.5 * span).abs();
+                    if d > rw {
+                        rw = d;
+                    }
+                    rs += d * d;
+                }
+                assert_eq!(worst.to_bits(), rw.to_bits(), "{kind} {}", fields[j].name);
+                assert!(sq.to_bits() == rs.to_bits() || (sq.is_nan() && rs.is_nan()));
             }
         }
     }
