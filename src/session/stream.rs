@@ -52,12 +52,36 @@ struct BlockSender<V> {
     /// The block being filled, at its full length (rows are written into
     /// it); empty until the next row after a flush.
     block: Vec<V>,
-    /// Values and rows written into it so far.
-    filled: usize,
-    rows: usize,
+    /// What is written into it so far.
+    filled: Filled,
     capacity: usize,
     /// Blocks made so far.
     made: usize,
+}
+
+/// How much of a block of rows written in place is filled: its values
+/// and its rows.
+#[derive(Debug, Default, Clone, Copy)]
+struct Filled {
+    values: usize,
+    rows: usize,
+}
+
+impl Filled {
+    /// Where in `block` the next row's `width` values go.
+    #[inline(always)]
+    fn slot<'a, V>(&mut self, block: &'a mut [V], width: usize) -> &'a mut [V] {
+        let at = self.values;
+        self.values += width;
+        &mut block[at..at + width]
+    }
+
+    /// The row written: whether the block now holds [`BLOCK_FRAMES`].
+    #[inline(always)]
+    fn commit(&mut self) -> bool {
+        self.rows += 1;
+        self.rows == BLOCK_FRAMES
+    }
 }
 
 /// Blocks of rows a producing stage fills, sends and gets back: one it
@@ -70,8 +94,7 @@ impl<V: Copy + Default> BlockSender<V> {
             tx,
             spent,
             block: Vec::new(),
-            filled: 0,
-            rows: 0,
+            filled: Filled::default(),
             capacity: 0,
             made: 0,
         }
@@ -80,10 +103,10 @@ impl<V: Copy + Default> BlockSender<V> {
     /// The block sent, cut to the rows written (the next is taken when a
     /// row comes).
     fn flush(&mut self) {
-        if self.rows > 0 {
+        if self.filled.rows > 0 {
             let mut block = std::mem::take(&mut self.block);
-            block.truncate(self.filled);
-            (self.filled, self.rows) = (0, 0);
+            block.truncate(self.filled.values);
+            self.filled = Filled::default();
             let _ = self.tx.send(Msg::Rows(block));
         }
     }
@@ -133,15 +156,12 @@ impl<V: Copy + Default> FrameSink<V> for BlockSender<V> {
         if self.block.is_empty() {
             self.block = self.next_block();
         }
-        let at = self.filled;
-        self.filled += width;
-        &mut self.block[at..at + width]
+        self.filled.slot(&mut self.block, width)
     }
 
     #[inline(always)]
     fn commit(&mut self) {
-        self.rows += 1;
-        if self.rows == BLOCK_FRAMES {
+        if self.filled.commit() {
             self.flush();
         }
     }
@@ -161,10 +181,9 @@ struct TwinCompare {
     block: Vec<i32>,
     next: usize,
     /// The twin's rows not compared yet ([`BLOCK_FRAMES`] rows' room, from
-    /// the first), and the values and rows of them.
+    /// the first), and what of it they fill.
     twin: Vec<f64>,
-    filled: usize,
-    rows: usize,
+    filled: Filled,
     sums: Option<TwinSums>,
 }
 
@@ -176,8 +195,7 @@ impl TwinCompare {
             block: Vec::new(),
             next: 0,
             twin: Vec::new(),
-            filled: 0,
-            rows: 0,
+            filled: Filled::default(),
             sums: None,
         }
     }
@@ -215,11 +233,12 @@ impl TwinCompare {
     /// frames, in frame order.
     fn compare(&mut self) {
         let mut done = 0;
-        while done < self.filled {
+        let filled = self.filled.values;
+        while done < filled {
             if self.next >= self.block.len() && !self.refill() {
                 break;
             }
-            let n = (self.filled - done).min(self.block.len() - self.next);
+            let n = (filled - done).min(self.block.len() - self.next);
             if let Some(sums) = self.sums.as_mut() {
                 sums.push_rows(
                     &self.block[self.next..self.next + n],
@@ -229,7 +248,7 @@ impl TwinCompare {
             self.next += n;
             done += n;
         }
-        (self.filled, self.rows) = (0, 0);
+        self.filled = Filled::default();
     }
 
     /// After the twin's last row: its rows compared, everything the
@@ -256,15 +275,12 @@ impl FrameSink<f64> for TwinCompare {
         if self.twin.is_empty() {
             self.twin = vec![0.0; width.max(1) * BLOCK_FRAMES];
         }
-        let at = self.filled;
-        self.filled += width;
-        &mut self.twin[at..at + width]
+        self.filled.slot(&mut self.twin, width)
     }
 
     #[inline(always)]
     fn commit(&mut self) {
-        self.rows += 1;
-        if self.rows == BLOCK_FRAMES {
+        if self.filled.commit() {
             self.compare();
         }
     }

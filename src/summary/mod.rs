@@ -256,6 +256,20 @@ pub struct TwinSums {
     sq: Vec<f64>,
 }
 
+/// Whether the host runs the loops compiled here for AVX2 (`*_avx2`;
+/// elsewhere than x86-64 those are the plain loops, and this is false).
+#[inline]
+fn avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// 2^52: from here up every f64 is an integer.
 const TWO_52: f64 = 4_503_599_627_370_496.0;
 
@@ -336,21 +350,17 @@ impl TwinSums {
     /// many of each (whole rows): frame by frame, in order, as
     /// [`TwinSums::push`] one at a time.
     pub fn push_rows(&mut self, rows: &[i32], twin: &[f64]) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the host has AVX2 (checked just above)
-                unsafe { self.push_rows_avx2(rows, twin) };
-                return;
-            }
+        if avx2() {
+            // SAFETY: the host has AVX2
+            unsafe { self.push_rows_avx2(rows, twin) }
+        } else {
+            self.push_rows_any(rows, twin)
         }
-        self.push_rows_any(rows, twin);
     }
 
     /// [`TwinSums::push_rows`] compiled for AVX2: the same operations on
     /// wider registers (no fused multiply-add: the same bits).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
     unsafe fn push_rows_avx2(&mut self, rows: &[i32], twin: &[f64]) {
         self.push_rows_any(rows, twin);
     }
@@ -526,23 +536,19 @@ impl SummaryBuilder {
     /// the truth of each frame of it (none beyond the truth's end): the
     /// last row kept once, not each.
     pub fn push_block(&mut self, rows: &[i32], truth: Option<&[TruthSample]>) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the host has AVX2 (checked just above)
-                unsafe { self.push_block_avx2(rows, truth) };
-                return;
-            }
+        if avx2() {
+            // SAFETY: the host has AVX2
+            unsafe { self.push_block_avx2(rows, truth) }
+        } else {
+            self.push_block_any(rows, truth)
         }
-        self.push_block_any(rows, truth);
     }
 
     /// [`SummaryBuilder::push_block`] compiled for AVX2: the per-field
     /// minimum and maximum eight lanes at a time (`vpminsd`, which SSE2
     /// lacks), the same operations otherwise (no fused multiply-add: the
     /// same bits).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
     unsafe fn push_block_avx2(&mut self, rows: &[i32], truth: Option<&[TruthSample]>) {
         self.push_block_any(rows, truth);
     }
