@@ -238,8 +238,9 @@ pub struct SummaryBuilder {
 /// Held by quantity (one array each of scale, span, worst, sum of squares,
 /// one lane per field of the row), so a row's differences are one straight
 /// loop over plain slices, without a branch: the wrap into the format's
-/// range is computed for every lane ([`wrapped`], the same value as
-/// [`wrapped_in`]'s), which the compiler vectorises (AVX2 where the host
+/// range is computed for every lane ([`wrapped`], the value of the
+/// branching `if |d| < span / 2 { d } else { d - span * round(d / span) }`
+/// it replaces, tested bit for bit), which the compiler vectorises (AVX2 where the host
 /// has it, [`TwinSums::push_rows`]). The lanes of counts and flags are
 /// computed too, on a scale of 0, and never read: in vector registers the
 /// whole row is cheaper than its Q fields gathered or walked by runs.
@@ -286,7 +287,8 @@ fn round_half_away(x: f64) -> f64 {
     r.copysign(x)
 }
 
-/// [`wrapped_in`] without its branch: within half a span `d / span`
+/// The difference `d` of a wrapping IQ field into the format's range,
+/// without a branch: within half a span `d / span`
 /// rounds to ±0 and `d - span * ±0` is d (up to the sign of a zero, which
 /// the caller's `abs` drops), else the same formula. `inv` is 1 / `span`.
 #[inline(always)]
