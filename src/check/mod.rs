@@ -156,17 +156,6 @@ pub fn parallel_map<T: Sync, R: Send>(
         .collect()
 }
 
-/// Replays the cases of one recording, reading it once; results in the
-/// order of `cases`.
-pub fn replay_recording(
-    corpus: &Corpus,
-    recording: &str,
-    cases: &[&Case],
-    gate: &Gate,
-) -> Vec<Result<GateRun, String>> {
-    replay_each(corpus, recording, cases, gate, 1, |_, run| run)
-}
-
 /// The calibrations of a set of cases, each file parsed once (a corpus has
 /// one per model, its cases hundreds).
 struct Calibrations(Vec<(PathBuf, Result<Calibration, String>)>);

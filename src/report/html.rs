@@ -21,10 +21,10 @@ use crate::cpu::Cpu;
 use crate::design::calibration::Calibration;
 use crate::firmware::frame::Field;
 use crate::firmware::{kf, rls};
-use crate::golden::trace_file::{self, FieldHeader, StoredTrace};
+use crate::golden::trace_file::{self, FieldHeader};
 use crate::replay::drive::TruthSample;
 use crate::replay::drive_stream::FrameBlock;
-use crate::replay::{frame_time_s, FixedRun};
+use crate::replay::frame_time_s;
 use crate::session::{self, StreamedReplay};
 
 /// Drifting states plotted per page (the table lists them all).
@@ -90,20 +90,6 @@ fn figure(out: &mut String, svg: Result<String, String>, case: &str) -> Result<(
     })?;
     let _ = writeln!(out, "<figure>{svg}</figure>");
     Ok(())
-}
-
-/// A column of a trace, as `(time s, value)` in the field's unit.
-fn column(
-    values: &[i32],
-    width: usize,
-    j: usize,
-    f: &FieldHeader,
-    frames: std::ops::Range<usize>,
-) -> Vec<(f64, f64)> {
-    let s = scale(f);
-    frames
-        .map(|k| (frame_time_s(k, FRAME_S), values[k * width + j] as f64 * s))
-        .collect()
 }
 
 /// The states plotted against the recording's truth, with what each is
@@ -383,47 +369,199 @@ fn drift_table(out: &mut String, r: &CaseReport) {
     }
 }
 
+/// One drifting state plotted against golden: its values around its first
+/// divergence, golden's and now's, gathered as each streams.
+#[derive(Debug)]
+struct StateWindow {
+    field: String,
+    max_lsb: u64,
+    first_time_s: f64,
+    /// Its column in the golden and in the replay.
+    golden_column: usize,
+    /// `None` until the replay's fields are known.
+    now_column: Option<Option<usize>>,
+    /// Frames `first - BEFORE .. first + AFTER`, not yet clipped to the
+    /// frames both traces have.
+    frames: std::ops::Range<usize>,
+    golden: Vec<i32>,
+    now: Vec<i32>,
+}
+
+/// The drifting states a case page plots (at most [`STATE_PLOTS`]), their
+/// windows filled from a block of rows at a time of the golden
+/// ([`StatePlots::golden_rows`]) and of the replay
+/// ([`StatePlots::now_rows`]): a few thousand values, whatever the
+/// drive's length.
+#[derive(Debug)]
+struct StatePlots {
+    golden_header: FieldsOf,
+    drifting: usize,
+    windows: Vec<StateWindow>,
+    /// Frames of the golden and of the replay passed so far.
+    golden_frames: usize,
+    now_frames: usize,
+}
+
+/// The golden's header fields the plots need.
+#[derive(Debug)]
+struct FieldsOf {
+    fields: Vec<FieldHeader>,
+    frames: usize,
+}
+
+/// The values of column `j` of the rows (`width` wide) whose first is
+/// frame `k0` that fall in `frames`, appended to `out`.
+fn take_window(
+    rows: &[i32],
+    width: usize,
+    k0: usize,
+    j: usize,
+    frames: &std::ops::Range<usize>,
+    out: &mut Vec<i32>,
+) {
+    let n = rows.len() / width.max(1);
+    let (lo, hi) = (frames.start.max(k0), frames.end.min(k0 + n));
+    for k in lo..hi {
+        out.push(rows[(k - k0) * width + j]);
+    }
+}
+
+impl StatePlots {
+    /// The windows of `r`'s drifting states that `golden` has (none when
+    /// the case has no drift table).
+    fn of(r: &CaseReport, golden: &trace_file::TraceHeader) -> StatePlots {
+        let drifting = match &r.verdict {
+            Verdict::Fail { drift: Some(d), .. } => &d.fields[..],
+            _ => &[],
+        };
+        let windows = drifting
+            .iter()
+            .take(STATE_PLOTS)
+            .filter_map(|f| {
+                let gj = golden.fields.iter().position(|g| g.name == f.field)?;
+                let first = f.first_frame as usize;
+                Some(StateWindow {
+                    field: f.field.clone(),
+                    max_lsb: f.max_lsb,
+                    first_time_s: f.first_time_s,
+                    golden_column: gj,
+                    now_column: None,
+                    frames: first.saturating_sub(BEFORE)..first + AFTER,
+                    golden: Vec::new(),
+                    now: Vec::new(),
+                })
+            })
+            .collect();
+        StatePlots {
+            golden_header: FieldsOf {
+                fields: golden.fields.clone(),
+                frames: golden.frames as usize,
+            },
+            drifting: drifting.len(),
+            windows,
+            golden_frames: 0,
+            now_frames: 0,
+        }
+    }
+
+    /// The golden's next rows (row-major, its fields).
+    fn golden_rows(&mut self, rows: &[i32]) {
+        let width = self.golden_header.fields.len();
+        for w in &mut self.windows {
+            take_window(
+                rows,
+                width,
+                self.golden_frames,
+                w.golden_column,
+                &w.frames,
+                &mut w.golden,
+            );
+        }
+        self.golden_frames += rows.len() / width.max(1);
+    }
+
+    /// The frame after the last any window needs.
+    fn golden_needed(&self) -> usize {
+        self.windows.iter().map(|w| w.frames.end).max().unwrap_or(0)
+    }
+
+    /// The replay's next rows (row-major, `fields`).
+    fn now_rows(&mut self, fields: &[Field], rows: &[i32]) {
+        let width = fields.len();
+        for w in &mut self.windows {
+            let nj = *w
+                .now_column
+                .get_or_insert_with(|| fields.iter().position(|f| f.name == w.field));
+            if let Some(nj) = nj {
+                take_window(rows, width, self.now_frames, nj, &w.frames, &mut w.now);
+            }
+        }
+        self.now_frames += rows.len() / width.max(1);
+    }
+
+    /// The replay ended with `fields` (the columns of states it never
+    /// gave a row of).
+    fn now_ended(&mut self, fields: &[FieldHeader]) {
+        for w in &mut self.windows {
+            w.now_column
+                .get_or_insert_with(|| fields.iter().position(|f| f.name == w.field));
+        }
+    }
+
+    /// The golden's windows read from `file`, a block of rows at a time
+    /// ([`trace_file::GoldenBlocks`]); false when its columns do not
+    /// stream.
+    fn read_golden(&mut self, mut golden: trace_file::GoldenBlocks) -> bool {
+        const BLOCK: usize = 4096;
+        let mut rows = Vec::new();
+        let needed = self.golden_needed() as u64;
+        while golden.left() > 0 && (self.golden_frames as u64) < needed {
+            let n = golden.left().min(BLOCK as u64) as usize;
+            if !golden.next_rows(n, &mut rows) {
+                return false;
+            }
+            self.golden_rows(&rows);
+        }
+        true
+    }
+}
+
 /// Each drifting state against golden around its first divergence, and
-/// the difference in LSB.
-fn state_plots(
-    out: &mut String,
-    r: &CaseReport,
-    golden: &StoredTrace,
-    run: &FixedRun,
-) -> Result<(), HtmlError> {
-    let Verdict::Fail { drift: Some(d), .. } = &r.verdict else {
-        return Ok(());
-    };
-    let (gw, now) = (golden.header.fields.len(), &run.trace);
-    let nw = now.fields.len();
-    let frames = (golden.header.frames as usize).min(now.frames());
-    if d.fields.len() > STATE_PLOTS {
+/// the difference in LSB, from the windows gathered as the golden and the
+/// replay streamed.
+fn state_plots(out: &mut String, r: &CaseReport, plots: &StatePlots) -> Result<(), HtmlError> {
+    let frames = plots.golden_header.frames.min(plots.now_frames);
+    if plots.drifting > STATE_PLOTS {
         let _ = writeln!(
             out,
             "<p>plots of the first {STATE_PLOTS} drifting states; the table lists all {}</p>",
-            d.fields.len()
+            plots.drifting
         );
     }
-    for f in d.fields.iter().take(STATE_PLOTS) {
-        let (Some(gj), Some(nj)) = (
-            golden.header.fields.iter().position(|g| g.name == f.field),
-            now.field(&f.field),
-        ) else {
+    for w in &plots.windows {
+        if w.now_column.flatten().is_none() {
             continue;
+        }
+        let h = &plots.golden_header.fields[w.golden_column];
+        let window = w.frames.start..w.frames.end.min(frames);
+        let s = scale(h);
+        let at = |values: &[i32], k: usize| values[k - w.frames.start];
+        let series_of = |values: &[i32]| -> Vec<(f64, f64)> {
+            window
+                .clone()
+                .map(|k| (frame_time_s(k, FRAME_S), at(values, k) as f64 * s))
+                .collect()
         };
-        let h = &golden.header.fields[gj];
-        let first = f.first_frame as usize;
-        let window = first.saturating_sub(BEFORE)..(first + AFTER).min(frames);
-        let g = column(&golden.values, gw, gj, h, window.clone());
-        let n = column(&now.values, nw, nj, h, window.clone());
+        let (g, n) = (series_of(&w.golden), series_of(&w.now));
         let diff: Vec<(f64, f64)> = window
+            .clone()
             .map(|k| {
-                let lsb = now.values[k * nw + nj] as i64 - golden.values[k * gw + gj] as i64;
+                let lsb = at(&w.now, k) as i64 - at(&w.golden, k) as i64;
                 (frame_time_s(k, FRAME_S), lsb as f64)
             })
             .collect();
-        let marker = Some(f.first_time_s);
-        let _ = writeln!(out, "<h2 id=\"{0}\">{0}</h2>", esc(&f.field));
+        let marker = Some(w.first_time_s);
+        let _ = writeln!(out, "<h2 id=\"{0}\">{0}</h2>", esc(&w.field));
         let series = [
             Series {
                 name: "golden".into(),
@@ -438,7 +576,7 @@ fn state_plots(
                 width: 1,
             },
         ];
-        let title = format!("{} against golden", f.field);
+        let title = format!("{} against golden", w.field);
         figure(
             out,
             plot::lines(&title, "time, s", &h.unit, &series, marker),
@@ -452,7 +590,7 @@ fn state_plots(
         }];
         let title = format!(
             "{}: now - golden, LSB (max {} over the drive)",
-            f.field, f.max_lsb
+            w.field, w.max_lsb
         );
         figure(
             out,
@@ -463,11 +601,14 @@ fn state_plots(
     Ok(())
 }
 
-/// The page of one failing case.
+/// The page of one failing case: `golden` its golden's header and the
+/// states plotted against it, `est` the replay's estimates against `truth`,
+/// `cpu` the replay's CPU.
 fn case_page(
     r: &CaseReport,
-    golden: Option<&StoredTrace>,
-    run: &FixedRun,
+    golden: Option<(&trace_file::TraceHeader, &StatePlots)>,
+    est: Option<&EstimateSeries>,
+    cpu: &Cpu,
     truth: Option<&TruthSeries>,
     budget: u32,
 ) -> Result<String, HtmlError> {
@@ -493,26 +634,22 @@ fn case_page(
         );
     }
     drift_table(&mut out, r);
-    if let Some(g) = golden {
+    if let Some((header, plots)) = golden {
         let _ = writeln!(
             out,
             "<p>golden header schema {}, calibration_hash {}</p>",
-            g.header.schema,
-            esc(&g.header.calibration_hash)
+            header.schema,
+            esc(&header.calibration_hash)
         );
-        state_plots(&mut out, r, g, run)?;
+        state_plots(&mut out, r, plots)?;
     }
-    let plots = truth.and_then(|t| {
-        let mut est = EstimateSeries::new(t.frames.clone());
-        est.rows(&run.trace.fields, &run.trace.values);
-        against_truth(&est, t)
-    });
+    let plots = truth.zip(est).and_then(|(t, e)| against_truth(e, t));
     if let Some(p) = plots {
         out.push_str("<h2 id=\"truth\">estimate against truth</h2>\n");
         truth_plots(&mut out, p, &r.case)?;
     }
     out.push_str("<h2 id=\"cycles\">frame cycles</h2>\n");
-    histogram(&mut out, &run.cpu, budget, &r.case)?;
+    histogram(&mut out, cpu, budget, &r.case)?;
     close_page(&mut out);
     Ok(out)
 }
@@ -598,9 +735,11 @@ fn write_all(dir: &Path, pages: &[(String, String)]) -> Result<(), HtmlError> {
 }
 
 /// Writes the HTML report of a check into `dir`: a page per failing case
-/// (each replayed again, recordings read once, on `jobs` threads), then
-/// `index.html`. Every page is made before any is written. Returns the
-/// number of case pages.
+/// (each replayed again, streamed, its recording's truth read once, on
+/// `jobs` threads across recordings), then `index.html`. Every page is
+/// made before any is written. Returns the number of case pages. Memory:
+/// the pages and a streamed replay per thread, whatever the drives'
+/// lengths (the golden read a block at a time for its plotted windows).
 pub fn check_report(
     corpus: &Corpus,
     cases: &[Case],
@@ -621,36 +760,22 @@ pub fn check_report(
         }
     }
     let made = check::parallel_map(&recordings, jobs, |rec| {
-        let mine: Vec<&(&CaseReport, &Case)> = failing
-            .iter()
-            .filter(|(_, c)| c.recording == *rec)
-            .collect();
-        let of_rec: Vec<&Case> = mine.iter().map(|(_, c)| *c).collect();
-        let runs = check::replay_recording(corpus, rec, &of_rec, gate);
         let mut truth: Option<TruthSeries> = None;
         let mut pages = Vec::new();
-        for ((r, case), run) in mine.into_iter().zip(runs) {
+        for (r, case) in failing.iter().filter(|(_, c)| c.recording == *rec) {
+            let text = |e: &dyn std::error::Error| crate::report::error_chain(e);
             let fail = |message: String| HtmlError::Case {
                 case: r.case.clone(),
                 message,
             };
-            let run = run.map_err(fail)?;
+            let file = corpus.recording_path(rec).map_err(|e| fail(text(&e)))?;
             if truth.is_none() {
                 // the truth is in the recording: read it once more for it
-                let text = |e: &dyn std::error::Error| crate::report::error_chain(e);
                 let cal = Calibration::load(&corpus.calibration_path(case.pipeline))
                     .map_err(|e| fail(text(&e)))?;
-                let file = corpus.recording_path(rec).map_err(|e| fail(text(&e)))?;
                 truth = Some(truth_of_recording(&file, &cal).map_err(fail)?);
             }
-            let golden = trace_file::read(&corpus.trace_path(case)).ok();
-            let page = case_page(
-                r,
-                golden.as_ref(),
-                &run.fixed,
-                truth.as_ref(),
-                gate.budget.cycles_per_frame,
-            )?;
+            let page = streamed_case_page(corpus, r, case, &file, truth.as_ref(), gate)?;
             pages.push((page_name(r), page));
         }
         Ok::<_, HtmlError>(pages)
@@ -663,6 +788,75 @@ pub fn check_report(
     pages.push(("index.html".into(), index(reports)));
     write_all(dir, &pages)?;
     Ok(n)
+}
+
+/// A failing case's page, its replay streamed from `recording`
+/// ([`session::stream_with`]) into the plotted windows and the estimates'
+/// series, its golden read a block at a time up to the last window (read
+/// whole only when its columns do not stream, [`trace_file::read`]).
+fn streamed_case_page(
+    corpus: &Corpus,
+    r: &CaseReport,
+    case: &Case,
+    recording: &Path,
+    truth: Option<&TruthSeries>,
+    gate: &Gate,
+) -> Result<String, HtmlError> {
+    let text = |e: &dyn std::error::Error| crate::report::error_chain(e);
+    let fail = |message: String| HtmlError::Case {
+        case: r.case.clone(),
+        message,
+    };
+    let golden_file = corpus.trace_path(case);
+    let mut golden = match trace_file::GoldenBlocks::open(&golden_file) {
+        Some(blocks) => {
+            let header = blocks.header().clone();
+            let mut p = StatePlots::of(r, &header);
+            p.read_golden(blocks).then_some((header, p))
+        }
+        None => None,
+    };
+    if golden.is_none() {
+        // what the stream does not take (an older layout), read whole
+        golden = trace_file::read(&golden_file).ok().and_then(|g| {
+            let mut p = StatePlots::of(r, &g.header);
+            p.golden_rows(&g.values);
+            Some((g.header, p))
+        });
+    }
+    let mut est = truth.map(|t| EstimateSeries::new(t.frames.clone()));
+    let sinks = session::Sinks {
+        rows: |fields: &[Field], rows: &[i32]| {
+            if let Some((_, p)) = &mut golden {
+                p.now_rows(fields, rows);
+            }
+            if let Some(e) = &mut est {
+                e.rows(fields, rows);
+            }
+        },
+        frames: |_: &FrameBlock| {},
+    };
+    let s = session::stream_with(
+        recording,
+        case.pipeline,
+        &corpus.calibration_path(case.pipeline),
+        &gate.costs,
+        gate.budget,
+        true,
+        sinks,
+    )
+    .map_err(|e| fail(text(&e)))?;
+    if let Some((_, p)) = &mut golden {
+        p.now_ended(&s.header.fields);
+    }
+    case_page(
+        r,
+        golden.as_ref().map(|(h, p)| (h, p)),
+        est.as_ref(),
+        &s.cpu,
+        truth,
+        gate.budget.cycles_per_frame,
+    )
 }
 
 /// The page of a replay: `plots` against truth (none: the recording has
