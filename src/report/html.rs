@@ -818,10 +818,10 @@ fn streamed_case_page(
     };
     if golden.is_none() {
         // what the stream does not take (an older layout), read whole
-        golden = trace_file::read(&golden_file).ok().and_then(|g| {
+        golden = trace_file::read(&golden_file).ok().map(|g| {
             let mut p = StatePlots::of(r, &g.header);
             p.golden_rows(&g.values);
-            Some((g.header, p))
+            (g.header, p)
         });
     }
     let mut est = truth.map(|t| EstimateSeries::new(t.frames.clone()));
