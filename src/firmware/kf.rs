@@ -855,7 +855,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// the real shaft is in contact (kf6 at 5,000 rpm in sae_j227a_b, kf5
     /// in eudc_extra_urban) is a model out of step, and unbounded the carry
     /// let its vv leave the motor's: sae_j227a_b kf6 176 -> 908 rpm,
-    /// mixed_10min kf4 115 -> 213. Without an accelerometer, (6.38) as
+    /// mixed_10min kf4 115 -> 213. Without an accelerometer, and while
+    /// the vehicle is parked at power-up and the accelerometer's bias is
+    /// being learnt (`super::traction::Traction::step_speed`), (6.38) as
     /// printed.
     ///
     /// kf5 carries vv so only while its motor side is corrected in

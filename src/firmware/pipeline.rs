@@ -398,6 +398,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
         if ar.branch(self.kf.at_standstill()) {
             self.traction.at_rest(ar);
         }
+        self.traction.brakes = self.inputs.brakes;
         let outcome = self.traction.update(
             ar,
             hall,

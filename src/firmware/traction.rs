@@ -43,6 +43,10 @@
 //!   ~2 rpm per window stale, and with the Hall speed's jitter the
 //!   drives without slip reach 173 rpm over the window (250 at half the
 //!   threshold without the lead test: both found slips there);
+//! - **parked at power-up** (the brake switch on, no Hall edge since
+//!   power-up): the bias is the mean of the windows' accelerometer steps,
+//!   the vehicle standing (`Traction::calibrate_at_power_up`), and the
+//!   accelerometer carries no vehicle speed until it is released;
 //! - **at rest** (the zero-speed timeout ran out, or no Hall edge since
 //!   power-up: `Traction::at_rest`) the slow test anchors at a vehicle
 //!   speed of zero, the one speed known exactly, and keeps that anchor
@@ -221,6 +225,13 @@ pub const REST_ANCHOR_WINDOWS: u8 = 80;
 /// slip. A tentative slip is too short for it to matter.
 pub const PITCH_Q: u32 = 26;
 
+/// Windows of the power-up standstill whose mean is the accelerometer's
+/// bias (1.28 s, the ordinary learning's time constant, 1/256 per window;
+/// [`Traction::calibrate_at_power_up`]): beyond it the ordinary learning
+/// goes on, and the sum stays far inside its format (±8192 rpm, at most
+/// 256 × 2.8 rpm per window on a 10 % gradient).
+pub const POWER_UP_WINDOWS: u16 = 256;
+
 /// Windows after which a slip is confirmed (100 ms): before, it ends as
 /// soon as the Hall speed is back in the grip band (a shaft still swinging
 /// after a reversal or a launch is found as a slip for up to 65 ms in the
@@ -291,6 +302,15 @@ pub struct Traction<A: Arith> {
     rest_anchor: bool,
     /// A Hall edge has come since power-up.
     moved: bool,
+    /// The brake switch, an input set by the pipeline every 5 ms.
+    pub brakes: bool,
+    /// Parked at power-up: no Hall edge yet and the brake switch on
+    /// ([`Traction::calibrate_at_power_up`]).
+    parked: bool,
+    /// The power-up standstill's calibration ([`Traction::calibrate_at_power_up`]):
+    /// the sum of its windows' accelerometer steps, and their number.
+    power_up_sum: A::Num<Q>,
+    power_up_windows: u16,
     /// Consecutive tested windows beyond the slow test's threshold.
     beyond_windows: u8,
     /// Windows left after a tentative slip's end in which the
@@ -337,6 +357,10 @@ impl<A: Arith> Traction<A> {
             anchor_windows: 0,
             rest_anchor: false,
             moved: false,
+            brakes: false,
+            parked: false,
+            power_up_sum: A::zero(),
+            power_up_windows: 0,
             beyond_windows: 0,
             after_windows: 0,
             v_after: A::zero(),
@@ -357,6 +381,11 @@ impl<A: Arith> Traction<A> {
         one_fifth: A::Num<Q>,
     ) -> Option<A::Num<Q>> {
         let accel = accel?;
+        // parked at power-up the vehicle stands and the bias is still
+        // being learnt ([`Traction::calibrate_at_power_up`])
+        if ar.branch(self.parked) {
+            return None;
+        }
         Some(ar.block(self.block, |ar| {
             let step = ar.mpy(accel, self.c.accel_step);
             let s = ar.sub(step, self.bias);
@@ -423,6 +452,11 @@ impl<A: Arith> Traction<A> {
             } else {
                 0
             };
+            self.parked = !self.moved && self.brakes;
+            if ar.branch(self.parked) {
+                self.calibrate_at_power_up(ar, step);
+                return TractionOutcome::Nothing;
+            }
             if ar.branch(self.slipping) {
                 self.anchored = false;
                 self.carry(ar, hall, step)
@@ -438,6 +472,42 @@ impl<A: Arith> Traction<A> {
                 TractionOutcome::Nothing
             }
         })
+    }
+
+    /// Parked at power-up (the brake switch on and no Hall edge since
+    /// power-up): the vehicle stands, so every window's accelerometer step
+    /// `a·Δt` is bias alone (the sensor's offset, gravity on a parked
+    /// gradient and the body's pitch, §5.1.5), and the bias is their mean,
+    /// `b = Σ a·Δt / n`, over the first [`POWER_UP_WINDOWS`] (then the
+    /// ordinary slow learning of [`Traction::watch`] against the filter,
+    /// held at zero by the zero-speed timeout). This is the zero-velocity
+    /// calibration a production firmware runs at key-on; while it runs
+    /// the accelerometer carries no vehicle speed ([`Traction::step_speed`]
+    /// gives `None`, and `SwitchedKf::carry_vehicle_in_backlash` leaves vv
+    /// to the model as (6.38) prints): carried with the bias still at
+    /// zero, it integrated the standstill's sensor noise into vv (kf4 and
+    /// kf6 on locked_75pct and locked_100pct: 5.7–7.2 rpm off a vehicle
+    /// held by its brakes, at frame 94).
+    ///
+    /// Only with the brake switch on: a power-up without it may be a
+    /// launch, which the first Hall edge says only 5–300 ms later (the
+    /// corpus' launches from t = 0), and a bias learnt from its first
+    /// windows is the launch's acceleration: calibrating and withholding
+    /// the carry until the first edge whatever the brakes, measured with
+    /// `tools/issue12_table.py`, took reversal_50nm_neg kf5 62 -> 107 rpm
+    /// (one window before its first edge) and coastdown kf4 45 -> 74 (its
+    /// first edge at 90 ms, the launch carried in the gap).
+    fn calibrate_at_power_up(&mut self, ar: &mut A, step: A::Num<Q>) {
+        if ar.branch(self.power_up_windows >= POWER_UP_WINDOWS) {
+            self.watch(ar, step, false);
+            return;
+        }
+        self.power_up_windows += 1;
+        self.power_up_sum = ar.add(self.power_up_sum, step);
+        let n = ar.mpy_i32(A::one(), self.power_up_windows as i32);
+        self.bias = ar.div(self.power_up_sum, n);
+        ar.charge(Op::Store);
+        ar.charge(Op::Store);
     }
 
     /// Gripping: learn the bias, and (`tested`) test the last windows for
