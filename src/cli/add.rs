@@ -38,37 +38,41 @@ pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
     let Some(mapping) = args.mapping.clone() else {
         return add(args, None, ctx);
     };
-    // a log: imported in memory, checked by the reader, then added from a
-    // private temporary file that is removed whatever happens
+    // a log: imported (streamed, checked by the reader) into a private
+    // temporary file, then added from it; the file is removed whatever
+    // happens
     let name = args
         .name
         .clone()
         .unwrap_or_else(|| session::recording_name(&args.recording));
     let label = PathBuf::from(format!("{name}.mcap"));
-    let (bytes, report) =
-        crate::import::files::import_bytes(&args.recording, &mapping, args.dbc.as_deref(), &label)
-            .map_err(BadInput)?;
-    ctx.note(format_args!(
-        "imported {}:\n{report}",
-        args.recording.display()
-    ));
     let tmp = std::env::temp_dir().join(format!("drivebench-add-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&tmp).map_err(|e| BadInput(format!("{}: {e}", tmp.display())))?;
     let file = tmp.join(&label);
-    let result = crate::util::atomic_file::write_atomic(&file, &bytes)
-        .map_err(|e| BadInput(format!("{}: {e}", file.display())))
-        .and_then(|()| {
-            let source = args.recording.clone();
-            add(
-                Args {
-                    recording: file.clone(),
-                    name: Some(name),
-                    ..args
-                },
-                Some(source),
-                ctx,
-            )
-        });
+    let result = crate::import::files::import_to(
+        &args.recording,
+        &mapping,
+        args.dbc.as_deref(),
+        &file,
+        &label,
+    )
+    .map_err(BadInput)
+    .and_then(|report| {
+        ctx.note(format_args!(
+            "imported {}:\n{report}",
+            args.recording.display()
+        ));
+        let source = args.recording.clone();
+        add(
+            Args {
+                recording: file.clone(),
+                name: Some(name),
+                ..args
+            },
+            Some(source),
+            ctx,
+        )
+    });
     let _ = std::fs::remove_dir_all(&tmp);
     result
 }

@@ -7,8 +7,7 @@
 
 use std::path::PathBuf;
 
-use crate::import::files::import_bytes;
-use crate::recording::write_mcap_bytes;
+use crate::import::files::import_to;
 
 use super::{BadInput, CmdResult, Ctx, Outcome};
 
@@ -31,9 +30,14 @@ pub struct Args {
 }
 
 pub fn run(args: Args, ctx: &Ctx) -> CmdResult {
-    let (bytes, report) = import_bytes(&args.log, &args.mapping, args.dbc.as_deref(), &args.output)
-        .map_err(BadInput)?;
-    write_mcap_bytes(&bytes, &args.output)?;
+    let report = import_to(
+        &args.log,
+        &args.mapping,
+        args.dbc.as_deref(),
+        &args.output,
+        &args.output,
+    )
+    .map_err(BadInput)?;
     if args.json {
         super::print_json(&report)?;
     }

@@ -7,7 +7,8 @@
 //! an error naming the line.
 
 use super::dbc::Decoder;
-use super::{ImportError, RawLog, RawSample};
+use super::resample::{Counts, Samples};
+use super::{Counting, ImportError, Open, RawLog, RawSample, Tally};
 
 /// One frame of a candump log.
 #[derive(Debug, Clone, PartialEq)]
@@ -88,67 +89,142 @@ pub fn parse_line(line: &str) -> Result<Option<Frame>, String> {
 
 /// Reads the samples of a candump log: each frame of the decoder's message.
 pub fn read(bytes: &[u8], file: &str, dec: &Decoder) -> Result<RawLog, ImportError> {
-    let text = std::str::from_utf8(bytes).map_err(|e| {
-        let line = bytes[..e.valid_up_to()]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count()
-            + 1;
-        ImportError::at(
-            file,
-            format!("line {line}"),
-            "not UTF-8 text (a candump -l log is text)",
-        )
+    let open = || Ok(Box::new(bytes) as Box<dyn std::io::Read>);
+    let mut log = CandumpLog::new(&open, file, dec);
+    let mut samples = Vec::new();
+    let c = log.each(&mut |s| {
+        samples.push(s.clone());
+        Ok(())
     })?;
-    let mut out = RawLog {
-        lines: super::count_lines(bytes),
-        skipped_what: "blank lines and frames of other CAN ids".into(),
-        ..RawLog::default()
-    };
-    for (k, l) in text.lines().enumerate() {
-        let line = k + 1;
-        let at = |m: String| ImportError::at(file, format!("line {line}"), m);
-        let Some(f) = parse_line(l).map_err(at)? else {
-            out.skipped += 1;
-            continue;
-        };
-        if f.id != dec.id || f.extended != dec.extended {
-            out.skipped += 1;
-            continue;
+    Ok(RawLog {
+        samples,
+        lines: c.lines,
+        skipped: c.skipped,
+        skipped_what: c.skipped_what,
+    })
+}
+
+/// A candump log read from its source a line at a time at each pass;
+/// `tally` is the bytes of the last whole pass. The first pass checks the
+/// whole log is UTF-8 text before it parses a line (the error then names
+/// the first line that is not, whatever comes before it).
+pub struct CandumpLog<'a, 'o> {
+    open: Open<'o>,
+    file: &'a str,
+    dec: &'a Decoder,
+    text_checked: bool,
+    pub tally: Tally,
+}
+
+impl<'a, 'o> CandumpLog<'a, 'o> {
+    pub fn new(open: Open<'o>, file: &'a str, dec: &'a Decoder) -> Self {
+        CandumpLog {
+            open,
+            file,
+            dec,
+            text_checked: false,
+            tally: Tally::default(),
         }
-        if f.data.len() != dec.size {
-            return Err(at(format!(
-                "frame {:X} of {} has {} data bytes; the DBC ({}) says {}",
-                f.id,
-                dec.message,
-                f.data.len(),
-                dec.dbc_name,
-                dec.size
-            ))
-            .time(f.time_ns));
-        }
-        let time_ns = match &dec.time {
-            None => f.time_ns,
-            Some(s) => {
-                let v = s.value(&f.data).unwrap_or(f64::NAN) * dec.time_unit_ns as f64;
-                if !v.is_finite() || v.abs() > 4.6e18 {
-                    return Err(at("the time signal is out of range".into()).time(f.time_ns));
-                }
-                v.round() as i128
-            }
-        };
-        let values = dec
-            .signals
-            .iter()
-            .map(|s| s.value(&f.data).unwrap_or(f64::NAN))
-            .collect();
-        out.samples.push(RawSample {
-            line,
-            time_ns,
-            values,
-        });
     }
-    Ok(out)
+
+    /// The log's lines, each handed to `f` with its number (from 1),
+    /// without its newline.
+    fn lines(
+        &mut self,
+        f: &mut dyn FnMut(usize, &[u8]) -> Result<(), ImportError>,
+    ) -> Result<(), ImportError> {
+        use std::io::BufRead;
+        let file = self.file;
+        let io = |e: std::io::Error| ImportError::new(file, e.to_string());
+        let input = (self.open)().map_err(io)?;
+        let mut input = std::io::BufReader::with_capacity(1 << 16, Counting::new(input));
+        let mut buf = Vec::new();
+        let mut line = 0;
+        loop {
+            buf.clear();
+            if input.read_until(b'\n', &mut buf).map_err(io)? == 0 {
+                break;
+            }
+            line += 1;
+            if buf.last() == Some(&b'\n') {
+                buf.pop();
+            }
+            f(line, &buf)?;
+        }
+        self.tally = input.into_inner().done();
+        Ok(())
+    }
+}
+
+impl Samples for CandumpLog<'_, '_> {
+    fn each(
+        &mut self,
+        f: &mut dyn FnMut(&RawSample) -> Result<(), ImportError>,
+    ) -> Result<Counts, ImportError> {
+        let (file, dec) = (self.file, self.dec);
+        if !self.text_checked {
+            self.lines(&mut |line, b| {
+                std::str::from_utf8(b).map(|_| ()).map_err(|_| {
+                    ImportError::at(
+                        file,
+                        format!("line {line}"),
+                        "not UTF-8 text (a candump -l log is text)",
+                    )
+                })
+            })?;
+            self.text_checked = true;
+        }
+        let mut out = Counts {
+            skipped_what: "blank lines and frames of other CAN ids".into(),
+            ..Counts::default()
+        };
+        let mut sample = RawSample {
+            line: 0,
+            time_ns: 0,
+            values: Vec::with_capacity(dec.signals.len()),
+        };
+        self.lines(&mut |line, b| {
+            let l = std::str::from_utf8(b).unwrap_or("");
+            let at = |m: String| ImportError::at(file, format!("line {line}"), m);
+            let Some(fr) = parse_line(l).map_err(at)? else {
+                out.skipped += 1;
+                return Ok(());
+            };
+            if fr.id != dec.id || fr.extended != dec.extended {
+                out.skipped += 1;
+                return Ok(());
+            }
+            if fr.data.len() != dec.size {
+                return Err(at(format!(
+                    "frame {:X} of {} has {} data bytes; the DBC ({}) says {}",
+                    fr.id,
+                    dec.message,
+                    fr.data.len(),
+                    dec.dbc_name,
+                    dec.size
+                ))
+                .time(fr.time_ns));
+            }
+            sample.time_ns = match &dec.time {
+                None => fr.time_ns,
+                Some(s) => {
+                    let v = s.value(&fr.data).unwrap_or(f64::NAN) * dec.time_unit_ns as f64;
+                    if !v.is_finite() || v.abs() > 4.6e18 {
+                        return Err(at("the time signal is out of range".into()).time(fr.time_ns));
+                    }
+                    v.round() as i128
+                }
+            };
+            sample.line = line;
+            sample.values.clear();
+            sample
+                .values
+                .extend(dec.signals.iter().map(|s| s.value(&fr.data).unwrap_or(f64::NAN)));
+            f(&sample)
+        })?;
+        out.lines = self.tally.lines();
+        Ok(out)
+    }
 }
 
 #[cfg(test)]

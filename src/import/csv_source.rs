@@ -1,13 +1,77 @@
 //! CSV logs (the `csv` crate): a header row naming the columns, one sample
 //! per row; `#` comment lines and blank lines are skipped. Every error names
-//! the line and the column.
+//! the line and the column. The log is read a record at a time, from its
+//! file or its bytes, once for each pass of the resampling.
 
 use super::mapping::{time_unit_ns, Mapping};
-use super::resample::{parse_decimal_ns, Slots};
-use super::{ImportError, RawLog, RawSample};
+use super::resample::{parse_decimal_ns, Counts, Samples, Slots};
+use super::{Counting, ImportError, Open, RawLog, RawSample, Tally};
 
 /// Reads the samples of a CSV log as the mapping names its columns.
 pub fn read(bytes: &[u8], file: &str, m: &Mapping, slots: &Slots) -> Result<RawLog, ImportError> {
+    let open = || Ok(Box::new(bytes) as Box<dyn std::io::Read>);
+    let mut log = CsvLog::new(&open, file, m, slots);
+    let mut samples = Vec::new();
+    let c = log.each(&mut |s| {
+        samples.push(s.clone());
+        Ok(())
+    })?;
+    Ok(RawLog {
+        samples,
+        lines: c.lines,
+        skipped: c.skipped,
+        skipped_what: c.skipped_what,
+    })
+}
+
+/// A CSV log read from its source at each pass; `tally` is the bytes of
+/// the last whole pass.
+pub struct CsvLog<'a, 'o> {
+    open: Open<'o>,
+    file: &'a str,
+    m: &'a Mapping,
+    slots: &'a Slots,
+    pub tally: Tally,
+}
+
+impl<'a, 'o> CsvLog<'a, 'o> {
+    pub fn new(open: Open<'o>, file: &'a str, m: &'a Mapping, slots: &'a Slots) -> Self {
+        CsvLog {
+            open,
+            file,
+            m,
+            slots,
+            tally: Tally::default(),
+        }
+    }
+}
+
+impl Samples for CsvLog<'_, '_> {
+    fn each(
+        &mut self,
+        f: &mut dyn FnMut(&RawSample) -> Result<(), ImportError>,
+    ) -> Result<Counts, ImportError> {
+        let (file, m) = (self.file, self.m);
+        let input = (self.open)().map_err(|e| ImportError::new(file, e.to_string()))?;
+        let mut input = Counting::new(input);
+        let c = each(&mut input, file, m, self.slots, f)?;
+        self.tally = input.done();
+        Ok(Counts {
+            lines: self.tally.lines(),
+            ..c
+        })
+    }
+}
+
+/// One pass over the records of a CSV log (`lines` left 0: the reader's
+/// tally counts them).
+fn each(
+    input: impl std::io::Read,
+    file: &str,
+    m: &Mapping,
+    slots: &Slots,
+    f: &mut dyn FnMut(&RawSample) -> Result<(), ImportError>,
+) -> Result<Counts, ImportError> {
     let delimiter = m.log.delimiter.unwrap_or(',');
     if !delimiter.is_ascii() {
         return Err(ImportError::new(
@@ -20,7 +84,7 @@ pub fn read(bytes: &[u8], file: &str, m: &Mapping, slots: &Slots) -> Result<RawL
         .comment(Some(b'#'))
         .trim(csv::Trim::All)
         .flexible(false)
-        .from_reader(bytes);
+        .from_reader(input);
     let csv_err = |e: csv::Error| {
         let line = e.position().map(|p| p.line());
         let msg = match e.kind() {
@@ -67,9 +131,14 @@ pub fn read(bytes: &[u8], file: &str, m: &Mapping, slots: &Slots) -> Result<RawL
         )?);
     }
     let unit_ns = time_unit_ns(&m.time.unit).unwrap_or(1);
-    let mut out = RawLog {
+    let mut out = Counts {
         skipped_what: "comment and blank lines".into(),
-        ..RawLog::default()
+        ..Counts::default()
+    };
+    let mut sample = RawSample {
+        line: 0,
+        time_ns: 0,
+        values: Vec::with_capacity(cols.len()),
     };
     let mut rec = csv::StringRecord::new();
     let mut last_line = 1usize;
@@ -91,7 +160,7 @@ pub fn read(bytes: &[u8], file: &str, m: &Mapping, slots: &Slots) -> Result<RawL
                 ),
             )
         })?;
-        let mut values = Vec::with_capacity(cols.len());
+        sample.values.clear();
         for &c in &cols {
             let text = cell(c);
             let v: f64 = text
@@ -106,14 +175,11 @@ pub fn read(bytes: &[u8], file: &str, m: &Mapping, slots: &Slots) -> Result<RawL
                     )
                     .time(time_ns)
                 })?;
-            values.push(v);
+            sample.values.push(v);
         }
-        out.samples.push(RawSample {
-            line,
-            time_ns,
-            values,
-        });
+        sample.line = line;
+        sample.time_ns = time_ns;
+        f(&sample)?;
     }
-    out.lines = super::count_lines(bytes);
     Ok(out)
 }

@@ -124,43 +124,165 @@ pub struct Imported {
     pub report: Report,
 }
 
-/// Imports a log: parse the mapping, read the samples, resample them under
-/// the policies, and attach the provenance.
+/// Imports a log in memory: parse the mapping, read the samples, resample
+/// them under the policies, and attach the provenance.
 pub fn import(inp: &Inputs) -> Result<Imported, ImportError> {
-    let mapping = Mapping::parse(inp.mapping_text, inp.mapping_name).map_err(|m| ImportError {
-        file: inp.mapping_name.to_string(),
+    let open = || Ok(Box::new(inp.log) as Box<dyn std::io::Read>);
+    let mut channels: Vec<crate::recording::Channel> = Vec::new();
+    let (report, metadata) = import_into(
+        &Source {
+            log_name: inp.log_name,
+            open: &open,
+            mapping_name: inp.mapping_name,
+            mapping_text: inp.mapping_text,
+            dbc: inp.dbc,
+        },
+        &mut |block| {
+            if channels.is_empty() {
+                channels = block.to_vec();
+            } else {
+                for (c, b) in channels.iter_mut().zip(block) {
+                    c.times_ns.extend_from_slice(&b.times_ns);
+                    c.values.extend_from_slice(&b.values);
+                }
+            }
+            Ok(())
+        },
+    )?;
+    Ok(Imported {
+        recording: Recording { channels, metadata },
+        report,
+    })
+}
+
+/// Opens a log's bytes again, for each pass over it.
+pub type Open<'a> = &'a dyn Fn() -> std::io::Result<Box<dyn std::io::Read + 'a>>;
+
+/// The inputs of a streamed import: the log's opener and name, the
+/// mapping's text and name, and for a candump log the DBC's text and name.
+pub struct Source<'a> {
+    pub log_name: &'a str,
+    pub open: Open<'a>,
+    pub mapping_name: &'a str,
+    pub mapping_text: &'a str,
+    pub dbc: Option<(&'a str, &'a str)>,
+}
+
+/// The metadata records of a recording, by name.
+pub type Metadata = std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>;
+
+/// Imports a log a record at a time: parse the mapping, then resample the
+/// samples under the policies in passes over the log
+/// ([`resample::resample_into`]), the recording's channels handed to `sink` a
+/// block at a time; gives the report and the recording's metadata (its
+/// provenance). Memory does not grow with the log.
+pub fn import_into(
+    src: &Source,
+    sink: &mut dyn FnMut(&[crate::recording::Channel]) -> Result<(), ImportError>,
+) -> Result<(Report, Metadata), ImportError> {
+    let mapping = Mapping::parse(src.mapping_text, src.mapping_name).map_err(|m| ImportError {
+        file: src.mapping_name.to_string(),
         place: None,
         time_ns: None,
         message: m
-            .strip_prefix(&format!("{}: ", inp.mapping_name))
+            .strip_prefix(&format!("{}: ", src.mapping_name))
             .unwrap_or(&m)
             .to_string(),
     })?;
     let slots = resample::Slots::of(&mapping);
-    let raw = match mapping.log.format {
+    let file = src.log_name;
+    let (report, tally) = match mapping.log.format {
         mapping::Format::Csv => {
-            if inp.dbc.is_some() {
+            if src.dbc.is_some() {
                 return Err(ImportError::new(
-                    inp.mapping_name,
+                    src.mapping_name,
                     "log.format = \"csv\" takes no --dbc (the DBC decodes candump logs)",
                 ));
             }
-            csv_source::read(inp.log, inp.log_name, &mapping, &slots)?
+            let mut log = csv_source::CsvLog::new(src.open, file, &mapping, &slots);
+            let r = resample::resample_into(&mut log, file, &mapping, &slots, sink)?;
+            (r, log.tally)
         }
         mapping::Format::Candump => {
-            let (dbc_name, dbc_text) = inp.dbc.ok_or_else(|| {
+            let (dbc_name, dbc_text) = src.dbc.ok_or_else(|| {
                 ImportError::new(
-                    inp.mapping_name,
+                    src.mapping_name,
                     "log.format = \"candump\" needs a DBC file (--dbc FILE.dbc)",
                 )
             })?;
             let decoder = dbc::Decoder::new(dbc_text, dbc_name, &mapping, &slots)?;
-            candump::read(inp.log, inp.log_name, &decoder)?
+            let mut log = candump::CandumpLog::new(src.open, file, &decoder);
+            let r = resample::resample_into(&mut log, file, &mapping, &slots, sink)?;
+            (r, log.tally)
         }
     };
-    let (mut recording, report) = resample::resample(&raw, inp.log_name, &mapping, &slots)?;
-    provenance::attach(&mut recording, inp, &report);
-    Ok(Imported { recording, report })
+    let metadata = Metadata::from([
+        (
+            crate::recording::META_RUN.to_string(),
+            resample::run_metadata(file),
+        ),
+        (
+            provenance::META_IMPORT.to_string(),
+            provenance::record(src, &tally, &report),
+        ),
+    ]);
+    Ok((report, metadata))
+}
+
+/// What a whole pass read of a log: its size, its lines and its FNV-1a 64.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Tally {
+    pub bytes: u64,
+    newlines: usize,
+    last: Option<u8>,
+    pub fnv1a64: u64,
+}
+
+impl Tally {
+    /// The lines: newlines, and one more for a last line without one
+    /// ([`count_lines`]).
+    pub fn lines(&self) -> usize {
+        self.newlines + usize::from(self.last.is_some_and(|b| b != b'\n'))
+    }
+}
+
+/// A reader that tallies the bytes read through it.
+pub struct Counting<'a> {
+    inner: Box<dyn std::io::Read + 'a>,
+    tally: Tally,
+    fnv: crate::util::fnv::Fnv1a,
+}
+
+impl<'a> Counting<'a> {
+    pub fn new(inner: Box<dyn std::io::Read + 'a>) -> Self {
+        Counting {
+            inner,
+            tally: Tally::default(),
+            fnv: crate::util::fnv::Fnv1a::new(),
+        }
+    }
+
+    /// The tally of what was read.
+    pub fn done(self) -> Tally {
+        Tally {
+            fnv1a64: self.fnv.value(),
+            ..self.tally
+        }
+    }
+}
+
+impl std::io::Read for Counting<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        let got = &buf[..n];
+        self.tally.bytes += n as u64;
+        self.tally.newlines += got.iter().filter(|&&b| b == b'\n').count();
+        if let Some(&b) = got.last() {
+            self.tally.last = Some(b);
+        }
+        self.fnv.write_bytes(got);
+        Ok(n)
+    }
 }
 
 /// The lines of a text: newlines, and one more for a last line without one.

@@ -233,49 +233,6 @@ pub fn parse_decimal_ns(s: &str, unit_ns: i64) -> Option<i128> {
     Some(if neg { -ns } else { ns })
 }
 
-/// Unwraps a counter that wraps at `modulus`: a step over half the range is
-/// a wrap. Returns the number of wraps.
-fn unwrap_counter(values: &mut [f64], modulus: f64) -> u64 {
-    let mut offset = 0.0;
-    let mut wraps = 0;
-    let mut prev: Option<f64> = None;
-    for v in values.iter_mut() {
-        let raw = *v;
-        if let Some(p) = prev {
-            let d = raw - p;
-            if d < -modulus / 2.0 {
-                offset += modulus;
-                wraps += 1;
-            } else if d > modulus / 2.0 {
-                offset -= modulus;
-                wraps += 1;
-            }
-        }
-        prev = Some(raw);
-        *v = raw + offset;
-    }
-    wraps
-}
-
-/// Unwraps a time counter in integer nanoseconds.
-fn unwrap_time(times: &mut [i128], modulus: i128) -> u64 {
-    let mut offset = 0i128;
-    let mut wraps = 0;
-    let mut prev: Option<i128> = None;
-    for t in times.iter_mut() {
-        let raw = *t;
-        if let Some(p) = prev {
-            if raw - p < -modulus / 2 {
-                offset += modulus;
-                wraps += 1;
-            }
-        }
-        prev = Some(raw);
-        *t = raw + offset;
-    }
-    wraps
-}
-
 fn round_div(a: i128, b: i128) -> i128 {
     let q = a.div_euclid(b);
     let r = a.rem_euclid(b);
@@ -286,265 +243,169 @@ fn round_div(a: i128, b: i128) -> i128 {
     }
 }
 
-/// The newest index `j >= *from` with `times[j] <= t`, moving `*from`.
-fn in_effect(times: &[i64], from: &mut usize, t: i64) -> usize {
-    while *from + 1 < times.len() && times[*from + 1] <= t {
-        *from += 1;
-    }
-    *from
+/// What a pass over a log counted besides its samples.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Counts {
+    /// Lines read.
+    pub lines: usize,
+    /// Lines skipped, and what they were.
+    pub skipped: usize,
+    pub skipped_what: String,
 }
 
+/// A log's samples, read again for each pass of [`resample_into`]: from
+/// memory ([`RawLog`]) or from the file, a record at a time.
+pub trait Samples {
+    /// Hands every sample to `f` in the log's order; the first error (the
+    /// log's or `f`'s) ends the pass.
+    fn each(
+        &mut self,
+        f: &mut dyn FnMut(&super::RawSample) -> Result<(), ImportError>,
+    ) -> Result<Counts, ImportError>;
+}
+
+impl Samples for &RawLog {
+    fn each(
+        &mut self,
+        f: &mut dyn FnMut(&super::RawSample) -> Result<(), ImportError>,
+    ) -> Result<Counts, ImportError> {
+        for s in &self.samples {
+            f(s)?;
+        }
+        Ok(Counts {
+            lines: self.lines,
+            skipped: self.skipped,
+            skipped_what: self.skipped_what.clone(),
+        })
+    }
+}
+
+/// A time counter that wraps at a modulus, unwrapped sample by sample: a
+/// step back over half the range is a wrap.
+#[derive(Default)]
+struct TimeUnwrap {
+    offset: i128,
+    wraps: u64,
+    prev: Option<i128>,
+}
+
+impl TimeUnwrap {
+    fn next(&mut self, raw: i128, modulus: Option<i128>) -> i128 {
+        if let (Some(m), Some(p)) = (modulus, self.prev) {
+            if raw - p < -m / 2 {
+                self.offset += m;
+                self.wraps += 1;
+            }
+        }
+        self.prev = Some(raw);
+        raw + self.offset
+    }
+}
+
+/// A value counter that wraps at a modulus, unwrapped sample by sample: a
+/// step over half the range either way is a wrap.
+#[derive(Default, Clone)]
+struct CounterUnwrap {
+    offset: f64,
+    wraps: u64,
+    prev: Option<f64>,
+}
+
+impl CounterUnwrap {
+    fn next(&mut self, raw: f64, modulus: f64) -> f64 {
+        if let Some(p) = self.prev {
+            let d = raw - p;
+            if d < -modulus / 2.0 {
+                self.offset += modulus;
+                self.wraps += 1;
+            } else if d > modulus / 2.0 {
+                self.offset -= modulus;
+                self.wraps += 1;
+            }
+        }
+        self.prev = Some(raw);
+        raw + self.offset
+    }
+}
+
+/// The values of a sample as the recording takes them: counters unwrapped
+/// (`state`, one per slot), scaled into the field's unit.
+fn scaled(slots: &Slots, state: &mut [CounterUnwrap], raw: &[f64], out: &mut Vec<f64>) {
+    out.clear();
+    for ((slot, st), &r) in slots.list.iter().zip(state.iter_mut()).zip(raw) {
+        let mut v = r;
+        if let Some(w) = slot.source.wrap {
+            v = st.next(r, w);
+        }
+        v *= slot.source.scale * slot.factor;
+        out.push(v);
+    }
+}
+
+/// Hands a block to the sink and empties the channels for the next.
+fn flush(
+    channels: &mut [Channel],
+    sink: &mut dyn FnMut(&[Channel]) -> Result<(), ImportError>,
+) -> Result<(), ImportError> {
+    sink(channels)?;
+    for c in channels.iter_mut() {
+        c.times_ns.clear();
+        c.values.clear();
+    }
+    Ok(())
+}
+
+/// Rows handed on to the sink at a time (torque frames of 1 ms).
+const BLOCK_FRAMES: usize = 8192;
+
 /// Puts the samples of `raw` on the grid and resamples them into a
-/// recording, under the mapping's policies.
+/// recording, under the mapping's policies (in memory: the tests', the
+/// fuzzer's and [`super::import`]'s form of [`resample_into`]).
 pub fn resample(
     raw: &RawLog,
     file: &str,
     m: &Mapping,
     slots: &Slots,
 ) -> Result<(Recording, Report), ImportError> {
-    let s = &raw.samples;
-    if s.len() < 2 {
-        return Err(ImportError::new(
-            file,
-            format!("{} samples: a recording needs at least two", s.len()),
-        ));
-    }
-    let unit_ns = time_unit_ns(&m.time.unit).unwrap_or(1) as i128;
-    let line = |i: usize| format!("line {}", s[i].line);
-    // time base
-    let mut times: Vec<i128> = s.iter().map(|x| x.time_ns).collect();
-    let mut time_wraps = 0;
-    if let Some(w) = m.time.wrap {
-        let modulus = (w * unit_ns as f64).round() as i128;
-        if modulus <= 0 {
-            return Err(ImportError::new(
-                file,
-                format!("time.wrap {w} is below 1 ns"),
-            ));
-        }
-        time_wraps = unwrap_time(&mut times, modulus);
-    }
-    let epoch = match &m.time.epoch {
-        Epoch::First => times[0],
-        Epoch::At(e) => parse_decimal_ns(e, unit_ns as i64).ok_or_else(|| {
-            ImportError::new(file, format!("time.epoch `{e}` is not a decimal number"))
-        })?,
-    };
-    for t in &mut times {
-        *t -= epoch;
-    }
-    // order, grid, gaps. The grid's phase: the mean offset of the samples
-    // from a grid through the first one (whose own time has jitter too).
-    let p = m.log.period_us as i128 * 1000;
-    let phase = {
-        let r: i128 = times
-            .iter()
-            .map(|&t| {
-                let d = t - times[0];
-                d - round_div(d, p) * p
-            })
-            .sum();
-        times[0] + round_div(r, times.len() as i128)
-    };
-    let tol = m.policy.jitter_tolerance_us as i128 * 1000;
-    let max_gap = m.policy.max_gap_ms as i128 * 1_000_000;
-    let mut slot_of = Vec::with_capacity(s.len());
-    let (mut snapped, mut max_jitter, mut dropped, mut longest) = (0usize, 0i128, 0u64, 0i128);
-    for i in 0..s.len() {
-        let t = times[i];
-        if i > 0 && t <= times[i - 1] {
-            return Err(ImportError::at(
-                file,
-                line(i),
-                format!(
-                    "time goes {} ({} after {} on line {}): timestamps must strictly increase",
-                    if t == times[i - 1] {
-                        "nowhere"
-                    } else {
-                        "backwards"
-                    },
-                    fmt_time(t),
-                    fmt_time(times[i - 1]),
-                    s[i - 1].line
-                ),
-            )
-            .time(t));
-        }
-        let n = round_div(t - phase, p);
-        let jitter = t - phase - n * p;
-        if jitter.abs() > tol {
-            return Err(ImportError::at(
-                file,
-                line(i),
-                format!(
-                    "{:.1} µs off the {} µs logging grid (policy.jitter_tolerance_us = {})",
-                    jitter as f64 / 1000.0,
-                    m.log.period_us,
-                    m.policy.jitter_tolerance_us
-                ),
-            )
-            .time(t));
-        }
-        if jitter != 0 {
-            snapped += 1;
-            max_jitter = max_jitter.max(jitter.abs());
-        }
-        if let Some(&prev) = slot_of.last() {
-            if n == prev {
-                return Err(ImportError::at(
-                    file,
-                    line(i),
-                    format!(
-                        "two samples in one {} µs grid slot (this and line {})",
-                        m.log.period_us,
-                        s[i - 1].line
-                    ),
-                )
-                .time(t));
-            }
-            let gap = (n - prev) * p;
-            if gap > max_gap {
-                return Err(ImportError::at(
-                    file,
-                    line(i),
-                    format!(
-                        "gap of {:.3} ms since the sample on line {} (policy.max_gap_ms = {})",
-                        gap as f64 / 1e6,
-                        s[i - 1].line,
-                        m.policy.max_gap_ms
-                    ),
-                )
-                .time(t));
-            }
-            longest = longest.max(gap);
-            dropped += (n - prev - 1) as u64;
-        }
-        slot_of.push(n);
-    }
-    let n0 = slot_of[0];
-    let grid: Vec<i64> = slot_of.iter().map(|&n| ((n - n0) * p) as i64).collect();
-    let end = *grid.last().unwrap_or(&0);
-    if end > super::mapping::MAX_DURATION_S * 1_000_000_000 {
-        return Err(ImportError::new(
-            file,
-            format!(
-                "the log spans {}: longer than the {} s an import takes (split it)",
-                fmt_time(end as i128),
-                super::mapping::MAX_DURATION_S
-            ),
-        ));
-    }
-    if end < 5_000_000 {
-        return Err(ImportError::new(
-            file,
-            format!(
-                "the log spans {}: a recording needs at least one 5 ms Hall window",
-                fmt_time(end as i128)
-            ),
-        ));
-    }
-    // values: finite, counters unwrapped, scaled into the field's unit
-    let mut counter_wraps = BTreeMap::new();
-    let mut cols: Vec<Vec<f64>> = Vec::with_capacity(slots.list.len());
-    for (k, slot) in slots.list.iter().enumerate() {
-        let mut col: Vec<f64> = s.iter().map(|x| x.values[k]).collect();
-        if let Some(i) = col.iter().position(|v| !v.is_finite()) {
-            return Err(ImportError::at(
-                file,
-                format!("{}, {}", line(i), slot.source.name()),
-                format!("value {} is not a finite number", col[i]),
-            )
-            .time(times[i]));
-        }
-        if let Some(w) = slot.source.wrap {
-            let n = unwrap_counter(&mut col, w);
-            counter_wraps.insert(slot.source.name(), n);
-        }
-        let f = slot.source.scale * slot.factor;
-        for v in &mut col {
-            *v *= f;
-        }
-        // within what the recording holds exactly: an integer below 2^53
-        // at the field's resolution
-        let limit = slot.limit();
-        if let Some(i) = col.iter().position(|v| v.is_nan() || v.abs() >= limit) {
-            return Err(ImportError::at(
-                file,
-                format!("{}, {}", line(i), slot.source.name()),
-                format!(
-                    "value {} ({} {}) is beyond what a recording holds (|v| < {limit:e})",
-                    s[i].values[k], col[i], slot.unit
-                ),
-            )
-            .time(times[i]));
-        }
-        cols.push(col);
-    }
-    let mut notes = Vec::new();
-    // torque: zero-order hold onto 1 ms
-    let mut torque = Channel::from_spec(schema::spec(TORQUE_DEMAND).expect("known topic"));
-    let (mut j, mut exact) = (0usize, 0usize);
-    let mut t = 0i64;
-    while t <= end {
-        let i = in_effect(&grid, &mut j, t);
-        if grid[i] == t {
-            exact += 1;
-        }
-        torque.push(t, &[cols[TORQUE][i]]);
-        t += 1_000_000;
-    }
-    let torque_frames = torque.len();
-    // Hall: the sample in effect at each 5 ms window's end
-    let mut hall = Channel::from_spec(schema::spec(HALL).expect("known topic"));
-    let mut j = 0usize;
-    let (mut sampled, mut missing) = (0usize, 0usize);
-    let mut prev: Option<[f64; 3]> = None;
-    let mut position_from_edges = 0.0;
-    let mut pos0: Option<f64> = None;
-    let mut t = 0i64;
-    while t <= end {
-        let i = in_effect(&grid, &mut j, t);
-        let row = if let Some(p) = prev.filter(|_| grid[i] != t) {
-            missing += 1;
-            match m.policy.missing_hall {
-                MissingHall::Stale => [p[0], 0.0, p[2]],
-                MissingHall::Hold => p,
-            }
+    let mut channels: Vec<Channel> = Vec::new();
+    let report = resample_into(&mut &*raw, file, m, slots, &mut |block| {
+        if channels.is_empty() {
+            channels = block.to_vec();
         } else {
-            sampled += 1;
-            let speed = cols[SPEED][i];
-            let pos = match slots.position {
-                Some(k) => {
-                    let p0 = *pos0.get_or_insert(cols[k][i].round());
-                    cols[k][i].round() - p0
-                }
-                None => {
-                    let e = slots.edges.map_or(0.0, |k| cols[k][i].round().abs());
-                    position_from_edges += e * speed.signum();
-                    position_from_edges
-                }
-            };
-            let edges = match (slots.edges, prev) {
-                (Some(k), _) => cols[k][i].round().abs(),
-                (None, Some(p)) => (pos - p[2]).abs(),
-                (None, None) => 0.0,
-            };
-            [speed, edges, pos]
-        };
-        hall.push(t, &row);
-        prev = Some(row);
-        t += 5_000_000;
-    }
-    if m.log.period_us > 5000 && m.policy.missing_hall == MissingHall::Stale {
-        notes.push(format!(
-            "the log ({} µs) is slower than the 5 ms Hall window: with missing_hall = \"stale\" \
-             the windows between its samples see no edge; \"hold\" repeats the last sample",
-            m.log.period_us
-        ));
-    }
-    // extras: zero-order hold at each channel's period
-    let mut channels = vec![torque, hall];
-    let mut extras = BTreeMap::new();
+            for (c, b) in channels.iter_mut().zip(block) {
+                c.times_ns.extend_from_slice(&b.times_ns);
+                c.values.extend_from_slice(&b.values);
+            }
+        }
+        Ok(())
+    })?;
+    let metadata = BTreeMap::from([(META_RUN.to_string(), run_metadata(file))]);
+    Ok((Recording { channels, metadata }, report))
+}
+
+/// The `drivebench.run` metadata record of an imported recording.
+pub fn run_metadata(file: &str) -> BTreeMap<String, String> {
+    BTreeMap::from([
+        (
+            "drivebench_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        ),
+        ("kind".to_string(), "field".to_string()),
+        ("source".to_string(), file.to_string()),
+    ])
+}
+
+/// The channels an import writes: torque, Hall, then each mapped extra
+/// topic in [`CHANNELS`] order with the slot of each of its fields.
+fn channel_plan(
+    file: &str,
+    slots: &Slots,
+) -> Result<(Vec<Channel>, Vec<Vec<usize>>), ImportError> {
+    let mut channels = vec![
+        Channel::from_spec(schema::spec(TORQUE_DEMAND).expect("known topic")),
+        Channel::from_spec(schema::spec(HALL).expect("known topic")),
+    ];
+    let mut indices = Vec::new();
     let mut by_topic: BTreeMap<&str, Vec<(&str, usize)>> = BTreeMap::new();
     for (topic, field, k) in &slots.extras {
         by_topic.entry(topic).or_default().push((field, *k));
@@ -553,7 +414,6 @@ pub fn resample(
         let Some(mapped) = by_topic.get(spec.topic) else {
             continue;
         };
-        let mut c = Channel::from_spec(spec);
         let mut index = Vec::new();
         for f in spec.fields {
             let k = mapped
@@ -573,25 +433,274 @@ pub fn resample(
                 })?;
             index.push(k);
         }
-        let mut j = 0usize;
-        let mut t = 0i64;
-        let mut row = vec![0.0; index.len()];
-        while t <= end {
-            let i = in_effect(&grid, &mut j, t);
-            for (r, &k) in row.iter_mut().zip(&index) {
-                *r = cols[k][i];
-            }
-            c.push(t, &row);
-            t += spec.period_ns;
-        }
-        extras.insert(spec.topic.to_string(), c.len());
-        channels.push(c);
+        channels.push(Channel::from_spec(spec));
+        indices.push(index);
     }
-    let report = Report {
-        lines: raw.lines,
-        samples: s.len(),
-        skipped: raw.skipped,
-        skipped_what: raw.skipped_what.clone(),
+    Ok((channels, indices))
+}
+
+/// The first bad value of a slot: not finite, or beyond the recording's
+/// limit (the former wins, as it is checked over the whole log first).
+#[derive(Default, Clone)]
+struct FirstBad {
+    nonfinite: Option<ImportError>,
+    beyond: Option<ImportError>,
+}
+
+/// Puts the samples on the grid and resamples them onto the firmware's
+/// rates, handing the recording's channels to `sink` a block at a time
+/// (every row before some time, nothing at or after it that a later block
+/// holds: as [`crate::recording::StreamEncoder::rows`] takes them). Three
+/// passes over the samples, none of which keeps them: the grid's phase;
+/// the order, grid, gap and value checks (the errors those of the whole
+/// log checked at once, in the same order); the frames. Memory does not
+/// grow with the log.
+pub fn resample_into(
+    src: &mut dyn Samples,
+    file: &str,
+    m: &Mapping,
+    slots: &Slots,
+    sink: &mut dyn FnMut(&[Channel]) -> Result<(), ImportError>,
+) -> Result<Report, ImportError> {
+    let unit_ns = time_unit_ns(&m.time.unit).unwrap_or(1) as i128;
+    let modulus = match m.time.wrap {
+        Some(w) => {
+            let modulus = (w * unit_ns as f64).round() as i128;
+            if modulus <= 0 {
+                Err(w)
+            } else {
+                Ok(Some(modulus))
+            }
+        }
+        None => Ok(None),
+    };
+    let wrap = modulus.unwrap_or(None);
+    // pass 1: the grid's phase, the mean offset of the samples from a
+    // grid through the first one (whose own time has jitter too)
+    let p = m.log.period_us as i128 * 1000;
+    let (mut n, mut first, mut r) = (0usize, None::<i128>, 0i128);
+    let mut tu = TimeUnwrap::default();
+    src.each(&mut |s| {
+        let t = tu.next(s.time_ns, wrap);
+        let t0 = *first.get_or_insert(t);
+        let d = t - t0;
+        r += d - round_div(d, p) * p;
+        n += 1;
+        Ok(())
+    })?;
+    if n < 2 {
+        return Err(ImportError::new(
+            file,
+            format!("{n} samples: a recording needs at least two"),
+        ));
+    }
+    if let Err(w) = modulus {
+        return Err(ImportError::new(
+            file,
+            format!("time.wrap {w} is below 1 ns"),
+        ));
+    }
+    let first = first.unwrap_or(0);
+    let epoch = match &m.time.epoch {
+        Epoch::First => first,
+        Epoch::At(e) => parse_decimal_ns(e, unit_ns as i64).ok_or_else(|| {
+            ImportError::new(file, format!("time.epoch `{e}` is not a decimal number"))
+        })?,
+    };
+    let phase = first - epoch + round_div(r, n as i128);
+    // pass 2: order, grid, gaps; the first bad value of each slot
+    let tol = m.policy.jitter_tolerance_us as i128 * 1000;
+    let max_gap = m.policy.max_gap_ms as i128 * 1_000_000;
+    let (mut snapped, mut max_jitter, mut dropped, mut longest) = (0usize, 0i128, 0u64, 0i128);
+    let mut tu = TimeUnwrap::default();
+    let mut prev: Option<(i128, i128, usize)> = None; // time, slot, line
+    let mut n0 = None::<i128>;
+    let mut bad = vec![FirstBad::default(); slots.list.len()];
+    let mut state = vec![CounterUnwrap::default(); slots.list.len()];
+    let mut vals = Vec::with_capacity(slots.list.len());
+    src.each(&mut |s| {
+        let t = tu.next(s.time_ns, wrap) - epoch;
+        let line = format!("line {}", s.line);
+        if let Some((pt, _, pl)) = prev {
+            if t <= pt {
+                return Err(ImportError::at(
+                    file,
+                    line,
+                    format!(
+                        "time goes {} ({} after {} on line {pl}): timestamps must strictly increase",
+                        if t == pt { "nowhere" } else { "backwards" },
+                        fmt_time(t),
+                        fmt_time(pt),
+                    ),
+                )
+                .time(t));
+            }
+        }
+        let k = round_div(t - phase, p);
+        let jitter = t - phase - k * p;
+        if jitter.abs() > tol {
+            return Err(ImportError::at(
+                file,
+                line,
+                format!(
+                    "{:.1} µs off the {} µs logging grid (policy.jitter_tolerance_us = {})",
+                    jitter as f64 / 1000.0,
+                    m.log.period_us,
+                    m.policy.jitter_tolerance_us
+                ),
+            )
+            .time(t));
+        }
+        if jitter != 0 {
+            snapped += 1;
+            max_jitter = max_jitter.max(jitter.abs());
+        }
+        if let Some((_, pk, pl)) = prev {
+            if k == pk {
+                return Err(ImportError::at(
+                    file,
+                    line,
+                    format!(
+                        "two samples in one {} µs grid slot (this and line {pl})",
+                        m.log.period_us,
+                    ),
+                )
+                .time(t));
+            }
+            let gap = (k - pk) * p;
+            if gap > max_gap {
+                return Err(ImportError::at(
+                    file,
+                    line,
+                    format!(
+                        "gap of {:.3} ms since the sample on line {pl} (policy.max_gap_ms = {})",
+                        gap as f64 / 1e6,
+                        m.policy.max_gap_ms
+                    ),
+                )
+                .time(t));
+            }
+            longest = longest.max(gap);
+            dropped += (k - pk - 1) as u64;
+        }
+        n0.get_or_insert(k);
+        prev = Some((t, k, s.line));
+        // values: finite, counters unwrapped, scaled into the field's unit,
+        // within what the recording holds exactly (an integer below 2^53
+        // at the field's resolution)
+        scaled(slots, &mut state, &s.values, &mut vals);
+        for (j, slot) in slots.list.iter().enumerate() {
+            let b = &mut bad[j];
+            if b.nonfinite.is_some() {
+                continue;
+            }
+            let place = || format!("{line}, {}", slot.source.name());
+            if !s.values[j].is_finite() {
+                b.nonfinite = Some(
+                    ImportError::at(
+                        file,
+                        place(),
+                        format!("value {} is not a finite number", s.values[j]),
+                    )
+                    .time(t),
+                );
+                continue;
+            }
+            let limit = slot.limit();
+            let v = vals[j];
+            if b.beyond.is_none() && (v.is_nan() || v.abs() >= limit) {
+                b.beyond = Some(
+                    ImportError::at(
+                        file,
+                        place(),
+                        format!(
+                            "value {} ({v} {}) is beyond what a recording holds (|v| < {limit:e})",
+                            s.values[j], slot.unit
+                        ),
+                    )
+                    .time(t),
+                );
+            }
+        }
+        Ok(())
+    })?;
+    let (Some(n0), Some((_, last, _))) = (n0, prev) else {
+        unreachable!("two samples or more");
+    };
+    let end = ((last - n0) * p) as i64;
+    if end > super::mapping::MAX_DURATION_S * 1_000_000_000 {
+        return Err(ImportError::new(
+            file,
+            format!(
+                "the log spans {}: longer than the {} s an import takes (split it)",
+                fmt_time(end as i128),
+                super::mapping::MAX_DURATION_S
+            ),
+        ));
+    }
+    if end < 5_000_000 {
+        return Err(ImportError::new(
+            file,
+            format!(
+                "the log spans {}: a recording needs at least one 5 ms Hall window",
+                fmt_time(end as i128)
+            ),
+        ));
+    }
+    for b in &bad {
+        if let Some(e) = b.nonfinite.clone().or_else(|| b.beyond.clone()) {
+            return Err(e);
+        }
+    }
+    let counter_wraps: BTreeMap<String, u64> = slots
+        .list
+        .iter()
+        .zip(&state)
+        .filter(|(s, _)| s.source.wrap.is_some())
+        .map(|(s, st)| (s.source.name(), st.wraps))
+        .collect();
+    let (mut channels, extra_index) = channel_plan(file, slots)?;
+    // pass 3: the frames, each channel's rows from the sample in effect
+    let mut gen = Frames::new(m, slots, end, extra_index);
+    let mut tu = TimeUnwrap::default();
+    let mut state = vec![CounterUnwrap::default(); slots.list.len()];
+    let mut cur: Option<(i64, Vec<f64>)> = None;
+    let mut vals = Vec::with_capacity(slots.list.len());
+    let counts = src.each(&mut |s| {
+        let t = tu.next(s.time_ns, wrap) - epoch;
+        let g = ((round_div(t - phase, p) - n0) * p) as i64;
+        scaled(slots, &mut state, &s.values, &mut vals);
+        if let Some((cg, cv)) = &cur {
+            gen.until(g, *cg, cv, &mut channels);
+            if channels[0].len() >= BLOCK_FRAMES {
+                flush(&mut channels, sink)?;
+            }
+        }
+        match &mut cur {
+            Some((cg, cv)) => {
+                *cg = g;
+                cv.clone_from(&vals);
+            }
+            None => cur = Some((g, vals.clone())),
+        }
+        Ok(())
+    })?;
+    let (cg, cv) = cur.expect("two samples or more");
+    gen.until(end + 1, cg, &cv, &mut channels);
+    flush(&mut channels, sink)?;
+    let mut notes = Vec::new();
+    if m.log.period_us > 5000 && m.policy.missing_hall == MissingHall::Stale {
+        notes.push(format!(
+            "the log ({} µs) is slower than the 5 ms Hall window: with missing_hall = \"stale\" \
+             the windows between its samples see no edge; \"hold\" repeats the last sample",
+            m.log.period_us
+        ));
+    }
+    Ok(Report {
+        lines: counts.lines,
+        samples: n,
+        skipped: counts.skipped,
+        skipped_what: counts.skipped_what,
         period_us: m.log.period_us,
         duration_s: end as f64 * 1e-9,
         dropped,
@@ -600,35 +709,125 @@ pub fn resample(
         snapped,
         max_jitter_us: max_jitter as f64 / 1000.0,
         jitter_tolerance_us: m.policy.jitter_tolerance_us,
-        time_wraps,
+        time_wraps: tu.wraps,
         counter_wraps,
-        torque_frames,
-        torque_exact: exact,
-        torque_held: torque_frames - exact,
-        hall_windows: sampled + missing,
-        hall_sampled: sampled,
-        hall_missing: missing,
+        torque_frames: gen.torque_frames,
+        torque_exact: gen.exact,
+        torque_held: gen.torque_frames - gen.exact,
+        hall_windows: gen.sampled + gen.missing,
+        hall_sampled: gen.sampled,
+        hall_missing: gen.missing,
         missing_hall: match m.policy.missing_hall {
             MissingHall::Stale => "stale: no edge",
             MissingHall::Hold => "hold: previous window repeated",
         }
         .to_string(),
-        extras,
+        extras: gen.extras,
         notes,
-    };
-    let mut metadata = BTreeMap::new();
-    metadata.insert(
-        META_RUN.to_string(),
-        BTreeMap::from([
-            (
-                "drivebench_version".to_string(),
-                env!("CARGO_PKG_VERSION").to_string(),
-            ),
-            ("kind".to_string(), "field".to_string()),
-            ("source".to_string(), file.to_string()),
-        ]),
-    );
-    Ok((Recording { channels, metadata }, report))
+    })
+}
+
+/// The frames of every channel, made as the samples go by: each frame at
+/// `t` from the sample in effect (the newest one at or before `t`).
+struct Frames<'a> {
+    m: &'a Mapping,
+    slots: &'a Slots,
+    end: i64,
+    /// The next frame's time: torque, Hall, each extra.
+    next: Vec<i64>,
+    extra_index: Vec<Vec<usize>>,
+    torque_frames: usize,
+    exact: usize,
+    sampled: usize,
+    missing: usize,
+    prev: Option<[f64; 3]>,
+    position_from_edges: f64,
+    pos0: Option<f64>,
+    extras: BTreeMap<String, usize>,
+    row: Vec<f64>,
+}
+
+impl<'a> Frames<'a> {
+    fn new(m: &'a Mapping, slots: &'a Slots, end: i64, extra_index: Vec<Vec<usize>>) -> Self {
+        Frames {
+            m,
+            slots,
+            end,
+            next: vec![0; 2 + extra_index.len()],
+            extra_index,
+            torque_frames: 0,
+            exact: 0,
+            sampled: 0,
+            missing: 0,
+            prev: None,
+            position_from_edges: 0.0,
+            pos0: None,
+            extras: BTreeMap::new(),
+            row: Vec::new(),
+        }
+    }
+
+    /// Every frame before `before` (and not after the end) from the sample
+    /// at grid time `g` with values `v`.
+    fn until(&mut self, before: i64, g: i64, v: &[f64], ch: &mut [Channel]) {
+        let stop = before.min(self.end + 1);
+        // torque: zero-order hold onto 1 ms
+        while self.next[0] < stop {
+            let t = self.next[0];
+            if g == t {
+                self.exact += 1;
+            }
+            ch[0].push(t, &[v[TORQUE]]);
+            self.torque_frames += 1;
+            self.next[0] += 1_000_000;
+        }
+        // Hall: the sample in effect at each 5 ms window's end
+        while self.next[1] < stop {
+            let t = self.next[1];
+            let row = if let Some(p) = self.prev.filter(|_| g != t) {
+                self.missing += 1;
+                match self.m.policy.missing_hall {
+                    MissingHall::Stale => [p[0], 0.0, p[2]],
+                    MissingHall::Hold => p,
+                }
+            } else {
+                self.sampled += 1;
+                let speed = v[SPEED];
+                let pos = match self.slots.position {
+                    Some(k) => {
+                        let p0 = *self.pos0.get_or_insert(v[k].round());
+                        v[k].round() - p0
+                    }
+                    None => {
+                        let e = self.slots.edges.map_or(0.0, |k| v[k].round().abs());
+                        self.position_from_edges += e * speed.signum();
+                        self.position_from_edges
+                    }
+                };
+                let edges = match (self.slots.edges, self.prev) {
+                    (Some(k), _) => v[k].round().abs(),
+                    (None, Some(p)) => (pos - p[2]).abs(),
+                    (None, None) => 0.0,
+                };
+                [speed, edges, pos]
+            };
+            ch[1].push(t, &row);
+            self.prev = Some(row);
+            self.next[1] += 5_000_000;
+        }
+        // extras: zero-order hold at each channel's period
+        for (x, index) in self.extra_index.iter().enumerate() {
+            let c = &mut ch[2 + x];
+            while self.next[2 + x] < stop {
+                let t = self.next[2 + x];
+                self.row.clear();
+                self.row.extend(index.iter().map(|&k| v[k]));
+                c.push(t, &self.row);
+                *self.extras.entry(c.topic.clone()).or_default() += 1;
+                self.next[2 + x] += c.period_ns;
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -752,11 +951,19 @@ mod tests {
 
     #[test]
     fn counters_unwrap_both_ways() {
-        let mut v = vec![250.0, 254.0, 2.0, 6.0, 1.0, 253.0, 250.0];
-        assert_eq!(unwrap_counter(&mut v, 256.0), 2);
+        let mut c = CounterUnwrap::default();
+        let v: Vec<f64> = [250.0, 254.0, 2.0, 6.0, 1.0, 253.0, 250.0]
+            .iter()
+            .map(|&x| c.next(x, 256.0))
+            .collect();
+        assert_eq!(c.wraps, 2);
         assert_eq!(v, vec![250.0, 254.0, 258.0, 262.0, 257.0, 253.0, 250.0]);
-        let mut t = vec![65_000, 65_530, 4, 500];
-        assert_eq!(unwrap_time(&mut t, 65_536), 1);
+        let mut u = TimeUnwrap::default();
+        let t: Vec<i128> = [65_000, 65_530, 4, 500]
+            .iter()
+            .map(|&x| u.next(x, Some(65_536)))
+            .collect();
+        assert_eq!(u.wraps, 1);
         assert_eq!(t, vec![65_000, 65_530, 65_540, 66_036]);
     }
 }

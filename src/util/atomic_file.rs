@@ -67,6 +67,11 @@ impl Pending {
         })
     }
 
+    /// The temporary file's path (to read back what was written).
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
     /// The temporary file, to write into.
     pub fn file(&mut self) -> &mut std::fs::File {
         self.file.as_mut().expect("open until committed")
