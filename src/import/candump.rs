@@ -131,7 +131,7 @@ impl<'a, 'o> CandumpLog<'a, 'o> {
     /// without its newline.
     fn lines(
         &mut self,
-        f: &mut dyn FnMut(usize, &[u8]) -> Result<(), ImportError>,
+        mut f: impl FnMut(usize, &[u8]) -> Result<(), ImportError>,
     ) -> Result<(), ImportError> {
         use std::io::BufRead;
         let file = self.file;
@@ -163,7 +163,7 @@ impl Samples for CandumpLog<'_, '_> {
     ) -> Result<Counts, ImportError> {
         let (file, dec) = (self.file, self.dec);
         if !self.text_checked {
-            self.lines(&mut |line, b| {
+            self.lines(|line: usize, b: &[u8]| {
                 std::str::from_utf8(b).map(|_| ()).map_err(|_| {
                     ImportError::at(
                         file,
@@ -183,7 +183,7 @@ impl Samples for CandumpLog<'_, '_> {
             time_ns: 0,
             values: Vec::with_capacity(dec.signals.len()),
         };
-        self.lines(&mut |line, b| {
+        self.lines(|line: usize, b: &[u8]| {
             let l = std::str::from_utf8(b).unwrap_or("");
             let at = |m: String| ImportError::at(file, format!("line {line}"), m);
             let Some(fr) = parse_line(l).map_err(at)? else {
@@ -217,9 +217,11 @@ impl Samples for CandumpLog<'_, '_> {
             };
             sample.line = line;
             sample.values.clear();
-            sample
-                .values
-                .extend(dec.signals.iter().map(|s| s.value(&fr.data).unwrap_or(f64::NAN)));
+            sample.values.extend(
+                dec.signals
+                    .iter()
+                    .map(|s| s.value(&fr.data).unwrap_or(f64::NAN)),
+            );
             f(&sample)
         })?;
         out.lines = self.tally.lines();

@@ -158,9 +158,6 @@ pub struct Policy {
 
 /// The largest `policy.max_gap_ms` a mapping may set, ms.
 pub const MAX_GAP_LIMIT_MS: u32 = 10_000;
-/// The longest log an import takes, s (a recording is about 85 KB per
-/// second of drive; split longer logs).
-pub const MAX_DURATION_S: i64 = 3600;
 
 fn default_jitter() -> u32 {
     250

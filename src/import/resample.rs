@@ -397,10 +397,7 @@ pub fn run_metadata(file: &str) -> BTreeMap<String, String> {
 
 /// The channels an import writes: torque, Hall, then each mapped extra
 /// topic in [`CHANNELS`] order with the slot of each of its fields.
-fn channel_plan(
-    file: &str,
-    slots: &Slots,
-) -> Result<(Vec<Channel>, Vec<Vec<usize>>), ImportError> {
+fn channel_plan(file: &str, slots: &Slots) -> Result<(Vec<Channel>, Vec<Vec<usize>>), ImportError> {
     let mut channels = vec![
         Channel::from_spec(schema::spec(TORQUE_DEMAND).expect("known topic")),
         Channel::from_spec(schema::spec(HALL).expect("known topic")),
@@ -628,16 +625,6 @@ pub fn resample_into(
         unreachable!("two samples or more");
     };
     let end = ((last - n0) * p) as i64;
-    if end > super::mapping::MAX_DURATION_S * 1_000_000_000 {
-        return Err(ImportError::new(
-            file,
-            format!(
-                "the log spans {}: longer than the {} s an import takes (split it)",
-                fmt_time(end as i128),
-                super::mapping::MAX_DURATION_S
-            ),
-        ));
-    }
     if end < 5_000_000 {
         return Err(ImportError::new(
             file,
