@@ -1094,8 +1094,7 @@ fn chunk_header<'a>(r: &Record<'a>) -> Result<ChunkHeader<'a>, String> {
 
 /// Decompresses the records of the chunk at byte `at` (`compression`
 /// "zstd" or "lz4") into `buf`, which must then hold exactly `size` bytes
-/// (`size` at most [`MAX_CHUNK_BYTES`]; no more than one byte past it is
-/// ever written).
+/// (`size` at most [`MAX_CHUNK_BYTES`]; nothing past it is ever written).
 fn inflate(
     compression: &str,
     packed: &[u8],
@@ -1104,21 +1103,22 @@ fn inflate(
     zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
     buf: &mut Vec<u8>,
 ) -> Result<(), String> {
-    buf.clear();
-    buf.reserve(size as usize);
     let n = if compression == "lz4" {
-        // an LZ4 frame (what the mcap CLI and ros2 bag write), read at
-        // most one byte past the declared size: the size is bounded as
-        // zstd's is, whatever the frame claims
-        use std::io::Read;
-        let mut frame = lz4_flex::frame::FrameDecoder::new(packed).take(size + 1);
-        frame.read_to_end(buf).map_err(|e| {
+        // the frame's blocks decoded straight into the reused buffer: it
+        // keeps its bytes from the chunk before (zeroed only as it grows),
+        // and the declared size bounds every block, whatever the frame claims
+        if buf.len() < size as usize {
+            buf.resize(size as usize, 0);
+        }
+        buf.truncate(size as usize);
+        inflate_lz4(packed, buf).map_err(|e| {
             format!(
                 "Chunk at byte {at}: lz4 data does not decompress to its declared {size} bytes: {e} (corrupt)"
             )
-        })?;
-        buf.len()
+        })?
     } else {
+        buf.clear();
+        buf.reserve(size as usize);
         let z = match zstd {
             Some(z) => z,
             None => zstd.insert(
@@ -1143,6 +1143,202 @@ fn inflate(
         ));
     }
     Ok(())
+}
+
+/// The LZ4 frame format's magic number (LZ4 Frame Format Description,
+/// section "General structure of LZ4 Frame format").
+const LZ4_MAGIC: u32 = 0x184D_2204;
+/// The magic numbers of skippable frames, which a decoder passes over.
+const LZ4_SKIPPABLE: std::ops::RangeInclusive<u32> = 0x184D_2A50..=0x184D_2A5F;
+/// How far back an LZ4 match reaches: the dictionary of a linked block.
+const LZ4_WINDOW: usize = 64 * 1024;
+
+/// The compressed bytes of an LZ4 frame, read front to back.
+struct Lz4In<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> Lz4In<'a> {
+    fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], String> {
+        if n > self.bytes.len() - self.pos {
+            return Err(format!(
+                "the data ends inside the {what} at byte {} of the records ({n} bytes wanted, {} left)",
+                self.pos,
+                self.bytes.len() - self.pos
+            ));
+        }
+        let s = &self.bytes[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(s)
+    }
+
+    fn u8(&mut self, what: &str) -> Result<u8, String> {
+        Ok(self.take(1, what)?[0])
+    }
+
+    fn u32(&mut self, what: &str) -> Result<u32, String> {
+        Ok(u32::from_le_bytes(self.take(4, what)?.try_into().unwrap()))
+    }
+
+    fn u64(&mut self, what: &str) -> Result<u64, String> {
+        Ok(u64::from_le_bytes(self.take(8, what)?.try_into().unwrap()))
+    }
+}
+
+/// Decodes the LZ4 frames in `packed` (one, as the mcap CLI, ros2 bag and
+/// our writer make it; concatenated and skippable frames as the format
+/// allows) block by block straight into `out`, and returns how many bytes
+/// they hold. A linked block takes the 64 KiB decoded before it as its
+/// dictionary; block and content checksums are verified where the frame
+/// has them; nothing is written past `out`: a frame that would go further
+/// is an error, as is anything else not as the format says.
+fn inflate_lz4(packed: &[u8], out: &mut [u8]) -> Result<usize, String> {
+    let size = out.len();
+    let mut p = Lz4In {
+        bytes: packed,
+        pos: 0,
+    };
+    let mut n = 0usize;
+    while p.pos < packed.len() {
+        let frame_at = p.pos;
+        let magic = p.u32("frame magic")?;
+        if LZ4_SKIPPABLE.contains(&magic) {
+            let len = p.u32("skippable frame's size")?;
+            p.take(len as usize, "skippable frame")?;
+            continue;
+        }
+        if magic != LZ4_MAGIC {
+            return Err(format!(
+                "the frame at byte {frame_at} of the records starts {magic:#010x}, not an LZ4 frame's magic {LZ4_MAGIC:#010x}"
+            ));
+        }
+        let descriptor = p.pos;
+        let flg = p.u8("frame descriptor")?;
+        let bd = p.u8("frame descriptor")?;
+        if flg >> 6 != 1 {
+            return Err(format!(
+                "the frame at byte {frame_at} of the records has version {}, not 1",
+                flg >> 6
+            ));
+        }
+        if flg & 0x02 != 0 || bd & 0x8F != 0 {
+            return Err(format!(
+                "the frame at byte {frame_at} of the records sets reserved descriptor bits (FLG {flg:#04x}, BD {bd:#04x})"
+            ));
+        }
+        if flg & 0x01 != 0 {
+            return Err(format!(
+                "the frame at byte {frame_at} of the records needs a dictionary (Dict-ID set), which an MCAP chunk cannot supply"
+            ));
+        }
+        let independent = flg & 0x20 != 0;
+        let block_sums = flg & 0x10 != 0;
+        let content_sum = flg & 0x04 != 0;
+        let max_block = match (bd >> 4) & 7 {
+            4 => 64 << 10,
+            5 => 256 << 10,
+            6 => 1 << 20,
+            7 => 4 << 20,
+            c => {
+                return Err(format!(
+                    "the frame at byte {frame_at} of the records has block maximum size code {c}, not 4-7"
+                ))
+            }
+        };
+        let content_size = if flg & 0x08 != 0 {
+            Some(p.u64("frame content size")?)
+        } else {
+            None
+        };
+        let hc = p.u8("frame header checksum")?;
+        let want = (xxhash_rust::xxh32::xxh32(&packed[descriptor..p.pos - 1], 0) >> 8) as u8;
+        if hc != want {
+            return Err(format!(
+                "the frame at byte {frame_at} of the records has header checksum {hc:#04x}, its descriptor's is {want:#04x}"
+            ));
+        }
+        let start = n;
+        if let Some(c) = content_size {
+            if c > (size - start) as u64 {
+                return Err(format!(
+                    "the frame at byte {frame_at} of the records declares {c} bytes of content, more than the {} left",
+                    size - start
+                ));
+            }
+        }
+        let mut hasher = content_sum.then(|| xxhash_rust::xxh32::Xxh32::new(0));
+        loop {
+            let block_at = p.pos;
+            let word = p.u32("block size")?;
+            if word == 0 {
+                break;
+            }
+            let stored = word & 0x8000_0000 != 0;
+            let len = (word & 0x7FFF_FFFF) as usize;
+            if len > max_block {
+                return Err(format!(
+                    "the block at byte {block_at} of the records holds {len} bytes, over the frame's {max_block}-byte blocks"
+                ));
+            }
+            let data = p.take(len, "block")?;
+            if block_sums {
+                let sum = p.u32("block checksum")?;
+                let got = xxhash_rust::xxh32::xxh32(data, 0);
+                if got != sum {
+                    return Err(format!(
+                        "the block at byte {block_at} of the records has checksum {sum:#010x}, its bytes' is {got:#010x}"
+                    ));
+                }
+            }
+            let (before, rest) = out.split_at_mut(n);
+            let room = rest.len().min(max_block);
+            let dst = &mut rest[..room];
+            let over = || {
+                format!(
+                    "the block at byte {block_at} of the records decodes past {} bytes (the chunk's {size}, or the frame's {max_block}-byte blocks)",
+                    n + room
+                )
+            };
+            let m = if stored {
+                dst.get_mut(..len).ok_or_else(over)?.copy_from_slice(data);
+                len
+            } else {
+                let decoded = if independent || n == start {
+                    lz4_flex::block::decompress_into(data, dst)
+                } else {
+                    let dict = &before[start.max(n - LZ4_WINDOW.min(n))..];
+                    lz4_flex::block::decompress_into_with_dict(data, dst, dict)
+                };
+                decoded.map_err(|e| match e {
+                    lz4_flex::block::DecompressError::OutputTooSmall { .. } => over(),
+                    e => format!("the block at byte {block_at} of the records: {e}"),
+                })?
+            };
+            if let Some(h) = hasher.as_mut() {
+                h.update(&dst[..m]);
+            }
+            n += m;
+        }
+        if let Some(c) = content_size {
+            if (n - start) as u64 != c {
+                return Err(format!(
+                    "the frame at byte {frame_at} of the records declares {c} bytes of content and holds {}",
+                    n - start
+                ));
+            }
+        }
+        if let Some(h) = hasher {
+            let sum = p.u32("content checksum")?;
+            let got = h.digest();
+            if got != sum {
+                return Err(format!(
+                    "the frame at byte {frame_at} of the records has content checksum {sum:#010x}, its content's is {got:#010x}"
+                ));
+            }
+        }
+    }
+    Ok(n)
 }
 
 /// A chunk's records decompressed ahead of the walk ([`inflate_ahead`]):
@@ -1550,4 +1746,159 @@ fn cross_check(s: &Summary, seen: &Seen) -> Result<(), String> {
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lz4_flex::frame::{BlockMode, BlockSize, FrameEncoder, FrameInfo};
+    use std::io::Write;
+
+    /// Bytes that compress, with matches reaching back across 64 KiB
+    /// blocks (so linked blocks use their dictionary).
+    fn content(len: usize) -> Vec<u8> {
+        let mut x = 0x9E37_79B9u32;
+        let words: Vec<Vec<u8>> = (0..40)
+            .map(|i| format!("{{\"t\":{i},\"v\":{}}}", i * 37).into_bytes())
+            .collect();
+        let mut out = Vec::with_capacity(len + 64);
+        while out.len() < len {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            out.extend_from_slice(&words[(x % 40) as usize]);
+            out.push((x >> 24) as u8);
+        }
+        out.truncate(len);
+        out
+    }
+
+    fn frame(info: FrameInfo, data: &[u8]) -> Vec<u8> {
+        let mut e = FrameEncoder::with_frame_info(info, Vec::new());
+        e.write_all(data).unwrap();
+        e.finish().unwrap()
+    }
+
+    fn decode(packed: &[u8], size: usize) -> Result<Vec<u8>, String> {
+        let mut buf = Vec::new();
+        inflate("lz4", packed, size as u64, 1234, &mut None, &mut buf)?;
+        Ok(buf)
+    }
+
+    #[test]
+    fn lz4_frames_of_every_kind_decode_to_their_content() {
+        for len in [0usize, 1, 100, 65_536, 200_000, 1_100_000] {
+            let data = content(len);
+            for mode in [BlockMode::Independent, BlockMode::Linked] {
+                for bs in [BlockSize::Max64KB, BlockSize::Max256KB, BlockSize::Max4MB] {
+                    for sums in [false, true] {
+                        for with_size in [false, true] {
+                            let info = FrameInfo::new()
+                                .block_mode(mode)
+                                .block_size(bs)
+                                .block_checksums(sums)
+                                .content_checksum(sums)
+                                .content_size(with_size.then_some(len as u64));
+                            let packed = frame(info, &data);
+                            let got = decode(&packed, len).unwrap_or_else(|e| {
+                                panic!("{len} {mode:?} {bs:?} {sums} {with_size}: {e}")
+                            });
+                            assert!(got == data, "{len} {mode:?} {bs:?} {sums} {with_size}");
+                        }
+                    }
+                }
+            }
+        }
+        // our writer's frames, and two frames back to back with a
+        // skippable frame between them
+        let data = content(300_000);
+        let ours = frame(FrameInfo::new(), &data);
+        assert!(decode(&ours, data.len()).unwrap() == data);
+        let mut two = frame(FrameInfo::new(), &data[..100_000]);
+        two.extend_from_slice(&0x184D_2A53u32.to_le_bytes());
+        two.extend_from_slice(&3u32.to_le_bytes());
+        two.extend_from_slice(b"abc");
+        two.extend(frame(
+            FrameInfo::new().block_mode(BlockMode::Linked),
+            &data[100_000..],
+        ));
+        assert!(decode(&two, data.len()).unwrap() == data);
+        // the reused buffer is longer than the next chunk
+        let mut buf = content(500_000);
+        inflate("lz4", &ours, data.len() as u64, 0, &mut None, &mut buf).unwrap();
+        assert!(buf == data);
+    }
+
+    #[test]
+    fn lz4_frames_not_as_the_format_says_are_errors() {
+        let data = content(200_000);
+        let info = FrameInfo::new()
+            .block_mode(BlockMode::Linked)
+            .block_size(BlockSize::Max64KB)
+            .block_checksums(true)
+            .content_checksum(true)
+            .content_size(Some(data.len() as u64));
+        let good = frame(info, &data);
+        let n = data.len();
+        assert!(decode(&good, n).unwrap() == data);
+        let err = |b: &[u8], size: usize, what: &str| {
+            let e = decode(b, size).expect_err(what);
+            assert!(e.starts_with("Chunk at byte 1234: ") && e.ends_with("(corrupt)"), "{what}: {e}");
+            e
+        };
+        // a wrong magic, version, reserved bit, block size code, header checksum
+        for (i, x, what) in [
+            (0, 1, "magic"),
+            (4, 0x80, "version"),
+            (4, 0x02, "reserved"),
+            (5, 0x40, "block size"),
+            (14, 1, "header checksum"),
+        ] {
+            let mut b = good.clone();
+            b[i] ^= x;
+            err(&b, n, what);
+        }
+        // a content checksum and a block checksum wrong, and a block's data
+        let mut b = good.clone();
+        let last = b.len() - 1;
+        b[last] ^= 1;
+        assert!(err(&b, n, "content sum").contains("content checksum"));
+        let mut b = good.clone();
+        b[19 + 4] ^= 1;
+        assert!(err(&b, n, "block data").contains("checksum"));
+        // truncated anywhere
+        for cut in [0, 3, 6, 14, 15, 20, 1000, good.len() - 5, good.len() - 1] {
+            if cut == 0 {
+                assert!(decode(&good[..0], n).is_err());
+            } else {
+                err(&good[..cut], n, &format!("cut {cut}"));
+            }
+        }
+        // content declared larger than the chunk, or frames that decode past it
+        let e = err(&good, n - 1, "content size over");
+        assert!(e.contains("declares"), "{e}");
+        let plain = frame(FrameInfo::new().block_size(BlockSize::Max64KB), &data);
+        let e = err(&plain, n - 1, "decodes past");
+        assert!(e.contains("decodes past"), "{e}");
+        // a chunk that claims more than its frame holds
+        let e = err(&plain, n + 1, "short");
+        assert!(e.contains(&format!("decompresses to {n} bytes")), "{e}");
+        // a block size over the frame's maximum; a stored block over the room
+        let mut b = plain.clone();
+        b[7..11].copy_from_slice(&(70_000u32).to_le_bytes());
+        assert!(err(&b, n, "oversize").contains("over the frame's"));
+        let mut stored = good[..15].to_vec();
+        stored[4] &= !0x1C; // no checksums, no content size
+        stored.truncate(6);
+        stored.push((xxhash_rust::xxh32::xxh32(&stored[4..6], 0) >> 8) as u8);
+        stored.extend_from_slice(&(0x8000_0000u32 | 5).to_le_bytes());
+        stored.extend_from_slice(b"hello");
+        stored.extend_from_slice(&0u32.to_le_bytes());
+        assert!(decode(&stored, 5).unwrap() == b"hello");
+        assert!(err(&stored, 4, "stored over").contains("decodes past"));
+        // a dictionary the chunk cannot supply
+        let mut b = stored.clone();
+        b[4] |= 0x01;
+        err(&b, 5, "dict id");
+    }
 }
