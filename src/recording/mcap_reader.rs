@@ -1843,7 +1843,10 @@ mod tests {
         assert!(decode(&good, n).unwrap() == data);
         let err = |b: &[u8], size: usize, what: &str| {
             let e = decode(b, size).expect_err(what);
-            assert!(e.starts_with("Chunk at byte 1234: ") && e.ends_with("(corrupt)"), "{what}: {e}");
+            assert!(
+                e.starts_with("Chunk at byte 1234: ") && e.ends_with("(corrupt)"),
+                "{what}: {e}"
+            );
             e
         };
         // a wrong magic, version, reserved bit, block size code, header checksum
@@ -1900,5 +1903,39 @@ mod tests {
         let mut b = stored.clone();
         b[4] |= 0x01;
         err(&b, 5, "dict id");
+    }
+
+    #[test]
+    fn lz4_frames_damaged_anywhere_never_panic() {
+        let data = content(70_000);
+        for info in [
+            FrameInfo::new()
+                .block_mode(BlockMode::Linked)
+                .block_size(BlockSize::Max64KB),
+            FrameInfo::new()
+                .block_size(BlockSize::Max64KB)
+                .content_size(Some(70_000)),
+        ] {
+            let good = frame(info, &data);
+            let head = if good[4] & 0x08 != 0 { 15 } else { 7 };
+            let at: Vec<usize> = (0..40)
+                .chain((40..good.len()).step_by(101))
+                .chain(good.len() - 16..good.len())
+                .collect();
+            for &i in &at {
+                for x in [0x01u8, 0x80] {
+                    let mut b = good.clone();
+                    b[i] ^= x;
+                    if i < head - 1 {
+                        // the header checksum made right, to reach past it
+                        b[head - 1] = (xxhash_rust::xxh32::xxh32(&b[4..head - 1], 0) >> 8) as u8;
+                    }
+                    for size in [data.len(), data.len() - 1] {
+                        let _ = decode(&b, size);
+                    }
+                }
+                let _ = decode(&good[..i], data.len());
+            }
+        }
     }
 }
