@@ -1190,10 +1190,10 @@ impl<'a> Lz4In<'a> {
 /// Decodes the LZ4 frames in `packed` (one, as the mcap CLI, ros2 bag and
 /// our writer make it; concatenated and skippable frames as the format
 /// allows) block by block straight into `out`, and returns how many bytes
-/// they hold. A linked block takes the 64 KiB decoded before it as its
+/// they hold, or `out.len() + 1` when they would hold more. A linked block takes the 64 KiB decoded before it as its
 /// dictionary; block and content checksums are verified where the frame
-/// has them; nothing is written past `out`: a frame that would go further
-/// is an error, as is anything else not as the format says.
+/// has them; nothing is written past `out`; anything not as the format
+/// says is an error.
 fn inflate_lz4(packed: &[u8], out: &mut [u8]) -> Result<usize, String> {
     let size = out.len();
     let mut p = Lz4In {
@@ -1293,16 +1293,15 @@ fn inflate_lz4(packed: &[u8], out: &mut [u8]) -> Result<usize, String> {
                 }
             }
             let (before, rest) = out.split_at_mut(n);
-            let room = rest.len().min(max_block);
+            let left = rest.len();
+            let room = left.min(max_block);
             let dst = &mut rest[..room];
-            let over = || {
-                format!(
-                    "the block at byte {block_at} of the records decodes past {} bytes (the chunk's {size}, or the frame's {max_block}-byte blocks)",
-                    n + room
-                )
-            };
             let m = if stored {
-                dst.get_mut(..len).ok_or_else(over)?.copy_from_slice(data);
+                // `len` is within the block size: only the chunk can be short
+                let Some(dst) = dst.get_mut(..len) else {
+                    return Ok(size + 1);
+                };
+                dst.copy_from_slice(data);
                 len
             } else {
                 let decoded = if independent || n == start {
@@ -1311,10 +1310,20 @@ fn inflate_lz4(packed: &[u8], out: &mut [u8]) -> Result<usize, String> {
                     let dict = &before[start.max(n - LZ4_WINDOW.min(n))..];
                     lz4_flex::block::decompress_into_with_dict(data, dst, dict)
                 };
-                decoded.map_err(|e| match e {
-                    lz4_flex::block::DecompressError::OutputTooSmall { .. } => over(),
-                    e => format!("the block at byte {block_at} of the records: {e}"),
-                })?
+                match decoded {
+                    Ok(m) => m,
+                    Err(lz4_flex::block::DecompressError::OutputTooSmall { .. })
+                        if room == left =>
+                    {
+                        return Ok(size + 1)
+                    }
+                    Err(lz4_flex::block::DecompressError::OutputTooSmall { .. }) => {
+                        return Err(format!(
+                            "the block at byte {block_at} of the records decodes to more than the frame's {max_block}-byte blocks"
+                        ))
+                    }
+                    Err(e) => return Err(format!("the block at byte {block_at} of the records: {e}")),
+                }
             };
             if let Some(h) = hasher.as_mut() {
                 h.update(&dst[..m]);
@@ -1883,7 +1892,10 @@ mod tests {
         assert!(e.contains("declares"), "{e}");
         let plain = frame(FrameInfo::new().block_size(BlockSize::Max64KB), &data);
         let e = err(&plain, n - 1, "decodes past");
-        assert!(e.contains("decodes past"), "{e}");
+        assert!(
+            e.contains(&format!("decompresses to more than {}", n - 1)),
+            "{e}"
+        );
         // a chunk that claims more than its frame holds
         let e = err(&plain, n + 1, "short");
         assert!(e.contains(&format!("decompresses to {n} bytes")), "{e}");
@@ -1899,7 +1911,7 @@ mod tests {
         stored.extend_from_slice(b"hello");
         stored.extend_from_slice(&0u32.to_le_bytes());
         assert!(decode(&stored, 5).unwrap() == b"hello");
-        assert!(err(&stored, 4, "stored over").contains("decodes past"));
+        assert!(err(&stored, 4, "stored over").contains("decompresses to more than 4"));
         // a dictionary the chunk cannot supply
         let mut b = stored.clone();
         b[4] |= 0x01;
