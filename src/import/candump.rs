@@ -90,18 +90,7 @@ pub fn parse_line(line: &str) -> Result<Option<Frame>, String> {
 /// Reads the samples of a candump log: each frame of the decoder's message.
 pub fn read(bytes: &[u8], file: &str, dec: &Decoder) -> Result<RawLog, ImportError> {
     let open = || Ok(Box::new(bytes) as Box<dyn std::io::Read>);
-    let mut log = CandumpLog::new(&open, file, dec);
-    let mut samples = Vec::new();
-    let c = log.each(&mut |s| {
-        samples.push(s.clone());
-        Ok(())
-    })?;
-    Ok(RawLog {
-        samples,
-        lines: c.lines,
-        skipped: c.skipped,
-        skipped_what: c.skipped_what,
-    })
+    RawLog::read_all(&mut CandumpLog::new(&open, file, dec))
 }
 
 /// A candump log read from its source a line at a time at each pass;

@@ -10,18 +10,7 @@ use super::{Counting, ImportError, Open, RawLog, RawSample, Tally};
 /// Reads the samples of a CSV log as the mapping names its columns.
 pub fn read(bytes: &[u8], file: &str, m: &Mapping, slots: &Slots) -> Result<RawLog, ImportError> {
     let open = || Ok(Box::new(bytes) as Box<dyn std::io::Read>);
-    let mut log = CsvLog::new(&open, file, m, slots);
-    let mut samples = Vec::new();
-    let c = log.each(&mut |s| {
-        samples.push(s.clone());
-        Ok(())
-    })?;
-    Ok(RawLog {
-        samples,
-        lines: c.lines,
-        skipped: c.skipped,
-        skipped_what: c.skipped_what,
-    })
+    RawLog::read_all(&mut CsvLog::new(&open, file, m, slots))
 }
 
 /// A CSV log read from its source at each pass; `tally` is the bytes of

@@ -138,14 +138,7 @@ pub fn import(inp: &Inputs) -> Result<Imported, ImportError> {
             dbc: inp.dbc,
         },
         &mut |block| {
-            if channels.is_empty() {
-                channels = block.to_vec();
-            } else {
-                for (c, b) in channels.iter_mut().zip(block) {
-                    c.times_ns.extend_from_slice(&b.times_ns);
-                    c.values.extend_from_slice(&b.values);
-                }
-            }
+            resample::append_block(&mut channels, block);
             Ok(())
         },
     )?;

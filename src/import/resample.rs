@@ -253,6 +253,37 @@ pub struct Counts {
     pub skipped_what: String,
 }
 
+/// Appends a block of resampled channels to the channels so far (the
+/// in-memory import: the whole recording from its blocks).
+pub(crate) fn append_block(channels: &mut Vec<Channel>, block: &[Channel]) {
+    if channels.is_empty() {
+        channels.extend_from_slice(block);
+    } else {
+        for (c, b) in channels.iter_mut().zip(block) {
+            c.times_ns.extend_from_slice(&b.times_ns);
+            c.values.extend_from_slice(&b.values);
+        }
+    }
+}
+
+impl RawLog {
+    /// Reads every sample of a log into memory (the in-memory path;
+    /// `import` itself streams the log).
+    pub fn read_all(log: &mut dyn Samples) -> Result<RawLog, ImportError> {
+        let mut samples = Vec::new();
+        let c = log.each(&mut |s| {
+            samples.push(s.clone());
+            Ok(())
+        })?;
+        Ok(RawLog {
+            samples,
+            lines: c.lines,
+            skipped: c.skipped,
+            skipped_what: c.skipped_what,
+        })
+    }
+}
+
 /// A log's samples, read again for each pass of [`resample_into`]: from
 /// memory ([`RawLog`]) or from the file, a record at a time.
 pub trait Samples {
@@ -369,14 +400,7 @@ pub fn resample(
 ) -> Result<(Recording, Report), ImportError> {
     let mut channels: Vec<Channel> = Vec::new();
     let report = resample_into(&mut &*raw, file, m, slots, &mut |block| {
-        if channels.is_empty() {
-            channels = block.to_vec();
-        } else {
-            for (c, b) in channels.iter_mut().zip(block) {
-                c.times_ns.extend_from_slice(&b.times_ns);
-                c.values.extend_from_slice(&b.values);
-            }
-        }
+        append_block(&mut channels, block);
         Ok(())
     })?;
     let metadata = BTreeMap::from([(META_RUN.to_string(), run_metadata(file))]);
