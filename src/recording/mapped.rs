@@ -66,6 +66,18 @@ impl Mapped {
             if ptr == libc::MAP_FAILED {
                 return read();
             }
+            // Mapped a page at a time (and 64 KiB of fault-around), never
+            // a 2 MiB page-cache folio at once: a folio mapped whole by one
+            // touch is resident until every byte of it is released, and a
+            // file read often enough to sit in the page cache as 2 MiB
+            // folios had two or three of them resident behind and ahead of
+            // the reader (4-6 MB against 1-2 MB for a fresh file: the peak
+            // RSS of a replay grew with how the page cache held the file).
+            // Advice only: an error leaves the mapping as it was.
+            // SAFETY: our own fresh mapping, whole
+            unsafe {
+                libc::madvise(ptr, len, libc::MADV_NOHUGEPAGE);
+            }
             Ok(Mapped {
                 map: Some((ptr as *mut u8, len)),
                 owned: Vec::new(),

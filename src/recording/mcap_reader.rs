@@ -441,11 +441,22 @@ fn parse_statistics(r: &Record) -> Result<Statistics, String> {
 }
 
 /// What the summary section says about the data section.
+///
+/// The chunk indexes are parsed (and so checked) when the summary is read,
+/// but not held: one per chunk, they grew with the drive (a `ChunkIndex`
+/// with its map and string for each of a 4 h drive's 1,255 chunks, twice,
+/// with the data section's own). The walk reads them again from the file
+/// one at a time ([`ChunkIndexes`]), each as its chunk is met.
 #[derive(Default)]
-struct Summary {
+struct Summary<'a> {
     decl: Declarations,
     statistics: Option<(u64, Statistics)>,
-    chunk_indexes: Vec<(u64, ChunkIndex)>,
+    /// How many chunk indexes, and how many of them for compressed chunks.
+    chunk_indexes: usize,
+    compressed_chunks: usize,
+    /// The summary's records (its offset section excluded) and the file
+    /// offset of their first byte.
+    records: (&'a [u8], u64),
     /// (index record offset, metadata offset, metadata length, name)
     metadata_indexes: Vec<(u64, u64, u64, String)>,
     attachment_indexes: u64,
@@ -517,13 +528,16 @@ fn read_summary(
     start: u64,
     offsets_start: u64,
     end: usize,
-) -> Result<Summary, String> {
+) -> Result<Summary<'_>, String> {
     let records_end = if offsets_start == 0 {
         end
     } else {
         offsets_start as usize
     };
-    let mut s = Summary::default();
+    let mut s = Summary {
+        records: (&bytes[start as usize..records_end], start),
+        ..Summary::default()
+    };
     let mut groups: Vec<(u8, u64, u64)> = Vec::new(); // (opcode, first offset, end offset)
     let mut recs = Records::new(
         &bytes[start as usize..records_end],
@@ -563,7 +577,11 @@ fn read_summary(
                 }
                 s.statistics = Some((r.offset, parse_statistics(&r)?));
             }
-            op::CHUNK_INDEX => s.chunk_indexes.push((r.offset, parse_chunk_index(&r)?)),
+            op::CHUNK_INDEX => {
+                let ix = parse_chunk_index(&r)?;
+                s.chunk_indexes += 1;
+                s.compressed_chunks += usize::from(!ix.compression.is_empty());
+            }
             op::METADATA_INDEX => {
                 let mut b = Body::new(r.body, r.offset, r.opcode);
                 let offset = b.u64("offset")?;
@@ -629,12 +647,44 @@ fn read_summary(
     Ok(s)
 }
 
+/// The summary's chunk indexes, parsed again from the file one at a time,
+/// in the summary's order (see [`Summary`]).
+struct ChunkIndexes<'a> {
+    recs: Records<'a>,
+}
+
+impl<'a> ChunkIndexes<'a> {
+    fn of(summary: &Summary<'a>) -> Self {
+        let (bytes, start) = summary.records;
+        ChunkIndexes {
+            recs: Records::new(bytes, start, "summary section"),
+        }
+    }
+
+    /// The next chunk index and its record's offset.
+    fn next(&mut self) -> Result<Option<(u64, ChunkIndex)>, String> {
+        while let Some(r) = self.recs.next_record()? {
+            if r.opcode == op::CHUNK_INDEX {
+                return Ok(Some((r.offset, parse_chunk_index(&r)?)));
+            }
+        }
+        Ok(None)
+    }
+}
+
 /// What the data section held, to cross-check the summary against.
 #[derive(Default)]
 struct Seen {
     schemas: BTreeMap<u16, SchemaRecord>,
     channels: BTreeMap<u16, ChannelRecord>,
-    chunks: Vec<ChunkIndex>,
+    /// How many chunks, and the first whose index in the summary (at the
+    /// same place in the summary's order) does not describe it: (the
+    /// index record's offset, the chunk's). Each chunk is compared as it
+    /// is met and not kept; the error waits for [`cross_check`], where the
+    /// summary's chunk indexes were compared after the walk (the errors
+    /// are the same, in the same order).
+    chunks: u64,
+    chunk_mismatch: Option<(u64, u64)>,
     metadata: Vec<(u64, u64, String)>,
     /// Messages by channel id so far; `None` for an id not defined yet
     /// (indexed by id: no map lookup per message).
@@ -644,6 +694,26 @@ struct Seen {
 }
 
 impl Seen {
+    /// A chunk met, with its message indexes (`chunk`), compared with the
+    /// summary's next chunk index.
+    fn chunk(&mut self, mut chunk: ChunkIndex, indexes: &mut ChunkIndexes) -> Result<(), String> {
+        self.chunks += 1;
+        if self.chunk_mismatch.is_some() {
+            return Ok(());
+        }
+        let Some((at, ix)) = indexes.next()? else {
+            return Ok(());
+        };
+        if ix.message_index_offsets.is_empty() && ix.message_index_length == 0 {
+            chunk.message_index_offsets.clear();
+            chunk.message_index_length = 0;
+        }
+        if ix != chunk {
+            self.chunk_mismatch = Some((at, chunk.chunk_start_offset));
+        }
+        Ok(())
+    }
+
     /// A schema or channel seen again must be identical.
     fn schema(&mut self, s: SchemaRecord, offset: u64) -> Result<(), String> {
         match self.schemas.get(&s.id) {
@@ -689,7 +759,7 @@ impl Seen {
 /// with [`McapFile::read_messages`].
 pub struct McapFile<'a> {
     bytes: &'a [u8],
-    summary: Summary,
+    summary: Summary<'a>,
     summary_start: u64,
     release: Option<&'a Release<'a>>,
 }
@@ -846,14 +916,10 @@ fn read_messages<E>(
     // compressed chunks are decompressed on a thread of their own, the
     // next while the walk reads one (a JSON recording's decompression was
     // a third of the reader thread's time)
-    let compressed = summary
-        .chunk_indexes
-        .iter()
-        .filter(|(_, c)| !c.compression.is_empty())
-        .count();
+    let compressed = summary.compressed_chunks;
     let walked = std::thread::scope(|s| {
         let ahead = (compressed > 1).then(|| {
-            let (tx, rx) = std::sync::mpsc::sync_channel(INFLATE_AHEAD);
+            let (tx, rx) = std::sync::mpsc::sync_channel(0);
             let (back, spent) = std::sync::mpsc::channel();
             s.spawn(move || inflate_ahead(data, data_end_at, budget, tx, spent));
             Ahead {
@@ -896,6 +962,7 @@ fn walk<E>(
 ) -> Result<MetadataRecords, ReadError<E>> {
     let mut inflated = 0u64;
     let mut seen = Seen::default();
+    let mut indexes = ChunkIndexes::of(summary);
     let mut metadata = Vec::new();
     let mut scratch = ChunkScratch {
         ahead,
@@ -933,7 +1000,7 @@ fn walk<E>(
         }
         if r.opcode != op::MESSAGE_INDEX {
             if let Some(o) = owed.take() {
-                check_indexes_complete(&o)?;
+                chunk_done(o, &mut seen, &mut indexes)?;
             }
         }
         match r.opcode {
@@ -962,11 +1029,11 @@ fn walk<E>(
                     crc.with(from - data.as_ptr() as usize, len, &h);
                 }
                 crc.upto(end);
-                seen.chunks.push(index);
                 owed = Some(OwedIndexes {
                     chunk_at: r.offset,
                     channels: per_channel,
                     indexed: 0,
+                    index,
                 });
             }
             op::MESSAGE_INDEX => {
@@ -979,11 +1046,10 @@ fn walk<E>(
                 };
                 check_message_index(&r, o.chunk_at, &mut o.channels, &mut scratch.spent)?;
                 o.indexed += 1;
-                let chunk = seen.chunks.last_mut().expect("owed after a chunk");
-                chunk
+                o.index
                     .message_index_offsets
                     .insert(channel_of(&r)?, r.offset);
-                chunk.message_index_length += r.body.len() as u64 + 9;
+                o.index.message_index_length += r.body.len() as u64 + 9;
             }
             op::METADATA => {
                 let mut b = Body::new(r.body, r.offset, r.opcode);
@@ -1011,7 +1077,7 @@ fn walk<E>(
             .into());
     }
     if let Some(o) = owed.take() {
-        check_indexes_complete(&o)?;
+        chunk_done(o, &mut seen, &mut indexes)?;
     }
     cross_check(summary, &seen)?;
     Ok(metadata)
@@ -1358,8 +1424,13 @@ struct Inflated {
     records: Vec<u8>,
 }
 
-/// How many chunks [`inflate_ahead`] decompresses before the walk takes
-/// them (each about 4 MiB).
+/// How many chunk buffers [`inflate_ahead`] makes of its own: with the
+/// walk's own buffer that is two, one chunk decompressed while the walk
+/// reads the one before, handed over when the walk asks for it (a
+/// rendezvous) and the walk's spent buffer waited for. A chunk sent ahead
+/// on a channel of one, and a new buffer made whenever the spent one had
+/// not come back yet, had four chunk buffers alive at a 4 h drive's peak
+/// (33.6 MB of its 39.2 MB of heap) and more the longer the drive.
 const INFLATE_AHEAD: usize = 1;
 
 /// Decompresses the compressed chunks of the data section `data` (up to
@@ -1381,6 +1452,7 @@ fn inflate_ahead(
     let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
     let mut zstd = None;
     let mut inflated = 0u64;
+    let mut made = 0;
     while let Ok(Some(r)) = recs.next_record() {
         if r.opcode != op::CHUNK {
             continue;
@@ -1393,7 +1465,17 @@ fn inflate_ahead(
         if h.size > MAX_CHUNK_BYTES || inflated > budget {
             return;
         }
-        let mut buf = spent.try_recv().unwrap_or_default();
+        let mut buf = match spent.try_recv() {
+            Ok(b) => b,
+            Err(_) if made < INFLATE_AHEAD => {
+                made += 1;
+                Vec::new()
+            }
+            Err(_) => match spent.recv() {
+                Ok(b) => b,
+                Err(_) => return,
+            },
+        };
         if inflate(
             &h.compression,
             h.packed,
@@ -1653,6 +1735,15 @@ struct OwedIndexes {
     chunk_at: u64,
     channels: BTreeMap<u16, Vec<(u64, u64)>>,
     indexed: usize,
+    /// The chunk's index as read, its message indexes added as they come.
+    index: ChunkIndex,
+}
+
+/// A chunk and the message indexes after it read: they must be complete,
+/// and the chunk is compared with its index in the summary.
+fn chunk_done(o: OwedIndexes, seen: &mut Seen, indexes: &mut ChunkIndexes) -> Result<(), String> {
+    check_indexes_complete(&o)?;
+    seen.chunk(o.index, indexes)
 }
 
 /// The summary must describe the data section exactly.
@@ -1696,7 +1787,7 @@ fn cross_check(s: &Summary, seen: &Seen) -> Result<(), String> {
             channel_count: seen.channels.len() as u32,
             attachment_count: seen.attachments as u32,
             metadata_count: seen.metadata.len() as u32,
-            chunk_count: seen.chunks.len() as u32,
+            chunk_count: seen.chunks as u32,
             message_start_time: t0,
             message_end_time: t1,
             channel_message_counts: counts,
@@ -1715,25 +1806,16 @@ fn cross_check(s: &Summary, seen: &Seen) -> Result<(), String> {
             ));
         }
     }
-    if s.chunk_indexes.len() != seen.chunks.len() {
+    if s.chunk_indexes as u64 != seen.chunks {
         return Err(format!(
             "summary section: {} chunk indexes for {} chunks (corrupt)",
-            s.chunk_indexes.len(),
-            seen.chunks.len()
+            s.chunk_indexes, seen.chunks
         ));
     }
-    for ((at, ix), chunk) in s.chunk_indexes.iter().zip(&seen.chunks) {
-        let mut ours = chunk.clone();
-        if ix.message_index_offsets.is_empty() && ix.message_index_length == 0 {
-            ours.message_index_offsets.clear();
-            ours.message_index_length = 0;
-        }
-        if *ix != ours {
-            return Err(format!(
-                "ChunkIndex at byte {at}: does not describe the chunk at byte {} (offsets, sizes, times or message indexes differ) (corrupt)",
-                chunk.chunk_start_offset
-            ));
-        }
+    if let Some((at, chunk)) = seen.chunk_mismatch {
+        return Err(format!(
+            "ChunkIndex at byte {at}: does not describe the chunk at byte {chunk} (offsets, sizes, times or message indexes differ) (corrupt)"
+        ));
     }
     if s.metadata_indexes.len() != seen.metadata.len() {
         return Err(format!(
