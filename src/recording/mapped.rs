@@ -11,6 +11,11 @@
 use std::path::Path;
 use std::sync::Mutex;
 
+/// How far behind a faulting read the kernel may map cached pages back
+/// into the process: its fault-around maps the whole page-cache folio
+/// around the fault (Linux 6.18 maps a large folio whole), up to 2 MiB.
+const FAULT_AROUND: usize = 2 << 20;
+
 /// A file's bytes, mapped (a regular file on Unix) or read.
 pub struct Mapped {
     /// The mapping's address and length.
@@ -107,12 +112,21 @@ impl Mapped {
     /// Without that, resident memory grew with the file: `replay --json`
     /// peaked at 33.6 / 37.0 / 38.0 MB on drives of 10 min / 1 h / 4 h, and
     /// 34.0 / 34.7 / 33.5 MB with it.
+    ///
+    /// Two readers release (the walk behind itself, and the thread that
+    /// decompresses chunks ahead of it each chunk it has read), so a range
+    /// often continues none: every range is given back from the
+    /// [`FAULT_AROUND`] boundary at or before its start (bytes there the
+    /// walk has not reached are read again when it does). Without that,
+    /// what fault-around mapped behind each range's start stayed: the
+    /// recording's resident pages grew by about 170 KiB a chunk, 55 MB on
+    /// a 1 h drive.
     pub fn release(&self, start: usize, end: usize) {
         let from = {
             let mut last = self.released.lock().unwrap_or_else(|e| e.into_inner());
             let from = if last.1 == start { last.0 } else { start };
             *last = (start, end);
-            from
+            from.min(start / FAULT_AROUND * FAULT_AROUND)
         };
         #[cfg(unix)]
         if let Some((ptr, len)) = self.map {

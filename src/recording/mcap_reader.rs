@@ -25,7 +25,8 @@
 //! first thing not as it should be, decompresses the chunk itself and
 //! gives the error). The file is walked once: the data section's
 //! CRC is computed as its records are read (an uncompressed chunk's
-//! records by the chunk's own CRC, combined in) and verified after the
+//! records by the chunk's own CRC, a compressed chunk's record by the
+//! thread that decompresses it, combined in) and verified after the
 //! last; when it does not match, that is the error, whatever else the walk
 //! found.
 
@@ -921,7 +922,7 @@ fn read_messages<E>(
         let ahead = (compressed > 1).then(|| {
             let (tx, rx) = std::sync::mpsc::sync_channel(0);
             let (back, spent) = std::sync::mpsc::channel();
-            s.spawn(move || inflate_ahead(data, data_end_at, budget, tx, spent));
+            s.spawn(move || inflate_ahead(data, data_end_at, budget, tx, spent, release));
             Ahead {
                 rx,
                 back,
@@ -1029,6 +1030,9 @@ fn walk<E>(
                     crc.with(from - data.as_ptr() as usize, len, &h);
                 }
                 crc.upto(end);
+                // the chunk's pages given back as soon as it is walked
+                release(released_to, end);
+                released_to = end;
                 owed = Some(OwedIndexes {
                     chunk_at: r.offset,
                     channels: per_channel,
@@ -1119,8 +1123,10 @@ struct ChunkScratch {
 }
 
 /// What [`read_chunk`] gives: the chunk's index as read, the message
-/// index entries it owes and, when it is uncompressed, where its records
-/// are (their address and length) and their CRC, for the data section's.
+/// index entries it owes and bytes of the data section already hashed
+/// (their address and length) with their CRC, for the data section's:
+/// an uncompressed chunk's records, or a compressed chunk's whole record
+/// when [`inflate_ahead`] hashed it.
 type ChunkRead = (
     ChunkIndex,
     BTreeMap<u16, Vec<(u64, u64)>>,
@@ -1418,10 +1424,12 @@ fn inflate_lz4(packed: &[u8], out: &mut [u8]) -> Result<usize, String> {
 }
 
 /// A chunk's records decompressed ahead of the walk ([`inflate_ahead`]):
-/// the chunk record's offset and its records.
+/// the chunk record's offset, its records, and the CRC of the record as
+/// stored (its opcode to its last byte), for the data section's.
 struct Inflated {
     at: u64,
     records: Vec<u8>,
+    stored: crc32fast::Hasher,
 }
 
 /// How many chunk buffers [`inflate_ahead`] makes of its own: with the
@@ -1448,6 +1456,7 @@ fn inflate_ahead(
     budget: u64,
     tx: std::sync::mpsc::SyncSender<Inflated>,
     spent: std::sync::mpsc::Receiver<Vec<u8>>,
+    release: &Release<'_>,
 ) {
     let mut recs = Records::new(&data[8..data_end_at], 8, "data section");
     let mut zstd = None;
@@ -1488,9 +1497,18 @@ fn inflate_ahead(
         {
             return;
         }
+        // the record hashed for the data section's CRC while its bytes
+        // are at hand, and given back: the walk reads no more of it than
+        // its header (its resident pages were the reader's ahead and behind)
+        let from = r.offset as usize;
+        let to = from + 9 + r.body.len();
+        let mut stored = crc32fast::Hasher::new();
+        stored.update(&data[from..to]);
+        release(from, to);
         let chunk = Inflated {
             at: r.offset,
             records: buf,
+            stored,
         };
         if tx.send(chunk).is_err() {
             return;
@@ -1509,14 +1527,14 @@ struct Ahead {
 impl Ahead {
     /// The records of the chunk at byte `at`, when they were decompressed
     /// ahead (else the walk decompresses them itself).
-    fn take(&mut self, at: u64) -> Option<Vec<u8>> {
+    fn take(&mut self, at: u64) -> Option<Inflated> {
         loop {
             let next = match self.pending.take() {
                 Some(p) => p,
                 None => self.rx.recv().ok()?,
             };
             if next.at == at {
-                return Some(next.records);
+                return Some(next);
             }
             if next.at > at {
                 self.pending = Some(next);
@@ -1576,6 +1594,8 @@ fn read_chunk<E>(
         .into());
     }
     let compression_is_none = compression.is_empty();
+    // the CRC of the record as stored, when inflate_ahead computed it
+    let mut record_crc = None;
     let records: &[u8] = match compression.as_str() {
         "" => {
             if len != size {
@@ -1588,11 +1608,15 @@ fn read_chunk<E>(
         }
         "zstd" | "lz4" => {
             let early = ahead.as_mut().and_then(|a| a.take(at));
-            if let Some(records) = early {
+            if let Some(Inflated {
+                records, stored, ..
+            }) = early
+            {
                 let spent = std::mem::replace(buf, records);
                 if let Some(a) = ahead.as_ref() {
                     let _ = a.back.send(spent);
                 }
+                record_crc = Some(stored);
             } else {
                 inflate(&compression, packed, size, at, zstd, buf)?;
             }
@@ -1671,9 +1695,11 @@ fn read_chunk<E>(
         compressed_size: len,
         uncompressed_size: size,
     };
-    let uncompressed =
-        compression_is_none.then_some((records.as_ptr() as usize, records.len(), hasher));
-    Ok((index, per_channel.into_iter().collect(), uncompressed))
+    let hashed = match record_crc {
+        Some(h) => Some((r.body.as_ptr() as usize - 9, r.body.len() + 9, h)),
+        None => compression_is_none.then_some((records.as_ptr() as usize, records.len(), hasher)),
+    };
+    Ok((index, per_channel.into_iter().collect(), hashed))
 }
 
 /// A message index must list exactly the messages its chunk holds on its
