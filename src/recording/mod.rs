@@ -1461,6 +1461,69 @@ mod tests {
         );
     }
 
+    /// The summary's CRC (in the Footer) made that of the summary as it is.
+    fn fix_summary_crc(b: &mut [u8]) {
+        let footer = b.len() - 8 - 29;
+        let summary_start = u64::from_le_bytes(b[footer + 9..footer + 17].try_into().unwrap());
+        let crc = crc32fast::hash(&b[summary_start as usize..footer + 9 + 16]);
+        b[footer + 25..footer + 29].copy_from_slice(&crc.to_le_bytes());
+    }
+
+    /// The summary's chunk indexes are compared with each chunk as the
+    /// walk meets it (read again from the file, not held): an index that
+    /// does not describe its chunk, the 3rd of several or the last, is the
+    /// error naming that index and that chunk, as when they were compared
+    /// after the walk; and an error of the walk's own (here the data CRC)
+    /// still comes first.
+    #[test]
+    fn a_chunk_index_that_does_not_describe_its_chunk_is_the_error_naming_both() {
+        let rec = sample_recording(30);
+        for compression in [ChunkCompression::None, ChunkCompression::Zstd(ZSTD_LEVEL)] {
+            let good = encode(&rec, Path::new("t"), compression, Encoding::Json).unwrap();
+            let s = mcap::read::Summary::read(&good).unwrap().unwrap();
+            assert!(s.chunk_indexes.len() > 3);
+            // the summary's chunk index records, in order: (offset, chunk offset)
+            let footer = good.len() - 8 - 29;
+            let summary_start =
+                u64::from_le_bytes(good[footer + 9..footer + 17].try_into().unwrap()) as usize;
+            let mut at = summary_start;
+            let mut indexes = Vec::new();
+            while at < footer {
+                let len = u64::from_le_bytes(good[at + 1..at + 9].try_into().unwrap()) as usize;
+                if good[at] == mcap_reader::op::CHUNK_INDEX {
+                    let chunk = u64::from_le_bytes(good[at + 25..at + 33].try_into().unwrap());
+                    indexes.push((at, chunk));
+                }
+                at += 9 + len;
+            }
+            assert_eq!(indexes.len(), s.chunk_indexes.len());
+            for &(ix, chunk) in [indexes[2], *indexes.last().unwrap()].iter() {
+                let mut bad = good.clone();
+                // its message end time one nanosecond later
+                let end = ix + 9 + 8;
+                let t = u64::from_le_bytes(bad[end..end + 8].try_into().unwrap());
+                bad[end..end + 8].copy_from_slice(&(t + 1).to_le_bytes());
+                fix_summary_crc(&mut bad);
+                let e = from_mcap_bytes(&bad, Path::new("t"))
+                    .unwrap_err()
+                    .to_string();
+                assert!(
+                    e.contains(&format!(
+                        "ChunkIndex at byte {ix}: does not describe the chunk at byte {chunk}"
+                    )),
+                    "{e}"
+                );
+                // with a byte of the data section flipped too, the data
+                // CRC mismatch is the error
+                bad[good.len() / 3] ^= 1;
+                let e = from_mcap_bytes(&bad, Path::new("t"))
+                    .unwrap_err()
+                    .to_string();
+                assert!(e.contains("data section CRC mismatch"), "{e}");
+            }
+        }
+    }
+
     proptest! {
         /// The `i64` shortcut decides as the `i128` arithmetic does.
         #[test]
