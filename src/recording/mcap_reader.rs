@@ -20,7 +20,7 @@
 //! Chunks (zstd, or lz4 frames as the mcap CLI and ros2 bag write them,
 //! decoded block by block into the reused chunk buffer, [`inflate_lz4`])
 //! are decompressed with one zstd context for the whole file, on a thread
-//! of their own a chunk or two ahead of the walk ([`inflate_ahead`]),
+//! of their own one chunk ahead of the walk ([`inflate_ahead`]),
 //! which takes each chunk's records from it (or, when it stopped, at the
 //! first thing not as it should be, decompresses the chunk itself and
 //! gives the error). The file is walked once: the data section's
