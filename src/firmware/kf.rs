@@ -168,6 +168,15 @@ pub const STANDSTILL_WINDOWS: u8 = 20;
 /// accelerometer, 1 ms steps ([`SwitchedKf::carry_vehicle_in_backlash`]).
 pub const ACCEL_CARRY_STEPS: u8 = 50;
 
+/// The longest the contact after a reversal's backlash crossing is carried
+/// by the accelerometer, 1 ms steps ([`SwitchedKf::ring_out`]).
+pub const RING_OUT_STEPS: u8 = 150;
+
+/// The 1 ms steps of contact after a reversal's crossing before its
+/// ring-out is carried: the impact itself the model follows
+/// ([`SwitchedKf::ring_out`]).
+pub const RING_OUT_DELAY: u8 = 30;
+
 /// The 5-state filter: N = 5 states, T = 6 terms per row, M = 2 outputs.
 pub type Kf5<A> = SwitchedKf<A, 5, 6, 2>;
 /// The 6-state filter: kf5 plus F_load.
@@ -209,6 +218,10 @@ pub struct Layout {
     /// up to [`ACCEL_CARRY_STEPS`] ([`SwitchedKf::carry_vehicle_in_backlash`]);
     /// otherwise by the model's vehicle row as (6.38) prints.
     pub accel_in_backlash: bool,
+    /// For the first [`RING_OUT_STEPS`] of contact after a crossing of the
+    /// gap (a reversal), vv is carried by the accelerometer and the shaft
+    /// keeps its twist ([`SwitchedKf::ring_out`]).
+    pub ring_out_in_contact: bool,
 }
 
 /// The frame names of the states the host reads by name (summaries,
@@ -242,6 +255,7 @@ pub const KF5: Layout = Layout {
     // and eudc_extra_urban 55.6 -> 64.2 rpm; kf4 and kf6 lose most of their
     // gain with the limit: reversal_50nm_neg kf4 114 -> 251)
     accel_in_backlash: true,
+    ring_out_in_contact: true,
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
@@ -259,6 +273,7 @@ pub const KF6: Layout = Layout {
     // reversal_50nm_neg 314 -> 748 with it
     motor_side_in_backlash: false,
     accel_in_backlash: true,
+    ring_out_in_contact: false,
     ..KF5
 };
 /// kf4's layout (6.70).
@@ -279,6 +294,7 @@ pub const KF4: Layout = Layout {
     // measured (correct_motor_side): sae_j227a_b 143 -> 168 rpm with it
     motor_side_in_backlash: false,
     accel_in_backlash: true,
+    ring_out_in_contact: false,
 };
 
 const THETA_M: usize = 0;
@@ -388,6 +404,15 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     pub vehicle_accel: Option<A::Num<Q>>,
     /// 1 ms steps in backlash since the last contact (saturating).
     pub backlash_steps: u8,
+    /// The displacement θm − dv was negative when the present (or last)
+    /// backlash interval began: the side of the gap the shaft left.
+    pub left_negative: bool,
+    /// 1 ms steps of a reversal's ring-out still to carry
+    /// ([`SwitchedKf::ring_out`]).
+    pub ring_out_steps: u8,
+    /// The model's own vehicle speed through a ring-out, vv being the
+    /// accelerometer's meanwhile ([`SwitchedKf::ring_out`]).
+    pub ring_model_vv: A::Num<Q>,
     /// The vehicle speed the accelerometer carries through a slip.
     pub slip_speed: A::Num<Q>,
     blocks: Blocks,
@@ -422,6 +447,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             slipping: false,
             vehicle_accel: None,
             backlash_steps: 0,
+            left_negative: false,
+            ring_out_steps: 0,
+            ring_model_vv: A::zero(),
             slip_speed: A::zero(),
             blocks,
             c,
@@ -476,6 +504,18 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     pub fn predict(&mut self, ar: &mut A, torque: A::Num<Q>) {
         let b = self.blocks;
         self.torque = torque;
+        // the layout's flag is the build's, not a run-time test
+        let ringing = self.c.layout.ring_out_in_contact && ar.branch(self.ring_out_steps > 0);
+        let carrying = ringing && ar.branch(self.ring_out_steps <= RING_OUT_STEPS);
+        if ringing && !carrying {
+            self.ring_out_steps -= 1;
+            self.ring_model_vv = self.x[self.c.layout.v_v];
+        }
+        let v_shown = self.x[self.c.layout.v_v];
+        if carrying {
+            self.x[self.c.layout.v_v] = self.ring_model_vv;
+            ar.charge(Op::Store);
+        }
         let v_v = self.x[self.c.layout.v_v];
         // the force at the wheels is the motor's only through a closed gap
         let wheel_force = if ar.branch(self.mode == Mode::Contact) {
@@ -560,8 +600,15 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 // open loop in backlash (6.38)
                 self.pending_steps = 0;
             }
+            // the layout's flag is the build's, not a run-time test
+            if self.c.layout.ring_out_in_contact {
+                ar.block(b.mode, |ar| self.watch_crossing(ar, mode));
+            }
         }
         self.mode = mode;
+        if carrying {
+            self.ring_out(ar, v_shown);
+        }
     }
 
     /// (6.26): in backlash when the displacement the damper would see,
@@ -886,6 +933,73 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             self.x[self.c.layout.v_v] = ar.add(v_before, dv);
             ar.charge(Op::Store);
         }
+    }
+
+    /// At a mode switch (kf5): the side of the gap a backlash interval
+    /// leaves, and at contact whether the shaft came out on the other side
+    /// (a reversal's crossing), which starts a ring-out
+    /// ([`Self::ring_out`]) while the motor turns at least one edge pitch
+    /// per window and an accelerometer carries the vehicle speed.
+    fn watch_crossing(&mut self, ar: &mut A, mode: Mode) {
+        let d = self.displacement(ar);
+        let negative = ar.lt(d, A::zero());
+        if ar.branch(mode == Mode::Backlash) {
+            self.left_negative = negative;
+            self.ring_out_steps = 0;
+            return;
+        }
+        let speed = ar.abs(self.x[self.c.layout.omega_m]);
+        let travel = ar.mpy(speed, self.c.hall_period);
+        let slow = ar.lt(travel, self.c.edge_pitch);
+        let crossed = negative != self.left_negative;
+        if ar.branch(crossed && !slow && self.vehicle_accel.is_some()) {
+            self.ring_out_steps = RING_OUT_DELAY + RING_OUT_STEPS;
+        }
+    }
+
+    /// The first [`RING_OUT_STEPS`] of contact after a reversal's crossing
+    /// of the gap (kf5): the vehicle speed the filter shows is carried by
+    /// the accelerometer, `vv ← vv + (a·Δt − b)/5` per 1 ms step, while the
+    /// model runs on as designed with its own vehicle state
+    /// (`ring_model_vv`), corrected by the Hall samples (6.37) as in any
+    /// contact; at the end the model goes on from the carried speed, its
+    /// shaft twist as the model left it.
+    ///
+    /// The crossing ends in an impact: the shaft, the tyres' torsional and
+    /// longitudinal compliance (§4.5, §5.2.8) and the body ring for
+    /// 100–150 ms, and under a regenerating 25 Nm the tyre force builds up
+    /// behind the wheel's deceleration (the wheel, and the Hall speed, sit
+    /// 80–100 rpm below the vehicle for 100 ms while the vehicle has not
+    /// yet slowed: reversal_25nm_pos, reversal_25nm_three_mass). The
+    /// two-mass model of (6.19) has neither the tyre's compliance nor its
+    /// slip: its vehicle is the wheel, and its contact corrections drag vv
+    /// after the wheel to 100 rpm below the vehicle. The vehicle's own
+    /// acceleration is what the accelerometer measures (§5.1.5), whatever
+    /// the wheel does: as in §7.4.3 ("the vehicle speed comes from the
+    /// accelerometer during transients"), the transient after the impact
+    /// is carried by it, with the bias learnt against the filter in contact
+    /// (`super::traction`). A slip (`super::traction`) or a return to
+    /// backlash ends it (the slip's speed or the carry of
+    /// [`Self::carry_vehicle_in_backlash`] takes over from the carried vv).
+    fn ring_out(&mut self, ar: &mut A, v_shown: A::Num<Q>) {
+        let v = self.c.layout.v_v;
+        if ar.branch(self.slipping) {
+            // paused: the slip's speed is shown, and the model restarts
+            // from it
+            self.ring_model_vv = self.x[v];
+            return;
+        }
+        self.ring_out_steps = if ar.branch(self.mode == Mode::Backlash) {
+            0
+        } else {
+            self.ring_out_steps - 1
+        };
+        self.ring_model_vv = self.x[v];
+        if let Some(dv) = self.vehicle_accel {
+            self.x[v] = ar.add(v_shown, dv);
+        }
+        ar.charge(Op::Store);
+        ar.charge(Op::Store);
     }
 
     /// Traction is back (`super::traction`): vv restarts from `v`.
