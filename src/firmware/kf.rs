@@ -22,7 +22,10 @@
 //!   500 rpm ([`SwitchedKf::correct_motor_side`]), kf4 and kf6 get no
 //!   correction as (6.38) prints; the vehicle speed of all three is carried
 //!   by the accelerometer for the first 50 ms of a backlash interval (kf5's
-//!   above 500 rpm: [`SwitchedKf::carry_vehicle_in_backlash`], §7.4.3).
+//!   above 500 rpm: [`SwitchedKf::carry_vehicle_in_backlash`], §7.4.3), and
+//!   kf5's through the ring-out of a reversal's impact, 30–180 ms into the
+//!   contact after a crossing to the other side of the gap
+//!   ([`SwitchedKf::ring_out`]).
 //!   A window without a
 //!   Hall edge is a bound on the speed, and 100 ms of them a standstill,
 //!   held while stiction or the brakes hold the vehicle (see
@@ -177,6 +180,11 @@ pub const RING_OUT_STEPS: u8 = 150;
 /// ([`SwitchedKf::ring_out`]).
 pub const RING_OUT_DELAY: u8 = 30;
 
+/// The torque demand at contact, 0.01 Nm at the motor, from which a
+/// crossing of the gap is an impact that rings out: 5 Nm
+/// ([`SwitchedKf::ring_out`]).
+pub const RING_OUT_TORQUE: i32 = 500;
+
 /// The 5-state filter: N = 5 states, T = 6 terms per row, M = 2 outputs.
 pub type Kf5<A> = SwitchedKf<A, 5, 6, 2>;
 /// The 6-state filter: kf5 plus F_load.
@@ -218,9 +226,10 @@ pub struct Layout {
     /// up to [`ACCEL_CARRY_STEPS`] ([`SwitchedKf::carry_vehicle_in_backlash`]);
     /// otherwise by the model's vehicle row as (6.38) prints.
     pub accel_in_backlash: bool,
-    /// For the first [`RING_OUT_STEPS`] of contact after a crossing of the
-    /// gap (a reversal), vv is carried by the accelerometer and the shaft
-    /// keeps its twist ([`SwitchedKf::ring_out`]).
+    /// For [`RING_OUT_STEPS`] of contact from [`RING_OUT_DELAY`] after a
+    /// crossing of the gap under torque (a reversal's impact), the vehicle
+    /// speed shown is carried by the accelerometer while the model runs on
+    /// ([`SwitchedKf::ring_out`]).
     pub ring_out_in_contact: bool,
 }
 
@@ -937,9 +946,13 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
 
     /// At a mode switch (kf5): the side of the gap a backlash interval
     /// leaves, and at contact whether the shaft came out on the other side
-    /// (a reversal's crossing), which starts a ring-out
-    /// ([`Self::ring_out`]) while the motor turns at least one edge pitch
-    /// per window and an accelerometer carries the vehicle speed.
+    /// under a torque demand of at least [`RING_OUT_TORQUE`] (a reversal's
+    /// crossing, an impact), which starts a ring-out ([`Self::ring_out`])
+    /// while the motor turns at least one edge pitch per window and an
+    /// accelerometer carries the vehicle speed. A crossing at a coast's
+    /// 0–4 Nm (the decelerations of the speed runs, `mixed_10min`'s gentle
+    /// regeneration) lands softly and does not ring: carried, the
+    /// accelerometer's bias only drifted vv (`mixed_10min` 8 -> 25 rpm there).
     fn watch_crossing(&mut self, ar: &mut A, mode: Mode) {
         let d = self.displacement(ar);
         let negative = ar.lt(d, A::zero());
@@ -951,8 +964,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         let speed = ar.abs(self.x[self.c.layout.omega_m]);
         let travel = ar.mpy(speed, self.c.hall_period);
         let slow = ar.lt(travel, self.c.edge_pitch);
+        let demand = ar.abs(self.torque);
+        let impact = ar.mpy_i32(A::one(), RING_OUT_TORQUE);
+        let soft = ar.lt(demand, impact);
         let crossed = negative != self.left_negative;
-        if ar.branch(crossed && !slow && self.vehicle_accel.is_some()) {
+        if ar.branch(crossed && !slow && !soft && self.vehicle_accel.is_some()) {
             self.ring_out_steps = RING_OUT_DELAY + RING_OUT_STEPS;
         }
     }
