@@ -499,3 +499,25 @@ fn a_slow_gap_crossing_at_cruise_is_found_in_time() {
         );
     }
 }
+
+/// A +25 -> -25 Nm reversal at 500 Nm/s (Table 7.1 "typical"): after the
+/// crossing's impact the wheel, and the Hall speed, sit 80–100 rpm below
+/// the vehicle for some 100 ms while the tyre force builds up (with and
+/// without the tyres' torsional flex), and kf5's contact corrections
+/// dragged vv after it to 106 and 101 rpm off. Its vehicle speed through
+/// the ring-out is the accelerometer's (`SwitchedKf::ring_out`, §7.4.3):
+/// within the 70 rpm of §6.2.7.
+#[test]
+fn a_reversal_impact_rings_out_on_the_accelerometer() {
+    for name in ["reversal_25nm_pos", "reversal_25nm_three_mass"] {
+        let session = replay_recording(name, PipelineKind::Kf5);
+        let a = session.summary.accuracy.expect("a synthesised recording");
+        let e = a.vehicle_error_rpm.expect("the truth has vehicle speeds");
+        assert!(
+            e.max_abs < 70.0,
+            "{name}: max vehicle speed error {} rpm at frame {}",
+            e.max_abs,
+            e.max_at
+        );
+    }
+}
