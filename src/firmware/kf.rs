@@ -172,7 +172,9 @@ pub const STANDSTILL_WINDOWS: u8 = 20;
 pub const ACCEL_CARRY_STEPS: u8 = 50;
 
 /// The longest the contact after a reversal's backlash crossing is carried
-/// by the accelerometer, 1 ms steps ([`SwitchedKf::ring_out`]).
+/// by the accelerometer, 1 ms steps ([`SwitchedKf::ring_out`]). Measured
+/// over the 250 ms after the crossing: with 100 steps reversal_25nm_neg and
+/// reversal_25nm_pos reach 57.2 and 46.9 rpm, with 150 37.9 and 37.3.
 pub const RING_OUT_STEPS: u8 = 150;
 
 /// The 1 ms steps of contact after a reversal's crossing before its
