@@ -114,6 +114,18 @@ pub trait Arith {
             self.block(id, |ar| f(ar, i));
         }
     }
+    /// [`Arith::block_each`] for calls that each cost the same (straight
+    /// code, no branch): the same totals, with the dearest call the
+    /// calls' mean instead of a comparison after each.
+    #[inline(always)]
+    fn block_each_alike(
+        &mut self,
+        id: BlockId,
+        calls: core::ops::Range<u8>,
+        f: impl FnMut(&mut Self, u8),
+    ) {
+        self.block_each(id, calls, f)
+    }
     /// Runs one task's work (the CPU accounts its cycles to the task).
     #[inline(always)]
     fn task(&mut self, _task: Task, f: impl FnOnce(&mut Self)) {
@@ -300,6 +312,15 @@ impl Arith for Cpu {
         f: impl FnMut(&mut Self, u8),
     ) {
         Cpu::block_each(self, id, calls, f)
+    }
+    #[inline(always)]
+    fn block_each_alike(
+        &mut self,
+        id: BlockId,
+        calls: core::ops::Range<u8>,
+        f: impl FnMut(&mut Self, u8),
+    ) {
+        Cpu::block_each_alike(self, id, calls, f)
     }
     #[inline(always)]
     fn task(&mut self, task: Task, f: impl FnOnce(&mut Self)) {

@@ -115,6 +115,28 @@ impl Cpu {
         self.ledger.leave_calls(entered, n, dearest);
     }
 
+    /// [`Cpu::block_each`] for calls that each cost the same (straight
+    /// code, no branch, such as the 125 µs torque latch): the same cycles,
+    /// calls and dearest call, the dearest being the calls' mean, so no
+    /// comparison after each call.
+    #[inline(always)]
+    pub fn block_each_alike(
+        &mut self,
+        id: BlockId,
+        calls: core::ops::Range<u8>,
+        mut f: impl FnMut(&mut Cpu, u8),
+    ) {
+        let n = calls.len() as u32;
+        let entered = self.ledger.enter(id);
+        for i in calls {
+            f(self, i);
+        }
+        let spent = self.ledger.exclusive_cycles(&entered);
+        debug_assert!(n == 0 || spent % n == 0, "calls that cost the same");
+        let dearest = spent.checked_div(n).unwrap_or(0);
+        self.ledger.leave_calls(entered, n as u64, dearest);
+    }
+
     /// Runs `f` as a called function of block `id`: like [`Cpu::block`], plus
     /// the `LCR`/`LRETR` pair charged to it.
     #[inline(always)]
@@ -236,9 +258,42 @@ impl Cpu {
     }
 
     /// A row's value and its number of terms (non-zero entries), every
-    /// event counted, nothing charged.
+    /// event counted, nothing charged. The row is summed with no call in
+    /// it, only noting whether any product or sum raised an event; a row
+    /// that did (rare) is summed again by [`Cpu::dot_recorded`], which
+    /// records its events one by one in term order: the same value, terms
+    /// and records as recording each as it comes, with a loop the compiler
+    /// unrolls and no ledger state spilled around a call per term.
     #[inline(always)]
     fn dot_uncharged<const N: usize, const Q: u32>(
+        &mut self,
+        row: &[Iq<Q>; N],
+        x: &[Iq<Q>; N],
+    ) -> (Iq<Q>, u32) {
+        let mut acc = Iq::<Q>::ZERO;
+        let mut terms = 0u32;
+        let mut event = false;
+        for j in 0..N {
+            let a = row[j];
+            if a != Iq::ZERO {
+                let p = a.mpy(x[j]);
+                let s = acc.add(p.value);
+                event |= p.event.is_some() | s.event.is_some();
+                acc = s.value;
+                terms += 1;
+            }
+        }
+        if event {
+            return self.dot_recorded(row, x);
+        }
+        (acc, terms)
+    }
+
+    /// [`Cpu::dot_uncharged`] of a row that raised an event: each event
+    /// recorded as its term is summed.
+    #[cold]
+    #[inline(never)]
+    fn dot_recorded<const N: usize, const Q: u32>(
         &mut self,
         row: &[Iq<Q>; N],
         x: &[Iq<Q>; N],

@@ -271,6 +271,11 @@ pub struct Pipeline<A: Arith, const N: usize, const T: usize, const M: usize> {
     torque_block: BlockId,
 }
 
+/// Room for one frame of any pipeline: [`Pipeline::snapshot`] writes a
+/// frame's values at the start of a row of this many (a test holds every
+/// pipeline's frame within it).
+pub const ROW_ROOM: usize = 64;
+
 /// The ledger block of the 125 µs torque latch.
 pub const LEDGER_TORQUE_LATCH: &str = "torque.latch";
 
@@ -344,12 +349,17 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
         self.kind.fields()
     }
 
-    /// Writes the frame: one value per field of [`Pipeline::fields`], each
-    /// block its own fields, in block order.
-    pub fn snapshot(&self, out: &mut [A::Value]) {
+    /// Writes the frame into the first values of `out`: one value per field
+    /// of [`Pipeline::fields`], each block its own fields, in block order
+    /// (the rest of `out` is left as it is). `out` has room for any
+    /// pipeline's frame ([`ROW_ROOM`]), so no write needs a bounds check:
+    /// each index is masked into the room, and the frame's width is at most
+    /// the room (`every_frame_fits_the_row_room`).
+    #[inline]
+    pub fn snapshot(&self, out: &mut [A::Value; ROW_ROOM]) {
         let mut j = 0;
         let mut put = |v: A::Value| {
-            out[j] = v;
+            out[j % ROW_ROOM] = v;
             j += 1;
         };
         let inputs = KfInputs {
@@ -364,7 +374,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
             mc.export(&mut put);
         }
         self.traction.export(self.inputs.accel, &mut put);
-        debug_assert_eq!(j, out.len(), "one value per field");
+        debug_assert_eq!(j, self.kind.fields().len(), "one value per field");
     }
 }
 
@@ -377,7 +387,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
 
     fn fast_slots(&mut self, ar: &mut A, slots: core::ops::Range<u8>) {
         let block = self.torque_block;
-        ar.block_each(block, slots, |ar, slot| self.latch_torque(ar, slot));
+        // the latch is straight code: every slot costs the same
+        ar.block_each_alike(block, slots, |ar, slot| self.latch_torque(ar, slot));
     }
 
     fn estimator(&mut self, ar: &mut A) {
@@ -459,6 +470,12 @@ mod tests {
             assert_eq!(PipelineKind::parse(k.name()), Ok(k));
         }
         assert_eq!(PipelineKind::value_variants(), PipelineKind::ALL);
+        for k in PipelineKind::ALL {
+            assert!(
+                k.fields().len() <= ROW_ROOM,
+                "{k}'s frame fits the row room"
+            );
+        }
         for f in Filter::ALL {
             let (n, t, _) = f.sizes();
             assert_eq!(f.layout().names.len(), n);

@@ -23,7 +23,7 @@ use crate::calibration::loader::{self, FromCalibration, LoadError};
 use crate::cpu::{Budget, CostTable, Cpu, Plain, Scheduler};
 use crate::design::calibration::Calibration;
 use crate::firmware::frame::Field;
-use crate::firmware::pipeline::{FrameInputs, PipelineKind};
+use crate::firmware::pipeline::{FrameInputs, PipelineKind, ROW_ROOM};
 use crate::q::{Iq, QFormat};
 use crate::twin::Float;
 
@@ -275,9 +275,11 @@ pub trait FrameSink<V> {
     /// row is written once, not written and copied. A constant: a sink
     /// without it runs the replay's loop as if the choice were not there.
     const IN_PLACE: bool = false;
-    /// Where the next frame's row (`width` values) is to be written (only
-    /// called when [`FrameSink::IN_PLACE`]).
-    fn slot(&mut self, _width: usize) -> &mut [V] {
+    /// Where the next frame's row (`width` values) is to be written: the
+    /// row's room ([`ROW_ROOM`] values), whose first `width` are the row's,
+    /// the rest not part of it (the next row's, or slack); only called when
+    /// [`FrameSink::IN_PLACE`].
+    fn slot(&mut self, _width: usize) -> &mut [V; ROW_ROOM] {
         unreachable!("only a sink that writes rows in place gives a slot")
     }
     /// The row written into the last [`FrameSink::slot`] is the next
@@ -319,7 +321,8 @@ fn run_filter<
     let mut pipeline = loader::pipeline::<A, N, T, M>(ar, cal, kind)?;
     let fields = pipeline.fields();
     sink.fields(&fields);
-    let mut row = vec![A::Value::default(); fields.len()];
+    let width = fields.len();
+    let mut row = [A::Value::default(); ROW_ROOM];
     for (k, frame) in inputs.into_iter().enumerate() {
         pipeline.inputs = FrameInputs {
             torque: frame.torque.map(&to_num),
@@ -330,11 +333,11 @@ fn run_filter<
         };
         scheduler.step(ar, k as u64, &mut pipeline);
         if S::IN_PLACE {
-            pipeline.snapshot(sink.slot(row.len()));
+            pipeline.snapshot(sink.slot(width));
             sink.commit();
         } else {
             pipeline.snapshot(&mut row);
-            sink.row(&row);
+            sink.row(&row[..width]);
         }
     }
     Ok(fields)

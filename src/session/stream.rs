@@ -20,7 +20,7 @@ use crate::calibration::loader::LoadError;
 use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::Calibration;
 use crate::firmware::frame::Field;
-use crate::firmware::pipeline::PipelineKind;
+use crate::firmware::pipeline::{PipelineKind, ROW_ROOM};
 use crate::golden::trace_file::Xxh3;
 use crate::replay::drive::{Drive, Measured};
 use crate::replay::drive_stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
@@ -68,12 +68,16 @@ struct Filled {
 }
 
 impl Filled {
-    /// Where in `block` the next row's `width` values go.
+    /// Where in `block` the next row's `width` values go: the row's room,
+    /// [`ROW_ROOM`] values from there (a block has the room's slack after
+    /// its last row, [`room_for_rows`]).
     #[inline(always)]
-    fn slot<'a, V>(&mut self, block: &'a mut [V], width: usize) -> &'a mut [V] {
+    fn slot<'a, V>(&mut self, block: &'a mut [V], width: usize) -> &'a mut [V; ROW_ROOM] {
         let at = self.values;
         self.values += width;
-        &mut block[at..at + width]
+        (&mut block[at..at + ROW_ROOM])
+            .try_into()
+            .expect("a block has a row's room after its rows")
     }
 
     /// The row written: whether the block now holds [`BLOCK_FRAMES`].
@@ -82,6 +86,15 @@ impl Filled {
         self.rows += 1;
         self.rows == BLOCK_FRAMES
     }
+}
+
+/// Values a block of [`BLOCK_FRAMES`] rows of `width` values holds: the
+/// rows, and after the last row's start a whole row's room
+/// ([`Pipeline::snapshot`](crate::firmware::pipeline::Pipeline::snapshot)
+/// writes into it without bounds checks).
+fn room_for_rows(width: usize) -> usize {
+    let width = width.max(1);
+    width * BLOCK_FRAMES + ROW_ROOM.saturating_sub(width)
 }
 
 /// Blocks of rows a producing stage fills, sends and gets back: one it
@@ -129,17 +142,17 @@ impl<V: Copy + Default> BlockSender<V> {
                 .recv()
                 .unwrap_or_else(|_| Vec::with_capacity(self.capacity)),
         };
-        if block.len() != self.capacity {
-            block.clear();
-            block.resize(self.capacity, V::default());
-        }
+        // a block given back holds its rows (each row is written whole
+        // before it is sent), less the room's slack after them: only the
+        // slack is filled again
+        block.resize(self.capacity, V::default());
         block
     }
 }
 
 impl<V: Copy + Default> FrameSink<V> for BlockSender<V> {
     fn fields(&mut self, fields: &[Field]) {
-        self.capacity = fields.len().max(1) * BLOCK_FRAMES;
+        self.capacity = room_for_rows(fields.len());
         let _ = self.tx.send(Msg::Fields(fields.to_vec()));
     }
 
@@ -147,12 +160,12 @@ impl<V: Copy + Default> FrameSink<V> for BlockSender<V> {
 
     #[inline]
     fn row(&mut self, row: &[V]) {
-        self.slot(row.len()).copy_from_slice(row);
+        self.slot(row.len())[..row.len()].copy_from_slice(row);
         self.commit();
     }
 
     #[inline(always)]
-    fn slot(&mut self, width: usize) -> &mut [V] {
+    fn slot(&mut self, width: usize) -> &mut [V; ROW_ROOM] {
         if self.block.is_empty() {
             self.block = self.next_block();
         }
@@ -266,14 +279,14 @@ impl FrameSink<f64> for TwinCompare {
 
     #[inline]
     fn row(&mut self, twin: &[f64]) {
-        self.slot(twin.len()).copy_from_slice(twin);
+        self.slot(twin.len())[..twin.len()].copy_from_slice(twin);
         self.commit();
     }
 
     #[inline(always)]
-    fn slot(&mut self, width: usize) -> &mut [f64] {
+    fn slot(&mut self, width: usize) -> &mut [f64; ROW_ROOM] {
         if self.twin.is_empty() {
-            self.twin = vec![0.0; width.max(1) * BLOCK_FRAMES];
+            self.twin = vec![0.0; room_for_rows(width)];
         }
         self.filled.slot(&mut self.twin, width)
     }
