@@ -183,9 +183,10 @@ pub struct Ledger {
     /// with its neighbours, it waited for the store to retire).
     frame_by_task: [TaskCycles; Task::COUNT],
     /// Indexed by `BlockId & BLOCK_MASK`: fixed arrays keep bounds checks
-    /// out of the charge path.
-    frame_by_block: Box<[u32; MAX_BLOCKS]>,
-    blocks: Box<[BlockStats; MAX_BLOCKS]>,
+    /// out of the charge path, held in the ledger itself (not boxed) so a
+    /// block's leave reaches them with no pointer to load first.
+    frame_by_block: [u32; MAX_BLOCKS],
+    blocks: [BlockStats; MAX_BLOCKS],
     frames: FrameStats,
     cycles: Option<CycleHistogram>,
     frame_index: u64,
@@ -202,8 +203,8 @@ impl Ledger {
             frame_cycles: 0,
             nested: 0,
             frame_by_task: [TaskCycles(0); Task::COUNT],
-            frame_by_block: Box::new([0; MAX_BLOCKS]),
-            blocks: Box::new([BlockStats::default(); MAX_BLOCKS]),
+            frame_by_block: [0; MAX_BLOCKS],
+            blocks: [BlockStats::default(); MAX_BLOCKS],
             frames: FrameStats::default(),
             cycles: Some(CycleHistogram::default()),
             frame_index: 0,
@@ -316,6 +317,10 @@ impl Ledger {
         self.frame_index
     }
 
+    /// Closes the frame now running against `budget`: its statistics
+    /// added, its counts zeroed. Inline, so a caller that drops the summary
+    /// (the scheduler's frame step) does not build it.
+    #[inline(always)]
     pub(crate) fn close_frame(&mut self, budget: u32) -> FrameSummary {
         // frames close outside any block: what the blocks left is unattributed
         debug_assert_eq!(self.current, BlockId::UNATTRIBUTED);
@@ -344,7 +349,7 @@ impl Ledger {
             h.record(summary.cycles);
         }
         // the whole fixed-size array: inline stores, no call to memset
-        *self.frame_by_block = [0; MAX_BLOCKS];
+        self.frame_by_block = [0; MAX_BLOCKS];
         self.frame_by_task = [TaskCycles(0); Task::COUNT];
         self.frame_cycles = 0;
         self.nested = 0;

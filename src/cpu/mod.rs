@@ -162,6 +162,7 @@ impl Cpu {
         self.ledger.task = outer;
     }
 
+    #[inline(always)]
     pub(crate) fn close_frame(&mut self, budget: u32) -> FrameSummary {
         self.ledger.close_frame(budget)
     }
@@ -258,35 +259,42 @@ impl Cpu {
     }
 
     /// A row's value and its number of terms (non-zero entries), every
-    /// event counted, nothing charged. The row is summed with no call in
-    /// it, only noting whether any product or sum raised an event; a row
-    /// that did (rare) is summed again by [`Cpu::dot_recorded`], which
-    /// records its events one by one in term order: the same value, terms
-    /// and records as recording each as it comes, with a loop the compiler
-    /// unrolls and no ledger state spilled around a call per term.
+    /// event counted, nothing charged. The row is summed exactly, in 64
+    /// bits, with no call and no branch on an event: the `_IQmpy`/`ADDL`
+    /// chain raises none exactly when every product and every partial sum
+    /// fits 32 bits (then each wrapped value is the exact one), which one
+    /// OR of their offset values tells. A row that raised one (rare) is
+    /// summed again by [`Cpu::dot_recorded`], which records its events one
+    /// by one in term order: the same value, terms and records as
+    /// recording each as it comes.
     #[inline(always)]
     fn dot_uncharged<const N: usize, const Q: u32>(
         &mut self,
         row: &[Iq<Q>; N],
         x: &[Iq<Q>; N],
     ) -> (Iq<Q>, u32) {
-        let mut acc = Iq::<Q>::ZERO;
+        /// `v + 2^31`: below 2^32 exactly when `v` fits an `i32`.
+        #[inline(always)]
+        fn offset(v: i64) -> u64 {
+            (v as u64).wrapping_add(1 << 31)
+        }
+        let mut sum = 0i64;
+        let mut offsets = 0u64;
         let mut terms = 0u32;
-        let mut event = false;
         for j in 0..N {
-            let a = row[j];
-            if a != Iq::ZERO {
-                let p = a.mpy(x[j]);
-                let s = acc.add(p.value);
-                event |= p.event.is_some() | s.event.is_some();
-                acc = s.value;
+            let a = row[j].raw();
+            if a != 0 {
+                // `_IQmpy` before its wrap (`crate::q::raw::mpy`)
+                let p = (a as i64 * x[j].raw() as i64) >> Q;
+                sum += p;
+                offsets |= offset(p) | offset(sum);
                 terms += 1;
             }
         }
-        if event {
+        if offsets >> 32 != 0 {
             return self.dot_recorded(row, x);
         }
-        (acc, terms)
+        (Iq::from_raw(sum as i32), terms)
     }
 
     /// [`Cpu::dot_uncharged`] of a row that raised an event: each event
@@ -473,5 +481,45 @@ impl Cpu {
     #[inline(always)]
     pub fn abs<const Q: u32>(&mut self, a: Iq<Q>) -> Iq<Q> {
         self.take(Op::IqAbs, a.abs())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A row summed without a call per term gives the value, terms and
+    /// event records of the row summed recording each event as it comes,
+    /// over rows and states of every size of term, wrapping ones included.
+    #[test]
+    fn rows_summed_at_once_are_the_rows_recorded_term_by_term() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (seed >> 32) as u32
+        };
+        let costs = CostTable::shipped();
+        let (mut fast, mut recorded) = (Cpu::new(&costs), Cpu::new(&costs));
+        let mut events = 0;
+        for _ in 0..20_000 {
+            // entries of 0 to 31 bits, a third of them zero
+            let mut entry = |zeros: bool| {
+                let bits = next() % 32;
+                let v = (next() >> (31 - bits.min(31))) as i32;
+                let v = if next() % 2 == 0 { v } else { v.wrapping_neg() };
+                Iq::<18>::from_raw(if zeros && next() % 3 == 0 { 0 } else { v })
+            };
+            let row: [Iq<18>; 6] = core::array::from_fn(|_| entry(true));
+            let x: [Iq<18>; 6] = core::array::from_fn(|_| entry(false));
+            let a = fast.dot_uncharged(&row, &x);
+            let b = recorded.dot_recorded(&row, &x);
+            assert_eq!(a, b, "{row:?} · {x:?}");
+            events = recorded.events().total();
+            assert_eq!(fast.events().total(), events);
+        }
+        assert!(events > 1000, "wrapping rows are among them ({events})");
+        assert_eq!(fast.events().log(), recorded.events().log());
     }
 }

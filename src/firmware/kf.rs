@@ -776,6 +776,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// Writes its frame: its states, their pending corrections, then
     /// [`MODE_FIELDS`], the stiction's ([`stiction::FIELDS`]) and
     /// [`INPUT_FIELDS`], the inputs the pipeline gave it this tick.
+    #[inline(always)]
     pub fn export(&self, inputs: &KfInputs<A>, put: &mut impl FnMut(A::Value)) {
         let q = A::export::<Q>;
         self.x.iter().for_each(|&x| put(q(x)));

@@ -177,6 +177,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
     }
 
     /// Writes its [`FIELDS`].
+    #[inline(always)]
     pub fn export(&self, put: &mut impl FnMut(A::Value)) {
         put(A::export::<DQ>(self.delta));
         put(A::export_count(self.next_job as u32));

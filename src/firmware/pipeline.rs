@@ -354,8 +354,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Pipeline<A, N, T,
     /// (the rest of `out` is left as it is). `out` has room for any
     /// pipeline's frame ([`ROW_ROOM`]), so no write needs a bounds check:
     /// each index is masked into the room, and the frame's width is at most
-    /// the room (`every_frame_fits_the_row_room`).
-    #[inline]
+    /// the room (`names_are_the_cli_values_and_sizes_the_layouts`). One
+    /// function, each block's export inlined into it (so each index is a
+    /// constant): not inlined into the replay's loop, where the exports
+    /// were left as calls through the closure.
+    #[inline(never)]
     pub fn snapshot(&self, out: &mut [A::Value; ROW_ROOM]) {
         let mut j = 0;
         let mut put = |v: A::Value| {

@@ -389,6 +389,7 @@ pub struct Rls<A: Arith> {
 
 impl<A: Arith> Rls<A> {
     /// Writes its [`FIELDS`].
+    #[inline(always)]
     pub fn export(&self, put: &mut impl FnMut(A::Value)) {
         let r = A::export::<RQ>;
         put(r(self.theta));

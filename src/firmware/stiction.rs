@@ -97,6 +97,7 @@ impl<A: Arith> Stiction<A> {
 
     /// Writes its [`FIELDS`]: `f_stic` the last input (6.18) and the
     /// stationary level.
+    #[inline(always)]
     pub fn export(&self, f_stic: A::Num<Q>, put: &mut impl FnMut(A::Value)) {
         put(A::export::<Q>(f_stic));
         put(A::export::<Q>(self.stationary));

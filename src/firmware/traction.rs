@@ -399,6 +399,7 @@ impl<A: Arith> Traction<A> {
     }
 
     /// Writes its [`FIELDS`], `accel` the latest accelerometer sample.
+    #[inline(always)]
     pub fn export(&self, accel: Option<A::Num<Q>>, put: &mut impl FnMut(A::Value)) {
         put(A::export::<Q>(accel.unwrap_or(A::zero())));
         put(A::export_count(self.slipping as u32));
