@@ -11,8 +11,9 @@ use super::cost::{CostTable, Op};
 use super::pricing::Pricing;
 use super::task::Task;
 
-/// Most blocks a ledger holds.
-pub const MAX_BLOCKS: usize = 64;
+/// Most blocks a ledger holds (the pipelines register 12 at most; a
+/// frame's close zeroes this many counts).
+pub const MAX_BLOCKS: usize = 32;
 const BLOCK_MASK: usize = MAX_BLOCKS - 1;
 
 /// A registered firmware block (`kf5.predict`, `rls.update`, ...). Block 0 is

@@ -439,9 +439,11 @@ impl<A: Arith> Traction<A> {
                 0
             };
             let step = ar.mpy(accel, self.c.accel_step);
-            self.hall.rotate_left(1);
-            self.v_v.rotate_left(1);
-            self.steps.rotate_left(1);
+            // each window's value one place down, the newest set below (a
+            // copy of a few words: `rotate_left` was a memmove call each)
+            self.hall.copy_within(1.., 0);
+            self.v_v.copy_within(1.., 0);
+            self.steps.copy_within(1.., 0);
             self.hall[SLIP_WINDOWS] = hall;
             self.v_v[SLIP_WINDOWS] = v_v;
             self.steps[SLIP_WINDOWS] = step;
