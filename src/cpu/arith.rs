@@ -102,9 +102,11 @@ pub trait Arith {
         f(self)
     }
     /// Runs `f(self, i)` for each `i` of `calls`, each as block `id`
-    /// ([`Arith::block`]).
+    /// ([`Arith::block`]), calls that each cost the same (straight code, no
+    /// branch: the CPU takes the dearest call to be their mean,
+    /// [`Cpu::block_each_alike`]).
     #[inline(always)]
-    fn block_each(
+    fn block_each_alike(
         &mut self,
         id: BlockId,
         calls: core::ops::Range<u8>,
@@ -113,18 +115,6 @@ pub trait Arith {
         for i in calls {
             self.block(id, |ar| f(ar, i));
         }
-    }
-    /// [`Arith::block_each`] for calls that each cost the same (straight
-    /// code, no branch): the same totals, with the dearest call the
-    /// calls' mean instead of a comparison after each.
-    #[inline(always)]
-    fn block_each_alike(
-        &mut self,
-        id: BlockId,
-        calls: core::ops::Range<u8>,
-        f: impl FnMut(&mut Self, u8),
-    ) {
-        self.block_each(id, calls, f)
     }
     /// Runs one task's work (the CPU accounts its cycles to the task).
     #[inline(always)]
@@ -303,15 +293,6 @@ impl Arith for Cpu {
     #[inline(always)]
     fn block<R>(&mut self, id: BlockId, f: impl FnOnce(&mut Self) -> R) -> R {
         Cpu::block(self, id, f)
-    }
-    #[inline(always)]
-    fn block_each(
-        &mut self,
-        id: BlockId,
-        calls: core::ops::Range<u8>,
-        f: impl FnMut(&mut Self, u8),
-    ) {
-        Cpu::block_each(self, id, calls, f)
     }
     #[inline(always)]
     fn block_each_alike(

@@ -132,7 +132,7 @@ impl Cpu {
             f(self, i);
         }
         let spent = self.ledger.exclusive_cycles(&entered);
-        debug_assert!(n == 0 || spent % n == 0, "calls that cost the same");
+        debug_assert!(spent.is_multiple_of(n), "calls that cost the same");
         let dearest = spent.checked_div(n).unwrap_or(0);
         self.ledger.leave_calls(entered, n as u64, dearest);
     }
