@@ -102,9 +102,11 @@ pub trait Arith {
         f(self)
     }
     /// Runs `f(self, i)` for each `i` of `calls`, each as block `id`
-    /// ([`Arith::block`]).
+    /// ([`Arith::block`]), calls that each cost the same (straight code, no
+    /// branch: the CPU takes the dearest call to be their mean,
+    /// [`Cpu::block_each_alike`]).
     #[inline(always)]
-    fn block_each(
+    fn block_each_alike(
         &mut self,
         id: BlockId,
         calls: core::ops::Range<u8>,
@@ -293,13 +295,13 @@ impl Arith for Cpu {
         Cpu::block(self, id, f)
     }
     #[inline(always)]
-    fn block_each(
+    fn block_each_alike(
         &mut self,
         id: BlockId,
         calls: core::ops::Range<u8>,
         f: impl FnMut(&mut Self, u8),
     ) {
-        Cpu::block_each(self, id, calls, f)
+        Cpu::block_each_alike(self, id, calls, f)
     }
     #[inline(always)]
     fn task(&mut self, task: Task, f: impl FnOnce(&mut Self)) {
