@@ -59,9 +59,13 @@
 //!   off. On the corpus' drives without slip the Hall speed comes at most
 //!   224 rpm beyond the accelerometer's from rest (a 10 Nm launch's
 //!   rattle). A slip the fast test finds under a rest anchor starts from
-//!   the filter like any other, and once confirmed is carried from the
-//!   accelerometer's speed since the standstill instead (the filter lags
-//!   a launch through the backlash by ~50 rpm);
+//!   the accelerometer's speed since the standstill, not from the filter
+//!   (which lags a launch through the backlash by ~50 rpm). The fast test
+//!   also takes a window with an edge after one without, once the last
+//!   [`SLIP_WINDOWS`] samples are all timed edges (after the second edge
+//!   since power-up): a wheel locking at 150–300 rpm gives an edge only
+//!   every other window, and demanding two in a row found the icy brake
+//!   lock 55 ms late (§6.2.5: the speed is the edge timing's);
 //! - **slipping**: the vehicle speed is the filter's from before the
 //!   windows that detected it, carried on by the accelerometer,
 //!   `v_a ← v_a + a·Δt − b`, through a confirmed slip with `a·Δt` less its
@@ -95,9 +99,11 @@
 //!   (an accelerometer integrated open loop drifts) and the filter restarts
 //!   from the Hall speed.
 //!
-//! Only windows with a Hall edge in each of the last [`FRESH_WINDOWS`] are
-//! tested: the first edge after a standstill jumps from zero to the edge
-//! timing's speed, which is no slip. The slow test anchors only after
+//! Only windows with a Hall edge in each of the last [`FRESH_WINDOWS`], or
+//! with an edge once the last [`SLIP_WINDOWS`] samples are all timed, are
+//! tested: the first edge after power-up has no edge before it and reads
+//! 0, and the second jumps from it to the edge timing's speed, which is no
+//! slip. The slow test anchors only after
 //! [`SETTLE_WINDOWS`] (100 ms) in contact and not held, or at rest.
 //!
 //! Without an accelerometer (a field log that has none) nothing is detected
@@ -287,6 +293,13 @@ pub struct Traction<A: Arith> {
     upwards: bool,
     /// Consecutive windows with a Hall edge (saturating).
     fresh_windows: u8,
+    /// Hall edges since power-up, counted to 2 (the first edge's sample is
+    /// 0: the sensor times an edge against the one before it).
+    edges: u8,
+    /// Windows since the second Hall edge after power-up (saturating): the
+    /// Hall samples of the last [`SLIP_WINDOWS`] are all timed edges or
+    /// their bounds ([`Traction::watch`]).
+    timed_windows: u8,
     /// Consecutive windows in contact and not held (saturating).
     contact_windows: u8,
     /// The slow test has an anchor: the Hall speed and the filter's vehicle
@@ -321,9 +334,6 @@ pub struct Traction<A: Arith> {
     /// more than `slip_rise`, one way.
     after_beyond: u8,
     after_upwards: bool,
-    /// The accelerometer's speed since the rest anchor less the slip's
-    /// start, for a slip the fast test found under a rest anchor (else 0).
-    rest_offset: A::Num<Q>,
     block: BlockId,
 }
 
@@ -349,6 +359,8 @@ impl<A: Arith> Traction<A> {
             gripping: 0,
             upwards: false,
             fresh_windows: 0,
+            edges: 0,
+            timed_windows: 0,
             contact_windows: 0,
             anchored: false,
             anchor_hall: A::zero(),
@@ -366,7 +378,6 @@ impl<A: Arith> Traction<A> {
             v_after: A::zero(),
             after_beyond: 0,
             after_upwards: false,
-            rest_offset: A::zero(),
             block: ar.register_block(LEDGER),
         }
     }
@@ -432,6 +443,11 @@ impl<A: Arith> Traction<A> {
                 self.anchor_at_rest(ar);
             }
             self.moved |= fresh;
+            if ar.branch(self.edges < 2) {
+                self.edges += fresh as u8;
+            } else {
+                self.timed_windows = self.timed_windows.saturating_add(1);
+            }
             self.fresh_windows = if ar.branch(fresh) {
                 self.fresh_windows.saturating_add(1)
             } else {
@@ -461,7 +477,13 @@ impl<A: Arith> Traction<A> {
                 self.anchored = false;
                 self.carry(ar, hall, step)
             } else {
-                let tested = contact && self.fresh_windows >= FRESH_WINDOWS;
+                // a window with an edge after a stale one is tested too
+                // once every sample of the span is timed: a wheel locking
+                // at 150–300 rpm gives an edge every other window
+                // (traction_brake_fwd_icy: found at frame 1305, 55 ms after
+                // the motor had reversed, instead of 1250)
+                let timed = self.timed_windows as usize > SLIP_WINDOWS;
+                let tested = contact && fresh && (self.fresh_windows >= FRESH_WINDOWS || timed);
                 self.watch(ar, step, tested);
                 if ar.branch(!self.slipping && self.after_windows > 0) {
                     self.watch_after(ar, hall, step, fresh);
@@ -531,19 +553,18 @@ impl<A: Arith> Traction<A> {
         let magnitude = ar.abs(excess);
         let beyond = ar.lt(self.c.slip_rise, magnitude);
         if ar.branch(away && beyond) {
-            let v = ar.add(self.v_v[0], accel_rise);
             // from a rest anchor the accelerometer's speed since the
-            // standstill is the better start (the filter lags a launch
-            // through the backlash by ~50 rpm), taken on at confirmation
-            let offset = if ar.branch(self.anchored && self.rest_anchor) {
+            // standstill is the start (the filter lags a launch through
+            // the backlash by ~50 rpm, and a slip that starts from it is
+            // carried from that lag: traction_accel_fwd_dry 78 -> 72 rpm
+            // with the start taken at once, not at confirmation)
+            let v = if ar.branch(self.anchored && self.rest_anchor) {
                 let s = ar.sub(step, self.bias);
-                let since_rest = ar.add(self.drift, s);
-                ar.sub(since_rest, v)
+                ar.add(self.drift, s)
             } else {
-                A::zero()
+                ar.add(self.v_v[0], accel_rise)
             };
             self.begin_slip(ar, upwards, v);
-            self.rest_offset = offset;
             ar.charge(Op::Store);
         }
     }
@@ -567,7 +588,6 @@ impl<A: Arith> Traction<A> {
         self.slipping = true;
         self.slip_windows = 0;
         self.after_windows = 0;
-        self.rest_offset = A::zero();
         self.gripping = 0;
         self.upwards = upwards;
         self.anchored = false;
@@ -781,12 +801,6 @@ impl<A: Arith> Traction<A> {
         self.v_accel = ar.add(self.v_accel, s);
         ar.charge(Op::Store);
         self.slip_windows = self.slip_windows.saturating_add(1);
-        if ar.branch(self.slip_windows == CONFIRM_WINDOWS as u16) {
-            // confirmed: carried on from the standstill's speed if it began
-            // under a rest anchor (a tentative slip keeps its start)
-            self.v_accel = ar.add(self.v_accel, self.rest_offset);
-            ar.charge(Op::Store);
-        }
         let ahead = ar.sub(hall, self.v_accel);
         let ahead = if self.upwards { ahead } else { ar.neg(ahead) };
         // the wheel beyond the vehicle the other way (a locked wheel spun
