@@ -65,7 +65,13 @@
 //!   [`SLIP_WINDOWS`] samples are all timed edges (after the second edge
 //!   since power-up): a wheel locking at 150–300 rpm gives an edge only
 //!   every other window, and demanding two in a row found the icy brake
-//!   lock 55 ms late (§6.2.5: the speed is the edge timing's);
+//!   lock 55 ms late (§6.2.5: the speed is the edge timing's). For the
+//!   first [`ANCHOR_WINDOWS`] under a rest anchor the motor's travel since
+//!   the standstill (the edges' Hall speed times the windows each was
+//!   timed over) is also held against the vehicle's from the
+//!   accelerometer: without slip it leads by at most the backlash gap and
+//!   the twist the torque winds up (`Traction::watch_rest_lead`), a test
+//!   on position that the rattle's speed swings do not reach;
 //! - **slipping**: the vehicle speed is the filter's from before the
 //!   windows that detected it, carried on by the accelerometer,
 //!   `v_a ← v_a + a·Δt − b`, through a confirmed slip with `a·Δt` less its
@@ -110,13 +116,14 @@
 //! and the filters behave as before.
 //!
 //! The thresholds (`design::build::firmware_choices`) were chosen on the
-//! corpus' slip and reversal recordings. What stays beyond it: a slow slip
-//! from a standstill on ice rises 250 rpm beyond the accelerometer only
-//! ~300 ms after the first edge (the Hall speed swings ±100 rpm on the
-//! rattling shaft meanwhile), by when kf5 has followed the wheel by
-//! ~160 rpm; a brake that reverses an icy wheel near 300 rpm is found
-//! 50 ms late, through the backlash crossing, with the filter ~100 rpm off;
-//! the accelerometer's pitch share is a constant for the thesis vehicle,
+//! corpus' slip and reversal recordings. What stays beyond it: the
+//! position test's gap and twist ([`REST_GAP`], [`REST_TWIST_X4`]) are the
+//! thesis vehicle's, constants, not designed from its calibration; at
+//! 50 Nm its bound (4917 rpm·window) is far above what a launch's slip
+//! reaches in 200 ms, so those are still left to the fast test (and a
+//! 50 Nm launch from rest on ice, traction_accel_rev_icy, is found with
+//! kf5 81 rpm off for one frame); the accelerometer's pitch share is a
+//! constant for the thesis vehicle,
 //! not designed from its suspension; and kf4 and kf6 restart with the load
 //! force the slip left stale (their vehicle speed in the backlash that
 //! follows is the accelerometer's, `SwitchedKf::carry_vehicle_in_backlash`,
@@ -220,6 +227,23 @@ pub const ANCHOR_WINDOWS: u8 = 40;
 /// 400 ms with the bias learnt at rest is a few rpm.
 pub const REST_ANCHOR_WINDOWS: u8 = 80;
 
+/// The motor's largest lead in position over the vehicle's from a
+/// standstill without slip, less the shaft's twist, rpm·window (1° at the
+/// motor is 33.3 rpm for one 5 ms window): the backlash gap, 20° at the
+/// motor (Table 5.2), across it from either side, and one Hall edge pitch,
+/// 15° (§6.2.5), for the edge timing ([`Traction::watch_rest_lead`]).
+pub const REST_GAP: i32 = 1167;
+
+/// The shaft's and tyres' twist per 0.01 Nm of motor torque, ×4, rpm·window:
+/// n²(1/k_g + 1/k_w) = 1.17°/Nm at the motor (Table 5.2: n 12.28, k_g
+/// 9100, k_w 40000 Nm/rad), twice for the overshoot of a rattle, is
+/// 0.78 rpm·window per 0.01 Nm; 3/4 here.
+pub const REST_TWIST_X4: i32 = 3;
+
+/// The rest lead's clip, rpm·window: far beyond any bound (50 Nm: 4917),
+/// inside the format's ±8192.
+pub const REST_LEAD_LIMIT: i32 = 6000;
+
 /// The accelerometer's pitch gain, 2^(PITCH_Q − 30) = 1/16: the body
 /// pitches with the longitudinal acceleration, and the x-axis sensor tilted
 /// with it reads that share of g as acceleration too (§3.4, its ref. 13: an
@@ -293,6 +317,12 @@ pub struct Traction<A: Arith> {
     upwards: bool,
     /// Consecutive windows with a Hall edge (saturating).
     fresh_windows: u8,
+    /// Consecutive windows without a Hall edge (saturating), and the
+    /// windows the present edge's speed was timed over (that run and its
+    /// own window; 0 without an edge): `hall × edge_span` is the motor's
+    /// travel since the edge before, about `edges × 15°`.
+    stale_run: u8,
+    edge_span: u8,
     /// Hall edges since power-up, counted to 2 (the first edge's sample is
     /// 0: the sensor times an edge against the one before it).
     edges: u8,
@@ -313,6 +343,10 @@ pub struct Traction<A: Arith> {
     anchor_windows: u8,
     /// The anchor is the last window at rest (see [`Traction::at_rest`]).
     rest_anchor: bool,
+    /// `Σ (hall − Σ (a·Δt − b))` since the rest anchor, rpm·window: the
+    /// motor's lead in position over the vehicle's as the accelerometer
+    /// gives it ([`Traction::watch_rest_lead`]), within ±[`REST_LEAD_LIMIT`].
+    rest_lead: A::Num<Q>,
     /// A Hall edge has come since power-up.
     moved: bool,
     /// The brake switch, an input set by the pipeline every 5 ms.
@@ -359,6 +393,8 @@ impl<A: Arith> Traction<A> {
             gripping: 0,
             upwards: false,
             fresh_windows: 0,
+            stale_run: 0,
+            edge_span: 0,
             edges: 0,
             timed_windows: 0,
             contact_windows: 0,
@@ -368,6 +404,7 @@ impl<A: Arith> Traction<A> {
             drift: A::zero(),
             anchor_windows: 0,
             rest_anchor: false,
+            rest_lead: A::zero(),
             moved: false,
             brakes: false,
             parked: false,
@@ -453,6 +490,12 @@ impl<A: Arith> Traction<A> {
             } else {
                 0
             };
+            (self.edge_span, self.stale_run) = if fresh {
+                (self.stale_run.saturating_add(1), 0)
+            } else {
+                (0, self.stale_run.saturating_add(1))
+            };
+            ar.charge(Op::Store);
             let step = ar.mpy(accel, self.c.accel_step);
             self.hall.rotate_left(1);
             self.v_v.rotate_left(1);
@@ -669,6 +712,10 @@ impl<A: Arith> Traction<A> {
         self.drift = ar.add(self.drift, s);
         ar.charge(Op::Store);
         self.anchor_windows = self.anchor_windows.saturating_add(1);
+        let early = self.anchor_windows <= ANCHOR_WINDOWS;
+        if ar.branch(rest && early) && self.watch_rest_lead(ar, hall, torque) {
+            return;
+        }
         // from rest, tested only in contact [`SETTLE_WINDOWS`] after the
         // first edge: the launch's rattle is no slip
         let testable = !rest || (self.contact_windows > 0 && self.anchor_windows >= SETTLE_WINDOWS);
@@ -712,6 +759,76 @@ impl<A: Arith> Traction<A> {
         }
     }
 
+    /// The position test from rest: from a standstill the motor can lead
+    /// the vehicle in position by no more than the backlash gap and the
+    /// twist of the shaft and tyres the torque winds up (§5.3.2, eqs.
+    /// 6.23–6.26: θm − dv = θbl + θdiff), whatever the rattle does to its
+    /// speed; beyond it the wheel has turned on the road. The vehicle's
+    /// position is the accelerometer's speed since the standstill summed
+    /// (`drift`), the motor's the Hall speed summed: a slip from a
+    /// standstill on ice that the Hall speed's swings (±100 rpm on the
+    /// rattling shaft) hide from the slow test for 300 ms leads by 130 rpm
+    /// on average from the first edge, and is found here in ~100 ms
+    /// (traction_brake_rev_icy: at frame 315 by the slow test, with kf5
+    /// 161 rpm off). Tested in the direction the torque drives only (a
+    /// vehicle rolling down a gradient is no slip), every window under a
+    /// rest anchor, in backlash too (its motor is still inside the gap),
+    /// for its first [`ANCHOR_WINDOWS`] (200 ms): the accelerometer's speed
+    /// error grows with time and its position error with the square (the
+    /// corpus' launches without slip reached the bound 270–375 ms after
+    /// their rest anchor: speed_5000rpm_0kg, ece15_urban, creep_hall_gaps;
+    /// the icy slip 170 ms after it).
+    /// The bound ([`REST_GAP`] + [`REST_TWIST_X4`]·|torque|/4) is the thesis
+    /// vehicle's; the summed Hall speed lags the edges (the first edge
+    /// reads 0, a stale window only a bound), which errs on the side of no
+    /// slip. True when a slip began.
+    fn watch_rest_lead(&mut self, ar: &mut A, hall: A::Num<Q>, torque: A::Num<Q>) -> bool {
+        // the motor's travel is the edges' (the Hall speed times the
+        // windows it was timed over), not the stale windows' bounds: at a
+        // creep those hold the last edge's speed for up to 100 ms
+        let travel = ar.mpy_i32(hall, self.edge_span as i32);
+        let d = ar.sub(travel, self.drift);
+        let lead = ar.add(self.rest_lead, d);
+        let limit = ar.mpy_i32(A::one(), REST_LEAD_LIMIT);
+        let floor = ar.neg(limit);
+        self.rest_lead = if ar.lt(limit, lead) {
+            limit
+        } else if ar.lt(lead, floor) {
+            floor
+        } else {
+            lead
+        };
+        ar.charge(Op::Store);
+        let positive = ar.lt(A::zero(), self.rest_lead);
+        let driven = if positive {
+            ar.lt(A::zero(), torque)
+        } else {
+            ar.lt(torque, A::zero())
+        };
+        let gap = ar.mpy_i32(A::one(), REST_GAP);
+        // REST_TWIST_X4/4 in Q30 (|torque| reaches 5000: times 3 first
+        // would wrap)
+        let twist = ar.mpy_i32(A::one::<28>(), REST_TWIST_X4);
+        let wound = ar.abs(torque);
+        let wound = ar.mpy_iqx::<Q, 30, Q>(wound, A::reinterpret::<28, 30>(twist));
+        let bound = ar.add(gap, wound);
+        let magnitude = ar.abs(self.rest_lead);
+        let beyond = ar.lt(bound, magnitude);
+        // and the wheel ahead of the vehicle now, beyond twice the grip
+        // band, on a window with an edge (a launch's creep whose edge
+        // timing over-reads the travel is at the vehicle's speed)
+        let apart = ar.sub(hall, self.drift);
+        let apart = if positive { apart } else { ar.neg(apart) };
+        let band = ar.mpy_i32(self.c.grip_band, 2);
+        let ahead = self.edge_span > 0 && ar.lt(band, apart);
+        if !ar.branch(driven && beyond && ahead) {
+            return false;
+        }
+        let v = ar.add(self.anchor_v_v, self.drift);
+        self.begin_slip(ar, positive, v);
+        true
+    }
+
     /// After [`REST_ANCHOR_WINDOWS`] the slow test anchors anew, from this
     /// window if the filter has settled in contact, else once it has.
     fn expire_rest_anchor(&mut self, ar: &mut A) {
@@ -743,9 +860,10 @@ impl<A: Arith> Traction<A> {
         self.anchor_hall = A::zero();
         self.anchor_v_v = A::zero();
         self.drift = A::zero();
+        self.rest_lead = A::zero();
         self.anchor_windows = 0;
         self.beyond_windows = 0;
-        for _ in 0..3 {
+        for _ in 0..4 {
             ar.charge(Op::Store);
         }
     }
