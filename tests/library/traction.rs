@@ -170,10 +170,12 @@ fn a_slip_from_a_standstill_is_found_against_the_vehicle_at_rest() {
     let mut t = traction(&mut cpu);
     let slips = drive_windows(&mut t, &mut cpu, &w);
     let found = slips.iter().position(|&s| s).expect("a slip");
-    // anchored at 0 rpm: found once the Hall speed is 250 rpm beyond the
-    // accelerometer's, 40 windows after the first edge (anchored after
-    // 100 ms of contact instead, the slow test needs 60)
-    assert!((10 + 38..=10 + 42).contains(&found), "found at {found}");
+    // anchored at 0 rpm: found by the position test once the wheel's
+    // travel leads the accelerometer's by the gap, a pitch and the twist
+    // of 6 Nm (1617 rpm·window), 21 windows after the first edge (the
+    // speed test alone, 250 rpm beyond the accelerometer, needs 40;
+    // anchored after 100 ms of contact instead, 60)
+    assert!((10 + 19..=10 + 23).contains(&found), "found at {found}");
     // carried from the standstill, not from the filter that followed
     let v = t.v_accel.to_f64();
     // (and on by the accelerometer to the last window, -0.56 rpm each)
