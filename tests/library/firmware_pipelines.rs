@@ -28,6 +28,20 @@ fn replay_recording(name: &str, kind: PipelineKind) -> drivebench::session::Sess
     .unwrap()
 }
 
+/// The recording replayed by `kind` keeps its vehicle speed within
+/// `limit_rpm` of the truth over the whole drive.
+fn assert_vehicle_error_below(name: &str, kind: PipelineKind, limit_rpm: f64) {
+    let session = replay_recording(name, kind);
+    let a = session.summary.accuracy.expect("a synthesised recording");
+    let e = a.vehicle_error_rpm.expect("the truth has vehicle speeds");
+    assert!(
+        e.max_abs < limit_rpm,
+        "{name} {kind:?}: max vehicle speed error {} rpm at frame {}",
+        e.max_abs,
+        e.max_at
+    );
+}
+
 fn ledger_names<const N: usize, const T: usize, const M: usize>(
     cal: &Calibration,
     kind: PipelineKind,
@@ -488,15 +502,7 @@ fn a_slipping_launch_selects_no_wrong_mass() {
 #[test]
 fn a_slow_gap_crossing_at_cruise_is_found_in_time() {
     for kind in [PipelineKind::Kf5Rls, PipelineKind::Kf5] {
-        let session = replay_recording("speed_5000rpm_200kg", kind);
-        let a = session.summary.accuracy.expect("a synthesised recording");
-        let e = a.vehicle_error_rpm.expect("the truth has vehicle speeds");
-        assert!(
-            e.max_abs < 35.0,
-            "{kind:?}: max vehicle speed error {} rpm at frame {}",
-            e.max_abs,
-            e.max_at
-        );
+        assert_vehicle_error_below("speed_5000rpm_200kg", kind, 35.0);
     }
 }
 
@@ -510,14 +516,6 @@ fn a_slow_gap_crossing_at_cruise_is_found_in_time() {
 #[test]
 fn a_reversal_impact_rings_out_on_the_accelerometer() {
     for name in ["reversal_25nm_pos", "reversal_25nm_three_mass"] {
-        let session = replay_recording(name, PipelineKind::Kf5);
-        let a = session.summary.accuracy.expect("a synthesised recording");
-        let e = a.vehicle_error_rpm.expect("the truth has vehicle speeds");
-        assert!(
-            e.max_abs < 70.0,
-            "{name}: max vehicle speed error {} rpm at frame {}",
-            e.max_abs,
-            e.max_at
-        );
+        assert_vehicle_error_below(name, PipelineKind::Kf5, 70.0);
     }
 }
