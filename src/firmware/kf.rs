@@ -1035,6 +1035,26 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// `SwitchedKf::follow_slip`); a wheel that grips again has only
     /// carried its friction, and a model shaft still wound for the launch
     /// torque drove vv 250 rpm past the Hall speed after a wet launch.
+    ///
+    /// kf4 restarts with θdiff = 0 and θbl = ±α/2: unwound is no twist
+    /// (6.69: θdiff = θm − θs − θbl is the shaft's twist, what the contact
+    /// rows of (6.73) turn into torque through k_g), and in contact the
+    /// backlash position rests at the edge of the gap, −α/2 ≤ θbl ≤ α/2
+    /// (§4.2.4: the cogs meshed). Its θbl is computed outside the filter (§6.5.2, row 5 of
+    /// (6.66)) from ωm − vv in every step the model spends in backlash, and
+    /// through a slip ωm is the spinning wheel's: the model's mode flips
+    /// with the damped term of (6.26), and each backlash step integrated
+    /// the wheel's slip into θbl while θdiff was held
+    /// (`SwitchedKf::follow_slip`). After the 2.3 s slip of
+    /// reversal_50nm_neg (−50 Nm, then +50 Nm, spinning both ways) θbl stood
+    /// at 10.3 rpm·s against α/2 = 1.6, and restarting θdiff as
+    /// `edge − θbl` left the shaft twisted by −8.7 rpm·s: with no torque
+    /// demanded the model's spring drove ωm 65 rpm per 1 ms step above the
+    /// Hall speed, and the corrections (6.37) that pulled it back took vv
+    /// 288 rpm below the truth and F_load to 85 Nm. F_load itself is held
+    /// through the slip and kept here: it is the road's load (rolling
+    /// resistance, gradient, the mass the model lacks: §4.3, §6.5), which a
+    /// spinning tyre does not change.
     pub fn unwind_shaft(&mut self, ar: &mut A) {
         let l = self.c.layout;
         let d = self.displacement(ar);
@@ -1057,7 +1077,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         if l.wrapping_positions {
             self.x[D_V] = ar.wrapping_sub(self.x[THETA_M], edge);
         } else {
-            self.x[l.twist] = ar.sub(edge, self.theta_bl);
+            self.x[l.twist] = A::zero();
+            self.theta_bl = edge;
+            ar.charge(Op::Store);
         }
         ar.charge(Op::Store);
     }
