@@ -1047,7 +1047,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// the wheel's slip into θbl while θdiff was held
     /// (`SwitchedKf::follow_slip`). After the 2.3 s slip of
     /// reversal_50nm_neg (−50 Nm, then +50 Nm, spinning both ways) θbl stood
-    /// at 10.3 rpm·s against α/2 = 1.6, and restarting θdiff as
+    /// at 10.3 rpm·s against α/2 = 1.67, and restarting θdiff as
     /// `edge − θbl` left the shaft twisted by −8.7 rpm·s: with no torque
     /// demanded the model's spring drove ωm 65 rpm per 1 ms step above the
     /// Hall speed, and the corrections (6.37) that pulled it back took vv

@@ -519,3 +519,18 @@ fn a_reversal_impact_rings_out_on_the_accelerometer() {
         assert_vehicle_error_below(name, PipelineKind::Kf5, 70.0);
     }
 }
+
+/// A −50 -> +50 Nm reversal (reversal_50nm_neg) spins the wheel both ways
+/// for 2.3 s, and kf4's θbl, computed outside the filter from ωm − vv in
+/// the model's backlash steps (§6.5.2), integrated the spinning wheel's
+/// slip to 10.3 rpm·s, six times α/2. The restart at the slip's end left
+/// θdiff at −8.7 rpm·s of twist with no torque demanded, the model's spring
+/// drove ωm away from the Hall speed and the corrections took vv 288 rpm
+/// off; restarted unwound at the gap's edge (`SwitchedKf::unwind_shaft`:
+/// θdiff = 0, θbl = ±α/2) it stays within 73 rpm (the launch's, at 40 ms).
+#[test]
+fn kf4_restarts_unwound_at_the_gap_after_a_long_slip() {
+    for kind in [PipelineKind::Kf4, PipelineKind::Kf4Rls] {
+        assert_vehicle_error_below("reversal_50nm_neg", kind, 80.0);
+    }
+}
