@@ -80,22 +80,30 @@ impl Filled {
             .expect("a block has a row's room after its rows")
     }
 
-    /// The row written: whether the block now holds [`BLOCK_FRAMES`].
+    /// The row written: whether the block now holds `rows` rows.
     #[inline(always)]
-    fn commit(&mut self) -> bool {
+    fn commit(&mut self, rows: usize) -> bool {
         self.rows += 1;
-        self.rows == BLOCK_FRAMES
+        self.rows == rows
     }
 }
 
-/// Values a block of [`BLOCK_FRAMES`] rows of `width` values holds: the
-/// rows, and after the last row's start a whole row's room
+/// Values a block of `rows` rows of `width` values holds: the rows, and
+/// after the last row's start a whole row's room
 /// ([`Pipeline::snapshot`](crate::firmware::pipeline::Pipeline::snapshot)
 /// writes into it without bounds checks).
-fn room_for_rows(width: usize) -> usize {
+fn room_for_rows(width: usize, rows: usize) -> usize {
     let width = width.max(1);
-    width * BLOCK_FRAMES + ROW_ROOM.saturating_sub(width)
+    width * rows + ROW_ROOM.saturating_sub(width)
 }
+
+/// The twin's rows compared at a time: 32 rows of kf5-rls are 14 KB, in
+/// the first-level cache while the twin writes them and the comparison
+/// reads them (a whole block of [`BLOCK_FRAMES`] was 0.9 MB, more than
+/// the core's second-level cache: written out, and read back from the
+/// third). The sums are the same whatever the count: row after row, in
+/// frame order.
+const COMPARE_ROWS: usize = 32;
 
 /// Blocks of rows a producing stage fills, sends and gets back: one it
 /// fills, one the consumer reads, the rest in the channel between them.
@@ -152,7 +160,7 @@ impl<V: Copy + Default> BlockSender<V> {
 
 impl<V: Copy + Default> FrameSink<V> for BlockSender<V> {
     fn fields(&mut self, fields: &[Field]) {
-        self.capacity = room_for_rows(fields.len());
+        self.capacity = room_for_rows(fields.len(), BLOCK_FRAMES);
         let _ = self.tx.send(Msg::Fields(fields.to_vec()));
     }
 
@@ -174,7 +182,7 @@ impl<V: Copy + Default> FrameSink<V> for BlockSender<V> {
 
     #[inline(always)]
     fn commit(&mut self) {
-        if self.filled.commit() {
+        if self.filled.commit(BLOCK_FRAMES) {
             self.flush();
         }
     }
@@ -193,7 +201,7 @@ struct TwinCompare {
     /// The fixed-point block being compared, and the values of it compared.
     block: Vec<i32>,
     next: usize,
-    /// The twin's rows not compared yet ([`BLOCK_FRAMES`] rows' room, from
+    /// The twin's rows not compared yet ([`COMPARE_ROWS`] rows' room, from
     /// the first), and what of it they fill.
     twin: Vec<f64>,
     filled: Filled,
@@ -286,14 +294,14 @@ impl FrameSink<f64> for TwinCompare {
     #[inline(always)]
     fn slot(&mut self, width: usize) -> &mut [f64; ROW_ROOM] {
         if self.twin.is_empty() {
-            self.twin = vec![0.0; room_for_rows(width)];
+            self.twin = vec![0.0; room_for_rows(width, COMPARE_ROWS)];
         }
         self.filled.slot(&mut self.twin, width)
     }
 
     #[inline(always)]
     fn commit(&mut self) {
-        if self.filled.commit() {
+        if self.filled.commit(COMPARE_ROWS) {
             self.compare();
         }
     }

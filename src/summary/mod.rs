@@ -187,7 +187,7 @@ fn q_span(q: u32) -> f64 {
 
 /// The difference a − b of a wrapping IQ field of range `span`
 /// ([`q_span`]; `half` is 0.5 × `span`): into the format's range. The
-/// reference [`wrapped`] is held to.
+/// reference [`wrapped_abs`] is held to.
 #[cfg(test)]
 fn wrapped_in(d: f64, span: f64, half: f64) -> f64 {
     // within half a span the rounding is 0 (d / span is exact: the span is
@@ -236,18 +236,23 @@ pub struct SummaryBuilder {
 /// either way: the same bits.
 ///
 /// Held by quantity (one array each of scale, span, worst, sum of squares,
-/// one lane per field of the row), so a row's differences are one straight
-/// loop over plain slices, without a branch: the wrap into the format's
-/// range is computed for every lane ([`wrapped`], the value of the
-/// branching `if |d| < span / 2 { d } else { d - span * round(d / span) }`
-/// it replaces, tested bit for bit), which the compiler vectorises (AVX2 where the host
-/// has it, [`TwinSums::push_rows`]). The lanes of counts and flags are
-/// computed too, on a scale of 0, and never read: in vector registers the
-/// whole row is cheaper than its Q fields gathered or walked by runs.
+/// one lane per field of the row), summed column by column over a run of
+/// rows in groups of 8, 4 or 1 lanes that cover the Q fields
+/// ([`lane_groups`]), each group's sums in registers over the run: one
+/// straight loop without a branch, the wrap into the format's range
+/// computed for every lane ([`wrapped_abs`], the |value| of the branching
+/// `if |d| < span / 2 { d } else { d - span * round(d / span) }` it
+/// replaces, tested bit for bit), which the compiler vectorises (AVX2
+/// where the host has it, [`TwinSums::push_rows`], its rounding one
+/// instruction). Row by row across the whole row, the sums went to memory
+/// and back each row, the worst by a masked store (`vmaskmovpd`, slow on
+/// the AMD hosts): 11 % of a replay's CPU.
 #[derive(Debug, Clone)]
 pub struct TwinSums {
     /// The Q fields' indices in the row, in row order.
     idx: Vec<usize>,
+    /// The lanes summed, in groups ([`lane_groups`]).
+    groups: Vec<Lanes>,
     scale: Vec<f64>,
     /// The field's span ([`q_span`]) and its inverse (a power of two:
     /// `d * inv` is `d / span`, bit for bit).
@@ -274,50 +279,115 @@ fn avx2() -> bool {
 /// 2^52: from here up every f64 is an integer.
 const TWO_52: f64 = 4_503_599_627_370_496.0;
 
-/// `x.round()` (half away from zero) without a call or a branch: the
-/// nearest integer, ties to even, by adding and taking away 2^52 (exact
-/// below 2^52), the ties then moved away from zero; |x| ≥ 2^52, an
-/// infinity and NaN are already their own rounding.
+/// The nearest integer to `x`, ties to even, without a call or a branch
+/// where the host has no rounding instruction: by adding and taking away
+/// 2^52 (exact below 2^52); |x| ≥ 2^52, an infinity and NaN are already
+/// their own rounding. [`f64::round_ties_even`], bit for bit.
 #[inline(always)]
-fn round_half_away(x: f64) -> f64 {
+fn round_even_by_addition(x: f64) -> f64 {
     let y = x.abs();
     let even = (y + TWO_52) - TWO_52;
-    let away = if y - even >= 0.5 { even + 1.0 } else { even };
-    let r = if y < TWO_52 { away } else { y };
+    let r = if y < TWO_52 { even } else { y };
     r.copysign(x)
 }
 
-/// The difference `d` of a wrapping IQ field into the format's range,
-/// without a branch: within half a span `d / span`
-/// rounds to ±0 and `d - span * ±0` is d (up to the sign of a zero, which
-/// the caller's `abs` drops), else the same formula. `inv` is 1 / `span`.
+/// The nearest integer, ties to even: one `vroundpd` for four lanes in
+/// the loops compiled for AVX2 (`ROUND` true), and wherever the host is
+/// not x86-64 (one instruction there too); by addition elsewhere
+/// ([`round_even_by_addition`]: plain x86-64 has no rounding instruction
+/// and would call `rint`).
 #[inline(always)]
-fn wrapped(d: f64, span: f64, inv: f64) -> f64 {
-    d - span * round_half_away(d * inv)
+fn round_even<const ROUND: bool>(x: f64) -> f64 {
+    if ROUND || cfg!(not(target_arch = "x86_64")) {
+        x.round_ties_even()
+    } else {
+        round_even_by_addition(x)
+    }
 }
 
-/// One run of lanes of one row: each lane's |difference| into its worst
-/// and its sum of squares (`worst.max(d)` as `d > worst`: worst is never
-/// NaN, and a NaN d leaves it).
+/// |`d`| of a wrapping IQ field, the difference into the format's range,
+/// without a branch: within half a span `d / span` rounds to ±0 and
+/// `d - span * ±0` is d (up to the sign of a zero, which `abs` drops),
+/// else `d - span * round(d / span)`. `inv` is 1 / `span`, a power of two,
+/// so `d * inv` is exact, `span * r` too, and `d - span * r` is `span`
+/// times `d / span - r`, exact as well: the result is `span` × |the
+/// fraction's distance to its nearest integer|. Rounding ties to even
+/// instead of away from zero (the reference, [`wrapped_in`]) moves a tie
+/// to the other neighbour, half a span on the other side: the same
+/// |value|, bit for bit (tested), for one instruction instead of eleven.
+#[inline(always)]
+fn wrapped_abs<const ROUND: bool>(d: f64, span: f64, inv: f64) -> f64 {
+    (d - span * round_even::<ROUND>(d * inv)).abs()
+}
+
+/// `L` lanes from lane `at` over rows of `w` values (the fixed-point rows
+/// and the twin's, as many of each), row after row: each lane's
+/// |difference| into its worst and its sum of squares, held in registers
+/// over the rows (`worst.max(d)` as `d > worst`, one `vmaxpd`: worst is
+/// never NaN, and a NaN d leaves it). Each lane's sums run in frame order:
+/// the same bits as row by row across the lanes.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn push_lanes(
-    row: &[i32],
+fn push_columns<const L: usize, const ROUND: bool>(
+    rows: &[i32],
     twin: &[f64],
+    w: usize,
+    at: usize,
     scale: &[f64],
     span: &[f64],
     inv: &[f64],
     worst: &mut [f64],
     sq: &mut [f64],
 ) {
-    let n = row.len();
-    let (twin, scale, span, inv) = (&twin[..n], &scale[..n], &span[..n], &inv[..n]);
-    let (worst, sq) = (&mut worst[..n], &mut sq[..n]);
-    for i in 0..n {
-        let d = wrapped(row[i] as f64 * scale[i] - twin[i], span[i], inv[i]).abs();
-        worst[i] = if d > worst[i] { d } else { worst[i] };
-        sq[i] += d * d;
+    let lanes = |x: &[f64]| -> [f64; L] { x[at..at + L].try_into().expect("L lanes") };
+    let (scale, span, inv) = (lanes(scale), lanes(span), lanes(inv));
+    let (mut wo, mut sqs) = (lanes(worst), lanes(sq));
+    for (row, twin) in rows.chunks_exact(w).zip(twin.chunks_exact(w)) {
+        let (row, twin) = (&row[at..at + L], &twin[at..at + L]);
+        for l in 0..L {
+            let d = wrapped_abs::<ROUND>(row[l] as f64 * scale[l] - twin[l], span[l], inv[l]);
+            wo[l] = if d > wo[l] { d } else { wo[l] };
+            sqs[l] += d * d;
+        }
     }
+    worst[at..at + L].copy_from_slice(&wo);
+    sq[at..at + L].copy_from_slice(&sqs);
+}
+
+/// A group of lanes [`TwinSums`] sums together, column by column over a
+/// run of rows: from `at`, 8, 4 or 1 lanes.
+#[derive(Debug, Clone, Copy)]
+struct Lanes {
+    at: usize,
+    width: u8,
+}
+
+/// The groups of lanes that cover the Q fields of a row of `w` values
+/// (`q[j]`: field `j` is one), each started at the first Q field not yet
+/// covered, as wide as the row leaves room for: 8 lanes (two AVX2
+/// registers), else 4, else 1. A group's lanes of counts and flags are
+/// computed too, on a scale of 0, and never read; lanes of counts and
+/// flags beyond any group are not computed.
+fn lane_groups(q: &[bool]) -> Vec<Lanes> {
+    let w = q.len();
+    let mut groups = Vec::new();
+    let mut j = 0;
+    while j < w {
+        if !q[j] {
+            j += 1;
+            continue;
+        }
+        let width = if j + 8 <= w {
+            8
+        } else if j + 4 <= w {
+            4
+        } else {
+            1
+        };
+        groups.push(Lanes { at: j, width });
+        j += width as usize;
+    }
+    groups
 }
 
 impl TwinSums {
@@ -326,6 +396,7 @@ impl TwinSums {
         let w = fields.len();
         let mut sums = TwinSums {
             idx: Vec::new(),
+            groups: Vec::new(),
             scale: vec![0.0; w],
             span: vec![1.0; w],
             inv: vec![1.0; w],
@@ -339,6 +410,11 @@ impl TwinSums {
             sums.span[j] = q_span(q);
             sums.inv[j] = 1.0 / q_span(q);
         }
+        let q: Vec<bool> = fields
+            .iter()
+            .map(|f| matches!(f.format, Format::Q(_)))
+            .collect();
+        sums.groups = lane_groups(&q);
         sums
     }
 
@@ -356,7 +432,7 @@ impl TwinSums {
             // SAFETY: the host has AVX2
             unsafe { self.push_rows_avx2(rows, twin) }
         } else {
-            self.push_rows_any(rows, twin)
+            self.push_rows_any::<false>(rows, twin)
         }
     }
 
@@ -364,25 +440,26 @@ impl TwinSums {
     /// wider registers (no fused multiply-add: the same bits).
     #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
     unsafe fn push_rows_avx2(&mut self, rows: &[i32], twin: &[f64]) {
-        self.push_rows_any(rows, twin);
+        self.push_rows_any::<true>(rows, twin);
     }
 
     #[inline(always)]
-    fn push_rows_any(&mut self, rows: &[i32], twin: &[f64]) {
+    fn push_rows_any<const ROUND: bool>(&mut self, rows: &[i32], twin: &[f64]) {
         let w = self.scale.len();
         if w == 0 {
             return;
         }
-        for (row, twin) in rows.chunks_exact(w).zip(twin.chunks_exact(w)) {
-            push_lanes(
-                row,
-                twin,
-                &self.scale,
-                &self.span,
-                &self.inv,
-                &mut self.worst,
-                &mut self.sq,
-            );
+        let (scale, span, inv) = (&self.scale[..], &self.span[..], &self.inv[..]);
+        let (worst, sq) = (&mut self.worst[..], &mut self.sq[..]);
+        // each width called by name, not through a pointer: inlined here,
+        // compiled for this function's target features
+        for g in &self.groups {
+            let at = g.at;
+            match g.width {
+                8 => push_columns::<8, ROUND>(rows, twin, w, at, scale, span, inv, worst, sq),
+                4 => push_columns::<4, ROUND>(rows, twin, w, at, scale, span, inv, worst, sq),
+                _ => push_columns::<1, ROUND>(rows, twin, w, at, scale, span, inv, worst, sq),
+            }
         }
     }
 
@@ -962,8 +1039,8 @@ impl fmt::Display for Summary {
 mod tests {
     use super::*;
 
-    /// The branch-free rounding is `f64::round`, and the branch-free wrap
-    /// [`wrapped_in`]'s |value|, bit for bit: ties, the neighbours of
+    /// The rounding by addition is `f64::round_ties_even`, and the
+    /// branch-free wrap (either rounding) [`wrapped_in`]'s |value|, bit for bit: ties, the neighbours of
     /// ties, 2^52 and beyond, zeros, infinities and NaN.
     #[test]
     fn branch_free_wrap_is_the_reference() {
@@ -998,22 +1075,28 @@ mod tests {
         let negated: Vec<f64> = xs.iter().map(|x| -x).collect();
         xs.extend(negated);
         for &x in &xs {
-            let (a, b) = (round_half_away(x), x.round());
+            let (a, b) = (round_even_by_addition(x), x.round_ties_even());
             assert!(
                 a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
                 "{x:e}"
             );
             for q in [16, 18, 23, 28] {
                 let span = q_span(q);
-                let d = x * span / 4.0;
-                let (a, b) = (
-                    wrapped(d, span, 1.0 / span).abs(),
-                    wrapped_in(d, span, 0.5 * span).abs(),
-                );
-                assert!(
-                    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
-                    "{d:e} q{q}"
-                );
+                // d / span at x / 4, and at the ties x + 0.5 (x whole
+                // below 2^52): a tie rounds to even here, away from zero
+                // in the reference
+                for d in [x * span / 4.0, (x.trunc() + 0.5) * span] {
+                    let b = wrapped_in(d, span, 0.5 * span).abs();
+                    for a in [
+                        wrapped_abs::<true>(d, span, 1.0 / span),
+                        wrapped_abs::<false>(d, span, 1.0 / span),
+                    ] {
+                        assert!(
+                            a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                            "{d:e} q{q}"
+                        );
+                    }
+                }
             }
         }
     }
