@@ -1101,8 +1101,9 @@ mod tests {
         }
     }
 
-    /// The twin sums (every lane of the row, the wrap branch-free, AVX2
-    /// where the host has it) are the reference's, lane by lane in frame
+    /// The twin sums (column by column in groups of lanes, the wrap
+    /// branch-free, AVX2 where the host has it, and without it) are the
+    /// reference's, lane by lane in frame
     /// order with [`wrapped_in`], bit for bit, over rows that wrap, nearly
     /// wrap, and carry a NaN now and then.
     #[test]
@@ -1144,6 +1145,15 @@ mod tests {
             sums.push_rows(&rows[..cut], &twins[..cut]);
             sums.push(&rows[cut..cut + w], &twins[cut..cut + w]);
             sums.push_rows(&rows[cut + w..], &twins[cut + w..]);
+            // the loops without a rounding instruction (hosts without
+            // AVX2): the same bits
+            let mut plain = TwinSums::new(&fields);
+            plain.push_rows_any::<false>(&rows[..cut], &twins[..cut]);
+            plain.push_rows_any::<false>(&rows[cut..], &twins[cut..]);
+            for ((_, w0, s0), (_, w1, s1)) in sums.iter().zip(plain.iter()) {
+                assert_eq!(w0.to_bits(), w1.to_bits(), "{kind}");
+                assert!(s0.to_bits() == s1.to_bits() || (s0.is_nan() && s1.is_nan()));
+            }
             for (j, worst, sq) in sums.iter() {
                 let Format::Q(q) = fields[j].format else {
                     panic!("only Q fields")
