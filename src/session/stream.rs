@@ -25,7 +25,7 @@ use crate::golden::trace_file::Xxh3;
 use crate::replay::drive::{Drive, Measured};
 use crate::replay::drive_stream::{BlockOut, FrameBlock, BLOCK_FRAMES};
 use crate::replay::{replay_cpu, stream_fixed, stream_twin, FrameSink, RawFrameInputs};
-use crate::summary::{Summary, SummaryBuilder, TwinSums};
+use crate::summary::{Summary, SummaryBuilder, TwinSums, TWIN_RUN_ROWS};
 
 /// Blocks a stage may run ahead of the next.
 pub const DEPTH: usize = 4;
@@ -97,13 +97,13 @@ fn room_for_rows(width: usize, rows: usize) -> usize {
     width * rows + ROW_ROOM.saturating_sub(width)
 }
 
-/// The twin's rows compared at a time: 32 rows of kf5-rls are 14 KB, in
-/// the first-level cache while the twin writes them and the comparison
-/// reads them (a whole block of [`BLOCK_FRAMES`] was 0.9 MB, more than
-/// the core's second-level cache: written out, and read back from the
-/// third). The sums are the same whatever the count: row after row, in
-/// frame order.
-const COMPARE_ROWS: usize = 32;
+/// The twin's rows compared at a time ([`TWIN_RUN_ROWS`]): 32 rows of
+/// kf5-rls are 14 KB, in the first-level cache while the twin writes them
+/// and the comparison reads them (a whole block of [`BLOCK_FRAMES`] was
+/// 0.9 MB, more than the core's second-level cache: written out, and read
+/// back from the third). The sums are the same whatever the count: row
+/// after row, in frame order.
+const COMPARE_ROWS: usize = TWIN_RUN_ROWS;
 
 /// Blocks of rows a producing stage fills, sends and gets back: one it
 /// fills, one the consumer reads, the rest in the channel between them.

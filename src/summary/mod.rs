@@ -354,6 +354,11 @@ fn push_columns<const L: usize, const ROUND: bool>(
     sq[at..at + L].copy_from_slice(&sqs);
 }
 
+/// The rows [`TwinSums::push_rows`] sums a group of lanes over before the
+/// next group: 32 rows of kf5-rls, fixed point and twin, are 21 KB, in the
+/// first-level cache for the groups after the first.
+pub const TWIN_RUN_ROWS: usize = 32;
+
 /// A group of lanes [`TwinSums`] sums together, column by column over a
 /// run of rows: from `at`, 8, 4 or 1 lanes.
 #[derive(Debug, Clone, Copy)]
@@ -451,14 +456,19 @@ impl TwinSums {
         }
         let (scale, span, inv) = (&self.scale[..], &self.span[..], &self.inv[..]);
         let (worst, sq) = (&mut self.worst[..], &mut self.sq[..]);
-        // each width called by name, not through a pointer: inlined here,
-        // compiled for this function's target features
-        for g in &self.groups {
-            let at = g.at;
-            match g.width {
-                8 => push_columns::<8, ROUND>(rows, twin, w, at, scale, span, inv, worst, sq),
-                4 => push_columns::<4, ROUND>(rows, twin, w, at, scale, span, inv, worst, sq),
-                _ => push_columns::<1, ROUND>(rows, twin, w, at, scale, span, inv, worst, sq),
+        // a run of rows at a time, each group of lanes over the run: the
+        // run is read once from memory, then from the first-level cache
+        let run = TWIN_RUN_ROWS * w;
+        for (rows, twin) in rows.chunks(run).zip(twin.chunks(run)) {
+            // each width called by name, not through a pointer: inlined
+            // here, compiled for this function's target features
+            for g in &self.groups {
+                let at = g.at;
+                match g.width {
+                    8 => push_columns::<8, ROUND>(rows, twin, w, at, scale, span, inv, worst, sq),
+                    4 => push_columns::<4, ROUND>(rows, twin, w, at, scale, span, inv, worst, sq),
+                    _ => push_columns::<1, ROUND>(rows, twin, w, at, scale, span, inv, worst, sq),
+                }
             }
         }
     }
@@ -635,6 +645,10 @@ impl SummaryBuilder {
     #[inline(always)]
     fn push_block_any(&mut self, rows: &[i32], truth: Option<&[TruthSample]>) {
         let width = self.fields.len().max(1);
+        // row by row: the block's rows come from the fixed-point stage's
+        // core, and read in order they stream in (column by column over
+        // runs of rows, as the twin sums go, the minima and maxima took
+        // twice as long here)
         for (k, row) in rows.chunks_exact(width).enumerate() {
             self.push_row(row, truth.and_then(|t| t.get(k)));
         }
@@ -902,10 +916,15 @@ impl Summary {
     ) -> Summary {
         let t = &run.trace;
         let mut b = SummaryBuilder::new(&t.fields, truth.is_some(), measured.cloned());
-        let rows = t.values.chunks_exact(t.fields.len().max(1));
-        let twin_rows = twin.values.chunks_exact(twin.fields.len().max(1));
-        for (k, (row, trow)) in rows.zip(twin_rows).enumerate() {
-            b.push(row, trow, truth.and_then(|t| t.sample(k)).as_ref());
+        // the frames of both, the twin's differences over all of them at
+        // once (a run of rows at a time), the rest row by row: separate
+        // sums, each in frame order, as [`SummaryBuilder::push`] row by row
+        debug_assert_eq!(t.fields.len(), twin.fields.len());
+        let w = t.fields.len().max(1);
+        let n = t.frames().min(twin.frames()) * w;
+        b.twin.push_rows(&t.values[..n], &twin.values[..n]);
+        for (k, row) in t.values[..n].chunks_exact(w).enumerate() {
+            b.push_fixed(row, truth.and_then(|t| t.sample(k)).as_ref());
         }
         b.finish(recording, pipeline, &run.cpu, trace_hash)
     }
