@@ -187,6 +187,11 @@ pub const RING_OUT_DELAY: u8 = 30;
 /// ([`SwitchedKf::ring_out`]).
 pub const RING_OUT_TORQUE: i32 = 500;
 
+/// How far, motor rpm, a launch's carried vehicle speed may lead the
+/// model's own in the torque's direction before the carry ends
+/// ([`SwitchedKf::ring_out`]): a few steps of the accelerometer's noise.
+pub const LAUNCH_RING_LEAD: i32 = 10;
+
 /// The 5-state filter: N = 5 states, T = 6 terms per row, M = 2 outputs.
 pub type Kf5<A> = SwitchedKf<A, 5, 6, 2>;
 /// The 6-state filter: kf5 plus F_load.
@@ -233,6 +238,16 @@ pub struct Layout {
     /// speed shown is carried by the accelerometer while the model runs on
     /// ([`SwitchedKf::ring_out`]).
     pub ring_out_in_contact: bool,
+    /// Until the first Hall edge since power-up the motor is known only to
+    /// have turned less than one edge pitch, and the first edge's sample
+    /// (0, no edge before it) only to be moving: both are bounds
+    /// ([`SwitchedKf::power_up_speed`]); otherwise the first edge reads as
+    /// a speed of zero and every window without an edge bounds ωm.
+    pub first_edge_bound: bool,
+    /// Through a slip the vehicle speed shown moves on every 1 ms step by
+    /// the accelerometer's share of the window (`vehicle_accel`), not only
+    /// every 5 ms ([`SwitchedKf::follow_slip`]).
+    pub slip_carry_per_step: bool,
 }
 
 /// The frame names of the states the host reads by name (summaries,
@@ -267,6 +282,8 @@ pub const KF5: Layout = Layout {
     // gain with the limit: reversal_50nm_neg kf4 114 -> 251)
     accel_in_backlash: true,
     ring_out_in_contact: true,
+    first_edge_bound: true,
+    slip_carry_per_step: true,
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
@@ -285,6 +302,8 @@ pub const KF6: Layout = Layout {
     motor_side_in_backlash: false,
     accel_in_backlash: true,
     ring_out_in_contact: false,
+    first_edge_bound: false,
+    slip_carry_per_step: false,
     ..KF5
 };
 /// kf4's layout (6.70).
@@ -306,6 +325,8 @@ pub const KF4: Layout = Layout {
     motor_side_in_backlash: false,
     accel_in_backlash: true,
     ring_out_in_contact: false,
+    first_edge_bound: false,
+    slip_carry_per_step: false,
 };
 
 const THETA_M: usize = 0;
@@ -397,6 +418,8 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     pub mode_switches: u32,
     /// Consecutive 5 ms windows without a Hall edge (saturating).
     pub stale_windows: u8,
+    /// A Hall edge has come since power-up ([`SwitchedKf::power_up_speed`]).
+    pub edge_seen: bool,
     /// The torque demand of the last 1 ms step (0.01 Nm at the motor): the
     /// standstill hold lets go when it exceeds what stiction holds.
     pub torque: A::Num<Q>,
@@ -424,6 +447,12 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     /// The model's own vehicle speed through a ring-out, vv being the
     /// accelerometer's meanwhile ([`SwitchedKf::ring_out`]).
     pub ring_model_vv: A::Num<Q>,
+    /// The vehicle stood (power-up, or held at a standstill) and the shaft
+    /// has not come into contact since: the next contact under torque is a
+    /// launch's impact ([`SwitchedKf::watch_crossing`]).
+    pub from_rest: bool,
+    /// The present ring-out is a launch's ([`SwitchedKf::watch_crossing`]).
+    pub launch_ring: bool,
     /// The vehicle speed the accelerometer carries through a slip.
     pub slip_speed: A::Num<Q>,
     blocks: Blocks,
@@ -452,6 +481,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             stiction,
             mode_switches: 0,
             stale_windows: 0,
+            edge_seen: false,
             torque: A::zero(),
             brakes: false,
             braked: false,
@@ -461,6 +491,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             left_negative: false,
             ring_out_steps: 0,
             ring_model_vv: A::zero(),
+            from_rest: true,
+            launch_ring: false,
             slip_speed: A::zero(),
             blocks,
             c,
@@ -693,6 +725,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool) {
         let b = self.blocks;
         ar.block(b.correct, |ar| {
+            let stale_before = self.stale_windows;
             self.stale_windows = if ar.branch(fresh) {
                 0
             } else {
@@ -711,10 +744,23 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 return;
             }
             let omega = self.x[self.c.layout.omega_m];
-            let speed = if fresh {
+            // the layout's flag is the build's, not a run-time test
+            let power_up = self.c.layout.first_edge_bound && ar.branch(!self.edge_seen);
+            self.edge_seen |= fresh;
+            let timed = fresh && !power_up;
+            // a launch that leaves the standstill in contact has no impact
+            // to ring out ([`Self::watch_crossing`]); the layout's flag is
+            // the build's, not a run-time test
+            if self.c.layout.ring_out_in_contact && ar.branch(fresh && self.mode == Mode::Contact) {
+                self.from_rest = false;
+                ar.charge(Op::Store);
+            }
+            let speed = if power_up {
+                self.power_up_speed(ar, omega, fresh, stale_before)
+            } else if fresh {
                 hall_rpm
             } else {
-                self.bounded(ar, omega)
+                self.bounded(ar, omega, self.stale_windows)
             };
             if self.c.layout.wrapping_positions {
                 let step = ar.mpy(speed, self.c.hall_period);
@@ -728,7 +774,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 self.pending_steps = 0;
                 return;
             }
-            let informative = fresh || speed != omega;
+            let informative = timed || speed != omega;
             // the layout's flag is the build's, not a run-time test
             let observed = self.mode == Mode::Contact || self.c.layout.motor_side_in_backlash;
             if !ar.branch(observed && informative) {
@@ -817,8 +863,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// sensor's own stale sample also holds its last estimate, which is no
     /// bound while the motor accelerates from rest, so only the edge timing
     /// is used.
-    fn bounded(&self, ar: &mut A, omega: A::Num<Q>) -> A::Num<Q> {
-        let elapsed = ar.mpy_i32(self.c.hall_period, self.stale_windows as i32);
+    fn bounded(&self, ar: &mut A, omega: A::Num<Q>, windows: u8) -> A::Num<Q> {
+        let elapsed = ar.mpy_i32(self.c.hall_period, windows as i32);
         let bound = ar.div(self.c.edge_pitch, elapsed);
         let magnitude = ar.abs(omega);
         if !ar.lt(bound, magnitude) {
@@ -827,6 +873,53 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             ar.neg(bound)
         } else {
             bound
+        }
+    }
+
+    /// The speed a window shows until the first Hall edge since power-up,
+    /// and at it (kf5, [`Layout::first_edge_bound`]).
+    ///
+    /// The sensor times edges (§6.2.6: the speed is "based on timing
+    /// between edges"): the first after power-up has none before it, and
+    /// its sample reads 0 whatever the motor does. It says that the motor
+    /// moves and has turned at most one edge pitch (15°) in the windows
+    /// since power-up, nothing more: its speed is bounded as a stale
+    /// window's is, by 15° over the windows before it (at least that long
+    /// since power-up), and inside the bound it is no measurement. Read as
+    /// 0 rpm it pulled the model's motor from 215 rpm, near the truth's
+    /// 276, towards zero in the launch of traction_accel_fwd_dry; left out
+    /// altogether, a slow launch's model motor, 105 rpm where the ringing
+    /// shaft's is at 39 (speed_1000rpm_0kg, 290 ms after power-up), kept
+    /// its lead, which the bound (9 rpm there) takes back.
+    ///
+    /// Before that edge, a window without one bounds the speed only once
+    /// the model's motor has turned more than the pitch since power-up
+    /// (θm starts at 0): the bound 15° / (n × 5 ms) is the motor's mean
+    /// speed since power-up, and a motor accelerating from rest is above
+    /// its mean (the 500 Nm/s launch of traction_accel_fwd_dry is at 229
+    /// rpm 25 ms after power-up, 2.0 rpm·s turned, where the bound is 83).
+    /// After the first edge the edges time the motor, and a stale window
+    /// bounds it by the time since the last ([`Self::bounded`]).
+    fn power_up_speed(
+        &self,
+        ar: &mut A,
+        omega: A::Num<Q>,
+        fresh: bool,
+        stale_before: u8,
+    ) -> A::Num<Q> {
+        if ar.branch(fresh) {
+            // an edge in the very first window: no time to bound it by
+            return if ar.branch(stale_before == 0) {
+                omega
+            } else {
+                self.bounded(ar, omega, stale_before)
+            };
+        }
+        let turned = ar.abs(self.x[THETA_M]);
+        if ar.lt(self.c.edge_pitch, turned) {
+            self.bounded(ar, omega, self.stale_windows)
+        } else {
+            omega
         }
     }
 
@@ -956,6 +1049,21 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// 0–4 Nm (the decelerations of the speed runs, `mixed_10min`'s gentle
     /// regeneration) lands softly and does not ring: carried, the
     /// accelerometer's bias only drifted vv (`mixed_10min` 8 -> 25 rpm there).
+    ///
+    /// A launch from rest is such an impact too, at any speed: the first
+    /// contact since power-up or since the vehicle was held at a standstill
+    /// ([`Self::from_rest`]), under the same torque. The shaft leaves the
+    /// gap at 200–300 rpm of motor speed into a vehicle at rest, and the
+    /// motor rings on it (traction_accel_fwd_dry: 17–392 rpm over the next
+    /// 80 ms while the vehicle gains 30); the Hall edges, one per 5–10 ms,
+    /// time means over that swing, and their corrections through the
+    /// two-mass model's gain (6.37) dragged vv 50–70 rpm below the truth,
+    /// or on ice, where the wheel starts spinning inside the ring-out
+    /// before the slip can be told from the rattle (`super::traction`:
+    /// the Hall speed 180 rpm ahead of the vehicle, as the dry launch's
+    /// rattle is), 85 rpm above it (traction_accel_fwd_icy). The vehicle
+    /// speed since rest is what the accelerometer measures (§5.1.5,
+    /// §7.4.3).
     fn watch_crossing(&mut self, ar: &mut A, mode: Mode) {
         let d = self.displacement(ar);
         let negative = ar.lt(d, A::zero());
@@ -971,8 +1079,12 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         let impact = ar.mpy_i32(A::one(), RING_OUT_TORQUE);
         let soft = ar.lt(demand, impact);
         let crossed = negative != self.left_negative;
-        if ar.branch(crossed && !slow && !soft && self.vehicle_accel.is_some()) {
+        let reversal = crossed && !slow;
+        let launch = self.from_rest;
+        self.from_rest = false;
+        if ar.branch((reversal || launch) && !soft && self.vehicle_accel.is_some()) {
             self.ring_out_steps = RING_OUT_DELAY + RING_OUT_STEPS;
+            self.launch_ring = !reversal;
         }
     }
 
@@ -1015,10 +1127,39 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         };
         self.ring_model_vv = self.x[v];
         if let Some(dv) = self.vehicle_accel {
-            self.x[v] = ar.add(v_shown, dv);
+            let carried = ar.add(v_shown, dv);
+            if ar.branch(self.launch_ring) && self.leads_model(ar, carried) {
+                // the model's own vv is shown and goes on
+                self.ring_out_steps = 0;
+                return;
+            }
+            self.x[v] = carried;
         }
         ar.charge(Op::Store);
         ar.charge(Op::Store);
+    }
+
+    /// A launch's carried vehicle speed leads the model's own by more than
+    /// [`LAUNCH_RING_LEAD`] in the direction the torque drives
+    /// ([`Self::ring_out`]). What the launch's carry corrects is a model
+    /// dragged after a wheel that turns faster than the vehicle (the
+    /// rattle's Hall speed, a wheel starting to spin): the vehicle is then
+    /// behind the model in the torque's direction, never ahead of a model
+    /// that the whole torque drives. An accelerometer ahead of it reads the
+    /// body's pitch and sway with the vehicle's acceleration (§3.4, its
+    /// ref. 13), with its bias not yet learnt at power-up: on the
+    /// three-mass plant's 25 Nm launch it integrated to 190 rpm above the
+    /// vehicle's speed in 200 ms (reversal_25nm_three_mass), and carried
+    /// on, it took kf5 there from 56 to 214 rpm off.
+    fn leads_model(&self, ar: &mut A, carried: A::Num<Q>) -> bool {
+        let lead = ar.sub(carried, self.x[self.c.layout.v_v]);
+        let lead = if ar.lt(self.torque, A::zero()) {
+            ar.neg(lead)
+        } else {
+            lead
+        };
+        let band = ar.mpy_i32(A::one(), LAUNCH_RING_LEAD);
+        ar.lt(band, lead)
     }
 
     /// Traction is back (`super::traction`): vv restarts from `v`.
@@ -1081,8 +1222,24 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// keeps the twist it had, so the spinning motor does not wind the
     /// model's shaft up (θm − dv, or kf4's θdiff, held at its value before
     /// the step; the vehicle-side position moves with the motor's).
+    ///
+    /// kf5 ([`Layout::slip_carry_per_step`]): the traction detector carries
+    /// the slip's speed once per 5 ms window (`v_a ← v_a + a·Δt − b`,
+    /// `super::traction`), and held for the window's five steps it is up to
+    /// a window's change behind the vehicle: through the 1.3 s slip of
+    /// reversal_50nm_pos, decelerating at 2.2 rpm/ms, 11 rpm at the
+    /// window's end. Each 1 ms step moves it on by the step's share of the
+    /// window's accelerometer change, as a ring-out's carry does
+    /// ([`Self::ring_out`]); the next window's `v_a` takes over from it.
     fn follow_slip(&mut self, ar: &mut A, displacement: A::Num<Q>, twist: A::Num<Q>) {
         let l = self.c.layout;
+        // the layout's flag is the build's, not a run-time test
+        if l.slip_carry_per_step {
+            if let Some(dv) = self.vehicle_accel {
+                self.slip_speed = ar.add(self.slip_speed, dv);
+                ar.charge(Op::Store);
+            }
+        }
         self.x[l.v_v] = self.slip_speed;
         self.pending[l.v_v] = A::zero();
         if l.wrapping_positions {
@@ -1098,6 +1255,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// ωm = vv = 0 and no correction pending (see [`SwitchedKf::measure`]).
     fn hold_standstill(&mut self, ar: &mut A) {
         let l = self.c.layout;
+        // the layout's flag is the build's, not a run-time test
+        if l.ring_out_in_contact {
+            self.from_rest = true;
+            ar.charge(Op::Store);
+        }
         self.x[l.omega_m] = A::zero();
         self.x[l.v_v] = A::zero();
         ar.charge(Op::Store);
