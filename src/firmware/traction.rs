@@ -120,9 +120,12 @@
 //! position test's gap and twist ([`REST_GAP`], [`REST_TWIST_X4`]) are the
 //! thesis vehicle's, constants, not designed from its calibration; at
 //! 50 Nm its bound (4917 rpm·window) is far above what a launch's slip
-//! reaches in 200 ms, so those are still left to the fast test (and a
-//! 50 Nm launch from rest on ice, traction_accel_rev_icy, is found with
-//! kf5 81 rpm off for one frame); the accelerometer's pitch share is a
+//! reaches in 200 ms, so those are still left to the fast test (a
+//! 50 Nm launch from rest on ice, traction_accel_rev_icy, is found 20 ms
+//! after the wheel starts spinning; kf5 shows the accelerometer's speed
+//! through that launch's ring-out, `SwitchedKf::watch_crossing`, and is
+//! 37 rpm off there, where the filter it carries had followed the wheel
+//! to 81); the accelerometer's pitch share is a
 //! constant for the thesis vehicle,
 //! not designed from its suspension; and kf4 and kf6 restart with the load
 //! force the slip left stale (their vehicle speed in the backlash that
