@@ -1089,7 +1089,9 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     }
 
     /// The first [`RING_OUT_STEPS`] of contact after a reversal's crossing
-    /// of the gap (kf5): the vehicle speed the filter shows is carried by
+    /// of the gap, or a launch's first contact from rest (kf5, see
+    /// [`Self::watch_crossing`]; a launch's carry ends early where the
+    /// accelerometer leads the model, [`Self::leads_model`]): the vehicle speed the filter shows is carried by
     /// the accelerometer, `vv ← vv + (a·Δt − b)/5` per 1 ms step, while the
     /// model runs on as designed with its own vehicle state
     /// (`ring_model_vv`), corrected by the Hall samples (6.37) as in any
