@@ -73,28 +73,32 @@ pub fn schema_text(spec: &ChannelSpec) -> String {
 pub struct Layout {
     /// Per field: its kind and the byte offset of its value in the message.
     slots: Vec<(FieldKind, usize)>,
-    /// The same, compact, for the decoder's fast path ([`Slot`]).
-    plan: Vec<Slot>,
     len: usize,
 }
 
-/// A field of a [`Layout`] as the decoder's fast path reads it: where its
-/// value sits and what it is, in 24 bytes read in place (the `(FieldKind,
-/// usize)` of a slot was copied out field by field, a stall each).
-#[derive(Debug, Clone, Copy)]
-struct Slot {
-    at: u32,
-    tag: Tag,
-    /// An integer's range (0..=0 for the others).
-    min: i64,
-    max: i64,
+/// A [`Layout`] specialised for one channel's messages and the fields a
+/// reader wants of them: its fields sorted by kind, so each kind is checked
+/// and copied in a loop of its own with no per-field dispatch, and an
+/// unwanted field's value masked to 0 rather than branched on (the
+/// per-field `match` over a kind tag and the wanted flag was most of a CDR
+/// message's decoding).
+#[derive(Debug, Clone, Default)]
+pub struct Plan {
+    /// `float64` fields: where, to which value, the mask of its bits.
+    numbers: Vec<Word>,
+    /// `int64` fields, with their range.
+    integers: Vec<(Word, i64, i64)>,
+    /// `bool` fields.
+    bools: Vec<Word>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Tag {
-    Number,
-    Integer,
-    Bool,
+/// Where a field's value sits in a message (`at`), its index in the row
+/// (`to`), and all ones when it is wanted, else 0 (a value reads as 0).
+#[derive(Debug, Clone, Copy)]
+struct Word {
+    at: u32,
+    to: u32,
+    mask: u64,
 }
 
 /// The exponent bits of an `f64`: all set is an infinity or a NaN.
@@ -113,23 +117,31 @@ impl Layout {
                 slot
             })
             .collect();
-        let plan = slots
-            .iter()
-            .map(|&(kind, at)| {
-                let (tag, min, max) = match kind {
-                    FieldKind::Number { .. } => (Tag::Number, 0, 0),
-                    FieldKind::Integer { min, max } => (Tag::Integer, min, max),
-                    FieldKind::Bool => (Tag::Bool, 0, 0),
-                };
-                let at = u32::try_from(at).expect("a layout is a few hundred bytes");
-                Slot { at, tag, min, max }
-            })
-            .collect();
         Layout {
             slots,
-            plan,
             len: HEADER.len() + at,
         }
+    }
+
+    /// The decoder's fast path for this layout, with the fields `wanted`
+    /// copied (the others checked, reading as 0).
+    pub fn plan(&self, wanted: &[bool]) -> Plan {
+        let mut plan = Plan::default();
+        for (i, (&(kind, at), &w)) in self.slots.iter().zip(wanted).enumerate() {
+            let at = u32::try_from(at).expect("a layout is a few hundred bytes");
+            let to = u32::try_from(i).expect("a few fields");
+            let word = Word {
+                at,
+                to,
+                mask: if w { u64::MAX } else { 0 },
+            };
+            match kind {
+                FieldKind::Number { .. } => plan.numbers.push(word),
+                FieldKind::Integer { min, max } => plan.integers.push((word, min, max)),
+                FieldKind::Bool => plan.bools.push(word),
+            }
+        }
+        plan
     }
 
     /// The length of a message, bytes.
@@ -171,6 +183,7 @@ impl Layout {
     #[inline]
     pub fn decode_into(
         &self,
+        plan: &Plan,
         fields: &[Field],
         wanted: &[bool],
         data: &[u8],
@@ -179,7 +192,7 @@ impl Layout {
         if data.len() != self.len || data[..4] != HEADER {
             self.framing(data)?;
         }
-        if self.fast(wanted, &data[..self.len], row).is_some() {
+        if plan.fast(&data[..self.len], row).is_some() {
             return Ok(());
         }
         // a field refused: found again, in field order, and named
@@ -190,43 +203,6 @@ impl Layout {
             *v = if w { x } else { 0.0 };
         }
         Ok(())
-    }
-
-    /// [`Layout::decode_into`] of a message whose framing is checked
-    /// (`data` the layout's length): the values, or None when a field is
-    /// refused (the slow path then says which and why). The same checks as
-    /// [`value`]'s.
-    #[inline]
-    fn fast(&self, wanted: &[bool], data: &[u8], row: &mut [f64]) -> Option<()> {
-        let word = |at: usize| -> Option<u64> {
-            Some(u64::from_le_bytes(data.get(at..at + 8)?.try_into().ok()?))
-        };
-        for ((slot, &w), v) in self.plan.iter().zip(wanted).zip(row) {
-            let at = slot.at as usize;
-            let x = match slot.tag {
-                Tag::Number => {
-                    let b = word(at)?;
-                    if b & EXPONENT == EXPONENT {
-                        return None;
-                    }
-                    f64::from_bits(b)
-                }
-                Tag::Integer => {
-                    let n = word(at)? as i64;
-                    if n < slot.min || n > slot.max {
-                        return None;
-                    }
-                    n as f64
-                }
-                Tag::Bool => match *data.get(at)? {
-                    0 => 0.0,
-                    1 => 1.0,
-                    _ => return None,
-                },
-            };
-            *v = if w { x } else { 0.0 };
-        }
-        Some(())
     }
 
     /// A message not as drivebench writes it: its length the layout's or
@@ -259,6 +235,37 @@ impl Layout {
             data.len(),
             self.len
         )
+    }
+}
+
+impl Plan {
+    /// [`Layout::decode_into`] of a message whose framing is checked
+    /// (`data` the layout's length): the values, or None when a field is
+    /// refused (the slow path then says which and why). The same checks as
+    /// [`value`]'s, each kind's merged into one test at the end.
+    #[inline]
+    fn fast(&self, data: &[u8], row: &mut [f64]) -> Option<()> {
+        let word = |at: u32| -> Option<u64> {
+            let at = at as usize;
+            Some(u64::from_le_bytes(data.get(at..at + 8)?.try_into().ok()?))
+        };
+        let mut bad = false;
+        for w in &self.numbers {
+            let b = word(w.at)?;
+            bad |= b & EXPONENT == EXPONENT;
+            *row.get_mut(w.to as usize)? = f64::from_bits(b & w.mask);
+        }
+        for &(w, min, max) in &self.integers {
+            let n = word(w.at)? as i64;
+            bad |= n < min || n > max;
+            *row.get_mut(w.to as usize)? = f64::from_bits((n as f64).to_bits() & w.mask);
+        }
+        for w in &self.bools {
+            let b = *data.get(w.at as usize)?;
+            bad |= b > 1;
+            *row.get_mut(w.to as usize)? = f64::from_bits(f64::from(b).to_bits() & w.mask);
+        }
+        (!bad).then_some(())
     }
 }
 
@@ -359,7 +366,8 @@ mod tests {
                 let mut buf = Vec::new();
                 l.encode(&fields, &row, &mut buf).unwrap();
                 let mut back = vec![0.0; fields.len()];
-                l.decode_into(&fields, &vec![true; fields.len()], &buf, &mut back)
+                let all = vec![true; fields.len()];
+                l.decode_into(&l.plan(&all), &fields, &all, &buf, &mut back)
                     .unwrap();
                 let mut json = Vec::new();
                 super::super::JsonEncoder::new_for(&fields)
@@ -381,7 +389,8 @@ mod tests {
         l.encode(&fields, &[1.0, 3.0, 2.5, 1.0], &mut buf).unwrap();
         let want = vec![true; 4];
         let mut row = vec![0.0; 4];
-        let dec = |b: &[u8], row: &mut [f64]| l.decode_into(&fields, &want, b, row);
+        let plan = l.plan(&want);
+        let dec = |b: &[u8], row: &mut [f64]| l.decode_into(&plan, &fields, &want, b, row);
         dec(&buf, &mut row).unwrap();
         assert_eq!(row, [1.0, 3.0, 2.5, 1.0]);
         // zero padding to 4 bytes is taken

@@ -295,8 +295,31 @@ impl<'a> Records<'a> {
         self.base + self.pos as u64
     }
 
+    /// The next record, or None at the end of the range.
     #[inline]
     fn next_record(&mut self) -> Result<Option<Record<'a>>, String> {
+        // the usual case read at once; the end of the range and every
+        // fault go the slow way, which says what is wrong
+        if let Some(head) = self.bytes.get(self.pos..self.pos + 9) {
+            let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+            let start = self.pos + 9;
+            if len <= (self.bytes.len() - start) as u64 {
+                let end = start + len as usize;
+                let offset = self.offset();
+                self.pos = end;
+                return Ok(Some(Record {
+                    opcode: head[0],
+                    body: &self.bytes[start..end],
+                    offset,
+                }));
+            }
+        }
+        self.next_record_slow()
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn next_record_slow(&mut self) -> Result<Option<Record<'a>>, String> {
         let left = self.bytes.len() - self.pos;
         if left == 0 {
             return Ok(None);
@@ -315,22 +338,12 @@ impl<'a> Records<'a> {
                 .expect("8 bytes"),
         );
         let room = (left - 9) as u64;
-        if len > room {
-            return Err(format!(
-                "{} at byte {offset} ({}): length {len} runs past the end of the {} ({room} bytes left) (truncated or corrupt)",
-                self.what,
-                record_name(opcode),
-                self.what
-            ));
-        }
-        let start = self.pos + 9;
-        let body = &self.bytes[start..start + len as usize];
-        self.pos = start + len as usize;
-        Ok(Some(Record {
-            opcode,
-            body,
-            offset,
-        }))
+        Err(format!(
+            "{} at byte {offset} ({}): length {len} runs past the end of the {} ({room} bytes left) (truncated or corrupt)",
+            self.what,
+            record_name(opcode),
+            self.what
+        ))
     }
 }
 
@@ -365,19 +378,32 @@ fn parse_channel(r: &Record) -> Result<ChannelRecord, String> {
     Ok(c)
 }
 
+/// A message record's fields: its channel, log time and data (the
+/// sequence and publish time are not read).
 #[inline]
 fn parse_message<'a>(r: &Record<'a>) -> Result<Message<'a>, String> {
+    // channel id (2), sequence (4), log time (8), publish time (8)
+    match r.body.split_at_checked(22) {
+        Some((head, data)) => Ok(Message {
+            channel_id: u16::from_le_bytes([head[0], head[1]]),
+            log_time: u64::from_le_bytes(head[6..14].try_into().expect("8 bytes")),
+            data,
+        }),
+        None => Err(short_message(r)),
+    }
+}
+
+/// Why a message record is too short, naming the first field it lacks.
+#[cold]
+#[inline(never)]
+fn short_message(r: &Record) -> String {
     let mut b = Body::new(r.body, r.offset, r.opcode);
-    let channel_id = b.u16("channel id")?;
-    let _sequence = b.u32("sequence")?;
-    let log_time = b.u64("log time")?;
-    let _publish_time = b.u64("publish time")?;
-    let data = &r.body[b.pos..];
-    Ok(Message {
-        channel_id,
-        log_time,
-        data,
-    })
+    let short = b
+        .u16("channel id")
+        .and_then(|_| b.u32("sequence"))
+        .and_then(|_| b.u64("log time"))
+        .and_then(|_| b.u64("publish time"));
+    short.err().unwrap_or_else(|| b.fault("message record too short"))
 }
 
 /// A chunk index as read from the summary.
@@ -1094,18 +1120,38 @@ fn channel_of(r: &Record) -> Result<u16, String> {
 /// Counts a message against the declarations seen so far.
 #[inline]
 fn note_message(seen: &mut Seen, m: &Message, offset: u64) -> Result<(), String> {
+    count_message(seen, m, offset)?;
+    seen.bounds = Some(widen(seen.bounds, m.log_time, m.log_time));
+    Ok(())
+}
+
+/// [`note_message`] without the file's time bounds (a chunk's messages
+/// widen them once, by the chunk's bounds).
+#[inline]
+fn count_message(seen: &mut Seen, m: &Message, offset: u64) -> Result<(), String> {
     let Some(Some(count)) = seen.message_counts.get_mut(usize::from(m.channel_id)) else {
-        return Err(format!(
-            "Message at byte {offset}: channel id {} is not defined before it (corrupt)",
-            m.channel_id
-        ));
+        return Err(undefined_channel(m, offset));
     };
     *count += 1;
-    seen.bounds = Some(match seen.bounds {
-        None => (m.log_time, m.log_time),
-        Some((a, b)) => (a.min(m.log_time), b.max(m.log_time)),
-    });
     Ok(())
+}
+
+#[cold]
+#[inline(never)]
+fn undefined_channel(m: &Message, offset: u64) -> String {
+    format!(
+        "Message at byte {offset}: channel id {} is not defined before it (corrupt)",
+        m.channel_id
+    )
+}
+
+/// Time bounds widened to take `lo..=hi`.
+#[inline]
+fn widen(bounds: Option<(u64, u64)>, lo: u64, hi: u64) -> (u64, u64) {
+    match bounds {
+        None => (lo, hi),
+        Some((a, b)) => (a.min(lo), b.max(hi)),
+    }
 }
 
 /// What the chunks of a file share, one after the other: one zstd
@@ -1652,7 +1698,7 @@ fn read_chunk<E>(
             op::CHANNEL => seen.channel(parse_channel(&m).map_err(inside)?, at)?,
             op::MESSAGE => {
                 let msg = parse_message(&m).map_err(inside)?;
-                note_message(seen, &msg, at)?;
+                count_message(seen, &msg, at)?;
                 let slot = match per_channel.iter().position(|(c, _)| *c == msg.channel_id) {
                     Some(i) => i,
                     None => {
@@ -1661,10 +1707,7 @@ fn read_chunk<E>(
                     }
                 };
                 per_channel[slot].1.push((msg.log_time, m.offset));
-                bounds = Some(match bounds {
-                    None => (msg.log_time, msg.log_time),
-                    Some((a, z)) => (a.min(msg.log_time), z.max(msg.log_time)),
-                });
+                bounds = Some(widen(bounds, msg.log_time, msg.log_time));
                 on_message(msg).map_err(ReadError::Caller)?;
             }
             other => {
@@ -1676,6 +1719,9 @@ fn read_chunk<E>(
                 .into())
             }
         }
+    }
+    if let Some((lo, hi)) = bounds {
+        seen.bounds = Some(widen(seen.bounds, lo, hi));
     }
     let (t0, t1) = bounds.unwrap_or((0, 0));
     if (t0, t1) != (start, end) {

@@ -418,6 +418,7 @@ enum MessageDecoder<'f> {
     Json(message::RowDecoder<'f>),
     Cdr {
         layout: cdr::Layout,
+        plan: cdr::Plan,
         fields: &'f [Field],
         wanted: Vec<bool>,
     },
@@ -430,9 +431,10 @@ impl MessageDecoder<'_> {
             MessageDecoder::Json(j) => j.decode_into(data, row),
             MessageDecoder::Cdr {
                 layout,
+                plan,
                 fields,
                 wanted,
-            } => layout.decode_into(fields, wanted, data, row),
+            } => layout.decode_into(plan, fields, wanted, data, row),
         }
     }
 }
@@ -816,10 +818,10 @@ impl Decoding<'_> {
 /// batches, in file order. The first error in file order wins, as reading
 /// on one thread: every row before it is consumed first. Returns the
 /// metadata records and each channel's span.
-fn read_decoded(
+fn read_decoded<F: FnMut(usize, i64, &[f64])>(
     file: &mcap_reader::McapFile,
     mut decoding: Decoding,
-    consume: &mut dyn FnMut(usize, i64, &[f64]),
+    consume: &mut F,
 ) -> Result<(mcap_reader::MetadataRecords, Vec<Span>), RecordingError> {
     let path = decoding.path;
     let widths: Vec<usize> = decoding.channels.iter().map(|c| c.fields.len()).collect();
@@ -917,11 +919,15 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
                 Encoding::Json => {
                     MessageDecoder::Json(message::RowDecoder::wanting(&c.fields, asked))
                 }
-                Encoding::Cdr => MessageDecoder::Cdr {
-                    layout: cdr::Layout::new(&c.fields),
-                    fields: &c.fields,
-                    wanted: asked,
-                },
+                Encoding::Cdr => {
+                    let layout = cdr::Layout::new(&c.fields);
+                    MessageDecoder::Cdr {
+                        plan: layout.plan(&asked),
+                        layout,
+                        fields: &c.fields,
+                        wanted: asked,
+                    }
+                }
             }
         })
         .collect();

@@ -51,6 +51,9 @@ pub type BlockOut<'b> = dyn FnMut(FrameBlock) -> bool + 'b;
 struct Held<T> {
     current: Option<T>,
     ahead: VecDeque<(i64, T)>,
+    /// The time of the newest sample pushed (`i64::MIN` before the first):
+    /// what [`Held::ready`] asks of the queue's back, without finding it.
+    newest: i64,
     ended: bool,
 }
 
@@ -59,13 +62,23 @@ impl<T: Copy> Held<T> {
         Held {
             current: None,
             ahead: VecDeque::new(),
+            newest: i64::MIN,
             ended: false,
         }
     }
 
-    /// No later sample can change the answer at `t`.
+    #[inline]
+    fn push(&mut self, t: i64, v: T) {
+        self.ahead.push_back((t, v));
+        self.newest = t;
+    }
+
+    /// No later sample can change the answer at `t`: a sample after it is
+    /// held (a sample passed is older than the queue's back), or the
+    /// channel ended.
+    #[inline]
     fn ready(&self, t: i64) -> bool {
-        self.ended || self.ahead.back().is_some_and(|&(s, _)| s > t)
+        self.ended || (!self.ahead.is_empty() && self.newest > t)
     }
 
     fn at(&mut self, t: i64) -> Option<T> {
@@ -92,19 +105,66 @@ enum Input {
 /// declared ones and the field's index in its row.
 type At = Option<(usize, usize)>;
 
+/// What the assembler makes of a channel's rows: the queue they feed and
+/// the fields read (by index in the row), found once per channel rather
+/// than by comparing each row's channel with every field's.
+#[derive(Debug, Clone, Copy)]
+enum Role {
+    Unread,
+    Torque(usize),
+    /// speed, edges
+    Hall(usize, Option<usize>),
+    /// motor speed, vehicle speed
+    Motor(usize, Option<usize>),
+    /// mass, gradient
+    Mass(usize, Option<usize>),
+    Wheel(usize),
+    Brakes(usize),
+    Accel(usize),
+}
+
+/// Each of `channels` channels' [`Role`] for the fields found: a field
+/// paired with another of its channel (`second`) is read only with it.
+#[allow(clippy::too_many_arguments)]
+fn roles(
+    channels: usize,
+    torque: At,
+    hall: (At, At),
+    motor: (At, At),
+    mass: (At, At),
+    wheel: At,
+    brakes: At,
+    accel: At,
+) -> Vec<Role> {
+    let mut roles = vec![Role::Unread; channels];
+    let second = |(c, _): (usize, usize), at: At| at.filter(|&(d, _)| d == c).map(|(_, j)| j);
+    let mut set = |at: At, role: &dyn Fn(usize, usize) -> Role| {
+        if let Some((c, j)) = at {
+            roles[c] = role(c, j);
+        }
+    };
+    set(torque, &|_, j| Role::Torque(j));
+    set(hall.0, &|c, j| Role::Hall(j, second((c, j), hall.1)));
+    set(motor.0, &|c, j| Role::Motor(j, second((c, j), motor.1)));
+    set(mass.0, &|c, j| Role::Mass(j, second((c, j), mass.1)));
+    set(wheel, &|_, j| Role::Wheel(j));
+    set(brakes, &|_, j| Role::Brakes(j));
+    set(accel, &|_, j| Role::Accel(j));
+    roles
+}
+
 /// The frames of a recording, assembled row by row.
 struct Assembler<'o, 'b> {
     conv: Conversions,
     torque_at: At,
     hall_at: At,
-    edges_at: At,
     motor_at: At,
-    vehicle_at: At,
     mass_at: At,
-    gradient_at: At,
     wheel_at: At,
     brakes_at: At,
     accel_at: At,
+    /// Per channel, what its rows feed ([`roles`]).
+    roles: Vec<Role>,
     torque: Held<i32>,
     /// raw speed, fresh, speed in rpm
     hall: Held<(i32, bool, f64)>,
@@ -198,41 +258,40 @@ fn find(channels: &[Channel], wants: Wants, topic: &str, field: &str) -> At {
 }
 
 impl Assembler<'_, '_> {
+    #[inline]
     fn row(&mut self, c: usize, t: i64, row: &[f64]) {
-        let is = |at: At| at.filter(|&(ch, _)| ch == c).map(|(_, j)| j);
-        if let Some(j) = is(self.torque_at) {
-            let raw = quantise_input(schema::TORQUE_DEMAND, t, row[j] * FW_TORQUE_PER_NM);
-            let raw = self.keep(raw, Input::Torque);
-            self.t0.get_or_insert(t);
-            self.last_torque = t;
-            self.torque.ahead.push_back((t, raw));
-        }
-        if let Some(j) = is(self.hall_at) {
-            let raw = quantise_input(schema::HALL, t, row[j]);
-            let raw = self.keep(raw, Input::Hall);
-            let fresh = is(self.edges_at).is_some_and(|e| row[e] > 0.0);
-            self.hall.ahead.push_back((t, (raw, fresh, row[j])));
-        }
-        // the two truths of a channel are held as one sample (the same
-        // times: fewer queues to look through per frame)
-        if let Some(j) = is(self.motor_at) {
-            let v = is(self.vehicle_at).map_or(0.0, |k| row[k]);
-            self.motor.ahead.push_back((t, (row[j], v)));
-        }
-        if let Some(j) = is(self.mass_at) {
-            let g = is(self.gradient_at).map_or(0.0, |k| row[k]);
-            self.mass.ahead.push_back((t, (row[j], g)));
-        }
-        if let Some(j) = is(self.wheel_at) {
-            self.wheel.ahead.push_back((t, row[j]));
-        }
-        if let Some(j) = is(self.brakes_at) {
-            self.brakes.ahead.push_back((t, row[j] != 0.0));
-        }
-        if let Some(j) = is(self.accel_at) {
-            let raw = quantise_input(schema::ACCELEROMETER, t, row[j]);
-            let raw = self.keep(raw, Input::Accel);
-            self.accel.ahead.push_back((t, raw));
+        match self.roles.get(c).copied().unwrap_or(Role::Unread) {
+            Role::Unread => {}
+            Role::Torque(j) => {
+                let raw = quantise_input(schema::TORQUE_DEMAND, t, row[j] * FW_TORQUE_PER_NM);
+                let raw = self.keep(raw, Input::Torque);
+                self.t0.get_or_insert(t);
+                self.last_torque = t;
+                self.torque.push(t, raw);
+            }
+            Role::Hall(j, edges) => {
+                let raw = quantise_input(schema::HALL, t, row[j]);
+                let raw = self.keep(raw, Input::Hall);
+                let fresh = edges.is_some_and(|e| row[e] > 0.0);
+                self.hall.push(t, (raw, fresh, row[j]));
+            }
+            // the two truths of a channel are held as one sample (the same
+            // times: fewer queues to look through per frame)
+            Role::Motor(j, vehicle) => {
+                let v = vehicle.map_or(0.0, |k| row[k]);
+                self.motor.push(t, (row[j], v));
+            }
+            Role::Mass(j, gradient) => {
+                let g = gradient.map_or(0.0, |k| row[k]);
+                self.mass.push(t, (row[j], g));
+            }
+            Role::Wheel(j) => self.wheel.push(t, row[j]),
+            Role::Brakes(j) => self.brakes.push(t, row[j] != 0.0),
+            Role::Accel(j) => {
+                let raw = quantise_input(schema::ACCELEROMETER, t, row[j]);
+                let raw = self.keep(raw, Input::Accel);
+                self.accel.push(t, raw);
+            }
         }
         if self.waiting_for.is_none_or(|w| w == c) {
             self.frames();
@@ -432,18 +491,36 @@ pub fn stream_frames_wanting(
         let has = |topic: &str| channels.iter().any(|c| c.topic == topic);
         let has_truth = wants.truth && has(schema::TRUTH);
         let has_wheel = wants.measured && has(schema::WHEEL_SPEED);
+        let at = |topic: &str, field: &str| find(channels, wants, topic, field);
+        let torque_at = at(schema::TORQUE_DEMAND, "torque_nm");
+        let hall_at = at(schema::HALL, "speed_rpm");
+        let edges_at = at(schema::HALL, "edges");
+        let motor_at = at(schema::TRUTH, "motor_speed_rpm");
+        let vehicle_at = at(schema::TRUTH, "vehicle_speed_mps");
+        let mass_at = at(schema::TRUTH_VEHICLE, "mass_kg");
+        let gradient_at = at(schema::TRUTH_VEHICLE, "gradient_rad");
+        let wheel_at = at(schema::WHEEL_SPEED, "front_left_mps");
+        let brakes_at = at(schema::DRIVER, "brakes");
+        let accel_at = at(schema::ACCELEROMETER, "accel_x_mps2");
         let mut a = Assembler {
             conv,
-            torque_at: find(channels, wants, schema::TORQUE_DEMAND, "torque_nm"),
-            hall_at: find(channels, wants, schema::HALL, "speed_rpm"),
-            edges_at: find(channels, wants, schema::HALL, "edges"),
-            motor_at: find(channels, wants, schema::TRUTH, "motor_speed_rpm"),
-            vehicle_at: find(channels, wants, schema::TRUTH, "vehicle_speed_mps"),
-            mass_at: find(channels, wants, schema::TRUTH_VEHICLE, "mass_kg"),
-            gradient_at: find(channels, wants, schema::TRUTH_VEHICLE, "gradient_rad"),
-            wheel_at: find(channels, wants, schema::WHEEL_SPEED, "front_left_mps"),
-            brakes_at: find(channels, wants, schema::DRIVER, "brakes"),
-            accel_at: find(channels, wants, schema::ACCELEROMETER, "accel_x_mps2"),
+            torque_at,
+            hall_at,
+            motor_at,
+            mass_at,
+            wheel_at,
+            brakes_at,
+            accel_at,
+            roles: roles(
+                channels.len(),
+                torque_at,
+                (hall_at, edges_at),
+                (motor_at, vehicle_at),
+                (mass_at, gradient_at),
+                wheel_at,
+                brakes_at,
+                accel_at,
+            ),
             torque: Held::new(),
             hall: Held::new(),
             motor: Held::new(),
