@@ -801,6 +801,10 @@ const CRC_PIECE: usize = 1 << 20;
 /// Bytes of records passed between two releases.
 const RELEASE_EVERY: usize = 1 << 20;
 
+/// How far ahead of its walk a chunk's records are hashed: well inside the
+/// core's L2 cache.
+const CHUNK_CRC_PIECE: usize = 64 << 10;
+
 impl<'a> McapFile<'a> {
     /// Reads the footer and the summary.
     pub fn open(bytes: &'a [u8]) -> Result<Self, String> {
@@ -1674,8 +1678,59 @@ fn read_chunk<E>(
             )
         }
     };
+    // The records are hashed a piece at a time just ahead of the walk, so
+    // each byte is read while it is in cache (hashed whole first, a chunk
+    // was read through twice, from memory each time). The walk's messages
+    // are handed on before the CRC is known; when it does not match, that
+    // is the error whatever the walk found, as when it was checked first.
     let mut hasher = crc32fast::Hasher::new();
-    hasher.update(records);
+    let mut hashed = 0usize;
+    // a chunk holds a few channels: found by a scan, not a map lookup
+    let mut per_channel: Vec<(u16, Vec<(u64, u64)>)> = Vec::new();
+    let mut bounds: Option<(u64, u64)> = None;
+    let mut inner = Records::new(records, 0, "chunk");
+    let walked = (|| -> Result<(), ReadError<E>> {
+        while let Some(m) = inner
+            .next_record()
+            .map_err(|e| format!("Chunk at byte {at}: {e}"))?
+        {
+            if inner.pos > hashed {
+                let to = records.len().min(inner.pos.max(hashed + CHUNK_CRC_PIECE));
+                hasher.update(&records[hashed..to]);
+                hashed = to;
+            }
+            let inside =
+                |e: String| format!("Chunk at byte {at}: {e} (offset {} in the chunk)", m.offset);
+            match m.opcode {
+                op::SCHEMA => seen.schema(parse_schema(&m).map_err(inside)?, at)?,
+                op::CHANNEL => seen.channel(parse_channel(&m).map_err(inside)?, at)?,
+                op::MESSAGE => {
+                    let msg = parse_message(&m).map_err(inside)?;
+                    count_message(seen, &msg, at)?;
+                    let slot = match per_channel.iter().position(|(c, _)| *c == msg.channel_id) {
+                        Some(i) => i,
+                        None => {
+                            per_channel.push((msg.channel_id, spent.pop().unwrap_or_default()));
+                            per_channel.len() - 1
+                        }
+                    };
+                    per_channel[slot].1.push((msg.log_time, m.offset));
+                    bounds = Some(widen(bounds, msg.log_time, msg.log_time));
+                    on_message(msg).map_err(ReadError::Caller)?;
+                }
+                other => {
+                    return Err(format!(
+                        "Chunk at byte {at}: {} at offset {} does not belong in a chunk (corrupt)",
+                        record_name(other),
+                        m.offset
+                    )
+                    .into())
+                }
+            }
+        }
+        Ok(())
+    })();
+    hasher.update(&records[hashed..]);
     let computed = hasher.clone().finalize();
     if computed != crc {
         return Err(format!(
@@ -1683,43 +1738,7 @@ fn read_chunk<E>(
         )
         .into());
     }
-    // a chunk holds a few channels: found by a scan, not a map lookup
-    let mut per_channel: Vec<(u16, Vec<(u64, u64)>)> = Vec::new();
-    let mut bounds: Option<(u64, u64)> = None;
-    let mut inner = Records::new(records, 0, "chunk");
-    while let Some(m) = inner
-        .next_record()
-        .map_err(|e| format!("Chunk at byte {at}: {e}"))?
-    {
-        let inside =
-            |e: String| format!("Chunk at byte {at}: {e} (offset {} in the chunk)", m.offset);
-        match m.opcode {
-            op::SCHEMA => seen.schema(parse_schema(&m).map_err(inside)?, at)?,
-            op::CHANNEL => seen.channel(parse_channel(&m).map_err(inside)?, at)?,
-            op::MESSAGE => {
-                let msg = parse_message(&m).map_err(inside)?;
-                count_message(seen, &msg, at)?;
-                let slot = match per_channel.iter().position(|(c, _)| *c == msg.channel_id) {
-                    Some(i) => i,
-                    None => {
-                        per_channel.push((msg.channel_id, spent.pop().unwrap_or_default()));
-                        per_channel.len() - 1
-                    }
-                };
-                per_channel[slot].1.push((msg.log_time, m.offset));
-                bounds = Some(widen(bounds, msg.log_time, msg.log_time));
-                on_message(msg).map_err(ReadError::Caller)?;
-            }
-            other => {
-                return Err(format!(
-                    "Chunk at byte {at}: {} at offset {} does not belong in a chunk (corrupt)",
-                    record_name(other),
-                    m.offset
-                )
-                .into())
-            }
-        }
-    }
+    walked?;
     if let Some((lo, hi)) = bounds {
         seen.bounds = Some(widen(seen.bounds, lo, hi));
     }

@@ -93,6 +93,24 @@ impl<T: Copy> Held<T> {
     }
 }
 
+/// [`quantise_input`]: `x` in I14Q18, rounded half to even, or its error.
+/// A value well inside the format is rounded by adding and taking away
+/// 1.5·2^52 (where the doubles are the integers: the sum is rounded to
+/// nearest, ties to even, as `round_ties_even` does, without its libm
+/// call); the scaling by 2^18 is exact. The same integer for every input;
+/// anything else (out of range, not finite) goes to [`quantise_input`].
+#[inline]
+fn quantise(channel: &'static str, t: i64, x: f64) -> Result<i32, InputError> {
+    const SCALE: f64 = (1u64 << 18) as f64;
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    let y = x * SCALE;
+    // (false for a NaN)
+    if y.abs() <= i32::MAX as f64 {
+        return Ok(((y + ROUND) - ROUND) as i32);
+    }
+    quantise_input(channel, t, x)
+}
+
 /// The quantised inputs whose first error a drive keeps.
 #[derive(Debug, Clone, Copy)]
 enum Input {
@@ -263,14 +281,14 @@ impl Assembler<'_, '_> {
         match self.roles.get(c).copied().unwrap_or(Role::Unread) {
             Role::Unread => {}
             Role::Torque(j) => {
-                let raw = quantise_input(schema::TORQUE_DEMAND, t, row[j] * FW_TORQUE_PER_NM);
+                let raw = quantise(schema::TORQUE_DEMAND, t, row[j] * FW_TORQUE_PER_NM);
                 let raw = self.keep(raw, Input::Torque);
                 self.t0.get_or_insert(t);
                 self.last_torque = t;
                 self.torque.push(t, raw);
             }
             Role::Hall(j, edges) => {
-                let raw = quantise_input(schema::HALL, t, row[j]);
+                let raw = quantise(schema::HALL, t, row[j]);
                 let raw = self.keep(raw, Input::Hall);
                 let fresh = edges.is_some_and(|e| row[e] > 0.0);
                 self.hall.push(t, (raw, fresh, row[j]));
@@ -288,7 +306,7 @@ impl Assembler<'_, '_> {
             Role::Wheel(j) => self.wheel.push(t, row[j]),
             Role::Brakes(j) => self.brakes.push(t, row[j] != 0.0),
             Role::Accel(j) => {
-                let raw = quantise_input(schema::ACCELEROMETER, t, row[j]);
+                let raw = quantise(schema::ACCELEROMETER, t, row[j]);
                 let raw = self.keep(raw, Input::Accel);
                 self.accel.push(t, raw);
             }
@@ -646,6 +664,31 @@ mod tests {
             assert!(i.inputs == s.inputs, "{name}");
             assert_eq!(i.truth, None, "{name}");
             assert!(i.measured.is_empty(), "{name}");
+        }
+    }
+
+    /// The rounding by 1.5·2^52 gives `quantise_input`'s integer for every
+    /// value, ties and the format's edges included, and its error beyond.
+    #[test]
+    fn quantise_is_quantise_input() {
+        let q18 = 262_144.0;
+        let mut xs = vec![0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300];
+        for k in [0i64, 1, 2, 3, 1 << 20, (1 << 31) - 2, (1 << 31) - 1, 1 << 31] {
+            for off in [-0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.5] {
+                let y = k as f64 + off;
+                xs.extend([y / q18, -y / q18, f64::from_bits((y / q18).to_bits() + 1)]);
+            }
+        }
+        let mut z = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..100_000 {
+            z = z.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+            let scale = [1e-6, 1e-2, 1.0, 100.0, 8191.0, 8192.5][(z >> 60) as usize % 6];
+            xs.push(((z >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * scale);
+        }
+        for x in xs {
+            let fast = quantise(schema::HALL, 5, x).map_err(|e| e.to_string());
+            let slow = quantise_input(schema::HALL, 5, x).map_err(|e| e.to_string());
+            assert_eq!(fast, slow, "{x:e}");
         }
     }
 
