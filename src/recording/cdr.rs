@@ -393,6 +393,16 @@ mod tests {
         let dec = |b: &[u8], row: &mut [f64]| l.decode_into(&plan, &fields, &want, b, row);
         dec(&buf, &mut row).unwrap();
         assert_eq!(row, [1.0, 3.0, 2.5, 1.0]);
+        // a field not wanted reads as 0, and is checked all the same
+        let some = [true, false, true, false];
+        let part = l.plan(&some);
+        l.decode_into(&part, &fields, &some, &buf, &mut row)
+            .unwrap();
+        assert_eq!(row, [1.0, 0.0, 2.5, 0.0]);
+        let mut b = buf.clone();
+        b[28] = 7;
+        let e = l.decode_into(&part, &fields, &some, &b, &mut row);
+        assert!(e.unwrap_err().contains("field brakes"));
         // zero padding to 4 bytes is taken
         let mut padded = buf.clone();
         padded.extend_from_slice(&[0, 0, 0]);

@@ -403,7 +403,9 @@ fn short_message(r: &Record) -> String {
         .and_then(|_| b.u32("sequence"))
         .and_then(|_| b.u64("log time"))
         .and_then(|_| b.u64("publish time"));
-    short.err().unwrap_or_else(|| b.fault("message record too short"))
+    short
+        .err()
+        .unwrap_or_else(|| b.fault("message record too short"))
 }
 
 /// A chunk index as read from the summary.

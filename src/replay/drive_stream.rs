@@ -14,7 +14,6 @@
 //! recording gives (the torque's first, else the Hall speed's) and the
 //! frames stop; the reader's errors, found later in the file, come first.
 
-use std::collections::VecDeque;
 use std::path::Path;
 
 use crate::recording::mcap_reader::Release;
@@ -46,48 +45,57 @@ pub struct FrameBlock {
 pub type BlockOut<'b> = dyn FnMut(FrameBlock) -> bool + 'b;
 
 /// One channel's samples, asked for "the newest at or before `t`" at
-/// non-decreasing times: the newest passed sample and those still ahead.
+/// non-decreasing times: the newest passed sample and those still ahead
+/// (`ahead[head..]`: a queue in a vector, the passed ones taken out of its
+/// front every [`COMPACT`] samples; a `VecDeque`'s wrapped index was most
+/// of each look-up, fifteen a frame).
 #[derive(Debug)]
 struct Held<T> {
     current: Option<T>,
-    ahead: VecDeque<(i64, T)>,
-    /// The time of the newest sample pushed (`i64::MIN` before the first):
-    /// what [`Held::ready`] asks of the queue's back, without finding it.
-    newest: i64,
+    ahead: Vec<(i64, T)>,
+    head: usize,
     ended: bool,
 }
+
+/// Passed samples a [`Held`] keeps before moving the rest to its front.
+const COMPACT: usize = 256;
 
 impl<T: Copy> Held<T> {
     fn new() -> Self {
         Held {
             current: None,
-            ahead: VecDeque::new(),
-            newest: i64::MIN,
+            ahead: Vec::new(),
+            head: 0,
             ended: false,
         }
     }
 
     #[inline]
     fn push(&mut self, t: i64, v: T) {
-        self.ahead.push_back((t, v));
-        self.newest = t;
+        if self.head >= COMPACT {
+            self.ahead.drain(..self.head);
+            self.head = 0;
+        }
+        self.ahead.push((t, v));
     }
 
     /// No later sample can change the answer at `t`: a sample after it is
-    /// held (a sample passed is older than the queue's back), or the
-    /// channel ended.
+    /// held (a sample passed is older than the newest), or the channel
+    /// ended.
     #[inline]
     fn ready(&self, t: i64) -> bool {
-        self.ended || (!self.ahead.is_empty() && self.newest > t)
+        self.ended
+            || (self.head < self.ahead.len() && self.ahead.last().is_some_and(|&(s, _)| s > t))
     }
 
+    #[inline]
     fn at(&mut self, t: i64) -> Option<T> {
-        while let Some(&(s, v)) = self.ahead.front() {
+        while let Some(&(s, v)) = self.ahead.get(self.head) {
             if s > t {
                 break;
             }
             self.current = Some(v);
-            self.ahead.pop_front();
+            self.head += 1;
         }
         self.current
     }
@@ -673,7 +681,16 @@ mod tests {
     fn quantise_is_quantise_input() {
         let q18 = 262_144.0;
         let mut xs = vec![0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300];
-        for k in [0i64, 1, 2, 3, 1 << 20, (1 << 31) - 2, (1 << 31) - 1, 1 << 31] {
+        for k in [
+            0i64,
+            1,
+            2,
+            3,
+            1 << 20,
+            (1 << 31) - 2,
+            (1 << 31) - 1,
+            1 << 31,
+        ] {
             for off in [-0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.5] {
                 let y = k as f64 + off;
                 xs.extend([y / q18, -y / q18, f64::from_bits((y / q18).to_bits() + 1)]);
