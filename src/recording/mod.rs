@@ -751,35 +751,55 @@ impl Decoding<'_> {
         msg: mcap_reader::Message,
         batch: &mut RowBatch,
     ) -> Result<(), RecordingError> {
-        match self.accept(msg, batch) {
-            Some(()) => Ok(()),
-            None => Err(self.refusal(msg)),
-        }
-    }
-
-    /// [`Decoding::message`] without its error: None when `msg` is refused,
-    /// with nothing changed but the batch's values past its end (the
-    /// error is then found again by [`Decoding::refusal`]; built here, it
-    /// made each message's path spill registers).
-    #[inline]
-    fn accept(&mut self, msg: mcap_reader::Message, batch: &mut RowBatch) -> Option<()> {
-        let k = (*self.index_of.get(usize::from(msg.channel_id))?)?;
-        let c = self.channels.get(k)?;
+        let path = self.path;
+        let k = self
+            .index_of
+            .get(usize::from(msg.channel_id))
+            .copied()
+            .flatten();
+        let k = k.ok_or_else(|| {
+            RecordingError::new(
+                path,
+                format!(
+                    "message on channel id {} not in the summary",
+                    msg.channel_id
+                ),
+            )
+        })?;
+        let c = &self.channels[k];
         let t = i64::try_from(msg.log_time)
             .ok()
-            .filter(|&t| t <= MAX_TIME_NS)?;
-        let emits = *self.emits.get(k)?;
-        let width = c.fields.len();
-        let (from, to) = (batch.used, batch.used + width);
+            .filter(|&t| t <= MAX_TIME_NS)
+            .ok_or_else(|| {
+                RecordingError::at(
+                    path,
+                    &c.topic,
+                    None,
+                    format!(
+                        "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
+                        msg.log_time
+                    ),
+                )
+            })?;
+        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
+        let emits = self.emits[k];
+        let (from, to) = (batch.used, batch.used + c.fields.len());
         let row = if emits {
-            batch.values.get_mut(from..to)?
+            &mut batch.values[from..to]
         } else {
-            self.scratch.get_mut(..width)?
+            &mut self.scratch[..c.fields.len()]
         };
-        self.decoders.get_mut(k)?.decode_into(msg.data, row).ok()?;
-        let span = self.spans.get_mut(k)?;
+        // (each check returns at once: a result merged from the two paths
+        // is moved through memory, a stall per message; a refused row is
+        // not counted in the batch)
+        if let Err(m) = self.decoders[k].decode_into(msg.data, row) {
+            return Err(err(m));
+        }
+        let span = &mut self.spans[k];
         if span.first.is_some() {
-            spacing(span.last, t, c.period_ns).ok()?;
+            if let Err(m) = spacing(span.last, t, c.period_ns) {
+                return Err(err(m));
+            }
         }
         span.first.get_or_insert(t);
         span.last = t;
@@ -787,56 +807,7 @@ impl Decoding<'_> {
             batch.used = to;
             batch.rows.push((k, t));
         }
-        Some(())
-    }
-
-    /// Why [`Decoding::accept`] refused `msg`: its checks again, in the
-    /// same order, each with its error.
-    #[cold]
-    #[inline(never)]
-    fn refusal(&mut self, msg: mcap_reader::Message) -> RecordingError {
-        let path = self.path;
-        let Some(k) = self
-            .index_of
-            .get(usize::from(msg.channel_id))
-            .copied()
-            .flatten()
-        else {
-            return RecordingError::new(
-                path,
-                format!(
-                    "message on channel id {} not in the summary",
-                    msg.channel_id
-                ),
-            );
-        };
-        let c = &self.channels[k];
-        let Some(t) = i64::try_from(msg.log_time)
-            .ok()
-            .filter(|&t| t <= MAX_TIME_NS)
-        else {
-            return RecordingError::at(
-                path,
-                &c.topic,
-                None,
-                format!(
-                    "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
-                    msg.log_time
-                ),
-            );
-        };
-        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
-        let mut row = vec![0.0; c.fields.len()];
-        if let Err(m) = self.decoders[k].decode_into(msg.data, &mut row) {
-            return err(m);
-        }
-        let span = &self.spans[k];
-        if span.first.is_some() {
-            if let Err(m) = spacing(span.last, t, c.period_ns) {
-                return err(m);
-            }
-        }
-        err("refused for no reason found again (a reader fault)".into())
+        Ok(())
     }
 }
 
