@@ -93,6 +93,15 @@ pub const LEDGER_PREDICT: &str = "kf.predict";
 pub const LEDGER_MODE: &str = "kf.mode";
 pub const LEDGER_CORRECT: &str = "kf.correct";
 
+/// The frame fields that wrap by design: the motor and vehicle positions
+/// and the measured position of kf5/kf6, integrated with a wrapping add in
+/// position-difference form (module doc), of which only differences are
+/// ever used. Two runs of them differ by their modular difference, the
+/// shorter way round the format (`golden::compare`): a position that has
+/// just wrapped in one run and not yet in the other differs by a few LSB,
+/// not by 2³².
+pub const WRAPPING_FIELDS: &[&str] = &["theta_m", "d_v", "theta_measured"];
+
 /// The filter's frame fields after its states and pending corrections:
 /// its mode and positions, then (after the stiction's, [`stiction::FIELDS`])
 /// the inputs it ran on.

@@ -179,6 +179,9 @@ struct Compared {
     nj: usize,
     field: FieldHeader,
     tolerance: Option<Tolerance>,
+    /// A position that wraps by design ([`crate::firmware::kf::WRAPPING_FIELDS`]):
+    /// its difference is modular.
+    wraps: bool,
     drift: Option<FieldDrift>,
     /// Σ (difference in LSB)² over the frames outside tolerance, in frame
     /// order (the RMS of the report).
@@ -222,6 +225,7 @@ impl DriftStream {
                     nj,
                     field: nf.clone(),
                     tolerance: tolerances.fields.get(&nf.name).copied(),
+                    wraps: crate::firmware::kf::WRAPPING_FIELDS.contains(&nf.name.as_str()),
                     drift: None,
                     sum_sq: 0.0,
                 })
@@ -272,7 +276,11 @@ impl DriftStream {
             let golden = golden.unwrap_or(now);
             for i in 0..n {
                 let (a, b) = (golden[i * gw + c.gj], now[i * nw + c.nj]);
-                let lsb = (a as i64 - b as i64).unsigned_abs();
+                let lsb = if c.wraps {
+                    u64::from(a.wrapping_sub(b).unsigned_abs())
+                } else {
+                    (a as i64 - b as i64).unsigned_abs()
+                };
                 if allows(c.tolerance.as_ref(), &c.field, lsb) {
                     continue;
                 }
@@ -475,6 +483,35 @@ mod tests {
                 compare(&g, now, &golden, &t, 0.001)
             );
         }
+    }
+
+    /// A position that wraps by design differs by its modular difference:
+    /// 3 LSB across the wrap are 3 LSB, not 2³² − 3; a field that does
+    /// not wrap keeps its whole difference.
+    #[test]
+    fn a_wrapping_position_differs_the_shorter_way_round() {
+        let fields = &[("d_v", "I14Q18"), ("v_v", "I14Q18")];
+        let golden = vec![0, 0, i32::MAX - 1, i32::MAX - 1];
+        let now = vec![0, 0, i32::MIN + 1, i32::MIN + 1];
+        let g = StoredTrace {
+            header: header(&golden, fields),
+            values: golden.clone(),
+        };
+        let d = compare(
+            &g,
+            &header(&now, fields),
+            &now,
+            &Tolerances::default(),
+            0.001,
+        );
+        let lsb = |name: &str| {
+            d.fields
+                .iter()
+                .find(|f| f.field == name)
+                .map(|f| (f.first_frame, f.max_lsb))
+        };
+        assert_eq!(lsb("d_v"), Some((1, 3)));
+        assert_eq!(lsb("v_v"), Some((1, (1u64 << 32) - 3)));
     }
 
     /// The drift built block by block is the whole traces' drift, whatever
