@@ -192,7 +192,7 @@ impl Layout {
         if data.len() != self.len || data[..4] != HEADER {
             self.framing(data)?;
         }
-        if plan.fast(&data[..self.len], row).is_some() {
+        if plan.fast(&data[..self.len], row) {
             return Ok(());
         }
         // a field refused: found again, in field order, and named
@@ -203,6 +203,15 @@ impl Layout {
             *v = if w { x } else { 0.0 };
         }
         Ok(())
+    }
+
+    /// [`Layout::decode_into`] of a message as drivebench writes it (the
+    /// layout's length, the little-endian header) whose every field is
+    /// taken: true with the values in `row`; false for anything else, which
+    /// `decode_into` then reads again for the values or the error.
+    #[inline]
+    pub fn decode_fast(&self, plan: &Plan, data: &[u8], row: &mut [f64]) -> bool {
+        data.len() == self.len && data.get(..4) == Some(&HEADER[..]) && plan.fast(data, row)
     }
 
     /// A message not as drivebench writes it: its length the layout's or
@@ -244,7 +253,15 @@ impl Plan {
     /// refused (the slow path then says which and why). The same checks as
     /// [`value`]'s, each kind's merged into one test at the end.
     #[inline]
-    fn fast(&self, data: &[u8], row: &mut [f64]) -> Option<()> {
+    fn fast(&self, data: &[u8], row: &mut [f64]) -> bool {
+        self.fields(data, row).is_some_and(|bad| !bad)
+    }
+
+    /// The values of [`Plan::fast`] into `row`, and whether some field is
+    /// refused; None when a word lies outside `data` or `row` (not for a
+    /// layout's plan and a message of its length).
+    #[inline(always)]
+    fn fields(&self, data: &[u8], row: &mut [f64]) -> Option<bool> {
         let word = |at: u32| -> Option<u64> {
             let at = at as usize;
             Some(u64::from_le_bytes(data.get(at..at + 8)?.try_into().ok()?))
@@ -265,7 +282,7 @@ impl Plan {
             bad |= b > 1;
             *row.get_mut(w.to as usize)? = f64::from_bits(f64::from(b).to_bits() & w.mask);
         }
-        (!bad).then_some(())
+        Some(bad)
     }
 }
 

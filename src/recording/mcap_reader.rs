@@ -1169,6 +1169,10 @@ struct ChunkScratch {
     zstd: Option<zstd::bulk::Decompressor<'static>>,
     buf: Vec<u8>,
     spent: Vec<Vec<(u64, u64)>>,
+    /// Per channel id, 1 + its place in the chunk's message index lists
+    /// being made, or 0 (every entry 0 between chunks): a message's list
+    /// found by one look-up, not a scan of the chunk's channels.
+    slot_of: Vec<u32>,
     /// The chunks decompressed ahead, when a thread does that
     /// ([`inflate_ahead`]).
     ahead: Option<Ahead>,
@@ -1613,8 +1617,12 @@ fn read_chunk<E>(
         zstd,
         buf,
         spent,
+        slot_of,
         ahead,
     } = scratch;
+    if slot_of.is_empty() {
+        *slot_of = vec![0; usize::from(u16::MAX) + 1];
+    }
     let ChunkHeader {
         start,
         end,
@@ -1709,12 +1717,14 @@ fn read_chunk<E>(
                 op::MESSAGE => {
                     let msg = parse_message(&m).map_err(inside)?;
                     count_message(seen, &msg, at)?;
-                    let slot = match per_channel.iter().position(|(c, _)| *c == msg.channel_id) {
-                        Some(i) => i,
-                        None => {
+                    let id = usize::from(msg.channel_id);
+                    let slot = match slot_of[id] {
+                        0 => {
                             per_channel.push((msg.channel_id, spent.pop().unwrap_or_default()));
+                            slot_of[id] = per_channel.len() as u32;
                             per_channel.len() - 1
                         }
+                        s => s as usize - 1,
                     };
                     per_channel[slot].1.push((msg.log_time, m.offset));
                     bounds = Some(widen(bounds, msg.log_time, msg.log_time));
@@ -1732,6 +1742,9 @@ fn read_chunk<E>(
         }
         Ok(())
     })();
+    for &(c, _) in &per_channel {
+        slot_of[usize::from(c)] = 0;
+    }
     hasher.update(&records[hashed..]);
     let computed = hasher.clone().finalize();
     if computed != crc {

@@ -729,23 +729,36 @@ struct Span {
 /// fields into values, the others only checked), its spacing one period.
 struct Decoding<'a> {
     path: &'a Path,
-    channels: &'a [Channel],
-    decoders: Vec<MessageDecoder<'a>>,
-    /// channel id → index, by array (no map lookup per message)
-    index_of: Vec<Option<usize>>,
-    spans: Vec<Span>,
-    /// Per channel: some field of it is wanted. A channel none of whose
-    /// fields is wanted is checked as strictly (decoded into `scratch`)
-    /// but hands on no rows: its rows would hold only zeros, and the
-    /// consumer passes over them.
-    emits: Vec<bool>,
+    /// Per declared channel, what its messages need, in one place (one
+    /// look-up and one bounds check a message, not one per table).
+    per: Vec<ChannelDecoding<'a>>,
+    /// channel id → index in `per`, by array (no map lookup per message);
+    /// [`UNDECLARED`] for an id no channel has
+    index_of: Vec<u32>,
     scratch: Vec<f64>,
+}
+
+/// An id of [`Decoding::index_of`] that names no declared channel.
+const UNDECLARED: u32 = u32::MAX;
+
+/// What [`Decoding`] keeps of one channel.
+struct ChannelDecoding<'a> {
+    decoder: MessageDecoder<'a>,
+    topic: &'a str,
+    width: usize,
+    period_ns: i64,
+    /// Some field of the channel is wanted. A channel none of whose fields
+    /// is wanted is checked as strictly (decoded into `scratch`) but hands
+    /// on no rows: its rows would hold only zeros, and the consumer passes
+    /// over them.
+    emits: bool,
+    span: Span,
 }
 
 impl Decoding<'_> {
     /// Decodes `msg` onto the end of `batch`, or gives its error (the batch
     /// then as it was).
-    #[inline]
+    #[inline(always)]
     fn message(
         &mut self,
         msg: mcap_reader::Message,
@@ -755,60 +768,75 @@ impl Decoding<'_> {
         let k = self
             .index_of
             .get(usize::from(msg.channel_id))
-            .copied()
-            .flatten();
-        let k = k.ok_or_else(|| {
-            RecordingError::new(
-                path,
-                format!(
-                    "message on channel id {} not in the summary",
-                    msg.channel_id
-                ),
-            )
-        })?;
-        let c = &self.channels[k];
-        let t = i64::try_from(msg.log_time)
-            .ok()
-            .filter(|&t| t <= MAX_TIME_NS)
-            .ok_or_else(|| {
-                RecordingError::at(
-                    path,
-                    &c.topic,
-                    None,
-                    format!(
-                        "log time {} ns is beyond 2^62 ns (146 years): not a drive time",
-                        msg.log_time
-                    ),
-                )
-            })?;
-        let err = |m: String| RecordingError::at(path, &c.topic, Some(t), m);
-        let emits = self.emits[k];
-        let (from, to) = (batch.used, batch.used + c.fields.len());
-        let row = if emits {
-            &mut batch.values[from..to]
+            .map_or(UNDECLARED, |&k| k) as usize;
+        let Some(c) = self.per.get_mut(k) else {
+            return Err(undeclared(path, msg.channel_id));
+        };
+        if msg.log_time > MAX_TIME_NS as u64 {
+            return Err(beyond_drive_time(path, c.topic, msg.log_time));
+        }
+        let t = msg.log_time as i64;
+        let (from, to) = (batch.used, batch.used + c.width);
+        let row = if c.emits {
+            batch.values.get_mut(from..to)
         } else {
-            &mut self.scratch[..c.fields.len()]
+            self.scratch.get_mut(..c.width)
+        };
+        let Some(row) = row else {
+            unreachable!("a batch holds BATCH_ROWS of the widest rows");
         };
         // (each check returns at once: a result merged from the two paths
         // is moved through memory, a stall per message; a refused row is
         // not counted in the batch)
-        if let Err(m) = self.decoders[k].decode_into(msg.data, row) {
-            return Err(err(m));
-        }
-        let span = &mut self.spans[k];
-        if span.first.is_some() {
-            if let Err(m) = spacing(span.last, t, c.period_ns) {
-                return Err(err(m));
+        let fast = match &c.decoder {
+            MessageDecoder::Cdr { layout, plan, .. } => layout.decode_fast(plan, msg.data, row),
+            MessageDecoder::Json(_) => false,
+        };
+        if !fast {
+            if let Err(m) = c.decoder.decode_into(msg.data, row) {
+                return Err(RecordingError::at(path, c.topic, Some(t), m));
             }
         }
-        span.first.get_or_insert(t);
+        let span = &mut c.span;
+        if span.first.is_some() {
+            if let Err(m) = spacing(span.last, t, c.period_ns) {
+                return Err(RecordingError::at(path, c.topic, Some(t), m));
+            }
+        } else {
+            span.first = Some(t);
+        }
         span.last = t;
-        if emits {
+        if c.emits {
             batch.used = to;
             batch.rows.push((k, t));
         }
         Ok(())
     }
+
+    /// Each channel's span, in channel order.
+    fn spans(&self) -> Vec<Span> {
+        self.per.iter().map(|c| c.span).collect()
+    }
+}
+
+#[cold]
+#[inline(never)]
+fn undeclared(path: &Path, channel_id: u16) -> RecordingError {
+    RecordingError::new(
+        path,
+        format!("message on channel id {channel_id} not in the summary"),
+    )
+}
+
+#[cold]
+#[inline(never)]
+fn beyond_drive_time(path: &Path, topic: &str, log_time: u64) -> RecordingError {
+    RecordingError::at(
+        path,
+        topic,
+        None,
+        format!("log time {log_time} ns is beyond 2^62 ns (146 years): not a drive time"),
+    )
 }
 
 /// [`mcap_reader::McapFile::read_messages`] with the container (CRCs,
@@ -824,7 +852,7 @@ fn read_decoded<F: FnMut(usize, i64, &[f64])>(
     consume: &mut F,
 ) -> Result<(mcap_reader::MetadataRecords, Vec<Span>), RecordingError> {
     let path = decoding.path;
-    let widths: Vec<usize> = decoding.channels.iter().map(|c| c.fields.len()).collect();
+    let widths: Vec<usize> = decoding.per.iter().map(|c| c.width).collect();
     let widest = widths.iter().copied().max().unwrap_or(0);
     std::thread::scope(|s| {
         let (tx, rx) = std::sync::mpsc::sync_channel::<RowBatch>(4);
@@ -852,7 +880,7 @@ fn read_decoded<F: FnMut(usize, i64, &[f64])>(
             if !batch.rows.is_empty() {
                 let _ = tx.send(batch);
             }
-            r.map(|metadata| (metadata, decoding.spans))
+            r.map(|metadata| (metadata, decoding.spans()))
         });
         for batch in rx {
             let mut from = 0;
@@ -908,14 +936,13 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
         .map_err(container)?
         .releasing(release);
     let (channels, encodings, by_id) = known_channels(file.declarations(), path)?;
-    let mut emits = Vec::with_capacity(channels.len());
-    let decoders = channels
+    let per = channels
         .iter()
         .zip(&encodings)
         .map(|(c, &e)| {
             let asked: Vec<bool> = c.fields.iter().map(|f| wanted(&c.topic, &f.name)).collect();
-            emits.push(asked.is_empty() || asked.iter().any(|&a| a));
-            match e {
+            let emits = asked.is_empty() || asked.iter().any(|&a| a);
+            let decoder = match e {
                 Encoding::Json => {
                     MessageDecoder::Json(message::RowDecoder::wanting(&c.fields, asked))
                 }
@@ -928,20 +955,25 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
                         wanted: asked,
                     }
                 }
+            };
+            ChannelDecoding {
+                decoder,
+                topic: &c.topic,
+                width: c.fields.len(),
+                period_ns: c.period_ns,
+                emits,
+                span: Span::default(),
             }
         })
         .collect();
-    let mut index_of = vec![None; by_id.keys().last().map_or(0, |&id| usize::from(id) + 1)];
+    let mut index_of = vec![UNDECLARED; by_id.keys().last().map_or(0, |&id| usize::from(id) + 1)];
     for (&id, &k) in &by_id {
-        index_of[usize::from(id)] = Some(k);
+        index_of[usize::from(id)] = u32::try_from(k).expect("at most 65536 channels");
     }
     let decoding = Decoding {
         path,
-        channels: &channels,
-        decoders,
+        per,
         index_of,
-        spans: vec![Span::default(); channels.len()],
-        emits,
         scratch: vec![0.0; channels.iter().map(|c| c.fields.len()).max().unwrap_or(0)],
     };
     let mut consume = start(&channels);

@@ -88,6 +88,13 @@ impl<T: Copy> Held<T> {
             || (self.head < self.ahead.len() && self.ahead.last().is_some_and(|&(s, _)| s > t))
     }
 
+    /// A sample still ahead is at or before `t`: [`Held::at`] at `t` would
+    /// move on from the current one.
+    #[inline]
+    fn next_at_or_before(&self, t: i64) -> bool {
+        self.ahead.get(self.head).is_some_and(|&(s, _)| s <= t)
+    }
+
     #[inline]
     fn at(&mut self, t: i64) -> Option<T> {
         while let Some(&(s, v)) = self.ahead.get(self.head) {
@@ -387,9 +394,16 @@ impl Assembler<'_, '_> {
     }
 
     fn frame(&mut self, t: i64, frame_time: i64) {
-        let mut torque = [0i32; 8];
-        for (s, slot) in torque.iter_mut().enumerate() {
-            *slot = self.torque.at(t + s as i64 * NS_PER_SLOT).unwrap_or(0);
+        // the torque is sampled once a millisecond: when no sample falls
+        // after the first slot's and within the frame, the eight slots are
+        // the first's (the same newest-at-or-before answer, without seven
+        // more look-ups)
+        let first = self.torque.at(t).unwrap_or(0);
+        let mut torque = [first; 8];
+        if self.torque.next_at_or_before(t + 7 * NS_PER_SLOT) {
+            for (s, slot) in torque.iter_mut().enumerate().skip(1) {
+                *slot = self.torque.at(t + s as i64 * NS_PER_SLOT).unwrap_or(0);
+            }
         }
         let (hall_rpm, hall_fresh) = self.hall.at(t).map_or((0, false), |(r, f, _)| (r, f));
         let brakes = self.brakes.at(t).unwrap_or(false);
