@@ -269,7 +269,7 @@ fn synthesise_in_blocks(
             break;
         }
         // --- advance the plant over [t, t + step]
-        plant.step(demand, cmd.brakes);
+        plant.step_braked(demand, cmd.brake_nm);
         let t1 = t + step;
         let after = plant.kinematics();
         if !(after.motor_speed_rad_s.abs() < 5000.0

@@ -8,6 +8,7 @@
 //! controllers only need to turn the same [`Measured`] inputs into a
 //! [`Command`] every torque update (125 µs).
 
+use super::brake::{PressureRamp, FULL_PEDAL_NM, STOP_HOLD_NM};
 use super::RAD_S_TO_RPM;
 
 /// What a controller sees: only sensor outputs, never ground truth.
@@ -30,8 +31,12 @@ pub struct Measured {
 pub struct Command {
     /// Motor torque demand, Nm (before the plant's torque envelope).
     pub torque_nm: f64,
-    /// Rear brakes applied (locked-wheel tests, §5.2.2).
+    /// The brake pedal pressed (the brake switch the recording carries):
+    /// at a stop, or in the locked-wheel tests (§5.2.2).
     pub brakes: bool,
+    /// The brake capacity the pedal's pressure gives now, the four wheels
+    /// together, Nm ([`super::brake`]): ramped, not a step.
+    pub brake_nm: f64,
     /// The driver's speed demand after its ramp, rpm (NaN in torque mode).
     pub speed_demand_rpm: f64,
     /// The raw pedal / profile value: rpm in speed mode, Nm in torque mode.
@@ -167,6 +172,7 @@ pub struct SpeedDriver {
     /// Hold the brakes at a stop ([`SpeedDriver::braking_at_stops`]).
     pub brake_at_stop: bool,
     braking: bool,
+    pressure: PressureRamp,
     demand: f64,
     last_t: Option<i64>,
 }
@@ -189,6 +195,7 @@ impl SpeedDriver {
             release_at_s,
             brake_at_stop: false,
             braking: false,
+            pressure: PressureRamp::default(),
             demand: 0.0,
             last_t: None,
         }
@@ -196,7 +203,9 @@ impl SpeedDriver {
 
     /// A driver who holds the brake pedal at a stop, as drivers do: once
     /// the demand has ramped to zero and the measured motor speed is below
-    /// [`STOP_BRAKE_BELOW_RPM`], the brakes go on and the PI is reset (its
+    /// [`STOP_BRAKE_BELOW_RPM`], the pedal goes down (the pressure building
+    /// to [`STOP_HOLD_NM`] over [`super::brake::APPLY_S`]: the vehicle,
+    /// still rolling, stops on the brakes' torque) and the PI is reset (its
     /// integral would otherwise keep the torque of the deceleration and push
     /// the stopped vehicle backwards, slowly enough that the Hall sees
     /// little of it); a demand above zero releases them. Without it the PI
@@ -218,6 +227,7 @@ impl Driver for SpeedDriver {
             return Command {
                 torque_nm: 0.0,
                 brakes: false,
+                brake_nm: self.pressure.toward(0.0, dt),
                 speed_demand_rpm: self.demand,
                 pedal: target,
             };
@@ -230,10 +240,14 @@ impl Driver for SpeedDriver {
                 self.pi.reset();
             }
         }
+        let brake_nm = self
+            .pressure
+            .toward(if self.braking { STOP_HOLD_NM } else { 0.0 }, dt);
         if self.braking {
             return Command {
                 torque_nm: 0.0,
                 brakes: true,
+                brake_nm,
                 speed_demand_rpm: self.demand,
                 pedal: target,
             };
@@ -245,6 +259,7 @@ impl Driver for SpeedDriver {
         Command {
             torque_nm: self.pi.output(),
             brakes: false,
+            brake_nm,
             speed_demand_rpm: self.demand,
             pedal: target,
         }
@@ -304,6 +319,8 @@ impl Driver for TorqueDriver {
         Command {
             torque_nm: tq,
             brakes: self.brakes,
+            // the pedal held hard since before the test (locked wheels)
+            brake_nm: if self.brakes { FULL_PEDAL_NM } else { 0.0 },
             speed_demand_rpm: f64::NAN,
             pedal,
         }

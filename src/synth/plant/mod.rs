@@ -14,8 +14,14 @@
 //! than the backlash relaxation time c_g/k_g (so the low-damping case of
 //! §4.2.5 stays stable). Stick/slip and brake modes are held over a
 //! sub-step and re-evaluated after it.
+//!
+//! Brakes ([`brake`]): a friction torque at the front and rear wheels that
+//! opposes their motion while they turn and, once the vehicle has stopped
+//! on it, holds it up to its capacity (static, like the body stiction of
+//! 4.22/4.23); the shaft still twists against held wheels (§5.2.2).
 
 pub mod backlash;
+pub mod brake;
 pub mod driver;
 pub mod integrator;
 pub mod motor;
@@ -357,6 +363,9 @@ struct Modes {
     /// when sliding started.
     slipping: bool,
     slip_sign: f64,
+    /// The vehicle stopped and held by the brakes (static): the wheels and
+    /// the rear axle do not turn while the torque on them stays below the
+    /// brakes' capacity and the static rolling resistance.
     brakes: bool,
 }
 
@@ -463,6 +472,8 @@ pub struct Plant {
     /// The torque envelope at the present motor speed (Fig. 5.9), kept
     /// up to date with `x[WM]`.
     limit: f64,
+    /// Brake capacity this step, (front, rear) wheels, Nm ([`brake`]).
+    brake: (f64, f64),
 }
 
 impl Plant {
@@ -517,6 +528,7 @@ impl Plant {
             h: step_ns as f64 * 1e-9 / substeps as f64,
             current_loop_decay: 0.0,
             limit: 0.0,
+            brake: (0.0, 0.0),
         };
         if opts.current_loop_tau_ms > 0.0 {
             plant.current_loop_decay = libm::exp(-plant.h / (opts.current_loop_tau_ms * 1e-3));
@@ -627,16 +639,33 @@ impl Plant {
     }
 
     /// Advances one base step with motor torque demand `demand` (Nm, limited
-    /// to the envelope of Fig. 5.9) and the brakes on or off. Returns the
-    /// torque applied.
+    /// to the envelope of Fig. 5.9) and the brakes fully on
+    /// ([`brake::FULL_PEDAL_NM`]) or off. Returns the torque applied.
     pub fn step(&mut self, demand: f64, brakes: bool) -> f64 {
+        self.step_braked(demand, if brakes { brake::FULL_PEDAL_NM } else { 0.0 })
+    }
+
+    /// Advances one base step with motor torque demand `demand` and a brake
+    /// capacity of `brake_nm` (the four wheels together, split by
+    /// [`brake::split`]). A turning vehicle decelerates on the brakes'
+    /// torque; a stopped one is held while the torque on it stays below
+    /// their capacity. Returns the torque applied.
+    pub fn step_braked(&mut self, demand: f64, brake_nm: f64) -> f64 {
         let demand = self.limit_demand(demand);
-        // a derivative cached with the other brake state is not this step's
-        if brakes != self.modes.brakes {
+        let brake = brake::split(brake_nm.max(0.0));
+        // a derivative cached with another brake torque is not this step's
+        if brake != self.brake {
+            self.deriv_torque = None;
+            self.brake = brake;
+        }
+        // the brakes hold a vehicle at rest; released, the body stiction does
+        let held = brake_nm > 0.0
+            && (self.modes.brakes || (self.modes.body.stuck && !self.modes.slipping));
+        if held != self.modes.brakes {
             self.deriv_torque = None;
         }
-        self.modes.brakes = brakes;
-        if brakes {
+        self.modes.brakes = held;
+        if held {
             self.deriv_torque = None;
             self.x[WS] = 0.0;
             self.x[WW] = 0.0;
@@ -662,6 +691,7 @@ impl Plant {
     fn substep(&mut self, h: f64) {
         let before_wm = self.x[WM];
         let before_v = self.x[V];
+        let before_wheel = self.x[self.rear_contact().0];
         // k1: ẋ at the end of the previous sub-step when the inputs are
         // unchanged; after a new motor torque with the same modes only the
         // motor acceleration differs, recomputed by the same expression as
@@ -699,7 +729,18 @@ impl Plant {
             self.x[V] = 0.0;
             self.x[WS] = 0.0;
             self.x[WW] = 0.0;
+            // more torque than the brakes hold: the vehicle moves, braked
+            if aux.f_in_body.abs() > aux.f_static_body {
+                self.modes.brakes = false;
+                self.modes.body.stuck = false;
+            }
         } else if self.modes.slipping {
+            // a braked wheel that comes to rest stays locked (held by
+            // the brake up to its capacity, brake::torque)
+            let (w, _) = self.rear_contact();
+            if self.brake.1 > 0.0 && before_wheel * self.x[w] < 0.0 {
+                self.x[w] = 0.0;
+            }
             self.modes.body.stuck = false;
             let (w, j) = self.rear_contact();
             let slip_speed = self.p.r * self.x[w] - self.x[V];
@@ -723,6 +764,12 @@ impl Plant {
             self.x[w] = v / self.p.r;
             if !self.opts.three_mass {
                 self.x[WS] = self.x[V] / self.p.r;
+            }
+            // stopped on the brakes: held by them from now on
+            if self.modes.body.stuck && self.brake.0 + self.brake.1 > 0.0 {
+                self.modes.brakes = true;
+                self.x[WS] = 0.0;
+                self.x[WW] = 0.0;
             }
             if self.opts.tyre_slip
                 && !self.modes.body.stuck
@@ -881,7 +928,12 @@ impl Plant {
             0.0
         };
         let f_front_axle = -p.bf * v * k.inv_r2;
-        let f_ext = f_drag + f_grad + f_roll + f_front_axle;
+        let mut f_ext = f_drag + f_grad + f_roll + f_front_axle;
+        // the front brakes, on wheels that roll with the body ([`brake`])
+        let (brake_f, brake_r) = self.brake;
+        if brake_f > 0.0 && !m.brakes {
+            f_ext -= motor::moving_stiction(brake_f, v) * k.inv_r;
+        }
 
         // --- rear axle / wheel / vehicle coupling
         d[TS] = s[WS];
@@ -893,8 +945,12 @@ impl Plant {
             d[WS] = 0.0;
             d[WW] = 0.0;
             if FULL {
-                aux.f_in_body = 0.0;
-                aux.f_static_body = f64::INFINITY;
+                // held: the shaft torque on the held axle and the road's
+                // forces, against the brakes' capacity and the static
+                // rolling resistance (4.22)
+                aux.f_in_body = t_go * k.inv_r + f_drag + f_grad;
+                aux.f_static_body =
+                    p.rolling.stationary_limit(fz_tot) + (p.tstic_s + brake_f + brake_r) * k.inv_r;
             }
             f_drive = 0.0;
             m_eff = 1;
@@ -903,30 +959,46 @@ impl Plant {
             if m.slipping {
                 aux.slip = tyre::slip(r * s[WS], v);
                 aux.fx_rear = p.tyre.force(aux.slip, fz.1);
-                d[WS] = (t_go
+                let mut t_axle = t_go
                     - p.bs * s[WS]
                     - motor::moving_stiction(p.tstic_s, s[WS])
-                    - aux.fx_rear * r)
-                    * k.inv_js;
+                    - aux.fx_rear * r;
+                if brake_r > 0.0 {
+                    t_axle -= brake::torque(brake_r, s[WS], t_axle);
+                }
+                d[WS] = t_axle * k.inv_js;
                 f_drive = aux.fx_rear;
                 m_eff = 1;
             } else {
-                f_drive = (t_go - p.bs * s[WS] - motor::moving_stiction(p.tstic_s, v)) * k.inv_r;
+                let mut t_axle = t_go - p.bs * s[WS] - motor::moving_stiction(p.tstic_s, v);
+                if brake_r > 0.0 {
+                    t_axle -= motor::moving_stiction(brake_r, v);
+                }
+                f_drive = t_axle * k.inv_r;
                 m_eff = 0;
             }
             t_react = t_go;
         } else {
             let t_tyre = p.kw * (s[TS] - s[TW]) + p.cw * (s[WS] - s[WW]);
             d[WS] = (t_go - t_tyre - p.bs * s[WS]) * k.inv_js;
+            // (the rear brakes act on the wheels, behind the tyre flex)
             if m.slipping {
                 aux.slip = tyre::slip(r * s[WW], v);
                 aux.fx_rear = p.tyre.force(aux.slip, fz.1);
-                d[WW] = (t_tyre - motor::moving_stiction(p.tstic_s, s[WW]) - aux.fx_rear * r)
-                    * k.inv_jw;
+                let mut t_wheel =
+                    t_tyre - motor::moving_stiction(p.tstic_s, s[WW]) - aux.fx_rear * r;
+                if brake_r > 0.0 {
+                    t_wheel -= brake::torque(brake_r, s[WW], t_wheel);
+                }
+                d[WW] = t_wheel * k.inv_jw;
                 f_drive = aux.fx_rear;
                 m_eff = 1;
             } else {
-                f_drive = (t_tyre - motor::moving_stiction(p.tstic_s, v)) * k.inv_r;
+                let mut t_wheel = t_tyre - motor::moving_stiction(p.tstic_s, v);
+                if brake_r > 0.0 {
+                    t_wheel -= motor::moving_stiction(brake_r, v);
+                }
+                f_drive = t_wheel * k.inv_r;
                 m_eff = 2;
             }
             t_react = t_tyre;
@@ -946,6 +1018,10 @@ impl Plant {
             };
             aux.f_in_body = coupling * k.inv_r + f_drag + f_grad;
             aux.f_static_body = p.rolling.stationary_limit(fz_tot) + p.tstic_s * k.inv_r;
+            if brake_f + brake_r > 0.0 {
+                // a braked vehicle coming to rest stops on its brakes
+                aux.f_static_body += (brake_f + brake_r) * k.inv_r;
+            }
         }
         let (a, pitch_acc) = match &hcf {
             Some(f) => {
@@ -1103,5 +1179,90 @@ impl Plant {
                 + 0.5 * k.kt_r * s[ZV + 6].powi(2);
         }
         e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::brake::{PressureRamp, STOP_HOLD_NM};
+    use super::*;
+
+    fn plant() -> Plant {
+        Plant::new(
+            &Vehicle::thesis(),
+            0.0,
+            Surface::Dry,
+            None,
+            ModelOptions::default(),
+        )
+    }
+
+    #[test]
+    fn a_braked_stop_from_76_rpm_takes_a_plausible_time() {
+        let mut p = plant();
+        let rpm_to_mps = p.params().r / p.params().n / RAD_S_TO_RPM;
+        p.set_initial_speed(76.0 * rpm_to_mps);
+        let mut pedal = PressureRamp::default();
+        let dt = p.step_ns() as f64 * 1e-9;
+        let (mut stopped_at, mut worst_decel) = (None, 0.0f64);
+        for k in 1..=40_000 {
+            let v_before = p.truth().vehicle_speed_mps;
+            p.step_braked(0.0, pedal.toward(STOP_HOLD_NM, dt));
+            let v = p.truth().vehicle_speed_mps;
+            worst_decel = worst_decel.max((v_before - v) / dt);
+            if stopped_at.is_none() && v == 0.0 {
+                stopped_at = Some(k as f64 * dt);
+            }
+            if stopped_at.is_some() {
+                assert_eq!(v, 0.0, "held once stopped ({k})");
+            }
+        }
+        // the old plant stopped in one step (125 µs)
+        let t = stopped_at.expect("stops");
+        assert!((0.05..0.5).contains(&t), "{t} s");
+        // no faster than the stop pressure, rolling resistance and drag give
+        let m = p.params().mass.total;
+        let limit = (STOP_HOLD_NM / p.params().r + 0.02 * m * G) / m;
+        assert!(worst_decel < limit, "{worst_decel} m/s² over {limit}");
+        assert!(p.modes.brakes);
+    }
+
+    #[test]
+    fn locked_wheels_stay_held_while_the_shaft_twists() {
+        let mut p = plant();
+        for _ in 0..8000 {
+            p.step(50.0, true);
+        }
+        let t = p.truth();
+        assert_eq!((t.vehicle_speed_mps, t.rear_axle_speed_rad_s), (0.0, 0.0));
+        // 50 Nm through the gear twists the axle by about 614/9100 rad
+        let twist = t.shaft_twist_rad;
+        assert!((twist - 50.0 * 12.28 / 9100.0).abs() < 0.01, "{twist}");
+        assert!(p.modes.brakes);
+        // and held when the torque is removed (the motor swings, §5.2.3)
+        for _ in 0..8000 {
+            p.step(0.0, true);
+            assert_eq!(p.truth().vehicle_speed_mps, 0.0);
+        }
+    }
+
+    #[test]
+    fn more_torque_than_the_brakes_hold_moves_the_vehicle_braked() {
+        let mut p = plant();
+        // 100 Nm of brake against 50 Nm through the gear (614 Nm)
+        let mut moved = None;
+        for k in 0..16000 {
+            p.step_braked(50.0, 100.0);
+            if moved.is_none() && p.truth().vehicle_speed_mps > 0.0 {
+                moved = Some(k);
+            }
+        }
+        assert!(moved.is_some() && !p.modes.brakes);
+        // released, it rolls on; braked hard again it stops and is held
+        for _ in 0..16000 {
+            p.step_braked(0.0, brake::FULL_PEDAL_NM);
+        }
+        assert_eq!(p.truth().vehicle_speed_mps, 0.0);
+        assert!(p.modes.brakes);
     }
 }
