@@ -290,7 +290,7 @@ pub struct EdgeTimingSpeed {
     ref_edge: Option<(i64, i64)>, // (time, count) of the last edge before the window
     latest: Option<(i64, i64)>,
     /// The last reversal edge (time, count), and the direction (±1) of the
-    /// last edge (0 before the second edge).
+    /// last edge (0 before the first; the count is 0 at power-up).
     reversal: Option<(i64, i64)>,
     dir: i64,
     edges_in_window: u32,
@@ -327,13 +327,12 @@ impl EdgeTimingSpeed {
         if self.ref_edge.is_none() {
             self.ref_edge = Some((t, count));
         }
-        if let Some((_, c)) = self.latest {
-            let dir = (count - c).signum();
-            if dir != self.dir && self.dir != 0 {
-                self.reversal = Some((t, count));
-            }
-            self.dir = dir;
+        // the direction of this edge (the count starts at 0 at power-up)
+        let dir = (count - self.latest.map_or(0, |(_, c)| c)).signum();
+        if dir != self.dir && self.dir != 0 {
+            self.reversal = Some((t, count));
         }
+        self.dir = dir;
         self.latest = Some((t, count));
         self.edges_in_window += 1;
     }
@@ -589,6 +588,11 @@ mod tests {
         spd.edge(36_000_000, -1);
         let s = spd.sample(40_000_000);
         assert!((rpm(s) + 2500.0 / 3.0).abs() < 1e-9, "{s:?}");
+        // the first edge since power-up undone by the second: a reversal
+        let mut first = EdgeTimingSpeed::new(pitch, 100_000_000);
+        first.edge(1_000_000, 1);
+        first.edge(16_000_000, 0);
+        assert_eq!(first.sample(20_000_000).speed, 0.0);
         // never above what one direction's edges give
         let mut chatter = EdgeTimingSpeed::new(pitch, 100_000_000);
         let mut worst: f64 = 0.0;
