@@ -271,28 +271,11 @@ impl EdgeEncoder {
 /// can only be bounded: it is reported as the smaller of the last estimate
 /// and one edge pitch over the time since the last edge, and as zero once
 /// no edge has been seen for `timeout_ns`.
-///
-/// Direction: the three Hall sensors give each edge a direction (the
-/// commutation sequence runs the other way when the shaft turns back), so
-/// an edge that undoes the previous one is a reversal, and a production
-/// edge timer restarts its period there: a period is timed only between
-/// edges of one direction. The reference edge of a window is therefore the
-/// later of the last edge before the window and the last reversal edge;
-/// a window whose edges since the last reversal are that reversal edge
-/// alone has no period to time and reads 0 rpm (the shaft turned through
-/// zero speed within the window; the one pitch over the time between the
-/// two crossings of the same edge is not a speed: 2316 rpm for two
-/// crossings 1.08 ms apart). Without a reversal the reading is the
-/// unchanged edge-timing one above.
 #[derive(Debug, Clone)]
 pub struct EdgeTimingSpeed {
     pub pitch: f64,
     ref_edge: Option<(i64, i64)>, // (time, count) of the last edge before the window
     latest: Option<(i64, i64)>,
-    /// The last reversal edge (time, count), and the direction (±1) of the
-    /// last edge (0 before the first; the count is 0 at power-up).
-    reversal: Option<(i64, i64)>,
-    dir: i64,
     edges_in_window: u32,
     speed: f64,
     timeout_ns: i64,
@@ -313,8 +296,6 @@ impl EdgeTimingSpeed {
             pitch,
             ref_edge: None,
             latest: None,
-            reversal: None,
-            dir: 0,
             edges_in_window: 0,
             speed: 0.0,
             timeout_ns,
@@ -327,12 +308,6 @@ impl EdgeTimingSpeed {
         if self.ref_edge.is_none() {
             self.ref_edge = Some((t, count));
         }
-        // the direction of this edge (the count starts at 0 at power-up)
-        let dir = (count - self.latest.map_or(0, |(_, c)| c)).signum();
-        if dir != self.dir && self.dir != 0 {
-            self.reversal = Some((t, count));
-        }
-        self.dir = dir;
         self.latest = Some((t, count));
         self.edges_in_window += 1;
     }
@@ -340,18 +315,9 @@ impl EdgeTimingSpeed {
     /// Takes the sample at time `now`.
     pub fn sample(&mut self, now: i64) -> SpeedSample {
         let edges = self.edges_in_window;
-        // a period starts at the last reversal at the earliest
-        let from = match (self.ref_edge, self.reversal) {
-            (Some(r), Some(rev)) if rev.0 > r.0 => Some(rev),
-            (r, _) => r,
-        };
-        match (from, self.latest) {
+        match (self.ref_edge, self.latest) {
             (Some((t0, c0)), Some((t1, c1))) if edges > 0 && t1 > t0 && c1 != c0 => {
                 self.speed = (c1 - c0) as f64 * self.pitch / ((t1 - t0) as f64 * 1e-9);
-            }
-            (Some(rev), Some(last)) if edges > 0 && rev == last && self.reversal == Some(rev) => {
-                // only the reversal edge since the reversal: no period
-                self.speed = 0.0;
             }
             (_, Some((t1, _))) if edges == 0 || self.speed == 0.0 => {
                 let since = now - t1;
@@ -553,74 +519,6 @@ mod tests {
         assert_eq!(s.edges, 0);
         assert!(s.speed <= TAU / 24.0 / 9e-3 + 1e-9);
         assert_eq!(spd.sample(200_000_000).speed, 0.0);
-    }
-
-    #[test]
-    fn an_edge_crossed_back_and_forth_reads_no_speed() {
-        let pitch = TAU / 24.0;
-        let rpm = |s: SpeedSample| s.speed * 30.0 / std::f64::consts::PI;
-        let mut spd = EdgeTimingSpeed::new(pitch, 100_000_000);
-        // creeping forward at one edge per 4 ms ...
-        for k in 0..3 {
-            spd.edge(4_000_000 * k, k);
-        }
-        let s = spd.sample(10_000_000);
-        assert!((rpm(s) - 625.0).abs() < 1e-9, "{s:?}");
-        // ... then the shaft dithers on edge 2|3: forward at 11 ms, back
-        // 1.08 ms later (the old reading: -2315 rpm), forward again
-        spd.edge(11_000_000, 3);
-        let s = spd.sample(15_000_000);
-        assert!((rpm(s) - 625.0 * 4.0 / 3.0).abs() < 1e-9, "{s:?}");
-        spd.edge(15_080_000, 2);
-        let s = spd.sample(20_000_000);
-        assert_eq!((s.speed, s.edges), (0.0, 1), "a reversal is not a speed");
-        spd.edge(21_000_000, 3);
-        spd.edge(22_000_000, 2);
-        let s = spd.sample(25_000_000);
-        assert_eq!((s.speed, s.edges), (0.0, 2));
-        // no edge: stays 0 (the bound of a 0 reading)
-        assert_eq!(spd.sample(30_000_000).speed, 0.0);
-        // turning back for good: timed from the reversal edge (22 ms) on
-        spd.edge(31_000_000, 1);
-        spd.edge(33_000_000, 0);
-        let s = spd.sample(35_000_000);
-        assert!((rpm(s) + 2.0 * 2500.0 / 11.0).abs() < 1e-9, "{s:?}");
-        spd.edge(36_000_000, -1);
-        let s = spd.sample(40_000_000);
-        assert!((rpm(s) + 2500.0 / 3.0).abs() < 1e-9, "{s:?}");
-        // the first edge since power-up undone by the second: a reversal
-        let mut first = EdgeTimingSpeed::new(pitch, 100_000_000);
-        first.edge(1_000_000, 1);
-        first.edge(16_000_000, 0);
-        assert_eq!(first.sample(20_000_000).speed, 0.0);
-        // never above what one direction's edges give
-        let mut chatter = EdgeTimingSpeed::new(pitch, 100_000_000);
-        let mut worst: f64 = 0.0;
-        for k in 0..1000i64 {
-            chatter.edge(k * 1_080_000, k % 2);
-            if k % 5 == 4 {
-                worst = worst.max(rpm(chatter.sample(k * 1_080_000 + 500_000)).abs());
-            }
-        }
-        assert_eq!(worst, 0.0);
-    }
-
-    #[test]
-    fn without_a_reversal_the_reading_is_the_edge_timing_one() {
-        // an edge pattern of one direction with uneven gaps: the period from
-        // the last edge before the window to the latest edge
-        let pitch = TAU / 24.0;
-        let mut spd = EdgeTimingSpeed::new(pitch, 100_000_000);
-        let times = [0i64, 900_000, 3_100_000, 3_900_000, 7_700_000, 9_000_000];
-        for (c, t) in times.iter().enumerate() {
-            spd.edge(*t, -(c as i64));
-        }
-        let s = spd.sample(5_000_000);
-        // the window's first edge is the reference until a sample is taken
-        assert!((s.speed + 5.0 * pitch / 9.0e-3).abs() < 1e-9, "{s:?}");
-        spd.edge(11_000_000, -6);
-        let s = spd.sample(12_000_000);
-        assert!((s.speed + pitch / 2.0e-3).abs() < 1e-9, "{s:?}");
     }
 
     #[test]
