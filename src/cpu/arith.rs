@@ -15,7 +15,7 @@
 use core::fmt::Debug;
 
 use super::task::Task;
-use super::{BlockId, Cpu, Op};
+use super::{BlockId, Cpu, Op, RowsShape};
 use crate::q::Iq;
 
 /// Arithmetic with the firmware's operations.
@@ -163,6 +163,28 @@ pub trait Arith {
             *yi = self.dot(row, x);
         }
         y
+    }
+
+    /// What [`Arith::mat_vec_shaped`] may know of a constant matrix `m`,
+    /// found once, when its calibration is loaded: nothing, for
+    /// arithmetics that keep no cost.
+    #[inline(always)]
+    fn shape<const R: usize, const C: usize, const Q: u32>(
+        _m: &[[Self::Num<Q>; C]; R],
+    ) -> RowsShape {
+        RowsShape::default()
+    }
+
+    /// [`Arith::mat_vec`] of a constant matrix whose [`Arith::shape`] is
+    /// `shape`: the same values, cycles and events.
+    #[inline(always)]
+    fn mat_vec_shaped<const R: usize, const C: usize, const Q: u32>(
+        &mut self,
+        m: &[[Self::Num<Q>; C]; R],
+        x: &[Self::Num<Q>; C],
+        _shape: &RowsShape,
+    ) -> [Self::Num<Q>; R] {
+        self.mat_vec(m, x)
     }
 
     /// `a × r` where `r` is a reciprocal computed offline and the code
@@ -328,6 +350,22 @@ impl Arith for Cpu {
         x: &[Iq<Q>; C],
     ) -> [Iq<Q>; R] {
         Cpu::mat_vec(self, m, x)
+    }
+
+    fn shape<const R: usize, const C: usize, const Q: u32>(m: &[[Iq<Q>; C]; R]) -> RowsShape {
+        RowsShape::of(m)
+    }
+    /// The same values, cycles and events as the default, the counts of
+    /// terms known beforehand and, when no product or sum can leave 32
+    /// bits, no event watched for ([`Cpu::mat_vec_shaped`]).
+    #[inline(always)]
+    fn mat_vec_shaped<const R: usize, const C: usize, const Q: u32>(
+        &mut self,
+        m: &[[Iq<Q>; C]; R],
+        x: &[Iq<Q>; C],
+        shape: &RowsShape,
+    ) -> [Iq<Q>; R] {
+        Cpu::mat_vec_shaped(self, m, x, shape)
     }
 
     #[inline(always)]

@@ -34,6 +34,45 @@ pub use scheduler::{Budget, BudgetError, Firmware, Scheduler, Task};
 
 use crate::q::{Iq, Outcome};
 
+/// What the products of a constant matrix (a calibration's, §6.2.3) can
+/// be known to need before any is computed ([`Cpu::mat_vec_shaped`]): its
+/// terms (non-zero entries), the rows with one, and the largest sum of
+/// |entry| over a row, in raw LSB.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RowsShape {
+    terms: u32,
+    rows_with_terms: u32,
+    abs_row_sum: u64,
+}
+
+impl RowsShape {
+    /// The shape of `m`.
+    pub fn of<const R: usize, const C: usize, const Q: u32>(m: &[[Iq<Q>; C]; R]) -> RowsShape {
+        let mut shape = RowsShape::default();
+        for row in m {
+            let t = row.iter().filter(|a| a.raw() != 0).count() as u32;
+            shape.terms += t;
+            shape.rows_with_terms += (t > 0) as u32;
+            let sum = row
+                .iter()
+                .map(|a| a.raw().unsigned_abs() as u64)
+                .sum::<u64>();
+            shape.abs_row_sum = shape.abs_row_sum.max(sum);
+        }
+        shape
+    }
+
+    /// No product and no partial sum of a row (`c` entries, format `q`)
+    /// leaves 32 bits on a vector whose largest |value| is `largest` raw:
+    /// each `_IQmpy` is ⌊a·x / 2^q⌋, at most |a|·|x| / 2^q + 1 in size,
+    /// so every partial sum is at most (Σ|a|)·largest / 2^q + c.
+    #[inline(always)]
+    fn fits(&self, largest: u32, q: u32, c: usize) -> bool {
+        let bound = ((self.abs_row_sum as u128 * largest as u128) >> q) + c as u128;
+        bound <= i32::MAX as u128
+    }
+}
+
 /// The emulated processor: ledger plus event tally.
 #[derive(Debug, Clone)]
 pub struct Cpu {
@@ -255,6 +294,41 @@ impl Cpu {
             rows_with_terms += (t > 0) as u32;
         }
         self.charge_rows::<C>(R as u32, terms, rows_with_terms);
+        y
+    }
+
+    /// `M x` as [`Cpu::mat_vec`] for a matrix of shape `shape`
+    /// ([`RowsShape::of`] `m`): the same values, cycles and events. Its
+    /// terms are counted beforehand, and when the bound of the shape says
+    /// that no product and no partial sum of any row can leave 32 bits
+    /// (the common case: states and inputs far inside their formats), the
+    /// rows are summed with no event watched for: every entry multiplied
+    /// (a zero one adds an exact 0, what the firmware's code, which has no
+    /// such term, leaves out), nothing compared. Otherwise [`Cpu::mat_vec`].
+    #[inline(always)]
+    pub fn mat_vec_shaped<const R: usize, const C: usize, const Q: u32>(
+        &mut self,
+        m: &[[Iq<Q>; C]; R],
+        x: &[Iq<Q>; C],
+        shape: &RowsShape,
+    ) -> [Iq<Q>; R] {
+        let mut largest = 0u32;
+        for v in x {
+            largest = largest.max(v.raw().unsigned_abs());
+        }
+        if !shape.fits(largest, Q, C) {
+            return self.mat_vec(m, x);
+        }
+        let mut y = [Iq::<Q>::ZERO; R];
+        for (yi, row) in y.iter_mut().zip(m) {
+            let mut sum = 0i64;
+            for (a, xj) in row.iter().zip(x) {
+                // `_IQmpy` (`crate::q::raw::mpy`), exact: it fits
+                sum += (a.raw() as i64 * xj.raw() as i64) >> Q;
+            }
+            *yi = Iq::from_raw(sum as i32);
+        }
+        self.charge_rows::<C>(R as u32, shape.terms, shape.rows_with_terms);
         y
     }
 
@@ -521,5 +595,52 @@ mod tests {
         }
         assert!(events > 1000, "wrapping rows are among them ({events})");
         assert_eq!(fast.events().log(), recorded.events().log());
+    }
+
+    /// A matrix product with the matrix's shape known beforehand gives the
+    /// values, cycles and event records of [`Cpu::mat_vec`], on vectors
+    /// that the bound lets through unwatched and on ones it does not.
+    #[test]
+    fn a_shaped_product_is_the_product() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (seed >> 32) as u32
+        };
+        let costs = CostTable::shipped();
+        let (mut shaped, mut plain) = (Cpu::new(&costs), Cpu::new(&costs));
+        let (mut unwatched, mut watched) = (0, 0);
+        for _ in 0..20_000 {
+            let most = 1 + next() % 32;
+            let mut entry = |zeros: bool, most: u32| {
+                let bits = next() % most;
+                let v = (next() >> (31 - bits.min(31))) as i32;
+                let v = if next() % 2 == 0 { v } else { v.wrapping_neg() };
+                Iq::<18>::from_raw(if zeros && next() % 3 == 0 { 0 } else { v })
+            };
+            let m: [[Iq<18>; 6]; 5] =
+                core::array::from_fn(|_| core::array::from_fn(|_| entry(true, 24)));
+            let x: [Iq<18>; 6] = core::array::from_fn(|_| entry(false, most));
+            let shape = RowsShape::of(&m);
+            let largest = x.iter().map(|v| v.raw().unsigned_abs()).max().unwrap_or(0);
+            if shape.fits(largest, 18, 6) {
+                unwatched += 1;
+            } else {
+                watched += 1;
+            }
+            let a = shaped.mat_vec_shaped(&m, &x, &shape);
+            let b = plain.mat_vec(&m, &x);
+            assert_eq!(a, b, "{m:?} {x:?}");
+            assert_eq!(
+                shaped.ledger().frame_cycles(),
+                plain.ledger().frame_cycles()
+            );
+        }
+        assert!(unwatched > 1000 && watched > 1000, "{unwatched} {watched}");
+        assert!(plain.events().total() > 1000);
+        assert_eq!(shaped.events().log(), plain.events().log());
+        assert_eq!(shaped.events().total(), plain.events().total());
     }
 }

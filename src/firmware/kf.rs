@@ -45,9 +45,9 @@
 
 use super::block::{Block, Constant};
 use super::frame::Field;
-use super::linalg::{dot, mat_vec};
+use super::linalg::dot;
 use super::stiction::{self, Stiction, StictionConstants};
-use crate::cpu::{Arith, BlockId, Op, Task};
+use crate::cpu::{Arith, BlockId, Op, RowsShape, Task};
 use crate::q::{Iq, QFormat};
 
 /// The Kalman filters' format, I14Q18.
@@ -342,6 +342,18 @@ const THETA_M: usize = 0;
 const D_V: usize = 2;
 
 impl Layout {
+    /// The layout of the model with `n` states, `t` terms per prediction
+    /// row and `m` measured outputs: kf5 (5, 6, 2), kf6 (6, 7, 2) or kf4
+    /// (4, 6, 1), the sizes telling the three apart.
+    pub const fn of_sizes(n: usize, t: usize, m: usize) -> Layout {
+        match (n, t, m) {
+            (5, 6, 2) => KF5,
+            (6, 7, 2) => KF6,
+            (4, 6, 1) => KF4,
+            _ => panic!("no model has these sizes"),
+        }
+    }
+
     /// The index of state `state`'s term in a row of [`Rows`]: in the
     /// position-difference form the terms are `[Δ, the states but θm and
     /// dv, ...]`, otherwise the states in order.
@@ -465,13 +477,23 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     /// The vehicle speed the accelerometer carries through a slip.
     pub slip_speed: A::Num<Q>,
     blocks: Blocks,
+    /// The shapes of the contact and backlash rows ([`Arith::shape`]),
+    /// found when the filter is built.
+    shapes: [RowsShape; 2],
 }
 
 impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, T, M> {
+    /// The layout of the model of these sizes ([`Layout::of_sizes`]): a
+    /// constant of the build, so each of its flags and state indices is
+    /// folded into the code (the firmware's C code is written for one
+    /// model, §6.2.3, §6.5), not loaded and tested every step.
+    pub const LAYOUT: Layout = Layout::of_sizes(N, T, M);
+
     /// A filter at rest: all states zero, so (6.26) holds and it starts in
     /// backlash until the estimated drivetrain winds up.
     pub fn new(ar: &mut A, c: KfConstants<A, N, T, M>) -> Self {
         assert_eq!(c.layout.names.len(), N, "layout and state count agree");
+        assert_eq!(c.layout, Self::LAYOUT, "the constants are the model's");
         let blocks = Blocks {
             stiction: ar.register_block(stiction::LEDGER),
             predict: ar.register_block(LEDGER_PREDICT),
@@ -504,6 +526,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             launch_ring: false,
             slip_speed: A::zero(),
             blocks,
+            shapes: [A::shape(&c.contact), A::shape(&c.backlash)],
             c,
         }
     }
@@ -516,10 +539,10 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// θm − dv (kf5, kf6) or θdiff + θbl (kf4): the displacement across
     /// gap and shaft that (6.26) compares with the gap.
     fn displacement(&self, ar: &mut A) -> A::Num<Q> {
-        if self.c.layout.wrapping_positions {
+        if Self::LAYOUT.wrapping_positions {
             ar.wrapping_sub(self.x[THETA_M], self.x[D_V])
         } else {
-            ar.add(self.x[self.c.layout.twist], self.theta_bl)
+            ar.add(self.x[Self::LAYOUT.twist], self.theta_bl)
         }
     }
 
@@ -527,12 +550,12 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     fn terms(&self, ar: &mut A, torque: A::Num<Q>) -> [A::Num<Q>; T] {
         let mut z = [A::zero(); T];
         let mut t = 0;
-        if self.c.layout.wrapping_positions {
+        if Self::LAYOUT.wrapping_positions {
             z[0] = self.displacement(ar);
             t = 1;
         }
         for (i, &xi) in self.x.iter().enumerate() {
-            if !(self.c.layout.wrapping_positions && (i == THETA_M || i == D_V)) {
+            if !(Self::LAYOUT.wrapping_positions && (i == THETA_M || i == D_V)) {
                 z[t] = xi;
                 t += 1;
             }
@@ -544,7 +567,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
 
     /// Adds `d` to state `i`, wrapping for the positions.
     fn add_to_state(&mut self, ar: &mut A, i: usize, d: A::Num<Q>) {
-        self.x[i] = if self.c.layout.wrapping_positions && (i == THETA_M || i == D_V) {
+        self.x[i] = if Self::LAYOUT.wrapping_positions && (i == THETA_M || i == D_V) {
             ar.wrapping_add(self.x[i], d)
         } else {
             ar.add(self.x[i], d)
@@ -557,18 +580,18 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         let b = self.blocks;
         self.torque = torque;
         // the layout's flag is the build's, not a run-time test
-        let ringing = self.c.layout.ring_out_in_contact && ar.branch(self.ring_out_steps > 0);
+        let ringing = Self::LAYOUT.ring_out_in_contact && ar.branch(self.ring_out_steps > 0);
         let carrying = ringing && ar.branch(self.ring_out_steps <= RING_OUT_STEPS);
         if ringing && !carrying {
             self.ring_out_steps -= 1;
-            self.ring_model_vv = self.x[self.c.layout.v_v];
+            self.ring_model_vv = self.x[Self::LAYOUT.v_v];
         }
-        let v_shown = self.x[self.c.layout.v_v];
+        let v_shown = self.x[Self::LAYOUT.v_v];
         if carrying {
-            self.x[self.c.layout.v_v] = self.ring_model_vv;
+            self.x[Self::LAYOUT.v_v] = self.ring_model_vv;
             ar.charge(Op::Store);
         }
-        let v_v = self.x[self.c.layout.v_v];
+        let v_v = self.x[Self::LAYOUT.v_v];
         // the force at the wheels is the motor's only through a closed gap
         let wheel_force = if ar.branch(self.mode == Mode::Contact) {
             torque
@@ -577,27 +600,27 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         };
         self.f_stic = ar.block(b.stiction, |ar| self.stiction.input(ar, wheel_force, v_v));
         let theta_bl_before = self.theta_bl;
-        let twist_before = self.x[self.c.layout.twist];
+        let twist_before = self.x[Self::LAYOUT.twist];
         let displacement_before = if ar.branch(self.slipping) {
             self.displacement(ar)
         } else {
             A::zero()
         };
-        let slip_before = ar.sub(self.x[self.c.layout.omega_m], v_v);
+        let slip_before = ar.sub(self.x[Self::LAYOUT.omega_m], v_v);
         ar.block(b.predict, |ar| {
             let z = self.terms(ar, torque);
-            let rows = match self.mode {
-                Mode::Contact => &self.c.contact,
-                Mode::Backlash => &self.c.backlash,
+            let (rows, shape) = match self.mode {
+                Mode::Contact => (&self.c.contact, &self.shapes[0]),
+                Mode::Backlash => (&self.c.backlash, &self.shapes[1]),
             };
-            if self.c.layout.wrapping_positions {
+            if Self::LAYOUT.wrapping_positions {
                 ar.price_direct_positions(|| {
                     rows.iter().filter(|r| r[0] != A::zero()).count() as u32
                 });
             }
-            let s = mat_vec(ar, rows, &z);
+            let s = ar.mat_vec_shaped(rows, &z, shape);
             for (i, &si) in s.iter().enumerate() {
-                if self.c.layout.wrapping_positions && (i == THETA_M || i == D_V) {
+                if Self::LAYOUT.wrapping_positions && (i == THETA_M || i == D_V) {
                     self.x[i] = ar.wrapping_add(self.x[i], si);
                 } else {
                     self.x[i] = si;
@@ -605,7 +628,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 ar.charge(Op::Store);
             }
             // the layout's flag is the build's, not a run-time test
-            if self.c.layout.accel_in_backlash {
+            if Self::LAYOUT.accel_in_backlash {
                 self.backlash_steps = if ar.branch(self.mode == Mode::Backlash) {
                     self.carry_vehicle_in_backlash(ar, v_v);
                     self.backlash_steps.saturating_add(1)
@@ -630,14 +653,14 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             } else if ar.branch(self.slipping) {
                 self.follow_slip(ar, displacement_before, twist_before);
             }
-            match self.c.layout.theta_bl {
+            match Self::LAYOUT.theta_bl {
                 Some(i) => self.theta_bl = self.x[i],
                 None => {
                     if ar.branch(self.mode == Mode::Backlash) {
                         // θbl = (θm − dv) − θdiff: its change is the slip
                         // integrated over the step less the change of θdiff
                         let moved = ar.mpy_iqx::<Q, 30, Q>(slip_before, self.c.step_period);
-                        let untwist = ar.sub(self.x[self.c.layout.twist], twist_before);
+                        let untwist = ar.sub(self.x[Self::LAYOUT.twist], twist_before);
                         let d = ar.sub(moved, untwist);
                         self.theta_bl = ar.add(self.theta_bl, d);
                         ar.charge(Op::Store);
@@ -653,7 +676,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 self.pending_steps = 0;
             }
             // the layout's flag is the build's, not a run-time test
-            if self.c.layout.ring_out_in_contact {
+            if Self::LAYOUT.ring_out_in_contact {
                 ar.block(b.mode, |ar| self.watch_crossing(ar, mode));
             }
         }
@@ -666,7 +689,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// (6.26): in backlash when the displacement the damper would see,
     /// |(ωm − vv − ω_bl)(c_g/k_g) + (θm − dv)|, is inside half the gap.
     fn backlash_condition(&self, ar: &mut A, theta_bl_before: A::Num<Q>) -> Mode {
-        let l = self.c.layout;
+        let l = Self::LAYOUT;
         let d_bl = ar.sub(self.theta_bl, theta_bl_before);
         let omega_bl = ar.mpy_i32(d_bl, self.c.steps_per_second);
         let slip = ar.sub(self.x[l.omega_m], self.x[l.v_v]);
@@ -746,21 +769,21 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             let held = self.held(ar);
             if ar.branch(held) {
                 self.hold_standstill(ar);
-                if self.c.layout.wrapping_positions {
+                if Self::LAYOUT.wrapping_positions {
                     self.theta_measured = self.x[THETA_M];
                     ar.charge(Op::Store);
                 }
                 return;
             }
-            let omega = self.x[self.c.layout.omega_m];
+            let omega = self.x[Self::LAYOUT.omega_m];
             // the layout's flag is the build's, not a run-time test
-            let power_up = self.c.layout.first_edge_bound && ar.branch(!self.edge_seen);
+            let power_up = Self::LAYOUT.first_edge_bound && ar.branch(!self.edge_seen);
             self.edge_seen |= fresh;
             let timed = fresh && !power_up;
             // a launch that leaves the standstill in contact has no impact
             // to ring out ([`Self::watch_crossing`]); the layout's flag is
             // the build's, not a run-time test
-            if self.c.layout.ring_out_in_contact && ar.branch(fresh && self.mode == Mode::Contact) {
+            if Self::LAYOUT.ring_out_in_contact && ar.branch(fresh && self.mode == Mode::Contact) {
                 self.from_rest = false;
                 ar.charge(Op::Store);
             }
@@ -771,21 +794,21 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             } else {
                 self.bounded(ar, omega, self.stale_windows)
             };
-            if self.c.layout.wrapping_positions {
+            if Self::LAYOUT.wrapping_positions {
                 let step = ar.mpy(speed, self.c.hall_period);
                 self.theta_measured = ar.wrapping_add(self.theta_measured, step);
             }
             if ar.branch(self.slipping) {
                 // open loop (§7.4.2): the Hall speed is the wheels', not
                 // the vehicle's; it sets ωm and corrects nothing
-                self.x[self.c.layout.omega_m] = speed;
+                self.x[Self::LAYOUT.omega_m] = speed;
                 ar.charge(Op::Store);
                 self.pending_steps = 0;
                 return;
             }
             let informative = timed || speed != omega;
             // the layout's flag is the build's, not a run-time test
-            let observed = self.mode == Mode::Contact || self.c.layout.motor_side_in_backlash;
+            let observed = self.mode == Mode::Contact || Self::LAYOUT.motor_side_in_backlash;
             if !ar.branch(observed && informative) {
                 self.pending_steps = 0;
                 return;
@@ -795,7 +818,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 e[0] = ar.wrapping_sub(self.theta_measured, self.x[THETA_M]);
             }
             e[M - 1] = ar.sub(speed, omega);
-            if self.c.layout.motor_side_in_backlash && ar.branch(self.mode == Mode::Backlash) {
+            if Self::LAYOUT.motor_side_in_backlash && ar.branch(self.mode == Mode::Backlash) {
                 self.correct_motor_side(ar, &e);
                 return;
             }
@@ -847,7 +870,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// ([`Self::realign_measured_position`]), and with both the two
     /// runs are at 57 and 62 rpm.
     fn correct_motor_side(&mut self, ar: &mut A, e: &[A::Num<Q>; M]) {
-        let l = self.c.layout;
+        let l = Self::LAYOUT;
         let speed = ar.abs(self.x[l.omega_m]);
         let travel = ar.mpy(speed, self.c.hall_period);
         let slow = ar.lt(travel, self.c.edge_pitch);
@@ -983,7 +1006,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// while the motor may still wind the shaft and the gap (see
     /// [`SwitchedKf::measure`]).
     fn hold_vehicle(&mut self, ar: &mut A) {
-        let v = self.c.layout.v_v;
+        let v = Self::LAYOUT.v_v;
         self.x[v] = A::zero();
         self.pending[v] = A::zero();
         ar.charge(Op::Store);
@@ -1035,8 +1058,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         // kf5: only with its motor side corrected (one edge pitch per
         // window, [`Self::correct_motor_side`]); the layout's flag is the
         // build's, not a run-time test
-        if self.c.layout.motor_side_in_backlash {
-            let speed = ar.abs(self.x[self.c.layout.omega_m]);
+        if Self::LAYOUT.motor_side_in_backlash {
+            let speed = ar.abs(self.x[Self::LAYOUT.omega_m]);
             let travel = ar.mpy(speed, self.c.hall_period);
             let slow = ar.lt(travel, self.c.edge_pitch);
             if ar.branch(slow) {
@@ -1044,7 +1067,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             }
         }
         if let Some(dv) = self.vehicle_accel {
-            self.x[self.c.layout.v_v] = ar.add(v_before, dv);
+            self.x[Self::LAYOUT.v_v] = ar.add(v_before, dv);
             ar.charge(Op::Store);
         }
     }
@@ -1081,7 +1104,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             self.ring_out_steps = 0;
             return;
         }
-        let speed = ar.abs(self.x[self.c.layout.omega_m]);
+        let speed = ar.abs(self.x[Self::LAYOUT.omega_m]);
         let travel = ar.mpy(speed, self.c.hall_period);
         let slow = ar.lt(travel, self.c.edge_pitch);
         let demand = ar.abs(self.torque);
@@ -1124,7 +1147,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// backlash ends it (the slip's speed or the carry of
     /// [`Self::carry_vehicle_in_backlash`] takes over from the carried vv).
     fn ring_out(&mut self, ar: &mut A, v_shown: A::Num<Q>) {
-        let v = self.c.layout.v_v;
+        let v = Self::LAYOUT.v_v;
         if ar.branch(self.slipping) {
             // paused: the slip's speed is shown, and the model restarts
             // from it
@@ -1163,7 +1186,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// vehicle's speed in 200 ms (reversal_25nm_three_mass), and carried
     /// on, it took kf5 there from 56 to 214 rpm off.
     fn leads_model(&self, ar: &mut A, carried: A::Num<Q>) -> bool {
-        let lead = ar.sub(carried, self.x[self.c.layout.v_v]);
+        let lead = ar.sub(carried, self.x[Self::LAYOUT.v_v]);
         let lead = if ar.lt(self.torque, A::zero()) {
             ar.neg(lead)
         } else {
@@ -1175,7 +1198,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
 
     /// Traction is back (`super::traction`): vv restarts from `v`.
     pub fn restart_vehicle_speed(&mut self, ar: &mut A, v: A::Num<Q>) {
-        self.x[self.c.layout.v_v] = v;
+        self.x[Self::LAYOUT.v_v] = v;
         ar.charge(Op::Store);
     }
 
@@ -1208,7 +1231,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// resistance, gradient, the mass the model lacks: §4.3, §6.5), which a
     /// spinning tyre does not change.
     pub fn unwind_shaft(&mut self, ar: &mut A) {
-        let l = self.c.layout;
+        let l = Self::LAYOUT;
         let d = self.displacement(ar);
         let negative = ar.lt(d, A::zero());
         // a torque still driving the way the shaft is wound holds it wound
@@ -1245,7 +1268,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// apart, and the position innovation (6.37) of every correction after
     /// the restart dragged vv 300 rpm from the truth.
     pub fn realign_measured_position(&mut self, ar: &mut A) {
-        if self.c.layout.wrapping_positions {
+        if Self::LAYOUT.wrapping_positions {
             self.theta_measured = self.x[THETA_M];
             ar.charge(Op::Store);
         }
@@ -1265,7 +1288,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// window's accelerometer change, as a ring-out's carry does
     /// ([`Self::ring_out`]); the next window's `v_a` takes over from it.
     fn follow_slip(&mut self, ar: &mut A, displacement: A::Num<Q>, twist: A::Num<Q>) {
-        let l = self.c.layout;
+        let l = Self::LAYOUT;
         // the layout's flag is the build's, not a run-time test
         if l.slip_carry_per_step {
             if let Some(dv) = self.vehicle_accel {
@@ -1287,7 +1310,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
 
     /// ωm = vv = 0 and no correction pending (see [`SwitchedKf::measure`]).
     fn hold_standstill(&mut self, ar: &mut A) {
-        let l = self.c.layout;
+        let l = Self::LAYOUT;
         // the layout's flag is the build's, not a run-time test
         if l.ring_out_in_contact {
             self.from_rest = true;

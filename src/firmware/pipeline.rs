@@ -404,7 +404,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
 
     fn slow(&mut self, ar: &mut A) {
         let hall = self.inputs.hall_rpm;
-        let v_v = self.kf.x[self.kf.c.layout.v_v];
+        let v_v = self.kf.x[SwitchedKf::<A, N, T, M>::LAYOUT.v_v];
         // a held vehicle (brakes, or stiction at a standstill) has no slip
         let held = self.kf.braked || self.kf.at_standstill();
         let contact = self.kf.mode == Mode::Contact && !held;
@@ -437,7 +437,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
         // to 250 rpm from it, and the restart's first correction, or a
         // backlash that followed it, carried that into vv); the measured
         // position restarts from θm
-        if self.kf.c.layout.accel_in_backlash {
+        if SwitchedKf::<A, N, T, M>::LAYOUT.accel_in_backlash {
             self.kf.vehicle_accel =
                 self.traction
                     .step_speed(ar, self.inputs.accel, self.kf.c.one_fifth);

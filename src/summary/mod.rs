@@ -819,8 +819,8 @@ impl AccuracySums {
             let s = scale.map_or(1.0, |(_, s)| s);
             let k = raw.len().min(m.len());
             nvr_of(
-                || raw.iter().take(k).map(|r| r as u32 as i32 as f64 * s),
-                || m.iter().take(k).map(f64::from_bits),
+                || raw.iter_first(k).map(|r| r as u32 as i32 as f64 * s),
+                || m.iter_first(k).map(f64::from_bits),
                 0.005,
                 5.0,
             )

@@ -102,11 +102,19 @@ impl Spilled {
 
     /// The words, in order.
     pub fn iter(&self) -> SpilledIter<'_> {
+        self.iter_first(self.len())
+    }
+
+    /// The first `n` words (all, if fewer), in order: [`Spilled::iter`]
+    /// with `take(n)` in it, so a fold over them still runs a chunk at a
+    /// time ([`SpilledIter`]'s `fold`; `take`'s went word by word).
+    pub fn iter_first(&self, n: usize) -> SpilledIter<'_> {
         SpilledIter {
             of: self,
             chunk: Vec::new(),
             at_chunk: 0,
             next_word: 0,
+            end: (n as u64).min(self.len() as u64),
         }
     }
 }
@@ -121,6 +129,32 @@ pub struct SpilledIter<'a> {
     at_chunk: usize,
     /// The next word's index in the series.
     next_word: u64,
+    /// The index the words end before.
+    end: u64,
+}
+
+impl SpilledIter<'_> {
+    /// Reads the next chunk of spilled words (`next_word` is a spilled
+    /// one, the chunk in hand used up); false where it cannot be read.
+    fn refill(&mut self) -> bool {
+        let s = self.of;
+        let n = (s.spilled - self.next_word).min(BUFFER_WORDS as u64) as usize;
+        let mut bytes = vec![0u8; n * 8];
+        let Some(file) = s.file.as_ref() else {
+            return false;
+        };
+        if file.read_exact_at(&mut bytes, self.next_word * 8).is_err() {
+            return false;
+        }
+        self.chunk.clear();
+        self.chunk.extend(
+            bytes
+                .chunks_exact(8)
+                .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes"))),
+        );
+        self.at_chunk = 0;
+        true
+    }
 }
 
 impl Iterator for SpilledIter<'_> {
@@ -129,31 +163,52 @@ impl Iterator for SpilledIter<'_> {
     #[inline]
     fn next(&mut self) -> Option<u64> {
         let s = self.of;
+        if self.next_word >= self.end {
+            return None;
+        }
         if self.next_word >= s.spilled {
             let i = (self.next_word - s.spilled) as usize;
             let w = *s.head.get(i)?;
             self.next_word += 1;
             return Some(w);
         }
-        if self.at_chunk == self.chunk.len() {
-            let n = (s.spilled - self.next_word).min(BUFFER_WORDS as u64) as usize;
-            let mut bytes = vec![0u8; n * 8];
-            s.file
-                .as_ref()?
-                .read_exact_at(&mut bytes, self.next_word * 8)
-                .ok()?;
-            self.chunk.clear();
-            self.chunk.extend(
-                bytes
-                    .chunks_exact(8)
-                    .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes"))),
-            );
-            self.at_chunk = 0;
+        if self.at_chunk == self.chunk.len() && !self.refill() {
+            return None;
         }
         let w = self.chunk[self.at_chunk];
         self.at_chunk += 1;
         self.next_word += 1;
         Some(w)
+    }
+
+    /// The words as [`SpilledIter::next`] gives them, a slice at a time:
+    /// the chunk read back, then the held words, each in one loop (the
+    /// passes of a median and of the noise variances, which went word by
+    /// word through `next`'s tests).
+    fn fold<B, F: FnMut(B, u64) -> B>(mut self, init: B, mut f: F) -> B {
+        let mut acc = init;
+        let s = self.of;
+        while self.next_word < self.end.min(s.spilled) {
+            if self.at_chunk == self.chunk.len() && !self.refill() {
+                return acc;
+            }
+            let left = (self.end.min(s.spilled) - self.next_word) as usize;
+            let words = &self.chunk[self.at_chunk..];
+            let words = &words[..words.len().min(left)];
+            for &w in words {
+                acc = f(acc, w);
+            }
+            self.at_chunk += words.len();
+            self.next_word += words.len() as u64;
+        }
+        if self.next_word < self.end {
+            let from = (self.next_word - s.spilled) as usize;
+            let to = ((self.end - s.spilled) as usize).min(s.head.len());
+            for &w in s.head.get(from..to).unwrap_or(&[]) {
+                acc = f(acc, w);
+            }
+        }
+        acc
     }
 }
 
@@ -236,11 +291,11 @@ impl OrderStatistic {
             }
             let shift = 64 - known_bits;
             hist.iter_mut().for_each(|c| *c = 0);
-            for key in self.keys.iter() {
+            self.keys.iter().for_each(|key| {
                 if key >> shift == prefix >> shift {
                     hist[((key >> (shift - DIGIT_BITS)) & 0xffff) as usize] += 1;
                 }
-            }
+            });
         }
     }
 }
@@ -265,6 +320,34 @@ mod tests {
                 .iter()
                 .enumerate()
                 .all(|(i, &w)| w == (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)));
+        }
+    }
+
+    /// A fold over the first `k` words, from the start or part-way through,
+    /// gives the words `next` gives, across the chunk bounds and into the
+    /// held words.
+    #[test]
+    fn a_fold_gives_the_words_next_gives() {
+        let mut s = Spilled::new();
+        let n = 3 * BUFFER_WORDS + 17;
+        let word = |i: u64| i.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        (0..n as u64).for_each(|i| s.push(word(i)));
+        let b = BUFFER_WORDS;
+        for k in [0, 1, b - 1, b, b + 1, 3 * b, 3 * b + 1, n - 1, n, n + 5] {
+            for skip in [0, 1, b - 1, b + 2, 3 * b + 3] {
+                let mut it = s.iter_first(k);
+                let mut by_next = Vec::new();
+                for _ in 0..skip {
+                    by_next.extend(it.next());
+                }
+                let mut by_fold = by_next.clone();
+                let rest = s.iter_first(k).skip(skip.min(k));
+                rest.for_each(|w| by_next.push(w));
+                it.for_each(|w| by_fold.push(w));
+                let expected: Vec<u64> = (0..k.min(n) as u64).map(word).collect();
+                assert_eq!(by_fold, expected, "k {k} skip {skip}");
+                assert_eq!(by_next.len(), expected.len(), "k {k} skip {skip}");
+            }
         }
     }
 
