@@ -304,7 +304,8 @@ impl Cpu {
     /// (the common case: states and inputs far inside their formats), the
     /// rows are summed with no event watched for: every entry multiplied
     /// (a zero one adds an exact 0, what the firmware's code, which has no
-    /// such term, leaves out), nothing compared. Otherwise [`Cpu::mat_vec`].
+    /// such term, leaves out), nothing compared. Otherwise
+    /// [`Cpu::mat_vec_sized`].
     #[inline(always)]
     pub fn mat_vec_shaped<const R: usize, const C: usize, const Q: u32>(
         &mut self,
@@ -317,7 +318,7 @@ impl Cpu {
             largest = largest.max(v.raw().unsigned_abs());
         }
         if !shape.fits(largest, Q, C) {
-            return self.mat_vec(m, x);
+            return self.mat_vec_sized(m, x, shape);
         }
         let mut y = [Iq::<Q>::ZERO; R];
         for (yi, row) in y.iter_mut().zip(m) {
@@ -327,6 +328,37 @@ impl Cpu {
                 sum += (a.raw() as i64 * xj.raw() as i64) >> Q;
             }
             *yi = Iq::from_raw(sum as i32);
+        }
+        self.charge_rows::<C>(R as u32, shape.terms, shape.rows_with_terms);
+        y
+    }
+
+    /// [`Cpu::mat_vec_shaped`] where the shape's bound does not hold (the
+    /// speeds near the top of their format): each row's products summed
+    /// with their sizes, Σ|p|, which bounds every product and partial sum
+    /// of the row; when no row's reaches 2^31 nothing left 32 bits, else
+    /// [`Cpu::mat_vec`] watches every term.
+    #[inline(always)]
+    fn mat_vec_sized<const R: usize, const C: usize, const Q: u32>(
+        &mut self,
+        m: &[[Iq<Q>; C]; R],
+        x: &[Iq<Q>; C],
+        shape: &RowsShape,
+    ) -> [Iq<Q>; R] {
+        let mut y = [Iq::<Q>::ZERO; R];
+        let mut largest = 0u64;
+        for (yi, row) in y.iter_mut().zip(m) {
+            let (mut sum, mut size) = (0i64, 0u64);
+            for (a, xj) in row.iter().zip(x) {
+                let p = (a.raw() as i64 * xj.raw() as i64) >> Q;
+                sum += p;
+                size += p.unsigned_abs();
+            }
+            largest = largest.max(size);
+            *yi = Iq::from_raw(sum as i32);
+        }
+        if largest > i32::MAX as u64 {
+            return self.mat_vec(m, x);
         }
         self.charge_rows::<C>(R as u32, shape.terms, shape.rows_with_terms);
         y
@@ -565,28 +597,36 @@ mod tests {
     /// A row summed without a call per term gives the value, terms and
     /// event records of the row summed recording each event as it comes,
     /// over rows and states of every size of term, wrapping ones included.
-    #[test]
-    fn rows_summed_at_once_are_the_rows_recorded_term_by_term() {
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = move || {
+    /// A deterministic stream of numbers (a linear congruential
+    /// generator's high half).
+    fn numbers(mut seed: u64) -> impl FnMut() -> u32 {
+        move || {
             seed = seed
                 .wrapping_mul(6_364_136_223_846_793_005)
                 .wrapping_add(1_442_695_040_888_963_407);
             (seed >> 32) as u32
-        };
+        }
+    }
+
+    /// An entry of 0 to `most − 1` bits of either sign, with `zeros` a
+    /// third of them zero.
+    fn entry(next: &mut impl FnMut() -> u32, zeros: bool, most: u32) -> Iq<18> {
+        let bits = next() % most;
+        let v = (next() >> (31 - bits.min(31))) as i32;
+        let v = if next() % 2 == 0 { v } else { v.wrapping_neg() };
+        Iq::<18>::from_raw(if zeros && next() % 3 == 0 { 0 } else { v })
+    }
+
+    #[test]
+    fn rows_summed_at_once_are_the_rows_recorded_term_by_term() {
+        let mut next = numbers(0x9e37_79b9_7f4a_7c15);
         let costs = CostTable::shipped();
         let (mut fast, mut recorded) = (Cpu::new(&costs), Cpu::new(&costs));
         let mut events = 0;
         for _ in 0..20_000 {
             // entries of 0 to 31 bits, a third of them zero
-            let mut entry = |zeros: bool| {
-                let bits = next() % 32;
-                let v = (next() >> (31 - bits.min(31))) as i32;
-                let v = if next() % 2 == 0 { v } else { v.wrapping_neg() };
-                Iq::<18>::from_raw(if zeros && next() % 3 == 0 { 0 } else { v })
-            };
-            let row: [Iq<18>; 6] = core::array::from_fn(|_| entry(true));
-            let x: [Iq<18>; 6] = core::array::from_fn(|_| entry(false));
+            let row: [Iq<18>; 6] = core::array::from_fn(|_| entry(&mut next, true, 32));
+            let x: [Iq<18>; 6] = core::array::from_fn(|_| entry(&mut next, false, 32));
             let a = fast.dot_uncharged(&row, &x);
             let b = recorded.dot_recorded(&row, &x);
             assert_eq!(a, b, "{row:?} · {x:?}");
@@ -599,34 +639,32 @@ mod tests {
 
     /// A matrix product with the matrix's shape known beforehand gives the
     /// values, cycles and event records of [`Cpu::mat_vec`], on vectors
-    /// that the bound lets through unwatched and on ones it does not.
+    /// that the shape's bound lets through unwatched, on ones whose
+    /// products' sizes do, and on ones that are watched.
     #[test]
     fn a_shaped_product_is_the_product() {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut next = move || {
-            seed = seed
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            (seed >> 32) as u32
-        };
+        let mut next = numbers(0x2545_f491_4f6c_dd1d);
         let costs = CostTable::shipped();
         let (mut shaped, mut plain) = (Cpu::new(&costs), Cpu::new(&costs));
-        let (mut unwatched, mut watched) = (0, 0);
+        let (mut unwatched, mut by_size, mut watched) = (0, 0, 0);
         for _ in 0..20_000 {
-            let most = 1 + next() % 32;
-            let mut entry = |zeros: bool, most: u32| {
-                let bits = next() % most;
-                let v = (next() >> (31 - bits.min(31))) as i32;
-                let v = if next() % 2 == 0 { v } else { v.wrapping_neg() };
-                Iq::<18>::from_raw(if zeros && next() % 3 == 0 { 0 } else { v })
-            };
             let m: [[Iq<18>; 6]; 5] =
-                core::array::from_fn(|_| core::array::from_fn(|_| entry(true, 24)));
-            let x: [Iq<18>; 6] = core::array::from_fn(|_| entry(false, most));
+                core::array::from_fn(|_| core::array::from_fn(|_| entry(&mut next, true, 24)));
+            let most = 1 + next() % 32;
+            let x: [Iq<18>; 6] = core::array::from_fn(|_| entry(&mut next, false, most));
             let shape = RowsShape::of(&m);
             let largest = x.iter().map(|v| v.raw().unsigned_abs()).max().unwrap_or(0);
+            let sized = m.iter().all(|row| {
+                let size = row
+                    .iter()
+                    .zip(&x)
+                    .map(|(a, xj)| ((a.raw() as i64 * xj.raw() as i64) >> 18).unsigned_abs());
+                size.sum::<u64>() <= i32::MAX as u64
+            });
             if shape.fits(largest, 18, 6) {
                 unwatched += 1;
+            } else if sized {
+                by_size += 1;
             } else {
                 watched += 1;
             }
@@ -638,7 +676,8 @@ mod tests {
                 plain.ledger().frame_cycles()
             );
         }
-        assert!(unwatched > 1000 && watched > 1000, "{unwatched} {watched}");
+        let paths = [unwatched, by_size, watched];
+        assert!(paths.iter().all(|&n| n > 500), "{paths:?}");
         assert!(plain.events().total() > 1000);
         assert_eq!(shaped.events().log(), plain.events().log());
         assert_eq!(shaped.events().total(), plain.events().total());
