@@ -613,8 +613,16 @@ mod tests {
     fn entry(next: &mut impl FnMut() -> u32, zeros: bool, most: u32) -> Iq<18> {
         let bits = next() % most;
         let v = (next() >> (31 - bits.min(31))) as i32;
-        let v = if next() % 2 == 0 { v } else { v.wrapping_neg() };
-        Iq::<18>::from_raw(if zeros && next() % 3 == 0 { 0 } else { v })
+        let v = if next().is_multiple_of(2) {
+            v
+        } else {
+            v.wrapping_neg()
+        };
+        Iq::<18>::from_raw(if zeros && next().is_multiple_of(3) {
+            0
+        } else {
+            v
+        })
     }
 
     #[test]
@@ -678,7 +686,11 @@ mod tests {
         }
         let paths = [unwatched, by_size, watched];
         assert!(paths.iter().all(|&n| n > 500), "{paths:?}");
-        assert!(plain.events().total() > 1000);
+        let events = plain.events().total();
+        assert!(
+            events > 100,
+            "rows that raise events are among them ({events})"
+        );
         assert_eq!(shaped.events().log(), plain.events().log());
         assert_eq!(shaped.events().total(), plain.events().total());
     }

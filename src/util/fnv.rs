@@ -76,7 +76,7 @@ impl Fnv1a {
 /// the pieces one after the other. The trace hash and the golden file
 /// checksum of trace schema 4 (see the module doc).
 #[derive(Clone, Default)]
-pub struct Xxh3(Box<xxhash_rust::xxh3::Xxh3>);
+pub struct Xxh3(Box<crate::util::xxh3::Stream>);
 
 impl std::fmt::Debug for Xxh3 {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -96,7 +96,7 @@ impl Xxh3 {
 
     /// Bytes, in order.
     pub fn write_bytes(&mut self, bytes: &[u8]) {
-        self.0.update(bytes);
+        self.0.write(bytes);
     }
 
     /// Values as their little-endian bytes, in order (a trace's hash input).
@@ -110,7 +110,7 @@ impl Xxh3 {
         let bytes = unsafe {
             std::slice::from_raw_parts(values.as_ptr().cast::<u8>(), std::mem::size_of_val(values))
         };
-        self.0.update(bytes);
+        self.0.write(bytes);
     }
 
     /// Values as their little-endian bytes, in order (a trace's hash input).
@@ -121,13 +121,13 @@ impl Xxh3 {
             for (b, v) in buf.chunks_exact_mut(4).zip(piece) {
                 b.copy_from_slice(&v.to_le_bytes());
             }
-            self.0.update(&buf[..piece.len() * 4]);
+            self.0.write(&buf[..piece.len() * 4]);
         }
     }
 
     /// The hash value.
     pub fn value(&self) -> u64 {
-        self.0.digest()
+        self.0.value()
     }
 
     /// The hash as 16 hex digits, as goldens store it.

@@ -10,3 +10,4 @@ pub mod error_text;
 pub mod fnv;
 pub mod num;
 pub mod spill;
+pub mod xxh3;
