@@ -478,7 +478,8 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     pub slip_speed: A::Num<Q>,
     blocks: Blocks,
     /// The shapes of the contact and backlash rows ([`Arith::shape`]),
-    /// found when the filter is built.
+    /// found when the filter is built and whenever its rows change
+    /// ([`SwitchedKf::rows_changed`]).
     shapes: [RowsShape; 2],
 }
 
@@ -529,6 +530,15 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             shapes: [A::shape(&c.contact), A::shape(&c.backlash)],
             c,
         }
+    }
+
+    /// The contact or backlash rows were changed (the mass correction,
+    /// (6.52)–(6.55), writes them a row at a time): their shapes found
+    /// again, so the prediction's product counts the terms the rows now
+    /// have and bounds their sums by them ([`Arith::shape`]). Host work,
+    /// nothing charged.
+    pub fn rows_changed(&mut self) {
+        self.shapes = [A::shape(&self.c.contact), A::shape(&self.c.backlash)];
     }
 
     /// Recomputes the stiction levels for a new mass (6.17).

@@ -244,6 +244,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> MassCorrection<A,
             }
             self.next_job = end;
         });
+        // the prediction's rows moved: their shape with them
+        kf.rows_changed();
     }
 
     /// Whether a correction is still being applied.
