@@ -16,6 +16,7 @@ use crate::firmware::{kf, mass_correction, rls};
 use crate::replay::drive::{Measured, Truth, TruthSample};
 use crate::replay::{FixedRun, Trace};
 use crate::summary::metrics::{nvr_of, ErrorStats, ErrorSum, IaeSum};
+use crate::util::avx2;
 use crate::util::spill::{OrderStatistic, Spilled};
 
 /// Accuracy against ground truth (§6.2.7, §6.4.2).
@@ -260,20 +261,6 @@ pub struct TwinSums {
     inv: Vec<f64>,
     worst: Vec<f64>,
     sq: Vec<f64>,
-}
-
-/// Whether the host runs the loops compiled here for AVX2 (`*_avx2`;
-/// elsewhere than x86-64 those are the plain loops, and this is false).
-#[inline]
-fn avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
 }
 
 /// 2^52: from here up every f64 is an integer.

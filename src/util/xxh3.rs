@@ -26,6 +26,8 @@ const SECRET: [u8; 192] = [
     0x45, 0xcb, 0x3a, 0x8f, 0x95, 0x16, 0x04, 0x28, 0xaf, 0xd7, 0xfb, 0xca, 0xbb, 0x4b, 0x40, 0x7e,
 ];
 
+use super::avx2;
+
 const STRIPE: usize = 64;
 const STRIPES_PER_BLOCK: usize = (SECRET.len() - STRIPE) / 8;
 /// The bytes held before any stripe is taken: more than the 240 of a short
@@ -66,19 +68,6 @@ fn scramble(acc: &mut [u64; 8]) {
     for (i, a) in acc.iter_mut().enumerate() {
         let key = le64(&SECRET, SECRET.len() - STRIPE + 8 * i);
         *a = ((*a ^ (*a >> 47)) ^ key).wrapping_mul(PRIME32_1);
-    }
-}
-
-/// Whether the host runs the AVX2 stripes.
-#[inline]
-fn avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
     }
 }
 
