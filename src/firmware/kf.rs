@@ -257,6 +257,14 @@ pub struct Layout {
     /// the accelerometer's share of the window (`vehicle_accel`), not only
     /// every 5 ms ([`SwitchedKf::follow_slip`]).
     pub slip_carry_per_step: bool,
+    /// Creeping, the motor turning less than one edge pitch per window
+    /// (below 500 rpm): a Hall sample that follows windows without an edge
+    /// is compared with the model's mean motor speed over those windows,
+    /// not its speed at the sample ([`SwitchedKf::edge_interval_speed`]),
+    /// and a backlash interval's vehicle speed is carried by the
+    /// accelerometer for as long as it lasts, not only its first
+    /// [`ACCEL_CARRY_STEPS`] ([`SwitchedKf::carry_vehicle_in_backlash`]).
+    pub creep_edge_mean: bool,
 }
 
 /// The frame names of the states the host reads by name (summaries,
@@ -293,6 +301,7 @@ pub const KF5: Layout = Layout {
     ring_out_in_contact: true,
     first_edge_bound: true,
     slip_carry_per_step: true,
+    creep_edge_mean: false,
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
@@ -313,6 +322,7 @@ pub const KF6: Layout = Layout {
     ring_out_in_contact: false,
     first_edge_bound: false,
     slip_carry_per_step: false,
+    creep_edge_mean: true,
     ..KF5
 };
 /// kf4's layout (6.70).
@@ -336,6 +346,7 @@ pub const KF4: Layout = Layout {
     ring_out_in_contact: false,
     first_edge_bound: false,
     slip_carry_per_step: false,
+    creep_edge_mean: true,
 };
 
 const THETA_M: usize = 0;
@@ -464,6 +475,9 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     pub launch_ring: bool,
     /// The vehicle speed the accelerometer carries through a slip.
     pub slip_speed: A::Num<Q>,
+    /// The model's motor travel, rpm·s, summed over the windows since the
+    /// last Hall edge ([`SwitchedKf::edge_interval_speed`]).
+    pub edge_travel: A::Num<Q>,
     blocks: Blocks,
 }
 
@@ -503,6 +517,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             from_rest: true,
             launch_ring: false,
             slip_speed: A::zero(),
+            edge_travel: A::zero(),
             blocks,
             c,
         }
@@ -746,6 +761,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             let held = self.held(ar);
             if ar.branch(held) {
                 self.hold_standstill(ar);
+                self.edge_travel = A::zero();
                 if self.c.layout.wrapping_positions {
                     self.theta_measured = self.x[THETA_M];
                     ar.charge(Op::Store);
@@ -753,6 +769,12 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 return;
             }
             let omega = self.x[self.c.layout.omega_m];
+            // the layout's flag is the build's, not a run-time test
+            let reference = if self.c.layout.creep_edge_mean {
+                self.edge_interval_speed(ar, omega, fresh, stale_before)
+            } else {
+                omega
+            };
             // the layout's flag is the build's, not a run-time test
             let power_up = self.c.layout.first_edge_bound && ar.branch(!self.edge_seen);
             self.edge_seen |= fresh;
@@ -794,7 +816,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             if M == 2 {
                 e[0] = ar.wrapping_sub(self.theta_measured, self.x[THETA_M]);
             }
-            e[M - 1] = ar.sub(speed, omega);
+            e[M - 1] = if fresh {
+                ar.sub(speed, reference)
+            } else {
+                ar.sub(speed, omega)
+            };
             if self.c.layout.motor_side_in_backlash && ar.branch(self.mode == Mode::Backlash) {
                 self.correct_motor_side(ar, &e);
                 return;
@@ -883,6 +909,57 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         } else {
             bound
         }
+    }
+
+    /// The model's motor speed a Hall sample is compared with (kf4, kf6,
+    /// [`Layout::creep_edge_mean`]): at a sample after windows without an
+    /// edge, the model's mean motor speed over those windows and this one,
+    /// its travel summed window by window (`edge_travel`) over their time;
+    /// otherwise ωm.
+    ///
+    /// The sensor's speed is "calculated by timing between edges" (§5.3.2,
+    /// §6.2.6), one edge pitch (15°, §6.2.5: 24 edges per revolution) over
+    /// the time from the edge before the window to the latest: above 500
+    /// rpm an edge comes in every window and that time is within a window,
+    /// but creeping it spans the windows since the last edge, and the
+    /// sample is the motor's mean speed over them. Compared with the
+    /// model's speed at the sample it is no measurement of that speed
+    /// while the shaft rattles through the gap: at 120 rpm the motor swings
+    /// 25–190 rpm every 80 ms (city_stop_go_level) and an edge comes every
+    /// 10–40 ms, so each innovation was the swing's phase, ±80 rpm, which
+    /// the designed gain (6.37) put into vv and F_load (kf6's F_load
+    /// moved by 0.6–0.8 Nm at a sample, −0.8 to 2 Nm over 300 ms; vv 102
+    /// rpm below the vehicle). Against the model's mean over the same
+    /// windows the innovation is what the model got wrong about the
+    /// motion. The sum is kept up to the standstill timeout's
+    /// [`STANDSTILL_WINDOWS`] (at most 20 windows of a motor below the
+    /// stale-window bound, far inside I14Q18) and restarts at every edge.
+    fn edge_interval_speed(
+        &mut self,
+        ar: &mut A,
+        omega: A::Num<Q>,
+        fresh: bool,
+        stale_before: u8,
+    ) -> A::Num<Q> {
+        let windows = if fresh {
+            stale_before.saturating_add(1)
+        } else {
+            self.stale_windows
+        };
+        let counted = ar.branch(windows <= STANDSTILL_WINDOWS);
+        let travel = if counted {
+            let step = ar.mpy(omega, self.c.hall_period);
+            ar.add(self.edge_travel, step)
+        } else {
+            self.edge_travel
+        };
+        self.edge_travel = if ar.branch(fresh) { A::zero() } else { travel };
+        ar.charge(Op::Store);
+        if !(fresh && counted && windows > 1) {
+            return omega;
+        }
+        let elapsed = ar.mpy_i32(self.c.hall_period, windows as i32);
+        ar.div(travel, elapsed)
     }
 
     /// The speed a window shows until the first Hall edge since power-up,
@@ -1028,8 +1105,26 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// `super::traction::PITCH_Q`), and the carry moved kf5's
     /// reversal_10nm_pos 58.6 -> 78.0 rpm; kf4 and kf6, whose F_load
     /// otherwise drives the open loop, carry it at every speed.
+    ///
+    /// kf4 and kf6 ([`Layout::creep_edge_mean`]) carry it for as long as
+    /// the interval lasts while the motor turns less than one edge pitch
+    /// per window: creeping, the speed PI's 0–3 Nm rattles the shaft
+    /// through the gap (city_stop_go_level at 120 rpm: the motor swings
+    /// 25–190 rpm around the vehicle's 105 every 80 ms), and the model,
+    /// out of phase with the real shaft, sat in its gap for 100–200 ms at
+    /// a time while the real one was in contact; after the first 50 ms its
+    /// vehicle row, driven by an F_load the rattle's corrections had left
+    /// at 1.4–2 Nm, took vv 100 rpm below the vehicle. A creeping
+    /// vehicle's speed changes little over such an interval, and what
+    /// changes it the accelerometer measures (§7.4.3).
     fn carry_vehicle_in_backlash(&mut self, ar: &mut A, v_before: A::Num<Q>) {
-        if !ar.branch(self.backlash_steps < ACCEL_CARRY_STEPS) {
+        // the layout's flag is the build's, not a run-time test
+        let creeping = self.c.layout.creep_edge_mean && {
+            let speed = ar.abs(self.x[self.c.layout.omega_m]);
+            let travel = ar.mpy(speed, self.c.hall_period);
+            ar.lt(travel, self.c.edge_pitch)
+        };
+        if !creeping && !ar.branch(self.backlash_steps < ACCEL_CARRY_STEPS) {
             return;
         }
         // kf5: only with its motor side corrected (one edge pitch per
