@@ -257,14 +257,15 @@ pub struct Layout {
     /// the accelerometer's share of the window (`vehicle_accel`), not only
     /// every 5 ms ([`SwitchedKf::follow_slip`]).
     pub slip_carry_per_step: bool,
-    /// Creeping, the motor turning less than one edge pitch per window
-    /// (below 500 rpm): a Hall sample that follows windows without an edge
-    /// is compared with the model's mean motor speed over those windows,
-    /// not its speed at the sample ([`SwitchedKf::edge_interval_speed`]),
-    /// and a backlash interval's vehicle speed is carried by the
-    /// accelerometer for as long as it lasts, not only its first
-    /// [`ACCEL_CARRY_STEPS`] ([`SwitchedKf::carry_vehicle_in_backlash`]).
+    /// Creeping, a Hall sample that follows windows without an edge is
+    /// compared with the model's mean motor speed over those windows, not
+    /// its speed at the sample ([`SwitchedKf::edge_interval_speed`]).
     pub creep_edge_mean: bool,
+    /// Creeping, the motor turning less than one edge pitch per window
+    /// (below 500 rpm), a backlash interval's vehicle speed is carried by
+    /// the accelerometer for as long as it lasts, not only its first
+    /// [`ACCEL_CARRY_STEPS`] ([`SwitchedKf::carry_vehicle_in_backlash`]).
+    pub creep_carry: bool,
 }
 
 /// The frame names of the states the host reads by name (summaries,
@@ -302,6 +303,7 @@ pub const KF5: Layout = Layout {
     first_edge_bound: true,
     slip_carry_per_step: true,
     creep_edge_mean: false,
+    creep_carry: false,
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
@@ -322,7 +324,8 @@ pub const KF6: Layout = Layout {
     ring_out_in_contact: false,
     first_edge_bound: false,
     slip_carry_per_step: false,
-    creep_edge_mean: true,
+    creep_edge_mean: false,
+    creep_carry: true,
     ..KF5
 };
 /// kf4's layout (6.70).
@@ -347,6 +350,7 @@ pub const KF4: Layout = Layout {
     first_edge_bound: false,
     slip_carry_per_step: false,
     creep_edge_mean: true,
+    creep_carry: true,
 };
 
 const THETA_M: usize = 0;
@@ -955,7 +959,16 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         };
         self.edge_travel = if ar.branch(fresh) { A::zero() } else { travel };
         ar.charge(Op::Store);
-        if !(fresh && counted && windows > 1) {
+        if !ar.branch(fresh && counted && windows > 1) {
+            return omega;
+        }
+        // creeping, not leaving a standstill: the model's vehicle turns
+        // the motor by at least one edge pitch within the timeout
+        let vehicle = ar.abs(self.x[self.c.layout.v_v]);
+        let timeout = ar.mpy_i32(self.c.hall_period, STANDSTILL_WINDOWS as i32);
+        let vehicle_travel = ar.mpy(vehicle, timeout);
+        let leaving = ar.lt(vehicle_travel, self.c.edge_pitch);
+        if ar.branch(leaving) {
             return omega;
         }
         let elapsed = ar.mpy_i32(self.c.hall_period, windows as i32);
@@ -1119,7 +1132,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// changes it the accelerometer measures (§7.4.3).
     fn carry_vehicle_in_backlash(&mut self, ar: &mut A, v_before: A::Num<Q>) {
         // the layout's flag is the build's, not a run-time test
-        let creeping = self.c.layout.creep_edge_mean && {
+        let creeping = self.c.layout.creep_carry && {
             let speed = ar.abs(self.x[self.c.layout.omega_m]);
             let travel = ar.mpy(speed, self.c.hall_period);
             ar.lt(travel, self.c.edge_pitch)
