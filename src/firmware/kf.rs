@@ -750,6 +750,14 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     ///
     /// Creeping below one edge per window (3–6 rpm) is then a speed between
     /// zero and the last edge's, never an open-loop drift.
+    ///
+    /// - **creeping through the gap** (kf4, kf6): at 100–500 rpm an edge
+    ///   comes every 1–5 windows and the speed PI's few Nm rattle the
+    ///   shaft through the backlash; kf4 compares a sample after stale
+    ///   windows with its model's mean motor speed over them
+    ///   ([`Self::edge_interval_speed`]), and both carry the vehicle speed
+    ///   on the accelerometer through the model's backlash intervals for
+    ///   as long as they last ([`Self::carry_vehicle_in_backlash`]).
     pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool) {
         let b = self.blocks;
         ar.block(b.correct, |ar| {
@@ -935,7 +943,19 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// moved by 0.6–0.8 Nm at a sample, −0.8 to 2 Nm over 300 ms; vv 102
     /// rpm below the vehicle). Against the model's mean over the same
     /// windows the innovation is what the model got wrong about the
-    /// motion. The sum is kept up to the standstill timeout's
+    /// motion.
+    ///
+    /// Not while the model's vehicle turns the motor by less than one edge
+    /// pitch within the standstill timeout (below 25 rpm): leaving a
+    /// standstill, the launch's rattle (the motor rocking −40 to +80 rpm
+    /// about a vehicle at 0–15 rpm, speed_3000rpm_0kg at 0.3 s) is no
+    /// steady creep, the windows since the edge before it are mostly the
+    /// standstill's, and against their mean kf4's vv went 69 rpm off
+    /// where it goes 55 against ωm. kf6, which also measures the position
+    /// (6.62), is left comparing with ωm: against the mean its vv went 89
+    /// rpm off in the same launch, and the creep's error is carried off by
+    /// [`Self::carry_vehicle_in_backlash`] alone (city_stop_go_level 102.4
+    /// -> 63.8 rpm). The sum is kept up to the standstill timeout's
     /// [`STANDSTILL_WINDOWS`] (at most 20 windows of a motor below the
     /// stale-window bound, far inside I14Q18) and restarts at every edge.
     fn edge_interval_speed(
@@ -1407,5 +1427,84 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         ar.charge(Op::Store);
         self.pending = [A::zero(); N];
         self.pending_steps = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibration::loader::{kf_constants, Source};
+    use crate::cpu::Plain;
+    use crate::design::calibration::Calibration;
+    use crate::q::Iq;
+
+    fn filter<const N: usize, const T: usize, const M: usize>(
+        file: &str,
+        layout: Layout,
+    ) -> SwitchedKf<Plain, N, T, M> {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+        let cal = Calibration::load(&path).unwrap();
+        let c = kf_constants::<Plain, N, T, M>(&Source::new(&cal), layout).unwrap();
+        SwitchedKf::new(&mut Plain, c)
+    }
+
+    fn rpm(x: f64) -> Iq<Q> {
+        Iq::from_f64(x).unwrap()
+    }
+
+    /// Creeping (kf4), a Hall sample after three windows without an edge
+    /// is compared with the model's mean motor speed over the four
+    /// windows, a rattle's 20, 180, 100 and 40 rpm: 85, not the 40 at the
+    /// sample; leaving a standstill (the model's vehicle below one edge
+    /// pitch in the timeout) with ωm itself.
+    #[test]
+    fn a_creeping_sample_is_compared_with_the_mean_over_its_windows() {
+        let mut kf: Kf4<Plain> = filter("calibrations/kf4-thesis.toml", KF4);
+        let omega = KF4.omega_m;
+        let mean_after = |kf: &mut Kf4<Plain>, vehicle: f64| {
+            kf.x[KF4.v_v] = rpm(vehicle);
+            kf.edge_travel = Iq::ZERO;
+            for (n, w) in [20.0, 180.0, 100.0].into_iter().enumerate() {
+                kf.stale_windows = n as u8 + 1;
+                kf.x[omega] = rpm(w);
+                assert_eq!(
+                    kf.edge_interval_speed(&mut Plain, rpm(w), false, n as u8),
+                    rpm(w)
+                );
+            }
+            kf.stale_windows = 0;
+            kf.x[omega] = rpm(40.0);
+            let m = kf.edge_interval_speed(&mut Plain, rpm(40.0), true, 3);
+            assert_eq!(kf.edge_travel, Iq::ZERO, "the sum restarts at the edge");
+            m.to_f64()
+        };
+        let m = mean_after(&mut kf, 105.0);
+        assert!((m - 85.0).abs() < 0.01, "mean {m}");
+        assert_eq!(mean_after(&mut kf, 10.0), 40.0);
+        // an edge in every window: ωm
+        kf.x[omega] = rpm(600.0);
+        assert_eq!(
+            kf.edge_interval_speed(&mut Plain, rpm(600.0), true, 0),
+            rpm(600.0)
+        );
+    }
+
+    /// Creeping (kf6), the accelerometer carries vv through a backlash
+    /// interval past its first [`ACCEL_CARRY_STEPS`]; above one edge pitch
+    /// per window the carry ends there as before.
+    #[test]
+    fn a_creeping_backlash_interval_is_carried_past_its_first_50_ms() {
+        let mut kf: Kf6<Plain> = filter("calibrations/kf6-thesis.toml", KF6);
+        kf.vehicle_accel = Some(rpm(0.25));
+        kf.backlash_steps = ACCEL_CARRY_STEPS + 10;
+        kf.x[KF6.omega_m] = rpm(120.0);
+        kf.x[KF6.v_v] = rpm(90.0);
+        kf.carry_vehicle_in_backlash(&mut Plain, rpm(105.0));
+        assert_eq!(kf.x[KF6.v_v], rpm(105.25));
+        kf.x[KF6.omega_m] = rpm(1200.0);
+        kf.x[KF6.v_v] = rpm(1190.0);
+        kf.carry_vehicle_in_backlash(&mut Plain, rpm(1205.0));
+        assert_eq!(kf.x[KF6.v_v], rpm(1190.0), "the model's row, (6.38)");
+        assert!(!KF5.creep_carry && !KF5.creep_edge_mean, "kf5 unchanged");
     }
 }
