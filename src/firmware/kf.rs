@@ -176,6 +176,10 @@ pub const BLOCK: Block = Block {
 /// sensor's 100 ms zero-speed timeout (`docs/recording-format.md`).
 pub const STANDSTILL_WINDOWS: u8 = 20;
 
+/// Windows after power-up or a standstill that are a launch, not a creep
+/// (kf4, [`SwitchedKf::edge_interval_speed`]): 500 ms.
+pub const LAUNCH_WINDOWS: u8 = 100;
+
 /// The longest a backlash interval's vehicle speed is carried by the
 /// accelerometer, 1 ms steps ([`SwitchedKf::carry_vehicle_in_backlash`]).
 pub const ACCEL_CARRY_STEPS: u8 = 50;
@@ -482,6 +486,9 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     /// The model's motor travel, rpm·s, summed over the windows since the
     /// last Hall edge ([`SwitchedKf::edge_interval_speed`]).
     pub edge_travel: A::Num<Q>,
+    /// Windows since power-up or the last standstill hold (saturating,
+    /// [`SwitchedKf::edge_interval_speed`]).
+    pub windows_moving: u8,
     blocks: Blocks,
 }
 
@@ -522,6 +529,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             launch_ring: false,
             slip_speed: A::zero(),
             edge_travel: A::zero(),
+            windows_moving: 0,
             blocks,
             c,
         }
@@ -774,6 +782,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             if ar.branch(held) {
                 self.hold_standstill(ar);
                 self.edge_travel = A::zero();
+                self.windows_moving = 0;
                 if self.c.layout.wrapping_positions {
                     self.theta_measured = self.x[THETA_M];
                     ar.charge(Op::Store);
@@ -970,6 +979,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         } else {
             self.stale_windows
         };
+        self.windows_moving = self.windows_moving.saturating_add(1);
         let counted = ar.branch(windows <= STANDSTILL_WINDOWS);
         let travel = if counted {
             let step = ar.mpy(omega, self.c.hall_period);
@@ -982,17 +992,24 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         if !ar.branch(fresh && counted && windows > 1) {
             return omega;
         }
-        // creeping, not leaving a standstill: the model's vehicle turns
-        // the motor by at least one edge pitch within the timeout
-        let vehicle = ar.abs(self.x[self.c.layout.v_v]);
-        let timeout = ar.mpy_i32(self.c.hall_period, STANDSTILL_WINDOWS as i32);
-        let vehicle_travel = ar.mpy(vehicle, timeout);
-        let leaving = ar.lt(vehicle_travel, self.c.edge_pitch);
-        if ar.branch(leaving) {
+        let launching = ar.branch(self.windows_moving < LAUNCH_WINDOWS);
+        if launching || !self.vehicle_creeps(ar) {
             return omega;
         }
         let elapsed = ar.mpy_i32(self.c.hall_period, windows as i32);
         ar.div(travel, elapsed)
+    }
+
+    /// Creeping, not leaving a standstill: the model's vehicle turns the
+    /// motor by at least one edge pitch within the standstill timeout,
+    /// |vv| × 100 ms ≥ 15° (25 rpm; [`Self::edge_interval_speed`],
+    /// [`Self::carry_vehicle_in_backlash`]).
+    fn vehicle_creeps(&self, ar: &mut A) -> bool {
+        let vehicle = ar.abs(self.x[self.c.layout.v_v]);
+        let timeout = ar.mpy_i32(self.c.hall_period, STANDSTILL_WINDOWS as i32);
+        let travel = ar.mpy(vehicle, timeout);
+        let leaving = ar.lt(travel, self.c.edge_pitch);
+        !ar.branch(leaving)
     }
 
     /// The speed a window shows until the first Hall edge since power-up,
@@ -1155,7 +1172,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         let creeping = self.c.layout.creep_carry && {
             let speed = ar.abs(self.x[self.c.layout.omega_m]);
             let travel = ar.mpy(speed, self.c.hall_period);
-            ar.lt(travel, self.c.edge_pitch)
+            ar.lt(travel, self.c.edge_pitch) && self.vehicle_creeps(ar)
         };
         if !creeping && !ar.branch(self.backlash_steps < ACCEL_CARRY_STEPS) {
             return;
@@ -1505,6 +1522,6 @@ mod tests {
         kf.x[KF6.v_v] = rpm(1190.0);
         kf.carry_vehicle_in_backlash(&mut Plain, rpm(1205.0));
         assert_eq!(kf.x[KF6.v_v], rpm(1190.0), "the model's row, (6.38)");
-        assert!(!KF5.creep_carry && !KF5.creep_edge_mean, "kf5 unchanged");
+        const { assert!(!KF5.creep_carry && !KF5.creep_edge_mean, "kf5 unchanged") };
     }
 }
