@@ -954,7 +954,10 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// windows the innovation is what the model got wrong about the
     /// motion.
     ///
-    /// Not while the model's vehicle turns the motor by less than one edge
+    /// Not in the first [`LAUNCH_WINDOWS`] (500 ms) after power-up or a
+    /// standstill hold (coastdown, whose power-up launch drives the model's
+    /// vv to −30 rpm in the rattle: 44.7 -> 72.5 rpm against the mean), nor
+    /// while the model's vehicle turns the motor by less than one edge
     /// pitch within the standstill timeout (below 25 rpm): leaving a
     /// standstill, the launch's rattle (the motor rocking −40 to +80 rpm
     /// about a vehicle at 0–15 rpm, speed_3000rpm_0kg at 0.3 s) is no
@@ -1166,7 +1169,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// vehicle row, driven by an F_load the rattle's corrections had left
     /// at 1.4–2 Nm, took vv 100 rpm below the vehicle. A creeping
     /// vehicle's speed changes little over such an interval, and what
-    /// changes it the accelerometer measures (§7.4.3).
+    /// changes it the accelerometer measures (§7.4.3). Not below 25 rpm
+    /// of the model's vehicle speed ([`Self::vehicle_creeps`]): leaving a
+    /// standstill, the body pitches into the launch and the accelerometer
+    /// reads that share of g (`super::traction::PITCH_Q`); carried on, it
+    /// took kf6's ece15_urban from 81.7 to 97.1 rpm off.
     fn carry_vehicle_in_backlash(&mut self, ar: &mut A, v_before: A::Num<Q>) {
         // the layout's flag is the build's, not a run-time test
         let creeping = self.c.layout.creep_carry && {
@@ -1473,13 +1480,14 @@ mod tests {
     /// is compared with the model's mean motor speed over the four
     /// windows, a rattle's 20, 180, 100 and 40 rpm: 85, not the 40 at the
     /// sample; leaving a standstill (the model's vehicle below one edge
-    /// pitch in the timeout) with ωm itself.
+    /// pitch in the timeout, or a launch's first 500 ms) with ωm itself.
     #[test]
     fn a_creeping_sample_is_compared_with_the_mean_over_its_windows() {
         let mut kf: Kf4<Plain> = filter("calibrations/kf4-thesis.toml", KF4);
         let omega = KF4.omega_m;
-        let mean_after = |kf: &mut Kf4<Plain>, vehicle: f64| {
+        let mean_after = |kf: &mut Kf4<Plain>, vehicle: f64, moving: u8| {
             kf.x[KF4.v_v] = rpm(vehicle);
+            kf.windows_moving = moving;
             kf.edge_travel = Iq::ZERO;
             for (n, w) in [20.0, 180.0, 100.0].into_iter().enumerate() {
                 kf.stale_windows = n as u8 + 1;
@@ -1495,9 +1503,11 @@ mod tests {
             assert_eq!(kf.edge_travel, Iq::ZERO, "the sum restarts at the edge");
             m.to_f64()
         };
-        let m = mean_after(&mut kf, 105.0);
+        let m = mean_after(&mut kf, 105.0, LAUNCH_WINDOWS);
         assert!((m - 85.0).abs() < 0.01, "mean {m}");
-        assert_eq!(mean_after(&mut kf, 10.0), 40.0);
+        assert_eq!(mean_after(&mut kf, 10.0, LAUNCH_WINDOWS), 40.0);
+        // a launch's first 500 ms: ωm
+        assert_eq!(mean_after(&mut kf, 105.0, LAUNCH_WINDOWS - 10), 40.0);
         // an edge in every window: ωm
         kf.x[omega] = rpm(600.0);
         assert_eq!(
@@ -1518,6 +1528,10 @@ mod tests {
         kf.x[KF6.v_v] = rpm(90.0);
         kf.carry_vehicle_in_backlash(&mut Plain, rpm(105.0));
         assert_eq!(kf.x[KF6.v_v], rpm(105.25));
+        // leaving a standstill (below 25 rpm): the first 50 ms only
+        kf.x[KF6.v_v] = rpm(10.0);
+        kf.carry_vehicle_in_backlash(&mut Plain, rpm(12.0));
+        assert_eq!(kf.x[KF6.v_v], rpm(10.0));
         kf.x[KF6.omega_m] = rpm(1200.0);
         kf.x[KF6.v_v] = rpm(1190.0);
         kf.carry_vehicle_in_backlash(&mut Plain, rpm(1205.0));
