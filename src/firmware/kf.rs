@@ -176,6 +176,10 @@ pub const BLOCK: Block = Block {
 /// sensor's 100 ms zero-speed timeout (`docs/recording-format.md`).
 pub const STANDSTILL_WINDOWS: u8 = 20;
 
+/// Windows after power-up or a standstill that are a launch, not a creep
+/// (kf4, [`SwitchedKf::edge_interval_speed`]): 500 ms.
+pub const LAUNCH_WINDOWS: u8 = 100;
+
 /// The longest a backlash interval's vehicle speed is carried by the
 /// accelerometer, 1 ms steps ([`SwitchedKf::carry_vehicle_in_backlash`]).
 pub const ACCEL_CARRY_STEPS: u8 = 50;
@@ -257,6 +261,15 @@ pub struct Layout {
     /// the accelerometer's share of the window (`vehicle_accel`), not only
     /// every 5 ms ([`SwitchedKf::follow_slip`]).
     pub slip_carry_per_step: bool,
+    /// Creeping, a Hall sample that follows windows without an edge is
+    /// compared with the model's mean motor speed over those windows, not
+    /// its speed at the sample ([`SwitchedKf::edge_interval_speed`]).
+    pub creep_edge_mean: bool,
+    /// Creeping, the motor turning less than one edge pitch per window
+    /// (below 500 rpm), a backlash interval's vehicle speed is carried by
+    /// the accelerometer for as long as it lasts, not only its first
+    /// [`ACCEL_CARRY_STEPS`] ([`SwitchedKf::carry_vehicle_in_backlash`]).
+    pub creep_carry: bool,
 }
 
 /// The frame names of the states the host reads by name (summaries,
@@ -293,6 +306,8 @@ pub const KF5: Layout = Layout {
     ring_out_in_contact: true,
     first_edge_bound: true,
     slip_carry_per_step: true,
+    creep_edge_mean: false,
+    creep_carry: false,
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
@@ -313,6 +328,8 @@ pub const KF6: Layout = Layout {
     ring_out_in_contact: false,
     first_edge_bound: false,
     slip_carry_per_step: false,
+    creep_edge_mean: false,
+    creep_carry: true,
     ..KF5
 };
 /// kf4's layout (6.70).
@@ -336,6 +353,8 @@ pub const KF4: Layout = Layout {
     ring_out_in_contact: false,
     first_edge_bound: false,
     slip_carry_per_step: false,
+    creep_edge_mean: true,
+    creep_carry: true,
 };
 
 const THETA_M: usize = 0;
@@ -476,6 +495,12 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     pub launch_ring: bool,
     /// The vehicle speed the accelerometer carries through a slip.
     pub slip_speed: A::Num<Q>,
+    /// The model's motor travel, rpm·s, summed over the windows since the
+    /// last Hall edge ([`SwitchedKf::edge_interval_speed`]).
+    pub edge_travel: A::Num<Q>,
+    /// Windows since power-up or the last standstill hold (saturating,
+    /// [`SwitchedKf::edge_interval_speed`]).
+    pub windows_moving: u8,
     blocks: Blocks,
     /// The shapes of the contact and backlash rows ([`Arith::shape`]),
     /// found when the filter is built and whenever its rows change
@@ -526,6 +551,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             from_rest: true,
             launch_ring: false,
             slip_speed: A::zero(),
+            edge_travel: A::zero(),
+            windows_moving: 0,
             blocks,
             shapes: [A::shape(&c.contact), A::shape(&c.backlash)],
             c,
@@ -764,6 +791,14 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     ///
     /// Creeping below one edge per window (3–6 rpm) is then a speed between
     /// zero and the last edge's, never an open-loop drift.
+    ///
+    /// - **creeping through the gap** (kf4, kf6): at 100–500 rpm an edge
+    ///   comes every 1–5 windows and the speed PI's few Nm rattle the
+    ///   shaft through the backlash; kf4 compares a sample after stale
+    ///   windows with its model's mean motor speed over them
+    ///   ([`Self::edge_interval_speed`]), and both carry the vehicle speed
+    ///   on the accelerometer through the model's backlash intervals for
+    ///   as long as they last ([`Self::carry_vehicle_in_backlash`]).
     pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool) {
         let b = self.blocks;
         ar.block(b.correct, |ar| {
@@ -779,6 +814,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             let held = self.held(ar);
             if ar.branch(held) {
                 self.hold_standstill(ar);
+                self.edge_travel = A::zero();
+                self.windows_moving = 0;
                 if Self::LAYOUT.wrapping_positions {
                     self.theta_measured = self.x[THETA_M];
                     ar.charge(Op::Store);
@@ -786,6 +823,12 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 return;
             }
             let omega = self.x[Self::LAYOUT.omega_m];
+            // the layout's flag is the build's, not a run-time test
+            let reference = if Self::LAYOUT.creep_edge_mean {
+                self.edge_interval_speed(ar, omega, fresh, stale_before)
+            } else {
+                omega
+            };
             // the layout's flag is the build's, not a run-time test
             let power_up = Self::LAYOUT.first_edge_bound && ar.branch(!self.edge_seen);
             self.edge_seen |= fresh;
@@ -827,7 +870,11 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             if M == 2 {
                 e[0] = ar.wrapping_sub(self.theta_measured, self.x[THETA_M]);
             }
-            e[M - 1] = ar.sub(speed, omega);
+            e[M - 1] = if fresh {
+                ar.sub(speed, reference)
+            } else {
+                ar.sub(speed, omega)
+            };
             if Self::LAYOUT.motor_side_in_backlash && ar.branch(self.mode == Mode::Backlash) {
                 self.correct_motor_side(ar, &e);
                 return;
@@ -916,6 +963,89 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         } else {
             bound
         }
+    }
+
+    /// The model's motor speed a Hall sample is compared with (kf4, kf6,
+    /// [`Layout::creep_edge_mean`]): at a sample after windows without an
+    /// edge, the model's mean motor speed over those windows and this one,
+    /// its travel summed window by window (`edge_travel`) over their time;
+    /// otherwise ωm.
+    ///
+    /// The sensor's speed is "calculated by timing between edges" (§5.3.2,
+    /// §6.2.6), one edge pitch (15°, §6.2.5: 24 edges per revolution) over
+    /// the time from the edge before the window to the latest: above 500
+    /// rpm an edge comes in every window and that time is within a window,
+    /// but creeping it spans the windows since the last edge, and the
+    /// sample is the motor's mean speed over them. Compared with the
+    /// model's speed at the sample it is no measurement of that speed
+    /// while the shaft rattles through the gap: at 120 rpm the motor swings
+    /// 25–190 rpm every 80 ms (city_stop_go_level) and an edge comes every
+    /// 10–40 ms, so each innovation was the swing's phase, ±80 rpm, which
+    /// the designed gain (6.37) put into vv and F_load (kf6's F_load
+    /// moved by 0.6–0.8 Nm at a sample, −0.8 to 2 Nm over 300 ms; vv 102
+    /// rpm below the vehicle). Against the model's mean over the same
+    /// windows the innovation is what the model got wrong about the
+    /// motion.
+    ///
+    /// Not in the first [`LAUNCH_WINDOWS`] (500 ms) after power-up or a
+    /// standstill hold (coastdown, whose power-up launch drives the model's
+    /// vv to −30 rpm in the rattle: 44.7 -> 72.5 rpm against the mean), nor
+    /// while the model's vehicle turns the motor by less than one edge
+    /// pitch within the standstill timeout (below 25 rpm): leaving a
+    /// standstill, the launch's rattle (the motor rocking −40 to +80 rpm
+    /// about a vehicle at 0–15 rpm, speed_3000rpm_0kg at 0.3 s) is no
+    /// steady creep, the windows since the edge before it are mostly the
+    /// standstill's, and against their mean kf4's vv went 69 rpm off
+    /// where it goes 55 against ωm. kf6, which also measures the position
+    /// (6.62), is left comparing with ωm: against the mean its vv went 89
+    /// rpm off in the same launch, and the creep's error is carried off by
+    /// [`Self::carry_vehicle_in_backlash`] alone (city_stop_go_level 102.4
+    /// -> 63.8 rpm). The sum is kept up to the standstill timeout's
+    /// [`STANDSTILL_WINDOWS`] (at most 20 windows of a motor below the
+    /// stale-window bound, far inside I14Q18) and restarts at every edge.
+    fn edge_interval_speed(
+        &mut self,
+        ar: &mut A,
+        omega: A::Num<Q>,
+        fresh: bool,
+        stale_before: u8,
+    ) -> A::Num<Q> {
+        let windows = if fresh {
+            stale_before.saturating_add(1)
+        } else {
+            self.stale_windows
+        };
+        self.windows_moving = self.windows_moving.saturating_add(1);
+        let counted = ar.branch(windows <= STANDSTILL_WINDOWS);
+        let travel = if counted {
+            let step = ar.mpy(omega, self.c.hall_period);
+            ar.add(self.edge_travel, step)
+        } else {
+            self.edge_travel
+        };
+        self.edge_travel = if ar.branch(fresh) { A::zero() } else { travel };
+        ar.charge(Op::Store);
+        if !ar.branch(fresh && counted && windows > 1) {
+            return omega;
+        }
+        let launching = ar.branch(self.windows_moving < LAUNCH_WINDOWS);
+        if launching || !self.vehicle_creeps(ar) {
+            return omega;
+        }
+        let elapsed = ar.mpy_i32(self.c.hall_period, windows as i32);
+        ar.div(travel, elapsed)
+    }
+
+    /// Creeping, not leaving a standstill: the model's vehicle turns the
+    /// motor by at least one edge pitch within the standstill timeout,
+    /// |vv| × 100 ms ≥ 15° (25 rpm; [`Self::edge_interval_speed`],
+    /// [`Self::carry_vehicle_in_backlash`]).
+    fn vehicle_creeps(&self, ar: &mut A) -> bool {
+        let vehicle = ar.abs(self.x[Self::LAYOUT.v_v]);
+        let timeout = ar.mpy_i32(self.c.hall_period, STANDSTILL_WINDOWS as i32);
+        let travel = ar.mpy(vehicle, timeout);
+        let leaving = ar.lt(travel, self.c.edge_pitch);
+        !ar.branch(leaving)
     }
 
     /// The speed a window shows until the first Hall edge since power-up,
@@ -1061,8 +1191,30 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     /// `super::traction::PITCH_Q`), and the carry moved kf5's
     /// reversal_10nm_pos 58.6 -> 78.0 rpm; kf4 and kf6, whose F_load
     /// otherwise drives the open loop, carry it at every speed.
+    ///
+    /// kf4 and kf6 ([`Layout::creep_edge_mean`]) carry it for as long as
+    /// the interval lasts while the motor turns less than one edge pitch
+    /// per window: creeping, the speed PI's 0–3 Nm rattles the shaft
+    /// through the gap (city_stop_go_level at 120 rpm: the motor swings
+    /// 25–190 rpm around the vehicle's 105 every 80 ms), and the model,
+    /// out of phase with the real shaft, sat in its gap for 100–200 ms at
+    /// a time while the real one was in contact; after the first 50 ms its
+    /// vehicle row, driven by an F_load the rattle's corrections had left
+    /// at 1.4–2 Nm, took vv 100 rpm below the vehicle. A creeping
+    /// vehicle's speed changes little over such an interval, and what
+    /// changes it the accelerometer measures (§7.4.3). Not below 25 rpm
+    /// of the model's vehicle speed ([`Self::vehicle_creeps`]): leaving a
+    /// standstill, the body pitches into the launch and the accelerometer
+    /// reads that share of g (`super::traction::PITCH_Q`); carried on, it
+    /// took kf6's ece15_urban from 81.7 to 97.1 rpm off.
     fn carry_vehicle_in_backlash(&mut self, ar: &mut A, v_before: A::Num<Q>) {
-        if !ar.branch(self.backlash_steps < ACCEL_CARRY_STEPS) {
+        // the layout's flag is the build's, not a run-time test
+        let creeping = Self::LAYOUT.creep_carry && {
+            let speed = ar.abs(self.x[Self::LAYOUT.omega_m]);
+            let travel = ar.mpy(speed, self.c.hall_period);
+            ar.lt(travel, self.c.edge_pitch) && self.vehicle_creeps(ar)
+        };
+        if !creeping && !ar.branch(self.backlash_steps < ACCEL_CARRY_STEPS) {
             return;
         }
         // kf5: only with its motor side corrected (one edge pitch per
@@ -1332,5 +1484,91 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
         ar.charge(Op::Store);
         self.pending = [A::zero(); N];
         self.pending_steps = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibration::loader::{kf_constants, Source};
+    use crate::cpu::Plain;
+    use crate::design::calibration::Calibration;
+    use crate::q::Iq;
+
+    fn filter<const N: usize, const T: usize, const M: usize>(
+        file: &str,
+        layout: Layout,
+    ) -> SwitchedKf<Plain, N, T, M> {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+        let cal = Calibration::load(&path).unwrap();
+        let c = kf_constants::<Plain, N, T, M>(&Source::new(&cal), layout).unwrap();
+        SwitchedKf::new(&mut Plain, c)
+    }
+
+    fn rpm(x: f64) -> Iq<Q> {
+        Iq::from_f64(x).unwrap()
+    }
+
+    /// Creeping (kf4), a Hall sample after three windows without an edge
+    /// is compared with the model's mean motor speed over the four
+    /// windows, a rattle's 20, 180, 100 and 40 rpm: 85, not the 40 at the
+    /// sample; leaving a standstill (the model's vehicle below one edge
+    /// pitch in the timeout, or a launch's first 500 ms) with ωm itself.
+    #[test]
+    fn a_creeping_sample_is_compared_with_the_mean_over_its_windows() {
+        let mut kf: Kf4<Plain> = filter("calibrations/kf4-thesis.toml", KF4);
+        let omega = KF4.omega_m;
+        let mean_after = |kf: &mut Kf4<Plain>, vehicle: f64, moving: u8| {
+            kf.x[KF4.v_v] = rpm(vehicle);
+            kf.windows_moving = moving;
+            kf.edge_travel = Iq::ZERO;
+            for (n, w) in [20.0, 180.0, 100.0].into_iter().enumerate() {
+                kf.stale_windows = n as u8 + 1;
+                kf.x[omega] = rpm(w);
+                assert_eq!(
+                    kf.edge_interval_speed(&mut Plain, rpm(w), false, n as u8),
+                    rpm(w)
+                );
+            }
+            kf.stale_windows = 0;
+            kf.x[omega] = rpm(40.0);
+            let m = kf.edge_interval_speed(&mut Plain, rpm(40.0), true, 3);
+            assert_eq!(kf.edge_travel, Iq::ZERO, "the sum restarts at the edge");
+            m.to_f64()
+        };
+        let m = mean_after(&mut kf, 105.0, LAUNCH_WINDOWS);
+        assert!((m - 85.0).abs() < 0.01, "mean {m}");
+        assert_eq!(mean_after(&mut kf, 10.0, LAUNCH_WINDOWS), 40.0);
+        // a launch's first 500 ms: ωm
+        assert_eq!(mean_after(&mut kf, 105.0, LAUNCH_WINDOWS - 10), 40.0);
+        // an edge in every window: ωm
+        kf.x[omega] = rpm(600.0);
+        assert_eq!(
+            kf.edge_interval_speed(&mut Plain, rpm(600.0), true, 0),
+            rpm(600.0)
+        );
+    }
+
+    /// Creeping (kf6), the accelerometer carries vv through a backlash
+    /// interval past its first [`ACCEL_CARRY_STEPS`]; above one edge pitch
+    /// per window the carry ends there as before.
+    #[test]
+    fn a_creeping_backlash_interval_is_carried_past_its_first_50_ms() {
+        let mut kf: Kf6<Plain> = filter("calibrations/kf6-thesis.toml", KF6);
+        kf.vehicle_accel = Some(rpm(0.25));
+        kf.backlash_steps = ACCEL_CARRY_STEPS + 10;
+        kf.x[KF6.omega_m] = rpm(120.0);
+        kf.x[KF6.v_v] = rpm(90.0);
+        kf.carry_vehicle_in_backlash(&mut Plain, rpm(105.0));
+        assert_eq!(kf.x[KF6.v_v], rpm(105.25));
+        // leaving a standstill (below 25 rpm): the first 50 ms only
+        kf.x[KF6.v_v] = rpm(10.0);
+        kf.carry_vehicle_in_backlash(&mut Plain, rpm(12.0));
+        assert_eq!(kf.x[KF6.v_v], rpm(10.0));
+        kf.x[KF6.omega_m] = rpm(1200.0);
+        kf.x[KF6.v_v] = rpm(1190.0);
+        kf.carry_vehicle_in_backlash(&mut Plain, rpm(1205.0));
+        assert_eq!(kf.x[KF6.v_v], rpm(1190.0), "the model's row, (6.38)");
+        const { assert!(!KF5.creep_carry && !KF5.creep_edge_mean, "kf5 unchanged") };
     }
 }
