@@ -48,11 +48,20 @@ impl Mismatch {
         let (file, field, found, expected) =
             (golden_file.display(), &self.field, &self.golden, &self.run);
         match self.class {
-            Class::Input => format!(
-                "{file}: recording changed since bless: {} hashes to {expected}, the golden was made from {found} (header `{field}`); this is an input problem, not estimator drift: restore the recording (e.g. `git checkout -- {}`), or if the new recording is meant, review its replay and run `drivebench bless {recording} --accept --recording-changed`",
-                recording_file.display(),
-                recording_file.display()
-            ),
+            Class::Input => {
+                // a drive synthesised from its scenario at check time is
+                // never committed: what changed is its scenario or the
+                // synthesis (plant, driver, sensors), not a file to restore
+                let restore = if is_synthesised(recording_file) {
+                    "the drive is synthesised from its scenario at check time, so its scenario or the synthesis (plant, driver, sensors) changed: restore those".to_string()
+                } else {
+                    format!("restore the recording (e.g. `git checkout -- {}`)", recording_file.display())
+                };
+                format!(
+                    "{file}: recording changed since bless: {} hashes to {expected}, the golden was made from {found} (header `{field}`); this is an input problem, not estimator drift: {restore}, or if the new recording is meant, review its replay and run `drivebench bless {recording} --accept --recording-changed`",
+                    recording_file.display()
+                )
+            }
             Class::Golden => format!(
                 "{file}: header `{field}` is {found}, the replay expects {expected}: run `drivebench bless {recording} --accept` after review"
             ),
@@ -61,6 +70,15 @@ impl Mismatch {
             ),
         }
     }
+}
+
+/// Whether `recording_file` is a drive synthesised at check time, kept in
+/// the corpus' synthesis cache ([`crate::corpus::synthesised::CACHE_DIR`]).
+fn is_synthesised(recording_file: &Path) -> bool {
+    let cache = Path::new(crate::corpus::synthesised::CACHE_DIR);
+    let parts: Vec<_> = recording_file.components().collect();
+    let want: Vec<_> = cache.components().collect();
+    parts.windows(want.len()).any(|w| w == want.as_slice())
 }
 
 /// Every field of `golden` that disagrees with `run`, in header order.
@@ -241,7 +259,14 @@ mod tests {
         assert!(
             msg.contains("g.dbtrace")
                 && msg.contains("recording changed since bless")
-                && msg.contains("not estimator drift"),
+                && msg.contains("not estimator drift")
+                && msg.contains("git checkout -- r.mcap"),
+            "{msg}"
+        );
+        let synthesised = Path::new("/corpus/target/drivebench-synth/0123/r.mcap");
+        let msg = m[1].message(Path::new("g.dbtrace"), synthesised, "r");
+        assert!(
+            msg.contains("its scenario or the synthesis") && !msg.contains("git checkout"),
             "{msg}"
         );
     }
