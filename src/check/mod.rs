@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::corpus::{Case, Corpus};
+use crate::corpus::{synthesised, Case, Corpus};
 use crate::cpu::{Budget, CostTable, Cpu};
 use crate::design::calibration::Calibration;
 use crate::golden::compare::{compare, compare_same_values, Drift, Tolerances};
@@ -404,11 +404,12 @@ impl Judged<'_> {
         let (golden_header, recording) = (self.golden, &self.run.recording);
         let compared = session::comparable_header(golden_header, self.run, hash_of);
         let mismatches = header_check::mismatches(golden_header, &compared);
+        let synthesised = synthesised::is_cached(recording_file);
         let messages = |class: Class| -> Vec<String> {
             mismatches
                 .iter()
                 .filter(|m| m.class == class)
-                .map(|m| m.message(golden_file, recording_file, recording))
+                .map(|m| m.message(golden_file, recording_file, recording, synthesised))
                 .collect()
         };
         // a changed recording explains every other difference: say only that

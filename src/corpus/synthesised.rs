@@ -28,6 +28,14 @@ pub const SYNTH_VERSION: &str = env!("DRIVEBENCH_SYNTH_VERSION");
 /// The cache directory under a corpus root.
 pub const CACHE_DIR: &str = "target/drivebench-synth";
 
+/// Whether `recording` is a drive of the synthesis cache (a path with
+/// [`CACHE_DIR`] in it), i.e. made from its scenario at check time.
+pub fn is_cached(recording: &Path) -> bool {
+    let cache: Vec<_> = Path::new(CACHE_DIR).components().collect();
+    let parts: Vec<_> = recording.components().collect();
+    parts.windows(cache.len()).any(|w| w == cache.as_slice())
+}
+
 /// The cache key of a parsed scenario: FNV-1a 64 of the synthesis version
 /// and the scenario's full parsed form (file, text, vehicle, profile).
 pub fn key(sc: &Scenario) -> String {
@@ -65,4 +73,21 @@ pub fn recording(root: &Path, name: &str, scenario: &Path) -> Result<PathBuf, Co
     }
     written.map_err(|e| ConfigError::invalid(&file, "cache", format!("cannot write: {e}")))?;
     Ok(file)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cache_file_is_known_by_its_directory() {
+        assert!(is_cached(Path::new(
+            "/c/target/drivebench-synth/0123abcd/ece15_urban.mcap"
+        )));
+        assert!(is_cached(Path::new("target/drivebench-synth/k/x.mcap")));
+        assert!(!is_cached(Path::new("/c/recordings/ece15_urban.mcap")));
+        // a name that only contains the words is not the cache
+        assert!(!is_cached(Path::new("/c/target-drivebench-synth/x.mcap")));
+        assert!(!is_cached(Path::new("/c/drivebench-synth/x.mcap")));
+    }
 }

@@ -43,8 +43,15 @@ pub struct Mismatch {
 impl Mismatch {
     /// The message a person acts on: the golden file, the field, found
     /// against expected, and the fix. `recording_file` is the recording
-    /// replayed.
-    pub fn message(&self, golden_file: &Path, recording_file: &Path, recording: &str) -> String {
+    /// replayed, `synthesised` whether it is a drive synthesised from its
+    /// scenario at check time (never committed, so not a file to restore).
+    pub fn message(
+        &self,
+        golden_file: &Path,
+        recording_file: &Path,
+        recording: &str,
+        synthesised: bool,
+    ) -> String {
         let (file, field, found, expected) =
             (golden_file.display(), &self.field, &self.golden, &self.run);
         match self.class {
@@ -52,7 +59,7 @@ impl Mismatch {
                 // a drive synthesised from its scenario at check time is
                 // never committed: what changed is its scenario or the
                 // synthesis (plant, driver, sensors), not a file to restore
-                let restore = if is_synthesised(recording_file) {
+                let restore = if synthesised {
                     "the drive is synthesised from its scenario at check time, so its scenario or the synthesis (plant, driver, sensors) changed: restore those".to_string()
                 } else {
                     format!("restore the recording (e.g. `git checkout -- {}`)", recording_file.display())
@@ -70,15 +77,6 @@ impl Mismatch {
             ),
         }
     }
-}
-
-/// Whether `recording_file` is a drive synthesised at check time, kept in
-/// the corpus' synthesis cache ([`crate::corpus::synthesised::CACHE_DIR`]).
-fn is_synthesised(recording_file: &Path) -> bool {
-    let cache = Path::new(crate::corpus::synthesised::CACHE_DIR);
-    let parts: Vec<_> = recording_file.components().collect();
-    let want: Vec<_> = cache.components().collect();
-    parts.windows(want.len()).any(|w| w == want.as_slice())
 }
 
 /// Every field of `golden` that disagrees with `run`, in header order.
@@ -255,7 +253,7 @@ mod tests {
                 ("events", Class::Drift)
             ]
         );
-        let msg = m[1].message(Path::new("g.dbtrace"), Path::new("r.mcap"), "r");
+        let msg = m[1].message(Path::new("g.dbtrace"), Path::new("r.mcap"), "r", false);
         assert!(
             msg.contains("g.dbtrace")
                 && msg.contains("recording changed since bless")
@@ -263,8 +261,8 @@ mod tests {
                 && msg.contains("git checkout -- r.mcap"),
             "{msg}"
         );
-        let synthesised = Path::new("/corpus/target/drivebench-synth/0123/r.mcap");
-        let msg = m[1].message(Path::new("g.dbtrace"), synthesised, "r");
+        let cached = Path::new("/corpus/target/drivebench-synth/0123/r.mcap");
+        let msg = m[1].message(Path::new("g.dbtrace"), cached, "r", true);
         assert!(
             msg.contains("its scenario or the synthesis") && !msg.contains("git checkout"),
             "{msg}"
