@@ -36,39 +36,50 @@ use crate::q::{Iq, Outcome};
 
 /// What the products of a constant matrix (a calibration's, §6.2.3) can
 /// be known to need before any is computed ([`Cpu::mat_vec_shaped`]): its
-/// terms (non-zero entries), the rows with one, and the largest sum of
-/// |entry| over a row, in raw LSB.
+/// terms (non-zero entries), the rows with one, and the largest |entry| of
+/// each column, in raw LSB.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct RowsShape {
     terms: u32,
     rows_with_terms: u32,
-    abs_row_sum: u64,
+    /// Indexed by column; 0 past the matrix's columns.
+    column_max: [u32; RowsShape::MAX_COLUMNS],
 }
 
 impl RowsShape {
+    /// Most columns a shaped matrix has (kf6's prediction rows have 7
+    /// terms).
+    pub const MAX_COLUMNS: usize = 8;
+
     /// The shape of `m`.
     pub fn of<const R: usize, const C: usize, const Q: u32>(m: &[[Iq<Q>; C]; R]) -> RowsShape {
+        const { assert!(C <= RowsShape::MAX_COLUMNS, "a shaped matrix's columns") };
         let mut shape = RowsShape::default();
         for row in m {
             let t = row.iter().filter(|a| a.raw() != 0).count() as u32;
             shape.terms += t;
             shape.rows_with_terms += (t > 0) as u32;
-            let sum = row
-                .iter()
-                .map(|a| a.raw().unsigned_abs() as u64)
-                .sum::<u64>();
-            shape.abs_row_sum = shape.abs_row_sum.max(sum);
+            for (most, a) in shape.column_max.iter_mut().zip(row) {
+                *most = (*most).max(a.raw().unsigned_abs());
+            }
         }
         shape
     }
 
-    /// No product and no partial sum of a row (`c` entries, format `q`)
-    /// leaves 32 bits on a vector whose largest |value| is `largest` raw:
-    /// each `_IQmpy` is ⌊a·x / 2^q⌋, at most |a|·|x| / 2^q + 1 in size,
-    /// so every partial sum is at most (Σ|a|)·largest / 2^q + c.
+    /// No product and no partial sum of any row leaves 32 bits on the
+    /// vector `x` (format `Q`): each `_IQmpy` is ⌊a·x / 2^Q⌋, at most
+    /// ⌊|a|·|x| / 2^Q⌋ + 1 in size, and |a| is at most its column's
+    /// largest, so every partial sum of every row is at most
+    /// Σ_j ⌊max_i |a_ij| · |x_j| / 2^Q⌋ + C. Bounding column by column
+    /// keeps a large input on a column of small entries (the torque's, in
+    /// 0.01 Nm) from counting as large on every column.
     #[inline(always)]
-    fn fits(&self, largest: u32, q: u32, c: usize) -> bool {
-        let bound = ((self.abs_row_sum as u128 * largest as u128) >> q) + c as u128;
+    fn fits<const C: usize, const Q: u32>(&self, x: &[Iq<Q>; C]) -> bool {
+        let mut bound = C as u128;
+        for (&most, v) in self.column_max.iter().zip(x) {
+            // at most 2^31 · 2^31: no u64 overflow; the sum in u128
+            bound += ((most as u64 * v.raw().unsigned_abs() as u64) >> Q) as u128;
+        }
         bound <= i32::MAX as u128
     }
 }
@@ -313,11 +324,7 @@ impl Cpu {
         x: &[Iq<Q>; C],
         shape: &RowsShape,
     ) -> [Iq<Q>; R] {
-        let mut largest = 0u32;
-        for v in x {
-            largest = largest.max(v.raw().unsigned_abs());
-        }
-        if !shape.fits(largest, Q, C) {
+        if !shape.fits(x) {
             return self.mat_vec_sized(m, x, shape);
         }
         let mut y = [Iq::<Q>::ZERO; R];
@@ -625,6 +632,12 @@ mod tests {
         })
     }
 
+    /// `magnitude` with a random sign.
+    fn signed(next: &mut impl FnMut() -> u32, magnitude: u32) -> Iq<18> {
+        let v = magnitude as i32;
+        Iq::<18>::from_raw(if next().is_multiple_of(2) { v } else { -v })
+    }
+
     #[test]
     fn rows_summed_at_once_are_the_rows_recorded_term_by_term() {
         let mut next = numbers(0x9e37_79b9_7f4a_7c15);
@@ -655,13 +668,27 @@ mod tests {
         let costs = CostTable::shipped();
         let (mut shaped, mut plain) = (Cpu::new(&costs), Cpu::new(&costs));
         let (mut unwatched, mut by_size, mut watched) = (0, 0, 0);
-        for _ in 0..20_000 {
-            let m: [[Iq<18>; 6]; 5] =
-                core::array::from_fn(|_| core::array::from_fn(|_| entry(&mut next, true, 24)));
-            let most = 1 + next() % 32;
-            let x: [Iq<18>; 6] = core::array::from_fn(|_| entry(&mut next, false, most));
+        for _ in 0..40_000 {
+            let (m, x): ([[Iq<18>; 6]; 5], [Iq<18>; 6]) = if next().is_multiple_of(4) {
+                // diagonal, entries of 1 to 2 and states of 30 bits: each
+                // row fits 32 bits, the bound over the columns does not
+                let mut m = [[Iq::ZERO; 6]; 5];
+                for (i, row) in m.iter_mut().enumerate() {
+                    let magnitude = (1 << 18) + (next() >> 14);
+                    row[i] = signed(&mut next, magnitude);
+                }
+                let x = core::array::from_fn(|_| {
+                    let magnitude = next() >> 2;
+                    signed(&mut next, magnitude)
+                });
+                (m, x)
+            } else {
+                let m =
+                    core::array::from_fn(|_| core::array::from_fn(|_| entry(&mut next, true, 24)));
+                let most = 1 + next() % 32;
+                (m, core::array::from_fn(|_| entry(&mut next, false, most)))
+            };
             let shape = RowsShape::of(&m);
-            let largest = x.iter().map(|v| v.raw().unsigned_abs()).max().unwrap_or(0);
             let sized = m.iter().all(|row| {
                 let size = row
                     .iter()
@@ -669,7 +696,7 @@ mod tests {
                     .map(|(a, xj)| ((a.raw() as i64 * xj.raw() as i64) >> 18).unsigned_abs());
                 size.sum::<u64>() <= i32::MAX as u64
             });
-            if shape.fits(largest, 18, 6) {
+            if shape.fits(&x) {
                 unwatched += 1;
             } else if sized {
                 by_size += 1;
