@@ -107,6 +107,11 @@ impl<A: Arith> Stiction<A> {
     /// wheels up to the stationary level; moving, it opposes the velocity at
     /// the moving level. `wheel_force` is the motor torque referred to the
     /// wheels, in the same units (0.01 Nm at the motor).
+    ///
+    /// Inline: called once, from the prediction, whose ledger state then
+    /// stays in registers across it (as a call, the state went through
+    /// memory and back on every step).
+    #[inline(always)]
     pub fn input(&self, cpu: &mut A, wheel_force: A::Num<Q>, vehicle_rpm: A::Num<Q>) -> A::Num<Q> {
         let speed = cpu.abs(vehicle_rpm);
         if cpu.lt(speed, self.standstill) {
