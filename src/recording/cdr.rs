@@ -90,6 +90,11 @@ pub struct Plan {
     integers: Vec<(Word, i64, i64)>,
     /// `bool` fields.
     bools: Vec<Word>,
+    /// The bytes every word lies within (the largest `at` + its size)…
+    reach: usize,
+    /// …and the values every `to` lies within (the largest + 1): checked
+    /// once per message, so each word is read without a check of its own.
+    width: usize,
 }
 
 /// Where a field's value sits in a message (`at`), its index in the row
@@ -135,6 +140,8 @@ impl Layout {
                 to,
                 mask: if w { u64::MAX } else { 0 },
             };
+            plan.reach = plan.reach.max(at as usize + wire(kind).1);
+            plan.width = plan.width.max(i + 1);
             match kind {
                 FieldKind::Number { .. } => plan.numbers.push(word),
                 FieldKind::Integer { min, max } => plan.integers.push((word, min, max)),
@@ -258,29 +265,38 @@ impl Plan {
     }
 
     /// The values of [`Plan::fast`] into `row`, and whether some field is
-    /// refused; None when a word lies outside `data` or `row` (not for a
-    /// layout's plan and a message of its length).
+    /// refused; None when `data` or `row` is shorter than the plan's words
+    /// reach (not for a layout's plan and a message of its length).
     #[inline(always)]
     fn fields(&self, data: &[u8], row: &mut [f64]) -> Option<bool> {
-        let word = |at: u32| -> Option<u64> {
+        if data.len() < self.reach || row.len() < self.width {
+            return None;
+        }
+        // SAFETY: every word of the plan has `at + 8 <= reach` (a bool's
+        // `at + 1`) and `to < width` (`Layout::plan` made them so, and
+        // nothing changes them after), and `data` and `row` are at least
+        // that long, checked above.
+        let word = |at: u32| -> u64 {
             let at = at as usize;
-            Some(u64::from_le_bytes(data.get(at..at + 8)?.try_into().ok()?))
+            u64::from_le_bytes(unsafe { *data.as_ptr().add(at).cast::<[u8; 8]>() })
         };
+        let row = row.as_mut_ptr();
+        let put = |to: u32, bits: u64| unsafe { *row.add(to as usize) = f64::from_bits(bits) };
         let mut bad = false;
         for w in &self.numbers {
-            let b = word(w.at)?;
+            let b = word(w.at);
             bad |= b & EXPONENT == EXPONENT;
-            *row.get_mut(w.to as usize)? = f64::from_bits(b & w.mask);
+            put(w.to, b & w.mask);
         }
         for &(w, min, max) in &self.integers {
-            let n = word(w.at)? as i64;
+            let n = word(w.at) as i64;
             bad |= n < min || n > max;
-            *row.get_mut(w.to as usize)? = f64::from_bits((n as f64).to_bits() & w.mask);
+            put(w.to, (n as f64).to_bits() & w.mask);
         }
         for w in &self.bools {
-            let b = *data.get(w.at as usize)?;
+            let b = unsafe { *data.as_ptr().add(w.at as usize) };
             bad |= b > 1;
-            *row.get_mut(w.to as usize)? = f64::from_bits(f64::from(b).to_bits() & w.mask);
+            put(w.to, f64::from(b).to_bits() & w.mask);
         }
         Some(bad)
     }

@@ -1142,6 +1142,11 @@ fn count_message(seen: &mut Seen, m: &Message, offset: u64) -> Result<(), String
     Ok(())
 }
 
+/// The channel `id` is defined (its messages are counted).
+fn defined(seen: &Seen, id: u16) -> bool {
+    matches!(seen.message_counts.get(usize::from(id)), Some(Some(_)))
+}
+
 #[cold]
 #[inline(never)]
 fn undefined_channel(m: &Message, offset: u64) -> String {
@@ -1171,8 +1176,9 @@ struct ChunkScratch {
     spent: Vec<Vec<(u64, u64)>>,
     /// Per channel id, 1 + its place in the chunk's message index lists
     /// being made, or 0 (every entry 0 between chunks): a message's list
-    /// found by one look-up, not a scan of the chunk's channels.
-    slot_of: Vec<u32>,
+    /// found by one look-up, not a scan of the chunk's channels (an array
+    /// of every id, so a `u16` index needs no bounds check).
+    slot_of: Option<Box<[u32; 1 << 16]>>,
     /// The chunks decompressed ahead, when a thread does that
     /// ([`inflate_ahead`]).
     ahead: Option<Ahead>,
@@ -1620,9 +1626,12 @@ fn read_chunk<E>(
         slot_of,
         ahead,
     } = scratch;
-    if slot_of.is_empty() {
-        *slot_of = vec![0; usize::from(u16::MAX) + 1];
-    }
+    let slot_of = slot_of.get_or_insert_with(|| {
+        vec![0u32; 1 << 16]
+            .into_boxed_slice()
+            .try_into()
+            .expect("1 << 16 entries")
+    });
     let ChunkHeader {
         start,
         end,
@@ -1716,10 +1725,16 @@ fn read_chunk<E>(
                 op::CHANNEL => seen.channel(parse_channel(&m).map_err(inside)?, at)?,
                 op::MESSAGE => {
                     let msg = parse_message(&m).map_err(inside)?;
-                    count_message(seen, &msg, at)?;
                     let id = usize::from(msg.channel_id);
+                    // a channel's messages are counted by its list's length
+                    // after the chunk: whether it is defined is asked at its
+                    // first message in the chunk (a channel is never
+                    // undefined again), with the error `count_message` gives
                     let slot = match slot_of[id] {
                         0 => {
+                            if !defined(seen, msg.channel_id) {
+                                return Err(undefined_channel(&msg, at).into());
+                            }
                             per_channel.push((msg.channel_id, spent.pop().unwrap_or_default()));
                             slot_of[id] = per_channel.len() as u32;
                             per_channel.len() - 1
@@ -1742,8 +1757,11 @@ fn read_chunk<E>(
         }
         Ok(())
     })();
-    for &(c, _) in &per_channel {
-        slot_of[usize::from(c)] = 0;
+    for (c, listed) in &per_channel {
+        slot_of[usize::from(*c)] = 0;
+        if let Some(Some(count)) = seen.message_counts.get_mut(usize::from(*c)) {
+            *count += listed.len() as u64;
+        }
     }
     hasher.update(&records[hashed..]);
     let computed = hasher.clone().finalize();

@@ -746,7 +746,8 @@ struct ChannelDecoding<'a> {
     decoder: MessageDecoder<'a>,
     topic: &'a str,
     width: usize,
-    period_ns: i64,
+    /// The steps its messages' times may take ([`Steps`]).
+    steps: Steps,
     /// Some field of the channel is wanted. A channel none of whose fields
     /// is wanted is checked as strictly (decoded into `scratch`) but hands
     /// on no rows: its rows would hold only zeros, and the consumer passes
@@ -799,7 +800,7 @@ impl Decoding<'_> {
         }
         let span = &mut c.span;
         if span.first.is_some() {
-            if let Err(m) = spacing(span.last, t, c.period_ns) {
+            if let Err(m) = c.steps.check(span.last, t) {
                 return Err(RecordingError::at(path, c.topic, Some(t), m));
             }
         } else {
@@ -960,7 +961,7 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
                 decoder,
                 topic: &c.topic,
                 width: c.fields.len(),
-                period_ns: c.period_ns,
+                steps: Steps::of(c.period_ns),
                 emits,
                 span: Span::default(),
             }
@@ -1092,17 +1093,48 @@ fn known_channels(
 
 /// The step from one sample to the next must be one period: no duplicate,
 /// nothing backwards, no gap over 1.5 periods, no spacing below 0.9 (the
-/// arithmetic is in `i128`, so no timestamp can make it wrap). A step
-/// within two periods is decided in `i64` (no product can wrap there).
-#[inline]
+/// arithmetic is in `i128`, so no timestamp can make it wrap).
+#[cfg(test)]
 fn spacing(last: i64, t: i64, period_ns: i64) -> Result<(), String> {
-    let p = period_ns;
-    if let (true, Some(dt)) = ((1..=1 << 40).contains(&p), t.checked_sub(last)) {
-        if dt > 0 && dt <= 2 * p && dt * 2 <= 3 * p && dt * 10 >= 9 * p {
-            return Ok(());
+    Steps::of(period_ns).check(last, t)
+}
+
+/// The steps of a channel's times that [`spacing_slow`] passes, as the
+/// range of `i64` steps decided at once: `dt * 2 <= 3 * p` is
+/// `dt <= ⌊3p/2⌋` and `dt * 10 >= 9 * p` is `dt >= ⌈9p/10⌉`, and the step
+/// is positive (computed in `i128`: every period has its exact range, empty
+/// for a period of 0 or less); a step outside it, or one that does not fit
+/// `i64`, goes to [`spacing_slow`], which says why.
+#[derive(Debug, Clone, Copy)]
+struct Steps {
+    least: i64,
+    most: i64,
+    period_ns: i64,
+}
+
+impl Steps {
+    fn of(period_ns: i64) -> Steps {
+        let p = i128::from(period_ns);
+        let least = (9 * p).div_euclid(10) + i128::from((9 * p).rem_euclid(10) != 0);
+        let most = (3 * p).div_euclid(2);
+        let fit = |x: i128| i64::try_from(x.clamp(i64::MIN.into(), i64::MAX.into())).expect("clamped");
+        Steps {
+            least: fit(least.max(1)),
+            most: fit(most),
+            period_ns,
         }
     }
-    spacing_slow(last, t, p)
+
+    /// [`spacing_slow`]'s answer for the step from `last` to `t`.
+    #[inline]
+    fn check(self, last: i64, t: i64) -> Result<(), String> {
+        if let Some(dt) = t.checked_sub(last) {
+            if dt >= self.least && dt <= self.most {
+                return Ok(());
+            }
+        }
+        spacing_slow(last, t, self.period_ns)
+    }
 }
 
 /// [`spacing`] in `i128`, with the error.
@@ -1565,7 +1597,7 @@ mod tests {
     proptest! {
         /// The `i64` shortcut decides as the `i128` arithmetic does.
         #[test]
-        fn spacing_shortcut_agrees(last in proptest::num::i64::ANY, step in -3_000_000i64..30_000_000, p in prop_oneof![Just(1_000_000i64), Just(5_000_000), Just(10_000_000), 1i64..i64::MAX], far in proptest::num::i64::ANY) {
+        fn spacing_shortcut_agrees(last in proptest::num::i64::ANY, step in -3_000_000i64..30_000_000, p in prop_oneof![Just(1_000_000i64), Just(5_000_000), Just(10_000_000), 1i64..i64::MAX, i64::MIN..=0], far in proptest::num::i64::ANY) {
             for t in [last.saturating_add(step), far] {
                 prop_assert_eq!(spacing(last, t, p), spacing_slow(last, t, p));
             }
