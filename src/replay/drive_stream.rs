@@ -54,6 +54,9 @@ struct Held<T> {
     current: Option<T>,
     ahead: Vec<(i64, T)>,
     head: usize,
+    /// The newest sample's time (`i64::MIN` before the first): what
+    /// [`Held::ready`] compares, without finding the queue's last entry.
+    newest: i64,
     ended: bool,
 }
 
@@ -66,6 +69,7 @@ impl<T: Copy> Held<T> {
             current: None,
             ahead: Vec::new(),
             head: 0,
+            newest: i64::MIN,
             ended: false,
         }
     }
@@ -77,6 +81,7 @@ impl<T: Copy> Held<T> {
             self.head = 0;
         }
         self.ahead.push((t, v));
+        self.newest = t;
     }
 
     /// No later sample can change the answer at `t`: a sample after it is
@@ -84,8 +89,7 @@ impl<T: Copy> Held<T> {
     /// ended.
     #[inline]
     fn ready(&self, t: i64) -> bool {
-        self.ended
-            || (self.head < self.ahead.len() && self.ahead.last().is_some_and(|&(s, _)| s > t))
+        self.ended || (self.newest > t && self.head < self.ahead.len())
     }
 
     /// A sample still ahead is at or before `t`: [`Held::at`] at `t` would
