@@ -1117,7 +1117,8 @@ impl Steps {
         let p = i128::from(period_ns);
         let least = (9 * p).div_euclid(10) + i128::from((9 * p).rem_euclid(10) != 0);
         let most = (3 * p).div_euclid(2);
-        let fit = |x: i128| i64::try_from(x.clamp(i64::MIN.into(), i64::MAX.into())).expect("clamped");
+        let fit =
+            |x: i128| i64::try_from(x.clamp(i64::MIN.into(), i64::MAX.into())).expect("clamped");
         Steps {
             least: fit(least.max(1)),
             most: fit(most),
