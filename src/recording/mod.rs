@@ -1546,6 +1546,84 @@ mod tests {
     /// error naming that index and that chunk, as when they were compared
     /// after the walk; and an error of the walk's own (here the data CRC)
     /// still comes first.
+    /// The records of `b[from..to]`: (offset, opcode, body range).
+    fn records_in(b: &[u8], from: usize, to: usize) -> Vec<(usize, u8, std::ops::Range<usize>)> {
+        let mut at = from;
+        let mut out = Vec::new();
+        while at < to {
+            let len = u64::from_le_bytes(b[at + 1..at + 9].try_into().unwrap()) as usize;
+            out.push((at, b[at], at + 9..at + 9 + len));
+            at += 9 + len;
+        }
+        out
+    }
+
+    #[test]
+    fn a_message_on_a_channel_not_yet_defined_in_its_chunk_is_the_error() {
+        let rec = sample_recording(30);
+        let good = encode(&rec, Path::new("t"), ChunkCompression::None, Encoding::Json).unwrap();
+        from_mcap_bytes(&good, Path::new("t")).unwrap();
+        let footer = good.len() - 8 - 29;
+        let summary_start =
+            u64::from_le_bytes(good[footer + 9..footer + 17].try_into().unwrap()) as usize;
+        let (chunk_at, _, body) = records_in(&good, 8, summary_start - 13)
+            .into_iter()
+            .find(|r| r.1 == mcap_reader::op::CHUNK)
+            .unwrap();
+        // start, end, size, crc, compression "", records' length, records
+        let records = body.start + 8 + 8 + 8 + 4 + 4 + 8..body.end;
+        let (_, _, message) = records_in(&good, records.start, records.end)
+            .into_iter()
+            .find(|r| r.1 == mcap_reader::op::MESSAGE)
+            .unwrap();
+        let mut bad = good.clone();
+        bad[message.start..message.start + 2].copy_from_slice(&77u16.to_le_bytes());
+        let crc = crc32fast::hash(&bad[records.clone()]);
+        bad[body.start + 24..body.start + 28].copy_from_slice(&crc.to_le_bytes());
+        fix_data_crc(&mut bad);
+        let e = from_mcap_bytes(&bad, Path::new("t"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!(
+                "Message at byte {chunk_at}: channel id 77 is not defined before it (corrupt)"
+            )),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn statistics_whose_per_channel_counts_differ_are_the_error() {
+        let rec = sample_recording(30);
+        for compression in [ChunkCompression::None, ChunkCompression::Zstd(ZSTD_LEVEL)] {
+            let good = encode(&rec, Path::new("t"), compression, Encoding::Json).unwrap();
+            let footer = good.len() - 8 - 29;
+            let summary_start =
+                u64::from_le_bytes(good[footer + 9..footer + 17].try_into().unwrap()) as usize;
+            let (at, _, body) = records_in(&good, summary_start, footer)
+                .into_iter()
+                .find(|r| r.1 == mcap_reader::op::STATISTICS)
+                .unwrap();
+            // the counts, times, then the map's length and (id, count)
+            // entries: one message moved from the first channel's count to
+            // the second's, the total the same
+            let first = body.start + 46 + 2;
+            let second = first + 10;
+            let count = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+            let mut bad = good.clone();
+            bad[first..first + 8].copy_from_slice(&(count(&good, first) + 1).to_le_bytes());
+            bad[second..second + 8].copy_from_slice(&(count(&good, second) - 1).to_le_bytes());
+            fix_summary_crc(&mut bad);
+            let e = from_mcap_bytes(&bad, Path::new("t"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(&format!("Statistics at byte {at}: the counts or times")),
+                "{e}"
+            );
+        }
+    }
+
     #[test]
     fn a_chunk_index_that_does_not_describe_its_chunk_is_the_error_naming_both() {
         let rec = sample_recording(30);
