@@ -116,7 +116,7 @@ pub const MODE_FIELDS: &[Field] = &[
         "theta_measured",
         Q,
         "rpm·s",
-        "measured position, the integral of the Hall speed (kf5, kf6)",
+        "measured position: kf5 the Hall edges counted, 15° each; kf6 the integral of the Hall speed",
     ),
     Field::q(
         "theta_bl_used",
@@ -270,6 +270,10 @@ pub struct Layout {
     /// the accelerometer for as long as it lasts, not only its first
     /// [`ACCEL_CARRY_STEPS`] ([`SwitchedKf::carry_vehicle_in_backlash`]).
     pub creep_carry: bool,
+    /// The measured position θm is the Hall edges counted, one edge pitch
+    /// each, where the recording gives the count, not the integral of the
+    /// Hall speed ([`SwitchedKf::measure`]).
+    pub edge_count_position: bool,
 }
 
 /// The frame names of the states the host reads by name (summaries,
@@ -308,6 +312,7 @@ pub const KF5: Layout = Layout {
     slip_carry_per_step: true,
     creep_edge_mean: false,
     creep_carry: false,
+    edge_count_position: true,
 };
 /// kf6's layout (6.62).
 pub const KF6: Layout = Layout {
@@ -330,6 +335,7 @@ pub const KF6: Layout = Layout {
     slip_carry_per_step: false,
     creep_edge_mean: false,
     creep_carry: true,
+    edge_count_position: false,
     ..KF5
 };
 /// kf4's layout (6.70).
@@ -355,6 +361,7 @@ pub const KF4: Layout = Layout {
     slip_carry_per_step: false,
     creep_edge_mean: true,
     creep_carry: true,
+    edge_count_position: false,
 };
 
 const THETA_M: usize = 0;
@@ -447,8 +454,12 @@ pub struct SwitchedKf<A: Arith, const N: usize, const T: usize, const M: usize> 
     pub pending: [A::Num<Q>; N],
     pub pending_steps: u8,
     pub mode: Mode,
-    /// The measured position, the integral of the Hall speed (kf5, kf6).
+    /// The measured position (kf5, kf6): the Hall edges counted, one edge
+    /// pitch each, where the recording gives the count; else the integral
+    /// of the Hall speed ([`SwitchedKf::measure`]).
     pub theta_measured: A::Num<Q>,
+    /// The Hall edge count of the last window (the capture counter).
+    pub edge_count: Option<i32>,
     /// θbl, a state (kf5, kf6) or computed outside the filter (kf4).
     pub theta_bl: A::Num<Q>,
     /// The last F_stic input.
@@ -533,6 +544,7 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
             pending_steps: 0,
             mode: Mode::Backlash,
             theta_measured: A::zero(),
+            edge_count: None,
             theta_bl: A::zero(),
             f_stic: A::zero(),
             stiction,
@@ -799,9 +811,35 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
     ///   ([`Self::edge_interval_speed`]), and both carry the vehicle speed
     ///   on the accelerometer through the model's backlash intervals for
     ///   as long as they last ([`Self::carry_vehicle_in_backlash`]).
-    pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool) {
+    ///
+    /// The measured position θm of (6.25) is the Hall sensor's: the UVW
+    /// encoder "gives the absolute position information at a low
+    /// resolution", 15° a motor edge (§5.1.3), and the capture counts the
+    /// edges. kf5 ([`Layout::edge_count_position`]) adds each window's
+    /// edges (`edges`, the count of `/sensors/hall` `position_edges`)
+    /// times the pitch; without a count (inputs built from speeds alone,
+    /// `crate::replay::DriveInputs::new`), and in kf6, the window's speed
+    /// times its length. That integral loses the position in a rattle
+    /// through the gap: the Hall sample is the mean over the last edge
+    /// interval and is held over the next, so a fast interval's speed is
+    /// counted for a slow one's time. In a 90 rpm creep with the speed PI
+    /// rattling the shaft it fell 130 rpm·s (52 edges) behind the count
+    /// over 5 s, and the model's vehicle position with it: vv 23 rpm low
+    /// on average, 98.6 rpm at worst; 75.7 with the count. kf6 keeps the
+    /// integral: its model, open loop in backlash, runs ahead of the real
+    /// motor in a creep, and the count's position innovation then drives
+    /// F_load (city_stop_go_level 69.2 -> 91.8 rpm with it).
+    pub fn measure(&mut self, ar: &mut A, hall_rpm: A::Num<Q>, fresh: bool, edges: Option<i32>) {
         let b = self.blocks;
         ar.block(b.correct, |ar| {
+            let edge_step = match (edges, self.edge_count) {
+                (Some(now), Some(before)) if Self::LAYOUT.edge_count_position => {
+                    ar.charge(Op::Add);
+                    Some(now.wrapping_sub(before))
+                }
+                _ => None,
+            };
+            self.edge_count = edges;
             let stale_before = self.stale_windows;
             self.stale_windows = if ar.branch(fresh) {
                 0
@@ -848,7 +886,10 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> SwitchedKf<A, N, 
                 self.bounded(ar, omega, self.stale_windows)
             };
             if Self::LAYOUT.wrapping_positions {
-                let step = ar.mpy(speed, self.c.hall_period);
+                let step = match edge_step {
+                    Some(n) => ar.mpy_i32(self.c.edge_pitch, n),
+                    None => ar.mpy(speed, self.c.hall_period),
+                };
                 self.theta_measured = ar.wrapping_add(self.theta_measured, step);
             }
             if ar.branch(self.slipping) {
@@ -1546,6 +1587,50 @@ mod tests {
         assert_eq!(
             kf.edge_interval_speed(&mut Plain, rpm(600.0), true, 0),
             rpm(600.0)
+        );
+    }
+
+    /// kf5 measures its position by the Hall edges counted: a window with
+    /// two edges adds two pitches to θm whatever its speed sample says (a
+    /// reversal's 1271 rpm over one window is 2.5 pitches), a window with
+    /// none adds nothing; without a count, and in kf6, the sample's speed
+    /// times the window.
+    #[test]
+    fn the_measured_position_counts_the_hall_edges() {
+        let mut kf: Kf5<Plain> = filter("calibrations/kf5-thesis.toml", KF5);
+        let pitch = kf.c.edge_pitch;
+        let window = kf.c.hall_period;
+        kf.edge_seen = true;
+        kf.x[KF5.omega_m] = rpm(100.0);
+        kf.measure(&mut Plain, rpm(100.0), true, Some(40));
+        let start = kf.theta_measured;
+        kf.measure(&mut Plain, rpm(1271.0), true, Some(42));
+        assert_eq!(
+            kf.theta_measured,
+            start.wrapping_add(pitch.mpy_i32(2).ignore_event())
+        );
+        let after_two = kf.theta_measured;
+        kf.measure(&mut Plain, rpm(100.0), false, Some(42));
+        assert_eq!(kf.theta_measured, after_two, "no edge, no travel");
+        // the counter wraps: i32::MAX to i32::MIN is one edge
+        kf.edge_count = Some(i32::MAX);
+        kf.measure(&mut Plain, rpm(100.0), true, Some(i32::MIN));
+        assert_eq!(kf.theta_measured, after_two.wrapping_add(pitch));
+        // no count: the speed times the window
+        let before = kf.theta_measured;
+        kf.measure(&mut Plain, rpm(1271.0), true, None);
+        let by_speed = rpm(1271.0).mpy(window).ignore_event();
+        assert_eq!(kf.theta_measured, before.wrapping_add(by_speed));
+
+        let mut kf6: Kf6<Plain> = filter("calibrations/kf6-thesis.toml", KF6);
+        kf6.edge_seen = true;
+        kf6.measure(&mut Plain, rpm(100.0), true, Some(40));
+        let start = kf6.theta_measured;
+        kf6.measure(&mut Plain, rpm(1271.0), true, Some(42));
+        assert_eq!(
+            kf6.theta_measured,
+            start.wrapping_add(by_speed),
+            "kf6 integrates the speed"
         );
     }
 

@@ -235,6 +235,9 @@ pub struct FrameInputs<A: Arith> {
     pub hall_rpm: A::Num<Q>,
     /// A Hall edge arrived in the sample's 5 ms window.
     pub hall_fresh: bool,
+    /// The Hall edge count, signed (the capture counter, wrapping);
+    /// `None` where the recording has none.
+    pub hall_edges: Option<i32>,
     /// The brake switch (a digital input of the controller).
     pub brakes: bool,
     /// The latest accelerometer sample, m/s² (§5.1.5); `None` without an
@@ -248,6 +251,7 @@ impl<A: Arith> Default for FrameInputs<A> {
             torque: [A::zero(); FAST_SLOTS_PER_FRAME as usize],
             hall_rpm: A::zero(),
             hall_fresh: false,
+            hall_edges: None,
             brakes: false,
             accel: None,
         }
@@ -444,7 +448,8 @@ impl<A: Arith, const N: usize, const T: usize, const M: usize> Firmware<A>
         }
         self.kf.slipping = self.traction.slipping || restart;
         self.kf.slip_speed = self.traction.v_accel;
-        self.kf.measure(ar, hall, self.inputs.hall_fresh);
+        self.kf
+            .measure(ar, hall, self.inputs.hall_fresh, self.inputs.hall_edges);
         self.kf.slipping = self.traction.slipping;
         if restart {
             self.kf.realign_measured_position(ar);

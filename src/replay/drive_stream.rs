@@ -126,6 +126,20 @@ fn quantise(channel: &'static str, t: i64, x: f64) -> Result<i32, InputError> {
     quantise_input(channel, t, x)
 }
 
+/// A Hall edge count (`/sensors/hall` `position_edges`) as the firmware's
+/// capture counter holds it: 32 bits, wrapping (the filter takes the
+/// difference of two, [`crate::firmware::kf::SwitchedKf::measure`]).
+fn edge_count(t: i64, x: f64) -> Result<i32, InputError> {
+    if x.is_finite() && x.fract() == 0.0 && x.abs() < (1u64 << 53) as f64 {
+        return Ok(x as i64 as i32);
+    }
+    Err(InputError::Sample {
+        channel: schema::HALL,
+        time_s: t as f64 * 1e-9,
+        message: format!("position_edges {x} is not an edge count"),
+    })
+}
+
 /// The quantised inputs whose first error a drive keeps.
 #[derive(Debug, Clone, Copy)]
 enum Input {
@@ -145,8 +159,8 @@ type At = Option<(usize, usize)>;
 enum Role {
     Unread,
     Torque(usize),
-    /// speed, edges
-    Hall(usize, Option<usize>),
+    /// speed, edges in the window, edge count
+    Hall(usize, Option<usize>, Option<usize>),
     /// motor speed, vehicle speed
     Motor(usize, Option<usize>),
     /// mass, gradient
@@ -162,7 +176,7 @@ enum Role {
 fn roles(
     channels: usize,
     torque: At,
-    hall: (At, At),
+    hall: (At, At, At),
     motor: (At, At),
     mass: (At, At),
     wheel: At,
@@ -177,7 +191,9 @@ fn roles(
         }
     };
     set(torque, &|_, j| Role::Torque(j));
-    set(hall.0, &|c, j| Role::Hall(j, second((c, j), hall.1)));
+    set(hall.0, &|c, j| {
+        Role::Hall(j, second((c, j), hall.1), second((c, j), hall.2))
+    });
     set(motor.0, &|c, j| Role::Motor(j, second((c, j), motor.1)));
     set(mass.0, &|c, j| Role::Mass(j, second((c, j), mass.1)));
     set(wheel, &|_, j| Role::Wheel(j));
@@ -199,8 +215,8 @@ struct Assembler<'o, 'b> {
     /// Per channel, what its rows feed ([`roles`]).
     roles: Vec<Role>,
     torque: Held<i32>,
-    /// raw speed, fresh, speed in rpm
-    hall: Held<(i32, bool, f64)>,
+    /// raw speed, fresh, speed in rpm, edge count
+    hall: Held<(i32, bool, f64, Option<i32>)>,
     /// motor speed (rpm) and vehicle speed (m/s), of one message
     motor: Held<(f64, f64)>,
     /// mass and gradient, of one message
@@ -271,6 +287,7 @@ const USED: &[(&str, &str)] = &[
     (schema::TORQUE_DEMAND, "torque_nm"),
     (schema::HALL, "speed_rpm"),
     (schema::HALL, "edges"),
+    (schema::HALL, "position_edges"),
     (schema::TRUTH, "motor_speed_rpm"),
     (schema::TRUTH, "vehicle_speed_mps"),
     (schema::TRUTH_VEHICLE, "mass_kg"),
@@ -302,11 +319,13 @@ impl Assembler<'_, '_> {
                 self.last_torque = t;
                 self.torque.push(t, raw);
             }
-            Role::Hall(j, edges) => {
+            Role::Hall(j, edges, position) => {
                 let raw = quantise(schema::HALL, t, row[j]);
                 let raw = self.keep(raw, Input::Hall);
                 let fresh = edges.is_some_and(|e| row[e] > 0.0);
-                self.hall.push(t, (raw, fresh, row[j]));
+                let count = position.map(|p| edge_count(t, row[p]));
+                let count = count.map(|c| self.keep(c, Input::Hall));
+                self.hall.push(t, (raw, fresh, row[j], count));
             }
             // the two truths of a channel are held as one sample (the same
             // times: fewer queues to look through per frame)
@@ -405,13 +424,17 @@ impl Assembler<'_, '_> {
                 *slot = self.torque.at(t + s as i64 * NS_PER_SLOT).unwrap_or(0);
             }
         }
-        let (hall_rpm, hall_fresh) = self.hall.at(t).map_or((0, false), |(r, f, _)| (r, f));
+        let (hall_rpm, hall_fresh, hall_edges) = self
+            .hall
+            .at(t)
+            .map_or((0, false, None), |(r, f, _, e)| (r, f, e));
         let brakes = self.brakes.at(t).unwrap_or(false);
         let accel = self.accel.at(t);
         self.block.inputs.push(RawFrameInputs {
             torque,
             hall_rpm,
             hall_fresh,
+            hall_edges,
             brakes,
             accel,
         });
@@ -428,7 +451,7 @@ impl Assembler<'_, '_> {
             self.block.truth.get_or_insert_with(Vec::new).push(sample);
         }
         if self.measured && self.k.is_multiple_of(5) {
-            let motor = self.hall.at(frame_time).map_or(0.0, |(_, _, rpm)| rpm);
+            let motor = self.hall.at(frame_time).map_or(0.0, |(_, _, rpm, _)| rpm);
             let vehicle = self
                 .has_wheel
                 .then(|| self.wheel.at(frame_time).unwrap_or(0.0) * conv);
@@ -535,6 +558,7 @@ pub fn stream_frames_wanting(
         let torque_at = at(schema::TORQUE_DEMAND, "torque_nm");
         let hall_at = at(schema::HALL, "speed_rpm");
         let edges_at = at(schema::HALL, "edges");
+        let count_at = at(schema::HALL, "position_edges");
         let motor_at = at(schema::TRUTH, "motor_speed_rpm");
         let vehicle_at = at(schema::TRUTH, "vehicle_speed_mps");
         let mass_at = at(schema::TRUTH_VEHICLE, "mass_kg");
@@ -554,7 +578,7 @@ pub fn stream_frames_wanting(
             roles: roles(
                 channels.len(),
                 torque_at,
-                (hall_at, edges_at),
+                (hall_at, edges_at, count_at),
                 (motor_at, vehicle_at),
                 (mass_at, gradient_at),
                 wheel_at,

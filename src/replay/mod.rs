@@ -66,6 +66,10 @@ pub struct RawFrameInputs {
     pub hall_rpm: i32,
     /// A Hall edge arrived in the sample's window.
     pub hall_fresh: bool,
+    /// The Hall edge count of the sample, signed, since the recording's
+    /// start (`/sensors/hall` `position_edges`): the motor position to
+    /// 15° (§5.1.3); `None` when the recording does not carry it.
+    pub hall_edges: Option<i32>,
     /// The brake switch (`/driver` `brakes`; off when the recording has no
     /// `/driver` channel).
     pub brakes: bool,
@@ -161,6 +165,7 @@ impl DriveInputs {
                 torque,
                 hall_rpm: hall,
                 hall_fresh: fresh,
+                hall_edges: None,
                 brakes: false,
                 accel: None,
             });
@@ -328,6 +333,7 @@ fn run_filter<
             torque: frame.torque.map(&to_num),
             hall_rpm: to_num(frame.hall_rpm),
             hall_fresh: frame.hall_fresh,
+            hall_edges: frame.hall_edges,
             brakes: frame.brakes,
             accel: frame.accel.map(&to_num),
         };
