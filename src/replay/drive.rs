@@ -143,6 +143,19 @@ pub fn from_recording(
         file: name.clone(),
         source,
     })?;
+    if let Ok(position) = rec.series(schema::HALL, "position_edges") {
+        let counts = position
+            .times_ns
+            .iter()
+            .zip(&position.values)
+            .map(|(&t, &x)| crate::replay::hall_edge_count(t, x))
+            .collect::<Result<Vec<i32>, _>>()
+            .map_err(|source| DriveError::Input {
+                file: name.clone(),
+                source,
+            })?;
+        inputs.set_hall_edges(&position.times_ns, &counts);
+    }
     if let Ok(brakes) = rec.series(schema::DRIVER, "brakes") {
         let on: Vec<bool> = brakes.values.iter().map(|&b| b != 0.0).collect();
         inputs.set_brakes(&brakes.times_ns, &on);

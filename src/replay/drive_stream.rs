@@ -20,7 +20,7 @@ use crate::recording::mcap_reader::Release;
 use crate::recording::{self, schema, Channel};
 use crate::replay::drive::TruthSample;
 use crate::replay::drive::{Conversions, DriveError};
-use crate::replay::{quantise_input, InputError, RawFrameInputs, FRAME_PERIOD_NS};
+use crate::replay::{hall_edge_count, quantise_input, InputError, RawFrameInputs, FRAME_PERIOD_NS};
 
 const NS_PER_SLOT: i64 = 125_000;
 /// 0.01 Nm per Nm: the firmware's torque unit (6.35).
@@ -128,20 +128,6 @@ fn quantise(channel: &'static str, t: i64, x: f64) -> Result<i32, InputError> {
         return Ok(((y + ROUND) - ROUND) as i32);
     }
     quantise_input(channel, t, x)
-}
-
-/// A Hall edge count (`/sensors/hall` `position_edges`) as the firmware's
-/// capture counter holds it: 32 bits, wrapping (the filter takes the
-/// difference of two, [`crate::firmware::kf::SwitchedKf::measure`]).
-fn edge_count(t: i64, x: f64) -> Result<i32, InputError> {
-    if x.is_finite() && x.fract() == 0.0 && x.abs() < (1u64 << 53) as f64 {
-        return Ok(x as i64 as i32);
-    }
-    Err(InputError::Sample {
-        channel: schema::HALL,
-        time_s: t as f64 * 1e-9,
-        message: format!("position_edges {x} is not an edge count"),
-    })
 }
 
 /// The quantised inputs whose first error a drive keeps.
@@ -327,7 +313,7 @@ impl Assembler<'_, '_> {
                 let raw = quantise(schema::HALL, t, row[j]);
                 let raw = self.keep(raw, Input::Hall);
                 let fresh = edges.is_some_and(|e| row[e] > 0.0);
-                let count = position.map(|p| edge_count(t, row[p]));
+                let count = position.map(|p| hall_edge_count(t, row[p]));
                 let count = count.map(|c| self.keep(c, Input::Hall));
                 self.hall.push(t, (raw, fresh, row[j], count));
             }

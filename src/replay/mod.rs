@@ -99,6 +99,20 @@ pub fn quantise_input(channel: &'static str, t_ns: i64, x: f64) -> Result<i32, I
         })
 }
 
+/// A Hall edge count (`/sensors/hall` `position_edges`) at `t_ns` as the
+/// firmware's capture counter holds it: 32 bits, wrapping (the filter takes
+/// the difference of two, [`crate::firmware::kf::SwitchedKf::measure`]).
+pub fn hall_edge_count(t_ns: i64, x: f64) -> Result<i32, InputError> {
+    if x.is_finite() && x.fract() == 0.0 && x.abs() < (1u64 << 53) as f64 {
+        return Ok(x as i64 as i32);
+    }
+    Err(InputError::Sample {
+        channel: crate::recording::schema::HALL,
+        time_s: t_ns as f64 * 1e-9,
+        message: format!("position_edges {x} is not an edge count"),
+    })
+}
+
 /// The newest sample at or before `t`, advancing `i` through sorted times.
 fn hold(times: &[i64], i: &mut usize, t: i64) -> Option<usize> {
     while *i + 1 < times.len() && times[*i + 1] <= t {
@@ -193,6 +207,17 @@ impl DriveInputs {
         for (k, frame) in self.frames.iter_mut().enumerate() {
             let t = self.t0_ns + k as i64 * NS_PER_FRAME;
             frame.brakes = hold(times, &mut i, t).is_some_and(|i| on[i]);
+        }
+    }
+
+    /// Sets each frame's Hall edge count from the Hall samples' (`times`
+    /// as the Hall speed's, sorted), held at the frame's start as the speed
+    /// is; `None` before the first.
+    pub fn set_hall_edges(&mut self, times: &[i64], counts: &[i32]) {
+        let mut i = 0usize;
+        for (k, frame) in self.frames.iter_mut().enumerate() {
+            let t = self.t0_ns + k as i64 * NS_PER_FRAME;
+            frame.hall_edges = hold(times, &mut i, t).map(|i| counts[i]);
         }
     }
 }
