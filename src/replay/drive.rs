@@ -143,17 +143,21 @@ pub fn from_recording(
         file: name.clone(),
         source,
     })?;
-    if let Ok(position) = rec.series(schema::HALL, "position_edges") {
-        let counts = position
-            .times_ns
+    // a series' samples as the firmware's integers, the first refused
+    // sample's error naming the file
+    let raw = |s: &recording::Series, f: &dyn Fn(i64, f64) -> Result<i32, InputError>| {
+        s.times_ns
             .iter()
-            .zip(&position.values)
-            .map(|(&t, &x)| crate::replay::hall_edge_count(t, x))
+            .zip(&s.values)
+            .map(|(&t, &x)| f(t, x))
             .collect::<Result<Vec<i32>, _>>()
             .map_err(|source| DriveError::Input {
                 file: name.clone(),
                 source,
-            })?;
+            })
+    };
+    if let Ok(position) = rec.series(schema::HALL, "position_edges") {
+        let counts = raw(&position, &crate::replay::hall_edge_count)?;
         inputs.set_hall_edges(&position.times_ns, &counts);
     }
     if let Ok(brakes) = rec.series(schema::DRIVER, "brakes") {
@@ -161,17 +165,8 @@ pub fn from_recording(
         inputs.set_brakes(&brakes.times_ns, &on);
     }
     if let Ok(accel) = rec.series(schema::ACCELEROMETER, "accel_x_mps2") {
-        let raw = accel
-            .times_ns
-            .iter()
-            .zip(&accel.values)
-            .map(|(&t, &a)| quantise_input(schema::ACCELEROMETER, t, a))
-            .collect::<Result<Vec<i32>, _>>()
-            .map_err(|source| DriveError::Input {
-                file: name.clone(),
-                source,
-            })?;
-        inputs.set_accelerometer(&accel.times_ns, &raw);
+        let quantised = raw(&accel, &|t, a| quantise_input(schema::ACCELEROMETER, t, a))?;
+        inputs.set_accelerometer(&accel.times_ns, &quantised);
     }
     let frames = inputs.frames.len();
     // frame k's snapshot is the estimate for t0 + (k + 1) ms
