@@ -298,23 +298,33 @@ impl<'a> Records<'a> {
     /// The next record, or None at the end of the range.
     #[inline]
     fn next_record(&mut self) -> Result<Option<Record<'a>>, String> {
-        // the usual case read at once; the end of the range and every
-        // fault go the slow way, which says what is wrong
-        if let Some(head) = self.bytes.get(self.pos..self.pos + 9) {
-            let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
-            let start = self.pos + 9;
-            if len <= (self.bytes.len() - start) as u64 {
-                let end = start + len as usize;
-                let offset = self.offset();
-                self.pos = end;
-                return Ok(Some(Record {
-                    opcode: head[0],
-                    body: &self.bytes[start..end],
-                    offset,
-                }));
-            }
+        match self.next_whole() {
+            Some(r) => Ok(Some(r)),
+            None => self.next_record_slow(),
         }
-        self.next_record_slow()
+    }
+
+    /// The next record when one is there whole, the usual case read at
+    /// once; None at the end of the range or at a fault, which
+    /// [`Records::next_record_slow`] then tells apart and says what is
+    /// wrong (a walk asking this first keeps the record out of a result
+    /// merged with the error, in registers).
+    #[inline(always)]
+    fn next_whole(&mut self) -> Option<Record<'a>> {
+        let head = self.bytes.get(self.pos..self.pos + 9)?;
+        let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let start = self.pos + 9;
+        if len > (self.bytes.len() - start) as u64 {
+            return None;
+        }
+        let end = start + len as usize;
+        let offset = self.offset();
+        self.pos = end;
+        Some(Record {
+            opcode: head[0],
+            body: &self.bytes[start..end],
+            offset,
+        })
     }
 
     #[cold]
@@ -1706,13 +1716,22 @@ fn read_chunk<E>(
     let mut hashed = 0usize;
     // a chunk holds a few channels: found by a scan, not a map lookup
     let mut per_channel: Vec<(u16, Vec<(u64, u64)>)> = Vec::new();
-    let mut bounds: Option<(u64, u64)> = None;
     let mut inner = Records::new(records, 0, "chunk");
-    let walked = (|| -> Result<(), ReadError<E>> {
-        while let Some(m) = inner
-            .next_record()
-            .map_err(|e| format!("Chunk at byte {at}: {e}"))?
-        {
+    // gives the messages' time bounds, empty while `lo > hi` (a min and a
+    // max per message in registers, not an Option widened in memory)
+    let walked = (|| -> Result<(u64, u64), ReadError<E>> {
+        let (mut lo, mut hi) = (u64::MAX, u64::MIN);
+        loop {
+            let m = match inner.next_whole() {
+                Some(m) => m,
+                None => match inner
+                    .next_record_slow()
+                    .map_err(|e| format!("Chunk at byte {at}: {e}"))?
+                {
+                    Some(m) => m,
+                    None => break,
+                },
+            };
             if inner.pos > hashed {
                 let to = records.len().min(inner.pos.max(hashed + CHUNK_CRC_PIECE));
                 hasher.update(&records[hashed..to]);
@@ -1742,7 +1761,8 @@ fn read_chunk<E>(
                         s => s as usize - 1,
                     };
                     per_channel[slot].1.push((msg.log_time, m.offset));
-                    bounds = Some(widen(bounds, msg.log_time, msg.log_time));
+                    lo = lo.min(msg.log_time);
+                    hi = hi.max(msg.log_time);
                     on_message(msg).map_err(ReadError::Caller)?;
                 }
                 other => {
@@ -1755,7 +1775,7 @@ fn read_chunk<E>(
                 }
             }
         }
-        Ok(())
+        Ok((lo, hi))
     })();
     for (c, listed) in &per_channel {
         slot_of[usize::from(*c)] = 0;
@@ -1771,7 +1791,8 @@ fn read_chunk<E>(
         )
         .into());
     }
-    walked?;
+    let (lo, hi) = walked?;
+    let bounds = (lo <= hi).then_some((lo, hi));
     if let Some((lo, hi)) = bounds {
         seen.bounds = Some(widen(seen.bounds, lo, hi));
     }

@@ -687,24 +687,122 @@ pub fn declared_topics(bytes: &[u8]) -> Result<Vec<String>, String> {
 /// Rows per batch from the reader thread to the consumer.
 const BATCH_ROWS: usize = 4096;
 
-/// Rows decoded on the reader thread, in file order: per row its channel's
-/// index and time, and the values, each row its channel's field count, in
-/// `values[..used]`. `values` is made long enough for [`BATCH_ROWS`] of
-/// the widest rows once: a row is decoded in place, with no growing or
-/// zeroing per message.
-struct RowBatch {
-    rows: Vec<(usize, i64)>,
+/// Rows decoded on the reader thread: per channel a column of its rows'
+/// times and values (each row its channel's field count), so a consumer
+/// takes a channel's rows in one loop ([`RowBatch::channel`]), and, when
+/// asked for, the channels in file order ([`RowBatch::in_file_order`]).
+/// A column's values grow to the most rows it has held and stay: a
+/// batch handed back is filled again in place, with no growing or zeroing
+/// per message.
+#[derive(Debug, Default)]
+pub struct RowBatch {
+    columns: Vec<Column>,
+    /// The channel index of each row, in file order (kept only when the
+    /// consumer reads the rows in file order).
+    order: Vec<u32>,
+    /// Rows held, of every channel.
+    rows: usize,
+}
+
+/// One channel's rows in a [`RowBatch`]: `times[i]` and
+/// `values[i * width..][..width]`, `values` holding at least that much.
+#[derive(Debug, Default)]
+struct Column {
+    times: Vec<i64>,
     values: Vec<f64>,
-    used: usize,
+    width: usize,
+    /// The values used: `times.len() * width`.
+    end: usize,
+}
+
+impl Column {
+    fn new(width: usize) -> Column {
+        Column {
+            times: Vec::with_capacity(BATCH_ROWS),
+            values: Vec::new(),
+            width,
+            end: 0,
+        }
+    }
+}
+
+/// One channel's rows of a batch, in time order: the times and the
+/// values, `width` a row.
+#[derive(Debug, Clone, Copy)]
+pub struct ChannelRows<'a> {
+    pub times: &'a [i64],
+    pub values: &'a [f64],
+    pub width: usize,
+}
+
+impl ChannelRows<'_> {
+    /// Rows held.
+    pub fn len(&self) -> usize {
+        self.times.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.times.is_empty()
+    }
+
+    /// Field `j` of row `i`.
+    #[inline]
+    pub fn value(&self, i: usize, j: usize) -> f64 {
+        self.values[i * self.width + j]
+    }
 }
 
 impl RowBatch {
-    /// An empty batch for rows of at most `width` values.
-    fn new(width: usize) -> RowBatch {
+    /// An empty batch for channels of `widths` values a row.
+    fn new(widths: &[usize]) -> RowBatch {
         RowBatch {
-            rows: Vec::with_capacity(BATCH_ROWS),
-            values: vec![0.0; BATCH_ROWS * width],
-            used: 0,
+            columns: widths.iter().map(|&width| Column::new(width)).collect(),
+            order: Vec::new(),
+            rows: 0,
+        }
+    }
+
+    /// Emptied, to be filled again.
+    fn clear(&mut self) {
+        for c in &mut self.columns {
+            c.times.clear();
+            c.end = 0;
+        }
+        self.order.clear();
+        self.rows = 0;
+    }
+
+    /// The declared channels (empty ones included).
+    pub fn channels(&self) -> usize {
+        self.columns.len()
+    }
+
+    /// Channel `k`'s rows (none for an index past the declared ones).
+    pub fn channel(&self, k: usize) -> ChannelRows<'_> {
+        match self.columns.get(k) {
+            Some(c) => ChannelRows {
+                times: &c.times,
+                values: &c.values[..c.times.len() * c.width],
+                width: c.width,
+            },
+            None => ChannelRows {
+                times: &[],
+                values: &[],
+                width: 0,
+            },
+        }
+    }
+
+    /// Each row as `consume(channel, time, row)`, in file order (a batch
+    /// read by [`read_batches_of`] with `ordered`).
+    fn in_file_order(&self, consume: &mut impl FnMut(usize, i64, &[f64])) {
+        let mut next = vec![0usize; self.columns.len()];
+        for &k in &self.order {
+            let k = k as usize;
+            let c = &self.columns[k];
+            let i = next[k];
+            next[k] = i + 1;
+            consume(k, c.times[i], &c.values[i * c.width..(i + 1) * c.width]);
         }
     }
 }
@@ -736,6 +834,21 @@ struct Decoding<'a> {
     /// [`UNDECLARED`] for an id no channel has
     index_of: Vec<u32>,
     scratch: Vec<f64>,
+    /// The rows' file order is kept ([`RowBatch::in_file_order`]): the
+    /// channel index of each row since the last batch.
+    ordered: bool,
+    order: Vec<u32>,
+    /// Rows decoded since the last batch, of every channel.
+    rows: usize,
+}
+
+/// `values` grown to hold at least `to` (doubled, so a column grows a few
+/// times per batch at most, and never again once the batch is reused).
+#[cold]
+#[inline(never)]
+fn grow(values: &mut Vec<f64>, to: usize) {
+    let len = to.max(values.len() * 2).max(64);
+    values.resize(len, 0.0);
 }
 
 /// An id of [`Decoding::index_of`] that names no declared channel.
@@ -754,17 +867,15 @@ struct ChannelDecoding<'a> {
     /// over them.
     emits: bool,
     span: Span,
+    /// The rows decoded since the last batch ([`Decoding::batch`]).
+    column: Column,
 }
 
 impl Decoding<'_> {
-    /// Decodes `msg` onto the end of `batch`, or gives its error (the batch
-    /// then as it was).
+    /// Decodes `msg` onto the end of its channel's column, or gives its
+    /// error (the rows then as they were).
     #[inline(always)]
-    fn message(
-        &mut self,
-        msg: mcap_reader::Message,
-        batch: &mut RowBatch,
-    ) -> Result<(), RecordingError> {
+    fn message(&mut self, msg: mcap_reader::Message) -> Result<(), RecordingError> {
         let path = self.path;
         let k = self
             .index_of
@@ -777,14 +888,18 @@ impl Decoding<'_> {
             return Err(beyond_drive_time(path, c.topic, msg.log_time));
         }
         let t = msg.log_time as i64;
-        let (from, to) = (batch.used, batch.used + c.width);
         let row = if c.emits {
-            batch.values.get_mut(from..to)
+            let col = &mut c.column;
+            let (from, to) = (col.end, col.end + c.width);
+            if col.values.len() < to {
+                grow(&mut col.values, to);
+            }
+            &mut col.values[from..to]
         } else {
-            self.scratch.get_mut(..c.width)
-        };
-        let Some(row) = row else {
-            unreachable!("a batch holds BATCH_ROWS of the widest rows");
+            let Some(row) = self.scratch.get_mut(..c.width) else {
+                unreachable!("scratch holds the widest row");
+            };
+            row
         };
         // (each check returns at once: a result merged from the two paths
         // is moved through memory, a stall per message; a refused row is
@@ -808,10 +923,26 @@ impl Decoding<'_> {
         }
         span.last = t;
         if c.emits {
-            batch.used = to;
-            batch.rows.push((k, t));
+            c.column.end += c.width;
+            c.column.times.push(t);
+            self.rows += 1;
+            if self.ordered {
+                self.order.push(k as u32);
+            }
         }
         Ok(())
+    }
+
+    /// The rows decoded since the last batch, as a batch, `next`'s
+    /// (emptied) columns taking their place.
+    fn batch(&mut self, mut next: RowBatch) -> RowBatch {
+        next.clear();
+        for (c, col) in self.per.iter_mut().zip(&mut next.columns) {
+            std::mem::swap(&mut c.column, col);
+        }
+        std::mem::swap(&mut self.order, &mut next.order);
+        next.rows = std::mem::take(&mut self.rows);
+        next
     }
 
     /// Each channel's span, in channel order.
@@ -840,56 +971,82 @@ fn beyond_drive_time(path: &Path, topic: &str, log_time: u64) -> RecordingError 
     )
 }
 
+/// The reader thread's end of [`read_decoded`]: each message decoded, and
+/// the rows sent on a batch at a time, the batches the consumer is done
+/// with filled again.
+struct Feed<'a, 'w> {
+    decoding: Decoding<'a>,
+    tx: std::sync::mpsc::SyncSender<RowBatch>,
+    spent: std::sync::mpsc::Receiver<RowBatch>,
+    widths: &'w [usize],
+}
+
+impl Feed<'_, '_> {
+    #[inline(always)]
+    fn message(&mut self, m: mcap_reader::Message) -> Result<(), Halt> {
+        self.decoding.message(m).map_err(Halt::Bad)?;
+        if self.decoding.rows == BATCH_ROWS {
+            return self.send();
+        }
+        Ok(())
+    }
+
+    /// The rows decoded so far sent on as a batch.
+    #[inline(never)]
+    fn send(&mut self) -> Result<(), Halt> {
+        let next = self
+            .spent
+            .try_recv()
+            .unwrap_or_else(|_| RowBatch::new(self.widths));
+        let batch = self.decoding.batch(next);
+        self.tx.send(batch).map_err(|_| Halt::Stopped)
+    }
+}
+
 /// [`mcap_reader::McapFile::read_messages`] with the container (CRCs,
 /// decompression, the record checks) and the messages' decoding
 /// ([`Decoding`]) on their own thread, straight from the decompressed
 /// chunk, and the decoded rows handed to `consume` on this one, in
-/// batches, in file order. The first error in file order wins, as reading
-/// on one thread: every row before it is consumed first. Returns the
-/// metadata records and each channel's span.
-fn read_decoded<F: FnMut(usize, i64, &[f64])>(
+/// batches ([`RowBatch`]), in file order. The first error in file order
+/// wins, as reading on one thread: every row before it is consumed first.
+/// Returns the metadata records and each channel's span.
+fn read_decoded<F: FnMut(&RowBatch)>(
     file: &mcap_reader::McapFile,
-    mut decoding: Decoding,
+    decoding: Decoding,
     consume: &mut F,
 ) -> Result<(mcap_reader::MetadataRecords, Vec<Span>), RecordingError> {
     let path = decoding.path;
     let widths: Vec<usize> = decoding.per.iter().map(|c| c.width).collect();
-    let widest = widths.iter().copied().max().unwrap_or(0);
     std::thread::scope(|s| {
         let (tx, rx) = std::sync::mpsc::sync_channel::<RowBatch>(4);
         // spent batches go back to the reader, to be filled again without
         // growing new buffers (page faults, copies)
         let (back, spent) = std::sync::mpsc::channel::<RowBatch>();
+        let widths = &widths;
         let reader = s.spawn(move || {
-            let mut batch = RowBatch::new(widest);
-            let r = file.read_messages(|m| {
-                decoding.message(m, &mut batch).map_err(Halt::Bad)?;
-                if batch.rows.len() == BATCH_ROWS {
-                    let next = match spent.try_recv() {
-                        Ok(mut b) => {
-                            b.rows.clear();
-                            b.used = 0;
-                            b
-                        }
-                        Err(_) => RowBatch::new(widest),
-                    };
-                    tx.send(std::mem::replace(&mut batch, next))
-                        .map_err(|_| Halt::Stopped)?;
-                }
-                Ok(())
-            });
-            if !batch.rows.is_empty() {
-                let _ = tx.send(batch);
+            let mut feed = Feed {
+                decoding,
+                tx,
+                spent,
+                widths,
+            };
+            // (inlined into the chunk's walk, and with it the decoding:
+            // one loop per chunk rather than a call, a frame saved and
+            // restored and a result through memory per message)
+            let r = file.read_messages(
+                #[inline(always)]
+                |m| feed.message(m),
+            );
+            let Feed {
+                mut decoding, tx, ..
+            } = feed;
+            if decoding.rows > 0 {
+                let _ = tx.send(decoding.batch(RowBatch::new(widths)));
             }
             r.map(|metadata| (metadata, decoding.spans()))
         });
         for batch in rx {
-            let mut from = 0;
-            for &(k, t) in &batch.rows {
-                let to = from + widths[k];
-                consume(k, t, &batch.values[from..to]);
-                from = to;
-            }
+            consume(&batch);
             let _ = back.send(batch);
         }
         let read = reader.join().expect("the container reader does not panic");
@@ -932,6 +1089,36 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
     wanted: &dyn Fn(&str, &str) -> bool,
     start: impl FnOnce(&[Channel]) -> F,
 ) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordingError> {
+    read_batches(bytes, release, path, wanted, true, |channels| {
+        let mut consume = start(channels);
+        move |batch: &RowBatch| batch.in_file_order(&mut consume)
+    })
+}
+
+/// [`read_rows_of`] with the rows handed over a batch at a time, each
+/// channel's as a column ([`RowBatch::channel`]): a channel's rows in
+/// time order, the batches in file order (rows of different channels in
+/// one batch have no order between them). The errors are
+/// [`read_rows_of`]'s.
+pub fn read_batches_of<F: FnMut(&RowBatch)>(
+    bytes: &[u8],
+    release: &mcap_reader::Release<'_>,
+    path: &Path,
+    wanted: &dyn Fn(&str, &str) -> bool,
+    start: impl FnOnce(&[Channel]) -> F,
+) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordingError> {
+    read_batches(bytes, release, path, wanted, false, start)
+}
+
+/// [`read_batches_of`], the batches' file order kept when `ordered`.
+fn read_batches<F: FnMut(&RowBatch)>(
+    bytes: &[u8],
+    release: &mcap_reader::Release<'_>,
+    path: &Path,
+    wanted: &dyn Fn(&str, &str) -> bool,
+    ordered: bool,
+    start: impl FnOnce(&[Channel]) -> F,
+) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordingError> {
     let container = |e: String| RecordingError::new(path, e);
     let file = mcap_reader::McapFile::open(bytes)
         .map_err(container)?
@@ -964,6 +1151,7 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
                 steps: Steps::of(c.period_ns),
                 emits,
                 span: Span::default(),
+                column: Column::new(c.fields.len()),
             }
         })
         .collect();
@@ -976,6 +1164,9 @@ pub fn read_rows_of<F: FnMut(usize, i64, &[f64])>(
         per,
         index_of,
         scratch: vec![0.0; channels.iter().map(|c| c.fields.len()).max().unwrap_or(0)],
+        ordered,
+        order: Vec::new(),
+        rows: 0,
     };
     let mut consume = start(&channels);
     let (metadata_records, spans) = read_decoded(&file, decoding, &mut consume)?;
@@ -1622,6 +1813,84 @@ mod tests {
                 "{e}"
             );
         }
+    }
+
+    /// The batches' columns, joined, are each channel's rows as the whole
+    /// recording has them (a drive of many batches, rows of the unwanted
+    /// fields 0, a channel of none of them without rows), and the rows in
+    /// file order are the same rows.
+    #[test]
+    fn batches_are_each_channels_rows() {
+        let rec = sample_recording(30);
+        let path = Path::new("batches.mcap");
+        let bytes = to_mcap_bytes(&rec, path).unwrap();
+        let whole = from_mcap_bytes(&bytes, path).unwrap();
+        let skipped = &whole.channels[1].topic;
+        let wanted =
+            |topic: &str, field: &str| topic != skipped.as_str() && !field.starts_with("edges");
+        let mut joined: Vec<Channel> = Vec::new();
+        let mut batches = 0;
+        read_batches_of(&bytes, &|_, _| {}, path, &wanted, |declared| {
+            joined = declared.to_vec();
+            let joined = &mut joined;
+            let batches = &mut batches;
+            move |b: &RowBatch| {
+                *batches += 1;
+                assert_eq!(b.channels(), joined.len());
+                for (k, c) in joined.iter_mut().enumerate() {
+                    let rows = b.channel(k);
+                    assert_eq!(rows.width, c.fields.len());
+                    assert_eq!(rows.values.len(), rows.len() * rows.width);
+                    c.times_ns.extend_from_slice(rows.times);
+                    c.values.extend_from_slice(rows.values);
+                }
+            }
+        })
+        .unwrap();
+        assert!(batches > 2, "{batches} batches");
+        for (got, all) in joined.iter().zip(&whole.channels) {
+            if &all.topic == skipped {
+                assert!(got.is_empty(), "{}", all.topic);
+                continue;
+            }
+            assert_eq!(got.times_ns, all.times_ns, "{}", all.topic);
+            for i in 0..all.len() {
+                for (j, f) in all.fields.iter().enumerate() {
+                    let want = if f.name.starts_with("edges") {
+                        0.0
+                    } else {
+                        all.row(i)[j]
+                    };
+                    assert_eq!(
+                        got.row(i)[j].to_bits(),
+                        want.to_bits(),
+                        "{} {}",
+                        all.topic,
+                        f.name
+                    );
+                }
+            }
+        }
+        // in file order (the writer's: time order across channels): every
+        // row, each channel's in time order
+        let mut seen = 0usize;
+        let mut last = vec![i64::MIN; whole.channels.len()];
+        let mut newest = i64::MIN;
+        let (seen_ref, last_ref, whole_ref) = (&mut seen, &mut last, &whole);
+        let newest_ref = &mut newest;
+        read_rows(&bytes, &|_, _| {}, path, move |_| {
+            move |k: usize, t: i64, row: &[f64]| {
+                let c = &whole_ref.channels[k];
+                assert!(t > last_ref[k] && t >= *newest_ref);
+                last_ref[k] = t;
+                *newest_ref = t;
+                let i = c.times_ns.binary_search(&t).unwrap();
+                assert_eq!(row, c.row(i));
+                *seen_ref += 1;
+            }
+        })
+        .unwrap();
+        assert_eq!(seen, whole.channels.iter().map(Channel::len).sum::<usize>());
     }
 
     #[test]
