@@ -1,9 +1,11 @@
 //! A recording's frames assembled while its messages are decoded: what
 //! [`crate::replay::drive::from_recording`] makes of a whole recording (the inputs
 //! per frame, the truth at each frame's time, the 5 ms measurements), made
-//! from the rows as the strict reader hands them over
-//! ([`crate::recording::read_rows`]), in blocks, with only the samples not
-//! yet passed by the frames held. Memory does not grow with the drive.
+//! from the rows as the strict reader hands them over, a batch at a time
+//! and each channel's as a column ([`crate::recording::read_batches_of`]:
+//! a column is queued in one loop, then the frames it completes are
+//! emitted), in blocks, with only the samples not yet passed by the frames
+//! held. Memory does not grow with the drive.
 //!
 //! Frame `k` (start `t = t0 + k ms`) is complete once every channel it
 //! samples has a sample after the latest time it needs (`t + 7/8 ms` for
@@ -17,7 +19,7 @@
 use std::path::Path;
 
 use crate::recording::mcap_reader::Release;
-use crate::recording::{self, schema, Channel};
+use crate::recording::{self, schema, Channel, RowBatch};
 use crate::replay::drive::TruthSample;
 use crate::replay::drive::{Conversions, DriveError};
 use crate::replay::{quantise_input, InputError, RawFrameInputs, FRAME_PERIOD_NS};
@@ -55,7 +57,7 @@ struct Held<T> {
     ahead: Vec<(i64, T)>,
     head: usize,
     /// The newest sample's time (`i64::MIN` before the first): what
-    /// [`Held::ready`] compares, without finding the queue's last entry.
+    /// [`Held::before`] bounds by, without finding the queue's last entry.
     newest: i64,
     ended: bool,
 }
@@ -74,22 +76,28 @@ impl<T: Copy> Held<T> {
         }
     }
 
+    /// The samples `(t, v)` (in time order, after those held) queued,
+    /// the passed ones first taken out of the front.
     #[inline]
-    fn push(&mut self, t: i64, v: T) {
+    fn extend(&mut self, samples: impl ExactSizeIterator<Item = (i64, T)>) {
         if self.head >= COMPACT {
             self.ahead.drain(..self.head);
             self.head = 0;
         }
-        self.ahead.push((t, v));
-        self.newest = t;
+        self.ahead.reserve(samples.len());
+        self.ahead.extend(samples);
+        if let Some(&(t, _)) = self.ahead.last() {
+            self.newest = t;
+        }
     }
 
-    /// No later sample can change the answer at `t`: a sample after it is
-    /// held (a sample passed is older than the newest), or the channel
-    /// ended.
+    /// The times `t` before which no later sample can change the answer
+    /// at `t + lead`: `t + lead` before the newest sample's time (a sample
+    /// after it is held: the newest is never passed while it is after
+    /// every time asked for), none when the channel ended (every time).
     #[inline]
-    fn ready(&self, t: i64) -> bool {
-        self.ended || (self.newest > t && self.head < self.ahead.len())
+    fn before(&self, lead: i64) -> Option<i128> {
+        (!self.ended).then(|| i128::from(self.newest) - i128::from(lead))
     }
 
     /// A sample still ahead is at or before `t`: [`Held::at`] at `t` would
@@ -209,8 +217,6 @@ fn roles(
 /// The frames of a recording, assembled row by row.
 struct Assembler<'o, 'b> {
     conv: Conversions,
-    torque_at: At,
-    hall_at: At,
     motor_at: At,
     mass_at: At,
     wheel_at: At,
@@ -241,11 +247,9 @@ struct Assembler<'o, 'b> {
     accel_error: Option<InputError>,
     /// The stages stopped: decode on for the reader's errors only.
     done: bool,
-    /// The channel whose samples the next frame waits for, when one is
-    /// known: only its rows can make the frame ready (readiness changes
-    /// with a channel's samples, and with the frame), so rows of the other
-    /// channels do not look again.
-    waiting_for: Option<usize>,
+    /// No more frames: the stages stopped, or an input's error is kept
+    /// (one flag for the frame loop to test, not four).
+    halted: bool,
     /// The 5 ms measurements are wanted ([`Wants::measured`]).
     measured: bool,
     block: FrameBlock,
@@ -312,108 +316,160 @@ fn find(channels: &[Channel], wants: Wants, topic: &str, field: &str) -> At {
 }
 
 impl Assembler<'_, '_> {
-    #[inline]
-    fn row(&mut self, c: usize, t: i64, row: &[f64]) {
-        match self.roles.get(c).copied().unwrap_or(Role::Unread) {
-            Role::Unread => {}
-            Role::Torque(j) => {
-                let raw = quantise(schema::TORQUE_DEMAND, t, row[j] * FW_TORQUE_PER_NM);
-                let raw = self.keep(raw, Input::Torque);
-                self.t0.get_or_insert(t);
-                self.last_torque = t;
-                self.torque.push(t, raw);
+    /// A batch's rows queued, a channel's column at a time, then every
+    /// frame they complete emitted.
+    fn batch(&mut self, batch: &RowBatch) {
+        for c in 0..self.roles.len().min(batch.channels()) {
+            let rows = batch.channel(c);
+            if rows.is_empty() {
+                continue;
             }
-            Role::Hall(j, edges, position) => {
-                let raw = quantise(schema::HALL, t, row[j]);
-                let raw = self.keep(raw, Input::Hall);
-                let fresh = edges.is_some_and(|e| row[e] > 0.0);
-                let count = position.map(|p| edge_count(t, row[p]));
-                let count = count.map(|c| self.keep(c, Input::Hall));
-                self.hall.push(t, (raw, fresh, row[j], count));
-            }
-            // the two truths of a channel are held as one sample (the same
-            // times: fewer queues to look through per frame)
-            Role::Motor(j, vehicle) => {
-                let v = vehicle.map_or(0.0, |k| row[k]);
-                self.motor.push(t, (row[j], v));
-            }
-            Role::Mass(j, gradient) => {
-                let g = gradient.map_or(0.0, |k| row[k]);
-                self.mass.push(t, (row[j], g));
-            }
-            Role::Wheel(j) => self.wheel.push(t, row[j]),
-            Role::Brakes(j) => self.brakes.push(t, row[j] != 0.0),
-            Role::Accel(j) => {
-                let raw = quantise(schema::ACCELEROMETER, t, row[j]);
-                let raw = self.keep(raw, Input::Accel);
-                self.accel.push(t, raw);
+            match self.roles[c] {
+                Role::Unread => {}
+                Role::Torque(j) => {
+                    let mut first = None;
+                    let samples = rows.times.iter().enumerate().map(|(i, &t)| {
+                        let raw = quantise(
+                            schema::TORQUE_DEMAND,
+                            t,
+                            rows.value(i, j) * FW_TORQUE_PER_NM,
+                        );
+                        let raw = raw.unwrap_or_else(|e| {
+                            first.get_or_insert(e);
+                            0
+                        });
+                        (t, raw)
+                    });
+                    self.torque.extend(samples);
+                    self.keep_first(first, Input::Torque);
+                    self.t0.get_or_insert(rows.times[0]);
+                    self.last_torque = rows.times[rows.len() - 1];
+                }
+                Role::Hall(j, edges, position) => {
+                    let mut first = None;
+                    let samples = rows.times.iter().enumerate().map(|(i, &t)| {
+                        let rpm = rows.value(i, j);
+                        let raw = quantise(schema::HALL, t, rpm).unwrap_or_else(|e| {
+                            first.get_or_insert(e);
+                            0
+                        });
+                        let fresh = edges.is_some_and(|e| rows.value(i, e) > 0.0);
+                        let count = position.map(|p| {
+                            edge_count(t, rows.value(i, p)).unwrap_or_else(|e| {
+                                first.get_or_insert(e);
+                                0
+                            })
+                        });
+                        (t, (raw, fresh, rpm, count))
+                    });
+                    self.hall.extend(samples);
+                    self.keep_first(first, Input::Hall);
+                }
+                // the two truths of a channel are held as one sample (the
+                // same times: fewer queues to look through per frame)
+                Role::Motor(j, vehicle) => {
+                    let samples = rows.times.iter().enumerate().map(|(i, &t)| {
+                        (
+                            t,
+                            (rows.value(i, j), vehicle.map_or(0.0, |k| rows.value(i, k))),
+                        )
+                    });
+                    self.motor.extend(samples);
+                }
+                Role::Mass(j, gradient) => {
+                    let samples = rows.times.iter().enumerate().map(|(i, &t)| {
+                        (
+                            t,
+                            (rows.value(i, j), gradient.map_or(0.0, |k| rows.value(i, k))),
+                        )
+                    });
+                    self.mass.extend(samples);
+                }
+                Role::Wheel(j) => {
+                    let samples = rows
+                        .times
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &t)| (t, rows.value(i, j)));
+                    self.wheel.extend(samples);
+                }
+                Role::Brakes(j) => {
+                    let samples = rows
+                        .times
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &t)| (t, rows.value(i, j) != 0.0));
+                    self.brakes.extend(samples);
+                }
+                Role::Accel(j) => {
+                    let mut first = None;
+                    let samples = rows.times.iter().enumerate().map(|(i, &t)| {
+                        let raw = quantise(schema::ACCELEROMETER, t, rows.value(i, j));
+                        let raw = raw.unwrap_or_else(|e| {
+                            first.get_or_insert(e);
+                            0
+                        });
+                        (t, raw)
+                    });
+                    self.accel.extend(samples);
+                    self.keep_first(first, Input::Accel);
+                }
             }
         }
-        if self.waiting_for.is_none_or(|w| w == c) {
-            self.frames();
-        }
+        self.frames();
     }
 
-    /// A quantised input, or 0 with its error kept (the first per channel).
-    fn keep(&mut self, raw: Result<i32, InputError>, input: Input) -> i32 {
-        raw.unwrap_or_else(|e| {
-            let slot = match input {
-                Input::Torque => &mut self.torque_error,
-                Input::Hall => &mut self.hall_error,
-                Input::Accel => &mut self.accel_error,
-            };
-            slot.get_or_insert(e);
-            0
-        })
+    /// A column's first error kept, when its input has none yet: the
+    /// frames then stop.
+    fn keep_first(&mut self, error: Option<InputError>, input: Input) {
+        let Some(e) = error else { return };
+        let slot = match input {
+            Input::Torque => &mut self.torque_error,
+            Input::Hall => &mut self.hall_error,
+            Input::Accel => &mut self.accel_error,
+        };
+        slot.get_or_insert(e);
+        self.halted = true;
     }
 
     /// Emits every frame that is complete.
     fn frames(&mut self) {
         let Some(t0) = self.t0 else { return };
-        while !self.done
-            && self.torque_error.is_none()
-            && self.hall_error.is_none()
-            && self.accel_error.is_none()
-        {
+        let end = self.complete_before(t0);
+        while !self.halted && self.k < end {
             let t = t0 + self.k as i64 * FRAME_PERIOD_NS;
-            let frame_time = t + FRAME_PERIOD_NS;
-            if let Some(at) = self.waits_for(t, frame_time) {
-                self.waiting_for = at.map(|(c, _)| c);
-                return;
-            }
-            self.waiting_for = None;
-            self.frame(t, frame_time);
+            self.frame(t, t + FRAME_PERIOD_NS);
         }
     }
 
-    /// The first channel frame `t` waits for, in this order (the torque's
-    /// slots, the samples at the frame time, those at its start, the
-    /// torque again for a frame past its last sample), or none when the
-    /// frame is complete. Checked one by one, stopping at the first: this
-    /// runs on every row of the awaited channel (eight torque rows a
-    /// frame), and a table of all ten checks built each time was 3 % of a
-    /// replay's CPU.
-    #[inline]
-    fn waits_for(&self, t: i64, frame_time: i64) -> Option<At> {
-        if !self.torque.ready(t + 7 * NS_PER_SLOT) {
-            Some(self.torque_at)
-        } else if !self.hall.ready(frame_time) {
-            Some(self.hall_at)
-        } else if !self.motor.ready(frame_time) {
-            Some(self.motor_at)
-        } else if !self.mass.ready(frame_time) {
-            Some(self.mass_at)
-        } else if !self.wheel.ready(frame_time) {
-            Some(self.wheel_at)
-        } else if !self.brakes.ready(t) {
-            Some(self.brakes_at)
-        } else if !self.accel.ready(t) {
-            Some(self.accel_at)
-        } else if t > self.last_torque {
-            Some(self.torque_at)
-        } else {
-            None
-        }
+    /// The frames before this index have every sample they need (frame
+    /// `k` starting at `t = t0 + k ms`): a torque sample after its last
+    /// slot, `t + 7/8 ms`, samples after the frame time `t + 1 ms` of the
+    /// Hall speed, the truths and the wheel speed, after its start of the
+    /// brakes and the accelerometer (or the channel ended), and a torque
+    /// sample at or after its start (a frame past the torque's last is
+    /// not one). Each bounds the frames' start times, so the complete
+    /// frames are found once per batch, not checked one by one.
+    fn complete_before(&self, t0: i64) -> usize {
+        let p = FRAME_PERIOD_NS;
+        let bounds = [
+            self.torque.before(7 * NS_PER_SLOT),
+            self.hall.before(p),
+            self.motor.before(p),
+            self.mass.before(p),
+            self.wheel.before(p),
+            self.brakes.before(0),
+            self.accel.before(0),
+            Some(i128::from(self.last_torque) + 1),
+        ];
+        let limit = bounds
+            .into_iter()
+            .flatten()
+            .min()
+            .expect("the torque bounds");
+        // the frames with t0 + k p < limit
+        let k = (limit - i128::from(t0) + i128::from(p) - 1).div_euclid(i128::from(p));
+        usize::try_from(k.max(0)).unwrap_or(usize::MAX)
     }
 
     fn frame(&mut self, t: i64, frame_time: i64) {
@@ -476,6 +532,7 @@ impl Assembler<'_, '_> {
             };
             let block = std::mem::replace(&mut self.block, next);
             self.done = !(self.out)(block);
+            self.halted |= self.done;
         }
     }
 
@@ -554,7 +611,7 @@ pub fn stream_frames_wanting(
     let mut assembler: Option<Assembler> = None;
     let out_ref = &mut *out;
     let used = |topic: &str, field: &str| wants.reads(topic, field);
-    let metadata = recording::read_rows_of(bytes, release, file, &used, |channels| {
+    let metadata = recording::read_batches_of(bytes, release, file, &used, |channels| {
         let has = |topic: &str| channels.iter().any(|c| c.topic == topic);
         let has_truth = wants.truth && has(schema::TRUTH);
         let has_wheel = wants.measured && has(schema::WHEEL_SPEED);
@@ -572,8 +629,6 @@ pub fn stream_frames_wanting(
         let accel_at = at(schema::ACCELEROMETER, "accel_x_mps2");
         let mut a = Assembler {
             conv,
-            torque_at,
-            hall_at,
             motor_at,
             mass_at,
             wheel_at,
@@ -605,7 +660,7 @@ pub fn stream_frames_wanting(
             hall_error: None,
             accel_error: None,
             done: false,
-            waiting_for: None,
+            halted: false,
             measured: wants.measured,
             block: FrameBlock::default(),
             out: out_ref,
@@ -617,7 +672,7 @@ pub fn stream_frames_wanting(
         a.brakes.ended = a.brakes_at.is_none();
         a.accel.ended = a.accel_at.is_none();
         let a = assembler.insert(a);
-        move |c: usize, t: i64, row: &[f64]| a.row(c, t, row)
+        move |batch: &RowBatch| a.batch(batch)
     })?;
     let Some(mut a) = assembler else {
         return Ok(metadata);
